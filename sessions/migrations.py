@@ -1,0 +1,171 @@
+"""Forward-only schema migrations of the patient-history store.
+
+The schema version lives in `PRAGMA user_version`: 0 is an empty file, step N
+takes a database from version N-1 to N. `sessions.store.migrate` runs each
+pending step in its own IMMEDIATE transaction together with the version bump,
+so a crash or a failing step leaves the database at the last whole version.
+
+Rules for adding a step: append, never edit a released step (databases in the
+field were built by it); steps run with foreign keys ON, so a step that
+rebuilds a table must copy rows in an order the keys accept; do not use
+`executescript` (it commits the surrounding transaction).
+"""
+
+from __future__ import annotations
+
+import sqlite3
+from collections.abc import Callable
+from dataclasses import dataclass
+
+
+@dataclass(frozen=True)
+class Migration:
+    version: int
+    description: str
+    apply: Callable[[sqlite3.Connection], None]
+
+
+def _statements(*sql: str) -> Callable[[sqlite3.Connection], None]:
+    def apply(conn: sqlite3.Connection) -> None:
+        for statement in sql:
+            conn.execute(statement)
+
+    return apply
+
+
+# Version 1: the schema of the original issue. CHECK constraints repeat the
+# Python validation on purpose: they guard the file against other writers
+# (sqlite3 shell, a future C tool), the Python side gives the readable error.
+_V1 = _statements(
+    """
+    CREATE TABLE patients (
+        id            INTEGER PRIMARY KEY,
+        code          TEXT NOT NULL UNIQUE CHECK (length(trim(code)) > 0),
+        display_name  TEXT,
+        body_mass_kg  REAL NOT NULL CHECK (body_mass_kg BETWEEN 20 AND 300),
+        height_m      REAL NOT NULL CHECK (height_m BETWEEN 0.5 AND 2.5),
+        sex           TEXT NOT NULL CHECK (sex IN ('male', 'female')),
+        affected_side TEXT NOT NULL CHECK (affected_side IN ('left', 'right', 'none')),
+        notes         TEXT NOT NULL DEFAULT '',
+        created_at    TEXT NOT NULL
+    )
+    """,
+    """
+    CREATE TABLE devices (
+        device_id   TEXT PRIMARY KEY CHECK (length(device_id) > 0),
+        kind        TEXT NOT NULL CHECK (kind IN ('knee_ankle', 'sit_to_stand', 'elbow')),
+        simulated   INTEGER NOT NULL CHECK (simulated IN (0, 1)),
+        description TEXT NOT NULL DEFAULT '{}'
+    )
+    """,
+    """
+    CREATE TABLE sessions (
+        id              INTEGER PRIMARY KEY,
+        patient_id      INTEGER NOT NULL REFERENCES patients(id),
+        device_id       TEXT NOT NULL REFERENCES devices(device_id),
+        protocol        TEXT NOT NULL,
+        seed            INTEGER NOT NULL,
+        status          TEXT NOT NULL
+                        CHECK (status IN ('running', 'completed', 'aborted', 'stopped')),
+        started_at      TEXT NOT NULL,
+        ended_at        TEXT,
+        control_rate_hz REAL NOT NULL CHECK (control_rate_hz > 0),
+        model           TEXT NOT NULL DEFAULT '{}'
+    )
+    """,
+    "CREATE INDEX sessions_by_patient ON sessions(patient_id, started_at)",
+    # `value` has no declared type on purpose: no affinity, so an int stays an
+    # int, a float stays the same 8 bytes and a text value stays text.
+    """
+    CREATE TABLE protocol_parameters (
+        session_id INTEGER NOT NULL REFERENCES sessions(id),
+        name       TEXT NOT NULL,
+        value,
+        unit       TEXT NOT NULL DEFAULT '',
+        PRIMARY KEY (session_id, name)
+    )
+    """,
+    """
+    CREATE TABLE parameter_changes (
+        id         INTEGER PRIMARY KEY,
+        session_id INTEGER NOT NULL REFERENCES sessions(id),
+        tick       INTEGER NOT NULL,
+        time_s     REAL NOT NULL,
+        name       TEXT NOT NULL,
+        old_value,
+        new_value,
+        changed_by TEXT NOT NULL,
+        changed_at TEXT NOT NULL
+    )
+    """,
+    """
+    CREATE TABLE events (
+        id         INTEGER PRIMARY KEY,
+        session_id INTEGER NOT NULL REFERENCES sessions(id),
+        tick       INTEGER,
+        time_s     REAL,
+        kind       TEXT NOT NULL,
+        message    TEXT NOT NULL,
+        details    TEXT NOT NULL DEFAULT '{}'
+    )
+    """,
+    """
+    CREATE TABLE metrics (
+        id         INTEGER PRIMARY KEY,
+        session_id INTEGER NOT NULL REFERENCES sessions(id),
+        repetition INTEGER CHECK (repetition IS NULL OR repetition >= 0),
+        name       TEXT NOT NULL,
+        value      REAL NOT NULL,
+        unit       TEXT NOT NULL DEFAULT ''
+    )
+    """,
+    # One row per chunk: `data` holds n_samples x len(channels) little-endian
+    # float64 values, channel-major (all samples of channel 0, then channel 1,
+    # ...), so reading one channel is a contiguous slice. Ticks inside a chunk
+    # are consecutive from first_tick; a gap in ticks starts a new chunk.
+    """
+    CREATE TABLE telemetry_chunks (
+        session_id  INTEGER NOT NULL REFERENCES sessions(id),
+        chunk_index INTEGER NOT NULL CHECK (chunk_index >= 0),
+        first_tick  INTEGER NOT NULL,
+        n_samples   INTEGER NOT NULL CHECK (n_samples > 0),
+        channels    TEXT NOT NULL,
+        data        BLOB NOT NULL,
+        PRIMARY KEY (session_id, chunk_index)
+    )
+    """,
+)
+
+# Version 2: who is writing a running session. Without it, a second process
+# opening the store (a CLI export while the server runs) could not tell a live
+# session from one whose server was killed, and recovery would abort live
+# sessions. Sessions of a v1 database have no owner and count as orphaned.
+# Also indexes for the per-session logs, read in tick order by replay.
+_V2 = _statements(
+    "ALTER TABLE sessions ADD COLUMN owner TEXT",
+    "CREATE INDEX parameter_changes_by_session ON parameter_changes(session_id, tick, id)",
+    "CREATE INDEX events_by_session ON events(session_id, tick, id)",
+)
+
+# Version 3: at most one value per (session, repetition, metric), so that
+# recomputing a session's metrics replaces rather than duplicates them (v1
+# allowed duplicates, which made trends count a session twice). Existing
+# duplicates keep the most recently recorded value. NULL repetition (whole
+# session) is folded to -1 because NULLs never collide in a UNIQUE index;
+# repetitions are >= 0 by the v1 CHECK, so -1 is free.
+_V3 = _statements(
+    """
+    DELETE FROM metrics WHERE id NOT IN (
+        SELECT max(id) FROM metrics GROUP BY session_id, ifnull(repetition, -1), name
+    )
+    """,
+    "CREATE UNIQUE INDEX metrics_unique ON metrics(session_id, ifnull(repetition, -1), name)",
+)
+
+MIGRATIONS: tuple[Migration, ...] = (
+    Migration(1, "initial schema", _V1),
+    Migration(2, "session owner; indexes on parameter changes and events", _V2),
+    Migration(3, "one value per (session, repetition, metric)", _V3),
+)
+
+LATEST_VERSION = MIGRATIONS[-1].version

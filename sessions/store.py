@@ -1,0 +1,1254 @@
+"""The patient-history store: one SQLite file (stdlib sqlite3, WAL).
+
+Use `open_store(path)` for every connection: it sets the pragmas, migrates the
+schema forward and marks sessions orphaned by a dead process as aborted. All
+other functions take that connection as first argument. A connection belongs
+to one thread (sqlite3's default check); open one per thread, WAL lets readers
+run beside the single writer.
+
+Telemetry layout (table `telemetry_chunks`): each chunk holds `n_samples`
+consecutive ticks starting at `first_tick`, for the channels named in the
+chunk's JSON `channels`; `data` is the little-endian float64 values in
+channel-major order (all samples of channel 0, then of channel 1, ...), i.e.
+`np.frombuffer(data, "<f8").reshape(n_channels, n_samples)`. The bytes are the
+caller's float64 bytes, so values read back are bit-identical (NaN payloads
+and -0.0 included), which replay comparison relies on.
+
+Time: `time_s` of a telemetry sample is `tick / control_rate_hz` of its
+session. Wall-clock timestamps are timezone-aware UTC `datetime`s, stored as
+ISO 8601 text with microseconds so that text order is time order.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import itertools
+import json
+import math
+import os
+import socket
+import sqlite3
+from collections.abc import Collection, Iterator, Mapping, Sequence
+from dataclasses import dataclass, field
+from datetime import UTC, datetime
+from typing import Any
+
+import numpy as np
+
+from sessions.migrations import MIGRATIONS, Migration
+
+SEXES = ("male", "female")
+SIDES = ("left", "right", "none")
+DEVICE_KINDS = ("knee_ankle", "sit_to_stand", "elbow")
+STATUSES = ("running", "completed", "aborted", "stopped")
+END_STATUSES = ("completed", "aborted", "stopped")
+MASS_RANGE_KG = (20.0, 300.0)
+HEIGHT_RANGE_M = (0.5, 2.5)
+# Channel names that would collide with the first two export columns.
+RESERVED_CHANNELS = ("tick", "time_s")
+
+ParamValue = int | float | str
+
+
+class StoreError(ValueError):
+    """Bad input to the store: unknown id, invalid field, wrong session state."""
+
+
+# ---------------------------------------------------------------- records
+
+
+@dataclass(frozen=True)
+class Patient:
+    id: int
+    code: str
+    display_name: str | None
+    body_mass_kg: float
+    height_m: float
+    sex: str
+    affected_side: str
+    notes: str
+    created_at: datetime
+
+
+@dataclass(frozen=True)
+class Device:
+    device_id: str
+    kind: str
+    simulated: bool
+    description: dict[str, Any]
+
+
+@dataclass(frozen=True)
+class Session:
+    id: int
+    patient_id: int
+    device_id: str
+    protocol: str
+    seed: int
+    status: str
+    started_at: datetime
+    # None while running, and for a session aborted by recovery: the moment
+    # its process died is not known (the abort event records when it was found).
+    ended_at: datetime | None
+    control_rate_hz: float
+    model: dict[str, Any]
+    owner: str | None
+
+
+@dataclass(frozen=True)
+class ProtocolParameter:
+    name: str
+    value: ParamValue
+    unit: str
+
+
+@dataclass(frozen=True)
+class ParameterChange:
+    id: int
+    session_id: int
+    tick: int
+    time_s: float
+    name: str
+    old_value: ParamValue | None
+    new_value: ParamValue
+    changed_by: str
+    changed_at: datetime
+
+
+@dataclass(frozen=True)
+class Event:
+    id: int
+    session_id: int
+    tick: int | None
+    time_s: float | None
+    kind: str
+    message: str
+    details: dict[str, Any]
+
+
+@dataclass(frozen=True)
+class Metric:
+    session_id: int
+    repetition: int | None
+    name: str
+    value: float
+    unit: str
+
+
+@dataclass(frozen=True)
+class Telemetry:
+    session_id: int
+    control_rate_hz: float
+    ticks: np.ndarray  # int64, strictly increasing
+    channels: dict[str, np.ndarray]  # float64, one entry per channel, len(ticks) each
+
+    @property
+    def time_s(self) -> np.ndarray:
+        return self.ticks / self.control_rate_hz
+
+    def __len__(self) -> int:
+        return len(self.ticks)
+
+
+# ---------------------------------------------------------------- opening
+
+
+def open_store(
+    path: str | os.PathLike[str], *, recover: bool = True, timeout_s: float = 10.0
+) -> sqlite3.Connection:
+    """Open (creating if needed) the store at `path`, migrated to the latest schema.
+
+    With `recover`, sessions left 'running' by a process that no longer exists
+    are marked 'aborted' (see `recover_interrupted_sessions`); sessions of a
+    live process, e.g. the server while a CLI export opens the file, are left
+    alone, so recovery is safe from any process.
+    """
+    # isolation_level=None: we issue BEGIN/COMMIT ourselves (see `transaction`),
+    # so no statement is ever silently part of an implicit transaction.
+    conn = sqlite3.connect(os.fspath(path), timeout=timeout_s, isolation_level=None)
+    try:
+        conn.execute("PRAGMA foreign_keys = ON")
+        mode = conn.execute("PRAGMA journal_mode = WAL").fetchone()[0]
+        if mode != "wal" and str(path) != ":memory:":
+            raise StoreError(f"store {path}: cannot enable WAL (journal_mode is {mode!r})")
+        # FULL rather than NORMAL. In WAL mode both survive a killed process
+        # (a commit is in the OS page cache once COMMIT returns) and neither can
+        # corrupt the file on power loss; NORMAL may lose the last commits on
+        # power loss or OS crash, FULL cannot. Those commits are a clinical
+        # record: a therapist's parameter change, needed to replay the session,
+        # and session completion. The price is one fsync per commit, and the
+        # writer commits about once per second per session plus human-rate
+        # events: negligible.
+        conn.execute("PRAGMA synchronous = FULL")
+        migrate(conn)
+        if recover:
+            recover_interrupted_sessions(conn)
+    except BaseException:
+        conn.close()
+        raise
+    return conn
+
+
+_savepoints = itertools.count()
+
+
+@contextlib.contextmanager
+def transaction(conn: sqlite3.Connection) -> Iterator[sqlite3.Connection]:
+    """All-or-nothing block; nests (inner blocks become savepoints).
+
+    IMMEDIATE takes the write lock at BEGIN: a deferred transaction that reads
+    then writes can fail with SQLITE_BUSY mid-way when another connection
+    writes, while IMMEDIATE simply waits (busy timeout) before doing anything.
+    """
+    if conn.in_transaction:
+        name = f"sp{next(_savepoints)}"
+        conn.execute(f"SAVEPOINT {name}")
+        try:
+            yield conn
+        except BaseException:
+            conn.execute(f"ROLLBACK TO {name}")
+            conn.execute(f"RELEASE {name}")
+            raise
+        conn.execute(f"RELEASE {name}")
+    else:
+        conn.execute("BEGIN IMMEDIATE")
+        try:
+            yield conn
+        except BaseException:
+            conn.execute("ROLLBACK")
+            raise
+        conn.execute("COMMIT")
+
+
+def schema_version(conn: sqlite3.Connection) -> int:
+    return int(conn.execute("PRAGMA user_version").fetchone()[0])
+
+
+def migrate(
+    conn: sqlite3.Connection,
+    *,
+    target: int | None = None,
+    steps: Sequence[Migration] = MIGRATIONS,
+) -> int:
+    """Apply the pending forward steps up to `target` (default: the last); return the version.
+
+    Each step and its version bump commit together, so an interrupted or
+    failing migration leaves the database at the last whole version.
+    """
+    versions = [step.version for step in steps]
+    if versions != list(range(1, len(steps) + 1)):
+        raise StoreError(f"migration steps must be numbered 1..n in order, got {versions}")
+    target = len(steps) if target is None else target
+    if not 0 <= target <= len(steps):
+        raise StoreError(f"unknown schema version {target} (known: 0..{len(steps)})")
+    current = schema_version(conn)
+    if current > len(steps):
+        raise StoreError(
+            f"database schema version {current} is newer than this program's "
+            f"({len(steps)}): upgrade exotwin rather than open it with an old one"
+        )
+    for step in steps[current:target]:
+        with transaction(conn):
+            # Re-read under the write lock: another process may have migrated
+            # between our first read and BEGIN IMMEDIATE.
+            if schema_version(conn) >= step.version:
+                continue
+            step.apply(conn)
+            # user_version is in the database header, written in this transaction.
+            conn.execute(f"PRAGMA user_version = {int(step.version)}")
+    return schema_version(conn)
+
+
+# ---------------------------------------------------------------- helpers
+
+
+def _now() -> datetime:
+    return datetime.now(UTC)
+
+
+def _ts(value: datetime | None, name: str) -> str:
+    value = _now() if value is None else value
+    if not isinstance(value, datetime):
+        raise StoreError(f"{name} must be a datetime, got {value!r}")
+    if value.tzinfo is None or value.utcoffset() is None:
+        raise StoreError(f"{name} must be timezone-aware, got naive {value.isoformat()}")
+    return value.astimezone(UTC).isoformat(timespec="microseconds")
+
+
+def _parse_ts(text: str | None) -> datetime | None:
+    return None if text is None else datetime.fromisoformat(text)
+
+
+def _json(value: Mapping[str, Any] | None, name: str) -> str:
+    value = {} if value is None else value
+    if not isinstance(value, Mapping):
+        raise StoreError(f"{name} must be a JSON object (mapping), got {type(value).__name__}")
+    try:
+        # allow_nan=False: NaN is not JSON and other readers of the file would choke.
+        return json.dumps(dict(value), sort_keys=True, allow_nan=False)
+    except (TypeError, ValueError) as exc:
+        raise StoreError(f"{name} is not JSON-serialisable: {exc}") from None
+
+
+def _text(value: Any, name: str, *, allow_empty: bool = False) -> str:
+    if not isinstance(value, str):
+        raise StoreError(f"{name} must be a string, got {value!r}")
+    if not allow_empty and not value.strip():
+        raise StoreError(f"{name} must not be empty")
+    return value
+
+
+def _choice(value: Any, name: str, choices: Sequence[str]) -> str:
+    if value not in choices:
+        raise StoreError(f"{name} must be one of {', '.join(choices)}; got {value!r}")
+    return value
+
+
+def _number(value: Any, name: str, *, allow_nan: bool = False) -> float:
+    # bool is an int subclass; True kg is a bug in the caller, not a mass.
+    if isinstance(value, bool) or not isinstance(value, int | float | np.integer | np.floating):
+        raise StoreError(f"{name} must be a number, got {value!r}")
+    value = float(value)
+    if math.isnan(value) and not allow_nan:
+        raise StoreError(f"{name} must not be NaN")
+    return value
+
+
+def _in_range(value: Any, name: str, bounds: tuple[float, float], unit: str) -> float:
+    number = _number(value, name)
+    low, high = bounds
+    if not low <= number <= high:
+        raise StoreError(f"{name} must be between {low:g} and {high:g} {unit}, got {number:g}")
+    return number
+
+
+def _integer(value: Any, name: str, *, minimum: int | None = None) -> int:
+    if isinstance(value, bool) or not isinstance(value, int | np.integer):
+        raise StoreError(f"{name} must be an integer, got {value!r}")
+    value = int(value)
+    if minimum is not None and value < minimum:
+        raise StoreError(f"{name} must be >= {minimum}, got {value}")
+    if not -(2**63) <= value < 2**63:
+        raise StoreError(f"{name} does not fit in 64 bits: {value}")
+    return value
+
+
+def _param_value(value: Any, name: str, *, allow_none: bool = False) -> ParamValue | None:
+    if value is None and allow_none:
+        return None
+    if isinstance(value, str):
+        return value
+    if isinstance(value, bool | int | np.integer) and not isinstance(value, float):
+        return _integer(int(value), name)
+    # SQLite stores a NaN REAL as NULL, which would silently lose the value.
+    return _number(value, name)
+
+
+# ---------------------------------------------------------------- patients
+
+_PATIENT_COLUMNS = (
+    "id, code, display_name, body_mass_kg, height_m, sex, affected_side, notes, created_at"
+)
+
+
+def _patient_from_row(row: tuple[Any, ...]) -> Patient:
+    return Patient(*row[:8], created_at=_parse_ts(row[8]))
+
+
+def _validated_patient_fields(fields: Mapping[str, Any]) -> dict[str, Any]:
+    checked: dict[str, Any] = {}
+    for name, value in fields.items():
+        if name == "code":
+            checked[name] = _text(value, "code").strip()
+        elif name == "display_name":
+            checked[name] = _text(value, name, allow_empty=True) if value is not None else None
+        elif name == "body_mass_kg":
+            checked[name] = _in_range(value, "body_mass_kg", MASS_RANGE_KG, "kg")
+        elif name == "height_m":
+            checked[name] = _in_range(value, "height_m", HEIGHT_RANGE_M, "m")
+        elif name == "sex":
+            checked[name] = _choice(value, "sex", SEXES)
+        elif name == "affected_side":
+            checked[name] = _choice(value, "affected_side", SIDES)
+        elif name == "notes":
+            checked[name] = _text(value, "notes", allow_empty=True)
+        else:
+            raise StoreError(f"unknown patient field {name!r}")
+    return checked
+
+
+def add_patient(
+    conn: sqlite3.Connection,
+    code: str,
+    *,
+    body_mass_kg: float,
+    height_m: float,
+    sex: str,
+    affected_side: str = "none",
+    display_name: str | None = None,
+    notes: str = "",
+    created_at: datetime | None = None,
+) -> Patient:
+    """Add a patient under a pseudonymous `code` (unique). Raise StoreError on bad fields."""
+    fields = _validated_patient_fields(
+        {
+            "code": code,
+            "display_name": display_name,
+            "body_mass_kg": body_mass_kg,
+            "height_m": height_m,
+            "sex": sex,
+            "affected_side": affected_side,
+            "notes": notes,
+        }
+    )
+    stamp = _ts(created_at, "created_at")
+    with transaction(conn):
+        if conn.execute("SELECT 1 FROM patients WHERE code = ?", (fields["code"],)).fetchone():
+            raise StoreError(f"patient code {fields['code']!r} already exists")
+        cur = conn.execute(
+            "INSERT INTO patients (code, display_name, body_mass_kg, height_m, sex,"
+            " affected_side, notes, created_at) VALUES (?, ?, ?, ?, ?, ?, ?, ?)",
+            (*fields.values(), stamp),
+        )
+        return get_patient(conn, int(cur.lastrowid))
+
+
+def get_patient(conn: sqlite3.Connection, patient: int | str) -> Patient:
+    """The patient with this id (int) or pseudonymous code (str)."""
+    if isinstance(patient, str):
+        row = conn.execute(
+            f"SELECT {_PATIENT_COLUMNS} FROM patients WHERE code = ?", (patient.strip(),)
+        ).fetchone()
+        if row is None:
+            raise StoreError(f"unknown patient code {patient!r}")
+    else:
+        pid = _integer(patient, "patient id")
+        sql = f"SELECT {_PATIENT_COLUMNS} FROM patients WHERE id = ?"
+        row = conn.execute(sql, (pid,)).fetchone()
+        if row is None:
+            raise StoreError(f"unknown patient id {pid}")
+    return _patient_from_row(row)
+
+
+def list_patients(conn: sqlite3.Connection) -> list[Patient]:
+    rows = conn.execute(f"SELECT {_PATIENT_COLUMNS} FROM patients ORDER BY code").fetchall()
+    return [_patient_from_row(row) for row in rows]
+
+
+def update_patient(conn: sqlite3.Connection, patient: int | str, **changes: Any) -> Patient:
+    """Change some of code, display_name, body_mass_kg, height_m, sex, affected_side, notes."""
+    current = get_patient(conn, patient)
+    fields = _validated_patient_fields(changes)
+    if not fields:
+        return current
+    with transaction(conn):
+        if "code" in fields and fields["code"] != current.code:
+            taken = conn.execute("SELECT 1 FROM patients WHERE code = ?", (fields["code"],))
+            if taken.fetchone():
+                raise StoreError(f"patient code {fields['code']!r} already exists")
+        assignments = ", ".join(f"{name} = ?" for name in fields)
+        conn.execute(
+            f"UPDATE patients SET {assignments} WHERE id = ?", (*fields.values(), current.id)
+        )
+        return get_patient(conn, current.id)
+
+
+# ---------------------------------------------------------------- devices
+
+
+def register_device(
+    conn: sqlite3.Connection,
+    device_id: str,
+    kind: str,
+    *,
+    simulated: bool,
+    description: Mapping[str, Any] | None = None,
+) -> Device:
+    """Add a device, or update the description of a known one (devices re-announce at boot).
+
+    A known device_id announcing another kind is refused: its past sessions
+    were recorded as that kind.
+    """
+    device_id = _text(device_id, "device_id")
+    kind = _choice(kind, "kind", DEVICE_KINDS)
+    if not isinstance(simulated, bool):
+        raise StoreError(f"simulated must be a bool, got {simulated!r}")
+    text = _json(description, "description")
+    with transaction(conn):
+        row = conn.execute("SELECT kind FROM devices WHERE device_id = ?", (device_id,)).fetchone()
+        if row is not None and row[0] != kind:
+            raise StoreError(f"device {device_id!r} is registered as {row[0]!r}, not {kind!r}")
+        conn.execute(
+            "INSERT INTO devices (device_id, kind, simulated, description) VALUES (?, ?, ?, ?)"
+            " ON CONFLICT (device_id) DO UPDATE SET"
+            " simulated = excluded.simulated, description = excluded.description",
+            (device_id, kind, int(simulated), text),
+        )
+        return get_device(conn, device_id)
+
+
+def get_device(conn: sqlite3.Connection, device_id: str) -> Device:
+    row = conn.execute(
+        "SELECT device_id, kind, simulated, description FROM devices WHERE device_id = ?",
+        (device_id,),
+    ).fetchone()
+    if row is None:
+        raise StoreError(f"unknown device id {device_id!r}")
+    return Device(row[0], row[1], bool(row[2]), json.loads(row[3]))
+
+
+def list_devices(conn: sqlite3.Connection) -> list[Device]:
+    ids = conn.execute("SELECT device_id FROM devices ORDER BY device_id").fetchall()
+    return [get_device(conn, device_id) for (device_id,) in ids]
+
+
+# ---------------------------------------------------------------- sessions
+
+_SESSION_COLUMNS = (
+    "id, patient_id, device_id, protocol, seed, status, started_at, ended_at,"
+    " control_rate_hz, model, owner"
+)
+
+
+def _session_from_row(row: tuple[Any, ...]) -> Session:
+    return Session(
+        id=row[0],
+        patient_id=row[1],
+        device_id=row[2],
+        protocol=row[3],
+        seed=row[4],
+        status=row[5],
+        started_at=_parse_ts(row[6]),
+        ended_at=_parse_ts(row[7]),
+        control_rate_hz=row[8],
+        model=json.loads(row[9]),
+        owner=row[10],
+    )
+
+
+def _parameter_items(
+    parameters: Mapping[str, ParamValue | tuple[ParamValue, str]] | None,
+) -> list[tuple[str, ParamValue, str]]:
+    items = []
+    for name, spec in (parameters or {}).items():
+        name = _text(name, "protocol parameter name")
+        value, unit = spec if isinstance(spec, tuple) else (spec, "")
+        items.append(
+            (
+                name,
+                _param_value(value, f"protocol parameter {name!r}"),
+                _text(unit, f"unit of {name!r}", allow_empty=True),
+            )
+        )
+    return items
+
+
+def start_session(
+    conn: sqlite3.Connection,
+    patient: int | str,
+    device_id: str,
+    protocol: str,
+    *,
+    seed: int,
+    control_rate_hz: float,
+    model: Mapping[str, Any] | None = None,
+    parameters: Mapping[str, ParamValue | tuple[ParamValue, str]] | None = None,
+    started_at: datetime | None = None,
+) -> Session:
+    """Create a 'running' session owned by this process, with its protocol parameters.
+
+    `parameters` maps name -> value or (value, unit); `model` is the JSON
+    description of the model (FMU name and version, start values...).
+    """
+    protocol = _text(protocol, "protocol")
+    seed = _integer(seed, "seed", minimum=0)
+    rate = _number(control_rate_hz, "control_rate_hz")
+    if not (rate > 0 and math.isfinite(rate)):
+        raise StoreError(f"control_rate_hz must be positive and finite, got {rate:g}")
+    model_text = _json(model, "model")
+    items = _parameter_items(parameters)
+    stamp = _ts(started_at, "started_at")
+    with transaction(conn):
+        owner = get_patient(conn, patient)
+        get_device(conn, device_id)
+        cur = conn.execute(
+            "INSERT INTO sessions (patient_id, device_id, protocol, seed, status, started_at,"
+            " control_rate_hz, model, owner) VALUES (?, ?, ?, ?, 'running', ?, ?, ?, ?)",
+            (owner.id, device_id, protocol, seed, stamp, rate, model_text, current_owner()),
+        )
+        session_id = int(cur.lastrowid)
+        conn.executemany(
+            "INSERT INTO protocol_parameters (session_id, name, value, unit) VALUES (?, ?, ?, ?)",
+            [(session_id, *item) for item in items],
+        )
+        return get_session(conn, session_id)
+
+
+def get_session(conn: sqlite3.Connection, session_id: int) -> Session:
+    sid = _integer(session_id, "session id")
+    row = conn.execute(f"SELECT {_SESSION_COLUMNS} FROM sessions WHERE id = ?", (sid,)).fetchone()
+    if row is None:
+        raise StoreError(f"unknown session id {sid}")
+    return _session_from_row(row)
+
+
+def list_sessions(
+    conn: sqlite3.Connection,
+    *,
+    patient: int | str | None = None,
+    statuses: Collection[str] | None = None,
+) -> list[Session]:
+    """Sessions in start-time order, optionally of one patient and/or some statuses."""
+    where, args = [], []
+    if patient is not None:
+        where.append("patient_id = ?")
+        args.append(get_patient(conn, patient).id)
+    if statuses is not None:
+        for status in statuses:
+            _choice(status, "status", STATUSES)
+        where.append(f"status IN ({', '.join('?' * len(statuses))})")
+        args.extend(statuses)
+    clause = f" WHERE {' AND '.join(where)}" if where else ""
+    rows = conn.execute(
+        f"SELECT {_SESSION_COLUMNS} FROM sessions{clause} ORDER BY started_at, id", args
+    ).fetchall()
+    return [_session_from_row(row) for row in rows]
+
+
+def _running_session(conn: sqlite3.Connection, session_id: int, action: str) -> Session:
+    session = get_session(conn, session_id)
+    if session.status != "running":
+        raise StoreError(f"cannot {action}: session {session.id} is {session.status!r}")
+    return session
+
+
+def end_session(
+    conn: sqlite3.Connection,
+    session_id: int,
+    status: str = "completed",
+    *,
+    ended_at: datetime | None = None,
+) -> Session:
+    """Close a running session as completed, stopped or aborted.
+
+    Close its TelemetryWriter first: samples still buffered there are not
+    written by this call.
+    """
+    status = _choice(status, "status", END_STATUSES)
+    stamp = _ts(ended_at, "ended_at")
+    with transaction(conn):
+        session = _running_session(conn, session_id, f"end it as {status!r}")
+        conn.execute(
+            "UPDATE sessions SET status = ?, ended_at = ? WHERE id = ?", (status, stamp, session.id)
+        )
+        return get_session(conn, session.id)
+
+
+def get_protocol_parameters(
+    conn: sqlite3.Connection, session_id: int
+) -> dict[str, ProtocolParameter]:
+    session = get_session(conn, session_id)
+    rows = conn.execute(
+        "SELECT name, value, unit FROM protocol_parameters WHERE session_id = ? ORDER BY name",
+        (session.id,),
+    ).fetchall()
+    return {name: ProtocolParameter(name, value, unit) for name, value, unit in rows}
+
+
+# ------------------------------------------------- owners and crash recovery
+
+
+def _read_proc(path: str) -> str | None:
+    try:
+        with open(path, encoding="ascii", errors="replace") as handle:
+            return handle.read().strip()
+    except OSError:
+        return None
+
+
+def _boot_id() -> str:
+    return _read_proc("/proc/sys/kernel/random/boot_id") or "-"
+
+
+def _proc_start(pid: int) -> str | None:
+    """Start time of `pid` in clock ticks since boot, or None if unknown/gone/zombie."""
+    stat = _read_proc(f"/proc/{pid}/stat")
+    if stat is None:
+        return None
+    # The command name (field 2) may contain spaces and ')': split after the last ')'.
+    rest = stat[stat.rfind(")") + 2 :].split()
+    if rest[0] in ("Z", "X"):  # a zombie holds its pid but will never write again
+        return None
+    return rest[19]
+
+
+def _identity(pid: int) -> str:
+    start = _proc_start(pid) if os.path.isdir("/proc") else "-"
+    return f"{socket.gethostname()}/{_boot_id()}/{pid}/{start or '-'}"
+
+
+def current_owner() -> str:
+    """This process's identity as stored in `sessions.owner`.
+
+    host/boot id/pid/start time: a pid alone is reused after the process
+    dies, and start time alone repeats across reboots.
+    """
+    return _identity(os.getpid())
+
+
+def owner_alive(owner: str | None) -> bool:
+    """Whether the process that wrote `owner` may still be writing its session."""
+    if not owner:
+        return False
+    parts = owner.split("/")
+    if len(parts) != 4:
+        return False
+    host, boot, pid_text, start = parts
+    # Another host cannot be checked; SQLite WAL does not work across hosts
+    # anyway, so a session of another host can only be a leftover.
+    if host != socket.gethostname() or boot != _boot_id() or not pid_text.isdigit():
+        return False
+    pid = int(pid_text)
+    if os.path.isdir("/proc"):
+        return start != "-" and _proc_start(pid) == start
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+def recover_interrupted_sessions(
+    conn: sqlite3.Connection, *, all_running: bool = False
+) -> list[int]:
+    """Mark 'running' sessions whose writing process is gone as 'aborted'; return their ids.
+
+    Each gets an event of kind 'aborted' saying why and up to which tick its
+    telemetry survived. `all_running` also aborts sessions of live processes:
+    only for a server that knows it is the sole writer of this file.
+    """
+    me = current_owner()
+    query = "SELECT id, owner, control_rate_hz FROM sessions WHERE status = 'running' ORDER BY id"
+
+    def orphans() -> list[tuple[int, str | None, float]]:
+        rows = conn.execute(query).fetchall()
+        return [row for row in rows if all_running or not owner_alive(row[1])]
+
+    # Look before taking the write lock: every open runs this, most find nothing.
+    if not orphans():
+        return []
+    aborted = []
+    with transaction(conn):
+        for session_id, owner, rate in orphans():  # again, under the lock
+            last_tick = conn.execute(
+                "SELECT max(first_tick + n_samples - 1) FROM telemetry_chunks WHERE session_id = ?",
+                (session_id,),
+            ).fetchone()[0]
+            who = f"by {owner}" if owner else "by an unknown process (written before schema v2)"
+            kept = (
+                "no telemetry was saved"
+                if last_tick is None
+                else f"telemetry kept up to tick {last_tick}"
+            )
+            message = (
+                f"session {session_id} was still running when the store was opened by {me}; "
+                f"it was being written {who}, which is no longer running (killed, crashed "
+                f"or power loss); {kept}"
+            )
+            details = {
+                "reason": "writer_gone" if not all_running else "forced",
+                "owner": owner,
+                "recovered_by": me,
+                "recovered_at": _ts(None, "recovered_at"),
+                "last_tick": last_tick,
+            }
+            conn.execute("UPDATE sessions SET status = 'aborted' WHERE id = ?", (session_id,))
+            conn.execute(
+                "INSERT INTO events (session_id, tick, time_s, kind, message, details)"
+                " VALUES (?, ?, ?, 'aborted', ?, ?)",
+                (
+                    session_id,
+                    last_tick,
+                    None if last_tick is None else last_tick / rate,
+                    message,
+                    _json(details, "details"),
+                ),
+            )
+            aborted.append(session_id)
+    return aborted
+
+
+# ------------------------------------------------- parameter changes, events
+
+
+def record_parameter_change(
+    conn: sqlite3.Connection,
+    session_id: int,
+    tick: int,
+    time_s: float,
+    name: str,
+    old: ParamValue | None,
+    new: ParamValue,
+    changed_by: str,
+    *,
+    changed_at: datetime | None = None,
+) -> ParameterChange:
+    """Log a parameter change during a running session (who, when, old -> new)."""
+    tick = _integer(tick, "tick")
+    time_s = _number(time_s, "time_s")
+    name = _text(name, "parameter name")
+    old = _param_value(old, "old value", allow_none=True)
+    new = _param_value(new, "new value")
+    changed_by = _text(changed_by, "changed_by")
+    stamp = _ts(changed_at, "changed_at")
+    with transaction(conn):
+        session = _running_session(conn, session_id, "record a parameter change")
+        cur = conn.execute(
+            "INSERT INTO parameter_changes (session_id, tick, time_s, name, old_value, new_value,"
+            " changed_by, changed_at) VALUES (?, ?, ?, ?, ?, ?, ?, ?)",
+            (session.id, tick, time_s, name, old, new, changed_by, stamp),
+        )
+        return ParameterChange(
+            int(cur.lastrowid),
+            session.id,
+            tick,
+            time_s,
+            name,
+            old,
+            new,
+            changed_by,
+            _parse_ts(stamp),
+        )
+
+
+def list_parameter_changes(conn: sqlite3.Connection, session_id: int) -> list[ParameterChange]:
+    """The session's parameter changes in tick order (ties in recording order)."""
+    session = get_session(conn, session_id)
+    rows = conn.execute(
+        "SELECT id, session_id, tick, time_s, name, old_value, new_value, changed_by, changed_at"
+        " FROM parameter_changes WHERE session_id = ? ORDER BY tick, id",
+        (session.id,),
+    ).fetchall()
+    return [ParameterChange(*row[:8], changed_at=_parse_ts(row[8])) for row in rows]
+
+
+def parameters_at(conn: sqlite3.Connection, session_id: int, tick: int) -> dict[str, ParamValue]:
+    """Parameter values in force at `tick`: initial protocol parameters plus changes <= tick."""
+    values: dict[str, ParamValue] = {
+        name: param.value for name, param in get_protocol_parameters(conn, session_id).items()
+    }
+    for change in list_parameter_changes(conn, session_id):
+        if change.tick > tick:
+            break
+        values[change.name] = change.new_value
+    return values
+
+
+def record_event(
+    conn: sqlite3.Connection,
+    session_id: int,
+    tick: int | None,
+    time_s: float | None,
+    kind: str,
+    message: str,
+    details: Mapping[str, Any] | None = None,
+) -> Event:
+    """Log an event (phase change, safety stop, note...). Allowed in any session state."""
+    tick = None if tick is None else _integer(tick, "tick")
+    time_s = None if time_s is None else _number(time_s, "time_s")
+    kind = _text(kind, "event kind")
+    message = _text(message, "event message", allow_empty=True)
+    text = _json(details, "details")
+    with transaction(conn):
+        session = get_session(conn, session_id)
+        cur = conn.execute(
+            "INSERT INTO events (session_id, tick, time_s, kind, message, details)"
+            " VALUES (?, ?, ?, ?, ?, ?)",
+            (session.id, tick, time_s, kind, message, text),
+        )
+        return Event(int(cur.lastrowid), session.id, tick, time_s, kind, message, json.loads(text))
+
+
+def list_events(
+    conn: sqlite3.Connection, session_id: int, *, kind: str | None = None
+) -> list[Event]:
+    """Events in tick order; events without a tick (session-level notes) come first."""
+    session = get_session(conn, session_id)
+    sql = "SELECT id, session_id, tick, time_s, kind, message, details FROM events"
+    sql += " WHERE session_id = ?" + (" AND kind = ?" if kind is not None else "")
+    args = (session.id,) if kind is None else (session.id, kind)
+    rows = conn.execute(sql + " ORDER BY tick, id", args).fetchall()
+    return [Event(*row[:6], details=json.loads(row[6])) for row in rows]
+
+
+# ---------------------------------------------------------------- metrics
+
+
+def record_metrics(
+    conn: sqlite3.Connection,
+    session_id: int,
+    metrics: Mapping[str, float | tuple[float, str]],
+    *,
+    repetition: int | None = None,
+) -> list[Metric]:
+    """Store metrics (name -> value or (value, unit)) of a session or one repetition of it.
+
+    A metric already stored for the same (session, repetition, name) is
+    replaced, so recomputing a session's metrics is idempotent.
+    """
+    if repetition is not None:
+        repetition = _integer(repetition, "repetition", minimum=0)
+    rows = []
+    for name, spec in metrics.items():
+        name = _text(name, "metric name")
+        value, unit = spec if isinstance(spec, tuple) else (spec, "")
+        value = _number(value, f"metric {name!r}")
+        rows.append((name, value, _text(unit, f"unit of {name!r}", allow_empty=True)))
+    with transaction(conn):
+        session = get_session(conn, session_id)
+        conn.executemany(
+            "INSERT INTO metrics (session_id, repetition, name, value, unit) VALUES (?, ?, ?, ?, ?)"
+            " ON CONFLICT (session_id, ifnull(repetition, -1), name)"
+            " DO UPDATE SET value = excluded.value, unit = excluded.unit",
+            [(session.id, repetition, *row) for row in rows],
+        )
+    return [Metric(session.id, repetition, *row) for row in rows]
+
+
+def record_metric(
+    conn: sqlite3.Connection,
+    session_id: int,
+    name: str,
+    value: float,
+    unit: str = "",
+    *,
+    repetition: int | None = None,
+) -> Metric:
+    return record_metrics(conn, session_id, {name: (value, unit)}, repetition=repetition)[0]
+
+
+def list_metrics(
+    conn: sqlite3.Connection, session_id: int, *, whole_session_only: bool = False
+) -> list[Metric]:
+    """Metrics of a session: whole-session ones first, then by repetition; by name within."""
+    session = get_session(conn, session_id)
+    sql = "SELECT session_id, repetition, name, value, unit FROM metrics WHERE session_id = ?"
+    if whole_session_only:
+        sql += " AND repetition IS NULL"
+    rows = conn.execute(sql + " ORDER BY repetition IS NOT NULL, repetition, name", (session.id,))
+    return [Metric(*row) for row in rows.fetchall()]
+
+
+# ---------------------------------------------------------------- telemetry
+
+
+class TelemetryWriter:
+    """Buffers one session's samples and commits them as chunks.
+
+    A chunk is committed as soon as the buffer holds `max_chunk_s` (default
+    1 s) of device time at the session's control rate, when ticks jump (a
+    chunk's ticks are consecutive), and on `flush()`/`close()`. So after any
+    append returns, less than `max_chunk_s` of telemetry is uncommitted: that
+    is what a SIGKILL can lose. Ticks must strictly increase over the session.
+    """
+
+    def __init__(
+        self,
+        conn: sqlite3.Connection,
+        session_id: int,
+        channels: Sequence[str],
+        *,
+        max_chunk_s: float = 1.0,
+    ) -> None:
+        session = _running_session(conn, session_id, "write telemetry")
+        names = [_text(name, "channel name") for name in channels]
+        if not names:
+            raise StoreError("a telemetry writer needs at least one channel")
+        if len(set(names)) != len(names):
+            raise StoreError(f"duplicate channel names in {names}")
+        clash = sorted(set(names) & set(RESERVED_CHANNELS))
+        if clash:
+            raise StoreError(f"channel names {clash} are reserved for the export columns")
+        max_chunk_s = _number(max_chunk_s, "max_chunk_s")
+        if not 0 < max_chunk_s <= 1.0:
+            # More than 1 s per chunk would break the durability promise.
+            raise StoreError(f"max_chunk_s must be in (0, 1], got {max_chunk_s:g}")
+        self.conn = conn
+        self.session_id = session.id
+        self.channels: tuple[str, ...] = tuple(names)
+        self.chunk_samples = max(1, math.floor(session.control_rate_hz * max_chunk_s))
+        self._channels_json = json.dumps(list(names))
+        self._buffer = np.empty((len(names), self.chunk_samples), dtype="<f8")
+        self._count = 0
+        self._first_tick = 0
+        last = conn.execute(
+            "SELECT max(chunk_index), max(first_tick + n_samples - 1) FROM telemetry_chunks"
+            " WHERE session_id = ?",
+            (session.id,),
+        ).fetchone()
+        # Resume after chunks already stored (e.g. a writer re-created mid-session).
+        self._next_chunk = 0 if last[0] is None else last[0] + 1
+        self.last_tick: int | None = last[1]
+        self.committed_samples = 0
+
+    def _check_tick(self, tick: int) -> None:
+        if self.last_tick is not None and tick <= self.last_tick:
+            raise StoreError(
+                f"session {self.session_id}: tick {tick} does not follow tick {self.last_tick}"
+            )
+
+    def append(self, tick: int, values: Sequence[float] | Mapping[str, float]) -> bool:
+        """Add one sample; return True if this call committed a chunk."""
+        tick = _integer(tick, "tick")
+        if isinstance(values, Mapping):
+            try:
+                values = [values[name] for name in self.channels]
+            except KeyError as exc:
+                raise StoreError(f"sample at tick {tick} lacks channel {exc.args[0]!r}") from None
+        row = np.asarray(values, dtype="<f8")
+        if row.shape != (len(self.channels),):
+            raise StoreError(
+                f"sample at tick {tick} has shape {row.shape}, expected ({len(self.channels)},)"
+            )
+        self._check_tick(tick)
+        flushed = False
+        if self._count and tick != self._first_tick + self._count:
+            flushed = self.flush()
+        if not self._count:
+            self._first_tick = tick
+        self._buffer[:, self._count] = row
+        self._count += 1
+        self.last_tick = tick
+        if self._count == self.chunk_samples:
+            flushed = self.flush() or flushed
+        return flushed
+
+    def append_block(
+        self, ticks: int | Sequence[int] | np.ndarray, data: np.ndarray | Mapping[str, Any]
+    ) -> int:
+        """Add N samples: `data` is (N, C) in channel order, or channel -> (N,) array.
+
+        `ticks` is the first tick (then ticks are consecutive) or N ticks.
+        Return the number of chunks committed.
+        """
+        if isinstance(data, Mapping):
+            missing = [name for name in self.channels if name not in data]
+            if missing:
+                raise StoreError(f"telemetry block lacks channels {missing}")
+            block = np.stack([np.asarray(data[name], dtype="<f8") for name in self.channels], 1)
+        else:
+            block = np.asarray(data, dtype="<f8")
+        if block.ndim != 2 or block.shape[1] != len(self.channels):
+            raise StoreError(
+                f"telemetry block has shape {block.shape}, expected (N, {len(self.channels)})"
+            )
+        n = block.shape[0]
+        if isinstance(ticks, int | np.integer) and not isinstance(ticks, bool):
+            tick_array = np.arange(int(ticks), int(ticks) + n, dtype=np.int64)
+        else:
+            tick_array = np.asarray(ticks)
+            if tick_array.shape != (n,) or (n and tick_array.dtype.kind not in "iu"):
+                raise StoreError(
+                    f"ticks must be an int or {n} integers, got {tick_array.dtype} "
+                    f"of shape {tick_array.shape}"
+                )
+            tick_array = tick_array.astype(np.int64)
+        if n == 0:
+            return 0
+        if np.any(np.diff(tick_array) <= 0):
+            raise StoreError(f"session {self.session_id}: ticks in a block must strictly increase")
+        self._check_tick(int(tick_array[0]))
+        chunks = 0
+        # Split at tick gaps, then copy runs into the buffer chunk by chunk.
+        breaks = np.flatnonzero(np.diff(tick_array) != 1) + 1
+        for run in np.split(np.arange(n), breaks):
+            start, stop = int(run[0]), int(run[-1]) + 1
+            first = int(tick_array[start])
+            if self._count and first != self._first_tick + self._count:
+                chunks += self.flush()
+            while start < stop:
+                if not self._count:
+                    self._first_tick = int(tick_array[start])
+                take = min(stop - start, self.chunk_samples - self._count)
+                self._buffer[:, self._count : self._count + take] = block[start : start + take].T
+                self._count += take
+                start += take
+                self.last_tick = int(tick_array[start - 1])
+                if self._count == self.chunk_samples:
+                    chunks += self.flush()
+        return chunks
+
+    @property
+    def buffered_samples(self) -> int:
+        return self._count
+
+    def flush(self) -> bool:
+        """Commit the buffered samples as one chunk; return False if there were none."""
+        if not self._count:
+            return False
+        data = np.ascontiguousarray(self._buffer[:, : self._count]).tobytes()
+        with transaction(self.conn):
+            self.conn.execute(
+                "INSERT INTO telemetry_chunks (session_id, chunk_index, first_tick, n_samples,"
+                " channels, data) VALUES (?, ?, ?, ?, ?, ?)",
+                (
+                    self.session_id,
+                    self._next_chunk,
+                    self._first_tick,
+                    self._count,
+                    self._channels_json,
+                    data,
+                ),
+            )
+        self._next_chunk += 1
+        self.committed_samples += self._count
+        self._count = 0
+        return True
+
+    def close(self) -> None:
+        self.flush()
+
+    def __enter__(self) -> TelemetryWriter:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        # Flush on error too: the samples already appended are real measurements.
+        self.close()
+
+
+def read_telemetry(conn: sqlite3.Connection, session_id: int) -> Telemetry:
+    """A session's whole telemetry: ticks and channel -> float64 array, bit-identical."""
+    session = get_session(conn, session_id)
+    rows = conn.execute(
+        "SELECT chunk_index, first_tick, n_samples, channels, data FROM telemetry_chunks"
+        " WHERE session_id = ? ORDER BY chunk_index",
+        (session.id,),
+    ).fetchall()
+    names: list[str] | None = None
+    ticks, blocks = [], []
+    for index, first_tick, n, channels_text, data in rows:
+        chunk_names = json.loads(channels_text)
+        if names is None:
+            names = chunk_names
+        elif chunk_names != names:
+            raise StoreError(
+                f"session {session.id}: chunk {index} has channels {chunk_names}, "
+                f"earlier chunks {names}"
+            )
+        if len(data) != 8 * n * len(chunk_names):
+            raise StoreError(
+                f"session {session.id}: chunk {index} holds {len(data)} bytes, "
+                f"expected {8 * n * len(chunk_names)}"
+            )
+        ticks.append(np.arange(first_tick, first_tick + n, dtype=np.int64))
+        blocks.append(np.frombuffer(data, dtype="<f8").reshape(len(chunk_names), n))
+    if names is None:
+        return Telemetry(session.id, session.control_rate_hz, np.empty(0, np.int64), {})
+    # concatenate copies out of the read-only blob buffers, so callers may
+    # modify the arrays; asarray converts to native order on big-endian hosts.
+    matrix = np.concatenate(blocks, axis=1)
+    channels = {name: np.asarray(matrix[i], dtype=np.float64) for i, name in enumerate(names)}
+    return Telemetry(session.id, session.control_rate_hz, np.concatenate(ticks), channels)
+
+
+# ---------------------------------------------------------------- history
+
+
+@dataclass(frozen=True)
+class HistoryPoint:
+    session_id: int
+    started_at: datetime
+    protocol: str
+    status: str
+    value: float
+
+
+@dataclass(frozen=True)
+class MetricTrend:
+    name: str
+    unit: str
+    points: tuple[HistoryPoint, ...]  # sessions having this metric, in time order
+    baseline: float  # first session's value
+    latest: float
+    change: float  # latest - baseline
+    change_pct: float | None  # None when the baseline is 0
+    slope_per_day: float | None  # least squares on days since baseline; None if undefined
+    slope_per_session: float | None  # least squares on session index 0, 1, ...
+
+
+@dataclass(frozen=True)
+class SessionSummary:
+    session: Session
+    metrics: dict[str, Metric]  # whole-session metrics by name
+
+
+@dataclass(frozen=True)
+class PatientHistory:
+    patient: Patient
+    sessions: tuple[SessionSummary, ...]  # time order
+    trends: dict[str, MetricTrend] = field(default_factory=dict)  # by metric name
+
+
+def _slope(x: Sequence[float], y: Sequence[float]) -> float | None:
+    if len(x) < 2:
+        return None
+    xs, ys = np.asarray(x, float), np.asarray(y, float)
+    dx = xs - xs.mean()
+    denominator = float(dx @ dx)
+    if denominator == 0.0:  # all sessions at the same instant: no time axis
+        return None
+    return float(dx @ (ys - ys.mean())) / denominator
+
+
+def patient_history(
+    conn: sqlite3.Connection,
+    patient: int | str,
+    *,
+    statuses: Collection[str] | None = None,
+    protocol: str | None = None,
+) -> PatientHistory:
+    """Every session of a patient with its whole-session metrics, and a trend per metric.
+
+    `statuses`/`protocol` restrict the sessions considered (default: all);
+    pass statuses=("completed", "stopped") to keep aborted sessions' partial
+    metrics out of the trends. A metric's trend uses the sessions that have it.
+    """
+    who = get_patient(conn, patient)
+    sessions = [
+        s
+        for s in list_sessions(conn, patient=who.id, statuses=statuses)
+        if protocol is None or s.protocol == protocol
+    ]
+    summaries = []
+    series: dict[str, list[HistoryPoint]] = {}
+    units: dict[str, str] = {}
+    for session in sessions:
+        metrics = {m.name: m for m in list_metrics(conn, session.id, whole_session_only=True)}
+        summaries.append(SessionSummary(session, metrics))
+        for name, metric in metrics.items():
+            point = HistoryPoint(
+                session.id, session.started_at, session.protocol, session.status, metric.value
+            )
+            series.setdefault(name, []).append(point)
+            units[name] = metric.unit  # the latest session's unit names the trend
+    trends = {}
+    for name in sorted(series):
+        points = series[name]
+        baseline, latest = points[0].value, points[-1].value
+        t0 = points[0].started_at
+        days = [(p.started_at - t0).total_seconds() / 86400.0 for p in points]
+        values = [p.value for p in points]
+        trends[name] = MetricTrend(
+            name=name,
+            unit=units[name],
+            points=tuple(points),
+            baseline=baseline,
+            latest=latest,
+            change=latest - baseline,
+            change_pct=None if baseline == 0 else 100.0 * (latest - baseline) / abs(baseline),
+            slope_per_day=_slope(days, values),
+            slope_per_session=_slope(range(len(points)), values),
+        )
+    return PatientHistory(who, tuple(summaries), trends)
