@@ -1,0 +1,1 @@
+"""Plant models of the three exoskeletons: parameter sets, C FMUs, URDFs, Pinocchio views."""

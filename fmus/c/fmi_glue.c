@@ -1,0 +1,590 @@
+/* FMI 3.0 co-simulation glue shared by every exotwin FMU.
+ *
+ * All variables are Float64 and live in one array indexed by value
+ * reference (model_variables.h, generated).  doStep integrates the model's
+ * continuous states with classic RK4 at a fixed internal step no longer than
+ * the `internal_step` parameter, inputs held constant over the communication
+ * step (zero-order hold), and calls the model's event handler after every
+ * internal step.  Inputs and parameters are checked on every set: NaN,
+ * infinities and values outside the declared [min, max] are refused with
+ * fmi3Error and a logged message, never integrated. */
+#include <stdarg.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include "fmi3Functions.h"
+#include "fmi_glue.h"
+
+typedef enum { MODE_INSTANTIATED, MODE_INITIALIZATION, MODE_STEP, MODE_TERMINATED } Mode;
+
+typedef struct {
+    ModelData data;
+    Mode mode;
+    char *name;
+    fmi3InstanceEnvironment environment;
+    fmi3LogMessageCallback log_message;
+    int logging_on;
+} Instance;
+
+#define SERIAL_MAGIC 0x45584f54u /* "EXOT" */
+
+static void log_error(Instance *inst, const char *fmt, ...) {
+    char buffer[512];
+    va_list args;
+    va_start(args, fmt);
+    vsnprintf(buffer, sizeof buffer, fmt, args);
+    va_end(args);
+    if (inst && inst->log_message) {
+        inst->log_message(inst->environment, fmi3Error, "logStatusError", buffer);
+    }
+}
+
+static void reset_to_start_values(Instance *inst) {
+    memset(&inst->data, 0, sizeof inst->data);
+    for (int i = 0; i < NV; i++) inst->data.v[i] = VARIABLES[i].start;
+}
+
+/* ---------------------------------------------------------------- life cycle */
+
+const char *fmi3GetVersion(void) { return fmi3Version; }
+
+fmi3Status fmi3SetDebugLogging(fmi3Instance instance, fmi3Boolean loggingOn, size_t nCategories,
+                               const fmi3String categories[]) {
+    (void)nCategories;
+    (void)categories;
+    ((Instance *)instance)->logging_on = loggingOn;
+    return fmi3OK;
+}
+
+fmi3Instance fmi3InstantiateCoSimulation(
+    fmi3String instanceName, fmi3String instantiationToken, fmi3String resourcePath,
+    fmi3Boolean visible, fmi3Boolean loggingOn, fmi3Boolean eventModeUsed,
+    fmi3Boolean earlyReturnAllowed, const fmi3ValueReference requiredIntermediateVariables[],
+    size_t nRequiredIntermediateVariables, fmi3InstanceEnvironment instanceEnvironment,
+    fmi3LogMessageCallback logMessage, fmi3IntermediateUpdateCallback intermediateUpdate) {
+    (void)resourcePath;
+    (void)visible;
+    (void)earlyReturnAllowed;
+    (void)requiredIntermediateVariables;
+    (void)nRequiredIntermediateVariables;
+    (void)intermediateUpdate;
+    Instance tmp = {.environment = instanceEnvironment, .log_message = logMessage};
+    if (instantiationToken && strcmp(instantiationToken, INSTANTIATION_TOKEN) != 0) {
+        log_error(&tmp, "instantiation token %s does not match %s", instantiationToken,
+                  INSTANTIATION_TOKEN);
+        return NULL;
+    }
+    if (eventModeUsed) {
+        log_error(&tmp, "%s has no event mode", MODEL_NAME);
+        return NULL;
+    }
+    Instance *inst = calloc(1, sizeof(Instance));
+    if (!inst) return NULL;
+    *inst = tmp;
+    inst->logging_on = loggingOn;
+    const char *name = instanceName ? instanceName : MODEL_NAME;
+    inst->name = malloc(strlen(name) + 1);
+    if (inst->name) strcpy(inst->name, name);
+    reset_to_start_values(inst);
+    inst->mode = MODE_INSTANTIATED;
+    return inst;
+}
+
+fmi3Instance fmi3InstantiateModelExchange(fmi3String instanceName,
+                                          fmi3String instantiationToken,
+                                          fmi3String resourcePath, fmi3Boolean visible,
+                                          fmi3Boolean loggingOn,
+                                          fmi3InstanceEnvironment instanceEnvironment,
+                                          fmi3LogMessageCallback logMessage) {
+    (void)instanceName, (void)instantiationToken, (void)resourcePath, (void)visible;
+    (void)loggingOn;
+    Instance tmp = {.environment = instanceEnvironment, .log_message = logMessage};
+    log_error(&tmp, "%s supports co-simulation only", MODEL_NAME);
+    return NULL;
+}
+
+fmi3Instance fmi3InstantiateScheduledExecution(
+    fmi3String instanceName, fmi3String instantiationToken, fmi3String resourcePath,
+    fmi3Boolean visible, fmi3Boolean loggingOn, fmi3InstanceEnvironment instanceEnvironment,
+    fmi3LogMessageCallback logMessage, fmi3ClockUpdateCallback clockUpdate,
+    fmi3LockPreemptionCallback lockPreemption, fmi3UnlockPreemptionCallback unlockPreemption) {
+    (void)instanceName, (void)instantiationToken, (void)resourcePath, (void)visible;
+    (void)loggingOn, (void)clockUpdate, (void)lockPreemption, (void)unlockPreemption;
+    Instance tmp = {.environment = instanceEnvironment, .log_message = logMessage};
+    log_error(&tmp, "%s supports co-simulation only", MODEL_NAME);
+    return NULL;
+}
+
+void fmi3FreeInstance(fmi3Instance instance) {
+    Instance *inst = instance;
+    if (!inst) return;
+    free(inst->name);
+    free(inst);
+}
+
+fmi3Status fmi3EnterInitializationMode(fmi3Instance instance, fmi3Boolean toleranceDefined,
+                                       fmi3Float64 tolerance, fmi3Float64 startTime,
+                                       fmi3Boolean stopTimeDefined, fmi3Float64 stopTime) {
+    (void)toleranceDefined, (void)tolerance, (void)stopTimeDefined, (void)stopTime;
+    Instance *inst = instance;
+    if (inst->mode != MODE_INSTANTIATED) {
+        log_error(inst, "enterInitializationMode is only allowed after instantiate or reset");
+        return fmi3Error;
+    }
+    inst->data.v[VR_time] = startTime;
+    inst->mode = MODE_INITIALIZATION;
+    return fmi3OK;
+}
+
+fmi3Status fmi3ExitInitializationMode(fmi3Instance instance) {
+    Instance *inst = instance;
+    if (inst->mode != MODE_INITIALIZATION) {
+        log_error(inst, "exitInitializationMode outside initialization mode");
+        return fmi3Error;
+    }
+    if (!(INTERNAL_STEP(&inst->data) > 0)) {
+        log_error(inst, "internal_step must be positive");
+        return fmi3Error;
+    }
+    const char *problem = model_initialize(&inst->data);
+    if (problem) {
+        log_error(inst, "%s", problem);
+        return fmi3Error;
+    }
+    model_outputs(&inst->data);
+    inst->mode = MODE_STEP;
+    return fmi3OK;
+}
+
+fmi3Status fmi3EnterEventMode(fmi3Instance instance) {
+    log_error(instance, "%s has no event mode", MODEL_NAME);
+    return fmi3Error;
+}
+
+fmi3Status fmi3Terminate(fmi3Instance instance) {
+    ((Instance *)instance)->mode = MODE_TERMINATED;
+    return fmi3OK;
+}
+
+fmi3Status fmi3Reset(fmi3Instance instance) {
+    Instance *inst = instance;
+    reset_to_start_values(inst);
+    inst->mode = MODE_INSTANTIATED;
+    return fmi3OK;
+}
+
+/* ---------------------------------------------------------------- variables */
+
+fmi3Status fmi3GetFloat64(fmi3Instance instance, const fmi3ValueReference vr[], size_t nvr,
+                          fmi3Float64 values[], size_t nValues) {
+    Instance *inst = instance;
+    if (nvr != nValues) {
+        log_error(inst, "getFloat64: %zu value references but %zu values", nvr, nValues);
+        return fmi3Error;
+    }
+    for (size_t i = 0; i < nvr; i++) {
+        if (vr[i] >= NV) {
+            log_error(inst, "getFloat64: unknown value reference %u", vr[i]);
+            return fmi3Error;
+        }
+        values[i] = inst->data.v[vr[i]];
+    }
+    return fmi3OK;
+}
+
+static int settable(const Instance *inst, const VariableInfo *info) {
+    switch (info->causality) {
+    case CAUSALITY_INPUT: return inst->mode != MODE_TERMINATED;
+    case CAUSALITY_PARAMETER:
+        if (info->variability == VARIABILITY_TUNABLE) return inst->mode != MODE_TERMINATED;
+        return inst->mode == MODE_INSTANTIATED || inst->mode == MODE_INITIALIZATION;
+    default: return 0;
+    }
+}
+
+fmi3Status fmi3SetFloat64(fmi3Instance instance, const fmi3ValueReference vr[], size_t nvr,
+                          const fmi3Float64 values[], size_t nValues) {
+    Instance *inst = instance;
+    if (nvr != nValues) {
+        log_error(inst, "setFloat64: %zu value references but %zu values", nvr, nValues);
+        return fmi3Error;
+    }
+    /* Check everything first so a refused call changes nothing. */
+    for (size_t i = 0; i < nvr; i++) {
+        if (vr[i] >= NV) {
+            log_error(inst, "setFloat64: unknown value reference %u", vr[i]);
+            return fmi3Error;
+        }
+        const VariableInfo *info = &VARIABLES[vr[i]];
+        if (!settable(inst, info)) {
+            log_error(inst, "setFloat64: %s cannot be set in the current mode", info->name);
+            return fmi3Error;
+        }
+        double value = values[i];
+        if (!isfinite(value)) {
+            log_error(inst, "setFloat64: %s = %g refused (not a finite number)", info->name,
+                      value);
+            return fmi3Error;
+        }
+        if (value < info->min || value > info->max) {
+            log_error(inst, "setFloat64: %s = %g refused (allowed range [%g, %g])", info->name,
+                      value, info->min, info->max);
+            return fmi3Error;
+        }
+    }
+    for (size_t i = 0; i < nvr; i++) inst->data.v[vr[i]] = values[i];
+    if (inst->mode == MODE_STEP) model_outputs(&inst->data);
+    return fmi3OK;
+}
+
+/* ---------------------------------------------------------------- stepping */
+
+static void rk4_step(ModelData *m, double h) {
+    double k1[NX], k2[NX], k3[NX], k4[NX], tmp[NX];
+    model_derivatives(m, m->x, k1);
+    for (int i = 0; i < NX; i++) tmp[i] = m->x[i] + 0.5 * h * k1[i];
+    model_derivatives(m, tmp, k2);
+    for (int i = 0; i < NX; i++) tmp[i] = m->x[i] + 0.5 * h * k2[i];
+    model_derivatives(m, tmp, k3);
+    for (int i = 0; i < NX; i++) tmp[i] = m->x[i] + h * k3[i];
+    model_derivatives(m, tmp, k4);
+    for (int i = 0; i < NX; i++) m->x[i] += h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]);
+}
+
+fmi3Status fmi3DoStep(fmi3Instance instance, fmi3Float64 currentCommunicationPoint,
+                      fmi3Float64 communicationStepSize,
+                      fmi3Boolean noSetFMUStatePriorToCurrentPoint,
+                      fmi3Boolean *eventHandlingNeeded, fmi3Boolean *terminateSimulation,
+                      fmi3Boolean *earlyReturn, fmi3Float64 *lastSuccessfulTime) {
+    (void)noSetFMUStatePriorToCurrentPoint;
+    Instance *inst = instance;
+    ModelData *m = &inst->data;
+    *eventHandlingNeeded = fmi3False;
+    *terminateSimulation = fmi3False;
+    *earlyReturn = fmi3False;
+    *lastSuccessfulTime = m->v[VR_time];
+    if (inst->mode != MODE_STEP) {
+        log_error(inst, "doStep is only allowed after exitInitializationMode");
+        return fmi3Error;
+    }
+    if (!(communicationStepSize > 0) || !isfinite(communicationStepSize)) {
+        log_error(inst, "doStep: communication step %g must be positive", communicationStepSize);
+        return fmi3Error;
+    }
+    double h_max = INTERNAL_STEP(m);
+    unsigned long n = (unsigned long)ceil(communicationStepSize / h_max - 1e-9);
+    if (n == 0) n = 1;
+    double h = communicationStepSize / (double)n;
+    for (unsigned long k = 0; k < n; k++) {
+        rk4_step(m, h);
+        model_events(m);
+        m->steps++;
+    }
+    for (int i = 0; i < NX; i++) {
+        if (!isfinite(m->x[i])) {
+            log_error(inst, "doStep: state %d became non-finite at t = %g", i,
+                      currentCommunicationPoint);
+            *terminateSimulation = fmi3True;
+            return fmi3Error;
+        }
+    }
+    m->v[VR_time] = currentCommunicationPoint + communicationStepSize;
+    model_outputs(m);
+    *lastSuccessfulTime = m->v[VR_time];
+    return fmi3OK;
+}
+
+fmi3Status fmi3EnterStepMode(fmi3Instance instance) {
+    log_error(instance, "%s has no event mode", MODEL_NAME);
+    return fmi3Error;
+}
+
+/* ---------------------------------------------------------------- FMU state */
+
+fmi3Status fmi3GetFMUState(fmi3Instance instance, fmi3FMUState *state) {
+    Instance *inst = instance;
+    if (*state == NULL) {
+        *state = malloc(sizeof(Instance));
+        if (!*state) {
+            log_error(inst, "getFMUState: out of memory");
+            return fmi3Error;
+        }
+    }
+    Instance *copy = *state;
+    copy->data = inst->data;
+    copy->mode = inst->mode;
+    return fmi3OK;
+}
+
+fmi3Status fmi3SetFMUState(fmi3Instance instance, fmi3FMUState state) {
+    Instance *inst = instance;
+    if (!state) {
+        log_error(inst, "setFMUState: null state");
+        return fmi3Error;
+    }
+    const Instance *copy = state;
+    inst->data = copy->data;
+    inst->mode = copy->mode;
+    return fmi3OK;
+}
+
+fmi3Status fmi3FreeFMUState(fmi3Instance instance, fmi3FMUState *state) {
+    (void)instance;
+    free(*state);
+    *state = NULL;
+    return fmi3OK;
+}
+
+typedef struct {
+    unsigned int magic;
+    unsigned int size;
+    int mode;
+    ModelData data;
+} Serialized;
+
+fmi3Status fmi3SerializedFMUStateSize(fmi3Instance instance, fmi3FMUState state,
+                                      size_t *size) {
+    (void)instance, (void)state;
+    *size = sizeof(Serialized);
+    return fmi3OK;
+}
+
+fmi3Status fmi3SerializeFMUState(fmi3Instance instance, fmi3FMUState state,
+                                 fmi3Byte serializedState[], size_t size) {
+    if (size != sizeof(Serialized)) {
+        log_error(instance, "serializeFMUState: buffer of %zu bytes, need %zu", size,
+                  sizeof(Serialized));
+        return fmi3Error;
+    }
+    const Instance *copy = state;
+    Serialized s;
+    memset(&s, 0, sizeof s);
+    s.magic = SERIAL_MAGIC;
+    s.size = (unsigned int)sizeof(Serialized);
+    s.mode = (int)copy->mode;
+    s.data = copy->data;
+    memcpy(serializedState, &s, sizeof s);
+    return fmi3OK;
+}
+
+fmi3Status fmi3DeserializeFMUState(fmi3Instance instance, const fmi3Byte serializedState[],
+                                   size_t size, fmi3FMUState *state) {
+    Serialized s;
+    if (size != sizeof(Serialized)) {
+        log_error(instance, "deserializeFMUState: %zu bytes, expected %zu", size,
+                  sizeof(Serialized));
+        return fmi3Error;
+    }
+    memcpy(&s, serializedState, sizeof s);
+    if (s.magic != SERIAL_MAGIC || s.size != sizeof(Serialized)) {
+        log_error(instance, "deserializeFMUState: not a serialized %s state", MODEL_NAME);
+        return fmi3Error;
+    }
+    if (*state == NULL) {
+        *state = malloc(sizeof(Instance));
+        if (!*state) return fmi3Error;
+    }
+    Instance *copy = *state;
+    copy->data = s.data;
+    copy->mode = (Mode)s.mode;
+    return fmi3OK;
+}
+
+/* ---------------------------------------------------------------- unsupported
+ * fmpy binds every FMI 3 function, so all are exported; the ones that do
+ * not apply to a Float64-only co-simulation FMU refuse with fmi3Error. */
+
+#define REFUSE(what)                                                      \
+    do {                                                                  \
+        log_error(instance, "%s: %s is not supported", MODEL_NAME, what); \
+        return fmi3Error;                                                 \
+    } while (0)
+
+#define UNSUPPORTED_GET_SET(T)                                                               \
+    fmi3Status fmi3Get##T(fmi3Instance instance, const fmi3ValueReference vr[], size_t nvr, \
+                          fmi3##T values[], size_t nValues) {                                \
+        (void)vr, (void)nvr, (void)values, (void)nValues;                                    \
+        REFUSE("fmi3Get" #T);                                                                \
+    }                                                                                        \
+    fmi3Status fmi3Set##T(fmi3Instance instance, const fmi3ValueReference vr[], size_t nvr, \
+                          const fmi3##T values[], size_t nValues) {                          \
+        (void)vr, (void)nvr, (void)values, (void)nValues;                                    \
+        REFUSE("fmi3Set" #T);                                                                \
+    }
+
+UNSUPPORTED_GET_SET(Float32)
+UNSUPPORTED_GET_SET(Int8)
+UNSUPPORTED_GET_SET(UInt8)
+UNSUPPORTED_GET_SET(Int16)
+UNSUPPORTED_GET_SET(UInt16)
+UNSUPPORTED_GET_SET(Int32)
+UNSUPPORTED_GET_SET(UInt32)
+UNSUPPORTED_GET_SET(Int64)
+UNSUPPORTED_GET_SET(UInt64)
+UNSUPPORTED_GET_SET(Boolean)
+UNSUPPORTED_GET_SET(String)
+
+fmi3Status fmi3GetBinary(fmi3Instance instance, const fmi3ValueReference vr[], size_t nvr,
+                         size_t valueSizes[], fmi3Binary values[], size_t nValues) {
+    (void)vr, (void)nvr, (void)valueSizes, (void)values, (void)nValues;
+    REFUSE("fmi3GetBinary");
+}
+fmi3Status fmi3SetBinary(fmi3Instance instance, const fmi3ValueReference vr[], size_t nvr,
+                         const size_t valueSizes[], const fmi3Binary values[], size_t nValues) {
+    (void)vr, (void)nvr, (void)valueSizes, (void)values, (void)nValues;
+    REFUSE("fmi3SetBinary");
+}
+fmi3Status fmi3GetClock(fmi3Instance instance, const fmi3ValueReference vr[], size_t nvr,
+                        fmi3Clock values[]) {
+    (void)vr, (void)nvr, (void)values;
+    REFUSE("fmi3GetClock");
+}
+fmi3Status fmi3SetClock(fmi3Instance instance, const fmi3ValueReference vr[], size_t nvr,
+                        const fmi3Clock values[]) {
+    (void)vr, (void)nvr, (void)values;
+    REFUSE("fmi3SetClock");
+}
+fmi3Status fmi3GetNumberOfVariableDependencies(fmi3Instance instance, fmi3ValueReference vr,
+                                               size_t *n) {
+    (void)vr, (void)n;
+    REFUSE("fmi3GetNumberOfVariableDependencies");
+}
+fmi3Status fmi3GetVariableDependencies(fmi3Instance instance, fmi3ValueReference dependent,
+                                       size_t elementIndicesOfDependent[],
+                                       fmi3ValueReference independents[],
+                                       size_t elementIndicesOfIndependents[],
+                                       fmi3DependencyKind dependencyKinds[],
+                                       size_t nDependencies) {
+    (void)dependent, (void)elementIndicesOfDependent, (void)independents;
+    (void)elementIndicesOfIndependents, (void)dependencyKinds, (void)nDependencies;
+    REFUSE("fmi3GetVariableDependencies");
+}
+fmi3Status fmi3GetDirectionalDerivative(fmi3Instance instance, const fmi3ValueReference u[],
+                                        size_t nu, const fmi3ValueReference k[], size_t nk,
+                                        const fmi3Float64 seed[], size_t ns,
+                                        fmi3Float64 sensitivity[], size_t nsens) {
+    (void)u, (void)nu, (void)k, (void)nk, (void)seed, (void)ns, (void)sensitivity, (void)nsens;
+    REFUSE("fmi3GetDirectionalDerivative");
+}
+fmi3Status fmi3GetAdjointDerivative(fmi3Instance instance, const fmi3ValueReference u[],
+                                    size_t nu, const fmi3ValueReference k[], size_t nk,
+                                    const fmi3Float64 seed[], size_t ns,
+                                    fmi3Float64 sensitivity[], size_t nsens) {
+    (void)u, (void)nu, (void)k, (void)nk, (void)seed, (void)ns, (void)sensitivity, (void)nsens;
+    REFUSE("fmi3GetAdjointDerivative");
+}
+fmi3Status fmi3EnterConfigurationMode(fmi3Instance instance) {
+    REFUSE("fmi3EnterConfigurationMode");
+}
+fmi3Status fmi3ExitConfigurationMode(fmi3Instance instance) {
+    REFUSE("fmi3ExitConfigurationMode");
+}
+fmi3Status fmi3GetIntervalDecimal(fmi3Instance instance, const fmi3ValueReference vr[],
+                                  size_t nvr, fmi3Float64 intervals[],
+                                  fmi3IntervalQualifier qualifiers[]) {
+    (void)vr, (void)nvr, (void)intervals, (void)qualifiers;
+    REFUSE("fmi3GetIntervalDecimal");
+}
+fmi3Status fmi3GetIntervalFraction(fmi3Instance instance, const fmi3ValueReference vr[],
+                                   size_t nvr, fmi3UInt64 counters[], fmi3UInt64 resolutions[],
+                                   fmi3IntervalQualifier qualifiers[]) {
+    (void)vr, (void)nvr, (void)counters, (void)resolutions, (void)qualifiers;
+    REFUSE("fmi3GetIntervalFraction");
+}
+fmi3Status fmi3GetShiftDecimal(fmi3Instance instance, const fmi3ValueReference vr[], size_t nvr,
+                               fmi3Float64 shifts[]) {
+    (void)vr, (void)nvr, (void)shifts;
+    REFUSE("fmi3GetShiftDecimal");
+}
+fmi3Status fmi3GetShiftFraction(fmi3Instance instance, const fmi3ValueReference vr[],
+                                size_t nvr, fmi3UInt64 counters[], fmi3UInt64 resolutions[]) {
+    (void)vr, (void)nvr, (void)counters, (void)resolutions;
+    REFUSE("fmi3GetShiftFraction");
+}
+fmi3Status fmi3SetIntervalDecimal(fmi3Instance instance, const fmi3ValueReference vr[],
+                                  size_t nvr, const fmi3Float64 intervals[]) {
+    (void)vr, (void)nvr, (void)intervals;
+    REFUSE("fmi3SetIntervalDecimal");
+}
+fmi3Status fmi3SetIntervalFraction(fmi3Instance instance, const fmi3ValueReference vr[],
+                                   size_t nvr, const fmi3UInt64 counters[],
+                                   const fmi3UInt64 resolutions[]) {
+    (void)vr, (void)nvr, (void)counters, (void)resolutions;
+    REFUSE("fmi3SetIntervalFraction");
+}
+fmi3Status fmi3SetShiftDecimal(fmi3Instance instance, const fmi3ValueReference vr[], size_t nvr,
+                               const fmi3Float64 shifts[]) {
+    (void)vr, (void)nvr, (void)shifts;
+    REFUSE("fmi3SetShiftDecimal");
+}
+fmi3Status fmi3SetShiftFraction(fmi3Instance instance, const fmi3ValueReference vr[],
+                                size_t nvr, const fmi3UInt64 counters[],
+                                const fmi3UInt64 resolutions[]) {
+    (void)vr, (void)nvr, (void)counters, (void)resolutions;
+    REFUSE("fmi3SetShiftFraction");
+}
+fmi3Status fmi3EvaluateDiscreteStates(fmi3Instance instance) {
+    REFUSE("fmi3EvaluateDiscreteStates");
+}
+fmi3Status fmi3UpdateDiscreteStates(fmi3Instance instance, fmi3Boolean *needUpdate,
+                                    fmi3Boolean *terminate, fmi3Boolean *nominalsChanged,
+                                    fmi3Boolean *valuesChanged, fmi3Boolean *nextEventTimeDefined,
+                                    fmi3Float64 *nextEventTime) {
+    (void)needUpdate, (void)terminate, (void)nominalsChanged, (void)valuesChanged;
+    (void)nextEventTimeDefined, (void)nextEventTime;
+    REFUSE("fmi3UpdateDiscreteStates");
+}
+fmi3Status fmi3EnterContinuousTimeMode(fmi3Instance instance) {
+    REFUSE("fmi3EnterContinuousTimeMode");
+}
+fmi3Status fmi3CompletedIntegratorStep(fmi3Instance instance, fmi3Boolean noSetFMUState,
+                                       fmi3Boolean *enterEventMode, fmi3Boolean *terminate) {
+    (void)noSetFMUState, (void)enterEventMode, (void)terminate;
+    REFUSE("fmi3CompletedIntegratorStep");
+}
+fmi3Status fmi3SetTime(fmi3Instance instance, fmi3Float64 time) {
+    (void)time;
+    REFUSE("fmi3SetTime");
+}
+fmi3Status fmi3SetContinuousStates(fmi3Instance instance, const fmi3Float64 x[], size_t nx) {
+    (void)x, (void)nx;
+    REFUSE("fmi3SetContinuousStates");
+}
+fmi3Status fmi3GetContinuousStateDerivatives(fmi3Instance instance, fmi3Float64 dx[],
+                                             size_t nx) {
+    (void)dx, (void)nx;
+    REFUSE("fmi3GetContinuousStateDerivatives");
+}
+fmi3Status fmi3GetEventIndicators(fmi3Instance instance, fmi3Float64 z[], size_t nz) {
+    (void)z, (void)nz;
+    REFUSE("fmi3GetEventIndicators");
+}
+fmi3Status fmi3GetContinuousStates(fmi3Instance instance, fmi3Float64 x[], size_t nx) {
+    (void)x, (void)nx;
+    REFUSE("fmi3GetContinuousStates");
+}
+fmi3Status fmi3GetNominalsOfContinuousStates(fmi3Instance instance, fmi3Float64 nominals[],
+                                             size_t nx) {
+    (void)nominals, (void)nx;
+    REFUSE("fmi3GetNominalsOfContinuousStates");
+}
+fmi3Status fmi3GetNumberOfEventIndicators(fmi3Instance instance, size_t *nz) {
+    (void)nz;
+    REFUSE("fmi3GetNumberOfEventIndicators");
+}
+fmi3Status fmi3GetNumberOfContinuousStates(fmi3Instance instance, size_t *nx) {
+    (void)nx;
+    REFUSE("fmi3GetNumberOfContinuousStates");
+}
+fmi3Status fmi3GetOutputDerivatives(fmi3Instance instance, const fmi3ValueReference vr[],
+                                    size_t nvr, const fmi3Int32 orders[], fmi3Float64 values[],
+                                    size_t nValues) {
+    (void)vr, (void)nvr, (void)orders, (void)values, (void)nValues;
+    REFUSE("fmi3GetOutputDerivatives");
+}
+fmi3Status fmi3ActivateModelPartition(fmi3Instance instance, fmi3ValueReference clockReference,
+                                      fmi3Float64 activationTime) {
+    (void)clockReference, (void)activationTime;
+    REFUSE("fmi3ActivateModelPartition");
+}

@@ -1,0 +1,67 @@
+/* The contract between the shared FMI 3 glue (fmi_glue.c) and one device's
+ * model.c.  A model only states its physics: how its continuous states start,
+ * their derivatives, the discrete events after each internal step (joint
+ * stops, impacts) and its outputs.  The glue owns everything FMI: variables,
+ * validation of inputs, fixed-step RK4 integration, FMU state and logging. */
+#ifndef FMI_GLUE_H
+#define FMI_GLUE_H
+
+#include <math.h>
+#include <stddef.h>
+
+#ifndef M_PI
+#define M_PI 3.14159265358979323846
+#endif
+
+typedef enum {
+    CAUSALITY_INDEPENDENT,
+    CAUSALITY_PARAMETER,
+    CAUSALITY_INPUT,
+    CAUSALITY_OUTPUT,
+    CAUSALITY_LOCAL
+} Causality;
+
+typedef enum { VARIABILITY_FIXED, VARIABILITY_TUNABLE, VARIABILITY_CONTINUOUS } Variability;
+
+typedef struct {
+    const char *name;
+    Causality causality;
+    Variability variability;
+    double start;
+    double min;
+    double max;
+} VariableInfo;
+
+#include "model_variables.h"
+
+/* Everything that evolves; copied whole by get/set FMU state, so a restored
+ * state continues bit-identically. */
+typedef struct {
+    double v[NV]; /* every variable, indexed by its value reference */
+    double x[NX]; /* continuous states */
+    unsigned long long steps; /* internal steps taken since initialization */
+} ModelData;
+
+#define V(name) (m->v[VR_##name])
+
+/* Provided by each device's model.c.
+ * model_initialize: set the continuous states from the parameters; return
+ *   NULL, or a message saying which parameter combination is invalid.
+ * model_derivatives: dx = f(x) with inputs and parameters read from m->v.
+ * model_events: after each internal step, apply discrete changes (stops,
+ *   contacts) to m->x.
+ * model_outputs: compute the outputs in m->v from m->x and the inputs. */
+const char *model_initialize(ModelData *m);
+void model_derivatives(const ModelData *m, const double *x, double *dx);
+void model_events(ModelData *m);
+void model_outputs(ModelData *m);
+
+/* The internal integration step (s) the model asks for; read from a
+ * parameter named `internal_step` that every model declares. */
+#define INTERNAL_STEP(m) ((m)->v[VR_internal_step])
+
+static inline double clamp(double value, double lo, double hi) {
+    return value < lo ? lo : (value > hi ? hi : value);
+}
+
+#endif

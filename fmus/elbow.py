@@ -1,0 +1,174 @@
+"""Elbow assist exoskeleton (seed 002): DC motor, gear, forearm with a load.
+
+The paper identifies the motor from armature voltage to shaft speed as a
+first-order ARX model at h = 62.5 ms (a = −0.684190, b = 2.639179) and gives
+the torque model's gain R = J b (N1/N2) / h = 0.0563, but neither the motor's
+constants nor M, L, N1/N2. The continuous parameters here are chosen so that
+the zero-order-hold discretization of the plant reproduces exactly those
+numbers (see `discretize`): a 50:1 gear, a 0.741 kg load on a 0.30 m bar
+(which gives R = 0.0563 to the paper's three digits), a 1e-5 kg·m² rotor,
+and the electrical constants that follow from a and b.
+
+Angle: θ is the forearm's elevation above the horizontal, so that the static
+torque is the paper's M L g cos θ (eq. 7); the joint stops are 0 and 150°.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+
+from fmus.anthropometry import Patient, lump, segment
+from fmus.urdf import COUNTER_CLOCKWISE, Joint, Link, chain_urdf, point_mass
+from fmus.variables import FmuDefinition, Variable, param, parameter_variables
+
+KIND = "elbow"
+MODEL_NAME = "ElbowAssist"
+DEG = math.pi / 180
+
+# The paper's identification (eq. 5, Table 1).
+IDENTIFIED_A = -0.684190
+IDENTIFIED_B = 2.639179  # (rad/s)/V
+IDENTIFICATION_STEP = 0.0625  # s
+PAPER_R = 0.0563
+
+_GEAR, _ROTOR, _M, _L = 50.0, 1e-5, 0.741, 0.30
+_K2 = -math.log(-IDENTIFIED_A) / IDENTIFICATION_STEP  # 1/s, pole of k1/(s + k2)
+_K1 = IDENTIFIED_B * _K2 / (1 + IDENTIFIED_A)  # (rad/s²)/V
+_KE = _K2 / _K1  # V·s/rad; with no friction k2/k1 = K_e
+_JEQ = _ROTOR + _M * _L**2 / _GEAR**2  # kg·m² at the motor shaft
+_RA = _KE / (_K1 * _JEQ)  # Ohm, from k1 = K_t / (R_a J_eq), K_t = K_e in SI
+
+
+@dataclass(frozen=True)
+class ElbowParameters:
+    load_mass: float = param(_M, "kg", "M, point load at the end of the bar (chosen: gives R)",
+                             min=0.0, max=50.0)
+    bar_length: float = param(_L, "m", "L, elbow to the load (chosen: gives R)",
+                              min=0.05, max=1.0)
+    gear_ratio: float = param(_GEAR, "1", "N2/N1, motor turns per joint turn (chosen)",
+                              min=1.0, max=1000.0)
+    rotor_inertia: float = param(_ROTOR, "kg.m2", "motor rotor inertia (chosen)",
+                                 min=0.0, max=1.0)
+    torque_constant: float = param(_KE, "N.m/A", "K_t, from the identified a, b", min=1e-6,
+                                   max=100.0)
+    back_emf_constant: float = param(_KE, "V.s/rad", "K_e, from the identified a, b",
+                                     min=0.0, max=100.0)
+    armature_resistance: float = param(_RA, "Ohm", "R_a, from the identified a, b", min=1e-6,
+                                       max=1e15)
+    motor_friction: float = param(0.0, "N.m.s/rad", "viscous friction at the motor shaft",
+                                  min=0.0, max=10.0)
+    forearm_mass: float = param(0.0, "kg", "the patient's forearm and hand (0: the paper's bar)",
+                                min=0.0, max=20.0)
+    forearm_com: float = param(0.0, "m", "elbow to the forearm-and-hand CoM", min=0.0, max=1.0)
+    forearm_inertia: float = param(0.0, "kg.m2", "forearm and hand about their CoM",
+                                   min=0.0, max=5.0)
+    voltage_limit: float = param(45.0, "V", "armature voltage saturation (paper: 45 V)",
+                                 min=0.0, max=1000.0)
+    angle_min: float = param(0.0, "rad", "joint stop", min=-3.2, max=3.2)
+    angle_max: float = param(150 * DEG, "rad", "joint stop (150°)", min=-3.2, max=3.2)
+    gravity: float = param(9.81, "m/s2", "gravitational acceleration", min=0.0, max=20.0)
+    angle_start: float = param(30 * DEG, "rad", "initial θ", min=-10.0, max=10.0)
+    velocity_start: float = param(0.0, "rad/s", "initial dθ/dt", min=-100.0, max=100.0)
+    internal_step: float = param(1e-4, "s", "fixed RK4 step", min=1e-7, max=0.01)
+
+    @property
+    def load_inertia(self) -> float:
+        """Inertia of bar load and forearm about the elbow (kg·m²)."""
+        return (self.load_mass * self.bar_length**2 + self.forearm_inertia
+                + self.forearm_mass * self.forearm_com**2)
+
+    @property
+    def static_moment(self) -> float:
+        """Static torque with the forearm horizontal, Σ m d g (N·m)."""
+        return (self.load_mass * self.bar_length + self.forearm_mass * self.forearm_com) \
+            * self.gravity
+
+    @property
+    def reflected_rotor_inertia(self) -> float:
+        return self.rotor_inertia * self.gear_ratio**2
+
+
+def default_parameters() -> ElbowParameters:
+    return ElbowParameters()
+
+
+def for_patient(patient: Patient) -> ElbowParameters:
+    fore, hand = segment(patient, "forearm"), segment(patient, "hand")
+    arm = lump([(fore, fore.com), (hand, fore.length + hand.com)], fore.length + hand.length)
+    return replace(ElbowParameters(), forearm_mass=arm.mass, forearm_com=arm.com,
+                   forearm_inertia=arm.inertia)
+
+
+def motor_speed_model(p: ElbowParameters) -> tuple[float, float]:
+    """(k1, k2) of the linear speed model ω' = −k2 ω + k1 u (gravity aside)."""
+    j_eq = p.rotor_inertia + p.load_inertia / p.gear_ratio**2
+    k1 = p.torque_constant / (p.armature_resistance * j_eq)
+    k2 = (p.torque_constant * p.back_emf_constant / p.armature_resistance
+          + p.motor_friction) / j_eq
+    return k1, k2
+
+
+def discretize(p: ElbowParameters, h: float = IDENTIFICATION_STEP) -> tuple[float, float, float]:
+    """Zero-order-hold discretization: (a, b) of H(z) = b / (z + a) for the
+    motor speed, and the gain R = J b (N1/N2) / h of G(z) (eq. 9)."""
+    k1, k2 = motor_speed_model(p)
+    pole = math.exp(-k2 * h)
+    b = k1 / k2 * (1 - pole)
+    big_r = p.load_mass * p.bar_length**2 * b / (p.gear_ratio * h)
+    return -pole, b, big_r
+
+
+def gravity_torque(p: ElbowParameters, theta: float) -> float:
+    """M L g cos θ (plus the forearm), N·m."""
+    return p.static_moment * math.cos(theta)
+
+
+def urdf(p: ElbowParameters) -> str:
+    links = [
+        Link("forearm", p.bar_length, p.forearm_mass, p.forearm_com, p.forearm_inertia,
+             radius=0.035),
+        point_mass("load", p.load_mass),
+    ]
+    effort = p.voltage_limit / p.armature_resistance * p.torque_constant * p.gear_ratio
+    joints = [Joint("elbow", "base", "forearm", 0.0, COUNTER_CLOCKWISE, p.angle_min,
+                    p.angle_max, effort)]
+    return chain_urdf("elbow_assist", links, joints, fixed=[("load", "forearm", p.bar_length)])
+
+
+def _out(name: str, unit: str, description: str) -> Variable:
+    return Variable(name, "output", "continuous", unit, description)
+
+
+INPUTS = (
+    Variable("armature_voltage", "input", "continuous", "V",
+             "commanded armature voltage (saturated at ±voltage_limit)", start=0.0, min=-1000.0,
+             max=1000.0),
+    Variable("human_torque", "input", "continuous", "N.m",
+             "the patient's elbow torque (raises θ)", start=0.0, min=-500.0, max=500.0),
+)
+OUTPUTS = (
+    _out("elbow_angle", "rad", "θ, forearm elevation above the horizontal"),
+    _out("elbow_velocity", "rad/s", "dθ/dt"),
+    _out("elbow_acceleration", "rad/s2", "d²θ/dt²"),
+    _out("motor_speed", "rad/s", "ω, motor shaft speed (N2/N1 dθ/dt)"),
+    _out("applied_voltage", "V", "armature voltage after saturation"),
+    _out("armature_current", "A", "armature current"),
+    _out("motor_torque", "N.m", "actuator torque at the joint, N2/N1 K_t i"),
+    _out("gravity_torque", "N.m", "static torque (M L + m_f l_f) g cos θ"),
+    _out("joint_torque", "N.m", "paper's τ: J θ'' + static torque, the torque on the structure"),
+    _out("energy", "J", "kinetic (load, forearm, rotor) + potential energy"),
+)
+
+
+def fmu_definition(p: ElbowParameters | None = None) -> FmuDefinition:
+    p = p or default_parameters()
+    return FmuDefinition(
+        model_name=MODEL_NAME,
+        description="Elbow assist exoskeleton: armature-controlled DC motor, gear, forearm "
+        "with a point load, gravity and joint stops",
+        source_dir="elbow_assist",
+        variables=tuple(parameter_variables(p)) + INPUTS + OUTPUTS,
+        n_states=2,
+        step_size=1e-3,
+    )

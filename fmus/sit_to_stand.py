@@ -1,0 +1,255 @@
+"""Lower-limb sit-to-stand exoskeleton (seed 001): a 3-link sagittal chain.
+
+Shank, thigh and head-arms-trunk (HAT) pivot about the ankle, which is fixed
+to the ground with the feet; both legs move together and are lumped into
+one chain, as in the thesis. The seed defaults are the thesis' 70 kg patient
+(Table VI.1 masses; lengths and CoMs from the same de Leva tables for a
+1.75 m man, since the thesis' patient lengths are not printed).
+
+Coordinates (the convention the thesis' trajectories use): q1 the shank's
+angle from the ground (forward horizontal = 0, vertical = 90°), q2 the knee
+flexion, q3 the hip flexion; seated q = (90°, 90°, 90°), standing
+(90°, 0°, 0°). The thigh's absolute angle is q1 + q2 and the trunk's
+q1 + q2 − q3: the hip flexes clockwise, which is why the thesis' G3 with
+cos(q1 + q2 + q3) must be read with q3 → −q3 (its two sign conventions
+meet there). Its printed kinetic energy (4.18) counts m3 twice; the plant
+uses the Lagrangian of this geometry instead, checked against Pinocchio.
+
+The seat is a compliant, one-sided contact under the hip: a contact point
+`seat_contact_offset` below the hip joint meets the seat plane at
+`chair_height` above the floor, with a Hunt–Crossley normal force and
+regularised Coulomb friction. The actuators may have backlash: with
+`backlash` > 0 each motor (left and right, per joint) is an inertia coupled
+to its joint through a dead band, so the link lags the motor at every
+reversal as on the prototype.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from fmus.anthropometry import Patient, ankle_height, both, head_arms_trunk, segment
+from fmus.urdf import CLOCKWISE, COUNTER_CLOCKWISE, Joint, Link, chain_urdf
+from fmus.variables import FmuDefinition, Variable, param, parameter_variables
+
+KIND = "sit_to_stand"
+MODEL_NAME = "SitToStand"
+JOINTS = ("ankle", "knee", "hip")
+SIDES = ("left", "right")
+DEG = math.pi / 180
+
+
+@dataclass(frozen=True)
+class _Links:
+    shank_length: float
+    shank_com: float
+    shank_mass: float
+    shank_inertia: float
+    thigh_length: float
+    thigh_com: float
+    thigh_mass: float
+    thigh_inertia: float
+    hat_length: float
+    hat_com: float
+    hat_mass: float
+    hat_inertia: float
+    ankle_height: float
+
+
+def _links(patient: Patient) -> _Links:
+    shank, thigh = both(segment(patient, "shank")), both(segment(patient, "thigh"))
+    hat = head_arms_trunk(patient)
+    return _Links(
+        shank_length=shank.length,
+        shank_com=shank.length - shank.com,  # de Leva: from the knee
+        shank_mass=shank.mass,
+        shank_inertia=shank.inertia,
+        thigh_length=thigh.length,
+        thigh_com=thigh.length - thigh.com,  # de Leva: from the hip
+        thigh_mass=thigh.mass,
+        thigh_inertia=thigh.inertia,
+        hat_length=hat.length,
+        hat_com=hat.com,
+        hat_mass=hat.mass,
+        hat_inertia=hat.inertia,
+        ankle_height=ankle_height(patient),
+    )
+
+
+_SEED = _links(Patient(body_mass=70.0, height=1.75, sex="male"))
+
+
+@dataclass(frozen=True)
+class SitToStandParameters:
+    shank_length: float = param(_SEED.shank_length, "m", "l1, ankle to knee", min=0.1, max=0.8)
+    shank_com: float = param(_SEED.shank_com, "m", "l_c1, ankle to shank CoM", min=0.0, max=0.8)
+    shank_mass: float = param(_SEED.shank_mass, "kg", "m1, both shanks (Table VI.1: 2 × 3.031)",
+                              min=0.0, max=100.0)
+    shank_inertia: float = param(_SEED.shank_inertia, "kg.m2", "both shanks, about their CoM",
+                                 min=0.0, max=10.0)
+    thigh_length: float = param(_SEED.thigh_length, "m", "l2, knee to hip", min=0.1, max=0.8)
+    thigh_com: float = param(_SEED.thigh_com, "m", "l_c2, knee to thigh CoM", min=0.0, max=0.8)
+    thigh_mass: float = param(_SEED.thigh_mass, "kg", "m2, both thighs (Table VI.1: 2 × 9.919)",
+                              min=0.0, max=150.0)
+    thigh_inertia: float = param(_SEED.thigh_inertia, "kg.m2", "both thighs, about their CoM",
+                                 min=0.0, max=10.0)
+    hat_length: float = param(_SEED.hat_length, "m", "l3, hip to vertex", min=0.2, max=1.5)
+    hat_com: float = param(_SEED.hat_com, "m", "l_c3, hip to head-arms-trunk CoM",
+                           min=0.0, max=1.5)
+    hat_mass: float = param(_SEED.hat_mass, "kg", "m3, head, trunk and both arms (Table VI.1)",
+                            min=0.0, max=250.0)
+    hat_inertia: float = param(_SEED.hat_inertia, "kg.m2", "head-arms-trunk, about its CoM",
+                               min=0.0, max=50.0)
+    ankle_height: float = param(_SEED.ankle_height, "m", "ankle joint above the floor",
+                                min=0.0, max=0.3)
+    chair_height: float = param(0.42, "m", "seat surface above the floor (0 removes the chair)",
+                                min=0.0, max=1.0, tunable=True)
+    seat_contact_offset: float = param(0.10, "m", "hip joint centre above the buttock contact",
+                                       min=0.0, max=0.3)
+    seat_stiffness: float = param(3e4, "N/m", "seat cushion stiffness", min=1.0, max=1e7)
+    seat_damping: float = param(1.5, "s/m", "Hunt–Crossley damping of the seat",
+                                min=0.0, max=100.0)
+    seat_friction_coefficient: float = param(0.6, "1", "seat friction coefficient", min=0.0, max=2.0)
+    seat_slip_velocity: float = param(0.01, "m/s", "velocity that regularises Coulomb friction",
+                                      min=1e-5, max=1.0)
+    backlash: float = param(0.0, "rad", "dead band of every actuator coupling (prototype defect)",
+                            min=0.0, max=0.5)
+    coupling_stiffness: float = param(5e3, "N.m/rad", "coupling stiffness once the slack is taken",
+                                      min=1.0, max=1e7)
+    coupling_damping: float = param(20.0, "N.m.s/rad", "coupling damping once engaged",
+                                    min=0.0, max=1e5)
+    motor_inertia: float = param(0.05, "kg.m2", "servo rotor and gear inertia at the joint",
+                                 min=1e-6, max=10.0)
+    ankle_torque_limit: float = param(60.0, "N.m", "per actuator (thesis spec: 60 N·m ankle)",
+                                      min=0.0, max=1e4)
+    knee_torque_limit: float = param(120.0, "N.m", "per actuator (thesis spec: 120 N·m knee)",
+                                     min=0.0, max=1e4)
+    hip_torque_limit: float = param(70.0, "N.m", "per actuator (thesis spec: 70 N·m hip)",
+                                    min=0.0, max=1e4)
+    joint_damping: float = param(0.0, "N.m.s/rad", "passive viscous damping at every joint",
+                                 min=0.0, max=1e4)
+    ankle_min: float = param(50 * DEG, "rad", "stop: shank forward of vertical", min=-3.2, max=3.2)
+    ankle_max: float = param(120 * DEG, "rad", "stop: shank behind vertical", min=-3.2, max=3.2)
+    knee_min: float = param(0.0, "rad", "stop: knee straight (no hyperextension)",
+                            min=-3.2, max=3.2)
+    knee_max: float = param(130 * DEG, "rad", "stop: knee flexion", min=-3.2, max=3.2)
+    hip_min: float = param(-20 * DEG, "rad", "stop: hip extension", min=-3.2, max=3.2)
+    hip_max: float = param(130 * DEG, "rad", "stop: hip flexion", min=-3.2, max=3.2)
+    gravity: float = param(9.81, "m/s2", "gravitational acceleration", min=0.0, max=20.0)
+    ankle_angle_start: float = param(90 * DEG, "rad", "initial q1 (seated)", min=-10.0, max=10.0)
+    knee_angle_start: float = param(90 * DEG, "rad", "initial q2 (seated)", min=-10.0, max=10.0)
+    hip_angle_start: float = param(90 * DEG, "rad", "initial q3 (seated)", min=-10.0, max=10.0)
+    ankle_velocity_start: float = param(0.0, "rad/s", "initial dq1/dt", min=-100.0, max=100.0)
+    knee_velocity_start: float = param(0.0, "rad/s", "initial dq2/dt", min=-100.0, max=100.0)
+    hip_velocity_start: float = param(0.0, "rad/s", "initial dq3/dt", min=-100.0, max=100.0)
+    internal_step: float = param(1e-4, "s", "fixed RK4 step; resolves seat and couplings",
+                                 min=1e-7, max=0.01)
+
+    def torque_limits(self) -> np.ndarray:
+        """Per-actuator torque caps (N·m), ankle, knee, hip."""
+        return np.array([self.ankle_torque_limit, self.knee_torque_limit, self.hip_torque_limit])
+
+    def joint_limits(self) -> np.ndarray:
+        """Mechanical stops, rows ankle/knee/hip, columns lower/upper (rad)."""
+        return np.array([[self.ankle_min, self.ankle_max], [self.knee_min, self.knee_max],
+                         [self.hip_min, self.hip_max]])
+
+
+def default_parameters() -> SitToStandParameters:
+    return SitToStandParameters()
+
+
+def for_patient(patient: Patient) -> SitToStandParameters:
+    links = _links(patient)
+    return replace(SitToStandParameters(), **links.__dict__)
+
+
+SEATED = np.array([90 * DEG, 90 * DEG, 90 * DEG])
+STANDING = np.array([90 * DEG, 0.0, 0.0])
+
+
+def gravity_closed_form(p: SitToStandParameters, q: np.ndarray) -> np.ndarray:
+    """The thesis' G (eq. 4.38–4.40) for point masses at l_c, evaluated in
+    this model's coordinates (its q3 is our −q3, and its hip torque our −τ3)."""
+    g = p.gravity
+    q1, q2, q3 = float(q[0]), float(q[1]), -float(q[2])
+    c1, c12, c123 = math.cos(q1), math.cos(q1 + q2), math.cos(q1 + q2 + q3)
+    m1, m2, m3 = p.shank_mass, p.thigh_mass, p.hat_mass
+    l1, l2 = p.shank_length, p.thigh_length
+    g1 = g * (m1 * p.shank_com * c1 + m2 * (l1 * c1 + p.thigh_com * c12)
+              + m3 * (l1 * c1 + l2 * c12 + p.hat_com * c123))
+    g2 = g * (m2 * p.thigh_com * c12 + m3 * (l2 * c12 + p.hat_com * c123))
+    g3 = g * m3 * p.hat_com * c123
+    return np.array([g1, g2, -g3])
+
+
+def urdf(p: SitToStandParameters) -> str:
+    links = [
+        Link("shank", p.shank_length, p.shank_mass, p.shank_com, p.shank_inertia),
+        Link("thigh", p.thigh_length, p.thigh_mass, p.thigh_com, p.thigh_inertia, radius=0.06),
+        Link("hat", p.hat_length, p.hat_mass, p.hat_com, p.hat_inertia, radius=0.12,
+             rgba="0.6 0.7 0.8 1"),
+    ]
+    lim = p.joint_limits()
+    effort = 2 * p.torque_limits()
+    joints = [
+        Joint("ankle", "base", "shank", 0.0, COUNTER_CLOCKWISE, *lim[0], effort[0]),
+        Joint("knee", "shank", "thigh", p.shank_length, COUNTER_CLOCKWISE, *lim[1], effort[1]),
+        Joint("hip", "thigh", "hat", p.thigh_length, CLOCKWISE, *lim[2], effort[2]),
+    ]
+    return chain_urdf("sit_to_stand", links, joints)
+
+
+def _input(name: str, unit: str, description: str, lim: float) -> Variable:
+    return Variable(name, "input", "continuous", unit, description, start=0.0, min=-lim, max=lim)
+
+
+def _output(name: str, unit: str, description: str) -> Variable:
+    return Variable(name, "output", "continuous", unit, description)
+
+
+_SENSE = {"ankle": "raises q1", "knee": "flexes the knee", "hip": "flexes the hip"}
+INPUTS = tuple(
+    _input(f"{j}_torque_{s}", "N.m", f"{s} {j} actuator torque command ({_SENSE[j]})", 1e4)
+    for j in JOINTS for s in SIDES
+) + tuple(
+    _input(f"human_{j}_torque", "N.m", f"the patient's {j} torque, both legs ({_SENSE[j]})", 1e4)
+    for j in JOINTS
+)
+OUTPUTS = (
+    tuple(_output(f"{j}_angle", "rad", f"q, {j}") for j in JOINTS)
+    + tuple(_output(f"{j}_velocity", "rad/s", f"dq/dt, {j}") for j in JOINTS)
+    + tuple(_output(f"{j}_acceleration", "rad/s2", f"d²q/dt², {j}") for j in JOINTS)
+    + tuple(_output(f"{j}_device_torque", "N.m", f"torque the actuators put on the {j}, both "
+                    "sides, after saturation and backlash") for j in JOINTS)
+    + tuple(_output(f"{j}_torque_applied_{s}", "N.m", f"{s} {j} motor torque after saturation")
+            for j in JOINTS for s in SIDES)
+    + (
+        _output("seat_reaction", "N", "vertical force of the seat on the patient"),
+        _output("seat_friction", "N", "horizontal (forward) force of the seat on the patient"),
+        _output("seated", "1", "1 while the seat carries load, 0 after seat-off"),
+        _output("com_x", "m", "centre of mass, forward of the ankle"),
+        _output("com_y", "m", "centre of mass, above the ankle"),
+        _output("hip_x", "m", "hip joint, forward of the ankle"),
+        _output("hip_y", "m", "hip joint, above the ankle"),
+        _output("energy", "J", "kinetic + potential energy of the chain and motors"),
+    )
+)
+# states: q (3), qd (3), then per joint and side the motor angle and speed
+N_STATES = 6 + 2 * len(JOINTS) * len(SIDES)
+
+
+def fmu_definition(p: SitToStandParameters | None = None) -> FmuDefinition:
+    p = p or default_parameters()
+    return FmuDefinition(
+        model_name=MODEL_NAME,
+        description="Sit-to-stand lower-limb exoskeleton: 3-link sagittal chain (shank, thigh, "
+        "head-arms-trunk) with a compliant seat and actuator backlash (CENIDET 2018)",
+        source_dir="sit_to_stand",
+        variables=tuple(parameter_variables(p)) + INPUTS + OUTPUTS,
+        n_states=N_STATES,
+        step_size=1e-3,
+    )

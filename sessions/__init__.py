@@ -1,0 +1,1 @@
+"""Patients, protocols, device-level controllers, simulated patients, metrics and the store."""
