@@ -1,0 +1,248 @@
+"""A device written from docs/device-protocol.md alone, as a third party would write one.
+
+It deliberately imports nothing from this project (and no numpy): if it interoperates
+with the server, the document is a sufficient contract. Single-threaded on purpose, like
+a microcontroller main loop: commands and queries are polled between batches.
+
+usage: external_device_emulator.py --id ID [--kind knee_ankle|sit_to_stand|elbow]
+       [--mode peer|client] [--listen EP]... [--connect EP]... [--duration S]
+       [--start-seq N]
+Prints "READY <id>" on stdout once the liveliness token is declared; exits after
+--duration seconds (default 20).
+"""
+
+import json
+import struct
+import sys
+import time
+
+import zenoh
+
+MAGIC = b"EXOT"
+VERSION = 1
+T_STATE, T_COMMAND, T_ACK = 1, 2, 3
+KINDS = {"knee_ankle": 1, "sit_to_stand": 2, "elbow": 3}
+JOINTS = {"knee_ankle": ["ankle", "knee"], "sit_to_stand": ["ankle", "knee", "hip"],
+          "elbow": ["elbow"]}
+LIMITS = {"knee_ankle": [(0.785, 1.571), (0.785, 1.571)],
+          "sit_to_stand": [(-0.5, 0.5), (0.0, 1.9), (0.0, 1.9)],
+          "elbow": [(0.0, 2.4)]}
+UNITS = {"knee_ankle": "N", "sit_to_stand": "V", "elbow": "V"}
+
+RATE = 1000
+BATCH = 10
+
+ESTOP, ROM_LIMIT = 1, 2
+IDLE, RUNNING, PAUSED, STOPPED = 0, 1, 2, 3
+
+SETPOINT, GAIN, ROM, START, PAUSE, STOP, EMERGENCY_STOP, CLEAR_ESTOP = range(1, 9)
+WHOLE_DEVICE = (START, PAUSE, STOP, EMERGENCY_STOP, CLEAR_ESTOP)
+R_NONE, R_UNKNOWN, R_BAD_JOINT, R_RANGE, R_ESTOP, R_STATE, R_FAULT, R_MALFORMED = range(8)
+
+HEADER = struct.Struct("<4sHBBBBHI")  # 16 bytes
+SAMPLE_HEAD = struct.Struct("<QdII")  # 24 bytes
+CMD_HEADER = struct.Struct("<4sHBBQBBBBI")  # 24 bytes
+ACK_HEADER = struct.Struct("<4sHBBQdBBHHH")  # 32 bytes
+
+
+def parse_args(argv):
+    opts = {"id": None, "kind": "knee_ankle", "mode": "peer", "listen": [], "connect": [],
+            "duration": 20.0, "start_seq": 0}
+    i = 0
+    while i < len(argv):
+        name, value = argv[i], argv[i + 1]
+        if name in ("--listen", "--connect"):
+            opts[name[2:]].append(value)
+        elif name == "--duration":
+            opts["duration"] = float(value)
+        elif name == "--start-seq":
+            opts["start_seq"] = int(value)
+        elif name in ("--id", "--kind", "--mode"):
+            opts[name[2:]] = value
+        else:
+            raise SystemExit(f"unknown option {name}")
+        i += 2
+    if not opts["id"] or opts["kind"] not in KINDS:
+        raise SystemExit(__doc__)
+    return opts
+
+
+class Device:
+    def __init__(self, device_id, kind, start_seq):
+        self.id = device_id
+        self.kind = kind
+        self.n = len(JOINTS[kind])
+        self.limits = LIMITS[kind]
+        self.rom = list(self.limits)
+        self.angle = [(lo + hi) / 2 for lo, hi in self.limits]
+        self.velocity = [0.0] * self.n
+        self.setpoint = list(self.angle)
+        self.gain = [0.5] * self.n
+        self.state = IDLE
+        self.estop = False
+        self.seq = start_seq
+        self.first = True
+
+    def info(self):
+        return json.dumps({
+            "protocol_version": VERSION,
+            "device_id": self.id,
+            "kind": self.kind,
+            "control_rate_hz": float(RATE),
+            "batch_size": BATCH,
+            "joints": [{"name": name, "min_rad": lo, "max_rad": hi,
+                        "motor_command_unit": UNITS[self.kind], "max_torque_nm": 30.0}
+                       for name, (lo, hi) in zip(JOINTS[self.kind], self.limits, strict=True)],
+            "sensors": ["supply_voltage_v"],
+            "model_parameters": {"tracking_time_constant_s": 0.05},
+            "simulated": True,
+            "firmware": "external-emulator 1",
+        }).encode()
+
+    def tick(self):
+        """One control tick; returns the sample bytes."""
+        t = self.seq / RATE
+        flags = ESTOP if self.estop else 0
+        parts = []
+        for j in range(self.n):
+            if self.state == RUNNING and not self.estop:
+                # first-order tracking of the setpoint, 50 ms time constant
+                dv = (self.setpoint[j] - self.angle[j]) / 0.05
+                self.velocity[j] = dv
+                self.angle[j] += dv / RATE
+            else:
+                self.velocity[j] = 0.0
+            lo, hi = self.rom[j]
+            if self.angle[j] <= lo or self.angle[j] >= hi:
+                self.angle[j] = min(max(self.angle[j], lo), hi)
+                flags |= ROM_LIMIT
+            device_torque = 0.0 if self.estop else 5.0 * self.gain[j] * (
+                self.setpoint[j] - self.angle[j]
+            )
+            human_torque = float("nan")  # this device cannot sense it
+            parts.append(struct.pack("<6d", self.angle[j], self.velocity[j], self.setpoint[j],
+                                     device_torque, human_torque, device_torque * 2.0))
+        sample = SAMPLE_HEAD.pack(self.seq, t, flags, self.state) + b"".join(parts)
+        sample += struct.pack("<d", 24.0)  # the one sensor channel
+        self.seq += 1
+        return sample
+
+    def batch(self):
+        flags = 1 if self.first else 0
+        self.first = False
+        header = HEADER.pack(MAGIC, VERSION, T_STATE, KINDS[self.kind], self.n, 1, BATCH, flags)
+        return header + b"".join(self.tick() for _ in range(BATCH))
+
+    def handle(self, payload):
+        """Returns ack bytes, or None when the command cannot be answered."""
+        if len(payload) < CMD_HEADER.size:
+            return None
+        magic, version, mtype, _, seq, ctype, joint, n, _, _ = CMD_HEADER.unpack_from(payload)
+        if magic != MAGIC or version != VERSION or mtype != T_COMMAND:
+            return None
+        # Commands are applied at the next tick boundary: that tick's t is the effective time.
+        t = self.seq / RATE
+        status, reason, text = self.apply(payload, ctype, joint, n)
+        text = text.encode()
+        return ACK_HEADER.pack(MAGIC, VERSION, T_ACK, 0, seq, t, 0 if reason == R_NONE else 1,
+                               ctype, reason, len(text), 0) + text
+
+    def apply(self, payload, ctype, joint, n):
+        if len(payload) != CMD_HEADER.size + 8 * n:
+            return 1, R_MALFORMED, f"length {len(payload)} != {CMD_HEADER.size + 8 * n}"
+        if not 1 <= ctype <= 8:
+            return 1, R_UNKNOWN, f"unknown command type {ctype}"
+        if joint != 255 and joint >= self.n:
+            return 1, R_BAD_JOINT, f"joint {joint} but device has {self.n}"
+        values = struct.unpack_from(f"<{n}d", payload, CMD_HEADER.size)
+        expected = {SETPOINT: 2 if joint != 255 else 2 * self.n, GAIN: 1, ROM: 2}.get(ctype, 0)
+        if n != expected:
+            return 1, R_MALFORMED, f"{n} values, expected {expected}"
+        if ctype in WHOLE_DEVICE and joint != 255:
+            return 1, R_MALFORMED, "whole-device command needs joint 255"
+        if any(v != v or v in (float("inf"), float("-inf")) for v in values):
+            return 1, R_MALFORMED, "non-finite value"
+        if ctype == ROM and values[0] > values[1]:
+            return 1, R_MALFORMED, "min > max"
+        if ctype == EMERGENCY_STOP:
+            self.estop, self.state = True, STOPPED
+            return 0, R_NONE, ""
+        if ctype == CLEAR_ESTOP:
+            self.estop = False
+            return 0, R_NONE, ""
+        if self.estop:
+            return 1, R_ESTOP, "emergency stop latched"
+        joints = range(self.n) if joint == 255 else [joint]
+        if ctype == SETPOINT:
+            pairs = [values[2 * k:2 * k + 2] for k in range(len(values) // 2)]
+            for j, (angle, _velocity) in zip(joints, pairs, strict=True):
+                lo, hi = self.rom[j]
+                if not lo <= angle <= hi:
+                    return 1, R_RANGE, f"setpoint {angle} outside {lo}..{hi} rad"
+            for j, (angle, _velocity) in zip(joints, pairs, strict=True):
+                self.setpoint[j] = angle
+        elif ctype == GAIN:
+            if not 0.0 <= values[0] <= 1.0:
+                return 1, R_RANGE, "gain outside [0, 1]"
+            for j in joints:
+                self.gain[j] = values[0]
+        elif ctype == ROM:
+            for j in joints:
+                lo, hi = self.limits[j]
+                if values[0] < lo or values[1] > hi:
+                    return 1, R_RANGE, f"range outside mechanical limits {lo}..{hi}"
+            for j in joints:
+                self.rom[j] = (values[0], values[1])
+        elif ctype == START:
+            self.state = RUNNING
+        elif ctype == PAUSE:
+            if self.state != RUNNING:
+                return 1, R_STATE, "not running"
+            self.state = PAUSED
+        elif ctype == STOP:
+            self.state = STOPPED
+        return 0, R_NONE, ""
+
+
+def main(argv):
+    opts = parse_args(argv)
+    conf = zenoh.Config()
+    conf.insert_json5("mode", json.dumps(opts["mode"]))
+    if opts["mode"] != "client":
+        conf.insert_json5("listen/endpoints", json.dumps(opts["listen"]))
+    conf.insert_json5("connect/endpoints", json.dumps(opts["connect"]))
+    conf.insert_json5("scouting/multicast/enabled", "false")
+    dev = Device(opts["id"], opts["kind"], opts["start_seq"])
+    base = f"exotwin/device/{dev.id}"
+    with zenoh.open(conf) as session:
+        info_q = session.declare_queryable(f"{base}/info")
+        commands = session.declare_subscriber(f"{base}/command")
+        block = zenoh.CongestionControl.BLOCK
+        state_pub = session.declare_publisher(f"{base}/state", congestion_control=block)
+        ack_pub = session.declare_publisher(f"{base}/ack", congestion_control=block,
+                                            priority=zenoh.Priority.INTERACTIVE_HIGH,
+                                            express=True)
+        token = session.liveliness().declare_token(f"exotwin/alive/{dev.id}")
+        print("READY", dev.id, flush=True)
+        start = time.monotonic()
+        period = BATCH / RATE
+        k = 0
+        while time.monotonic() - start < opts["duration"]:
+            while (query := info_q.try_recv()) is not None:
+                with query:
+                    query.reply(f"{base}/info", dev.info())
+            while (sample := commands.try_recv()) is not None:
+                ack = dev.handle(sample.payload.to_bytes())
+                if ack is not None:
+                    ack_pub.put(ack)
+            state_pub.put(dev.batch())
+            k += 1
+            delay = start + k * period - time.monotonic()
+            if delay > 0:
+                time.sleep(delay)
+        token.undeclare()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))
