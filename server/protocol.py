@@ -307,7 +307,7 @@ def _check_state_values(samples: np.ndarray) -> None:
             i, j = (int(x) for x in np.argwhere(bad)[0])
             raise ProtocolError(
                 f"sample {i} (seq {int(samples['seq'][i])}) joint {j}: {name} is "
-                f"{joints[name][i, j]!r}, must be finite"
+                f"{float(joints[name][i, j])!r}, must be finite"
             )
     for name, values in (
         ("human_torque", joints["human_torque"]),
