@@ -65,8 +65,8 @@ class ElbowParameters:
                                    min=0.0, max=5.0)
     voltage_limit: float = param(45.0, "V", "armature voltage saturation (paper: 45 V)",
                                  min=0.0, max=1000.0)
-    angle_min: float = param(0.0, "rad", "joint stop", min=-3.2, max=3.2)
-    angle_max: float = param(150 * DEG, "rad", "joint stop (150°)", min=-3.2, max=3.2)
+    angle_min: float = param(0.0, "rad", "joint stop", min=-10.0, max=10.0)
+    angle_max: float = param(150 * DEG, "rad", "joint stop (150°)", min=-10.0, max=10.0)
     gravity: float = param(9.81, "m/s2", "gravitational acceleration", min=0.0, max=20.0)
     angle_start: float = param(30 * DEG, "rad", "initial θ", min=-10.0, max=10.0)
     velocity_start: float = param(0.0, "rad/s", "initial dθ/dt", min=-100.0, max=100.0)
@@ -98,6 +98,18 @@ def for_patient(patient: Patient) -> ElbowParameters:
     arm = lump([(fore, fore.com), (hand, fore.length + hand.com)], fore.length + hand.length)
     return replace(ElbowParameters(), forearm_mass=arm.mass, forearm_com=arm.com,
                    forearm_inertia=arm.inertia)
+
+
+REFERENCE_POSTURES: dict[str, tuple[float, ...]] = {
+    "horizontal": (0.0,),
+    "45_degrees": (45 * DEG,),
+    "90_degrees": (90 * DEG,),
+}
+
+
+def armature(p: ElbowParameters) -> list[float]:
+    """The rotor's inertia as the joint sees it, J_r n² (kg·m²)."""
+    return [p.reflected_rotor_inertia]
 
 
 def motor_speed_model(p: ElbowParameters) -> tuple[float, float]:

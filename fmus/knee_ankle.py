@@ -96,11 +96,11 @@ class KneeAnkleParameters:
                                     min=0.0, max=1.0)
     joint_damping: float = param(0.0, "N.m.s/rad", "passive viscous damping at both joints",
                                  min=0.0, max=1e3)
-    ankle_min: float = param(0.6, "rad", "mechanical stop, shank angle θ1", min=0.0, max=3.2)
-    ankle_max: float = param(1.75, "rad", "mechanical stop, shank angle θ1", min=0.0, max=3.2)
-    knee_flexion_min: float = param(0.0, "rad", "mechanical stop, knee flexion (no hyperextension)",
-                                    min=-1.0, max=3.2)
-    knee_flexion_max: float = param(2.0, "rad", "mechanical stop, knee flexion", min=-1.0, max=3.2)
+    ankle_min: float = param(0.6, "rad", "mechanical stop, shank angle θ1", min=-10.0, max=10.0)
+    ankle_max: float = param(1.75, "rad", "mechanical stop, shank angle θ1", min=-10.0, max=10.0)
+    knee_flexion_min: float = param(0.0, "rad", "mechanical stop, knee flexion (none beyond straight)",
+                                    min=-10.0, max=10.0)
+    knee_flexion_max: float = param(2.0, "rad", "mechanical stop, knee flexion", min=-10.0, max=10.0)
     gravity: float = param(9.81, "m/s2", "gravitational acceleration", min=0.0, max=20.0)
     ankle_angle_start: float = param(math.pi / 2, "rad", "initial θ1", min=-10.0, max=10.0)
     knee_angle_start: float = param(math.pi / 2, "rad", "initial θ2 (paper's thigh angle)",
@@ -143,6 +143,19 @@ def for_patient(patient: Patient) -> KneeAnkleParameters:
         ankle_load_mass=shank.mass,
         knee_load_mass=thigh.mass,
     )
+
+
+# Joint coordinates (ankle, knee flexion) of the paper's postures.
+REFERENCE_POSTURES: dict[str, tuple[float, ...]] = {
+    "standing": (math.pi / 2, 0.0),
+    "range_low": (0.785, math.pi - 2 * 0.785),
+    "range_mid": (1.1775, math.pi - 2 * 1.1775),
+}
+
+
+def armature(p: KneeAnkleParameters) -> None:
+    """No rotor inertia on the joints: the SEA sliders are separate states."""
+    return None
 
 
 def to_joint(theta1: float, theta2: float) -> tuple[float, float]:

@@ -131,13 +131,13 @@ class SitToStandParameters:
                                     min=0.0, max=1e4)
     joint_damping: float = param(0.0, "N.m.s/rad", "passive viscous damping at every joint",
                                  min=0.0, max=1e4)
-    ankle_min: float = param(50 * DEG, "rad", "stop: shank forward of vertical", min=-3.2, max=3.2)
-    ankle_max: float = param(120 * DEG, "rad", "stop: shank behind vertical", min=-3.2, max=3.2)
+    ankle_min: float = param(50 * DEG, "rad", "stop: shank forward of vertical", min=-10.0, max=10.0)
+    ankle_max: float = param(120 * DEG, "rad", "stop: shank behind vertical", min=-10.0, max=10.0)
     knee_min: float = param(0.0, "rad", "stop: knee straight (no hyperextension)",
-                            min=-3.2, max=3.2)
-    knee_max: float = param(130 * DEG, "rad", "stop: knee flexion", min=-3.2, max=3.2)
-    hip_min: float = param(-20 * DEG, "rad", "stop: hip extension", min=-3.2, max=3.2)
-    hip_max: float = param(130 * DEG, "rad", "stop: hip flexion", min=-3.2, max=3.2)
+                            min=-10.0, max=10.0)
+    knee_max: float = param(130 * DEG, "rad", "stop: knee flexion", min=-10.0, max=10.0)
+    hip_min: float = param(-20 * DEG, "rad", "stop: hip extension", min=-10.0, max=10.0)
+    hip_max: float = param(130 * DEG, "rad", "stop: hip flexion", min=-10.0, max=10.0)
     gravity: float = param(9.81, "m/s2", "gravitational acceleration", min=0.0, max=20.0)
     ankle_angle_start: float = param(90 * DEG, "rad", "initial q1 (seated)", min=-10.0, max=10.0)
     knee_angle_start: float = param(90 * DEG, "rad", "initial q2 (seated)", min=-10.0, max=10.0)
@@ -169,6 +169,19 @@ def for_patient(patient: Patient) -> SitToStandParameters:
 
 SEATED = np.array([90 * DEG, 90 * DEG, 90 * DEG])
 STANDING = np.array([90 * DEG, 0.0, 0.0])
+# The seated and standing postures and the way-points of Table VI.2.
+REFERENCE_POSTURES: dict[str, tuple[float, ...]] = {
+    "seated": tuple(SEATED),
+    "prepared": (82 * DEG, 90 * DEG, 90 * DEG),
+    "trunk_forward": (72 * DEG, 75 * DEG, 107 * DEG),
+    "standing_table_vi2": (84 * DEG, 4 * DEG, 4 * DEG),
+    "standing": tuple(STANDING),
+}
+
+
+def armature(p: SitToStandParameters) -> None:
+    """Rigid couplings carry no motor inertia into the joint dynamics."""
+    return None
 
 
 def gravity_closed_form(p: SitToStandParameters, q: np.ndarray) -> np.ndarray:

@@ -38,16 +38,20 @@ class Joint:
     velocity: float = 10.0  # rad/s
 
 
+def _num(x: float) -> str:
+    return repr(float(x))
+
+
 def _inertial(link: Link) -> str:
     # The planar motion never turns about x or z; the same value there keeps
     # the tensor physical (a sphere-like body) without touching the dynamics.
     i = max(link.inertia, 0.0)
     return (
         "    <inertial>\n"
-        f'      <origin xyz="{link.com!r} 0 0" rpy="0 0 0"/>\n'
-        f'      <mass value="{link.mass!r}"/>\n'
-        f'      <inertia ixx="{i!r}" ixy="0" ixz="0" iyy="{i!r}" iyz="0" '
-        f'izz="{i!r}"/>\n'
+        f'      <origin xyz="{_num(link.com)} 0 0" rpy="0 0 0"/>\n'
+        f'      <mass value="{_num(link.mass)}"/>\n'
+        f'      <inertia ixx="{_num(i)}" ixy="0" ixz="0" iyy="{_num(i)}" iyz="0" '
+        f'izz="{_num(i)}"/>\n'
         "    </inertial>\n"
     )
 
@@ -57,8 +61,8 @@ def _visual(link: Link) -> str:
         return ""
     return (
         "    <visual>\n"
-        f'      <origin xyz="{link.length / 2!r} 0 0" rpy="0 1.5707963267948966 0"/>\n'
-        f'      <geometry><cylinder radius="{link.radius!r}" length="{link.length!r}"/></geometry>\n'
+        f'      <origin xyz="{_num(link.length / 2)} 0 0" rpy="0 1.5707963267948966 0"/>\n'
+        f'      <geometry><cylinder radius="{_num(link.radius)}" length="{_num(link.length)}"/></geometry>\n'
         f'      <material name="{link.name}_colour"><color rgba="{link.rgba}"/></material>\n'
         "    </visual>\n"
     )
@@ -94,10 +98,10 @@ def chain_urdf(
             f'  <joint name="{j.name}" type="revolute">\n'
             f'    <parent link="{j.parent}"/>\n'
             f'    <child link="{j.child}"/>\n'
-            f'    <origin xyz="{j.offset!r} 0 0" rpy="0 0 0"/>\n'
+            f'    <origin xyz="{_num(j.offset)} 0 0" rpy="0 0 0"/>\n'
             f'    <axis xyz="{j.axis}"/>\n'
-            f'    <limit lower="{j.lower!r}" upper="{j.upper!r}" effort="{j.effort!r}" '
-            f'velocity="{j.velocity!r}"/>\n'
+            f'    <limit lower="{_num(j.lower)}" upper="{_num(j.upper)}" effort="{_num(j.effort)}" '
+            f'velocity="{_num(j.velocity)}"/>\n'
             "  </joint>\n"
         )
     for name, parent, offset in fixed:
@@ -105,7 +109,7 @@ def chain_urdf(
             f'  <joint name="{name}_mount" type="fixed">\n'
             f'    <parent link="{parent}"/>\n'
             f'    <child link="{name}"/>\n'
-            f'    <origin xyz="{offset!r} 0 0" rpy="0 0 0"/>\n'
+            f'    <origin xyz="{_num(offset)} 0 0" rpy="0 0 0"/>\n'
             "  </joint>\n"
         )
     out.append("</robot>\n")

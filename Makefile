@@ -1,0 +1,33 @@
+# Set-up is part of every target: a fresh machine needs only `make run` or `make test`.
+PYTHON ?= python3
+VENV := .venv
+BIN := $(VENV)/bin
+STAMP := $(VENV)/.installed
+
+.PHONY: run test fmus browser lint bench
+
+$(STAMP): pyproject.toml
+	$(PYTHON) -m venv $(VENV)
+	$(BIN)/python -m pip install --quiet --upgrade pip
+	$(BIN)/python -m pip install --quiet -e '.[dev]'
+	touch $(STAMP)
+
+fmus: $(STAMP)
+	$(BIN)/exotwin fmus build > build-fmus.log 2>&1 || (cat build-fmus.log; exit 1)
+	@echo "FMUs built in build/fmus (log: build-fmus.log)"
+
+# Debian's Chromium for the browser tests; Playwright cannot download browsers here.
+browser:
+	@command -v chromium >/dev/null 2>&1 || (apt-get update -qq && apt-get install -y -qq chromium)
+
+run: fmus
+	$(BIN)/exotwin serve
+
+test: fmus browser
+	$(BIN)/python -m pytest -q
+
+lint: $(STAMP)
+	$(BIN)/ruff check fmus server sessions twin tests
+
+bench: fmus
+	$(BIN)/exotwin bench

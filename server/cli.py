@@ -1,0 +1,112 @@
+"""The `exotwin` command line: one entry point, a sub-command per job.
+
+Handlers import what they need lazily so that `exotwin --help` and quick
+commands start fast. A bad argument or parameter prints a one-line error and
+exits with code 2, writing nothing.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from collections.abc import Callable, Sequence
+from pathlib import Path
+
+EXIT_USAGE = 2
+
+
+class UsageError(Exception):
+    """A problem with what the user asked for: reported in one line, exit 2."""
+
+
+def _fmus_build(args: argparse.Namespace) -> int:
+    from fmus.build import build_all
+
+    for path in build_all(Path(args.out) if args.out else None):
+        print(path)
+    return 0
+
+
+def _fmus_list(args: argparse.Namespace) -> int:
+    from fmpy import read_model_description
+
+    from fmus.build import fmu_path
+    from fmus.devices import DEVICES
+
+    listing = []
+    for d in DEVICES.values():
+        path = fmu_path(d.model_name)
+        md = read_model_description(str(path))
+        listing.append({
+            "name": md.modelName,
+            "device": d.kind,
+            "path": str(path),
+            "fmi_version": md.fmiVersion,
+            "variables": [
+                {"name": v.name, "value_reference": v.valueReference, "causality": v.causality,
+                 "variability": v.variability, "unit": v.unit, "start": v.start,
+                 "min": v.min, "max": v.max, "description": v.description}
+                for v in md.modelVariables
+            ],
+        })
+    if args.json:
+        print(json.dumps(listing, indent=2))
+    else:
+        for item in listing:
+            print(f"{item['name']:14s} FMI {item['fmi_version']}  {len(item['variables']):3d} "
+                  f"variables  {item['path']}")
+    return 0
+
+
+def _model(args: argparse.Namespace) -> int:
+    from fmus.model_report import model_report
+
+    report = model_report(args.device, args.patient_mass, args.patient_height, args.sex)
+    if args.json:
+        print(json.dumps(report, indent=2))
+    else:
+        print(f"{report['device']}: URDF {report['urdf']}")
+        for name, value in report["parameters"].items():
+            print(f"  {name:28s} {value:.6g}")
+        for posture, torques in report["gravity_torques"].items():
+            print(f"  G({posture}) = {', '.join(f'{t:.3f}' for t in torques)} N·m")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="exotwin", description=__doc__.splitlines()[0])
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    fmus = sub.add_parser("fmus", help="build and list the plant FMUs")
+    fmus_sub = fmus.add_subparsers(dest="fmus_command", required=True)
+    build = fmus_sub.add_parser("build", help="compile every FMU from its C sources")
+    build.add_argument("--out", help="output folder (default build/fmus)")
+    build.set_defaults(handler=_fmus_build)
+    listing = fmus_sub.add_parser("list", help="the built FMUs and their variables")
+    listing.add_argument("--json", action="store_true")
+    listing.set_defaults(handler=_fmus_list)
+
+    model = sub.add_parser("model", help="a device's parameter set, URDF and gravity torques")
+    model.add_argument("device", help="knee_ankle, sit_to_stand or elbow")
+    model.add_argument("--patient-mass", type=float, help="body mass, kg")
+    model.add_argument("--patient-height", type=float, help="height, m")
+    model.add_argument("--sex", choices=("male", "female"), default="male")
+    model.add_argument("--json", action="store_true")
+    model.set_defaults(handler=_model)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    handler: Callable[[argparse.Namespace], int] = args.handler
+    try:
+        return handler(args)
+    except (UsageError, ValueError, FileNotFoundError) as exc:
+        print(f"exotwin: error: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+
+
+if __name__ == "__main__":
+    sys.exit(main())
