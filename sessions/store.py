@@ -135,7 +135,7 @@ class Metric:
     unit: str
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)  # == on arrays is elementwise: compare fields yourself
 class Telemetry:
     session_id: int
     control_rate_hz: float
@@ -206,18 +206,22 @@ def transaction(conn: sqlite3.Connection) -> Iterator[sqlite3.Connection]:
         try:
             yield conn
         except BaseException:
-            conn.execute(f"ROLLBACK TO {name}")
-            conn.execute(f"RELEASE {name}")
+            # Some errors (disk full, I/O) make SQLite roll back on its own;
+            # a ROLLBACK TO then fails and would hide the real error.
+            if conn.in_transaction:
+                conn.execute(f"ROLLBACK TO {name}")
+                conn.execute(f"RELEASE {name}")
             raise
         conn.execute(f"RELEASE {name}")
     else:
         conn.execute("BEGIN IMMEDIATE")
         try:
             yield conn
+            conn.execute("COMMIT")
         except BaseException:
-            conn.execute("ROLLBACK")
+            if conn.in_transaction:
+                conn.execute("ROLLBACK")
             raise
-        conn.execute("COMMIT")
 
 
 def schema_version(conn: sqlite3.Connection) -> int:
@@ -752,10 +756,16 @@ def recover_interrupted_sessions(
                 if last_tick is None
                 else f"telemetry kept up to tick {last_tick}"
             )
+            if all_running:
+                why = f"it was being written {who}; aborted on request of the new server"
+            else:
+                why = (
+                    f"it was being written {who}, which is no longer running "
+                    "(killed, crashed or power loss)"
+                )
             message = (
                 f"session {session_id} was still running when the store was opened by {me}; "
-                f"it was being written {who}, which is no longer running (killed, crashed "
-                f"or power loss); {kept}"
+                f"{why}; {kept}"
             )
             details = {
                 "reason": "writer_gone" if not all_running else "forced",
@@ -990,6 +1000,17 @@ class TelemetryWriter:
         ).fetchone()
         # Resume after chunks already stored (e.g. a writer re-created mid-session).
         self._next_chunk = 0 if last[0] is None else last[0] + 1
+        if last[0] is not None:
+            (stored,) = conn.execute(
+                "SELECT channels FROM telemetry_chunks WHERE session_id = ? AND chunk_index = ?",
+                (session.id, last[0]),
+            ).fetchone()
+            if json.loads(stored) != names:
+                # One channel set per session keeps read_telemetry a plain table.
+                raise StoreError(
+                    f"session {session.id} already has telemetry with channels "
+                    f"{json.loads(stored)}, not {names}"
+                )
         self.last_tick: int | None = last[1]
         self.committed_samples = 0
 
@@ -1014,8 +1035,10 @@ class TelemetryWriter:
             )
         self._check_tick(tick)
         flushed = False
-        if self._count and tick != self._first_tick + self._count:
-            flushed = self.flush()
+        if self._count == self.chunk_samples or (
+            self._count and tick != self._first_tick + self._count
+        ):
+            flushed = self.flush()  # a full buffer is left only by a failed commit
         if not self._count:
             self._first_tick = tick
         self._buffer[:, self._count] = row
@@ -1061,6 +1084,8 @@ class TelemetryWriter:
             raise StoreError(f"session {self.session_id}: ticks in a block must strictly increase")
         self._check_tick(int(tick_array[0]))
         chunks = 0
+        if self._count == self.chunk_samples:  # left full by a failed commit
+            chunks += self.flush()
         # Split at tick gaps, then copy runs into the buffer chunk by chunk.
         breaks = np.flatnonzero(np.diff(tick_array) != 1) + 1
         for run in np.split(np.arange(n), breaks):

@@ -419,6 +419,8 @@ def test_writer_recreated_mid_session_continues(conn: sqlite3.Connection) -> Non
     s = _session(conn)
     with store.TelemetryWriter(conn, s.id, ["q"]) as writer:
         writer.append_block(0, np.ones((30, 1)))
+    with pytest.raises(StoreError, match=r"already has telemetry with channels \['q'\]"):
+        store.TelemetryWriter(conn, s.id, ["q", "qd"])
     with store.TelemetryWriter(conn, s.id, ["q"]) as writer:
         assert writer.last_tick == 29
         with pytest.raises(StoreError, match="does not follow"):
@@ -427,6 +429,30 @@ def test_writer_recreated_mid_session_continues(conn: sqlite3.Connection) -> Non
     telemetry = store.read_telemetry(conn, s.id)
     np.testing.assert_array_equal(telemetry.ticks, np.arange(31))
     assert telemetry.channels["q"][-1] == 2.0
+
+
+def test_failed_commit_keeps_samples_for_the_next_one(tmp_path: Path) -> None:
+    db = tmp_path / "busy.db"
+    conn = store.open_store(db, timeout_s=0.05)
+    _patient(conn)
+    s = _session(conn, rate=10.0)
+    writer = store.TelemetryWriter(conn, s.id, ["q"])
+    locker = sqlite3.connect(db, isolation_level=None)
+    locker.execute("BEGIN IMMEDIATE")  # another writer holds the lock too long
+    for tick in range(9):
+        writer.append(tick, [float(tick)])
+    with pytest.raises(sqlite3.OperationalError, match="locked"):
+        writer.append(9, [9.0])  # fills the chunk; its commit times out
+    with pytest.raises(sqlite3.OperationalError, match="locked"):
+        writer.append_block(10, np.array([[10.0], [11.0]]))
+    locker.execute("ROLLBACK")
+    locker.close()
+    assert writer.append(10, [10.0])  # commits the full chunk left over, then buffers tick 10
+    writer.close()
+    telemetry = store.read_telemetry(conn, s.id)
+    np.testing.assert_array_equal(telemetry.channels["q"], np.arange(11.0))
+    assert not conn.in_transaction
+    conn.close()
 
 
 # ---------------------------------------------------------------- crash recovery
@@ -453,8 +479,9 @@ def _dump_session(conn: sqlite3.Connection, session_id: int) -> dict[str, list[t
 @pytest.mark.parametrize(
     ("kill_after_flushes", "then_ticks", "pace"),
     # Unpaced, the kill lands wherever the child is, mostly inside a commit;
-    # paced, it lands at a chosen depth into the unflushed buffer.
-    [(1, 0, 0), (4, 0, 0), (2, 500, 20000), (3, 950, 20000)],
+    # paced, it lands a chosen number of ticks after a commit: 950, deep into
+    # the buffer; 1500, where a writer buffering over 1 s would lose over 1 s.
+    [(1, 0, 0), (4, 0, 0), (2, 1500, 20000), (3, 950, 20000)],
 )
 def test_sigkill_mid_session_leaves_a_clean_store(
     tmp_path: Path, kill_after_flushes: int, then_ticks: int, pace: float
