@@ -784,7 +784,7 @@ def test_patient_history_trends(conn: sqlite3.Connection) -> None:
 
 
 def test_patient_history_filters_and_degenerate_cases(conn: sqlite3.Connection) -> None:
-    sessions = _history_fixture(conn)
+    _history_fixture(conn)
     extra = _session(conn, protocol="isokinetic", started_at=T0 + timedelta(days=20))
     store.record_metric(conn, extra.id, "peak_torque", 50.0, "N m")
     store.end_session(conn, extra.id, "aborted")
@@ -796,7 +796,6 @@ def test_patient_history_filters_and_degenerate_cases(conn: sqlite3.Connection) 
     assert (len(trend.points), trend.change, trend.change_pct) == (1, 0.0, 0.0)
     assert trend.slope_per_day is None and trend.slope_per_session is None
     assert [s.session.id for s in only.sessions] == [extra.id]
-    assert sessions[0].id != extra.id
     newcomer = _patient(conn, "P-NEW")
     empty = store.patient_history(conn, newcomer.id)
     assert empty.sessions == () and empty.trends == {}
