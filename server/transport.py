@@ -36,6 +36,8 @@ class Handle(Protocol):
 class Transport(Protocol):
     def publish(self, key: str, payload: bytes) -> None: ...
 
+    def has_subscribers(self, key: str) -> bool: ...
+
     def subscribe(self, key_expr: str, callback: DataCallback) -> Handle: ...
 
     def declare_token(self, key: str) -> Handle: ...
@@ -222,6 +224,14 @@ class ZenohTransport:
     def publish(self, key: str, payload: bytes) -> None:
         self.publisher(key).put(payload)
 
+    def has_subscribers(self, key: str) -> bool:
+        """True once a subscriber for `key` is known here: publishing before that is lost.
+
+        `Publisher.matching_status` is a MatchingStatus object (always truthy), not the bool
+        the stub file announces; the flag is its `.matching`.
+        """
+        return bool(self.publisher(key).matching_status.matching)
+
     def _keep(self, entity: object) -> _ZenohHandle:
         handle = _ZenohHandle(self, entity)
         self._entities.add(handle)
@@ -335,6 +345,9 @@ class InMemoryTransport:
         for expr, callback in list(self._subs.values()):
             if self._matches(expr, key):
                 callback(key, payload)
+
+    def has_subscribers(self, key: str) -> bool:
+        return any(self._matches(expr, key) for expr, _ in self._subs.values())
 
     def subscribe(self, key_expr: str, callback: DataCallback) -> Handle:
         sid = self._id()
