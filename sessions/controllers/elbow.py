@@ -31,6 +31,11 @@ observable; :func:`disturbance_observer_gain` uses it. With ``L_v = 1`` the cont
 ``u = −L x̂ − L_v v̂`` then cancels ``v`` exactly, as the paper intends. (From the speed
 the ``z = 0`` mode of the difference quotient is unobservable instead; it is already
 dead-beat, so all observer poles still sit at 0 — see :func:`place_poles_siso`.)
+
+**Assist share.** ``L_v = 1`` makes the actuator carry the whole disturbance. For a
+share ``k`` of it, ``L_v = k (1 + L₂) − L₂``, not ``k``, because ``L₂`` also feeds back
+``x₂``, which contains ``v`` (:class:`ElbowRegulator`). :func:`assist_voltage` gives the
+feedforward for ``k_g · M L g cos θ`` when a gravity model is used instead.
 """
 
 from __future__ import annotations
@@ -54,7 +59,7 @@ from sessions.controllers.validation import (
 )
 
 ELBOW_A = -0.684190  # motor pole: H(z) = b/(z + a), dimensionless
-ELBOW_B = 2.639179  # motor gain, (rad/s)/V per sample
+ELBOW_B = 2.639179  # motor gain, (rad/s)/V (the paper does not state its speed unit)
 ELBOW_SAMPLE_TIME = 0.0625  # s
 # J·(N1/N2) in kg·m². The paper gives neither J nor N1/N2, only R = 0.0563 to three
 # figures; its L₁ = −26.3269 needs R = 0.056302..., which is exactly b/(750 h). The
@@ -121,8 +126,8 @@ class ArxModel:
     sample_time: float | None = None
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "a", float_tuple(self.a, "a") if len(self.a) else ())
-        object.__setattr__(self, "b", float_tuple(self.b, "b") if len(self.b) else ())
+        object.__setattr__(self, "a", float_tuple(self.a, "a"))
+        object.__setattr__(self, "b", float_tuple(self.b, "b"))
         nonnegative_int(self.delay, "delay")
         if self.sample_time is not None:
             positive_scalar(self.sample_time, "sample_time")
@@ -157,8 +162,8 @@ class ArxModel:
         y = np.zeros(u.size)
         y[: self.start] = seed[: self.start]
         for k in range(self.start, u.size):
-            past_y = y[k - len(a) : k][::-1] if len(a) else np.zeros(0)
-            past_u = u[k - d - len(b) + 1 : k - d + 1][::-1] if len(b) else np.zeros(0)
+            past_y = y[k - len(a) : k][::-1]
+            past_u = u[k - d - len(b) + 1 : k - d + 1][::-1]
             y[k] = -a @ past_y + b @ past_u
         return y
 

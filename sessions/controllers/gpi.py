@@ -26,7 +26,7 @@ rad/s⁵ with the thesis' gains). Five integrators (a degree-7 polynomial) cance
 
 **Sampling.** The controller is discrete (rectangle-rule integrals, zero-order-hold
 output). The thesis' fast triple pole at −87.4 rad/s makes the sampled loop unstable for
-``dt`` above about 7 ms — the prototype's 10 ms included — so :class:`GPIController`
+``dt`` above 7.4 ms — the prototype's 10 ms included — so :class:`GPIController`
 checks the nominal sampled loop and refuses such ``dt`` (see :func:`sampled_spectral_radius`).
 """
 
