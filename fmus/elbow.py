@@ -5,9 +5,11 @@ first-order ARX model at h = 62.5 ms (a = −0.684190, b = 2.639179) and gives
 the torque model's gain R = J b (N1/N2) / h = 0.0563, but neither the motor's
 constants nor M, L, N1/N2. The continuous parameters here are chosen so that
 the zero-order-hold discretization of the plant reproduces exactly those
-numbers (see `discretize`): a 50:1 gear, a 0.741 kg load on a 0.30 m bar
-(which gives R = 0.0563 to the paper's three digits), a 1e-5 kg·m² rotor,
-and the electrical constants that follow from a and b.
+numbers (see `discretize`): a 50:1 gear and a 0.30 m bar whose load makes
+J·N1/N2 = 1/750 kg·m² exactly — the value the paper's printed feedback gain
+L = [−26.3269, 2.1665] needs (R = b/(750 h) = 0.05630; the rounded R = 0.0563
+would give −26.3281) — a 1e-5 kg·m² rotor, and the electrical constants that
+follow from a and b.
 
 Angle: θ is the forearm's elevation above the horizontal, so that the static
 torque is the paper's M L g cos θ (eq. 7); the joint stops are 0 and 150°.
@@ -32,7 +34,8 @@ IDENTIFIED_B = 2.639179  # (rad/s)/V
 IDENTIFICATION_STEP = 0.0625  # s
 PAPER_R = 0.0563
 
-_GEAR, _ROTOR, _M, _L = 50.0, 1e-5, 0.741, 0.30
+_GEAR, _ROTOR, _L = 50.0, 1e-5, 0.30
+_M = _GEAR / (750.0 * _L**2)  # kg: J N1/N2 = M L² / n = 1/750 kg·m²
 _K2 = -math.log(-IDENTIFIED_A) / IDENTIFICATION_STEP  # 1/s, pole of k1/(s + k2)
 _K1 = IDENTIFIED_B * _K2 / (1 + IDENTIFIED_A)  # (rad/s²)/V
 _KE = _K2 / _K1  # V·s/rad; with no friction k2/k1 = K_e

@@ -98,9 +98,10 @@ class KneeAnkleParameters:
                                  min=0.0, max=1e3)
     ankle_min: float = param(0.6, "rad", "mechanical stop, shank angle θ1", min=-10.0, max=10.0)
     ankle_max: float = param(1.75, "rad", "mechanical stop, shank angle θ1", min=-10.0, max=10.0)
-    knee_flexion_min: float = param(0.0, "rad", "mechanical stop, knee flexion (none beyond straight)",
+    knee_flexion_min: float = param(0.0, "rad", "mechanical stop, knee straight",
                                     min=-10.0, max=10.0)
-    knee_flexion_max: float = param(2.0, "rad", "mechanical stop, knee flexion", min=-10.0, max=10.0)
+    knee_flexion_max: float = param(2.0, "rad", "mechanical stop, knee flexion",
+                                    min=-10.0, max=10.0)
     gravity: float = param(9.81, "m/s2", "gravitational acceleration", min=0.0, max=20.0)
     ankle_angle_start: float = param(math.pi / 2, "rad", "initial θ1", min=-10.0, max=10.0)
     knee_angle_start: float = param(math.pi / 2, "rad", "initial θ2 (paper's thigh angle)",

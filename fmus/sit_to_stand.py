@@ -112,7 +112,8 @@ class SitToStandParameters:
     seat_stiffness: float = param(3e4, "N/m", "seat cushion stiffness", min=1.0, max=1e7)
     seat_damping: float = param(1.5, "s/m", "Hunt–Crossley damping of the seat",
                                 min=0.0, max=100.0)
-    seat_friction_coefficient: float = param(0.6, "1", "seat friction coefficient", min=0.0, max=2.0)
+    seat_friction_coefficient: float = param(0.6, "1", "seat friction coefficient",
+                                             min=0.0, max=2.0)
     seat_slip_velocity: float = param(0.01, "m/s", "velocity that regularises Coulomb friction",
                                       min=1e-5, max=1.0)
     backlash: float = param(0.0, "rad", "dead band of every actuator coupling (prototype defect)",
@@ -131,7 +132,8 @@ class SitToStandParameters:
                                     min=0.0, max=1e4)
     joint_damping: float = param(0.0, "N.m.s/rad", "passive viscous damping at every joint",
                                  min=0.0, max=1e4)
-    ankle_min: float = param(50 * DEG, "rad", "stop: shank forward of vertical", min=-10.0, max=10.0)
+    ankle_min: float = param(50 * DEG, "rad", "stop: shank forward of vertical",
+                             min=-10.0, max=10.0)
     ankle_max: float = param(120 * DEG, "rad", "stop: shank behind vertical", min=-10.0, max=10.0)
     knee_min: float = param(0.0, "rad", "stop: knee straight (no hyperextension)",
                             min=-10.0, max=10.0)

@@ -62,7 +62,8 @@ def _visual(link: Link) -> str:
     return (
         "    <visual>\n"
         f'      <origin xyz="{_num(link.length / 2)} 0 0" rpy="0 1.5707963267948966 0"/>\n'
-        f'      <geometry><cylinder radius="{_num(link.radius)}" length="{_num(link.length)}"/></geometry>\n'
+        f'      <geometry><cylinder radius="{_num(link.radius)}" '
+        f'length="{_num(link.length)}"/></geometry>\n'
         f'      <material name="{link.name}_colour"><color rgba="{link.rgba}"/></material>\n'
         "    </visual>\n"
     )
@@ -89,7 +90,8 @@ def chain_urdf(
             body += (
                 "    <visual>\n"
                 '      <geometry><sphere radius="0.06"/></geometry>\n'
-                f'      <material name="{link.name}_colour"><color rgba="{link.rgba}"/></material>\n'
+                f'      <material name="{link.name}_colour">'
+                f'<color rgba="{link.rgba}"/></material>\n'
                 "    </visual>\n"
             )
         out.append(f'  <link name="{link.name}">\n{body}  </link>\n')

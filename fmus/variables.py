@@ -263,7 +263,8 @@ class FmuDefinition:
             "};",
             "",
             "static const VariableInfo VARIABLES[NV] = {",
-            '    {"time", CAUSALITY_INDEPENDENT, VARIABILITY_CONTINUOUS, 0.0, -HUGE_VAL, HUGE_VAL},',
+            '    {"time", CAUSALITY_INDEPENDENT, VARIABILITY_CONTINUOUS, 0.0, '
+            '-HUGE_VAL, HUGE_VAL},',
         ]
         for v in self.variables:
             start = repr(v.start) if v.start is not None else "0.0"

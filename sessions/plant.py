@@ -1,0 +1,155 @@
+"""A plant FMU stepped at a fixed communication step, as fast as fmpy allows.
+
+The hot path calls fmpy's raw ctypes functions (fmi3SetFloat64, fmi3DoStep,
+fmi3GetFloat64) with value-reference and value arrays allocated once, and
+checks each status itself; the wrapper methods cost twice as much per call.
+Time is `step_index * step`, never an accumulated sum, so a session is a
+pure function of its step count.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import dataclasses
+import functools
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+from fmpy import extract, read_model_description
+from fmpy.fmi3 import FMU3Slave, fmi3Float64, fmi3ValueReference
+
+from fmus.build import fmu_path
+from fmus.devices import device
+
+_OK = 0
+
+
+class PlantError(RuntimeError):
+    """The FMU refused a call; the message carries the FMU's own log."""
+
+
+@functools.cache
+def _unpacked(path: str, mtime: float) -> tuple[str, Any]:
+    # one extraction per FMU file and process: instances share the unzipped binary
+    return extract(path), read_model_description(path)
+
+
+class Plant:
+    """One FMU instance: set inputs, step, read outputs, by name or by array."""
+
+    def __init__(self, kind: str, parameters: Any, inputs: Sequence[str],
+                 outputs: Sequence[str], step: float = 1e-3, name: str = "plant") -> None:
+        model = device(kind)
+        path = fmu_path(model.model_name)
+        unzipdir, md = _unpacked(str(path), path.stat().st_mtime)
+        self.kind = kind
+        self.step_size = step
+        self.variables = {v.name: v for v in md.modelVariables}
+        self.log: list[str] = []
+        self._fmu = FMU3Slave(guid=md.guid, unzipDirectory=unzipdir,
+                              modelIdentifier=md.coSimulation.modelIdentifier, instanceName=name)
+        self._fmu.instantiate(loggingOn=True, logMessage=self._log_message)
+        self._set_fn = self._fmu._functions["fmi3SetFloat64"]
+        self._get_fn = self._fmu._functions["fmi3GetFloat64"]
+        self._step_fn = self._fmu._functions["fmi3DoStep"]
+        self._instance = self._fmu.component
+        self.input_names = tuple(inputs)
+        self.output_names = tuple(outputs)
+        self._in_vr = self._vrs(self.input_names)
+        self._out_vr = self._vrs(self.output_names)
+        self._in = (fmi3Float64 * len(self.input_names))()
+        self._out = (fmi3Float64 * len(self.output_names))()
+        self.inputs = np.frombuffer(self._in, dtype=np.float64)
+        self.outputs = np.frombuffer(self._out, dtype=np.float64)
+        self._flags = [ctypes.c_bool() for _ in range(3)]
+        self._last = fmi3Float64()
+        self.step_index = 0
+        self.parameters = parameters
+        self._initialize(parameters)
+
+    # -------------------------------------------------------------- set-up
+
+    def _log_message(self, _env: Any, _status: int, _category: bytes, message: bytes) -> None:
+        self.log.append(message.decode(errors="replace"))
+
+    def _vrs(self, names: Sequence[str]) -> Any:
+        missing = [n for n in names if n not in self.variables]
+        if missing:
+            raise ValueError(f"{self.kind} FMU has no variables {missing}")
+        return (fmi3ValueReference * len(names))(*[self.variables[n].valueReference
+                                                  for n in names])
+
+    def _check(self, status: int, what: str) -> None:
+        if status != _OK:
+            detail = self.log[-1] if self.log else "no message"
+            raise PlantError(f"{self.kind} FMU: {what} failed: {detail}")
+
+    def _initialize(self, parameters: Any) -> None:
+        self._fmu.enterInitializationMode(startTime=0.0)
+        values = {k: float(v) for k, v in dataclasses.asdict(parameters).items()
+                  if k in self.variables}
+        self.set(**values)
+        self._fmu.exitInitializationMode()
+        self.step_index = 0
+        self.read()
+
+    def reset(self, parameters: Any | None = None) -> None:
+        """Back to t = 0 with these (or the same) parameters."""
+        self._fmu.reset()
+        self.parameters = parameters or self.parameters
+        self._initialize(self.parameters)
+
+    # -------------------------------------------------------------- by name
+
+    def set(self, **values: float) -> None:
+        names = list(values)
+        vr = self._vrs(names)
+        arr = (fmi3Float64 * len(names))(*[float(values[n]) for n in names])
+        self._check(self._set_fn(self._instance, vr, len(names), arr, len(names)),
+                    f"setting {', '.join(names)}")
+
+    def get(self, *names: str) -> list[float]:
+        vr = self._vrs(names)
+        arr = (fmi3Float64 * len(names))()
+        self._check(self._get_fn(self._instance, vr, len(names), arr, len(names)), "get")
+        return list(arr)
+
+    # -------------------------------------------------------------- hot path
+
+    def write(self) -> None:
+        """Send `self.inputs` (already filled in place) to the FMU."""
+        n = len(self.input_names)
+        self._check(self._set_fn(self._instance, self._in_vr, n, self._in, n), "setting inputs")
+
+    def advance(self) -> None:
+        """One communication step."""
+        f = self._flags
+        t = self.step_index * self.step_size
+        status = self._step_fn(self._instance, fmi3Float64(t), fmi3Float64(self.step_size),
+                               ctypes.c_bool(True), ctypes.byref(f[0]), ctypes.byref(f[1]),
+                               ctypes.byref(f[2]), ctypes.byref(self._last))
+        self._check(status, f"doStep at t = {t:.6f} s")
+        self.step_index += 1
+
+    def read(self) -> np.ndarray:
+        """Refresh and return `self.outputs` (a view; copy it to keep it)."""
+        n = len(self.output_names)
+        self._check(self._get_fn(self._instance, self._out_vr, n, self._out, n), "get outputs")
+        return self.outputs
+
+    def step(self, inputs: np.ndarray | Sequence[float] | None = None) -> np.ndarray:
+        """Set inputs, step once, read outputs."""
+        if inputs is not None:
+            self.inputs[:] = inputs
+        self.write()
+        self.advance()
+        return self.read()
+
+    @property
+    def time(self) -> float:
+        return self.step_index * self.step_size
+
+    def close(self) -> None:
+        self._fmu.terminate()
+        self._fmu.freeInstance()

@@ -1,0 +1,249 @@
+"""A simulated device: what a real exoskeleton's firmware does, plus its body.
+
+Per control tick (1 kHz by default):
+    measured state → safety supervisor checks → controller (or hold) →
+    command caps → simulated patient's torque → plant FMU step → sample.
+Commands from the session (setpoint, assist gain, range of motion, run
+state, emergency stop) are applied between ticks and acknowledged with the
+tick they take effect at, so an emergency stop takes effect within one
+control period. The whole thing is a pure function of its parameters, the
+patient profile (with its seed) and the timeline of commands.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from enum import IntEnum
+from typing import Any
+
+import numpy as np
+
+from fmus.anthropometry import Patient
+from fmus.devices import device as device_spec
+from sessions.plant import Plant
+from sessions.safety import SafetyEvent, Supervisor
+from sessions.simulated.elbow import ElbowPhysics
+from sessions.simulated.knee_ankle import KneeAnklePhysics
+from sessions.simulated.physics import DevicePhysics
+from sessions.simulated.sit_to_stand import SitToStandPhysics
+from sessions.simulated_patient import PatientProfile, SimulatedPatient
+
+JOINT_FIELDS = ("angle", "velocity", "setpoint", "device_torque", "human_torque",
+                "motor_command")
+CONTROL_PERIOD = 1e-3  # s
+
+
+class RunState(IntEnum):
+    IDLE = 0
+    RUNNING = 1
+    PAUSED = 2
+    STOPPED = 3
+
+
+@dataclass(frozen=True)
+class Ack:
+    """A device's answer to a command."""
+
+    accepted: bool
+    tick: int  # the tick from which it takes effect (or was refused)
+    message: str = ""
+
+
+def telemetry_channels(physics: DevicePhysics) -> tuple[str, ...]:
+    """Names of the float64 channels of one sample, in order."""
+    per_joint = tuple(f"{j}_{f}" for j in physics.joints for f in JOINT_FIELDS)
+    shares = tuple(f"{j}_effort_share" for j in physics.joints)
+    return ("t", "safety", "run_state") + per_joint + physics.sensor_names + shares
+
+
+def make_physics(kind: str, parameters: Any, **options: Any) -> DevicePhysics:
+    if kind == "knee_ankle":
+        return KneeAnklePhysics(parameters, **options)
+    if kind == "sit_to_stand":
+        return SitToStandPhysics(parameters, **options)
+    if kind == "elbow":
+        return ElbowPhysics(parameters, **options)
+    raise ValueError(f"unknown device kind {kind!r}")
+
+
+@dataclass
+class SimulatedDevice:
+    kind: str
+    parameters: Any
+    profile: PatientProfile = field(default_factory=PatientProfile)
+    dt: float = CONTROL_PERIOD
+    options: dict[str, Any] = field(default_factory=dict)
+    on_event: Callable[[int, SafetyEvent], None] | None = None
+
+    def __post_init__(self) -> None:
+        self.physics = make_physics(self.kind, self.parameters, **self.options)
+        self.joints = self.physics.joints
+        n = len(self.joints)
+        self.plant = Plant(self.kind, self.parameters, self.physics.plant_inputs,
+                           self.physics.plant_outputs, step=self.dt)
+        self.supervisor = Supervisor(self.physics.limits())
+        self.patient = SimulatedPatient(self.profile, self.joints, self.physics.patient_sides,
+                                        self.physics.joint_inertia, dt=self.dt)
+        self.channels = telemetry_channels(self.physics)
+        self.sample = np.zeros(len(self.channels))
+        self.tick_count = 0
+        self.run_state = RunState.IDLE
+        self.assist_gain = np.zeros(n)
+        self.target = self.physics.initial_angle.copy()
+        self.target_velocity = np.zeros(n)
+        self.target_acceleration = np.zeros(n)
+        self._hold_angle: np.ndarray | None = None
+        self._measured = self.physics.measure(self.plant.read())
+        self.events: list[tuple[int, SafetyEvent]] = []
+
+    @classmethod
+    def for_patient(cls, kind: str, patient: Patient | None = None, **kwargs: Any
+                    ) -> SimulatedDevice:
+        spec = device_spec(kind)
+        parameters = spec.for_patient(patient) if patient else spec.default_parameters()
+        return cls(kind, parameters, **kwargs)
+
+    # ------------------------------------------------------------ commands
+
+    def _emit(self, events: list[SafetyEvent]) -> None:
+        for e in events:
+            self.events.append((self.tick_count, e))
+            if self.on_event:
+                self.on_event(self.tick_count, e)
+
+    def _ack(self, events: list[SafetyEvent] | None = None) -> Ack:
+        events = events or []
+        self._emit(events)
+        refused = [e for e in events if e.kind == "refused"]
+        if refused:
+            return Ack(False, self.tick_count, refused[0].message)
+        return Ack(True, self.tick_count, "; ".join(e.message for e in events))
+
+    def _refuse(self, message: str) -> Ack:
+        return self._ack([SafetyEvent("refused", message)])
+
+    def _joint_index(self, joint: int | str) -> int | None:
+        if isinstance(joint, str):
+            return self.joints.index(joint) if joint in self.joints else None
+        return joint if 0 <= joint < len(self.joints) else None
+
+    def set_setpoint(self, target: np.ndarray, velocity: np.ndarray | None = None,
+                     acceleration: np.ndarray | None = None) -> Ack:
+        self.supervisor.heard_from_session()
+        target = np.asarray(target, float)
+        n = len(self.joints)
+        velocity = np.zeros(n) if velocity is None else np.asarray(velocity, float)
+        acceleration = np.zeros(n) if acceleration is None else np.asarray(acceleration, float)
+        if target.shape != (n,) or velocity.shape != (n,) or acceleration.shape != (n,):
+            return self._refuse(f"setpoint refused: expected {n} values per field")
+        if not (np.all(np.isfinite(target)) and np.all(np.isfinite(velocity))
+                and np.all(np.isfinite(acceleration))):
+            return self._refuse("setpoint refused: not a finite number")
+        self.target, self.target_velocity, self.target_acceleration = (
+            target, velocity, acceleration)
+        return Ack(True, self.tick_count)
+
+    def set_assist_gain(self, joint: int | str, gain: float) -> Ack:
+        self.supervisor.heard_from_session()
+        j = self._joint_index(joint)
+        if j is None:
+            return self._refuse(f"assist gain refused: no joint {joint!r} on {self.kind}")
+        if not (np.isfinite(gain) and 0.0 <= gain <= 1.0):
+            return self._refuse(f"assist gain for {self.joints[j]} refused: {gain} is outside "
+                                "[0, 1] (0–100 %)")
+        self.assist_gain[j] = gain
+        return Ack(True, self.tick_count)
+
+    def set_range_of_motion(self, joint: int | str, low: float, high: float) -> Ack:
+        self.supervisor.heard_from_session()
+        j = self._joint_index(joint)
+        if j is None:
+            return self._refuse(f"range of motion refused: no joint {joint!r} on {self.kind}")
+        _, events = self.supervisor.set_range_of_motion(j, low, high)
+        return self._ack(events)
+
+    def start(self) -> Ack:
+        self.supervisor.heard_from_session()
+        if self.supervisor.holding:
+            reason = "emergency stop is active" if self.supervisor.estop else \
+                self.supervisor.fault or "the session is silent"
+            return self._refuse(f"start refused: {reason}; clear it first")
+        if self.run_state != RunState.RUNNING:
+            self.physics.reset()
+        self.run_state = RunState.RUNNING
+        return Ack(True, self.tick_count)
+
+    def pause(self) -> Ack:
+        self.supervisor.heard_from_session()
+        self.run_state = RunState.PAUSED
+        return Ack(True, self.tick_count)
+
+    def stop(self) -> Ack:
+        self.supervisor.heard_from_session()
+        self.run_state = RunState.STOPPED
+        return Ack(True, self.tick_count)
+
+    def emergency_stop(self, source: str = "console") -> Ack:
+        return self._ack(self.supervisor.emergency_stop(source))
+
+    def clear_emergency_stop(self, source: str = "console") -> Ack:
+        self.supervisor.heard_from_session()
+        return self._ack(self.supervisor.clear(source))
+
+    def keep_alive(self) -> None:
+        self.supervisor.heard_from_session()
+
+    # ------------------------------------------------------------ the loop
+
+    @property
+    def time(self) -> float:
+        return self.tick_count * self.dt
+
+    def tick(self) -> np.ndarray:
+        """One control period; returns the sample (a view: copy to keep it)."""
+        physics, sup, m = self.physics, self.supervisor, self._measured
+        self._emit(sup.check(m.angle, m.velocity, self.dt))
+        if sup.holding or self.run_state != RunState.RUNNING:
+            if self._hold_angle is None:
+                self._hold_angle = m.angle.copy()
+            setpoint = self._hold_angle
+            command = physics.hold(m, setpoint, self.dt)
+            cue, cue_rate = setpoint, np.zeros_like(setpoint)
+        else:
+            self._hold_angle = None
+            setpoint = sup.clamp_setpoint(self.target)
+            rate = np.where(setpoint == self.target, self.target_velocity, 0.0)
+            accel = np.where(setpoint == self.target, self.target_acceleration, 0.0)
+            command = physics.control(m, setpoint, rate, accel, self.assist_gain,
+                                      sup.range_of_motion, self.dt)
+            cue, cue_rate = setpoint, rate
+        command = sup.cap_command(command)
+        human = self.patient.torque(m.angle, m.velocity, cue, cue_rate,
+                                    physics.static_torque(m.angle))
+        physics.inputs(command, human, self.plant.inputs)
+        self.plant.write()
+        self.plant.advance()
+        self.tick_count += 1
+        self._measured = m = physics.measure(self.plant.read())
+        return self._fill_sample(m, setpoint, command, human)
+
+    def _fill_sample(self, m: Any, setpoint: np.ndarray, command: np.ndarray,
+                     human: np.ndarray) -> np.ndarray:
+        s = self.sample
+        n = len(self.joints)
+        s[0] = self.time
+        s[1] = float(self.supervisor.flags)
+        s[2] = float(self.run_state)
+        per_joint = np.column_stack([m.angle, m.velocity, setpoint, m.device_torque, human,
+                                     command])
+        s[3:3 + 6 * n] = per_joint.ravel()
+        k = 3 + 6 * n
+        s[k:k + len(m.sensors)] = m.sensors
+        total = np.abs(human) + np.abs(m.device_torque)
+        s[k + len(m.sensors):] = np.divide(np.abs(human), total, out=np.zeros(n),
+                                           where=total > 0)
+        return s
+
+    def close(self) -> None:
+        self.plant.close()

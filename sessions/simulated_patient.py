@@ -1,0 +1,210 @@
+"""Simulated patients: the human half of a simulated session.
+
+A patient tries to follow the exercise the therapist set (the protocol's
+target) with their own muscles: an internal model of their limb's weight
+plus a neuromuscular PID on the target, acting on what they sensed one
+reaction delay ago, limited by their strength, with seeded motor noise and
+fatigue that grows with each repetition. The integral term stands for the
+adaptation by which a person learns how much of the load the device takes;
+it is what makes their torque settle at the share the device does not
+carry, (1 − k_g) g(θ), as in seed 000 eq. 23–24.
+
+Also here: the seed-000 mass–spring–damper human model (eq. 33), used as in
+the paper to turn the desired flexion–extension into the reference the
+exoskeleton follows.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from dataclasses import dataclass, field
+from typing import Literal
+
+import numpy as np
+from scipy.linalg import expm
+
+Side = Literal["left", "right", "none"]
+
+# Peak voluntary joint torques of a healthy adult (N·m), one side: ankle
+# plantarflexion, knee extension, hip extension, elbow flexion (isometric
+# strength norms, rounded).
+HEALTHY_MAX_TORQUE = {"ankle": 150.0, "knee": 200.0, "hip": 180.0, "elbow": 70.0}
+# Share of the muscles' stiffness and damping that acts without neural delay
+# (intrinsic visco-elasticity); standing balance needs it.
+INTRINSIC_SHARE = 0.6
+
+
+@dataclass(frozen=True)
+class PatientProfile:
+    """How strong, fast and steady a simulated patient is."""
+
+    strength: float = 1.0  # fraction of a healthy person's peak torque
+    affected_side: Side = "none"
+    affected_strength: float = 0.4  # fraction of `strength` left on the affected side
+    reaction_delay: float = 0.08  # s, sensing to muscle torque
+    noise_torque: float = 0.3  # N·m, standard deviation of the motor noise
+    noise_time_constant: float = 0.05  # s, the noise is low-pass (Ornstein–Uhlenbeck)
+    fatigue_per_repetition: float = 0.01  # fraction of strength lost per repetition
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        checks = {
+            "strength": (self.strength, 0.0, 2.0),
+            "affected_strength": (self.affected_strength, 0.0, 1.0),
+            "reaction_delay": (self.reaction_delay, 0.0, 1.0),
+            "noise_torque": (self.noise_torque, 0.0, 50.0),
+            "noise_time_constant": (self.noise_time_constant, 1e-4, 10.0),
+            "fatigue_per_repetition": (self.fatigue_per_repetition, 0.0, 0.5),
+        }
+        for name, (value, lo, hi) in checks.items():
+            if not lo <= value <= hi:
+                raise ValueError(f"{name} = {value} is outside [{lo}, {hi}]")
+        if self.affected_side not in ("left", "right", "none"):
+            raise ValueError(f"affected_side must be left, right or none, "
+                             f"not {self.affected_side!r}")
+
+
+def joint_capacity(profile: PatientProfile, joint: str, sides: tuple[str, ...]) -> float:
+    """Peak torque (N·m) the patient can put on a joint spanning `sides`."""
+    total = 0.0
+    for side in sides:
+        share = profile.affected_strength if side == profile.affected_side else 1.0
+        total += HEALTHY_MAX_TORQUE[joint] * profile.strength * share
+    return total
+
+
+@dataclass
+class MuscleGains:
+    """Neuromuscular PID per joint (N·m/rad, N·m·s/rad, N·m/(rad·s))."""
+
+    kp: np.ndarray
+    kd: np.ndarray
+    ki: np.ndarray
+
+    @classmethod
+    def for_limb(cls, inertia: np.ndarray, reaction_delay: float) -> MuscleGains:
+        """Gains a person can use stably with their own sensing delay.
+
+        A loop with a delay τ stays stable when its bandwidth is well below
+        1/τ; people track slow targets at about ω = 1/(2τ) (≈ 6 rad/s for
+        80 ms), near-critically damped, with a slower integral."""
+        omega = 1.0 / (2.0 * max(reaction_delay, 0.02))
+        kp = inertia * omega**2
+        return cls(kp=kp, kd=1.4 * inertia * omega, ki=0.3 * kp * omega)
+
+
+@dataclass
+class SimulatedPatient:
+    """Human joint torques for one device, one control step at a time."""
+
+    profile: PatientProfile
+    joints: tuple[str, ...]
+    sides: tuple[tuple[str, ...], ...]  # per joint, the body sides that drive it
+    inertia: np.ndarray  # kg·m², what each joint moves (limb, load and device)
+    dt: float = 1e-3
+    repetitions_done: int = 0
+    _history: deque = field(init=False, repr=False)
+    _integral: np.ndarray = field(init=False, repr=False)
+    _noise: np.ndarray = field(init=False, repr=False)
+
+    def __post_init__(self) -> None:
+        self.capacity = np.array([joint_capacity(self.profile, j, s)
+                                  for j, s in zip(self.joints, self.sides, strict=True)])
+        self.gains = MuscleGains.for_limb(np.asarray(self.inertia, float),
+                                          self.profile.reaction_delay)
+        self._rng = np.random.default_rng(self.profile.seed)
+        delay_steps = max(0, round(self.profile.reaction_delay / self.dt))
+        self._history = deque(maxlen=delay_steps + 1)
+        self._integral = np.zeros(len(self.joints))
+        self._noise = np.zeros(len(self.joints))
+        self._decay = np.exp(-self.dt / self.profile.noise_time_constant)
+        self._kick = self.profile.noise_torque * np.sqrt(1.0 - self._decay**2)
+        self.active = True
+
+    def fatigue(self) -> float:
+        """Strength left after the repetitions so far (fraction)."""
+        return max(0.0, 1.0 - self.profile.fatigue_per_repetition * self.repetitions_done)
+
+    def torque(self, angle: np.ndarray, velocity: np.ndarray, target: np.ndarray,
+               target_velocity: np.ndarray, static_torque: np.ndarray) -> np.ndarray:
+        """The patient's joint torques (N·m) for this step. `static_torque` is
+        the person's internal model of what holds their limb and load still
+        (gravity at the delayed posture); the integral unlearns the part the
+        device carries."""
+        self._history.append((angle.copy(), velocity.copy(), static_torque.copy()))
+        seen_angle, seen_velocity, static_torque = self._history[0]
+        limit = self.capacity * self.fatigue()
+        self._noise = self._decay * self._noise + self._kick * self._rng.standard_normal(
+            len(self.joints))
+        if not self.active:
+            return self._noise.copy()
+        g = self.gains
+        # Muscles resist stretch at once (intrinsic visco-elasticity); the rest
+        # of the feedback goes through the nervous system and arrives late.
+        now = INTRINSIC_SHARE * (g.kp * (target - angle) + g.kd * (target_velocity - velocity))
+        error = target - seen_angle
+        late = (1.0 - INTRINSIC_SHARE) * (g.kp * error + g.kd * (target_velocity - seen_velocity))
+        raw = static_torque + now + late + g.ki * self._integral
+        saturated = np.clip(raw, -limit, limit)
+        # conditional integration: no wind-up while the muscles are at their limit
+        winding = (saturated != raw) & (np.sign(error) == np.sign(raw))
+        self._integral += np.where(winding, 0.0, error * self.dt)
+        return saturated + self._noise
+
+    def finish_repetition(self) -> None:
+        self.repetitions_done += 1
+
+
+# ---------------------------------------------------------------- seed 000, eq. 33
+
+
+@dataclass
+class HumanMSD:
+    """I φ'' + B φ' + K φ = W u with a PD nervous system u = k_p e + k_v e'.
+
+    The paper's 76 kg person: m_h = (15, 61) kg, k_h = (78.4, 34.1) kN/m,
+    b_h1 = 0.76 kN·s/m. The nervous-system gains are "per person" and not
+    given; the defaults make the closed loop well damped, and the command is
+    pre-scaled to unit static gain so that the filtered flexion-extension
+    keeps the exercise's range (the paper feeds it to the exoskeleton as its
+    reference)."""
+
+    k_p: float = 2000.0
+    k_v: float = 150.0
+    dt: float = 1e-3
+    mass: tuple[float, float] = (15.0, 61.0)
+    stiffness: tuple[float, float] = (78.4e3, 34.1e3)
+    damping: float = 0.76e3
+    gravity: float = 9.81
+
+    def __post_init__(self) -> None:
+        m1, m2 = self.mass
+        k1, k2 = self.stiffness
+        inertia = np.diag([m1, m2])
+        damping = np.array([[self.damping, 0.0], [0.0, 0.0]])
+        stiffness = np.array([[k1 + k2, -k2], [-k2, k2]])
+        weight = np.diag([m1 * self.gravity, m2 * self.gravity])
+        # Static response φ = S φ_d with S = (K + W k_p)⁻¹ W k_p; the command is
+        # pre-scaled by S⁻¹ so that the filtered motion keeps the exercise's range.
+        static = np.linalg.solve(stiffness + weight * self.k_p, weight * self.k_p)
+        prescale = np.linalg.inv(static)
+        inv = np.linalg.inv(inertia)
+        a = np.block([
+            [np.zeros((2, 2)), np.eye(2)],
+            [-inv @ (stiffness + weight * self.k_p), -inv @ (damping + weight * self.k_v)],
+        ])
+        b = np.block([[np.zeros((2, 4))],
+                      [inv @ weight @ prescale * self.k_p, inv @ weight @ prescale * self.k_v]])
+        augmented = np.zeros((8, 8))
+        augmented[:4, :4], augmented[:4, 4:] = a, b
+        discrete = expm(augmented * self.dt)
+        self._ad, self._bd = discrete[:4, :4], discrete[:4, 4:]
+        self.reset(np.zeros(2))
+
+    def reset(self, reference: np.ndarray) -> None:
+        self._x = np.concatenate([np.asarray(reference, float), np.zeros(2)])
+
+    def step(self, desired: np.ndarray, desired_rate: np.ndarray) -> np.ndarray:
+        """Advance one step; returns the reference for the exoskeleton (rad)."""
+        self._x = self._ad @ self._x + self._bd @ np.concatenate([desired, desired_rate])
+        return self._x[:2].copy()
