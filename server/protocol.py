@@ -19,6 +19,8 @@ from typing import Any
 
 import numpy as np
 
+from sessions.device_interface import JOINT_FIELDS, RunState, SafetyFlag  # noqa: F401 (wire vocabulary)
+
 PROTOCOL_VERSION = 1
 MAGIC = b"EXOT"
 
@@ -77,23 +79,6 @@ JOINTS_BY_KIND: dict[DeviceKind, tuple[str, ...]] = {
     DeviceKind.SIT_TO_STAND: ("ankle", "knee", "hip"),
     DeviceKind.ELBOW: ("elbow",),
 }
-
-
-class SafetyFlag(IntFlag):
-    ESTOP = 1 << 0  # emergency stop latched: actuators de-energised or braked
-    ROM_LIMIT = 1 << 1  # a joint reached the allowed range of motion
-    TORQUE_CAP = 1 << 2  # a commanded torque was saturated at the device cap
-    WATCHDOG = 1 << 3  # no command/setpoint from the server within the device's timeout
-    FAULT = 1 << 4  # actuator or driver fault
-    SENSOR_FAULT = 1 << 5  # an encoder or force sensor reads implausibly
-    OVER_VELOCITY = 1 << 6  # a joint exceeded the device's velocity limit
-
-
-class RunState(IntEnum):
-    IDLE = 0
-    RUNNING = 1
-    PAUSED = 2
-    STOPPED = 3
 
 
 class BatchFlag(IntFlag):
@@ -238,7 +223,6 @@ def _check_prefix(payload: bytes, expected: MessageType) -> int:
 _STATE_HEADER = struct.Struct("<4sHBBBBHI")
 STATE_HEADER_SIZE = _STATE_HEADER.size
 SAMPLE_FIXED_SIZE = 24  # u64 seq, f64 t, u32 safety, u32 run_state
-JOINT_FIELDS = ("angle", "velocity", "setpoint", "device_torque", "human_torque", "motor_command")
 
 JOINT_DTYPE = np.dtype([(name, "<f8") for name in JOINT_FIELDS])
 

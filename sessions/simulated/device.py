@@ -14,13 +14,13 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from enum import IntEnum
 from typing import Any
 
 import numpy as np
 
 from fmus.anthropometry import Patient
 from fmus.devices import device as device_spec
+from sessions.device_interface import JOINT_FIELDS, Ack, RunState
 from sessions.plant import Plant
 from sessions.safety import SafetyEvent, Supervisor
 from sessions.simulated.elbow import ElbowPhysics
@@ -29,25 +29,7 @@ from sessions.simulated.physics import DevicePhysics
 from sessions.simulated.sit_to_stand import SitToStandPhysics
 from sessions.simulated_patient import PatientProfile, SimulatedPatient
 
-JOINT_FIELDS = ("angle", "velocity", "setpoint", "device_torque", "human_torque",
-                "motor_command")
 CONTROL_PERIOD = 1e-3  # s
-
-
-class RunState(IntEnum):
-    IDLE = 0
-    RUNNING = 1
-    PAUSED = 2
-    STOPPED = 3
-
-
-@dataclass(frozen=True)
-class Ack:
-    """A device's answer to a command."""
-
-    accepted: bool
-    tick: int  # the tick from which it takes effect (or was refused)
-    message: str = ""
 
 
 def telemetry_channels(physics: DevicePhysics) -> tuple[str, ...]:
