@@ -79,9 +79,9 @@ class KneeAnkleParameters:
     knee_motor_mass: float = param(SEA_EPSILON * _KS2, "kg",
                                    "m_m2, knee SEA motor-side mass (ε k_s2, eq. 25)",
                                    min=1e-7, max=10.0)
-    ankle_motor_damping: float = param(0.05, "N.s/m", "b_m1, ball-screw friction (b_m << 1)",
+    ankle_motor_damping: float = param(0.5, "N.s/m", "b_m1, ball-screw friction (b_m < 1; ζ ≈ 0.5)",
                                        min=0.0, max=1e4)
-    knee_motor_damping: float = param(0.05, "N.s/m", "b_m2, ball-screw friction (b_m << 1)",
+    knee_motor_damping: float = param(0.5, "N.s/m", "b_m2, ball-screw friction (b_m < 1; ζ ≈ 0.5)",
                                       min=0.0, max=1e4)
     ankle_load_mass: float = param(_M1, "kg", "m_l1, load mass of the quasi-steady SEA (eq. 30)",
                                    min=1e-6, max=500.0)

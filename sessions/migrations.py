@@ -162,10 +162,28 @@ _V3 = _statements(
     "CREATE UNIQUE INDEX metrics_unique ON metrics(session_id, ifnull(repetition, -1), name)",
 )
 
+# Version 4: every command the session sent its device, at the tick the
+# device applied it (from its acknowledgement). Replay re-applies them there,
+# which reproduces a session exactly whether its device ran in-process or
+# across Zenoh with a network delay between protocol and device.
+_V4 = _statements(
+    """
+    CREATE TABLE device_commands (
+        id          INTEGER PRIMARY KEY,
+        session_id  INTEGER NOT NULL REFERENCES sessions(id) ON DELETE CASCADE,
+        tick        INTEGER NOT NULL CHECK (tick >= 0),
+        command     TEXT NOT NULL,
+        arguments   TEXT NOT NULL
+    )
+    """,
+    "CREATE INDEX device_commands_by_session ON device_commands(session_id, tick, id)",
+)
+
 MIGRATIONS: tuple[Migration, ...] = (
     Migration(1, "initial schema", _V1),
     Migration(2, "session owner; indexes on parameter changes and events", _V2),
     Migration(3, "one value per (session, repetition, metric)", _V3),
+    Migration(4, "device command timeline", _V4),
 )
 
 LATEST_VERSION = MIGRATIONS[-1].version

@@ -126,11 +126,13 @@ class SimulatedPatient:
         return max(0.0, 1.0 - self.profile.fatigue_per_repetition * self.repetitions_done)
 
     def torque(self, angle: np.ndarray, velocity: np.ndarray, target: np.ndarray,
-               target_velocity: np.ndarray, static_torque: np.ndarray) -> np.ndarray:
+               target_velocity: np.ndarray, static_torque: np.ndarray,
+               push: np.ndarray | None = None) -> np.ndarray:
         """The patient's joint torques (N·m) for this step. `static_torque` is
         the person's internal model of what holds their limb and load still
         (gravity at the delayed posture); the integral unlearns the part the
-        device carries."""
+        device carries. `push` (N·m) is a voluntary effort asked by the
+        therapist, e.g. against an isometric hold."""
         self._history.append((angle.copy(), velocity.copy(), static_torque.copy()))
         seen_angle, seen_velocity, static_torque = self._history[0]
         limit = self.capacity * self.fatigue()
@@ -145,6 +147,8 @@ class SimulatedPatient:
         error = target - seen_angle
         late = (1.0 - INTRINSIC_SHARE) * (g.kp * error + g.kd * (target_velocity - seen_velocity))
         raw = static_torque + now + late + g.ki * self._integral
+        if push is not None:
+            raw = raw + push  # a voluntary effort on top of following the target
         saturated = np.clip(raw, -limit, limit)
         # conditional integration: no wind-up while the muscles are at their limit
         winding = (saturated != raw) & (np.sign(error) == np.sign(raw))

@@ -954,6 +954,35 @@ def list_metrics(
 # ---------------------------------------------------------------- telemetry
 
 
+@dataclass(frozen=True)
+class DeviceCommand:
+    tick: int
+    command: str  # the device method: set_setpoint, set_assist_gain, ...
+    arguments: list[Any]  # its positional arguments (JSON: numbers, lists, strings)
+
+
+def record_device_commands(conn: sqlite3.Connection, session_id: int,
+                           commands: Sequence[DeviceCommand]) -> None:
+    """Append commands as applied by the device (tick from its ack)."""
+    if not commands:
+        return
+    rows = [(session_id, _integer(c.tick, "tick", minimum=0), _text(c.command, "command"),
+             json.dumps(c.arguments, allow_nan=False)) for c in commands]
+    with transaction(conn):
+        _running_session(conn, session_id, "record device commands for")
+        conn.executemany(
+            "INSERT INTO device_commands (session_id, tick, command, arguments) "
+            "VALUES (?, ?, ?, ?)", rows)
+
+
+def list_device_commands(conn: sqlite3.Connection, session_id: int) -> list[DeviceCommand]:
+    get_session(conn, session_id)
+    rows = conn.execute(
+        "SELECT tick, command, arguments FROM device_commands WHERE session_id = ? "
+        "ORDER BY tick, id", (session_id,)).fetchall()
+    return [DeviceCommand(t, c, json.loads(a)) for t, c, a in rows]
+
+
 class TelemetryWriter:
     """Buffers one session's samples and commits them as chunks.
 

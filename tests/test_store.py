@@ -658,7 +658,7 @@ def _fill_old_database(conn: sqlite3.Connection, version: int, blob: bytes) -> N
         " 'phase', 'rise')"
     )
     # Before v3, recomputing a metric appended a second row.
-    for value in (10.0, 11.0):
+    for value in (10.0, 11.0) if version < 3 else (11.0,):
         conn.execute(
             "INSERT INTO metrics (session_id, repetition, name, value, unit)"
             " VALUES (1, NULL, 'sts_time', ?, 's')",
@@ -687,7 +687,8 @@ def test_migrate_forward_from_every_earlier_version(tmp_path: Path, version: int
     assert store.schema_version(conn) == LATEST_VERSION
     assert conn.execute("PRAGMA integrity_check").fetchone() == ("ok",)
     indexes = {r[0] for r in conn.execute("SELECT name FROM sqlite_master WHERE type = 'index'")}
-    assert {"events_by_session", "parameter_changes_by_session", "metrics_unique"} <= indexes
+    assert {"events_by_session", "parameter_changes_by_session", "metrics_unique",
+            "device_commands_by_session"} <= indexes
     if version == 0:
         assert store.list_patients(conn) == []
         conn.close()

@@ -3,11 +3,18 @@
 Per control tick (1 kHz by default):
     measured state → safety supervisor checks → controller (or hold) →
     command caps → simulated patient's torque → plant FMU step → sample.
-Commands from the session (setpoint, assist gain, range of motion, run
-state, emergency stop) are applied between ticks and acknowledged with the
-tick they take effect at, so an emergency stop takes effect within one
-control period. The whole thing is a pure function of its parameters, the
-patient profile (with its seed) and the timeline of commands.
+Commands from the session (setpoint, control mode, assist gain, range of
+motion, run state, emergency stop) are applied between ticks and
+acknowledged with the tick they take effect at, so an emergency stop takes
+effect within one control period. Setpoints arrive at the protocol's rate
+(~100 Hz) as angle and velocity; between them the device extrapolates
+linearly, as firmware does, and takes the acceleration feedforward from the
+change of velocity. The whole thing is a pure function of its parameters,
+the patient profile (with its seed) and the timeline of commands.
+
+Only a simulated device has a patient to instruct: `set_patient_cue` tells
+the simulated patient what the therapist asks of them (the motion to follow
+and any voluntary push), which a real patient hears instead.
 """
 
 from __future__ import annotations
@@ -20,12 +27,12 @@ import numpy as np
 
 from fmus.anthropometry import Patient
 from fmus.devices import device as device_spec
-from sessions.device_interface import JOINT_FIELDS, Ack, RunState
+from sessions.device_interface import JOINT_FIELDS, Ack, ControlMode, RunState
 from sessions.plant import Plant
 from sessions.safety import SafetyEvent, Supervisor
 from sessions.simulated.elbow import ElbowPhysics
 from sessions.simulated.knee_ankle import KneeAnklePhysics
-from sessions.simulated.physics import DevicePhysics
+from sessions.simulated.physics import ControlInput, DevicePhysics
 from sessions.simulated.sit_to_stand import SitToStandPhysics
 from sessions.simulated_patient import PatientProfile, SimulatedPatient
 
@@ -71,10 +78,14 @@ class SimulatedDevice:
         self.sample = np.zeros(len(self.channels))
         self.tick_count = 0
         self.run_state = RunState.IDLE
+        self.mode = ControlMode.ASSIST
         self.assist_gain = np.zeros(n)
+        self.load_torque = np.zeros(n)
         self.target = self.physics.initial_angle.copy()
         self.target_velocity = np.zeros(n)
         self.target_acceleration = np.zeros(n)
+        self._setpoint_tick = 0
+        self.cue: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
         self._hold_angle: np.ndarray | None = None
         self._measured = self.physics.measure(self.plant.read())
         self.events: list[tuple[int, SafetyEvent]] = []
@@ -110,20 +121,59 @@ class SimulatedDevice:
             return self.joints.index(joint) if joint in self.joints else None
         return joint if 0 <= joint < len(self.joints) else None
 
-    def set_setpoint(self, target: np.ndarray, velocity: np.ndarray | None = None,
-                     acceleration: np.ndarray | None = None) -> Ack:
-        self.supervisor.heard_from_session()
-        target = np.asarray(target, float)
+    def _vector(self, values: np.ndarray | None, what: str) -> np.ndarray | str:
         n = len(self.joints)
-        velocity = np.zeros(n) if velocity is None else np.asarray(velocity, float)
-        acceleration = np.zeros(n) if acceleration is None else np.asarray(acceleration, float)
-        if target.shape != (n,) or velocity.shape != (n,) or acceleration.shape != (n,):
-            return self._refuse(f"setpoint refused: expected {n} values per field")
-        if not (np.all(np.isfinite(target)) and np.all(np.isfinite(velocity))
-                and np.all(np.isfinite(acceleration))):
-            return self._refuse("setpoint refused: not a finite number")
-        self.target, self.target_velocity, self.target_acceleration = (
-            target, velocity, acceleration)
+        v = np.zeros(n) if values is None else np.asarray(values, float)
+        if v.shape != (n,):
+            return f"{what} refused: expected {n} values, got {v.size}"
+        if not np.all(np.isfinite(v)):
+            return f"{what} refused: not a finite number"
+        return v
+
+    def set_setpoint(self, target: np.ndarray, velocity: np.ndarray | None = None) -> Ack:
+        """New reference (rad, rad/s) for every joint, from this tick on."""
+        self.supervisor.heard_from_session()
+        target_v = self._vector(target, "setpoint")
+        velocity_v = self._vector(velocity, "setpoint velocity")
+        for v in (target_v, velocity_v):
+            if isinstance(v, str):
+                return self._refuse(v)
+        elapsed = (self.tick_count - self._setpoint_tick) * self.dt
+        self.target_acceleration = ((velocity_v - self.target_velocity) / elapsed
+                                    if elapsed > 0 else np.zeros(len(self.joints)))
+        self.target, self.target_velocity = target_v, velocity_v
+        self._setpoint_tick = self.tick_count
+        return Ack(True, self.tick_count)
+
+    def set_mode(self, mode: ControlMode | int, load_torque: np.ndarray | None = None) -> Ack:
+        """Switch the controller (ASSIST, POSITION, TORQUE with a load, N·m)."""
+        self.supervisor.heard_from_session()
+        try:
+            mode = ControlMode(mode)
+        except ValueError:
+            return self._refuse(f"mode refused: unknown control mode {mode!r}")
+        load = self._vector(load_torque, "load torque")
+        if isinstance(load, str):
+            return self._refuse(load)
+        capacity = self.physics.torque_capacity
+        if np.any(np.abs(load) > capacity):
+            j = int(np.argmax(np.abs(load) - capacity))
+            return self._refuse(f"load torque refused: {load[j]:.2f} N·m at the {self.joints[j]} "
+                                f"is more than the actuator delivers ({capacity[j]:.2f} N·m)")
+        self.mode, self.load_torque = mode, load
+        return Ack(True, self.tick_count)
+
+    def set_patient_cue(self, target: np.ndarray, velocity: np.ndarray | None = None,
+                        push: np.ndarray | None = None) -> Ack:
+        """What the simulated patient is asked to do: follow `target` (rad,
+        rad/s) and push with `push` (N·m). Real devices have no such input."""
+        target_v = self._vector(target, "cue")
+        velocity_v = self._vector(velocity, "cue velocity")
+        push_v = self._vector(push, "cue push")
+        for v in (target_v, velocity_v, push_v):
+            if isinstance(v, str):
+                return self._refuse(v)
+        self.cue = (target_v, velocity_v, push_v)
         return Ack(True, self.tick_count)
 
     def set_assist_gain(self, joint: int | str, gain: float) -> Ack:
@@ -186,23 +236,34 @@ class SimulatedDevice:
         """One control period; returns the sample (a view: copy to keep it)."""
         physics, sup, m = self.physics, self.supervisor, self._measured
         self._emit(sup.check(m.angle, m.velocity, self.dt))
+        push = np.zeros(len(self.joints))
         if sup.holding or self.run_state != RunState.RUNNING:
             if self._hold_angle is None:
                 self._hold_angle = m.angle.copy()
             setpoint = self._hold_angle
             command = physics.hold(m, setpoint, self.dt)
+            # the patient is told to stop too, and does so after their reaction delay
             cue, cue_rate = setpoint, np.zeros_like(setpoint)
         else:
             self._hold_angle = None
-            setpoint = sup.clamp_setpoint(self.target)
-            rate = np.where(setpoint == self.target, self.target_velocity, 0.0)
-            accel = np.where(setpoint == self.target, self.target_acceleration, 0.0)
-            command = physics.control(m, setpoint, rate, accel, self.assist_gain,
-                                      sup.range_of_motion, self.dt)
+            ahead = (self.tick_count - self._setpoint_tick) * self.dt
+            wanted = self.target + self.target_velocity * ahead
+            setpoint = sup.clamp_setpoint(wanted)
+            inside = setpoint == wanted
+            rate = np.where(inside, self.target_velocity, 0.0)
+            control = ControlInput(self.mode, setpoint, rate,
+                                   np.where(inside, self.target_acceleration, 0.0),
+                                   self.assist_gain, self.load_torque, sup.range_of_motion,
+                                   self.dt)
+            command = physics.control(m, control)
             cue, cue_rate = setpoint, rate
+            if self.cue is not None:
+                cue = sup.clamp_setpoint(self.cue[0])
+                cue_rate = np.where(cue == self.cue[0], self.cue[1], 0.0)
+                push = self.cue[2]
         command = sup.cap_command(command)
         human = self.patient.torque(m.angle, m.velocity, cue, cue_rate,
-                                    physics.static_torque(m.angle))
+                                    physics.static_torque(m.angle), push)
         physics.inputs(command, human, self.plant.inputs)
         self.plant.write()
         self.plant.advance()

@@ -19,8 +19,9 @@ import math
 import numpy as np
 
 from fmus.elbow import ElbowParameters
+from sessions.device_interface import ControlMode
 from sessions.safety import SafetyLimits
-from sessions.simulated.physics import Measured
+from sessions.simulated.physics import ControlInput, Measured
 
 WALL_STIFFNESS = 40.0  # N·m/rad past the range of motion
 WALL_DAMPING = 2.0  # N·m·s/rad
@@ -47,6 +48,7 @@ class ElbowPhysics:
         self._torque_per_volt = p.gear_ratio * p.torque_constant / p.armature_resistance
         self._emf = p.back_emf_constant * p.gear_ratio
         self.joint_inertia = np.array([p.load_inertia + p.reflected_rotor_inertia])
+        self.torque_capacity = np.array([p.voltage_limit * self._torque_per_volt])
 
     def limits(self) -> SafetyLimits:
         p = self.parameters
@@ -66,23 +68,27 @@ class ElbowPhysics:
     def gravity_torque(self, angle: float) -> float:
         return self.parameters.static_moment * math.cos(angle)
 
-    def control(self, m: Measured, target: np.ndarray, target_velocity: np.ndarray,
-                target_acceleration: np.ndarray, assist_gain: np.ndarray,
-                range_of_motion: np.ndarray, dt: float) -> np.ndarray:
+    def control(self, m: Measured, c: ControlInput) -> np.ndarray:
         theta, omega = float(m.angle[0]), float(m.velocity[0])
-        torque = float(assist_gain[0]) * self.gravity_torque(theta)
-        lo, hi = range_of_motion[0]
+        if c.mode == ControlMode.POSITION:
+            return self._position(theta, omega, float(c.target[0]), float(c.target_velocity[0]))
+        torque = float(c.assist_gain[0]) * self.gravity_torque(theta)
+        if c.mode == ControlMode.TORQUE:
+            torque += float(c.load_torque[0])
+        lo, hi = c.range_of_motion[0]
         if theta > hi:
             torque -= WALL_STIFFNESS * (theta - hi) + WALL_DAMPING * max(omega, 0.0)
         elif theta < lo:
             torque += WALL_STIFFNESS * (lo - theta) - WALL_DAMPING * min(omega, 0.0)
         return np.array([self._volts(torque, omega)])
 
-    def hold(self, m: Measured, hold_angle: np.ndarray, dt: float) -> np.ndarray:
-        theta, omega = float(m.angle[0]), float(m.velocity[0])
-        torque = (HOLD_STIFFNESS * (float(hold_angle[0]) - theta) - HOLD_DAMPING * omega
+    def _position(self, theta: float, omega: float, target: float, rate: float) -> np.ndarray:
+        torque = (HOLD_STIFFNESS * (target - theta) + HOLD_DAMPING * (rate - omega)
                   + self.gravity_torque(theta))
         return np.array([self._volts(torque, omega)])
+
+    def hold(self, m: Measured, hold_angle: np.ndarray, dt: float) -> np.ndarray:
+        return self._position(float(m.angle[0]), float(m.velocity[0]), float(hold_angle[0]), 0.0)
 
     def inputs(self, command: np.ndarray, human_torque: np.ndarray, out: np.ndarray) -> None:
         out[0] = command[0]

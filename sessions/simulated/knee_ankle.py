@@ -10,8 +10,9 @@ import numpy as np
 
 from fmus.knee_ankle import KneeAnkleParameters, to_joint
 from sessions.controllers.knee_ankle import KneeAnkleController, KneeAnkleGains
+from sessions.device_interface import ControlMode
 from sessions.safety import SafetyLimits
-from sessions.simulated.physics import Measured
+from sessions.simulated.physics import ControlInput, Measured
 
 HOLD_GAIN = np.ones(2)  # full gravity compensation while holding
 
@@ -39,6 +40,8 @@ class KneeAnklePhysics:
         rigid = self.controller._rigid
         q = np.array(to_joint(*self.initial_angle))
         self.joint_inertia = np.diag(rigid.mass_matrix(q)).copy()
+        self.torque_capacity = np.array([parameters.ankle_force_limit * parameters.ankle_lever,
+                                         parameters.knee_force_limit * parameters.knee_lever])
 
     def limits(self) -> SafetyLimits:
         p = self.parameters
@@ -58,10 +61,14 @@ class KneeAnklePhysics:
         return Measured(angle=out[0:2].copy(), velocity=out[2:4].copy(),
                         device_torque=out[4:6].copy(), sensors=out[6:10].copy())
 
-    def control(self, m: Measured, target: np.ndarray, target_velocity: np.ndarray,
-                target_acceleration: np.ndarray, assist_gain: np.ndarray,
-                range_of_motion: np.ndarray, dt: float) -> np.ndarray:
-        return self.controller(m.angle, m.velocity, target, assist_gain)
+    def control(self, m: Measured, c: ControlInput) -> np.ndarray:
+        ctl = self.controller
+        if c.mode == ControlMode.POSITION:
+            return ctl(m.angle, m.velocity, c.target, HOLD_GAIN)
+        if c.mode == ControlMode.TORQUE:
+            torque = c.assist_gain * ctl.gravity(m.angle) + c.load_torque
+            return ctl.motor_forces(torque)
+        return ctl(m.angle, m.velocity, c.target, c.assist_gain)
 
     def hold(self, m: Measured, hold_angle: np.ndarray, dt: float) -> np.ndarray:
         return self.controller(m.angle, m.velocity, hold_angle, HOLD_GAIN)

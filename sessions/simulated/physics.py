@@ -12,6 +12,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
+from sessions.device_interface import ControlMode
 from sessions.safety import SafetyLimits
 
 
@@ -25,6 +26,20 @@ class Measured:
     sensors: np.ndarray  # device-specific channels, named by `sensor_names`
 
 
+@dataclass
+class ControlInput:
+    """Everything the session has asked of the device, as of this tick."""
+
+    mode: ControlMode
+    target: np.ndarray  # rad, inside the range of motion
+    target_velocity: np.ndarray  # rad/s
+    target_acceleration: np.ndarray  # rad/s²
+    assist_gain: np.ndarray  # k_g per joint, [0, 1]
+    load_torque: np.ndarray  # N·m per joint (TORQUE mode)
+    range_of_motion: np.ndarray  # rad, (joints, 2)
+    dt: float  # s
+
+
 class DevicePhysics(Protocol):
     kind: str
     joints: tuple[str, ...]
@@ -36,6 +51,7 @@ class DevicePhysics(Protocol):
     initial_angle: np.ndarray  # rad
     patient_sides: tuple[tuple[str, ...], ...]  # body sides acting on each joint
     joint_inertia: np.ndarray  # kg·m², diagonal of the mass matrix at the start posture
+    torque_capacity: np.ndarray  # N·m, the most each joint's actuators deliver
 
     def limits(self) -> SafetyLimits: ...
 
@@ -45,9 +61,9 @@ class DevicePhysics(Protocol):
         """Joint torques that hold the posture still against gravity (N·m)."""
         ...
 
-    def control(self, m: Measured, target: np.ndarray, target_velocity: np.ndarray,
-                target_acceleration: np.ndarray, assist_gain: np.ndarray,
-                range_of_motion: np.ndarray, dt: float) -> np.ndarray: ...
+    def control(self, m: Measured, c: ControlInput) -> np.ndarray:
+        """Motor commands for this tick."""
+        ...
 
     def hold(self, m: Measured, hold_angle: np.ndarray, dt: float) -> np.ndarray: ...
 

@@ -15,8 +15,9 @@ from fmus.devices import DEVICES
 from fmus.sit_to_stand import JOINTS, SEATED, SIDES, SitToStandParameters
 from sessions.controllers.gpi import GPIController
 from sessions.controllers.joint_pid import PD_REGULATION_GAINS, TRACKING_GAINS_NO_PATIENT, JointPID
+from sessions.device_interface import ControlMode
 from sessions.safety import SafetyLimits
-from sessions.simulated.physics import Measured
+from sessions.simulated.physics import ControlInput, Measured
 
 Tracking = Literal["gpi", "pid"]
 
@@ -56,6 +57,7 @@ class SitToStandPhysics:
             raise ValueError(f"tracking must be 'gpi' or 'pid', not {tracking!r}")
         self.holder = JointPID(PD_REGULATION_GAINS, torque_limit=limit)
         self._limit = limit
+        self.torque_capacity = limit
 
     def limits(self) -> SafetyLimits:
         p = self.parameters
@@ -71,12 +73,12 @@ class SitToStandPhysics:
         return Measured(angle=out[0:3].copy(), velocity=out[3:6].copy(),
                         device_torque=out[6:9].copy(), sensors=out[9:13].copy())
 
-    def control(self, m: Measured, target: np.ndarray, target_velocity: np.ndarray,
-                target_acceleration: np.ndarray, assist_gain: np.ndarray,
-                range_of_motion: np.ndarray, dt: float) -> np.ndarray:
-        tau = self.tracker.step(m.angle, m.velocity, target, target_velocity,
-                                target_acceleration, dt)
-        return assist_gain * tau
+    def control(self, m: Measured, c: ControlInput) -> np.ndarray:
+        if c.mode == ControlMode.TORQUE:
+            return c.assist_gain * self._rigid.gravity_torques(m.angle) + c.load_torque
+        tau = self.tracker.step(m.angle, m.velocity, c.target, c.target_velocity,
+                                c.target_acceleration, c.dt)
+        return tau if c.mode == ControlMode.POSITION else c.assist_gain * tau
 
     def hold(self, m: Measured, hold_angle: np.ndarray, dt: float) -> np.ndarray:
         zero = np.zeros(3)

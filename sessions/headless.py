@@ -1,0 +1,71 @@
+"""Run a protocol on an in-process simulated device as fast as the CPU allows."""
+
+from __future__ import annotations
+
+import sqlite3
+from collections.abc import Callable, Mapping
+from typing import Any
+
+from fmus.anthropometry import Patient
+from sessions import store
+from sessions.protocols import protocol_class
+from sessions.runner import SessionInfo, SessionRunner, model_parameters, profile_dict
+from sessions.simulated.device import SimulatedDevice
+from sessions.simulated_patient import PatientProfile
+
+SETTLE_S = 0.5  # recorded after the protocol finishes, so the last motion is complete
+
+
+def simulated_device_for(conn: sqlite3.Connection, kind: str, patient: int | str, seed: int,
+                         strength: float = 1.0) -> SimulatedDevice:
+    """A simulated device scaled to a stored patient, with that patient's
+    affected side and a seeded simulated patient."""
+    record = store.get_patient(conn, patient)
+    body = Patient(body_mass=record.body_mass_kg, height=record.height_m,
+                   sex=record.sex)  # type: ignore[arg-type]
+    profile = PatientProfile(strength=strength, affected_side=record.affected_side,  # type: ignore[arg-type]
+                             seed=seed)
+    return SimulatedDevice.for_patient(kind, body, profile=profile)
+
+
+def run_headless(conn: sqlite3.Connection, kind: str, protocol_name: str, patient: int | str,
+                 settings: Mapping[str, Any], seed: int = 0, max_duration_s: float = 600.0,
+                 progress: Callable[[float, float], None] | None = None,
+                 on_runner: Callable[[SessionRunner, SimulatedDevice], None] | None = None
+                 ) -> SessionRunner:
+    """Validate everything first (nothing is written on a bad request), then run."""
+    cls = protocol_class(protocol_name)
+    if kind not in cls.kinds:
+        raise ValueError(f"protocol {protocol_name} does not run on {kind}; it runs on "
+                         f"{', '.join(cls.kinds)}")
+    store.get_patient(conn, patient)
+    dev = simulated_device_for(conn, kind, patient, seed)
+    protocol = cls(kind, dev.joints, settings, dev.supervisor.range_of_motion)
+    info = SessionInfo(kind=kind, joints=dev.joints, channels=dev.channels,
+                       device_id=f"sim-{kind}", simulated=True,
+                       control_rate_hz=1.0 / dev.dt,
+                       model_parameters=model_parameters(dev.parameters),
+                       patient_profile=profile_dict(dev.profile))
+    runner = SessionRunner(conn, dev, info, protocol, patient, seed, simulated_patient=True)
+    dev.on_event = runner.device_event
+    if on_runner:
+        on_runner(runner, dev)
+    try:
+        runner.begin()
+        settle = round(SETTLE_S / dev.dt)
+        max_ticks = round(max_duration_s / dev.dt)
+        while runner.tick < max_ticks and settle > 0:
+            runner.on_sample(dev.tick())
+            if protocol.done:
+                settle -= 1
+            if progress and runner.tick % 1000 == 0:
+                progress(runner.tick * dev.dt, max_duration_s)
+        runner.finish("completed" if protocol.done else "stopped")
+    except BaseException:
+        if not runner.finished:
+            runner.writer.close()
+            store.end_session(conn, runner.session_id, "aborted")
+        raise
+    finally:
+        dev.close()
+    return runner

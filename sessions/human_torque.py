@@ -1,0 +1,67 @@
+"""The patient's joint torque, estimated from measured motion with the twin.
+
+A real exoskeleton measures its own torque (or motor command) and the joint
+motion, not the patient's effort. The twin supplies the rest: by inverse
+dynamics on the patient's rigid-body model (Pinocchio RNEA, with the
+gear-reflected rotor inertia where there is one),
+    τ_human = M(q) q̈ + C(q, q̇) q̇ + G(q) − τ_device,
+evaluated per control period: a sample holds the state at the end of its
+period and the torques applied during it, so q̈ is the period's change of
+velocity and q, q̇ and the device torque are taken at the period's middle.
+This removes the device's dynamics and gravity from what is left to the
+patient.
+Not modelled: the seat's reaction in the sit-to-stand, so that estimate is
+meaningful only after seat-off (while seated the seat carries weight the
+formula would book to the patient).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+from fmus.devices import device
+
+
+def _midpoints(x: np.ndarray) -> np.ndarray:
+    """Values at the middle of each period; the first period is its end value."""
+    mid = np.empty_like(x)
+    mid[0] = x[0]
+    mid[1:] = 0.5 * (x[1:] + x[:-1])
+    return mid
+
+
+def estimate_human_torque(kind: str, parameters: Any, angle: np.ndarray, velocity: np.ndarray,
+                          device_torque: np.ndarray, dt: float) -> np.ndarray:
+    """Per sample and joint (N·m), in the device's own joint convention:
+    rows are samples, columns joints, as in the telemetry."""
+    angle, velocity = np.atleast_2d(angle), np.atleast_2d(velocity)
+    accel = np.zeros_like(velocity)
+    accel[1:] = np.diff(velocity, axis=0) / dt
+    angle, velocity = _midpoints(angle), _midpoints(velocity)
+    rigid = device(kind).rigid_body(parameters)
+    out = np.empty_like(angle)
+    for k in range(angle.shape[0]):
+        q, v, a = _to_rigid_body(kind, angle[k], velocity[k], accel[k])
+        out[k] = _from_rigid_body(kind, rigid.inverse_dynamics(q, v, a))
+    if kind == "elbow":
+        out += parameters.gear_ratio**2 * parameters.motor_friction * velocity
+    return out - _midpoints(np.atleast_2d(device_torque))
+
+
+def _to_rigid_body(kind: str, angle: np.ndarray, velocity: np.ndarray, accel: np.ndarray
+                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    if kind == "knee_ankle":
+        # paper angles (θ1, θ2) → (ankle, knee flexion = π − θ1 − θ2)
+        return (np.array([angle[0], math.pi - angle[0] - angle[1]]),
+                np.array([velocity[0], -velocity[0] - velocity[1]]),
+                np.array([accel[0], -accel[0] - accel[1]]))
+    return angle, velocity, accel
+
+
+def _from_rigid_body(kind: str, tau: np.ndarray) -> np.ndarray:
+    if kind == "knee_ankle":
+        return np.array([tau[0], -tau[1]])  # ankle torque, knee extension torque
+    return tau

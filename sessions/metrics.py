@@ -1,0 +1,145 @@
+"""Session and repetition metrics, computed from the stored telemetry.
+
+Every number comes from what was recorded, so it can be recomputed and
+checked independently. The patient's torque is the twin's model-corrected
+estimate (sessions/human_torque.py: inverse dynamics minus the device's
+torque), because a real device does not measure it; where the telemetry has
+the true value (a simulated patient) the estimate's RMS error is reported
+too. Angles are reported in degrees, torques in N·m, work in J, power in W.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+import numpy as np
+
+from fmus.devices import device
+from sessions.human_torque import estimate_human_torque
+
+Metrics = dict[str, tuple[float, str]]
+
+
+def _window_metrics(joints: Sequence[str], ch: Mapping[str, np.ndarray], human: np.ndarray,
+                    sl: slice, dt: float) -> Metrics:
+    out: Metrics = {}
+    for j, name in enumerate(joints):
+        angle = ch[f"{name}_angle"][sl]
+        if angle.size == 0:
+            continue
+        velocity = ch[f"{name}_velocity"][sl]
+        device_tau = ch[f"{name}_device_torque"][sl]
+        human_tau = human[sl, j]
+        peak = int(np.argmax(np.abs(human_tau)))
+        total_h, total_d = np.abs(human_tau).sum(), np.abs(device_tau).sum()
+        duration = angle.size * dt
+        human_work = float(np.sum(human_tau * velocity) * dt)
+        device_work = float(np.sum(device_tau * velocity) * dt)
+        error = angle - ch[f"{name}_setpoint"][sl]
+        out |= {
+            f"rom_{name}": (float(np.degrees(angle.max() - angle.min())), "deg"),
+            f"peak_human_torque_{name}": (float(np.abs(human_tau).max()), "N.m"),
+            f"mean_human_torque_{name}": (float(np.abs(human_tau).mean()), "N.m"),
+            f"peak_device_torque_{name}": (float(np.abs(device_tau).max()), "N.m"),
+            f"mean_device_torque_{name}": (float(np.abs(device_tau).mean()), "N.m"),
+            f"effort_share_{name}": (float(total_h / (total_h + total_d))
+                                     if total_h + total_d > 0 else 0.0, "1"),
+            f"human_work_{name}": (human_work, "J"),
+            f"human_power_{name}": (human_work / duration, "W"),
+            f"device_work_{name}": (device_work, "J"),
+            f"device_power_{name}": (device_work / duration, "W"),
+            f"angle_at_peak_human_torque_{name}": (float(np.degrees(angle[peak])), "deg"),
+            f"time_of_peak_human_torque_{name}": (peak * dt, "s"),
+            f"tracking_error_rms_{name}": (float(np.degrees(np.sqrt(np.mean(error**2)))),
+                                           "deg"),
+        }
+    out["duration"] = (duration, "s")
+    return out
+
+
+def repetition_windows(events: Sequence[Any], n: int) -> dict[int, slice]:
+    """Sample ranges of each repetition from the protocol's start/end events."""
+    starts: dict[int, int] = {}
+    windows: dict[int, slice] = {}
+    for e in events:
+        rep = (e.details or {}).get("repetition")
+        if e.kind == "repetition_start" and rep:
+            starts[rep] = e.tick
+        elif e.kind == "repetition_end" and rep in starts:
+            windows[rep] = slice(starts[rep], min(e.tick, n))
+    for rep, start in starts.items():
+        windows.setdefault(rep, slice(start, n))  # an interrupted last repetition
+    return {k: v for k, v in windows.items() if v.stop > v.start}
+
+
+def _cov(values: list[float]) -> float:
+    mean = float(np.mean(values))
+    return float(np.std(values) / mean) if mean else 0.0
+
+
+def session_metrics(kind: str, joints: Sequence[str], channels: Mapping[str, np.ndarray],
+                    dt: float, events: Sequence[Any], model_parameters: Mapping[str, float]
+                    ) -> dict[int | None, Metrics]:
+    """{None: whole-session metrics, repetition: its metrics}."""
+    n = len(channels["t"])
+    if n == 0:
+        return {None: {"duration": (0.0, "s")}}
+    parameters = dataclasses.replace(device(kind).default_parameters(), **model_parameters)
+    angle = np.column_stack([channels[f"{j}_angle"] for j in joints])
+    velocity = np.column_stack([channels[f"{j}_velocity"] for j in joints])
+    device_tau = np.column_stack([channels[f"{j}_device_torque"] for j in joints])
+    human = estimate_human_torque(kind, parameters, angle, velocity, device_tau, dt)
+    result: dict[int | None, Metrics] = {None: _window_metrics(joints, channels, human,
+                                                               slice(0, n), dt)}
+    whole = result[None]
+    recorded = np.column_stack([channels[f"{j}_human_torque"] for j in joints])
+    for j, name in enumerate(joints):
+        if np.all(np.isfinite(recorded[:, j])):
+            err = human[1:, j] - recorded[1:, j]
+            whole[f"human_torque_estimate_error_rms_{name}"] = (
+                float(np.sqrt(np.mean(err**2))), "N.m")
+    windows = repetition_windows(events, n)
+    for rep, sl in sorted(windows.items()):
+        result[rep] = _window_metrics(joints, channels, human, sl, dt)
+    whole["repetitions"] = (float(len(windows)), "1")
+    if len(windows) > 1:
+        for name in joints:
+            for metric in ("peak_human_torque", "rom"):
+                values = [result[r][f"{metric}_{name}"][0] for r in windows]
+                whole[f"cov_{metric}_{name}"] = (_cov(values), "1")
+    whole |= _protocol_specific(kind, channels, events, dt, n)
+    return result
+
+
+def _protocol_specific(kind: str, ch: Mapping[str, np.ndarray], events: Sequence[Any],
+                       dt: float, n: int) -> Metrics:
+    out: Metrics = {}
+    phases = [(e.tick, (e.details or {}).get("phase", ""), e.message) for e in events
+              if e.kind == "phase"]
+    if kind == "sit_to_stand" and "seated" in ch:
+        seated = ch["seated"]
+        off = np.flatnonzero(np.diff(seated) < 0)
+        if off.size:
+            out["seat_off_time"] = (float((off[0] + 1) * dt), "s")
+        starts = {msg.removeprefix("phase "): tick for tick, _, msg in phases}
+        if "legs" in starts and "erect" in starts:
+            out["stand_up_duration"] = ((starts["erect"] - starts["legs"]) * dt, "s")
+        if "sit" in starts and "seated" in starts:
+            out["sit_down_duration"] = ((starts["seated"] - starts["sit"]) * dt, "s")
+        timeouts = [e for e in events if e.kind == "timeout"]
+        out["success"] = (1.0 if "erect" in starts and not timeouts else 0.0, "1")
+    holds = [(tick, msg) for tick, _, msg in phases]
+    hold_ticks = 0
+    hold_torque: list[float] = []
+    for (tick, msg), nxt in zip(holds, holds[1:] + [(n, "")], strict=True):
+        if msg == "phase hold":
+            hold_ticks += nxt[0] - tick
+            for key in ch:
+                if key.endswith("_human_torque"):
+                    hold_torque.append(float(np.abs(ch[key][tick:nxt[0]]).mean()))
+    if hold_ticks:
+        out["hold_time"] = (hold_ticks * dt, "s")
+        out["hold_mean_human_torque"] = (float(np.mean(hold_torque)), "N.m")
+    return out
