@@ -13,11 +13,9 @@ import sys
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
+from server.cli_sessions import UsageError, add_parsers
+
 EXIT_USAGE = 2
-
-
-class UsageError(Exception):
-    """A problem with what the user asked for: reported in one line, exit 2."""
 
 
 def _fmus_build(args: argparse.Namespace) -> int:
@@ -94,6 +92,8 @@ def build_parser() -> argparse.ArgumentParser:
     model.add_argument("--sex", choices=("male", "female"), default="male")
     model.add_argument("--json", action="store_true")
     model.set_defaults(handler=_model)
+
+    add_parsers(sub)
     return parser
 
 
@@ -104,6 +104,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         return handler(args)
     except (UsageError, ValueError, FileNotFoundError) as exc:
+        # ValueError covers the validation errors of parameters, protocols,
+        # patients and the store (StoreError, ProtocolError): all user input
         print(f"exotwin: error: {exc}", file=sys.stderr)
         return EXIT_USAGE
 

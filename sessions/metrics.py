@@ -122,7 +122,7 @@ def _protocol_specific(kind: str, ch: Mapping[str, np.ndarray], events: Sequence
         seated = ch["seated"]
         off = np.flatnonzero(np.diff(seated) < 0)
         if off.size:
-            out["seat_off_time"] = (float((off[0] + 1) * dt), "s")
+            out["seat_off_time"] = (float(ch["t"][off[0] + 1]), "s")
         starts = {msg.removeprefix("phase "): tick for tick, _, msg in phases}
         if "legs" in starts and "erect" in starts:
             out["stand_up_duration"] = ((starts["erect"] - starts["legs"]) * dt, "s")

@@ -144,9 +144,10 @@ class SessionRunner:
         """Record one control-period sample; step the protocol every 10th."""
         if self.finished:
             return
+        # sample k covers control period k (1-based) and ends at t = k·dt
+        self.tick += 1
         if self.writer.append(self.tick, row):
             self._flush_commands()
-        self.tick += 1
         if self.tick % PROTOCOL_EVERY == 0 and not self.protocol.done:
             self._view.row = row
             instruction = self.protocol.step(self.tick * self.dt, self._view)

@@ -38,6 +38,7 @@ class ParameterSpec:
 
     def parse(self, value: Any) -> float | str:
         """The value, checked; raises ProtocolError naming the parameter."""
+        unit = "" if self.unit == "1" else f" {self.unit}"
         if self.choices is not None:
             text = str(value)
             if text not in self.choices:
@@ -47,18 +48,18 @@ class ParameterSpec:
         try:
             number = float(value)
         except (TypeError, ValueError):
-            raise ProtocolError(f"{self.name} must be a number ({self.unit}), not {value!r}"
+            raise ProtocolError(f"{self.name} must be a number, not {value!r}"
                                 ) from None
         if not math.isfinite(number):
             raise ProtocolError(f"{self.name} must be finite, not {value!r}")
         if self.integer and number != int(number):
             raise ProtocolError(f"{self.name} must be a whole number, not {value!r}")
         if self.minimum is not None and number < self.minimum:
-            raise ProtocolError(f"{self.name} = {number:g} {self.unit} is below its minimum "
-                                f"{self.minimum:g} {self.unit}")
+            raise ProtocolError(f"{self.name} = {number:g}{unit} is below its minimum "
+                                f"{self.minimum:g}{unit}")
         if self.maximum is not None and number > self.maximum:
-            raise ProtocolError(f"{self.name} = {number:g} {self.unit} is above its maximum "
-                                f"{self.maximum:g} {self.unit}")
+            raise ProtocolError(f"{self.name} = {number:g}{unit} is above its maximum "
+                                f"{self.maximum:g}{unit}")
         return int(number) if self.integer else number
 
 

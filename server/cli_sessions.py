@@ -1,0 +1,268 @@
+"""The `exotwin` commands about patients and sessions: run, patients,
+history, export, replay. Everything is validated before the store is
+touched, so a refused command writes nothing."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+from pathlib import Path
+from typing import Any
+
+from sessions import export, store
+from sessions.protocols import protocol_class
+
+DEFAULT_DB = "exotwin.sqlite"
+DEMO_PATIENT = {"code": "DEMO-01", "body_mass_kg": 70.0, "height_m": 1.75, "sex": "male",
+                "affected_side": "left", "notes": "demo patient (simulated)"}
+
+
+class UsageError(Exception):
+    """A problem with what the user asked for: one line, exit code 2."""
+
+
+def db_path(args: argparse.Namespace) -> Path:
+    return Path(args.db or os.environ.get("EXOTWIN_DB", DEFAULT_DB))
+
+
+def open_existing(path: Path) -> Any:
+    """Open a store that must already exist (reading commands create nothing)."""
+    if not path.exists():
+        raise UsageError(f"no database at {path}")
+    return store.open_store(path)
+
+
+def ensure_demo_patient(conn: Any) -> str:
+    try:
+        store.get_patient(conn, DEMO_PATIENT["code"])
+    except store.StoreError:
+        fields = {k: v for k, v in DEMO_PATIENT.items() if k != "code"}
+        store.add_patient(conn, DEMO_PATIENT["code"], **fields)
+    return str(DEMO_PATIENT["code"])
+
+
+def parse_settings(pairs: list[str]) -> dict[str, str]:
+    settings = {}
+    for pair in pairs:
+        name, sep, value = pair.partition("=")
+        if not sep or not name:
+            raise UsageError(f"--set takes NAME=VALUE, not {pair!r}")
+        settings[name.strip()] = value.strip()
+    return settings
+
+
+class _Progress:
+    """A progress bar on a terminal; silent otherwise."""
+
+    def __init__(self, label: str) -> None:
+        self.label = label
+        self.enabled = sys.stderr.isatty()
+
+    def __call__(self, done: float, total: float) -> None:
+        if self.enabled:
+            width = 30
+            frac = min(done / total, 1.0) if total else 0.0
+            bar = "#" * int(frac * width)
+            sys.stderr.write(f"\r{self.label} [{bar:<{width}}] {done:6.1f} s")
+            sys.stderr.flush()
+
+    def close(self) -> None:
+        if self.enabled:
+            sys.stderr.write("\n")
+
+
+def run_command(args: argparse.Namespace) -> int:
+    from fmus.devices import device
+    from sessions.headless import run_headless
+
+    if not args.headless:
+        raise UsageError("only --headless runs are done from the command line; "
+                         "use `exotwin serve` for a live session")
+    device(args.device)  # unknown kind: ValueError before anything is written
+    cls = protocol_class(args.protocol)
+    if args.device not in cls.kinds:
+        raise UsageError(f"protocol {args.protocol} does not run on {args.device}; "
+                         f"it runs on {', '.join(cls.kinds)}")
+    from sessions.protocols.base import parse_parameters
+
+    settings = parse_settings(args.set or [])
+    parse_parameters(cls.PARAMETERS, settings)  # a bad value: error, nothing written
+    if args.patient is None and not args.demo_patient:
+        raise UsageError("say which patient: --patient ID or --demo-patient")
+    path = db_path(args)
+    if args.patient is not None:
+        conn = open_existing(path)
+        patient: int | str = int(args.patient) if args.patient.isdigit() else args.patient
+        store.get_patient(conn, patient)
+    else:
+        conn = store.open_store(path)
+        patient = ensure_demo_patient(conn)
+    progress = _Progress(f"{args.protocol} on {args.device}")
+    try:
+        runner = run_headless(conn, args.device, args.protocol, patient, settings,
+                              seed=args.seed, progress=progress)
+    finally:
+        progress.close()
+    session = store.get_session(conn, runner.session_id)
+    metrics = {m.name: {"value": m.value, "unit": m.unit}
+               for m in store.list_metrics(conn, runner.session_id, whole_session_only=True)}
+    if args.json:
+        print(json.dumps({"session": session.id, "status": session.status,
+                          "protocol": session.protocol, "device": args.device,
+                          "metrics": metrics}, indent=2))
+    else:
+        print(f"session {session.id} ({session.status}): {args.protocol} on {args.device}")
+        for name, m in metrics.items():
+            print(f"  {name:40s} {m['value']:12.4g} {m['unit']}")
+    return 0
+
+
+def patients_command(args: argparse.Namespace) -> int:
+    path = db_path(args)
+    if args.patients_command == "add":
+        conn = store.open_store(path)
+        p = store.add_patient(conn, args.code, body_mass_kg=args.mass, height_m=args.height,
+                              sex=args.sex, affected_side=args.side,
+                              display_name=args.name, notes=args.notes or "")
+        print(p.id if not args.json else json.dumps(_patient_json(p)))
+        return 0
+    conn = open_existing(path)
+    patients = store.list_patients(conn)
+    if args.json:
+        print(json.dumps([_patient_json(p) for p in patients], indent=2))
+    else:
+        for p in patients:
+            print(f"{p.id:4d}  {p.code:12s} {p.body_mass_kg:6.1f} kg {p.height_m:5.2f} m "
+                  f"{p.sex:6s} affected: {p.affected_side}")
+    return 0
+
+
+def _patient_json(p: store.Patient) -> dict[str, Any]:
+    return {"id": p.id, "code": p.code, "display_name": p.display_name,
+            "body_mass_kg": p.body_mass_kg, "height_m": p.height_m, "sex": p.sex,
+            "affected_side": p.affected_side, "notes": p.notes,
+            "created_at": p.created_at.isoformat()}
+
+
+def history_command(args: argparse.Namespace) -> int:
+    conn = open_existing(db_path(args))
+    patient: int | str = int(args.patient) if args.patient.isdigit() else args.patient
+    history = store.patient_history(conn, patient)
+    if args.json:
+        print(json.dumps({
+            "patient": _patient_json(history.patient),
+            "sessions": [{"id": s.session.id, "protocol": s.session.protocol,
+                          "status": s.session.status,
+                          "started_at": s.session.started_at.isoformat(),
+                          "metrics": {k: m.value for k, m in s.metrics.items()}}
+                         for s in history.sessions],
+            "trends": {k: {"unit": t.unit, "baseline": t.baseline, "latest": t.latest,
+                           "change": t.change, "change_pct": t.change_pct,
+                           "slope_per_day": t.slope_per_day,
+                           "slope_per_session": t.slope_per_session}
+                       for k, t in history.trends.items()},
+        }, indent=2))
+        return 0
+    print(f"patient {history.patient.code}: {len(history.sessions)} sessions")
+    for s in history.sessions:
+        print(f"  {s.session.id:4d} {s.session.started_at:%Y-%m-%d %H:%M} "
+              f"{s.session.protocol:18s} {s.session.status}")
+    for name, t in sorted(history.trends.items()):
+        pct = f"{t.change_pct:+.1f} %" if t.change_pct is not None else "—"
+        print(f"  {name:40s} baseline {t.baseline:10.4g}  latest {t.latest:10.4g} {t.unit:5s}"
+              f" change {pct}")
+    return 0
+
+
+def export_command(args: argparse.Namespace) -> int:
+    conn = open_existing(db_path(args))
+    session_id = int(args.session)
+    store.get_session(conn, session_id)
+    out = Path(args.out) if args.out else None
+    if args.format == "csv":
+        text = export.telemetry_csv(conn, session_id, out)
+    elif args.format == "json":
+        text = export.session_json(conn, session_id, out)
+    else:
+        from sessions.mcap_export import session_mcap
+
+        if out is None:
+            out = Path(f"session-{session_id}.mcap")
+        session_mcap(conn, session_id, out)
+        text = None
+    if text is not None:
+        sys.stdout.write(text)
+    elif out is not None:
+        print(out)
+    return 0
+
+
+def replay_command(args: argparse.Namespace) -> int:
+    from sessions.replay import replay_session
+
+    conn = open_existing(db_path(args))
+    progress = _Progress(f"replay of session {args.session}")
+    try:
+        report = replay_session(conn, int(args.session), progress=progress)
+    finally:
+        progress.close()
+    if args.json:
+        print(json.dumps(report.as_dict(), indent=2))
+    else:
+        print(report.summary())
+    return 0 if report.identical else 1
+
+
+def add_parsers(sub: Any) -> None:
+    run = sub.add_parser("run", help="run a protocol on a simulated device")
+    run.add_argument("protocol")
+    run.add_argument("--device", required=True, help="knee_ankle, sit_to_stand or elbow")
+    who = run.add_mutually_exclusive_group()
+    who.add_argument("--patient", help="patient id or code")
+    who.add_argument("--demo-patient", action="store_true")
+    run.add_argument("--set", action="append", metavar="NAME=VALUE",
+                     help="a protocol parameter (repeatable)")
+    run.add_argument("--seed", type=int, default=0)
+    run.add_argument("--db", help=f"SQLite file (default {DEFAULT_DB} or $EXOTWIN_DB)")
+    run.add_argument("--headless", action="store_true", help="as fast as the CPU allows")
+    run.add_argument("--json", action="store_true")
+    run.set_defaults(handler=run_command)
+
+    patients = sub.add_parser("patients", help="add or list patients")
+    psub = patients.add_subparsers(dest="patients_command", required=True)
+    add = psub.add_parser("add")
+    add.add_argument("code", help="pseudonymous code")
+    add.add_argument("--mass", type=float, required=True, help="kg")
+    add.add_argument("--height", type=float, required=True, help="m")
+    add.add_argument("--sex", choices=("male", "female"), required=True)
+    add.add_argument("--side", choices=("left", "right", "none"), default="none",
+                     help="affected side")
+    add.add_argument("--name", help="display name (kept out of telemetry)")
+    add.add_argument("--notes")
+    add.add_argument("--json", action="store_true")
+    add.add_argument("--db", dest="db")
+    listing = psub.add_parser("list")
+    listing.add_argument("--json", action="store_true")
+    listing.add_argument("--db", dest="db")
+    patients.set_defaults(handler=patients_command)
+
+    history = sub.add_parser("history", help="a patient's sessions and trends")
+    history.add_argument("patient")
+    history.add_argument("--db")
+    history.add_argument("--json", action="store_true")
+    history.set_defaults(handler=history_command)
+
+    exp = sub.add_parser("export", help="a session's telemetry and metrics")
+    exp.add_argument("session")
+    exp.add_argument("--format", choices=("csv", "json", "mcap"), default="csv")
+    exp.add_argument("--out", help="file to write (default: standard output; mcap: a file)")
+    exp.add_argument("--db")
+    exp.set_defaults(handler=export_command)
+
+    replay = sub.add_parser("replay", help="re-run a stored session and compare")
+    replay.add_argument("session")
+    replay.add_argument("--db")
+    replay.add_argument("--json", action="store_true")
+    replay.set_defaults(handler=replay_command)

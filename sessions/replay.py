@@ -1,0 +1,167 @@
+"""Headless replay of a stored session, and its comparison with the record.
+
+A simulated session is a pure function of its parameters, its patient's
+profile (with the seed) and the timeline of commands its device accepted —
+the protocol's setpoints and cues and every therapist change, each at the
+control tick it took effect (sessions/runner.py logs them from the device's
+acknowledgements). Replay rebuilds the simulated device from the stored
+parameters, re-applies that timeline at the same ticks, runs as fast as the
+CPU allows, and compares every channel of every sample bit for bit; the
+first difference is reported with its time, channel and both values. The
+metrics are recomputed from the replayed telemetry and compared too.
+
+A session recorded from a real device has nothing to re-simulate: its
+metrics are recomputed from the recorded motion (the twin's human-torque
+estimate) and compared with the stored ones.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import sqlite3
+from collections import defaultdict
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from fmus.devices import device as device_spec
+from sessions import store
+from sessions.metrics import session_metrics
+from sessions.simulated.device import SimulatedDevice
+from sessions.simulated_patient import PatientProfile
+
+
+@dataclass
+class Divergence:
+    tick: int
+    time_s: float
+    channel: str
+    stored: float
+    replayed: float
+
+
+@dataclass
+class ReplayReport:
+    session_id: int
+    samples: int
+    divergence: Divergence | None
+    metric_differences: dict[str, tuple[float, float]] = field(default_factory=dict)
+    simulated: bool = True
+
+    @property
+    def identical(self) -> bool:
+        return self.divergence is None and not self.metric_differences
+
+    def summary(self) -> str:
+        if self.identical:
+            what = "every channel of" if self.simulated else "the metrics of"
+            return (f"session {self.session_id}: replay identical ({what} {self.samples} "
+                    "samples)")
+        lines = [f"session {self.session_id}: replay DIFFERS"]
+        d = self.divergence
+        if d is not None:
+            lines.append(f"  first divergence at tick {d.tick} (t = {d.time_s:.3f} s), "
+                         f"channel {d.channel}: stored {d.stored!r}, replayed {d.replayed!r}")
+        for name, (old, new) in sorted(self.metric_differences.items()):
+            lines.append(f"  metric {name}: stored {old!r}, recomputed {new!r}")
+        return "\n".join(lines)
+
+    def as_dict(self) -> dict[str, Any]:
+        return {"session": self.session_id, "identical": self.identical,
+                "samples": self.samples, "simulated": self.simulated,
+                "first_divergence": dataclasses.asdict(self.divergence)
+                if self.divergence else None,
+                "metric_differences": {k: {"stored": a, "recomputed": b}
+                                       for k, (a, b) in self.metric_differences.items()}}
+
+
+def rebuild_device(model: Mapping[str, Any], device_options: Mapping[str, Any] | None = None,
+                   parameter_overrides: Mapping[str, float] | None = None) -> SimulatedDevice:
+    """The simulated device of a stored session (optionally altered, to ask
+    'what if'; an altered replay is expected to diverge)."""
+    kind = model["kind"]
+    parameters = dataclasses.replace(device_spec(kind).default_parameters(),
+                                     **model["parameters"], **(parameter_overrides or {}))
+    profile = PatientProfile(**model["patient_profile"])
+    return SimulatedDevice(kind, parameters, profile, options=dict(device_options or {}))
+
+
+def replay_commands(dev: SimulatedDevice, commands: list[store.DeviceCommand], n: int,
+                    on_sample: Callable[[int, np.ndarray], bool],
+                    progress: Callable[[float, float], None] | None = None) -> None:
+    """Tick the device n times, applying each command before the tick it
+    took effect at; `on_sample(tick, row)` returns False to stop early."""
+    by_tick: dict[int, list[store.DeviceCommand]] = defaultdict(list)
+    for c in commands:
+        by_tick[c.tick].append(c)
+    for k in range(n):
+        for c in by_tick.get(dev.tick_count, ()):
+            getattr(dev, c.command)(*c.arguments)
+        row = dev.tick()
+        if not on_sample(dev.tick_count, row):
+            return
+        if progress and k % 1000 == 0:
+            progress(k * dev.dt, n * dev.dt)
+
+
+def _metric_differences(conn: sqlite3.Connection, session: store.Session,
+                        channels: Mapping[str, np.ndarray]) -> dict[str, tuple[float, float]]:
+    model = session.model
+    events = store.list_events(conn, session.id)
+    recomputed = session_metrics(model["kind"], tuple(model["joints"]), channels,
+                                 1.0 / session.control_rate_hz, events, model["parameters"])
+    stored = store.list_metrics(conn, session.id)
+    diffs = {}
+    for m in stored:
+        values = recomputed.get(m.repetition, {})
+        if m.name not in values:
+            diffs[f"{m.name}[{m.repetition}]"] = (m.value, float("nan"))
+        elif values[m.name][0] != m.value:
+            diffs[f"{m.name}[{m.repetition}]"] = (m.value, values[m.name][0])
+    return diffs
+
+
+def replay_session(conn: sqlite3.Connection, session_id: int,
+                   progress: Callable[[float, float], None] | None = None,
+                   device_options: Mapping[str, Any] | None = None,
+                   parameter_overrides: Mapping[str, float] | None = None) -> ReplayReport:
+    session = store.get_session(conn, session_id)
+    recorded = store.read_telemetry(conn, session_id)
+    device_record = store.get_device(conn, session.device_id)
+    n = len(recorded.ticks)
+    if not device_record.simulated:
+        return ReplayReport(session_id, n, None,
+                            _metric_differences(conn, session, recorded.channels), False)
+    model = session.model
+    names = list(model["channels"])
+    stored = np.column_stack([recorded.channels[c] for c in names]) if n else np.zeros((0, 0))
+    replayed = np.empty_like(stored)
+    first: list[Divergence] = []
+    dev = rebuild_device(model, device_options, parameter_overrides)
+
+    def compare(tick: int, row: np.ndarray) -> bool:
+        i = tick - 1
+        if i >= n:
+            return False
+        if int(recorded.ticks[i]) != tick:
+            raise store.StoreError(f"session {session_id}: telemetry tick {recorded.ticks[i]} "
+                                   f"where {tick} was expected (a gap in the record)")
+        replayed[i] = row
+        same = row.view(np.uint64) == stored[i].view(np.uint64)
+        if not same.all():
+            c = int(np.flatnonzero(~same)[0])
+            first.append(Divergence(tick, tick / session.control_rate_hz, names[c],
+                                    float(stored[i, c]), float(row[c])))
+            return False
+        return True
+
+    try:
+        replay_commands(dev, store.list_device_commands(conn, session_id), n, compare, progress)
+    finally:
+        dev.close()
+    if first:
+        return ReplayReport(session_id, n, first[0])
+    channels = {c: replayed[:, k].copy() for k, c in enumerate(names)}
+    return ReplayReport(session_id, n, None, _metric_differences(conn, session, channels))
