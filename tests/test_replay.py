@@ -133,7 +133,7 @@ def test_mcap_export_round_trips_every_sample(recorded, tmp_path):
     with open(out, "rb") as f:
         reader = make_reader(f)
         assert {s.encoding for s in reader.get_summary().schemas.values()} == {"jsonschema"}
-        for _, channel, message in reader.iter_messages(topics=[TELEMETRY_TOPIC]):
+        for _, _, message in reader.iter_messages(topics=[TELEMETRY_TOPIC]):
             rows.append(json.loads(message.data))
     assert [r["tick"] for r in rows] == [int(t) for t in telemetry.ticks]
     for name, values in telemetry.channels.items():
