@@ -1,0 +1,661 @@
+"""Run one simulated device as a Zenoh device that speaks only the device protocol.
+
+A `SimulatedDevice` (FMU plant + device controller + simulated patient + safety supervisor)
+is paced to real time at its control rate and wrapped in exactly what a real exoskeleton's
+firmware does on the network (docs/device-protocol.md §9): an `info` queryable, a `command`
+subscriber, `state` and `ack` publishers, then the liveliness token. The server cannot tell
+it from hardware.
+
+Three threads, so that the network can never stall control:
+- the **control loop** (the caller's thread) runs one tick per period against absolute
+  deadlines t_k = t0 + k·dt on the monotonic clock; it drains the command queue at the top
+  of every tick, so any command, the emergency stop included, takes effect at the first tick
+  that starts after it arrived (≤ 1 control period);
+- a **state publisher** thread turns rows of channels into protocol batches and publishes
+  them (state is BLOCK congestion control: a put may wait for the network);
+- an **ack publisher** thread, separate so that an ack never waits behind queued telemetry.
+Commands arrive on Zenoh's own callback thread, are validated there (§5.1 order) and handed
+to the control loop through a queue.
+
+    python -m server.device_host --sim elbow --id e1 --connect tcp/127.0.0.1:7447
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import logging
+import math
+import queue
+import signal
+import sys
+import threading
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import zenoh
+
+from fmus.anthropometry import Patient
+from server.protocol import (
+    ALL_JOINTS,
+    COMMAND_HEADER_SIZE,
+    Ack,
+    AckStatus,
+    BatchFlag,
+    Command,
+    CommandType,
+    DeviceInfo,
+    DeviceKind,
+    JointInfo,
+    ProtocolError,
+    RefusalReason,
+    StateBatch,
+    ack_key,
+    alive_key,
+    command_key,
+    decode_command,
+    decode_command_header,
+    encode_ack,
+    encode_info,
+    encode_state_batch,
+    info_key,
+    sample_dtype,
+    state_key,
+    validate_id,
+)
+from server.transport import Transport, ZenohTransport, zenoh_config
+from sessions.device_interface import JOINT_FIELDS, RunState, SafetyFlag
+from sessions.simulated.device import SimulatedDevice
+from sessions.simulated_patient import PatientProfile
+
+log = logging.getLogger(__name__)
+
+DEFAULT_BATCH_SIZE = 10
+# A control loop further behind than this (the process was suspended, the machine froze)
+# re-anchors its deadlines instead of bursting through thousands of ticks at full speed.
+MAX_BACKLOG_S = 0.5
+# Batches waiting for the network: 1000 × 10 ms = 10 s of telemetry. Beyond that the
+# network is gone for good; dropping (and counting) keeps control running.
+STATE_QUEUE_BATCHES = 1000
+FIRMWARE = "exotwin simulated device (server.device_host)"
+OVERRUN_BIN_S = 1e-4
+OVERRUN_BINS = 500  # 0..50 ms
+
+
+@dataclass
+class HostStats:
+    """What the host measured about itself (times in s on the monotonic clock)."""
+
+    ticks: int = 0
+    missed_deadlines: int = 0  # ticks whose sample was ready after the end of their period
+    max_lateness_s: float = 0.0  # worst (tick start − its deadline t0 + k·dt)
+    max_overrun_s: float = 0.0  # worst (sample ready − end of its period), 0 if never late
+    resyncs: int = 0  # deadline re-anchors after a backlog > MAX_BACKLOG_S
+    batches_queued: int = 0
+    batches_published: int = 0
+    batches_dropped: int = 0  # state queue full (network stalled for > 10 s)
+    encode_errors: int = 0  # a batch the protocol refuses (e.g. a non-finite angle)
+    commands: int = 0  # answered commands
+    refused: int = 0
+    unanswered: int = 0  # commands whose header could not be trusted (§5.2)
+    acks_published: int = 0
+    max_command_delay_ticks: int = 0  # ticks started between receipt and application
+    max_command_delay_s: float = 0.0  # wall time from receipt to application
+    elapsed_s: float = 0.0
+    # overrun_histogram[i]: ticks whose sample was ready i·0.1 ms .. (i+1)·0.1 ms after the
+    # end of their period (the last bin collects everything later)
+    overrun_histogram: list[int] = dataclasses.field(
+        default_factory=lambda: [0] * OVERRUN_BINS)
+
+    @property
+    def missed_fraction(self) -> float:
+        return self.missed_deadlines / self.ticks if self.ticks else 0.0
+
+    def fraction_later_than(self, seconds: float) -> float:
+        """Share of ticks whose sample was ready more than `seconds` after its period ended
+        (0 → `missed_fraction`; 0.01 → later than one 10-sample batch)."""
+        if not self.ticks:
+            return 0.0
+        first = min(OVERRUN_BINS - 1, int(seconds / OVERRUN_BIN_S))
+        return sum(self.overrun_histogram[first:]) / self.ticks
+
+    def as_dict(self) -> dict[str, Any]:
+        d = dataclasses.asdict(self)
+        del d["overrun_histogram"]
+        return {**d, "missed_fraction": self.missed_fraction,
+                "later_than_1ms_fraction": self.fraction_later_than(1e-3),
+                "later_than_10ms_fraction": self.fraction_later_than(1e-2)}
+
+
+@dataclass
+class _PendingCommand:
+    command: Command
+    received_tick: int  # the host's ticks-started counter at receipt
+    received_at: float  # monotonic
+
+
+@dataclass
+class _Outcome:
+    accepted: bool
+    reason: RefusalReason = RefusalReason.NONE
+    text: str = ""
+
+
+def _refused(reason: RefusalReason, text: str) -> _Outcome:
+    return _Outcome(False, reason, text)
+
+
+def validate_command(payload: bytes, n_joints: int) -> tuple[int, int, Command | None, _Outcome]:
+    """(seq, type byte, command or None, outcome) per the refusal order of §5.1.
+
+    Raises ProtocolError when the command cannot be answered at all (too short, wrong
+    magic or version: its seq cannot be trusted).
+    """
+    seq, ctype = decode_command_header(payload)
+    joint, n = payload[17], payload[18]
+    if len(payload) != COMMAND_HEADER_SIZE + 8 * n:
+        return seq, ctype, None, _refused(
+            RefusalReason.MALFORMED,
+            f"command is {len(payload)} bytes, {n} values need {COMMAND_HEADER_SIZE + 8 * n}")
+    if ctype not in CommandType._value2member_map_:
+        return seq, ctype, None, _refused(RefusalReason.UNKNOWN_COMMAND,
+                                          f"unknown command type {ctype}")
+    if joint != ALL_JOINTS and joint >= n_joints:
+        return seq, ctype, None, _refused(
+            RefusalReason.BAD_JOINT, f"joint {joint}: this device has joints 0..{n_joints - 1}")
+    try:
+        cmd = decode_command(payload)
+    except ProtocolError as exc:
+        return seq, ctype, None, _refused(RefusalReason.MALFORMED, str(exc))
+    if cmd.type == CommandType.SETPOINT and joint == ALL_JOINTS and n != 2 * n_joints:
+        return seq, ctype, None, _refused(
+            RefusalReason.MALFORMED,
+            f"SETPOINT for all joints needs {2 * n_joints} values, got {n}")
+    return seq, ctype, cmd, _Outcome(True)
+
+
+def device_info(device: SimulatedDevice, device_id: str,
+                batch_size: int = DEFAULT_BATCH_SIZE) -> DeviceInfo:
+    """The info document (§6) of a simulated device: mechanical limits from its supervisor,
+    its plant parameters as floats (SI), its extra channels as sensors."""
+    limits = device.supervisor.limits
+    unit = device.physics.command_unit
+    joints = tuple(
+        JointInfo(name, float(lo), float(hi), unit,
+                  # the cap is a torque only when the motor command is one
+                  float(cap) if unit == "N.m" else None)
+        for name, (lo, hi), cap in zip(limits.joints, limits.mechanical_range,
+                                       limits.command_cap, strict=True)
+    )
+    params = {
+        name: float(value) for name, value in dataclasses.asdict(device.parameters).items()
+        if isinstance(value, int | float | np.floating) and not isinstance(value, bool)
+        and math.isfinite(float(value))
+    }
+    return DeviceInfo(
+        device_id=device_id, kind=DeviceKind.parse(device.kind), joints=joints,
+        control_rate_hz=1.0 / device.dt, batch_size=batch_size, model_parameters=params,
+        sensors=sensor_names(device), simulated=True, firmware=FIRMWARE,
+    )
+
+
+def sensor_names(device: SimulatedDevice) -> tuple[str, ...]:
+    """The protocol's extra channels: everything after the per-joint fields."""
+    return device.channels[3 + len(JOINT_FIELDS) * len(device.joints):]
+
+
+def rows_to_samples(rows: np.ndarray, first_seq: int, n_joints: int,
+                    n_sensors: int) -> np.ndarray:
+    """Channel rows of a SimulatedDevice (t, safety, run_state, joint fields, sensors) as
+    protocol samples. The channel order after the first three is exactly the wire's float
+    block (joints in order, JOINT_FIELDS per joint, then sensors), so it is one copy."""
+    dtype = sample_dtype(n_joints, n_sensors)
+    n_floats = len(JOINT_FIELDS) * n_joints + n_sensors
+    flat = np.dtype({
+        "names": ["seq", "t", "safety", "run_state", "floats"],
+        "formats": ["<u8", "<f8", "<u4", "<u4", ("<f8", (n_floats,))],
+        "itemsize": dtype.itemsize,
+    })
+    out = np.zeros(len(rows), dtype=flat)
+    out["seq"] = np.arange(first_seq, first_seq + len(rows), dtype=np.uint64)
+    out["t"] = rows[:, 0]
+    out["safety"] = rows[:, 1].astype(np.uint32)
+    out["run_state"] = rows[:, 2].astype(np.uint32)
+    out["floats"] = rows[:, 3:3 + n_floats]
+    return out.view(dtype)
+
+
+class DeviceHost:
+    """One SimulatedDevice on a transport, speaking the device protocol.
+
+    `open()` declares the protocol entities (token last), `run()` runs the paced control
+    loop in the calling thread until the duration or `stop_event`, `close()` flushes and
+    withdraws everything. `stats` may be read at any time.
+    """
+
+    def __init__(self, device: SimulatedDevice, device_id: str, transport: Transport, *,
+                 batch_size: int = DEFAULT_BATCH_SIZE, owns_transport: bool = False) -> None:
+        if not 1 <= batch_size <= 4096:
+            raise ValueError(f"batch_size must be 1..4096, got {batch_size}")
+        self.device = device
+        self.device_id = validate_id(device_id, "device id")
+        self.transport = transport
+        self.batch_size = batch_size
+        self.kind = DeviceKind.parse(device.kind)
+        self.n_joints = len(device.joints)
+        self.sensors = sensor_names(device)
+        self.info = device_info(device, device_id, batch_size)
+        self.stats = HostStats()
+        self.t0_monotonic: float | None = None
+        self._owns_transport = owns_transport
+        self._commands: queue.SimpleQueue[_PendingCommand] = queue.SimpleQueue()
+        self._state_q: queue.Queue[tuple[int, np.ndarray, int] | None] = queue.Queue(
+            STATE_QUEUE_BATCHES)
+        self._ack_q: queue.SimpleQueue[Ack | None] = queue.SimpleQueue()
+        self._ticks_started = 0
+        self._first_batch = True
+        self._handles: list[Any] = []
+        self._threads: list[threading.Thread] = []
+        self._opened = False
+        self._closed = False
+        self._keys = {"state": state_key(device_id), "ack": ack_key(device_id)}
+
+    # ------------------------------------------------------------------ network side
+
+    def open(self) -> None:
+        """Declare info, command, publishers and, last, the liveliness token (§1)."""
+        if self._opened:
+            return
+        self._opened = True
+        for target, name in ((self._publish_states, "state"), (self._publish_acks, "ack")):
+            thread = threading.Thread(target=target, name=f"{self.device_id}-{name}",
+                                      daemon=True)
+            thread.start()
+            self._threads.append(thread)
+        info_payload = encode_info(self.info)
+        self._handles.append(self.transport.declare_queryable(
+            info_key(self.device_id), lambda _selector: info_payload))
+        self._handles.append(self.transport.subscribe(command_key(self.device_id),
+                                                      self._on_command))
+        publisher = getattr(self.transport, "publisher", None)
+        if publisher is not None:  # declare now: the first batch must not pay for it
+            publisher(self._keys["state"])
+            publisher(self._keys["ack"])
+        self._handles.append(self.transport.declare_token(alive_key(self.device_id)))
+
+    def _publish_states(self) -> None:
+        while True:
+            item = self._state_q.get()
+            if item is None:
+                return
+            first_seq, rows, flags = item
+            try:
+                samples = rows_to_samples(rows, first_seq, self.n_joints, len(self.sensors))
+                payload = encode_state_batch(StateBatch(self.kind, samples, flags))
+            except ProtocolError as exc:
+                self.stats.encode_errors += 1
+                log.error("%s: batch at seq %d not sent: %s", self.device_id, first_seq, exc)
+                continue
+            try:
+                self.transport.publish(self._keys["state"], payload)
+                self.stats.batches_published += 1
+            except Exception:  # a closed session at shutdown; keep draining
+                log.exception("%s: publishing state failed", self.device_id)
+
+    def _publish_acks(self) -> None:
+        while True:
+            ack = self._ack_q.get()
+            if ack is None:
+                return
+            try:
+                self.transport.publish(self._keys["ack"], encode_ack(ack))
+                self.stats.acks_published += 1
+            except Exception:
+                log.exception("%s: publishing ack %d failed", self.device_id, ack.seq)
+
+    def _on_command(self, _key: str, payload: bytes) -> None:
+        """Zenoh's thread: validate the wire format; the control loop applies it."""
+        try:
+            seq, ctype, cmd, outcome = validate_command(payload, self.n_joints)
+        except ProtocolError as exc:
+            self.stats.unanswered += 1
+            log.warning("%s: command not answered: %s", self.device_id, exc)
+            return
+        if cmd is None:
+            # Refused on its format: answer now, at the time of refusal.
+            self._answer(seq, ctype, outcome, self.device.tick_count * self.device.dt)
+            return
+        self._commands.put(_PendingCommand(cmd, self._ticks_started, time.monotonic()))
+
+    def _answer(self, seq: int, ctype: int, outcome: _Outcome, device_time: float) -> None:
+        self.stats.commands += 1
+        if not outcome.accepted:
+            self.stats.refused += 1
+        status = AckStatus.ACCEPTED if outcome.accepted else AckStatus.REFUSED
+        reason = RefusalReason.NONE if outcome.accepted else outcome.reason
+        text = outcome.text.encode("utf-8")[:1024].decode("utf-8", "ignore")
+        self._ack_q.put(Ack(seq, ctype, status, device_time, reason, text))
+
+    # ------------------------------------------------------------------ control side
+
+    def _drain_commands(self) -> None:
+        dev = self.device
+        while True:
+            try:
+                pending = self._commands.get_nowait()
+            except queue.Empty:
+                return
+            outcome = self._apply(pending.command)
+            delay_ticks = self._ticks_started - pending.received_tick
+            delay_s = time.monotonic() - pending.received_at
+            st = self.stats
+            st.max_command_delay_ticks = max(st.max_command_delay_ticks, delay_ticks)
+            st.max_command_delay_s = max(st.max_command_delay_s, delay_s)
+            # Accepted: the first sample reflecting it is the one this tick produces.
+            # Refused: now, the time of the last sample.
+            tick = dev.tick_count + 1 if outcome.accepted else dev.tick_count
+            self._answer(pending.command.seq, pending.command.type, outcome, tick * dev.dt)
+
+    def _apply(self, cmd: Command) -> _Outcome:
+        """Device-state checks of §5.1, then the SimulatedDevice's own command method."""
+        dev, sup = self.device, self.device.supervisor
+        ctype = cmd.type
+        if ctype == CommandType.EMERGENCY_STOP:
+            outcome = self._from_ack(dev.emergency_stop("a protocol command"), ctype)
+            dev.stop()  # §5.1: latch ESTOP *and* run state → stopped
+            return outcome
+        if ctype == CommandType.CLEAR_EMERGENCY_STOP:
+            return self._from_ack(dev.clear_emergency_stop("a protocol command"), ctype)
+        if sup.estop:
+            return _refused(RefusalReason.ESTOP_ACTIVE,
+                            f"{ctype.name} refused: the emergency stop is latched; clear it first")
+        joints = range(self.n_joints) if cmd.joint == ALL_JOINTS else (cmd.joint,)
+        if ctype == CommandType.SETPOINT:
+            # The device extrapolates every joint's reference linearly from its last
+            # setpoint; a one-joint setpoint restarts that clock for all joints, so the
+            # others continue from where their extrapolation is now.
+            ahead = (dev.tick_count - getattr(dev, "_setpoint_tick", dev.tick_count)) * dev.dt
+            target = dev.target + dev.target_velocity * ahead
+            velocity = dev.target_velocity.copy()
+            for j, k in zip(joints, range(0, len(cmd.values), 2), strict=True):
+                angle = cmd.values[k]
+                lo, hi = sup.range_of_motion[j]
+                if not lo <= angle <= hi:
+                    return _refused(RefusalReason.OUT_OF_RANGE,
+                                    f"setpoint {angle:.4f} rad for {dev.joints[j]} is outside the "
+                                    f"range of motion [{lo:.4f}, {hi:.4f}] rad")
+                target[j], velocity[j] = angle, cmd.values[k + 1]
+            return self._from_ack(dev.set_setpoint(target, velocity), ctype)
+        if ctype == CommandType.SET_ASSIST_GAIN:
+            gain = cmd.values[0]
+            if not 0.0 <= gain <= 1.0:
+                return _refused(RefusalReason.OUT_OF_RANGE,
+                                f"assist gain {gain} is outside [0, 1] (0-100 %)")
+            for j in joints:
+                outcome = self._from_ack(dev.set_assist_gain(j, gain), ctype)
+                if not outcome.accepted:
+                    return outcome
+            return _Outcome(True)
+        if ctype == CommandType.SET_RANGE_OF_MOTION:
+            low, high = cmd.values
+            for j in joints:
+                mech_lo, mech_hi = sup.limits.mechanical_range[j]
+                if low < mech_lo or high > mech_hi:
+                    return _refused(RefusalReason.OUT_OF_RANGE,
+                                    f"range [{low:.4f}, {high:.4f}] rad for {dev.joints[j]} is "
+                                    f"outside the mechanical limits [{mech_lo:.4f}, "
+                                    f"{mech_hi:.4f}] rad")
+            texts = []
+            for j in joints:
+                outcome = self._from_ack(dev.set_range_of_motion(j, low, high), ctype)
+                if not outcome.accepted:
+                    return outcome
+                texts.append(outcome.text)
+            return _Outcome(True, text="; ".join(t for t in texts if t))
+        if ctype == CommandType.START:
+            if sup.fault is not None:
+                return _refused(RefusalReason.FAULT, f"start refused: {sup.fault}")
+            if sup.flags & SafetyFlag.WATCHDOG:
+                # This command is itself the session speaking: end the watchdog hold now
+                # rather than at the next tick, or a START after a silence would be refused.
+                dev.keep_alive()
+                sup.flags &= ~SafetyFlag.WATCHDOG
+            return self._from_ack(dev.start(), ctype)
+        if ctype == CommandType.PAUSE:
+            if dev.run_state != RunState.RUNNING:
+                return _refused(RefusalReason.INVALID_STATE,
+                                f"pause refused: the device is {dev.run_state.name.lower()}, "
+                                "not running")
+            return self._from_ack(dev.pause(), ctype)
+        if ctype == CommandType.STOP:
+            return self._from_ack(dev.stop(), ctype)
+        return _refused(RefusalReason.UNKNOWN_COMMAND, f"command {ctype.name} not supported")
+
+    def _from_ack(self, ack: Any, ctype: CommandType) -> _Outcome:
+        if ack.accepted:
+            return _Outcome(True, text=ack.message)
+        state_commands = (CommandType.START, CommandType.PAUSE, CommandType.STOP,
+                          CommandType.CLEAR_EMERGENCY_STOP)
+        if ctype in state_commands:
+            reason = (RefusalReason.FAULT if self.device.supervisor.fault is not None
+                      else RefusalReason.INVALID_STATE)
+        else:
+            reason = RefusalReason.OUT_OF_RANGE
+        return _refused(reason, ack.message)
+
+    def _emit_batch(self, rows: np.ndarray, first_seq: int) -> None:
+        flags = BatchFlag.STREAM_START if self._first_batch else 0
+        self._first_batch = False
+        try:
+            self._state_q.put_nowait((first_seq, rows.copy(), int(flags)))
+            self.stats.batches_queued += 1
+        except queue.Full:
+            self.stats.batches_dropped += 1
+
+    def run(self, duration_s: float | None = None, stop_event: threading.Event | None = None,
+            *, realtime: bool = True) -> HostStats:
+        """The control loop, in the calling thread, until `duration_s` (device time) or
+        `stop_event`. Real time: tick k starts no earlier than t0 + k·dt and a late loop
+        catches up back to back on the same absolute grid, so device time never drifts
+        from the monotonic clock (except after a backlog > MAX_BACKLOG_S, counted as a
+        resync). `realtime=False` runs as fast as the CPU allows (replay, benchmarks)."""
+        self.open()
+        dev, st = self.device, self.stats
+        dt = dev.dt
+        n_ticks = None if duration_s is None else max(0, round(duration_s / dt))
+        rows = np.empty((self.batch_size, len(dev.channels)))
+        filled = 0
+        first_seq = dev.tick_count + 1
+        clock, sleep = time.monotonic, time.sleep
+        t0 = clock()
+        self.t0_monotonic = t0
+        k = 0
+        try:
+            while n_ticks is None or k < n_ticks:
+                if stop_event is not None and stop_event.is_set():
+                    break
+                if realtime:
+                    deadline = t0 + k * dt
+                    now = clock()
+                    if now < deadline:
+                        sleep(deadline - now)
+                        now = clock()
+                    late = now - deadline
+                    if late > MAX_BACKLOG_S:
+                        st.resyncs += 1
+                        t0 += late
+                        deadline = now
+                        late = 0.0
+                    if late > st.max_lateness_s:
+                        st.max_lateness_s = late
+                self._ticks_started += 1
+                self._drain_commands()
+                rows[filled] = dev.tick()
+                filled += 1
+                if filled == self.batch_size:
+                    self._emit_batch(rows, first_seq)
+                    first_seq += filled
+                    filled = 0
+                k += 1
+                st.ticks += 1
+                if realtime:
+                    overrun = clock() - (deadline + dt)
+                    if overrun > 0:
+                        st.missed_deadlines += 1
+                        st.overrun_histogram[min(OVERRUN_BINS - 1,
+                                                 int(overrun / OVERRUN_BIN_S))] += 1
+                        if overrun > st.max_overrun_s:
+                            st.max_overrun_s = overrun
+        finally:
+            if filled:
+                self._emit_batch(rows[:filled], first_seq)
+            st.elapsed_s = clock() - t0
+        return st
+
+    def close(self, timeout_s: float = 5.0) -> None:
+        """Publish what is queued, then withdraw the token and every entity."""
+        if self._closed:
+            return
+        self._closed = True
+        self._state_q.put(None)
+        self._ack_q.put(None)
+        for thread in self._threads:
+            thread.join(timeout_s)
+        for handle in reversed(self._handles):
+            handle.close()
+        self._handles.clear()
+        self.device.close()
+        if self._owns_transport:
+            self.transport.close()
+
+
+def make_device(kind: str, *, patient: Patient | None = None,
+                profile: PatientProfile | None = None, parameters: Any | None = None,
+                **options: Any) -> SimulatedDevice:
+    """A SimulatedDevice for `kind` from a patient, explicit parameters, or the defaults."""
+    kw: dict[str, Any] = {"options": options} if options else {}
+    if profile is not None:
+        kw["profile"] = profile
+    if parameters is not None:
+        return SimulatedDevice(kind, parameters, **kw)
+    return SimulatedDevice.for_patient(kind, patient, **kw)
+
+
+def run_simulated_device(
+    kind: str,
+    device_id: str,
+    transport_config: zenoh.Config | Transport,
+    *,
+    patient: Patient | None = None,
+    profile: PatientProfile | None = None,
+    duration_s: float | None = None,
+    batch_size: int = DEFAULT_BATCH_SIZE,
+    stop_event: threading.Event | None = None,
+    on_ready: Callable[[DeviceHost], None] | None = None,
+    realtime: bool = True,
+) -> HostStats:
+    """Run a simulated `kind` device as protocol device `device_id` until `duration_s`
+    (s of device time) or `stop_event`; returns the host's statistics.
+
+    `transport_config` is a zenoh.Config (a session is opened and closed here) or an open
+    Transport (shared, e.g. several devices in one process; left open). `on_ready` is
+    called once the liveliness token is declared, before the first tick.
+    """
+    owns = isinstance(transport_config, zenoh.Config)
+    transport: Transport = (ZenohTransport.open(transport_config) if owns
+                            else transport_config)  # type: ignore[assignment]
+    device = make_device(kind, patient=patient, profile=profile)
+    host = DeviceHost(device, device_id, transport, batch_size=batch_size, owns_transport=owns)
+    try:
+        host.open()
+        if on_ready is not None:
+            on_ready(host)
+        return host.run(duration_s, stop_event, realtime=realtime)
+    finally:
+        host.close()
+
+
+# --------------------------------------------------------------------------- command line
+
+
+def add_device_arguments(parser: argparse.ArgumentParser) -> None:
+    """Options of `exotwin device` (also `python -m server.device_host`)."""
+    parser.add_argument("--sim", required=True, choices=("knee_ankle", "sit_to_stand", "elbow"),
+                        help="simulate this device kind")
+    parser.add_argument("--id", required=True, help="opaque device id, e.g. ka-3f9c2a1b7d04")
+    parser.add_argument("--listen", action="append", default=[], metavar="EP",
+                        help="Zenoh endpoint to listen on, e.g. tcp/127.0.0.1:7447")
+    parser.add_argument("--connect", action="append", default=[], metavar="EP",
+                        help="Zenoh endpoint to connect to (a server or router)")
+    parser.add_argument("--mode", choices=("peer", "client"), default="peer")
+    parser.add_argument("--allow-remote", action="store_true",
+                        help="permit endpoints off the loopback interface")
+    parser.add_argument("--duration", type=float, default=None, metavar="S",
+                        help="stop after S seconds of device time (default: run until killed)")
+    parser.add_argument("--batch-size", type=int, default=DEFAULT_BATCH_SIZE)
+    parser.add_argument("--patient-mass", type=float, help="body mass, kg")
+    parser.add_argument("--patient-height", type=float, help="height, m")
+    parser.add_argument("--sex", choices=("male", "female"), default="male")
+    parser.add_argument("--seed", type=int, default=0, help="simulated patient's noise seed")
+    parser.add_argument("--stop-on-stdin-eof", action="store_true",
+                        help="stop when stdin closes (a parent process going away)")
+
+
+def device_command(args: argparse.Namespace) -> int:
+    """`exotwin device --sim KIND --id ID ...`: prints one JSON line when ready and one
+    with the statistics when it stops (SIGINT/SIGTERM, --duration or stdin EOF)."""
+    patient = None
+    if args.patient_mass is not None or args.patient_height is not None:
+        if args.patient_mass is None or args.patient_height is None:
+            raise ValueError("give both --patient-mass and --patient-height")
+        patient = Patient(body_mass=args.patient_mass, height=args.patient_height, sex=args.sex)
+    validate_id(args.id, "device id")
+    if args.mode == "client" and args.listen:
+        raise ValueError("a client does not listen; use --connect")
+    config = zenoh_config(listen=args.listen, connect=args.connect, mode=args.mode,
+                          allow_remote=args.allow_remote)
+    stop = threading.Event()
+
+    def on_signal(_signum: int, _frame: object) -> None:
+        stop.set()
+
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, on_signal)
+    if args.stop_on_stdin_eof:
+        def watch_stdin() -> None:
+            sys.stdin.read()
+            stop.set()
+
+        threading.Thread(target=watch_stdin, daemon=True).start()
+
+    def ready(host: DeviceHost) -> None:
+        print(json.dumps({"event": "ready", "device_id": host.device_id, "kind": args.sim,
+                          "sensors": list(host.sensors)}), flush=True)
+
+    stats = run_simulated_device(
+        args.sim, args.id, config, patient=patient, profile=PatientProfile(seed=args.seed),
+        duration_s=args.duration, batch_size=args.batch_size, stop_event=stop, on_ready=ready)
+    print(json.dumps({"event": "stopped", "device_id": args.id, "stats": stats.as_dict()}),
+          flush=True)
+    return 0
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m server.device_host",
+                                     description=__doc__.splitlines()[0])
+    add_device_arguments(parser)
+    args = parser.parse_args(argv)
+    logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
+    try:
+        return device_command(args)
+    except (ValueError, ProtocolError) as exc:
+        print(f"device_host: error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,456 @@
+"""Simulated devices over the device protocol, and the server's directory of devices.
+
+The process tests run `python -m server.device_host` as a separate process on 127.0.0.1
+(scouting off, explicit ports) and talk to it only through `DeviceDirectory`, as the
+server does with hardware. Device processes stop when the test closes their stdin and
+after a hard --duration whatever happens.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import queue
+import signal
+import struct
+import subprocess
+import sys
+import threading
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from server.device_host import DeviceHost, device_info, make_device, validate_command
+from server.directory import DeviceDirectory, DirectoryEvent, RemoteDevice
+from server.protocol import (
+    ALL_JOINTS,
+    BatchFlag,
+    Command,
+    CommandType,
+    ProtocolError,
+    RefusalReason,
+    SafetyFlag,
+    ack_key,
+    command_key,
+    decode_ack,
+    decode_info,
+    decode_state_batch,
+    encode_command,
+    encode_info,
+    state_key,
+)
+from server.transport import (
+    InMemoryTransport,
+    ZenohTransport,
+    free_tcp_port,
+    tcp_endpoint,
+    zenoh_config,
+)
+from sessions.device_interface import ControlMode, RunState
+
+REPO = Path(__file__).resolve().parents[1]
+DEVICE_LIFETIME_S = 30.0
+
+
+def wait_until(predicate: Callable[[], bool], timeout_s: float, what: str) -> None:
+    deadline = time.monotonic() + timeout_s
+    while not predicate():
+        if time.monotonic() > deadline:
+            raise AssertionError(f"timed out after {timeout_s} s waiting for {what}")
+        time.sleep(0.005)
+
+
+class DeviceProcess:
+    """`python -m server.device_host` with its JSON stdout lines read on a thread."""
+
+    def __init__(self, *args: str) -> None:
+        env = dict(os.environ, PYTHONPATH=str(REPO), PYTHONUNBUFFERED="1")
+        self.proc = subprocess.Popen(
+            [sys.executable, "-m", "server.device_host", *args, "--stop-on-stdin-eof",
+             "--duration", str(DEVICE_LIFETIME_S)],
+            stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True, env=env, cwd=REPO)
+        self.lines: queue.Queue[dict] = queue.Queue()
+        threading.Thread(target=self._read, daemon=True).start()
+
+    def _read(self) -> None:
+        assert self.proc.stdout is not None
+        for line in self.proc.stdout:
+            if line.startswith("{"):
+                self.lines.put(json.loads(line))
+
+    def expect(self, event: str, timeout_s: float = 15.0) -> dict:
+        deadline = time.monotonic() + timeout_s
+        while True:
+            try:
+                doc = self.lines.get(timeout=max(0.0, deadline - time.monotonic()))
+            except queue.Empty:
+                raise AssertionError(f"device did not print {event!r} "
+                                     f"(exit {self.proc.poll()})") from None
+            if doc.get("event") == event:
+                return doc
+
+    def stop(self) -> dict:
+        """Close stdin (a clean stop) and return its final statistics."""
+        assert self.proc.stdin is not None
+        self.proc.stdin.close()
+        doc = self.expect("stopped", 10.0)
+        self.proc.wait(timeout=5)
+        return doc["stats"]
+
+    def kill(self) -> None:
+        if self.proc.poll() is None:
+            self.proc.kill()
+            self.proc.wait(timeout=5)
+
+
+@pytest.fixture
+def spawn_device():
+    procs: list[DeviceProcess] = []
+
+    def start(*args: str) -> DeviceProcess:
+        proc = DeviceProcess(*args)
+        procs.append(proc)
+        return proc
+
+    yield start
+    for proc in procs:
+        proc.kill()
+
+
+class Recorder:
+    """What a DeviceDirectory reports, collected thread-safely."""
+
+    def __init__(self) -> None:
+        self.lock = threading.Lock()
+        self.events: list[DirectoryEvent] = []
+        self.chunks: dict[str, list[np.ndarray]] = {}
+
+    def on_event(self, event: DirectoryEvent) -> None:
+        with self.lock:
+            self.events.append(event)
+
+    def on_samples(self, device_id: str, samples: np.ndarray) -> None:
+        with self.lock:
+            self.chunks.setdefault(device_id, []).append(samples.copy())
+
+    def kinds(self, device_id: str) -> list[str]:
+        with self.lock:
+            return [e.kind for e in self.events if e.device_id == device_id]
+
+    def samples(self, device_id: str) -> np.ndarray:
+        with self.lock:
+            return np.concatenate(self.chunks[device_id])
+
+    def count(self, device_id: str) -> int:
+        with self.lock:
+            return sum(len(c) for c in self.chunks.get(device_id, []))
+
+
+def open_directory(config, recorder: Recorder) -> tuple[ZenohTransport, DeviceDirectory]:
+    transport = ZenohTransport.open(config)
+    directory = DeviceDirectory(transport, on_samples=recorder.on_samples,
+                                on_event=recorder.on_event, check_period_s=0.02)
+    return transport, directory
+
+
+def replay(kind: str, timeline: list[tuple[int, Command]], last_seq: int) -> np.ndarray:
+    """Samples 1..last_seq of a local device given each command at the tick its remote ack
+    named: a simulated device is a pure function of its commands' timeline."""
+    transport = InMemoryTransport()
+    batches = []
+    transport.subscribe(state_key("twin"), lambda _k, p: batches.append(decode_state_batch(p)))
+    device = make_device(kind)
+    host = DeviceHost(device, "twin", transport)
+    for tick, cmd in sorted(timeline, key=lambda item: item[0]):
+        # applied at the top of the tick that produces sample `tick`
+        host.run(duration_s=(tick - 1 - device.tick_count) * device.dt, realtime=False)
+        transport.publish(command_key("twin"), encode_command(cmd))
+    host.run(duration_s=(last_seq - device.tick_count) * device.dt, realtime=False)
+    host.close()
+    return np.concatenate([b.samples for b in batches])
+
+
+# --------------------------------------------------------------------------- in-process
+
+
+def test_batches_are_the_device_channels_bit_for_bit_and_flag_stream_start_once():
+    transport = InMemoryTransport()
+    batches = []
+    transport.subscribe(state_key("sts-1"), lambda _k, p: batches.append(decode_state_batch(p)))
+    host = DeviceHost(make_device("sit_to_stand"), "sts-1", transport, batch_size=10)
+    twin = make_device("sit_to_stand")  # same parameters and seed: a deterministic copy
+    host.run(duration_s=0.055, realtime=False)
+    host.close()  # flushes the last, partial batch
+    rows = np.array([twin.tick().copy() for _ in range(55)])
+
+    assert [len(b) for b in batches] == [10] * 5 + [5]
+    assert [b.flags for b in batches] == [BatchFlag.STREAM_START] + [0] * 5
+    s = np.concatenate([b.samples for b in batches])
+    np.testing.assert_array_equal(s["seq"], np.arange(1, 56))
+    np.testing.assert_array_equal(s["t"], rows[:, 0])  # t = seq · dt, the same floats
+    ch = {name: i for i, name in enumerate(twin.channels)}
+    for j, joint in enumerate(twin.joints):
+        for f in ("angle", "velocity", "setpoint", "device_torque", "human_torque",
+                  "motor_command"):
+            np.testing.assert_array_equal(s["joints"][f][:, j], rows[:, ch[f"{joint}_{f}"]])
+    info = device_info(twin, "sts-1")
+    for i, name in enumerate(info.sensors):
+        np.testing.assert_array_equal(s["sensors"][:, i], rows[:, ch[name]])
+    assert info.sensors[-3:] == ("ankle_effort_share", "knee_effort_share", "hip_effort_share")
+
+
+def test_info_document_states_mechanical_limits_parameters_and_sensors():
+    device = make_device("knee_ankle")
+    info = decode_info(encode_info(device_info(device, "ka-1")))
+    assert info.kind.label == "knee_ankle" and info.simulated
+    assert info.control_rate_hz == 1000.0 and info.batch_size == 10
+    limits = device.supervisor.limits.mechanical_range
+    assert [(j.name, j.min_rad, j.max_rad) for j in info.joints] == [
+        ("ankle", limits[0][0], limits[0][1]), ("knee", limits[1][0], limits[1][1])]
+    assert {j.motor_command_unit for j in info.joints} == {"N"}
+    assert info.model_parameters["shank_length"] == device.parameters.shank_length
+    assert all(isinstance(v, float) for v in info.model_parameters.values())
+    assert info.sensors[0] == "ankle_spring_deflection"
+    assert len(info.sensors) == len(device.channels) - 3 - 6 * 2
+
+
+def test_commands_are_refused_in_the_documented_order():
+    def payload(ctype: int, joint: int, values: tuple[float, ...]) -> bytes:
+        head = struct.pack("<4sHBBQBBBBI", b"EXOT", 1, 2, 0, 7, ctype, joint, len(values), 0, 0)
+        return head + struct.pack(f"<{len(values)}d", *values)
+
+    def reason(raw: bytes) -> RefusalReason:
+        return validate_command(raw, n_joints=2)[3].reason
+
+    assert reason(payload(2, 0, (0.5,))[:-1]) == RefusalReason.MALFORMED  # length ≠ 24 + 8n
+    assert reason(payload(99, 0, (0.5,))) == RefusalReason.UNKNOWN_COMMAND
+    assert reason(payload(2, 2, (0.5,))) == RefusalReason.BAD_JOINT
+    assert reason(payload(99, 2, ())) == RefusalReason.UNKNOWN_COMMAND  # type before joint
+    assert reason(payload(2, 0, (0.5, 0.5))) == RefusalReason.MALFORMED  # n wrong for type
+    assert reason(payload(4, 0, ())) == RefusalReason.MALFORMED  # START needs joint 255
+    assert reason(payload(3, 0, (1.0, 0.5))) == RefusalReason.MALFORMED  # min > max
+    assert reason(payload(1, ALL_JOINTS, (1.0, 0.0))) == RefusalReason.MALFORMED  # 2·J values
+    assert reason(payload(2, 1, (float("nan"),))) == RefusalReason.MALFORMED
+    seq, ctype, cmd, ok = validate_command(payload(2, 1, (0.5,)), n_joints=2)
+    assert (seq, ctype, ok.accepted) == (7, 2, True)
+    assert cmd == Command(7, CommandType.SET_ASSIST_GAIN, 1, (0.5,))
+    with pytest.raises(ProtocolError):  # too short to trust its seq: not answered at all
+        validate_command(payload(2, 0, (0.5,))[:20], n_joints=2)
+
+
+def test_device_state_refusals_and_effective_times():
+    transport = InMemoryTransport()
+    acks = {}
+    transport.subscribe(ack_key("ka-2"), lambda _k, p: acks.setdefault(decode_ack(p).seq,
+                                                                       decode_ack(p)))
+    batches = []
+    transport.subscribe(state_key("ka-2"), lambda _k, p: batches.append(decode_state_batch(p)))
+    host = DeviceHost(make_device("knee_ankle"), "ka-2", transport)
+    host.open()
+
+    def send(seq: int, ctype: CommandType, joint: int = ALL_JOINTS, values=()) -> None:
+        transport.publish(command_key("ka-2"), encode_command(Command(seq, ctype, joint, values)))
+
+    host.run(duration_s=0.02, realtime=False)
+    send(1, CommandType.PAUSE)  # idle: nothing to pause
+    send(2, CommandType.SETPOINT, 0, (3.0, 0.0))  # ankle far outside its range of motion
+    send(3, CommandType.SET_RANGE_OF_MOTION, 1, (0.1, 1.0))  # below the knee's stop (0.6)
+    send(4, CommandType.START)
+    host.run(duration_s=0.01, realtime=False)
+    send(5, CommandType.EMERGENCY_STOP)
+    send(6, CommandType.SET_ASSIST_GAIN, 0, (0.5,))
+    host.run(duration_s=0.005, realtime=False)
+    send(7, CommandType.CLEAR_EMERGENCY_STOP)
+    host.run(duration_s=0.005, realtime=False)
+    host.close()
+    reasons = {seq: ack.reason for seq, ack in acks.items()}
+    assert reasons == {1: RefusalReason.INVALID_STATE, 2: RefusalReason.OUT_OF_RANGE,
+                       3: RefusalReason.OUT_OF_RANGE, 4: RefusalReason.NONE,
+                       5: RefusalReason.NONE, 6: RefusalReason.ESTOP_ACTIVE,
+                       7: RefusalReason.NONE}
+    assert "range of motion" in acks[2].text and "mechanical" in acks[3].text
+    s = np.concatenate([b.samples for b in batches])
+    # Accepted: effective from the next tick's sample; refused: at the last sample's time.
+    assert acks[4].device_time == pytest.approx(0.021)
+    assert acks[1].device_time == pytest.approx(0.020)
+    first_running = s["t"][np.flatnonzero(s["run_state"] == RunState.RUNNING)[0]]
+    assert first_running == acks[4].device_time
+    estop = (s["safety"] & SafetyFlag.ESTOP) != 0
+    np.testing.assert_array_equal(s["t"][estop], [a * 1e-3 for a in range(31, 36)])
+    assert acks[5].device_time == s["t"][estop][0] and acks[7].device_time == pytest.approx(0.036)
+    # The protocol's e-stop also stops the run: STOPPED from the same sample on.
+    assert (s["run_state"][estop] == RunState.STOPPED).all()
+    assert host.stats.max_command_delay_ticks <= 1
+
+
+def test_paced_loop_keeps_real_time_without_drift():
+    host = DeviceHost(make_device("elbow"), "e-pace", InMemoryTransport())
+    stats = host.run(duration_s=0.5)
+    host.close()
+    assert stats.ticks == 500
+    # Absolute deadlines: the end of the run is the end of tick 500, not 500 sleeps later.
+    assert 0.499 <= stats.elapsed_s < 0.53
+    assert stats.missed_deadlines < 50, stats.as_dict()
+
+
+def test_remote_device_mirrors_the_simulated_device_methods():
+    transport = InMemoryTransport()
+    device = make_device("knee_ankle")
+    host = DeviceHost(device, "ka-3", transport)
+    host.open()
+    remote = RemoteDevice(transport, host.info, ack_timeout_s=2.0)
+    transport.subscribe(ack_key("ka-3"), remote.on_ack_payload)
+    stop = threading.Event()
+    runner = threading.Thread(target=host.run, kwargs={"duration_s": 10.0, "stop_event": stop})
+    runner.start()
+    try:
+        rom = remote.set_range_of_motion("knee", 0.7, 1.5)
+        assert rom.accepted and rom.tick > 0, rom.message
+        assert remote.set_setpoint([1.0, 1.2], [0.0, 0.1]).accepted
+        assert remote.set_setpoint([1.0, 1.6]).accepted is False  # knee above its new range
+        assert remote.last_ack.reason == RefusalReason.OUT_OF_RANGE
+        assert "not sent" in remote.set_setpoint([1.0, float("nan")]).message
+        assert remote.set_setpoint([1.0]).accepted is False  # wrong shape, not sent
+        assert remote.set_assist_gain("hip", 0.5).tick == -1  # no such joint, not sent
+        assert remote.set_mode(ControlMode.ASSIST).accepted
+        assert not remote.set_mode(ControlMode.POSITION).accepted
+        assert not remote.set_patient_cue([1.0, 1.0]).accepted
+        assert remote.pause().accepted is False and remote.start().accepted
+        assert remote.pause().accepted and remote.stop().accepted
+    finally:
+        stop.set()
+        runner.join()
+        host.close()
+    assert device.supervisor.range_of_motion[1].tolist() == [0.7, 1.5]
+    assert device.run_state == RunState.STOPPED
+
+    timeouts = []
+    silent = RemoteDevice(InMemoryTransport(), host.info, ack_timeout_s=0.05,
+                          on_timeout=timeouts.append)
+    ack = silent.start()
+    assert (ack.accepted, ack.tick) == (False, -1) and "no ack" in ack.message
+    assert [c.type for c in timeouts] == [CommandType.START]
+
+
+# --------------------------------------------------------------------------- over Zenoh
+
+
+def test_discovered_device_streams_without_gaps_and_obeys_commands(spawn_device):
+    endpoint = tcp_endpoint(free_tcp_port())
+    rec = Recorder()
+    transport, directory = open_directory(zenoh_config(listen=[endpoint]), rec)
+    try:
+        proc = spawn_device("--sim", "elbow", "--id", "el-1", "--connect", endpoint)
+        proc.expect("ready")
+        remote = directory.wait_for("el-1", timeout_s=10)
+        status = directory.status("el-1")
+        assert status is not None and (status.kind, status.simulated) == ("elbow", True)
+        assert remote.joints == ("elbow",)
+        assert remote.info.joints[0].max_rad == pytest.approx(150 * np.pi / 180)
+
+        wait_until(lambda: rec.count("el-1") >= 1000, 5, "1 s of samples")
+        s = rec.samples("el-1")
+        np.testing.assert_array_equal(np.diff(s["seq"].astype(np.int64)), 1)
+        np.testing.assert_allclose(s["t"], s["seq"] / 1000.0, rtol=0, atol=1e-12)
+        stats = directory.receiver_stats("el-1")
+        assert (stats.gaps, stats.missing, stats.duplicates, stats.malformed) == (0, 0, 0, 0)
+
+        start = remote.start()
+        assert start.accepted, start.message
+        gain = remote.set_assist_gain(0, 0.8)
+        assert gain.accepted, gain.message
+        assert gain.tick > start.tick
+        wait_until(lambda: rec.samples("el-1")["seq"][-1] >= gain.tick + 100, 3, "samples")
+        s = rec.samples("el-1")
+        first_running = s["seq"][np.flatnonzero(s["run_state"] == RunState.RUNNING)[0]]
+        assert first_running == start.tick  # the ack's time is the first sample reflecting it
+        # The remote samples are those of a local twin given the same commands at the
+        # ticks the acks named, bit for bit; without the gain command they differ from
+        # exactly that tick on.
+        last = gain.tick + 100
+        timeline = [(start.tick, Command(1, CommandType.START)),
+                    (gain.tick, Command(2, CommandType.SET_ASSIST_GAIN, 0, (0.8,)))]
+        twin = replay("elbow", timeline, last)
+        no_gain = replay("elbow", timeline[:1], last)
+        seen = s[s["seq"] <= last]
+        assert seen.tobytes() == twin[seen["seq"] - 1].tobytes()
+        u, u0 = twin["joints"]["motor_command"][:, 0], no_gain["joints"]["motor_command"][:, 0]
+        changed = np.flatnonzero(u != u0)
+        assert changed[0] + 1 == gain.tick and len(changed) > 90
+
+        refused = remote.set_assist_gain(0, 1.5)
+        assert not refused.accepted and "[0, 1]" in refused.message
+        assert remote.last_ack.reason == RefusalReason.OUT_OF_RANGE
+        assert remote.set_assist_gain(3, 0.5).accepted is False
+        assert remote.last_ack.reason == RefusalReason.BAD_JOINT
+
+        estop = remote.emergency_stop()
+        assert estop.accepted, estop.message
+        wait_until(lambda: rec.samples("el-1")["seq"][-1] >= estop.tick + 50, 3, "samples")
+        s = rec.samples("el-1")
+        flagged = (s["safety"] & SafetyFlag.ESTOP) != 0
+        assert not flagged[s["seq"] < estop.tick].any()
+        assert flagged[s["seq"] >= estop.tick].all()
+        assert (s["run_state"][s["seq"] >= estop.tick] == RunState.STOPPED).all()
+        blocked = remote.set_assist_gain(0, 0.5)
+        assert not blocked.accepted and remote.last_ack.reason == RefusalReason.ESTOP_ACTIVE
+
+        final = proc.stop()
+        # Every command was applied at the first tick that started after it arrived.
+        assert final["commands"] == 6 and final["max_command_delay_ticks"] <= 1
+        assert final["batches_dropped"] == 0 and final["encode_errors"] == 0
+        wait_until(lambda: "disappeared" in rec.kinds("el-1"), 5, "clean exit noticed")
+        assert rec.kinds("el-1").count("appeared") == 1
+    finally:
+        directory.close()
+        transport.close()
+
+
+def test_kill_malformed_payload_and_server_restart(spawn_device):
+    device_ep = tcp_endpoint(free_tcp_port())
+    proc = spawn_device("--sim", "knee_ankle", "--id", "ka-7", "--listen", device_ep)
+    proc.expect("ready")
+
+    rec = Recorder()
+    transport, directory = open_directory(zenoh_config(connect=[device_ep]), rec)
+    try:
+        directory.wait_for("ka-7", timeout_s=10)
+        wait_until(lambda: rec.count("ka-7") >= 200, 5, "samples")
+        transport.publish(state_key("ka-7"), b"EXOT\x01\x00\x01\x01 not a state batch")
+        before = rec.count("ka-7")
+        wait_until(lambda: rec.count("ka-7") >= before + 300, 5, "samples after the garbage")
+        assert rec.kinds("ka-7").count("malformed") == 1
+        stats = directory.receiver_stats("ka-7")
+        assert (stats.malformed, stats.gaps) == (1, 0)
+    finally:
+        directory.close()
+        transport.close()
+
+    # A new server process would find the device by liveliness history and record on.
+    rec2 = Recorder()
+    transport, directory = open_directory(zenoh_config(connect=[device_ep]), rec2)
+    try:
+        directory.wait_for("ka-7", timeout_s=10)
+        wait_until(lambda: rec2.count("ka-7") >= 300, 5, "samples after the restart")
+        s = rec2.samples("ka-7")
+        np.testing.assert_array_equal(np.diff(s["seq"].astype(np.int64)), 1)
+        assert s["seq"][0] > rec.samples("ka-7")["seq"][-1]  # the device never restarted
+        assert [d.device_id for d in directory.devices()] == ["ka-7"]
+
+        killed = time.monotonic()
+        os.kill(proc.proc.pid, signal.SIGKILL)
+        proc.proc.wait(timeout=5)
+        wait_until(lambda: "disappeared" in rec2.kinds("ka-7"), 5, "the kill noticed")
+        noticed = time.monotonic() - killed
+        time.sleep(0.3)  # room for a second report, which must not come
+        kinds = rec2.kinds("ka-7")
+        assert kinds.count("disappeared") == 1 and kinds.count("lost") <= 1
+        assert kinds.count("appeared") == 1
+        assert directory.devices() == [] and directory.device("ka-7") is None
+        print(f"\nSIGKILL noticed after {noticed * 1e3:.0f} ms")
+    finally:
+        directory.close()
+        transport.close()
