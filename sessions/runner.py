@@ -136,7 +136,7 @@ class SessionRunner:
             self._send("set_setpoint", instruction.target, instruction.velocity)
         if self.simulated_patient and instruction.cue_target is not None:
             self._send("set_patient_cue", instruction.cue_target, instruction.cue_velocity,
-                       instruction.cue_push)
+                       instruction.cue_push, self.protocol.completed)
 
     # ------------------------------------------------------------ samples
 

@@ -36,6 +36,14 @@ class SafetyFlag(IntFlag):
     OVER_VELOCITY = 1 << 6  # a joint exceeded its speed cap
 
 
+# Plain ints for the per-tick bit operations (IntFlag arithmetic is slow).
+_ESTOP, _ROM_LIMIT, _TORQUE_CAP, _WATCHDOG, _FAULT, _SENSOR_FAULT, _OVER_VELOCITY = (
+    int(f) for f in (SafetyFlag.ESTOP, SafetyFlag.ROM_LIMIT, SafetyFlag.TORQUE_CAP,
+                     SafetyFlag.WATCHDOG, SafetyFlag.FAULT, SafetyFlag.SENSOR_FAULT,
+                     SafetyFlag.OVER_VELOCITY))
+_LATCHED = _ESTOP | _FAULT | _WATCHDOG
+
+
 @dataclass(frozen=True)
 class SafetyLimits:
     """What a device may never exceed, in SI units."""
@@ -73,7 +81,7 @@ class Supervisor:
     @property
     def holding(self) -> bool:
         """True while the device must hold still (e-stop, fault or watchdog)."""
-        return self.estop or self.fault is not None or bool(self.flags & SafetyFlag.WATCHDOG)
+        return self.estop or self.fault is not None or bool(self.flags & _WATCHDOG)
 
     # ---------------------------------------------------------- therapist's settings
 
@@ -107,62 +115,73 @@ class Supervisor:
 
     def clamp_setpoint(self, target: np.ndarray) -> np.ndarray:
         """The setpoint inside the therapist's range."""
-        clamped = np.clip(target, self.range_of_motion[:, 0], self.range_of_motion[:, 1])
-        if np.any(clamped != target):
-            self.flags |= SafetyFlag.ROM_LIMIT
+        rom = self.range_of_motion
+        clamped = np.minimum(np.maximum(target, rom[:, 0]), rom[:, 1])
+        if not np.array_equal(clamped, target):
+            self.flags |= _ROM_LIMIT
         return clamped
 
     def cap_command(self, command: np.ndarray) -> np.ndarray:
-        capped = np.clip(command, -self._cap, self._cap)
-        if np.any(capped != command):
-            self.flags |= SafetyFlag.TORQUE_CAP
+        capped = np.minimum(np.maximum(command, -self._cap), self._cap)
+        if not np.array_equal(capped, command):
+            self.flags |= _TORQUE_CAP
         return capped
 
     def check(self, angle: np.ndarray, velocity: np.ndarray, dt: float) -> list[SafetyEvent]:
-        """Inspect the measured state; latches a safe stop when a rule breaks."""
-        events: list[SafetyEvent] = []
-        self.flags &= SafetyFlag.ESTOP | SafetyFlag.FAULT | SafetyFlag.WATCHDOG
-        if not (np.all(np.isfinite(angle)) and np.all(np.isfinite(velocity))):
-            self.flags |= SafetyFlag.SENSOR_FAULT
-            events += self._latch("measurement is not a number (sensor fault)", None)
-            return events
+        """Inspect the measured state; latches a safe stop when a rule breaks.
+
+        Runs every control tick, so the common case (nothing wrong) is one
+        vectorised comparison; the reasons are worked out only when needed."""
+        self.flags &= _LATCHED
         self._silent_for += dt
-        if self._silent_for > self.limits.watchdog and not self.flags & SafetyFlag.WATCHDOG:
-            self.flags |= SafetyFlag.WATCHDOG
+        watchdog = self._silent_for > self.limits.watchdog
+        rom, m = self.range_of_motion, self.limits.margin
+        suspect = ((angle < rom[:, 0] - m) | (angle > rom[:, 1] + m)
+                   | (np.abs(velocity) > self._speed) | ~np.isfinite(angle)
+                   | ~np.isfinite(velocity))
+        if not suspect.any() and watchdog == bool(self.flags & _WATCHDOG):
+            return []
+        return self._explain(angle, velocity, watchdog)
+
+    def _explain(self, angle: np.ndarray, velocity: np.ndarray, watchdog: bool
+                 ) -> list[SafetyEvent]:
+        events: list[SafetyEvent] = []
+        if not (np.all(np.isfinite(angle)) and np.all(np.isfinite(velocity))):
+            self.flags |= _SENSOR_FAULT
+            return self._latch("measurement is not a number (sensor fault)", None)
+        if watchdog and not self.flags & _WATCHDOG:
+            self.flags |= _WATCHDOG
             events.append(SafetyEvent(
                 "watchdog", f"no command from the session for {self.limits.watchdog:.2f} s: "
                 "holding the joints where they are"))
-        elif self._silent_for <= self.limits.watchdog and self.flags & SafetyFlag.WATCHDOG:
-            self.flags &= ~SafetyFlag.WATCHDOG
+        elif not watchdog and self.flags & _WATCHDOG:
+            self.flags &= ~_WATCHDOG
             events.append(SafetyEvent("cleared", "session is back: watchdog hold released"))
         if self.fault is None:
             m = self.limits.margin
-            below = angle < self.range_of_motion[:, 0] - m
-            above = angle > self.range_of_motion[:, 1] + m
-            for j in np.flatnonzero(below | above):
+            outside = ((angle < self.range_of_motion[:, 0] - m)
+                       | (angle > self.range_of_motion[:, 1] + m))
+            for j in np.flatnonzero(outside)[:1]:
                 name = self.limits.joints[j]
                 lo, hi = self.range_of_motion[j]
                 events += self._latch(
                     f"{name} at {np.degrees(angle[j]):.1f}° is more than "
                     f"{np.degrees(m):.0f}° outside the allowed range "
                     f"[{np.degrees(lo):.1f}°, {np.degrees(hi):.1f}°]", name)
-                break
         if self.fault is None:
-            fast = np.abs(velocity) > self._speed
-            for j in np.flatnonzero(fast):
-                self.flags |= SafetyFlag.OVER_VELOCITY
+            for j in np.flatnonzero(np.abs(velocity) > self._speed)[:1]:
+                self.flags |= _OVER_VELOCITY
                 name = self.limits.joints[j]
                 events += self._latch(
                     f"{name} moved at {abs(velocity[j]):.2f} rad/s, above its cap of "
                     f"{self._speed[j]:.2f} rad/s", name)
-                break
         return events
 
     def _latch(self, reason: str, joint: str | None) -> list[SafetyEvent]:
         if self.fault is not None:
             return []
         self.fault = reason
-        self.flags |= SafetyFlag.FAULT
+        self.flags |= _FAULT
         return [SafetyEvent("safe_stop", f"safe stop: {reason}; the device holds", joint)]
 
     # ---------------------------------------------------------- e-stop
@@ -171,7 +190,7 @@ class Supervisor:
         if self.estop:
             return []
         self.estop = True
-        self.flags |= SafetyFlag.ESTOP
+        self.flags |= _ESTOP
         return [SafetyEvent("estop", f"emergency stop from {source}: the device holds")]
 
     def clear(self, source: str) -> list[SafetyEvent]:
@@ -180,6 +199,5 @@ class Supervisor:
             return []
         self.estop = False
         self.fault = None
-        self.flags &= ~(SafetyFlag.ESTOP | SafetyFlag.FAULT | SafetyFlag.OVER_VELOCITY
-                        | SafetyFlag.SENSOR_FAULT)
+        self.flags &= ~(_ESTOP | _FAULT | _OVER_VELOCITY | _SENSOR_FAULT)
         return [SafetyEvent("cleared", f"emergency stop and faults cleared by {source}")]

@@ -16,7 +16,6 @@ exoskeleton follows.
 
 from __future__ import annotations
 
-from collections import deque
 from dataclasses import dataclass, field
 from typing import Literal
 
@@ -103,23 +102,29 @@ class SimulatedPatient:
     inertia: np.ndarray  # kg·m², what each joint moves (limb, load and device)
     dt: float = 1e-3
     repetitions_done: int = 0
-    _history: deque = field(init=False, repr=False)
     _integral: np.ndarray = field(init=False, repr=False)
     _noise: np.ndarray = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
+        n = len(self.joints)
         self.capacity = np.array([joint_capacity(self.profile, j, s)
                                   for j, s in zip(self.joints, self.sides, strict=True)])
         self.gains = MuscleGains.for_limb(np.asarray(self.inertia, float),
                                           self.profile.reaction_delay)
+        g = self.gains
+        self._kp_now, self._kd_now = INTRINSIC_SHARE * g.kp, INTRINSIC_SHARE * g.kd
+        self._kp_late = (1.0 - INTRINSIC_SHARE) * g.kp
+        self._kd_late = (1.0 - INTRINSIC_SHARE) * g.kd
         self._rng = np.random.default_rng(self.profile.seed)
-        delay_steps = max(0, round(self.profile.reaction_delay / self.dt))
-        self._history = deque(maxlen=delay_steps + 1)
-        self._integral = np.zeros(len(self.joints))
-        self._noise = np.zeros(len(self.joints))
+        # what the patient sensed, one reaction delay back (a ring buffer)
+        self._delay = max(0, round(self.profile.reaction_delay / self.dt))
+        self._ring = np.empty((self._delay + 1, 3, n))
+        self._filled = False
+        self._pos = 0
+        self._integral = np.zeros(n)
+        self._noise = np.zeros(n)
         self._decay = np.exp(-self.dt / self.profile.noise_time_constant)
         self._kick = self.profile.noise_torque * np.sqrt(1.0 - self._decay**2)
-        self.active = True
 
     def fatigue(self) -> float:
         """Strength left after the repetitions so far (fraction)."""
@@ -133,30 +138,34 @@ class SimulatedPatient:
         (gravity at the delayed posture); the integral unlearns the part the
         device carries. `push` (N·m) is a voluntary effort asked by the
         therapist, e.g. against an isometric hold."""
-        self._history.append((angle.copy(), velocity.copy(), static_torque.copy()))
-        seen_angle, seen_velocity, static_torque = self._history[0]
+        ring = self._ring
+        if not self._filled:  # before the first delay has passed, the past is now
+            ring[:, 0], ring[:, 1], ring[:, 2] = angle, velocity, static_torque
+            self._filled = True
+        slot = self._pos
+        ring[slot, 0], ring[slot, 1], ring[slot, 2] = angle, velocity, static_torque
+        self._pos = (slot + 1) % len(ring)
+        seen_angle, seen_velocity, seen_static = ring[self._pos]
         limit = self.capacity * self.fatigue()
         self._noise = self._decay * self._noise + self._kick * self._rng.standard_normal(
             len(self.joints))
-        if not self.active:
-            return self._noise.copy()
-        g = self.gains
         # Muscles resist stretch at once (intrinsic visco-elasticity); the rest
         # of the feedback goes through the nervous system and arrives late.
-        now = INTRINSIC_SHARE * (g.kp * (target - angle) + g.kd * (target_velocity - velocity))
         error = target - seen_angle
-        late = (1.0 - INTRINSIC_SHARE) * (g.kp * error + g.kd * (target_velocity - seen_velocity))
-        raw = static_torque + now + late + g.ki * self._integral
+        raw = (seen_static + self._kp_now * (target - angle)
+               + self._kd_now * (target_velocity - velocity) + self._kp_late * error
+               + self._kd_late * (target_velocity - seen_velocity)
+               + self.gains.ki * self._integral)
         if push is not None:
-            raw = raw + push  # a voluntary effort on top of following the target
-        saturated = np.clip(raw, -limit, limit)
+            raw += push  # a voluntary effort on top of following the target
+        saturated = np.minimum(np.maximum(raw, -limit), limit)
         # conditional integration: no wind-up while the muscles are at their limit
-        winding = (saturated != raw) & (np.sign(error) == np.sign(raw))
-        self._integral += np.where(winding, 0.0, error * self.dt)
+        if np.array_equal(saturated, raw):
+            self._integral += error * self.dt
+        else:
+            winding = (saturated != raw) & (np.sign(error) == np.sign(raw))
+            self._integral += np.where(winding, 0.0, error * self.dt)
         return saturated + self._noise
-
-    def finish_repetition(self) -> None:
-        self.repetitions_done += 1
 
 
 # ---------------------------------------------------------------- seed 000, eq. 33

@@ -65,6 +65,9 @@ def vector(
         raise ValueError(f"{name}: expected a 1-D array, got shape {arr.shape}")
     if size is not None and arr.shape != (size,):
         raise ValueError(f"{name}: expected shape ({size},), got {arr.shape}")
+    # the controllers call this every control tick: one sum tells finite from not
+    if np.isfinite(arr.sum()):
+        return arr
     ok = np.isfinite(arr) | (allow_posinf & np.isposinf(arr))
     if not np.all(ok):
         raise ValueError(f"{name}: must be finite, got {arr}")

@@ -154,6 +154,7 @@ class Protocol:
         self.range_of_motion = np.array(range_of_motion, dtype=float)
         self.phase = "ready"
         self.repetition = 0
+        self.completed = 0  # repetitions finished
         self.done = False
         self.events: list[ProtocolEvent] = []
 
@@ -182,6 +183,8 @@ class Protocol:
         return self.joints.index(name)
 
     def emit(self, kind: str, message: str) -> None:
+        if kind == "repetition_end":
+            self.completed += 1
         self.events.append(ProtocolEvent(kind, message, self.phase, self.repetition))
 
     def enter(self, phase: str) -> None:

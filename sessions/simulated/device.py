@@ -164,9 +164,14 @@ class SimulatedDevice:
         return Ack(True, self.tick_count)
 
     def set_patient_cue(self, target: np.ndarray, velocity: np.ndarray | None = None,
-                        push: np.ndarray | None = None) -> Ack:
+                        push: np.ndarray | None = None, completed: int | None = None) -> Ack:
         """What the simulated patient is asked to do: follow `target` (rad,
-        rad/s) and push with `push` (N·m). Real devices have no such input."""
+        rad/s) and push with `push` (N·m); `completed` repetitions so far set
+        their fatigue. Real devices have no such input."""
+        if completed is not None:
+            if completed < 0:
+                return self._refuse("cue refused: completed repetitions must be >= 0")
+            self.patient.repetitions_done = int(completed)
         target_v = self._vector(target, "cue")
         velocity_v = self._vector(velocity, "cue velocity")
         push_v = self._vector(push, "cue push")
@@ -276,16 +281,15 @@ class SimulatedDevice:
         s = self.sample
         n = len(self.joints)
         s[0] = self.time
-        s[1] = float(self.supervisor.flags)
-        s[2] = float(self.run_state)
-        per_joint = np.column_stack([m.angle, m.velocity, setpoint, m.device_torque, human,
-                                     command])
-        s[3:3 + 6 * n] = per_joint.ravel()
-        k = 3 + 6 * n
-        s[k:k + len(m.sensors)] = m.sensors
-        total = np.abs(human) + np.abs(m.device_torque)
-        s[k + len(m.sensors):] = np.divide(np.abs(human), total, out=np.zeros(n),
-                                           where=total > 0)
+        s[1] = self.supervisor.flags
+        s[2] = self.run_state
+        end = 3 + 6 * n  # per joint: the six JOINT_FIELDS, interleaved
+        s[3:end:6], s[4:end:6], s[5:end:6] = m.angle, m.velocity, setpoint
+        s[6:end:6], s[7:end:6], s[8:end:6] = m.device_torque, human, command
+        k = end + len(m.sensors)
+        s[end:k] = m.sensors
+        h, total = np.abs(human), np.abs(human) + np.abs(m.device_torque)
+        s[k:] = np.divide(h, total, out=np.zeros(n), where=total > 0)
         return s
 
     def close(self) -> None:
