@@ -1,0 +1,194 @@
+"""Headless performance, measured side by side (`exotwin bench`).
+
+Prints numbers; asserts nothing. For each device, on the same FMU and the
+same protocol:
+  - our headless session: real-time factor with controller, supervisor,
+    simulated patient and SQLite recording in the loop;
+  - the same plant and controller the way a researcher would write them
+    without this project: SciPy `solve_ivp` on the model equations between
+    control ticks, and a loop calling `fmpy.simulate_fmu` once per tick;
+  - where a control tick's time goes (fmpy calls, controller, supervisor,
+    patient, recording), from a profiled run;
+  - the replay time of the recorded session.
+The baselines are slow, so they run for a shorter simulated time and are
+reported per simulated second.
+"""
+
+from __future__ import annotations
+
+import cProfile
+import math
+import pstats
+import tempfile
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from scipy.integrate import solve_ivp
+
+from fmus import elbow as elbow_model
+from fmus.build import fmu_path
+from sessions import store
+from sessions.headless import run_headless
+from sessions.replay import replay_session
+
+CASES = {
+    "elbow": ("elbow_assist", {"reps": 15, "period_s": 3.0, "rest_s": 1.0}),
+    "knee_ankle": ("knee_ankle_assist", {"reps": 7, "period_s": 8.0, "rest_s": 0.5}),
+    "sit_to_stand": None,  # filled from the registry when the protocol exists
+}
+
+
+@dataclass
+class Row:
+    what: str
+    value: float
+    unit: str
+    note: str = ""
+
+
+def _patient(conn: object) -> str:
+    store.add_patient(conn, "BENCH-01", body_mass_kg=70.0, height_m=1.75, sex="male")
+    return "BENCH-01"
+
+
+def headless_factor(kind: str, protocol: str, settings: dict, folder: Path
+                    ) -> tuple[float, float, int]:
+    """(simulated s, wall s, session id) of one headless session."""
+    conn = store.open_store(folder / f"{kind}.sqlite")
+    patient = _patient(conn)
+    start = time.perf_counter()
+    runner = run_headless(conn, kind, protocol, patient, settings, seed=1)
+    wall = time.perf_counter() - start
+    conn.close()
+    return runner.tick / 1000.0, wall, runner.session_id
+
+
+def tick_profile(kind: str, protocol: str, settings: dict, folder: Path) -> dict[str, float]:
+    """µs per tick in each part of the loop (profiled, so inflated alike)."""
+    conn = store.open_store(folder / f"{kind}-profile.sqlite")
+    patient = _patient(conn)
+    profiler = cProfile.Profile()
+    profiler.enable()
+    runner = run_headless(conn, kind, protocol, patient, settings | {"reps": 1}, seed=1)
+    profiler.disable()
+    stats = pstats.Stats(profiler).stats  # type: ignore[attr-defined]
+    parts = {"fmpy calls": ("plant.py", ("write", "advance", "read")),
+             "device controller": ("physics", ("control", "hold")),
+             "supervisor": ("safety.py", ("check", "clamp_setpoint", "cap_command")),
+             "simulated patient": ("simulated_patient.py", ("torque",)),
+             "recording (SQLite)": ("store.py", ("append",)),
+             "protocol": ("runner.py", ("_apply",)),
+             "whole tick": ("device.py", ("tick",))}
+    out = {}
+    for label, (file_hint, names) in parts.items():
+        total = 0.0
+        for (filename, _, func), (_, _, _, cumulative, _) in stats.items():
+            if func in names and (file_hint in filename or
+                                  (file_hint == "physics" and "simulated/" in filename)):
+                total += cumulative
+        out[label] = total / runner.tick * 1e6
+    conn.close()
+    return out
+
+
+# ---------------------------------------------------------------- baselines (elbow)
+
+
+def _elbow_law(theta: float, omega: float, target: float, rate: float, p: object,
+               gain: float) -> tuple[float, float]:
+    """Voltage of the device's assist law and the patient's torque: a plain
+    PD patient and the k_g gravity share, as a researcher would write it."""
+    static = p.static_moment * math.cos(theta)
+    per_volt = p.gear_ratio * p.torque_constant / p.armature_resistance
+    volts = gain * static / per_volt + p.back_emf_constant * p.gear_ratio * omega
+    human = static * (1 - gain) + 3.0 * (target - theta) + 0.8 * (rate - omega)
+    return max(-45.0, min(45.0, volts)), human
+
+
+def scipy_elbow(seconds: float) -> float:
+    """Wall seconds per simulated second: solve_ivp between 1 kHz ticks."""
+    p = elbow_model.default_parameters()
+    inertia = p.load_inertia + p.reflected_rotor_inertia
+    n = p.gear_ratio
+
+    def rhs(_t: float, x: np.ndarray, volts: float, human: float) -> list[float]:
+        current = (volts - p.back_emf_constant * n * x[1]) / p.armature_resistance
+        torque = n * p.torque_constant * current - p.static_moment * math.cos(x[0]) + human
+        return [x[1], torque / inertia]
+
+    x = np.array([p.angle_start, 0.0])
+    start = time.perf_counter()
+    for k in range(int(seconds * 1000)):
+        t = k * 1e-3
+        target = 1.0 + 0.5 * math.sin(2 * math.pi * t / 3)
+        volts, human = _elbow_law(x[0], x[1], target, 0.0, p, 0.5)
+        sol = solve_ivp(rhs, (t, t + 1e-3), x, args=(volts, human), rtol=1e-8, atol=1e-10)
+        x = sol.y[:, -1]
+    return (time.perf_counter() - start) / seconds
+
+
+def simulate_fmu_elbow(seconds: float) -> float:
+    """Wall seconds per simulated second: one simulate_fmu call per tick,
+    the state carried over through the start values."""
+    from fmpy import simulate_fmu
+
+    p = elbow_model.default_parameters()
+    path = str(fmu_path(elbow_model.MODEL_NAME))
+    theta, omega = p.angle_start, 0.0
+    start = time.perf_counter()
+    for k in range(int(seconds * 1000)):
+        t = k * 1e-3
+        target = 1.0 + 0.5 * math.sin(2 * math.pi * t / 3)
+        volts, human = _elbow_law(theta, omega, target, 0.0, p, 0.5)
+        result = simulate_fmu(path, start_time=t, stop_time=t + 1e-3, output_interval=1e-3,
+                              start_values={"angle_start": theta, "velocity_start": omega,
+                                            "armature_voltage": volts, "human_torque": human},
+                              output=["elbow_angle", "elbow_velocity"])
+        theta, omega = float(result["elbow_angle"][-1]), float(result["elbow_velocity"][-1])
+    return (time.perf_counter() - start) / seconds
+
+
+def run_bench(quick: bool = False) -> list[Row]:
+    from sessions.protocols import PROTOCOLS
+
+    if "sit_to_stand" in PROTOCOLS:
+        CASES["sit_to_stand"] = ("sit_to_stand", {"reps": 6})
+    rows: list[Row] = []
+    with tempfile.TemporaryDirectory() as tmp:
+        folder = Path(tmp)
+        for kind, case in CASES.items():
+            if case is None:
+                continue
+            protocol, settings = case
+            if quick:
+                settings = settings | {"reps": 1}
+            simulated, wall, session_id = headless_factor(kind, protocol, settings, folder)
+            factor = simulated / wall
+            rows.append(Row(f"{kind}: headless real-time factor ({simulated:.0f} s session)",
+                            factor, "×", "target ≥ 100×"))
+            conn = store.open_store(folder / f"{kind}.sqlite")
+            start = time.perf_counter()
+            report = replay_session(conn, session_id)
+            replay_wall = time.perf_counter() - start
+            conn.close()
+            rows.append(Row(f"{kind}: replay of that session", replay_wall, "s",
+                            "identical" if report.identical else "DIFFERS"))
+            for part, us in tick_profile(kind, protocol, settings, folder).items():
+                rows.append(Row(f"{kind}: per tick, {part}", us, "µs", "profiled"))
+            if kind == "elbow":
+                ours = wall / simulated
+                baseline = 0.2 if quick else 1.0
+                scipy_cost = scipy_elbow(baseline)
+                rows.append(Row("elbow: SciPy solve_ivp loop, wall per simulated s",
+                                scipy_cost, "s", f"ours is {scipy_cost / ours:.1f}× faster"))
+                fmu_cost = simulate_fmu_elbow(0.05 if quick else 0.2)
+                rows.append(Row("elbow: simulate_fmu loop, wall per simulated s", fmu_cost, "s",
+                                f"ours is {fmu_cost / ours:.1f}× faster"))
+    return rows
+
+
+def format_rows(rows: list[Row]) -> str:
+    width = max(len(r.what) for r in rows)
+    return "\n".join(f"{r.what:<{width}}  {r.value:12.3f} {r.unit:3s}  {r.note}" for r in rows)
