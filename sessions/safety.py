@@ -76,6 +76,10 @@ class Supervisor:
         self.range_of_motion = self._mechanical.copy()
         self._cap = np.array(self.limits.command_cap, dtype=float)
         self._speed = np.array(self.limits.speed_cap, dtype=float)
+        # float copies for the per-tick checks
+        self._rom = self.range_of_motion.tolist()
+        self._caps = self._cap.tolist()
+        self._speeds = self._speed.tolist()
         self._silent_for = 0.0
 
     @property
@@ -106,6 +110,7 @@ class Supervisor:
                 "rom_clamp", f"range of motion for {name} clamped to the mechanical range: "
                 f"[{new[0]:.3f}, {new[1]:.3f}] rad", name))
         self.range_of_motion[joint] = new
+        self._rom = self.range_of_motion.tolist()
         return new.copy(), events
 
     # ---------------------------------------------------------- every tick
@@ -115,31 +120,47 @@ class Supervisor:
 
     def clamp_setpoint(self, target: np.ndarray) -> np.ndarray:
         """The setpoint inside the therapist's range."""
-        rom = self.range_of_motion
-        clamped = np.minimum(np.maximum(target, rom[:, 0]), rom[:, 1])
-        if not np.array_equal(clamped, target):
-            self.flags |= _ROM_LIMIT
-        return clamped
+        values = target.tolist()
+        clamped = False
+        for j, (lo, hi) in enumerate(self._rom):
+            x = values[j]
+            if x < lo or x > hi:
+                values[j] = lo if x < lo else hi
+                clamped = True
+        if not clamped:
+            return target
+        self.flags |= _ROM_LIMIT
+        return np.array(values)
 
     def cap_command(self, command: np.ndarray) -> np.ndarray:
-        capped = np.minimum(np.maximum(command, -self._cap), self._cap)
-        if not np.array_equal(capped, command):
-            self.flags |= _TORQUE_CAP
-        return capped
+        values = command.tolist()
+        capped = False
+        for j, cap in enumerate(self._caps):
+            x = values[j]
+            if x > cap or x < -cap:
+                values[j] = cap if x > cap else -cap
+                capped = True
+        if not capped:
+            return command
+        self.flags |= _TORQUE_CAP
+        return np.array(values)
 
     def check(self, angle: np.ndarray, velocity: np.ndarray, dt: float) -> list[SafetyEvent]:
         """Inspect the measured state; latches a safe stop when a rule breaks.
 
-        Runs every control tick, so the common case (nothing wrong) is one
-        vectorised comparison; the reasons are worked out only when needed."""
+        Runs every control tick, so the common case (nothing wrong) is a few
+        float comparisons; the reasons are worked out only when needed."""
         self.flags &= _LATCHED
         self._silent_for += dt
         watchdog = self._silent_for > self.limits.watchdog
-        rom, m = self.range_of_motion, self.limits.margin
-        suspect = ((angle < rom[:, 0] - m) | (angle > rom[:, 1] + m)
-                   | (np.abs(velocity) > self._speed) | ~np.isfinite(angle)
-                   | ~np.isfinite(velocity))
-        if not suspect.any() and watchdog == bool(self.flags & _WATCHDOG):
+        m = self.limits.margin
+        suspect = False
+        for (lo, hi), cap, x, w in zip(self._rom, self._speeds, angle.tolist(),
+                                       velocity.tolist(), strict=True):
+            # written so that NaN (which fails every comparison) is suspect too
+            if not (lo - m <= x <= hi + m and -cap <= w <= cap):
+                suspect = True
+        if not suspect and watchdog == bool(self.flags & _WATCHDOG):
             return []
         return self._explain(angle, velocity, watchdog)
 

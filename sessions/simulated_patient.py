@@ -102,8 +102,8 @@ class SimulatedPatient:
     inertia: np.ndarray  # kg·m², what each joint moves (limb, load and device)
     dt: float = 1e-3
     repetitions_done: int = 0
-    _integral: np.ndarray = field(init=False, repr=False)
-    _noise: np.ndarray = field(init=False, repr=False)
+    _integral: list[float] = field(init=False, repr=False)
+    _noise: list[float] = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
         n = len(self.joints)
@@ -112,19 +112,23 @@ class SimulatedPatient:
         self.gains = MuscleGains.for_limb(np.asarray(self.inertia, float),
                                           self.profile.reaction_delay)
         g = self.gains
-        self._kp_now, self._kd_now = INTRINSIC_SHARE * g.kp, INTRINSIC_SHARE * g.kd
-        self._kp_late = (1.0 - INTRINSIC_SHARE) * g.kp
-        self._kd_late = (1.0 - INTRINSIC_SHARE) * g.kd
+        self._kp_now = (INTRINSIC_SHARE * g.kp).tolist()
+        self._kd_now = (INTRINSIC_SHARE * g.kd).tolist()
+        self._kp_late = ((1.0 - INTRINSIC_SHARE) * g.kp).tolist()
+        self._kd_late = ((1.0 - INTRINSIC_SHARE) * g.kd).tolist()
+        self._ki = g.ki.tolist()
+        self._capacity = self.capacity.tolist()
         self._rng = np.random.default_rng(self.profile.seed)
         # what the patient sensed, one reaction delay back (a ring buffer)
         self._delay = max(0, round(self.profile.reaction_delay / self.dt))
-        self._ring = np.empty((self._delay + 1, 3, n))
+        self._ring: list[tuple[list[float], list[float], list[float]]] = [
+            ([], [], [])] * (self._delay + 1)
         self._filled = False
         self._pos = 0
-        self._integral = np.zeros(n)
-        self._noise = np.zeros(n)
-        self._decay = np.exp(-self.dt / self.profile.noise_time_constant)
-        self._kick = self.profile.noise_torque * np.sqrt(1.0 - self._decay**2)
+        self._integral = [0.0] * n
+        self._noise = [0.0] * n
+        self._decay = float(np.exp(-self.dt / self.profile.noise_time_constant))
+        self._kick = float(self.profile.noise_torque * np.sqrt(1.0 - self._decay**2))
 
     def fatigue(self) -> float:
         """Strength left after the repetitions so far (fraction)."""
@@ -138,34 +142,38 @@ class SimulatedPatient:
         (gravity at the delayed posture); the integral unlearns the part the
         device carries. `push` (N·m) is a voluntary effort asked by the
         therapist, e.g. against an isometric hold."""
+        # A few joints at 1 kHz: plain floats beat numpy's per-call overhead.
+        n = len(self.joints)
+        a, v, st = angle.tolist(), velocity.tolist(), static_torque.tolist()
         ring = self._ring
         if not self._filled:  # before the first delay has passed, the past is now
-            ring[:, 0], ring[:, 1], ring[:, 2] = angle, velocity, static_torque
+            ring[:] = [(a, v, st)] * len(ring)
             self._filled = True
-        slot = self._pos
-        ring[slot, 0], ring[slot, 1], ring[slot, 2] = angle, velocity, static_torque
-        self._pos = (slot + 1) % len(ring)
-        seen_angle, seen_velocity, seen_static = ring[self._pos]
-        limit = self.capacity * self.fatigue()
-        self._noise = self._decay * self._noise + self._kick * self._rng.standard_normal(
-            len(self.joints))
-        # Muscles resist stretch at once (intrinsic visco-elasticity); the rest
-        # of the feedback goes through the nervous system and arrives late.
-        error = target - seen_angle
-        raw = (seen_static + self._kp_now * (target - angle)
-               + self._kd_now * (target_velocity - velocity) + self._kp_late * error
-               + self._kd_late * (target_velocity - seen_velocity)
-               + self.gains.ki * self._integral)
-        if push is not None:
-            raw += push  # a voluntary effort on top of following the target
-        saturated = np.minimum(np.maximum(raw, -limit), limit)
-        # conditional integration: no wind-up while the muscles are at their limit
-        if np.array_equal(saturated, raw):
-            self._integral += error * self.dt
-        else:
-            winding = (saturated != raw) & (np.sign(error) == np.sign(raw))
-            self._integral += np.where(winding, 0.0, error * self.dt)
-        return saturated + self._noise
+        ring[self._pos] = (a, v, st)
+        self._pos = (self._pos + 1) % len(ring)
+        seen_a, seen_v, seen_st = ring[self._pos]
+        fatigue = self.fatigue()
+        noise = self._noise
+        kicks = self._rng.standard_normal(n).tolist()
+        tgt, rate = target.tolist(), target_velocity.tolist()
+        extra = push.tolist() if push is not None else [0.0] * n
+        out = np.empty(n)
+        for j in range(n):
+            noise[j] = self._decay * noise[j] + self._kick * kicks[j]
+            # Muscles resist stretch at once (intrinsic visco-elasticity); the
+            # rest of the feedback goes through the nervous system, late.
+            error = tgt[j] - seen_a[j]
+            raw = (seen_st[j] + self._kp_now[j] * (tgt[j] - a[j])
+                   + self._kd_now[j] * (rate[j] - v[j]) + self._kp_late[j] * error
+                   + self._kd_late[j] * (rate[j] - seen_v[j]) + self._ki[j] * self._integral[j]
+                   + extra[j])  # push: a voluntary effort on top of following the target
+            limit = self._capacity[j] * fatigue
+            saturated = min(max(raw, -limit), limit)
+            # conditional integration: no wind-up while the muscles are at their limit
+            if saturated == raw or (error > 0) != (raw > 0):
+                self._integral[j] += error * self.dt
+            out[j] = saturated + noise[j]
+        return out
 
 
 # ---------------------------------------------------------------- seed 000, eq. 33

@@ -254,18 +254,20 @@ class SimulatedDevice:
             ahead = (self.tick_count - self._setpoint_tick) * self.dt
             wanted = self.target + self.target_velocity * ahead
             setpoint = sup.clamp_setpoint(wanted)
-            inside = setpoint == wanted
-            rate = np.where(inside, self.target_velocity, 0.0)
-            control = ControlInput(self.mode, setpoint, rate,
-                                   np.where(inside, self.target_acceleration, 0.0),
-                                   self.assist_gain, self.load_torque, sup.range_of_motion,
-                                   self.dt)
+            rate, accel = self.target_velocity, self.target_acceleration
+            if setpoint is not wanted:  # clamped: no motion through the limit
+                inside = setpoint == wanted
+                rate, accel = np.where(inside, rate, 0.0), np.where(inside, accel, 0.0)
+            control = ControlInput(self.mode, setpoint, rate, accel, self.assist_gain,
+                                   self.load_torque, sup.range_of_motion, self.dt)
             command = physics.control(m, control)
             cue, cue_rate = setpoint, rate
             if self.cue is not None:
-                cue = sup.clamp_setpoint(self.cue[0])
-                cue_rate = np.where(cue == self.cue[0], self.cue[1], 0.0)
-                push = self.cue[2]
+                cue, cue_rate, push = self.cue
+                clamped = sup.clamp_setpoint(cue)
+                if clamped is not cue:
+                    cue_rate = np.where(clamped == cue, cue_rate, 0.0)
+                    cue = clamped
         command = sup.cap_command(command)
         human = self.patient.torque(m.angle, m.velocity, cue, cue_rate,
                                     physics.static_torque(m.angle), push)
@@ -278,19 +280,17 @@ class SimulatedDevice:
 
     def _fill_sample(self, m: Any, setpoint: np.ndarray, command: np.ndarray,
                      human: np.ndarray) -> np.ndarray:
-        s = self.sample
-        n = len(self.joints)
-        s[0] = self.time
-        s[1] = self.supervisor.flags
-        s[2] = self.run_state
-        end = 3 + 6 * n  # per joint: the six JOINT_FIELDS, interleaved
-        s[3:end:6], s[4:end:6], s[5:end:6] = m.angle, m.velocity, setpoint
-        s[6:end:6], s[7:end:6], s[8:end:6] = m.device_torque, human, command
-        k = end + len(m.sensors)
-        s[end:k] = m.sensors
-        h, total = np.abs(human), np.abs(human) + np.abs(m.device_torque)
-        s[k:] = np.divide(h, total, out=np.zeros(n), where=total > 0)
-        return s
+        values = [self.time, float(self.supervisor.flags), float(self.run_state)]
+        device_torque, human_torque = m.device_torque.tolist(), human.tolist()
+        for fields in zip(m.angle.tolist(), m.velocity.tolist(), setpoint.tolist(),
+                          device_torque, human_torque, command.tolist(), strict=True):
+            values.extend(fields)  # per joint: the six JOINT_FIELDS, in order
+        values.extend(m.sensors.tolist())
+        for h, d in zip(human_torque, device_torque, strict=True):
+            total = abs(h) + abs(d)
+            values.append(abs(h) / total if total > 0 else 0.0)
+        self.sample[:] = values
+        return self.sample
 
     def close(self) -> None:
         self.plant.close()
