@@ -72,6 +72,34 @@ def _model(args: argparse.Namespace) -> int:
     return 0
 
 
+def _reproduce(args: argparse.Namespace) -> int:
+    from sessions.reproduce import format_table, reproduce
+
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    rows = reproduce(args.device, out)
+    print(format_table(rows))
+    print(f"\nplots written to {out.resolve()}")
+    return 0
+
+
+def _device(args: argparse.Namespace) -> int:
+    from server.device_host import device_command
+
+    return device_command(args)
+
+
+def _bench(args: argparse.Namespace) -> int:
+    from sessions.bench import format_rows, run_bench
+
+    print(format_rows(run_bench(quick=args.quick)))
+    if not args.no_telemetry:
+        from server.bench_telemetry import run_quick_telemetry_bench
+
+        print(run_quick_telemetry_bench(seconds=args.telemetry_seconds))
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="exotwin", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True)
@@ -92,6 +120,23 @@ def build_parser() -> argparse.ArgumentParser:
     model.add_argument("--sex", choices=("male", "female"), default="male")
     model.add_argument("--json", action="store_true")
     model.set_defaults(handler=_model)
+
+    reproduce = sub.add_parser("reproduce", help="the papers' results next to ours")
+    reproduce.add_argument("device", nargs="?", choices=("knee_ankle", "sit_to_stand", "elbow"))
+    reproduce.add_argument("--out", default="reproductions", help="folder for the PNG plots")
+    reproduce.set_defaults(handler=_reproduce)
+
+    dev = sub.add_parser("device", help="run one simulated device speaking the protocol")
+    from server.device_host import add_device_arguments
+
+    add_device_arguments(dev)
+    dev.set_defaults(handler=_device)
+
+    bench = sub.add_parser("bench", help="performance numbers (a table; no pass/fail)")
+    bench.add_argument("--quick", action="store_true", help="shorter runs")
+    bench.add_argument("--no-telemetry", action="store_true", help="skip the Zenoh numbers")
+    bench.add_argument("--telemetry-seconds", type=float, default=60.0)
+    bench.set_defaults(handler=_bench)
 
     add_parsers(sub)
     return parser
