@@ -194,6 +194,19 @@ def _integrate_chain(chain: FloatArray, error: FloatArray, dt: float) -> FloatAr
     return new
 
 
+def _chain_step_matrices(m: int, dt: float) -> tuple[FloatArray, FloatArray]:
+    """(T, w) with ``_integrate_chain(chain, e, dt) == chain @ T + e[:, None] * w``.
+
+    The chain update is linear: column j gains dt times column j−1's *updated* value,
+    so T is upper triangular with powers of dt and w holds dt, dt², …, dtᵐ. One matrix
+    product per control tick instead of a Python loop over the integrators."""
+    t = np.zeros((m, m))
+    for i in range(m):
+        for j in range(i, m):
+            t[i, j] = dt ** (j - i)
+    return t, dt ** np.arange(1, m + 1)
+
+
 def _gpi_law(
     k: FloatArray,
     error: FloatArray,
@@ -212,7 +225,7 @@ def _gpi_law(
         qdd_des
         - k[:, m + 1] * velocity_error
         - k[:, m] * error
-        - np.sum(integral_gains * chain, axis=-1)
+        - np.einsum("ij,ij->i", integral_gains, chain)
     )
 
 
@@ -275,6 +288,7 @@ class GPIController:
         self._checked_dt: float | None = None
         m = per_joint[0].n_integrators
         self._chain = np.zeros((n_joints, m))
+        self._step_dt: float | None = None
         self._u_integral = np.zeros(n_joints)
         self._saturated = np.zeros(n_joints, dtype=bool)
 
@@ -334,7 +348,10 @@ class GPIController:
         velocity_error = self._u_integral - vector(qd_des, "qd_des", n)
         feedforward = vector(qdd_des, "qdd_des", n)
 
-        candidate = _integrate_chain(self._chain, e, dt)
+        if self._step_dt != dt:
+            self._step_t, self._step_w = _chain_step_matrices(self._chain.shape[1], dt)
+            self._step_dt = dt
+        candidate = self._chain @ self._step_t + e[:, None] * self._step_w
         if self.anti_windup:
             u_try = _gpi_law(self._k, e, velocity_error, candidate, feedforward)
             allowed = integration_allowed(self.effective_inertia * u_try, self.torque_limit, e)
