@@ -1,0 +1,366 @@
+"""Seed 001 (sit-to-stand exoskeleton): the stand-up of Table VI.2 and its torques.
+
+The plant is the SitToStand FMU with the thesis' 70 kg patient (seed defaults), the
+chair included (seat contact under the hip), starting seated at (90°, 90°, 90°) and
+passive: the exoskeleton lifts the patient, as in the thesis' simulations. The plant
+lumps both legs, so a joint's torque is the sum of its left and right actuators; the
+controllers compute that total and each actuator gets half. **All torques reported
+are per actuator** (total / 2), which is what the thesis' figures show (the right
+leg's joints, Fig. 38, 44–46) and what its 60/120/70 N·m specification is for.
+
+Controllers, as the thesis has them, one joint at a time with the coupling left to
+the feedback (independent joint control):
+
+- GPI (eq. 6.12, gains 6.18) with J_e = the diagonal of M(q) at the seated posture
+  (eq. 6.8's "equivalent inertia" of each joint; the thesis does not print it);
+- PID tracking (eq. 6.7) with Table 5's gains "with the patient" (10625/15325/425),
+  read as N·m per rad with J_e = 1 kg·m² per actuator: the thesis retuned them when it
+  added the patient's weight, which only makes sense for gains at the torque level;
+- PD regulation (Table 4, 400/50) as a step from seated to standing (90°, 0°, 0°),
+  without a trajectory, J_e as for the GPI.
+
+**Sampling.** The GPI is stable sampled up to 7.4 ms on its nominal plant q̈ = u. On the
+coupled chain each joint's input gain is not 1 but an eigenvalue of M(q)⁻¹ J_e, which
+reaches ≈ 87 near standing (the straight leg's knee-buckling mode has little inertia),
+and at 1 ms the loop diverges there. The thesis-literal loops therefore run at
+0.1 ms; at the device's 1 ms we show the divergence, and the GPI with J_e = M(q)
+(inertia-decoupled: q̈ = u + P holds per joint), which keeps the thesis' gains and
+works at 1 ms. Torque limits are generous (5000 N·m per actuator, so the demand is
+visible) unless stated; the real 60/120/70 N·m case is run too.
+Angles in rad internally, rows in degrees; torques in N·m; time in s.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import Literal
+
+import numpy as np
+
+from fmus.devices import DEVICES
+from fmus.sit_to_stand import JOINTS, SEATED, SIDES, STANDING, SitToStandParameters
+from fmus.sit_to_stand import default_parameters as seed_parameters
+from sessions.controllers.bezier import TABLE_VI2_STAND_UP_DEG, stand_up_trajectory
+from sessions.controllers.gpi import GPIController
+from sessions.controllers.joint_pid import (
+    PD_REGULATION_GAINS,
+    TRACKING_GAINS_WITH_PATIENT,
+    JointPID,
+)
+from sessions.plant import Plant
+from sessions.reproduce.report import Row, make_row, new_figure, save_figure
+
+DEVICE = "sit_to_stand"
+DT_FINE = 1e-4  # s, control step of the independent-joint loops (see the module doc)
+DT_DEVICE = 1e-3  # s, the device's control period
+DURATION = 3.0  # s: Table VI.2's 2.3 s, then standing
+GENEROUS_LIMIT = 5000.0  # N·m per actuator: high enough never to bind here
+THESIS_SPEC = (60.0, 120.0, 70.0)  # N·m per actuator, ankle, knee, hip (thesis §6.4)
+THESIS_PD_KNEE = 1200.0  # N·m, annexed paper: PD regulation, exoskeleton without patient
+POSTURE_TOLERANCE = 2.0  # deg
+PID_INERTIA_PER_ACTUATOR = 1.0  # kg·m²: Table 5's gains act as N·m/rad
+DEG = 180.0 / math.pi
+TABLE_VI2_FINAL = np.array([seg[1] for seg in TABLE_VI2_STAND_UP_DEG[-1][2]])  # deg
+
+Controller = Literal["gpi", "pid", "pd"]
+Inertia = Literal["diagonal", "matrix"]
+
+_INPUTS = tuple(f"{j}_torque_{s}" for j in JOINTS for s in SIDES)
+_OUTPUTS = (tuple(f"{j}_angle" for j in JOINTS) + tuple(f"{j}_velocity" for j in JOINTS)
+            + tuple(f"{j}_torque_applied_left" for j in JOINTS) + ("seated", "seat_reaction"))
+
+
+def parameters(limits: tuple[float, float, float], dt: float) -> SitToStandParameters:
+    """Seed defaults with these per-actuator limits; the FMU's RK4 step no longer than dt."""
+    p = seed_parameters()
+    return replace(p, ankle_torque_limit=limits[0], knee_torque_limit=limits[1],
+                   hip_torque_limit=limits[2], internal_step=min(p.internal_step, dt))
+
+
+@dataclass(frozen=True)
+class StandUpRun:
+    """One closed-loop run; rows are control steps (t = k·dt), columns ankle, knee, hip.
+
+    ``angle`` is measured at t_k; ``torque`` (per actuator, after saturation),
+    ``seated`` and ``seat_reaction`` are the FMU's over [t_k, t_k+1)."""
+
+    controller: Controller
+    inertia: Inertia
+    dt: float
+    limits: tuple[float, float, float]
+    t: np.ndarray
+    desired: np.ndarray
+    angle: np.ndarray
+    torque: np.ndarray
+    seated: np.ndarray
+    seat_reaction: np.ndarray
+
+    @property
+    def final_deg(self) -> np.ndarray:
+        return self.angle[-1] * DEG
+
+    @property
+    def peak_torque(self) -> np.ndarray:
+        return np.abs(self.torque).max(axis=0)
+
+    @property
+    def max_tracking_error_deg(self) -> float:
+        return float(np.abs(self.angle - self.desired).max() * DEG)
+
+    @property
+    def seat_off_time(self) -> float:
+        """First time the seat carries no load (s); inf if it never happens."""
+        off = np.flatnonzero(self.seated == 0.0)
+        return float(self.t[off[0]]) if off.size else math.inf
+
+
+def _controller(kind: Controller, inertia: Inertia, p: SitToStandParameters,
+                limit: np.ndarray) -> GPIController | JointPID:
+    if inertia == "matrix":
+        if kind != "gpi":
+            raise ValueError("the inertia-decoupled variant is the GPI's only")
+        # J_e = M(q) is applied outside; the controller works in accelerations
+        return GPIController(effective_inertia=1.0, torque_limit=np.inf)
+    diagonal = np.diag(DEVICES[DEVICE].rigid_body(p).mass_matrix(SEATED)).copy()
+    if kind == "gpi":
+        return GPIController(effective_inertia=diagonal, torque_limit=limit)
+    if kind == "pid":
+        return JointPID(TRACKING_GAINS_WITH_PATIENT,
+                        effective_inertia=2 * PID_INERTIA_PER_ACTUATOR, torque_limit=limit)
+    if kind == "pd":
+        return JointPID(PD_REGULATION_GAINS, effective_inertia=diagonal, torque_limit=limit)
+    raise ValueError(f"unknown controller {kind!r}")
+
+
+def stand_up(kind: Controller, *, limits: tuple[float, float, float] = (GENEROUS_LIMIT,) * 3,
+             inertia: Inertia = "diagonal", dt: float = DT_FINE,
+             duration: float = DURATION) -> StandUpRun:
+    """Seated → standing: Table VI.2 tracked (GPI, PID) or a step to (90°, 0°, 0°) (PD)."""
+    p = parameters(limits, dt)
+    total_limit = 2 * np.asarray(limits, float)
+    controller = _controller(kind, inertia, p, total_limit)
+    rigid = DEVICES[DEVICE].rigid_body(p)
+    n = int(round(duration / dt))
+    t = np.arange(n) * dt
+    if kind == "pd":
+        desired = np.tile(STANDING, (n, 1))
+        rate = accel = np.zeros((n, 3))
+    else:
+        trajectory = stand_up_trajectory()
+        desired = trajectory.position(t)
+        rate, accel = trajectory.velocity(t), trajectory.acceleration(t)
+    angle, torque = np.zeros((n, 3)), np.zeros((n, 3))
+    seated, reaction = np.zeros(n), np.zeros(n)
+    plant = Plant(DEVICE, p, _INPUTS, _OUTPUTS, step=dt)
+    try:
+        out = plant.read().copy()
+        for k in range(n):
+            q, qd = out[0:3], out[3:6]
+            command = controller.step(q, qd, desired[k], rate[k], accel[k], dt)
+            if inertia == "matrix":
+                command = np.clip(rigid.mass_matrix(q) @ command, -total_limit, total_limit)
+            angle[k] = q
+            out = plant.step(np.repeat(command / 2, 2)).copy()
+            torque[k], seated[k], reaction[k] = out[6:9], out[9], out[10]
+    finally:
+        plant.close()
+    return StandUpRun(kind, inertia, dt, tuple(float(x) for x in limits), t, desired, angle,
+                      torque, seated, reaction)
+
+
+def required_torques(dt: float = 1e-3) -> tuple[np.ndarray, np.ndarray]:
+    """Per-actuator torques (N·m) that make the chair-less rigid chain follow Table VI.2
+    exactly (inverse dynamics), and their static part G(q_d)/2; rows are samples."""
+    p = seed_parameters()
+    rigid = DEVICES[DEVICE].rigid_body(p)
+    trajectory = stand_up_trajectory()
+    t = np.arange(0.0, trajectory.end_time + dt / 2, dt)
+    q, v, a = trajectory.position(t), trajectory.velocity(t), trajectory.acceleration(t)
+    total = np.array([rigid.inverse_dynamics(q[k], v[k], a[k]) for k in range(t.size)])
+    static = np.array([rigid.gravity_torques(q[k]) for k in range(t.size)])
+    return total / 2, static / 2
+
+
+def largest_input_gain(step: float = 0.01) -> float:
+    """max over Table VI.2 of the eigenvalues of M(q)⁻¹ J_e, J_e = diag M(seated): the
+    largest factor by which the coupled chain scales a joint's commanded acceleration."""
+    p = seed_parameters()
+    rigid = DEVICES[DEVICE].rigid_body(p)
+    diagonal = np.diag(np.diag(rigid.mass_matrix(SEATED)))
+    trajectory = stand_up_trajectory()
+    worst = 0.0
+    for t in np.arange(0.0, trajectory.end_time + step / 2, step):
+        m = rigid.mass_matrix(trajectory.position(np.array(t)))
+        worst = max(worst, float(np.max(np.linalg.eigvals(np.linalg.solve(m, diagonal)).real)))
+    return worst
+
+
+# ---------------------------------------------------------------- rows and figures
+
+_PER_ACTUATOR = ("per actuator = the lumped joint's total / 2; the thesis shows the right "
+                 "leg's joints and specifies each actuator (60/120/70 N·m 'with margin')")
+
+
+def _posture_rows(run: StandUpRun, label: str, target_deg: np.ndarray) -> list[Row]:
+    rows = []
+    for i, joint in enumerate(JOINTS):
+        end = run.t[-1] + run.dt
+        rows.append(make_row(DEVICE, f"{label}: final {joint} angle at t = {end:.1f} s",
+                             target_deg[i], run.final_deg[i], "deg",
+                             tolerance=POSTURE_TOLERANCE, check="abs",
+                             note="target: Table VI.2's last way-point" if run.controller != "pd"
+                             else "target: standing (90°, 0°, 0°)"))
+    return rows
+
+
+def _peak_rows(run: StandUpRun, label: str, note: str) -> list[Row]:
+    when = run.t[np.argmax(np.abs(run.torque), axis=0)]
+    return [make_row(DEVICE, f"{label}: peak {joint} torque per actuator", THESIS_SPEC[i],
+                     run.peak_torque[i], "N.m", note=f"at t = {when[i]:.2f} s; {note}")
+            for i, joint in enumerate(JOINTS)]
+
+
+def _rows(gpi: StandUpRun, pid: StandUpRun, pd: StandUpRun, gpi_limited: StandUpRun,
+          pd_limited: StandUpRun, gpi_1ms: StandUpRun, gpi_decoupled: StandUpRun,
+          required: np.ndarray, static: np.ndarray, gain: float) -> list[Row]:
+    need, hold = np.abs(required).max(axis=0), np.abs(static).max(axis=0)
+    peak_note = (f"{_PER_ACTUATOR}. Table VI.2 on the chair-less chain (the thesis' Adams "
+                 f"model had no chair) takes ankle/knee/hip {need[0]:.0f}/{need[1]:.0f}/"
+                 f"{need[2]:.0f} N·m (inverse dynamics; static part {hold[0]:.0f}/"
+                 f"{hold[1]:.0f}/{hold[2]:.0f}). Ankle and knee peak in the first segment, "
+                 "which swings the whole seated body forward about the fixed feet (8° in "
+                 "0.4 s; the thesis notes the ankle torque rises for this), the hip as the "
+                 "trunk is raised. The thesis' spec is below that demand at the ankle and "
+                 "knee; its segment lengths are not printed")
+    rows = _posture_rows(gpi, "GPI tracking", TABLE_VI2_FINAL)
+    rows.append(make_row(
+        DEVICE, "GPI tracking: seat-off time (FMU 'seated' → 0)", None, gpi.seat_off_time, "s",
+        tolerance=2.3, check="max",
+        note="during the first segment: tilting the shank 90°→82° with knee and hip held "
+             "lifts the hip off the seat (the thesis' simulation had no chair)"))
+    rows.append(make_row(DEVICE, "GPI tracking: 'seated' at the end", None,
+                         float(gpi.seated[-1]), "1", tolerance=0.0, check="max",
+                         note="stays off the seat once up"))
+    rows += _peak_rows(gpi, "GPI tracking", peak_note)
+    for i, joint in enumerate(JOINTS):
+        rows.append(make_row(DEVICE, f"Table VI.2 inverse dynamics, no chair: peak {joint} "
+                             "torque per actuator", THESIS_SPEC[i], need[i], "N.m",
+                             note="what any controller must supply to follow Table VI.2 "
+                                  "exactly with this patient; with the chair the seat first "
+                                  "carries weight but its friction resists the forward slide"))
+    rows += _posture_rows(pid, "PID tracking", TABLE_VI2_FINAL)
+    rows += _peak_rows(pid, "PID tracking", "Table 5 'with patient' gains; " + peak_note)
+    rows.append(make_row(DEVICE, "PD step (no trajectory): largest final joint error", 0.0,
+                         float(np.abs(pd.final_deg - STANDING * DEG).max()), "deg",
+                         tolerance=POSTURE_TOLERANCE, check="abs",
+                         note="Table 4 gains, J_e = diag M(seated)"))
+    j_knee = THESIS_PD_KNEE / (PD_REGULATION_GAINS.kp[1] * math.pi / 2)
+    rows.append(make_row(
+        DEVICE, "PD step (no trajectory): peak knee torque per actuator", THESIS_PD_KNEE,
+        pd.peak_torque[1], "N.m",
+        note="a step's torque peaks at t = 0 at J_e·k_p·Δq (k_p = 400, Δq = 90°); ours uses "
+             "the patient's knee inertia (M22(seated)/2 per actuator), while the thesis' "
+             "1200 N·m is for the exoskeleton alone (masses not printed), which would mean "
+             f"J_e ≈ {j_knee:.1f} kg·m². Either way it dwarfs tracking's peak, as the thesis says"))
+    rows.append(make_row(
+        DEVICE, "knee peak torque: PD step / GPI tracking", None,
+        pd.peak_torque[1] / gpi.peak_torque[1], "1",
+        note="the thesis: with trajectories 'the torque is reduced drastically'"))
+    rows.append(make_row(
+        DEVICE, "GPI, real 60/120/70 N·m limits: final knee angle", TABLE_VI2_FINAL[1],
+        gpi_limited.final_deg[1], "deg",
+        note=f"does not stand: the ankle needs ≈ {need[0]:.0f} N·m per actuator and gets 60; "
+             f"the body tips back (final ankle {gpi_limited.final_deg[0]:.0f}°, seated "
+             f"{gpi_limited.seated[-1]:.0f})"))
+    rows.append(make_row(
+        DEVICE, "PD step, real 60/120/70 N·m limits: final knee angle", 0.0,
+        pd_limited.final_deg[1], "deg",
+        note="does not stand either: with every joint saturated the body tips back (final "
+             f"ankle {pd_limited.final_deg[0]:.0f}°, seated {pd_limited.seated[-1]:.0f})"))
+    rows.append(make_row(
+        DEVICE, "largest eig(M(q)⁻¹ J_e) along Table VI.2 (input-gain factor)", 1.0, gain, "1",
+        note="'paper' = the nominal q̈ = u behind the 7.4 ms bound; the coupled chain scales "
+             "a joint's acceleration by up to this near standing (straight-leg knee mode)"))
+    rows.append(make_row(
+        DEVICE, "independent-joint GPI at 1 ms: largest |q − q_d|", None,
+        gpi_1ms.max_tracking_error_deg, "deg",
+        note="diverges near standing (the sampled loop tolerates a factor of only ≈ 15 at "
+             "1 ms); at 0.1 ms (rows above) it tracks within a degree"))
+    rows += _posture_rows(gpi_decoupled, "GPI with J_e = M(q) at 1 ms", TABLE_VI2_FINAL)
+    rows.append(make_row(
+        DEVICE, "GPI with J_e = M(q) at 1 ms: largest |q − q_d|", None,
+        gpi_decoupled.max_tracking_error_deg, "deg", tolerance=1.0, check="max",
+        note="the thesis' gains on the inertia-decoupled loop: a 1 kHz device can run it"))
+    rows += _peak_rows(gpi_decoupled, "GPI with J_e = M(q) at 1 ms",
+                       "as the independent-joint GPI: " + _PER_ACTUATOR)
+    return rows
+
+
+def _figure_stand_up(gpi: StandUpRun, pid: StandUpRun, out_dir: Path) -> Path:
+    fig, axes = new_figure(3, 2, title="Seed 001, Fig. 45–46: stand-up of Table VI.2 (70 kg "
+                           "patient, chair), GPI and PID tracking", size=(11, 8))
+    for i, joint in enumerate(JOINTS):
+        ax = axes[2 * i]
+        ax.plot(gpi.t, gpi.desired[:, i] * DEG, ":", color="0.3", label="q_d (Table VI.2)")
+        ax.plot(gpi.t, gpi.angle[:, i] * DEG, label="GPI")
+        ax.plot(pid.t, pid.angle[:, i] * DEG, "--", label="PID")
+        ax.set(ylabel=f"{joint} (deg)")
+        tq = axes[2 * i + 1]
+        tq.plot(gpi.t, gpi.torque[:, i], label="GPI")
+        tq.plot(pid.t, pid.torque[:, i], "--", label="PID")
+        tq.axhline(THESIS_SPEC[i], color="r", lw=0.8, label="thesis spec")
+        tq.axhline(-THESIS_SPEC[i], color="r", lw=0.8)
+        tq.set(ylabel=f"{joint} torque per actuator (N·m)")
+        if i == 0:
+            ax.legend(fontsize=7)
+            tq.legend(fontsize=7)
+    off = gpi.seat_off_time
+    for ax in axes:
+        ax.axvline(off, color="0.6", lw=0.6)
+    axes[-2].set_xlabel("t (s); grey line: seat-off")
+    axes[-1].set_xlabel("t (s)")
+    return save_figure(fig, out_dir, "sit_to_stand_tracking.png")
+
+
+def _figure_regulation(pd: StandUpRun, gpi: StandUpRun, limited: StandUpRun,
+                       decoupled: StandUpRun, diverged: StandUpRun, out_dir: Path) -> Path:
+    fig, axes = new_figure(2, 2, title="Seed 001: PD step vs tracking; real limits; 1 ms "
+                           "sampling", size=(11, 7))
+    for i, joint in enumerate(JOINTS):
+        axes[0].plot(pd.t, np.abs(pd.torque[:, i]), label=f"PD step, {joint}")
+        axes[0].plot(gpi.t, np.abs(gpi.torque[:, i]), ":", label=f"GPI tracking, {joint}")
+        axes[1].plot(limited.t, limited.angle[:, i] * DEG, label=f"{joint}")
+        axes[1].plot(limited.t, limited.desired[:, i] * DEG, ":", color="0.5")
+        axes[2].plot(decoupled.t, (decoupled.angle[:, i] - decoupled.desired[:, i]) * DEG,
+                     label=joint)
+        axes[3].plot(diverged.t, (diverged.angle[:, i] - diverged.desired[:, i]) * DEG,
+                     label=joint)
+    axes[0].axhline(THESIS_PD_KNEE, color="r", lw=0.8, label="thesis PD knee ≈ 1200 N·m")
+    axes[0].set(yscale="log", ylim=(1, None), ylabel="|torque| per actuator (N·m)",
+                title="PD step (no trajectory) vs GPI tracking")
+    axes[1].set(ylabel="deg", title="GPI with the real 60/120/70 N·m limits")
+    axes[2].set(ylabel="q − q_d (deg)", xlabel="t (s)", title="GPI, J_e = M(q), 1 ms")
+    axes[3].set(ylabel="q − q_d (deg)", xlabel="t (s)",
+                title="independent-joint GPI, 1 ms (diverges)")
+    for ax in axes:
+        ax.legend(fontsize=6)
+    return save_figure(fig, out_dir, "sit_to_stand_regulation_limits_sampling.png")
+
+
+def reproduce(out_dir: Path) -> list[Row]:
+    """Every seed-001 reproduction; figures go to ``out_dir``."""
+    gpi = stand_up("gpi")
+    pid = stand_up("pid")
+    pd = stand_up("pd")
+    gpi_limited = stand_up("gpi", limits=THESIS_SPEC)
+    pd_limited = stand_up("pd", limits=THESIS_SPEC)
+    gpi_1ms = stand_up("gpi", dt=DT_DEVICE)
+    gpi_decoupled = stand_up("gpi", inertia="matrix", dt=DT_DEVICE)
+    required, static = required_torques()
+    rows = _rows(gpi, pid, pd, gpi_limited, pd_limited, gpi_1ms, gpi_decoupled, required,
+                 static, largest_input_gain())
+    _figure_stand_up(gpi, pid, out_dir)
+    _figure_regulation(pd, gpi, gpi_limited, gpi_decoupled, gpi_1ms, out_dir)
+    return rows
