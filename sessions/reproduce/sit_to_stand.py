@@ -199,8 +199,14 @@ def largest_input_gain(step: float = 0.01) -> float:
 
 # ---------------------------------------------------------------- rows and figures
 
-_PER_ACTUATOR = ("per actuator = the lumped joint's total / 2; the thesis shows the right "
-                 "leg's joints and specifies each actuator (60/120/70 N·m 'with margin')")
+# Why each joint's peak stands where it does against the thesis' specification.
+_WHY = {
+    "ankle": "the first segment swings the whole seated body forward about the fixed feet "
+             "(8° in 0.4 s; the thesis notes the ankle torque rises for this) and, off the "
+             "seat, the body's CoM hangs behind the ankle",
+    "knee": "thigh and trunk cantilevered behind the knee as the seat lets go",
+    "hip": "the trunk held as the body swings forward, then raised from 107° of flexion",
+}
 
 
 def _posture_rows(run: StandUpRun, label: str, target_deg: np.ndarray) -> list[Row]:
@@ -215,10 +221,16 @@ def _posture_rows(run: StandUpRun, label: str, target_deg: np.ndarray) -> list[R
     return rows
 
 
-def _peak_rows(run: StandUpRun, label: str, note: str) -> list[Row]:
+def _peak_rows(run: StandUpRun, label: str, need: np.ndarray, hold: np.ndarray,
+               extra: str = "") -> list[Row]:
+    """Per-actuator peaks against the thesis' spec, each with why it differs."""
     when = run.t[np.argmax(np.abs(run.torque), axis=0)]
     return [make_row(DEVICE, f"{label}: peak {joint} torque per actuator", THESIS_SPEC[i],
-                     run.peak_torque[i], "N.m", note=f"at t = {when[i]:.2f} s; {note}")
+                     run.peak_torque[i], "N.m",
+                     note=f"{extra}per actuator (the lumped joint's total / 2, as the thesis' "
+                          f"right-leg figures and its spec); at t = {when[i]:.2f} s; Table VI.2 "
+                          f"itself needs {need[i]:.0f} N·m here (static {hold[i]:.0f}): "
+                          f"{_WHY[joint]}")
             for i, joint in enumerate(JOINTS)]
 
 
@@ -226,14 +238,6 @@ def _rows(gpi: StandUpRun, pid: StandUpRun, pd: StandUpRun, gpi_limited: StandUp
           pd_limited: StandUpRun, gpi_1ms: StandUpRun, gpi_decoupled: StandUpRun,
           required: np.ndarray, static: np.ndarray, gain: float) -> list[Row]:
     need, hold = np.abs(required).max(axis=0), np.abs(static).max(axis=0)
-    peak_note = (f"{_PER_ACTUATOR}. Table VI.2 on the chair-less chain (the thesis' Adams "
-                 f"model had no chair) takes ankle/knee/hip {need[0]:.0f}/{need[1]:.0f}/"
-                 f"{need[2]:.0f} N·m (inverse dynamics; static part {hold[0]:.0f}/"
-                 f"{hold[1]:.0f}/{hold[2]:.0f}). Ankle and knee peak in the first segment, "
-                 "which swings the whole seated body forward about the fixed feet (8° in "
-                 "0.4 s; the thesis notes the ankle torque rises for this), the hip as the "
-                 "trunk is raised. The thesis' spec is below that demand at the ankle and "
-                 "knee; its segment lengths are not printed")
     rows = _posture_rows(gpi, "GPI tracking", TABLE_VI2_FINAL)
     rows.append(make_row(
         DEVICE, "GPI tracking: seat-off time (FMU 'seated' → 0)", None, gpi.seat_off_time, "s",
@@ -243,15 +247,17 @@ def _rows(gpi: StandUpRun, pid: StandUpRun, pd: StandUpRun, gpi_limited: StandUp
     rows.append(make_row(DEVICE, "GPI tracking: 'seated' at the end", None,
                          float(gpi.seated[-1]), "1", tolerance=0.0, check="max",
                          note="stays off the seat once up"))
-    rows += _peak_rows(gpi, "GPI tracking", peak_note)
+    rows += _peak_rows(gpi, "GPI tracking", need, hold)
     for i, joint in enumerate(JOINTS):
         rows.append(make_row(DEVICE, f"Table VI.2 inverse dynamics, no chair: peak {joint} "
                              "torque per actuator", THESIS_SPEC[i], need[i], "N.m",
                              note="what any controller must supply to follow Table VI.2 "
-                                  "exactly with this patient; with the chair the seat first "
-                                  "carries weight but its friction resists the forward slide"))
+                                  "exactly with this patient, chair-less like the thesis' "
+                                  "Adams model (its segment lengths are not printed); with the "
+                                  "chair the seat first carries weight, but its friction "
+                                  "resists the forward slide"))
     rows += _posture_rows(pid, "PID tracking", TABLE_VI2_FINAL)
-    rows += _peak_rows(pid, "PID tracking", "Table 5 'with patient' gains; " + peak_note)
+    rows += _peak_rows(pid, "PID tracking", need, hold, "Table 5 'with patient' gains; ")
     rows.append(make_row(DEVICE, "PD step (no trajectory): largest final joint error", 0.0,
                          float(np.abs(pd.final_deg - STANDING * DEG).max()), "deg",
                          tolerance=POSTURE_TOLERANCE, check="abs",
@@ -293,8 +299,7 @@ def _rows(gpi: StandUpRun, pid: StandUpRun, pd: StandUpRun, gpi_limited: StandUp
         DEVICE, "GPI with J_e = M(q) at 1 ms: largest |q − q_d|", None,
         gpi_decoupled.max_tracking_error_deg, "deg", tolerance=1.0, check="max",
         note="the thesis' gains on the inertia-decoupled loop: a 1 kHz device can run it"))
-    rows += _peak_rows(gpi_decoupled, "GPI with J_e = M(q) at 1 ms",
-                       "as the independent-joint GPI: " + _PER_ACTUATOR)
+    rows += _peak_rows(gpi_decoupled, "GPI with J_e = M(q) at 1 ms", need, hold)
     return rows
 
 
