@@ -4,9 +4,14 @@ from __future__ import annotations
 
 from sessions.protocols.base import Protocol, ProtocolError
 from sessions.protocols.cyclic import ElbowAssist, KneeAnkleAssist
+from sessions.protocols.isokinetic import Isokinetic
+from sessions.protocols.isometric import Isometric
+from sessions.protocols.isotonic import Isotonic
+from sessions.protocols.sit_to_stand import SitToStand
 
 PROTOCOLS: dict[str, type[Protocol]] = {
-    p.name: p for p in (ElbowAssist, KneeAnkleAssist)
+    p.name: p for p in (ElbowAssist, KneeAnkleAssist, Isometric, Isotonic, Isokinetic,
+                           SitToStand)
 }
 
 

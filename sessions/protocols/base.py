@@ -9,6 +9,7 @@ changes, repetition start and end) and says when it is done.
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
@@ -160,6 +161,12 @@ class Protocol:
 
     # -- hooks ---------------------------------------------------------------
 
+    @classmethod
+    def plant_parameters(cls, values: Mapping[str, Any]) -> dict[str, float]:
+        """Model parameters a simulated device must be built with for this
+        session (e.g. the chair height), from the protocol's parameters."""
+        return {}
+
     def assist_gains(self) -> dict[str, float]:
         """Initial assist gain per joint (0–1) from the parameters."""
         return {}
@@ -187,6 +194,16 @@ class Protocol:
             self.completed += 1
         self.events.append(ProtocolEvent(kind, message, self.phase, self.repetition))
 
+    def start_repetition(self, total: int) -> None:
+        """A repetition begins; numbered after the completed ones, so an
+        attempt that is not completed is retried under the same number."""
+        self.repetition = self.completed + 1
+        self.emit("repetition_start", f"repetition {self.repetition} of {total}")
+
+    def end_repetition(self, note: str = "") -> None:
+        self.emit("repetition_end", f"repetition {self.repetition} done" + (f": {note}" if note
+                                                                            else ""))
+
     def enter(self, phase: str) -> None:
         if phase != self.phase:
             self.phase = phase
@@ -196,7 +213,7 @@ class Protocol:
         if not self.done:
             self.done = True
             self.enter("finished")
-            self.emit("finished", f"{self.title}: {self.repetition} repetitions done")
+            self.emit("finished", f"{self.title}: {self.completed} repetitions done")
 
     def drain_events(self) -> list[ProtocolEvent]:
         events, self.events = self.events, []
@@ -209,3 +226,145 @@ def sweep(t: float, start: float, turn: float, period: float) -> tuple[float, fl
     w = 2 * math.pi / period
     half = (turn - start) / 2
     return start + half * (1 - math.cos(w * t)), half * w * math.sin(w * t)
+
+
+def approach(t: float, start: np.ndarray, end: np.ndarray, duration: float
+             ) -> tuple[np.ndarray, np.ndarray]:
+    """Angles and rates (rad, rad/s) of a smooth move from `start` to `end`
+    in `duration` s (half a cosine), held at `end` afterwards."""
+    if t >= duration:
+        return np.array(end, dtype=float), np.zeros(len(end))
+    w = math.pi / duration
+    half = (np.asarray(end, dtype=float) - start) / 2
+    return start + half * (1 - math.cos(w * t)), half * w * math.sin(w * t)
+
+
+def envelope(t: float, duration: float, edge: float) -> float:
+    """0 → 1 → 0 over `duration` s with linear edges of `edge` s: a voluntary
+    effort builds up and fades instead of jumping."""
+    if edge <= 0:
+        return 1.0 if 0 <= t < duration else 0.0
+    return float(np.clip(min(t, duration - t) / edge, 0.0, 1.0))
+
+
+# Sign of a joint's angle change in flexion: the elbow and sit-to-stand joints
+# flex as their angle grows; the knee–ankle angles are absolute segment angles
+# (90° upright, seed 000) that fall as the leg flexes.
+FLEXION_SIGN: dict[str, float] = {"elbow": 1.0, "knee_ankle": -1.0, "sit_to_stand": 1.0}
+
+
+@functools.cache
+def _nominal_capacity(kind: str) -> tuple[float, ...]:
+    # imported here: the device model is needed only for this number
+    from fmus.devices import device
+    from sessions.simulated.device import make_physics
+
+    return tuple(float(c) for c in make_physics(kind, device(kind).default_parameters())
+                 .torque_capacity)
+
+
+def nominal_torque_capacity(kind: str) -> np.ndarray:
+    """The most each joint's actuators deliver (N·m) on the kind's device with
+    its default parameters. A device scaled to a patient may differ a little
+    (the knee actuator's lever is half the patient's thigh); it refuses loads
+    beyond its own capacity whatever the protocol checked."""
+    return np.array(_nominal_capacity(kind))
+
+
+MOVE_SPEED = 0.5  # rad/s, peak rate of the move to an exercise's start posture
+MIN_MOVE_S = 1.0  # s
+
+
+def move_duration(start: np.ndarray, end: np.ndarray) -> float:
+    """Time (s) of an `approach` whose peak rate is MOVE_SPEED (π/2 · Δ / T)."""
+    distance = float(np.max(np.abs(np.asarray(end) - start)))
+    return max(MIN_MOVE_S, math.pi / 2 * distance / MOVE_SPEED)
+
+
+JOINT_PARAMETER = ParameterSpec("joint", "", "knee", "exercised joint (knee_ankle: ankle or "
+                                "knee; elbow: elbow)", choices=("ankle", "knee", "elbow"))
+
+
+class SingleJointExercise(Protocol):
+    """Isometric, isotonic and isokinetic exercise of one joint of the
+    knee–ankle or elbow device; any other joint is kept where the session
+    found it. Defaults that depend on the device (the joint, angles, loads)
+    come from KIND_DEFAULTS; efforts are checked against what the device's
+    actuators deliver."""
+
+    kinds = ("knee_ankle", "elbow")
+    DEFAULT_JOINT: ClassVar[dict[str, str]] = {"knee_ankle": "knee", "elbow": "elbow"}
+    # defaults by device kind, then by "kind.joint" (e.g. a smaller push at the ankle)
+    KIND_DEFAULTS: ClassVar[dict[str, dict[str, float | str]]] = {}
+
+    def __init__(self, kind: str, joints: tuple[str, ...], values: Mapping[str, Any],
+                 range_of_motion: np.ndarray) -> None:
+        joint = str(values.get("joint", self.DEFAULT_JOINT.get(kind, "")))
+        defaults: dict[str, Any] = {"joint": joint}
+        defaults |= self.KIND_DEFAULTS.get(kind, {})
+        defaults |= self.KIND_DEFAULTS.get(f"{kind}.{joint}", {})
+        super().__init__(kind, joints, {**defaults, **values}, range_of_motion)
+        self.j = self.joint_index(str(self.params["joint"]))
+        self.joint = self.joints[self.j]
+        self.flexion = FLEXION_SIGN[kind]
+        self.capacity = float(nominal_torque_capacity(kind)[self.j])
+        self.start_posture: np.ndarray | None = None  # measured at the first step
+        self.phase_started = 0.0  # s
+
+    # -- checks for subclasses -----------------------------------------------
+
+    def check_angle(self, name: str) -> float:
+        """Parameter `name` (deg) as rad, inside the joint's range of motion."""
+        lo, hi = self.range_of_motion[self.j]
+        value = float(self.params[name])
+        if not lo - 1e-9 <= math.radians(value) <= hi + 1e-9:
+            raise ProtocolError(f"{name} = {value:g} deg is outside the {self.joint}'s range "
+                                f"[{math.degrees(lo):.0f}, {math.degrees(hi):.0f}] deg")
+        return math.radians(value)
+
+    def check_range(self) -> tuple[float, float]:
+        """low_deg and high_deg (rad), inside the joint's range and in order."""
+        low, high = self.check_angle("low_deg"), self.check_angle("high_deg")
+        if low >= high:
+            raise ProtocolError(f"low_deg = {self.params['low_deg']:g} deg must be below "
+                                f"high_deg = {self.params['high_deg']:g} deg")
+        return low, high
+
+    def check_torque(self, name: str, share: float = 1.0) -> float:
+        """Parameter `name` (N·m), at most `share` of the joint's actuator capacity."""
+        value = float(self.params[name])
+        limit = share * self.capacity
+        if abs(value) > limit:
+            of = "" if share == 1.0 else f"{share:.0%} of "
+            raise ProtocolError(
+                f"{name} = {value:g} N·m is more than the {self.kind} device can take at the "
+                f"{self.joint}: at most {limit:.2f} N·m ({of}its actuator's {self.capacity:.2f}"
+                " N·m)")
+        return value
+
+    # -- helpers for subclasses ----------------------------------------------
+
+    def sign(self, direction: str) -> float:
+        """+1 or −1: the sign of the exercised joint's angle change in
+        'flexion' or 'extension' on this device."""
+        return self.flexion if direction == "flexion" else -self.flexion
+
+    def go(self, phase: str, t: float) -> None:
+        self.enter(phase)
+        self.phase_started = t
+
+    def elapsed(self, t: float) -> float:
+        return t - self.phase_started
+
+    def posture(self, angle: float) -> np.ndarray:
+        """The start posture with the exercised joint at `angle` (rad)."""
+        assert self.start_posture is not None
+        q = self.start_posture.copy()
+        q[self.j] = angle
+        return q
+
+    def along(self, value: float) -> np.ndarray:
+        """A per-joint vector with `value` at the exercised joint, 0 elsewhere."""
+        v = np.zeros(len(self.joints))
+        v[self.j] = value
+        return v
