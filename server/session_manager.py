@@ -1106,7 +1106,21 @@ class SessionManager:
         """End a session (in the session thread): stop the device, store metrics."""
         runner = live.runner
         try:
+            if runner.tick == 0:
+                raise SessionError("no sample was recorded")
             runner.finish(status)
+        except Exception as exc:
+            # The record must not stay 'running': end it without metrics, saying why.
+            log.warning("session %s: finishing normally failed (%s)", runner.session_id, exc)
+            if not runner.finished:
+                with contextlib.suppress(Exception):
+                    runner.link.stop()
+                runner.writer.close()
+                runner.finished = True
+                store.record_event(runner.conn, runner.session_id, runner.tick,
+                                   runner.tick * runner.dt, "finished",
+                                   f"session {status}; no metrics: {exc}")
+                store.end_session(runner.conn, runner.session_id, status)
         finally:
             live.state = status
             self._update_view(live)

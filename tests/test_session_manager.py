@@ -1,0 +1,285 @@
+"""The session manager with real devices: an in-process SimulatedDevice paced in real time,
+and a device host over Zenoh on loopback. Sessions run in real time, so the timings here
+are wall-clock seconds."""
+
+from __future__ import annotations
+
+import math
+import threading
+import time
+from collections.abc import Callable, Iterator
+
+import numpy as np
+import pytest
+
+from server.device_host import rows_to_samples, run_simulated_device
+from server.session_manager import (
+    DirectoryBridge,
+    LocalDevice,
+    Notice,
+    RecentTelemetry,
+    SessionError,
+    SessionManager,
+    channel_names,
+    samples_to_rows,
+)
+from server.transport import ZenohTransport, free_tcp_port, tcp_endpoint, zenoh_config
+from sessions import store
+from sessions.device_interface import RunState, SafetyFlag
+from sessions.simulated.device import SimulatedDevice
+
+DEG = math.pi / 180
+
+
+def wait_until(condition: Callable[[], bool], timeout_s: float, what: str) -> None:
+    deadline = time.monotonic() + timeout_s
+    while not condition():
+        if time.monotonic() > deadline:
+            raise AssertionError(f"timed out waiting for {what}")
+        time.sleep(0.005)
+
+
+@pytest.fixture
+def manager(tmp_path, built_fmus) -> Iterator[tuple[SessionManager, list[Notice]]]:
+    m = SessionManager(str(tmp_path / "exotwin.sqlite")).start()
+    notices: list[Notice] = []
+    m.on_notice(notices.append)
+    m.add_patient("P-01", body_mass_kg=70.0, height_m=1.75, sex="male", affected_side="left")
+    yield m, notices
+    m.close()
+
+
+def elbow(m: SessionManager) -> LocalDevice:
+    device = LocalDevice("elbow", "el-test")
+    m.add_device(device)
+    wait_until(lambda: m.recent("el-test").written > 100, 5, "the device to stream")
+    return device
+
+
+def angle_now(m: SessionManager, device_id: str = "el-test") -> float:
+    recent = m.recent(device_id)
+    return float(recent.latest()[recent.index["elbow_angle"]])
+
+
+# --------------------------------------------------------------------------- pure pieces
+
+
+def test_samples_to_rows_inverts_the_wire_layout(built_fmus):
+    device = SimulatedDevice.for_patient("knee_ankle")
+    device.start()
+    rows = np.array([device.tick().copy() for _ in range(25)])
+    device.close()
+    n_sensors = len(device.channels) - 3 - 6 * 2
+    back = samples_to_rows(rows_to_samples(rows, 1, 2, n_sensors))
+    assert back.tobytes() == rows.tobytes()  # bit for bit, NaNs included
+    sensors = device.channels[3 + 12:]
+    assert channel_names(device.joints, sensors) == device.channels
+
+
+def test_recent_telemetry_keeps_the_last_seconds_in_time_order():
+    recent = RecentTelemetry(("t", "x"), rate_hz=100.0, seconds=1.0)
+    assert recent.latest() is None and len(recent.window(1.0)) == 0
+    for start in range(0, 250, 30):  # 250 samples through a 100-sample ring
+        t = np.arange(start, min(start + 30, 250), dtype=float)
+        recent.append(np.column_stack([t, 2 * t]))
+    window = recent.window(5.0)
+    assert window[:, 0].tolist() == list(range(150, 250))  # at most what is kept
+    assert recent.window(0.5)[:, 0].tolist() == list(range(200, 250))
+    decimated = recent.window(1.0, step=7)
+    assert (decimated[:, 0] % 7 == 0).all()  # anchored to the stream, not to the window
+    assert recent.latest().tolist() == [249.0, 498.0]
+
+
+# --------------------------------------------------------------------------- in process
+
+
+def test_live_session_changes_are_acked_within_a_setpoint_period_and_logged(manager):
+    m, notices = manager
+    device = elbow(m)
+    view = m.start_session("el-test", "P-01", "elbow_assist", {"reps": 5},
+                           started_by="therapist A")
+    assert (view.state, view.assist) == ("running", {"elbow": 0.5})
+    assert m.devices()[0].session_id == view.session_id
+    recent = m.recent("el-test")
+    share = recent.index["elbow_effort_share"]
+
+    time.sleep(2.0)
+    before = recent.window(1.0)[:, share].mean()
+    requested_at = device.device.tick_count
+    gain = m.set_assist_gain("el-test", "elbow", 1.0, "therapist A")
+    assert gain.accepted, gain.message
+    assert 0 <= gain.tick - requested_at <= 10  # within one protocol step of 10 ms
+    time.sleep(1.5)
+    after = recent.window(1.0)[:, share].mean()
+    # the device carries all the static torque now: the patient's share falls
+    assert after < before - 0.1, (before, after)
+
+    # narrow the range while the forearm is well below the new limit
+    wait_until(lambda: angle_now(m) < 50 * DEG, 6, "the forearm low in its sweep")
+    rom = m.set_range_of_motion("el-test", "elbow", 20 * DEG, 70 * DEG, "therapist B")
+    assert rom.accepted, rom.message
+    assert m.session("el-test").range_of_motion["elbow"] == pytest.approx((20 * DEG, 70 * DEG))
+    time.sleep(2.5)  # a full sweep up to the new limit and back
+
+    estop = m.emergency_stop("console test")["el-test"]
+    assert estop.accepted, estop.message
+    wait_until(lambda: m.session("el-test").state == "emergency stop", 2, "the hold")
+    resume = m.resume("el-test", "therapist A")
+    assert not resume.accepted and "clear it first" in resume.message
+    time.sleep(0.3)
+    cleared = m.clear_emergency_stop("el-test", "therapist A")
+    assert cleared.accepted and m.session("el-test").state == "paused"
+    assert m.resume("el-test", "therapist A").accepted
+    time.sleep(0.2)
+    final = m.stop("el-test", "therapist A")
+    assert final.state == "stopped" and m.devices()[0].session_id is None
+
+    with m.reading() as conn:
+        session = store.get_session(conn, view.session_id)
+        assert session.status == "stopped"
+        telemetry = store.read_telemetry(conn, view.session_id)
+        changes = store.list_parameter_changes(conn, view.session_id)
+        events = [e.kind for e in store.list_events(conn, view.session_id)]
+        commands = store.list_device_commands(conn, view.session_id)
+        metrics = {x.name for x in store.list_metrics(conn, view.session_id)}
+    ticks = telemetry.ticks
+    assert ticks[0] == 1 and np.all(np.diff(ticks) == 1)  # every sample, once, in order
+    logged = [(c.name, c.old_value, c.new_value, c.changed_by, c.tick) for c in changes]
+    assert ("assist_gain.elbow", 0.5, 1.0, "therapist A", gain.tick) in logged
+    assert ("range_of_motion.elbow.high", pytest.approx(110 * DEG), pytest.approx(70 * DEG),
+            "therapist B", rom.tick) in logged
+    assert ("emergency_stop", 0, 1, "console test", estop.tick) in logged
+    angle = telemetry.channels["elbow_angle"]
+    settled = ticks > rom.tick + 300
+    before_estop = ticks <= estop.tick
+    assert angle[~settled & (ticks < rom.tick)].max() > 90 * DEG  # it did go higher before
+    assert angle[settled & before_estop].max() < 72 * DEG  # and stops at the new limit now
+    flags = telemetry.channels["safety"].astype(int)
+    assert not (flags[ticks <= estop.tick] & SafetyFlag.ESTOP).any()
+    held = (ticks > estop.tick) & (ticks <= cleared.tick)
+    assert (flags[held] & SafetyFlag.ESTOP).all()
+    assert (telemetry.channels["run_state"][held] == RunState.STOPPED).all()
+    names = [c.command for c in commands]
+    assert names[:3] == ["set_range_of_motion", "set_assist_gain", "start"]
+    # no setpoints while the device held
+    assert not any(c.command == "set_setpoint" and estop.tick < c.tick < cleared.tick
+                   for c in commands)
+    assert {"started", "estop", "cleared", "resumed", "stop", "finished"} <= set(events)
+    assert "refused" not in events
+    assert {"effort_share_elbow", "rom_elbow"} <= metrics
+    kinds = [n.kind for n in notices]
+    assert "estop" in kinds and "cleared" in kinds and kinds[-1] == "finished"
+
+
+def test_session_completes_by_itself_and_frees_the_device(manager):
+    m, notices = manager
+    elbow(m)
+    view = m.start_session("el-test", "P-01", "elbow_assist",
+                           {"reps": 1, "rest_s": 0.0}, started_by="therapist A")
+    wait_until(lambda: m.session("el-test").state != "running", 10, "the session to end")
+    final = m.session("el-test")
+    assert final.state == "completed" and final.repetition == 1
+    assert final.time_s == pytest.approx(4.0 + 0.5, abs=0.05)  # the sweep, then 0.5 s settle
+    assert not m.has_session("el-test")
+    with m.reading() as conn:
+        assert store.get_session(conn, view.session_id).status == "completed"
+        history = store.patient_history(conn, "P-01")
+    assert [s.session.id for s in history.sessions] == [view.session_id]
+    assert "effort_share_elbow" in history.trends
+    # the device is free again: a second session starts on it
+    again = m.start_session("el-test", "P-01", "elbow_assist", {}, started_by="therapist A")
+    assert again.session_id != view.session_id
+    m.close()  # a running session ends as stopped at shutdown, with a reason
+    with store.open_store(m.db_path) as conn:
+        assert store.get_session(conn, again.session_id).status == "stopped"
+        stops = store.list_events(conn, again.session_id, kind="stop")
+    assert stops and "shut down" in stops[0].message
+
+
+def test_bad_requests_are_refused_and_write_nothing(manager):
+    m, _ = manager
+    elbow(m)
+    cases = [
+        (("el-test", "P-01", "no_such_protocol", {}), "unknown protocol"),
+        (("el-test", "P-01", "knee_ankle_assist", {}), "does not run on a elbow"),
+        (("el-test", "P-01", "elbow_assist", {"reps": 0}), "reps"),
+        (("el-test", "P-01", "elbow_assist", {"low_deg": 100, "high_deg": 50}), "low_deg"),
+        (("el-test", "NOBODY", "elbow_assist", {}), "unknown patient"),
+        (("el-404", "P-01", "elbow_assist", {}), "no device"),
+    ]
+    for args, message in cases:
+        with pytest.raises(SessionError, match=message):
+            m.start_session(*args, started_by="therapist A")
+    with m.reading() as conn:
+        assert store.list_sessions(conn) == []
+    refused = m.set_assist_gain("el-test", "elbow", 0.3, "therapist A")
+    assert not refused.accepted and "no session" in refused.message
+    with pytest.raises(SessionError, match="already exists"):
+        m.add_patient("P-01", body_mass_kg=70.0, height_m=1.75, sex="male")
+    m.start_session("el-test", "P-01", "elbow_assist", {}, started_by="therapist A")
+    with pytest.raises(SessionError, match="already runs session"):
+        m.start_session("el-test", "P-01", "elbow_assist", {}, started_by="therapist B")
+    refused = m.set_assist_gain("el-test", "elbow", 1.5, "therapist A")
+    assert not refused.accepted and "outside [0, 1]" in refused.message
+
+
+# --------------------------------------------------------------------------- over Zenoh
+
+
+def test_zenoh_device_session_is_recorded_in_session_ticks(manager):
+    m, notices = manager
+    endpoint = tcp_endpoint(free_tcp_port())
+    transport = ZenohTransport.open(zenoh_config(listen=[endpoint]))
+    bridge = DirectoryBridge(m)
+    bridge.open(transport)
+    stop = threading.Event()
+    host = threading.Thread(target=run_simulated_device,
+                            args=("elbow", "el-zenoh", zenoh_config(connect=[endpoint])),
+                            kwargs={"stop_event": stop}, daemon=True)
+    host.start()
+    try:
+        wait_until(lambda: any(d.device_id == "el-zenoh" for d in m.devices()), 10,
+                   "the device to be discovered")
+        wait_until(lambda: m.recent("el-zenoh").written > 700, 5, "0.7 s of telemetry")
+        device = m.devices()[0]
+        assert (device.source, device.kind, device.simulated) == ("zenoh", "elbow", True)
+        assert device.state == "idle (holding)"  # no session: the watchdog hold is its rest
+        view = m.start_session("el-zenoh", "P-01", "elbow_assist", {},
+                               started_by="therapist A")
+        time.sleep(1.0)
+        gain = m.set_assist_gain("el-zenoh", "elbow", 0.9, "therapist A")
+        assert gain.accepted, gain.message
+        time.sleep(0.3)
+        estop = m.emergency_stop("console test")["el-zenoh"]
+        assert estop.accepted, estop.message
+        wait_until(lambda: m.session("el-zenoh").state == "emergency stop", 2, "the hold")
+        time.sleep(0.3)
+        m.stop("el-zenoh", "therapist A")
+    finally:
+        stop.set()
+        host.join(5)
+        bridge.close()
+        transport.close()
+    with m.reading() as conn:
+        telemetry = store.read_telemetry(conn, view.session_id)
+        commands = store.list_device_commands(conn, view.session_id)
+        events = store.list_events(conn, view.session_id)
+    ticks = telemetry.ticks
+    assert ticks[0] == 1 and np.all(np.diff(ticks) == 1)
+    run_state = telemetry.channels["run_state"]
+    start = next(c.tick for c in commands if c.command == "start")
+    assert (run_state[ticks <= start] != RunState.RUNNING).all()
+    assert run_state[ticks == start + 1][0] == RunState.RUNNING  # the ack names that sample
+    gains = telemetry.channels["elbow_motor_command"]
+    assert gain.tick in [c.tick for c in commands if c.command == "set_assist_gain"]
+    flags = telemetry.channels["safety"].astype(int)
+    assert not (flags[ticks <= estop.tick] & SafetyFlag.ESTOP).any()
+    assert (flags[ticks > estop.tick] & SafetyFlag.ESTOP).all()
+    estop_events = [e for e in events if e.kind == "estop"]
+    assert [e.tick for e in estop_events] == [estop.tick]  # read from the safety word
+    # No setpoints went to the held device; the one refusal is the device host's answer to
+    # the final STOP while its e-stop is latched (it refuses every command but the clear).
+    refused = [e.message for e in events if e.kind == "refused"]
+    assert len(refused) == 1 and refused[0].startswith("STOP refused"), refused
+    assert np.isfinite(gains).all()
+    assert any(n.kind == "device" and "appeared" in n.message for n in notices)
