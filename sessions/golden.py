@@ -54,10 +54,15 @@ CASES = (
                                                           "rest_s": 0.5}),
     GoldenCase("knee_ankle_assist", "knee_ankle", "knee_ankle_assist",
                {"reps": 1, "period_s": 3.0}),
-    GoldenCase("isometric", "elbow", "isometric", {"reps": 1, "hold_s": 1.0, "rest_s": 0.5}),
-    GoldenCase("isotonic", "knee_ankle", "isotonic", {"reps": 1}),
-    GoldenCase("isokinetic", "elbow", "isokinetic", {"reps": 1}),
-    GoldenCase("sit_to_stand", "sit_to_stand", "sit_to_stand", {"reps": 1}),
+    GoldenCase("isometric", "elbow", "isometric", {"joint": "elbow", "reps": 1, "hold_s": 1.0,
+                                                   "rest_s": 0.5, "angle_deg": 60.0}),
+    GoldenCase("isotonic", "elbow", "isotonic", {"joint": "elbow", "reps": 1, "period_s": 3.0,
+                                                 "rest_s": 0.5}),
+    GoldenCase("isokinetic", "elbow", "isokinetic", {"joint": "elbow", "reps": 1,
+                                                     "speed_dps": 60.0, "low_deg": 30.0,
+                                                     "high_deg": 90.0, "rest_s": 0.5}),
+    GoldenCase("sit_to_stand", "sit_to_stand", "sit_to_stand", {"reps": 1, "speed": "normal",
+                                                                "erect_s": 0.5, "rest_s": 0.5}),
 )
 
 

@@ -63,7 +63,8 @@ class SitToStandPhysics:
         p = self.parameters
         return SafetyLimits(joints=self.joints,
                             mechanical_range=tuple(map(tuple, p.joint_limits())),
-                            command_cap=tuple(self._limit), speed_cap=(3.0, 4.0, 4.0))
+                            # the thesis' rise peaks near 4 rad/s at hip and knee
+                            command_cap=tuple(self._limit), speed_cap=(4.0, 7.0, 7.0))
 
     def static_torque(self, angle: np.ndarray) -> np.ndarray:
         """G(q) that holds the body still off the seat (N·m)."""
