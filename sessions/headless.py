@@ -60,7 +60,7 @@ def run_headless(conn: sqlite3.Connection, kind: str, protocol_name: str, patien
                 settle -= 1
             if progress and runner.tick % 1000 == 0:
                 progress(runner.tick * dev.dt, max_duration_s)
-        runner.finish("completed" if protocol.done else "stopped")
+        runner.finish("completed" if protocol.done and not protocol.aborted else "stopped")
     except BaseException:
         if not runner.finished:
             runner.writer.close()

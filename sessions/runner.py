@@ -116,13 +116,20 @@ class SessionRunner:
             self.on_event(kind, message)
 
     def device_event(self, tick: int, event: SafetyEvent) -> None:
-        """Safety events reported by the device (supervisor)."""
+        """Safety events reported by the device (supervisor). After a safe stop
+        or an emergency stop the device holds, so the protocol asks no more."""
         self._record_event(event.kind, event.message, {"joint": event.joint, "tick": tick})
+        if event.kind in ("safe_stop", "estop"):
+            self.protocol.abort(event.message)
+            for e in self.protocol.drain_events():
+                self._record_event(e.kind, e.message, {"phase": e.phase,
+                                                       "repetition": e.repetition})
 
     def begin(self) -> None:
         """Range of motion, assist gains, then start."""
         for j, (low, high) in enumerate(self.range_of_motion):
             self._send("set_range_of_motion", j, float(low), float(high))
+        self.protocol.range_changed(self.range_of_motion)
         for joint, gain in self.protocol.assist_gains().items():
             if self._send("set_assist_gain", joint, gain).accepted:
                 self.assist[joint] = gain

@@ -157,6 +157,7 @@ class Protocol:
         self.repetition = 0
         self.completed = 0  # repetitions finished
         self.done = False
+        self.aborted = False
         self.events: list[ProtocolEvent] = []
 
     # -- hooks ---------------------------------------------------------------
@@ -214,6 +215,14 @@ class Protocol:
             self.done = True
             self.enter("finished")
             self.emit("finished", f"{self.title}: {self.completed} repetitions done")
+
+    def abort(self, reason: str) -> None:
+        """The device stopped for safety: no more motion is asked of it."""
+        if not self.done:
+            self.done = True
+            self.aborted = True
+            self.enter("stopped")
+            self.emit("stopped", f"{self.title} stopped: {reason}")
 
     def drain_events(self) -> list[ProtocolEvent]:
         events, self.events = self.events, []

@@ -19,6 +19,7 @@ from sessions.protocols.base import (
     ParameterSpec,
     Protocol,
     SampleView,
+    approach,
     sweep,
 )
 from sessions.simulated_patient import HumanMSD
@@ -26,8 +27,25 @@ from sessions.simulated_patient import HumanMSD
 DEG = math.pi / 180
 
 
+PREPARE_S = 1.5  # s to bring the joints from where they are to the exercise's start
+
+
 class CyclicProtocol(Protocol):
-    """Shared timing of repetitions: sweep, then rest, `reps` times."""
+    """Shared timing: a smooth approach to the start, then sweep and rest,
+    `reps` times. The approach spares the patient a jump of the target from
+    wherever the session finds the joints."""
+
+    _start: np.ndarray | None = None
+
+    def _prepare(self, t: float, sample: SampleView, goal: np.ndarray
+                 ) -> tuple[np.ndarray, np.ndarray] | None:
+        """(target, rate) during the approach; None once it is over."""
+        if t >= PREPARE_S:
+            return None
+        if self._start is None:
+            self._start = sample.angle.copy()
+            self.enter("prepare")
+        return approach(t, self._start, goal, PREPARE_S)
 
     def _timing(self, t: float) -> tuple[int, float, bool]:
         """(repetition index from 0, time within it, in the sweep?)."""
@@ -84,8 +102,13 @@ class ElbowAssist(CyclicProtocol):
         return {"elbow": float(self.params["assist_gain"])}
 
     def step(self, t: float, sample: SampleView) -> Instruction:
-        timing = self._advance(t)
         low, high = self.range_of_motion[0]
+        approach = self._prepare(t, sample, np.array([low]))
+        if approach is not None:
+            target, velocity = approach
+            return Instruction(target=target, velocity=velocity, cue_target=target,
+                               cue_velocity=velocity)
+        timing = self._advance(t - PREPARE_S)
         if timing is None or not timing[1]:
             target = np.array([low])
             return Instruction(target=target, velocity=np.zeros(1), cue_target=target,
@@ -135,9 +158,12 @@ class KneeAnkleAssist(CyclicProtocol):
                 "knee": float(self.params["assist_gain_knee"])}
 
     def step(self, t: float, sample: SampleView) -> Instruction:
-        timing = self._advance(t)
         rom = self.range_of_motion
-        if timing is None or not timing[1]:
+        approach = self._prepare(t, sample, rom[:, 1].copy())
+        timing = None if approach is not None else self._advance(t - PREPARE_S)
+        if approach is not None:
+            desired, rate = approach
+        elif timing is None or not timing[1]:
             desired, rate = rom[:, 1].copy(), np.zeros(2)
         else:
             pairs = [sweep(timing[0], hi, lo, float(self.params["period_s"])) for lo, hi in rom]

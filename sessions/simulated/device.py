@@ -107,7 +107,8 @@ class SimulatedDevice:
 
     def _ack(self, events: list[SafetyEvent] | None = None) -> Ack:
         events = events or []
-        self._emit(events)
+        # a refusal goes back to the sender in the ack; only the rest is news to others
+        self._emit([e for e in events if e.kind != "refused"])
         refused = [e for e in events if e.kind == "refused"]
         if refused:
             return Ack(False, self.tick_count, refused[0].message)
