@@ -21,7 +21,12 @@ from sessions import store
 from sessions.controllers.bezier import sit_down_trajectory, stand_up_trajectory
 from sessions.headless import run_headless
 from sessions.protocols import PROTOCOLS, protocol_class
-from sessions.protocols.base import ProtocolError, envelope, nominal_torque_capacity
+from sessions.protocols.base import (
+    ProtocolError,
+    SampleView,
+    envelope,
+    nominal_torque_capacity,
+)
 from sessions.protocols.isometric import PUSH_EDGE_S, PUSH_SHARE
 from sessions.protocols.sit_to_stand import TIMEOUT_FACTOR, TIMEOUT_MARGIN_S
 from sessions.simulated_patient import SimulatedPatient
@@ -203,12 +208,38 @@ def test_isotonic_load_is_constant_and_opposes_the_resisted_motion(isotonic_elbo
 
 
 def test_isotonic_gives_up_on_a_patient_who_cannot_lift(conn):
-    r = run(conn, "elbow", "isotonic", {"reps": 1, "period_s": 2.0, "rest_s": 0.0},
-            on_runner=weak_patient(0.02))  # 1.4 N·m of elbow flexion: less than the forearm
+    # 7.7 N·m of elbow flexion: the forearm's 4.7 N·m at 20° plus the 4 N·m load is more
+    r = run(conn, "elbow", "isotonic", {"reps": 1, "period_s": 2.0, "rest_s": 0.0,
+                                        "load_nm": 4.0}, on_runner=weak_patient(0.11))
     (timeout,) = r.of("timeout")
     assert "0 of 1 full sweeps after 2 cued sweeps" in timeout.message
     assert r.metrics["repetitions"] == 0 and not r.of("repetition_end")
     assert timeout.time_s == pytest.approx(r.of("phase")[1].time_s + 2 * 2.0, abs=0.011)
+    assert r.session.status == "completed"  # the protocol ended it, not a safe stop
+
+
+def test_isotonic_counts_only_sweeps_that_reach_the_far_end():
+    """The counting alone, on a scripted elbow angle: out to 80° and back is
+    not a repetition, out to 110° and back is."""
+    protocol = protocol_class("isotonic")("elbow", ("elbow",), {"reps": 1},
+                                          np.radians([[0.0, 150.0]]))
+    channels = ("t", "elbow_angle", "elbow_velocity", "elbow_human_torque",
+                "elbow_device_torque")
+    path = [30.0] * 100 + [20.0] * 50  # the move to the start, a pause there
+    for far in (80.0, 110.0):
+        path += list(20 + (far - 20) * (1 - np.cos(np.linspace(0, 2 * np.pi, 300))) / 2)
+    t = 0.0
+    for angle in path:
+        t += 0.01
+        protocol.step(t, SampleView(channels, ("elbow",), np.array(
+            [t, math.radians(angle), 0.0, 0.0, 0.0])))
+        if protocol.done:
+            break
+    kinds = [(e.kind, e.repetition) for e in protocol.drain_events()
+             if e.kind not in ("phase",)]
+    assert kinds == [("repetition_start", 1), ("partial", 1), ("repetition_start", 1),
+                     ("repetition_end", 1), ("finished", 1)]
+    assert protocol.completed == 1 and protocol.done
 
 
 # ---------------------------------------------------------------- isokinetic
@@ -324,6 +355,16 @@ def test_sit_to_stand_times_out_and_holds(conn):
     after = r.ch["ankle_setpoint"][timeout.tick + 1:]
     assert np.ptp(after) == 0.0
     assert after[0] == pytest.approx(r.ch["ankle_angle"][timeout.tick - 1], abs=1e-12)
+
+
+def test_sit_to_stand_at_normal_speed(conn):
+    r = run(conn, "sit_to_stand", "sit_to_stand", {"reps": 1, "speed": "normal",
+                                                   "erect_s": 0.5, "rest_s": 0.5})
+    assert r.metrics["success"] == 1 and r.metrics["repetitions"] == 1
+    # Table V.3: 2.64 s up, 3.52 s down; the closed loop waits at most a little
+    assert 2.64 - 0.011 <= r.metrics["stand_up_duration"] <= 2.64 + 0.2
+    assert 3.52 - 0.011 <= r.metrics["sit_down_duration"] <= 3.52 + 0.3
+    assert np.all(r.ch["seated"][r.phases("erect")[0]] == 0)
 
 
 def test_chair_height_is_handed_to_the_plant():

@@ -27,9 +27,10 @@ Table VI.2's whatever the chair (the thesis' future work asks for adapted
 ones), so a chair much higher or lower than the patient's knee puts the
 seated posture of the trajectory into or above the seat.
 
-'normal' speed is offered as in Table V.3, but its hip peaks at 4.07 rad/s,
-above the simulated device's 4.0 rad/s speed cap: any overshoot latches a
-safe stop. 'slow' (2.94 rad/s at the hip) is the default.
+'slow' is the default: a patient's pace, with the hip peaking at 2.9 rad/s
+during the rise ('normal': 4.1 rad/s). A safe stop or an emergency stop ends
+the protocol at once (the runner aborts it); the timeout covers a body that
+does not follow while the device is still tracking.
 """
 
 from __future__ import annotations
