@@ -128,17 +128,23 @@ class RecentTelemetry:
                 return None
             return self._data[(self._written - 1) % self.capacity].copy()
 
-    def window(self, seconds: float, step: int = 1) -> np.ndarray:
+    def window(self, seconds: float, step: int = 1, average: bool = False) -> np.ndarray:
         """The last `seconds` (at most what is kept), every `step`-th sample counted from the
-        start of the stream, so that a plot's points do not shift from one frame to the next."""
+        start of the stream, so that a plot's points do not shift from one frame to the next;
+        with `average`, the mean of each block of `step` samples instead (a display filter)."""
         with self._lock:
             n = min(self._written, self.capacity, round(seconds * self.rate_hz))
             if n <= 0:
                 return np.zeros((0, len(self.channels)))
             first = self._written - n
             first += (-first) % step
-            absolute = np.arange(first, self._written, step)
-            return self._data[absolute % self.capacity].copy()
+            if not average:
+                absolute = np.arange(first, self._written, step)
+                return self._data[absolute % self.capacity].copy()
+            blocks = (self._written - first) // step
+            absolute = np.arange(first, first + blocks * step)
+            rows = self._data[absolute % self.capacity]
+        return rows.reshape(blocks, step, len(self.channels)).mean(axis=1)
 
 
 # --------------------------------------------------------------------------- public views
@@ -148,7 +154,7 @@ class RecentTelemetry:
 class Notice:
     """Something every console should show: what happened and what the system did."""
 
-    kind: str  # runner/safety/protocol event kind, or 'device' for the device list
+    kind: str  # runner/safety/protocol event kind, or 'device' / 'connection'
     message: str
     device_id: str | None = None
     session_id: int | None = None
@@ -613,9 +619,9 @@ class SessionManager:
             except Exception:
                 log.exception("notice listener failed")
 
-    def notify_device(self, device_id: str, message: str) -> None:
-        """News about a device's connection, for every console."""
-        self._notify(Notice("device", message, device_id))
+    def notify_device(self, device_id: str, message: str, kind: str = "device") -> None:
+        """News about a device ('device': it came or went; 'connection': its telemetry)."""
+        self._notify(Notice(kind, message, device_id))
         self._changed()
 
     def _changed(self) -> None:
@@ -1199,6 +1205,9 @@ class DirectoryBridge:
         from server.directory import DeviceDirectory
 
         options.setdefault("check_period_s", 0.02)
+        # silent for half a second, as long as the device's own watchdog waits, is "lost";
+        # shorter gaps happen on a loaded machine and are not worth an alarm
+        options.setdefault("timeout_s", 0.5)
         self.directory = DeviceDirectory(transport, on_change=self.on_change,
                                          on_samples=self.on_samples, on_event=self.on_event,
                                          **options)
@@ -1237,9 +1246,10 @@ class DirectoryBridge:
     def on_event(self, event: Any) -> None:
         if event.kind in ("appeared", "disappeared") and event.device_id in self.restarting:
             return
-        if event.kind in ("appeared", "disappeared", "lost", "resumed", "gap", "info_failed",
-                          "ack_timeout", "restart"):
+        if event.kind in ("appeared", "disappeared", "info_failed"):
             self.manager.notify_device(event.device_id, event.message)
+        elif event.kind in ("lost", "resumed", "gap", "ack_timeout", "restart"):
+            self.manager.notify_device(event.device_id, event.message, kind="connection")
 
 
 # --------------------------------------------------------------------------- helpers

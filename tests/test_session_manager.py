@@ -87,6 +87,10 @@ def test_recent_telemetry_keeps_the_last_seconds_in_time_order():
     assert recent.window(0.5)[:, 0].tolist() == list(range(200, 250))
     decimated = recent.window(1.0, step=7)
     assert (decimated[:, 0] % 7 == 0).all()  # anchored to the stream, not to the window
+    means = recent.window(1.0, step=10, average=True)
+    assert means[:, 0].tolist() == [154.5 + 10 * k for k in range(10)]
+    partial = recent.window(0.95, step=10, average=True)  # starts mid-block: whole ones only
+    assert partial[:, 0].tolist() == [164.5 + 10 * k for k in range(9)]
     assert recent.latest().tolist() == [249.0, 498.0]
 
 

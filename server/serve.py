@@ -1,0 +1,310 @@
+"""`exotwin serve`: the console, the session manager and the demo devices, in one command.
+
+    Zenoh peer (loopback, no multicast) ◀── device_host processes (one simulated device per kind)
+        └─ DeviceDirectory ─ DirectoryBridge ─▶ SessionManager (session thread, SQLite)
+                                                    └─▶ Console (viser, 127.0.0.1:8080)
+
+Serving beyond loopback needs `allow_remote` and prints a warning: viser has no
+authentication, anyone who reaches the port drives the console (docs/console.md shows how
+to put an authenticating reverse proxy in front). Ctrl-C or SIGTERM stops it cleanly:
+running sessions end as 'stopped' with their telemetry and metrics, the device processes
+withdraw from the network, nothing that completed is touched.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import ipaddress
+import json
+import logging
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from typing import Any, Literal
+
+import viser
+
+from server.protocol import new_opaque_id
+from server.session_manager import DirectoryBridge, LocalDevice, SessionError, SessionManager
+from server.transport import ZenohTransport, free_tcp_port, tcp_endpoint, zenoh_config
+from sessions import store
+from twin.console import Console
+
+log = logging.getLogger(__name__)
+
+DEMO_KINDS = ("elbow", "knee_ankle", "sit_to_stand")
+DEMO_PATIENT = {"code": "DEMO-01", "body_mass_kg": 70.0, "height_m": 1.75, "sex": "male",
+                "affected_side": "left"}
+ID_PREFIX = {"elbow": "el", "knee_ankle": "ka", "sit_to_stand": "sts"}
+DEVICE_START_TIMEOUT_S = 20.0
+REMOTE_WARNING = (
+    "WARNING: the console is served on {host}, beyond this machine. viser has no "
+    "authentication: anyone who reaches port {port} can drive the devices and read patient "
+    "data. Put an authenticating reverse proxy in front (docs/console.md)."
+)
+
+
+def is_loopback(host: str) -> bool:
+    if host == "localhost":
+        return True
+    try:
+        return ipaddress.ip_address(host).is_loopback
+    except ValueError:
+        return False
+
+
+# --------------------------------------------------------------------------- demo devices
+
+
+@dataclass
+class _Process:
+    kind: str
+    proc: subprocess.Popen[str]
+
+
+@dataclass
+class SimulatorProcesses:
+    """The demo devices as device_host processes on our Zenoh endpoint. Before a session a
+    device is restarted for the patient's body and the session's seed, so each simulated
+    session starts from a fresh device."""
+
+    endpoint: str
+    bridge: DirectoryBridge
+    processes: dict[str, _Process] = field(default_factory=dict)
+    lock: threading.Lock = field(default_factory=threading.Lock)
+
+    def launch(self, kind: str, device_id: str, patient: store.Patient | None = None,
+               seed: int = 0) -> None:
+        args = [sys.executable, "-m", "server.device_host", "--sim", kind, "--id", device_id,
+                "--connect", self.endpoint, "--seed", str(seed), "--stop-on-stdin-eof"]
+        if patient is not None:
+            args += ["--patient-mass", str(patient.body_mass_kg),
+                     "--patient-height", str(patient.height_m), "--sex", patient.sex]
+        # stdin stays open as a lifeline: if this server dies, the device stops too
+        proc = subprocess.Popen(args, stdin=subprocess.PIPE, stdout=subprocess.DEVNULL,
+                                text=True)
+        with self.lock:
+            self.processes[device_id] = _Process(kind, proc)
+
+    def wait_for(self, device_id: str, not_this: Any = None,
+                 timeout_s: float = DEVICE_START_TIMEOUT_S) -> Any:
+        deadline = time.monotonic() + timeout_s
+        directory = self.bridge.directory
+        while True:
+            remote = directory.device(device_id)
+            status = directory.status(device_id)
+            if remote is not None and remote is not not_this and status is not None \
+                    and status.samples > 0:
+                return remote
+            if time.monotonic() > deadline:
+                raise TimeoutError(f"device {device_id} did not come up within {timeout_s} s")
+            time.sleep(0.01)
+
+    def relaunch(self, device_id: str, patient: store.Patient, seed: int) -> Any:
+        """Restart `device_id` for `patient` and `seed`; returns its new RemoteDevice."""
+        with self.lock:
+            entry = self.processes.get(device_id)
+        if entry is None:
+            raise SessionError(f"{device_id} is not a device this server launched")
+        self.bridge.restarting.add(device_id)
+        try:
+            old = self.bridge.directory.device(device_id)
+            self._stop(entry.proc)
+            self.launch(entry.kind, device_id, patient, seed)
+            return self.wait_for(device_id, not_this=old)
+        finally:
+            self.bridge.restarting.discard(device_id)
+
+    @staticmethod
+    def _stop(proc: subprocess.Popen[str]) -> None:
+        if proc.poll() is None:
+            proc.send_signal(signal.SIGTERM)
+            try:
+                proc.wait(5.0)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait(5.0)
+        with contextlib.suppress(Exception):
+            proc.stdin.close()  # type: ignore[union-attr]
+
+    def close(self) -> None:
+        with self.lock:
+            entries = list(self.processes.values())
+            self.processes.clear()
+        for entry in entries:
+            self._stop(entry.proc)
+
+
+# --------------------------------------------------------------------------- serve
+
+
+@dataclass
+class Served:
+    """What a running `serve` consists of (passed to `on_ready`)."""
+
+    url: str
+    port: int
+    zenoh_endpoints: list[str]
+    manager: SessionManager
+    console: Console
+    viser_server: viser.ViserServer
+    device_ids: dict[str, str]  # demo device id → kind
+
+
+def serve(
+    host: str = "127.0.0.1",
+    port: int = 8080,
+    db: str = "exotwin.sqlite",
+    *,
+    allow_remote: bool = False,
+    demo: bool = True,
+    demo_kinds: Sequence[str] = DEMO_KINDS,
+    devices: Literal["process", "thread"] = "process",
+    zenoh_listen: Sequence[str] | None = None,
+    zenoh_connect: Sequence[str] = (),
+    stop: threading.Event | None = None,
+    on_ready: Callable[[Served], None] | None = None,
+) -> int:
+    """Run the console until `stop` is set (or SIGINT/SIGTERM in the main thread).
+
+    host/port: where the console listens (viser moves to the next port if it is taken; the
+    real one is printed and passed to `on_ready`). db: the SQLite store. allow_remote: permit
+    a non-loopback host or Zenoh endpoint. demo: start one simulated device per kind in
+    `demo_kinds` and create the demo patient DEMO-01 if missing; `devices` says whether
+    they run as device_host processes over Zenoh (the real path) or as threads in this
+    process. zenoh_listen/zenoh_connect: Zenoh endpoints (default: listen on a free
+    loopback port) for devices elsewhere, e.g. a router.
+    """
+    if not is_loopback(host) and not allow_remote:
+        raise ValueError(f"serving on {host!r} exposes the console beyond this machine; pass "
+                         "--allow-remote (allow_remote=True) to do so deliberately")
+    for kind in demo_kinds:
+        if kind not in ID_PREFIX:
+            raise ValueError(f"unknown device kind {kind!r}; known: {', '.join(ID_PREFIX)}")
+    listen = list(zenoh_listen) if zenoh_listen else [tcp_endpoint(free_tcp_port())]
+    stop = stop or threading.Event()
+    _install_signal_handlers(stop)
+
+    manager = SessionManager(db).start()
+    transport = viser_server = console = simulators = bridge = None
+    try:
+        if demo:
+            with contextlib.suppress(SessionError):  # already there
+                manager.add_patient(DEMO_PATIENT["code"], **{
+                    k: v for k, v in DEMO_PATIENT.items() if k != "code"})
+        transport = ZenohTransport.open(zenoh_config(listen=listen, connect=list(zenoh_connect),
+                                                     allow_remote=allow_remote))
+        device_ids: dict[str, str] = {}
+        if demo and devices == "process":
+            bridge = DirectoryBridge(manager)
+            simulators = SimulatorProcesses(listen[0], bridge)
+            bridge.relaunch = simulators.relaunch
+            bridge.open(transport)
+            for kind in demo_kinds:
+                device_id = new_opaque_id(ID_PREFIX[kind])
+                simulators.launch(kind, device_id)
+                device_ids[device_id] = kind
+            for device_id in device_ids:
+                simulators.wait_for(device_id)
+        else:
+            bridge = DirectoryBridge(manager)
+            bridge.open(transport)
+            if demo:
+                for kind in demo_kinds:
+                    device_id = new_opaque_id(ID_PREFIX[kind])
+                    manager.add_device(LocalDevice(kind, device_id))
+                    device_ids[device_id] = kind
+        viser_server = viser.ViserServer(host=host, port=port, label="exotwin console",
+                                         verbose=False)
+        real_port = viser_server.get_port()
+        if not is_loopback(host):
+            print(REMOTE_WARNING.format(host=host, port=real_port), file=sys.stderr, flush=True)
+        console = Console(viser_server, manager).start()
+        url = f"http://{'127.0.0.1' if host in ('0.0.0.0', '::') else host}:{real_port}"
+        print(f"exotwin console: {url}  (devices: {len(device_ids)}, store: {db})", flush=True)
+        if on_ready is not None:
+            on_ready(Served(url, real_port, listen, manager, console, viser_server,
+                            device_ids))
+        while not stop.wait(0.2):
+            pass
+    finally:
+        # The order matters: sessions end (and record) while the devices still answer.
+        if console is not None:
+            console.close()
+        manager.close()
+        if simulators is not None:
+            simulators.close()
+        if bridge is not None:
+            bridge.close()
+        if transport is not None:
+            transport.close()
+        if viser_server is not None:
+            viser_server.stop()
+    return 0
+
+
+def _install_signal_handlers(stop: threading.Event) -> None:
+    if threading.current_thread() is not threading.main_thread():
+        return
+
+    def on_signal(_signum: int, _frame: object) -> None:
+        stop.set()
+
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, on_signal)
+
+
+# --------------------------------------------------------------------------- command line
+
+
+def add_serve_arguments(parser: argparse.ArgumentParser) -> None:
+    """Options of `exotwin serve` (also `python -m server.serve`)."""
+    parser.add_argument("--host", default="127.0.0.1",
+                        help="address to serve the console on (default 127.0.0.1; anything "
+                             "else needs --allow-remote)")
+    parser.add_argument("--port", type=int, default=8080)
+    parser.add_argument("--db", default="exotwin.sqlite", help="SQLite store")
+    parser.add_argument("--allow-remote", action="store_true",
+                        help="permit serving beyond loopback (viser has no authentication)")
+    parser.add_argument("--no-demo", dest="demo", action="store_false",
+                        help="no demo devices and no demo patient")
+    parser.add_argument("--demo-kinds", default=",".join(DEMO_KINDS),
+                        help="comma-separated device kinds to simulate")
+    parser.add_argument("--devices", choices=("process", "thread"), default="process",
+                        help="demo devices as device_host processes over Zenoh, or threads")
+    parser.add_argument("--zenoh-listen", action="append", default=[], metavar="EP")
+    parser.add_argument("--zenoh-connect", action="append", default=[], metavar="EP")
+
+
+def serve_command(args: argparse.Namespace) -> int:
+    def ready(served: Served) -> None:
+        print(json.dumps({"event": "ready", "url": served.url, "port": served.port,
+                          "devices": served.device_ids, "pid": os.getpid()}), flush=True)
+
+    return serve(args.host, args.port, args.db, allow_remote=args.allow_remote,
+                 demo=args.demo, demo_kinds=tuple(k for k in args.demo_kinds.split(",") if k),
+                 devices=args.devices, zenoh_listen=args.zenoh_listen or None,
+                 zenoh_connect=args.zenoh_connect, on_ready=ready)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m server.serve",
+                                     description=__doc__.splitlines()[0])
+    add_serve_arguments(parser)
+    args = parser.parse_args(argv)
+    logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
+    try:
+        return serve_command(args)
+    except (ValueError, SessionError) as exc:
+        print(f"exotwin serve: error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

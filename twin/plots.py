@@ -1,0 +1,163 @@
+"""Plots of the console: live telemetry (uPlot) and a patient's progress (Plotly, tables).
+
+    recent telemetry (block means) ─▶ LivePlots.update ─▶ three uPlot charts:
+        angle and setpoint per joint (°) · human and device torque (N·m) · human effort share (%)
+    PatientHistory ─▶ sessions_table (markdown) · trend_figure (Plotly) · trend_summary
+
+Live plots are shared by every browser (server.gui); the console updates them about ten
+times a second from its scene thread, never from the control path.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+import numpy as np
+import plotly.graph_objects as go
+import viser
+import viser.uplot as uplot
+
+from sessions.store import MetricTrend, PatientHistory
+
+JOINT_COLOURS = ("#1f77b4", "#d62728", "#2ca02c")
+HUMAN_COLOUR, DEVICE_COLOUR = "#eb781e", "#286edc"
+PLOT_HEIGHT_PX = 170
+
+
+def _series(label: str, colour: str, dashed: bool = False, width: float = 1.5
+            ) -> uplot.Series:
+    s: uplot.Series = {"label": label, "stroke": colour, "width": width}
+    if dashed:
+        s["dash"] = (6.0, 4.0)
+    return s
+
+
+class LivePlots:
+    """Three uPlot charts over the last seconds of one device's telemetry."""
+
+    def __init__(self, gui: viser.GuiApi, joints: Sequence[str]) -> None:
+        self.joints = tuple(joints)
+        empty = np.zeros(2)
+        x: uplot.Series = {"label": "t (s)"}
+        scales: dict[str, uplot.Scale] = {"x": {"time": False}}
+        angle_series = [x]
+        torque_series = [x]
+        share_series = [x]
+        for j, name in enumerate(self.joints):
+            colour = JOINT_COLOURS[j % len(JOINT_COLOURS)]
+            angle_series += [_series(f"{name} angle", colour),
+                             _series(f"{name} setpoint", colour, dashed=True)]
+            torque_series += [_series(f"{name} human", HUMAN_COLOUR if len(self.joints) == 1
+                                      else colour),
+                              _series(f"{name} device", DEVICE_COLOUR if len(self.joints) == 1
+                                      else colour, dashed=True)]
+            share_series += [_series(f"{name} human share", colour, width=2.0)]
+        self.angle = gui.add_uplot((empty,) * len(angle_series), tuple(angle_series),
+                                   title="Angle and setpoint (°)", scales=scales,
+                                   height=PLOT_HEIGHT_PX)
+        self.torque = gui.add_uplot((empty,) * len(torque_series), tuple(torque_series),
+                                    title="Torque: human, device - - (N·m)", scales=scales,
+                                    height=PLOT_HEIGHT_PX)
+        share_scales: dict[str, uplot.Scale] = {"x": {"time": False},
+                                                "y": {"auto": False, "range": (0.0, 100.0)}}
+        self.share = gui.add_uplot((empty,) * len(share_series), tuple(share_series),
+                                   title="Human effort share (%)", scales=share_scales,
+                                   height=PLOT_HEIGHT_PX)
+
+    def update(self, rows: np.ndarray, index: dict[str, int]) -> None:
+        """Redraw from telemetry rows (time order; block means are best)."""
+        if len(rows) < 2:
+            return
+        t = rows[:, index["t"]]
+        angle, torque, share = [t], [t], [t]
+        for name in self.joints:
+            angle += [np.degrees(rows[:, index[f"{name}_angle"]]),
+                      np.degrees(rows[:, index[f"{name}_setpoint"]])]
+            torque += [rows[:, index[f"{name}_human_torque"]],
+                       rows[:, index[f"{name}_device_torque"]]]
+            share += [100.0 * rows[:, index[f"{name}_effort_share"]]]
+        self.angle.data = tuple(angle)
+        self.torque.data = tuple(torque)
+        self.share.data = tuple(share)
+
+    def remove(self) -> None:
+        for handle in (self.angle, self.torque, self.share):
+            handle.remove()
+
+
+# --------------------------------------------------------------------------- history
+
+# The metrics the session table shows, when a session has them (per joint: the first joint).
+TABLE_METRICS = ("repetitions", "duration", "rom", "effort_share", "peak_human_torque",
+                 "tracking_error_rms")
+
+
+def _metric_value(metrics: dict, name: str, joints_first: bool = True) -> tuple[str, str]:
+    if name in metrics:
+        m = metrics[name]
+        return f"{m.value:.3g}", m.unit
+    for key in sorted(metrics):
+        if key.startswith(f"{name}_"):
+            m = metrics[key]
+            return f"{m.value:.3g}", m.unit
+    return "–", ""
+
+
+def sessions_table(history: PatientHistory) -> str:
+    """Every session of the patient, one row each (markdown)."""
+    if not history.sessions:
+        return "_No sessions yet._"
+    header = ["#", "date (UTC)", "protocol", "status"]
+    units: dict[str, str] = {}
+    rows = []
+    for summary in history.sessions:
+        s = summary.session
+        cells = [str(s.id), s.started_at.strftime("%Y-%m-%d %H:%M"), s.protocol, s.status]
+        for name in TABLE_METRICS:
+            value, unit = _metric_value(summary.metrics, name)
+            units.setdefault(name, unit)
+            cells.append(value)
+        rows.append(cells)
+    header += [f"{n.replace('_', ' ')} ({units[n]})" if units.get(n) else n.replace("_", " ")
+               for n in TABLE_METRICS]
+    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    lines += ["| " + " | ".join(r) + " |" for r in rows]
+    return "\n".join(lines)
+
+
+def change_text(trend: MetricTrend) -> str:
+    """'+2.5 deg (+12 %) since baseline' in the metric's unit."""
+    unit = f" {trend.unit}" if trend.unit and trend.unit != "1" else ""
+    pct = "" if trend.change_pct is None else f" ({trend.change_pct:+.0f} %)"
+    return f"{trend.change:+.3g}{unit}{pct} since baseline"
+
+
+def trend_figure(trend: MetricTrend) -> go.Figure:
+    """A metric across sessions, with its baseline (the first session) dashed."""
+    x = list(range(1, len(trend.points) + 1))
+    y = [p.value for p in trend.points]
+    hover = [f"session {p.session_id}<br>{p.started_at:%Y-%m-%d %H:%M}<br>{p.protocol}, "
+             f"{p.status}" for p in trend.points]
+    fig = go.Figure()
+    fig.add_trace(go.Scatter(x=x, y=y, mode="lines+markers", name=trend.name,
+                             hovertext=hover, hoverinfo="text+y"))
+    fig.add_hline(y=trend.baseline, line_dash="dash", line_color="grey",
+                  annotation_text="baseline", annotation_position="bottom right")
+    unit = "" if trend.unit in ("", "1") else f" ({trend.unit})"
+    slope = ("" if trend.slope_per_session is None or not math.isfinite(trend.slope_per_session)
+             else f", {trend.slope_per_session:+.3g}/session")
+    fig.update_layout(title=dict(text=f"{trend.name}{unit}: {change_text(trend)}{slope}",
+                                 font=dict(size=12)),
+                      xaxis_title="session", yaxis_title=f"{trend.name}{unit}",
+                      margin=dict(l=50, r=10, t=40, b=40), height=280, showlegend=False)
+    fig.update_xaxes(dtick=1)
+    return fig
+
+
+def empty_figure(text: str) -> go.Figure:
+    fig = go.Figure()
+    fig.update_layout(title=dict(text=text, font=dict(size=12)), height=200,
+                      margin=dict(l=20, r=10, t=40, b=20),
+                      xaxis=dict(visible=False), yaxis=dict(visible=False))
+    return fig
