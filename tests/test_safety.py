@@ -22,9 +22,7 @@ BODY = Patient(body_mass=70.0, height=1.75, sex="male")
 
 
 def device(kind: str = "elbow") -> SimulatedDevice:
-    dev = SimulatedDevice.for_patient(kind, BODY, profile=PatientProfile(seed=5))
-    dev.channel = {c: i for i, c in enumerate(dev.channels)}  # type: ignore[attr-defined]
-    return dev
+    return SimulatedDevice.for_patient(kind, BODY, profile=PatientProfile(seed=5))
 
 
 def ticks(dev: SimulatedDevice, n: int, command: Callable[[int], None] | None = None
@@ -39,7 +37,7 @@ def ticks(dev: SimulatedDevice, n: int, command: Callable[[int], None] | None = 
 
 
 def col(dev: SimulatedDevice, rows: np.ndarray, name: str) -> np.ndarray:
-    return rows[:, dev.channel[name]]  # type: ignore[attr-defined]
+    return rows[:, dev.channels.index(name)]
 
 
 def flags(rows: np.ndarray) -> np.ndarray:
@@ -193,7 +191,7 @@ def _stand_up(dev: SimulatedDevice) -> Callable[[int], None]:
     return command
 
 
-@pytest.mark.xfail(strict=True, reason=(
+@pytest.mark.xfail(strict=True, raises=AssertionError, reason=(
     "no device halts within 100 ms: the holds are position loops, not brakes. Elbow: "
     "30 N·m/rad on a 4.2 N·m motor (gravity alone takes 3.7 N·m at 40°), rebounds at "
     "~0.9 rad/s; knee–ankle: 1.7/12.7 N·m actuators; sit-to-stand: the PD regulation gains "
@@ -255,20 +253,23 @@ def test_the_runner_logs_a_refused_gain_as_an_event_and_an_accepted_one_as_a_cha
         tmp_path, built_fmus):
     conn = store.open_store(tmp_path / "clinic.sqlite")
     store.add_patient(conn, "P-1", body_mass_kg=70.0, height_m=1.75, sex="male")
-    acks = {}
+    acks: dict = {}
+    live: dict = {}
 
-    def hook(runner, dev):
-        def at_each_second(t: float, total: float) -> None:
-            if not acks:  # once, at t = 1 s
-                acks["refused"] = runner.change_assist_gain("elbow", 1.5, "therapist-a")
-                acks["accepted"] = runner.change_assist_gain("elbow", 0.8, "therapist-b")
-                acks["gain"] = float(dev.assist_gain[0])
-        hooks["progress"] = at_each_second
+    def on_runner(runner, dev) -> None:
+        live["runner"], live["device"] = runner, dev
 
-    hooks: dict = {}
+    def progress(t: float, total: float) -> None:
+        if acks:
+            return  # once, at t = 1 s
+        runner = live["runner"]
+        acks["refused"] = runner.change_assist_gain("elbow", 1.5, "therapist-a")
+        acks["accepted"] = runner.change_assist_gain("elbow", 0.8, "therapist-b")
+        acks["gain"] = float(live["device"].assist_gain[0])
+
     runner = run_headless(conn, "elbow", "elbow_assist", "P-1",
                           {"reps": 1, "period_s": 2.0, "rest_s": 0.0}, seed=2,
-                          on_runner=hook, progress=lambda t, total: hooks["progress"](t, total))
+                          on_runner=on_runner, progress=progress)
     assert not acks["refused"].accepted and acks["accepted"].accepted
     assert acks["gain"] == 0.8
     sid = runner.session_id
