@@ -192,10 +192,10 @@ def _stand_up(dev: SimulatedDevice) -> Callable[[int], None]:
 
 
 @pytest.mark.xfail(strict=True, raises=AssertionError, reason=(
-    "no device halts within 100 ms: the holds are position loops, not brakes. Elbow: "
-    "30 N·m/rad on a 4.2 N·m motor (gravity alone takes 3.7 N·m at 40°), rebounds at "
-    "~0.9 rad/s; knee–ankle: 1.7/12.7 N·m actuators; sit-to-stand: the PD regulation gains "
-    "(400, 50) used as torques on 40/16/6 kg·m² joints, still ~0.7 rad/s after 100 ms"))
+    "no device halts within 100 ms: the holds are position loops, not brakes. 100–200 ms "
+    "after the stop, elbow 0.9 rad/s (from 1.9; 30 N·m/rad on a 4.2 N·m motor that gravity "
+    "nearly takes), knee–ankle knee 0.14 (from 0.46; 12.7 N·m actuator), sit-to-stand hip "
+    "0.69 (from 0.35; the PD regulation gains 400/50 used as torques on 40/16/6 kg·m²)"))
 @pytest.mark.parametrize("kind", ["elbow", "knee_ankle", "sit_to_stand"])
 def test_emergency_stop_halts_motion_within_100_ms(built_fmus, kind):
     dev = device(kind)
@@ -206,8 +206,8 @@ def test_emergency_stop_halts_motion_within_100_ms(built_fmus, kind):
     motion = {"elbow": _sweep, "sit_to_stand": _stand_up}.get(kind)
     if motion is None:  # knee–ankle: the knee flexing
         def motion(d):
-            return lambda k: d.set_setpoint(np.array([D(90), D(88) - D(10) * d.time]),
-                                            np.array([0.0, -D(10)]))
+            return lambda k: d.set_setpoint(np.array([D(90), D(88) - D(25) * d.time]),
+                                            np.array([0.0, -D(25)]))
     before = ticks(dev, 1500, motion(dev))
     joints = [f"{j}_velocity" for j in dev.joints]
     assert max(abs(col(dev, before, c)[-1]) for c in joints) > 0.1  # moving
