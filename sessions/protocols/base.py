@@ -302,6 +302,7 @@ class SingleJointExercise(Protocol):
     actuators deliver."""
 
     kinds = ("knee_ankle", "elbow")
+    MODE: ClassVar[ControlMode]  # the device's control mode for the whole session
     DEFAULT_JOINT: ClassVar[dict[str, str]] = {"knee_ankle": "knee", "elbow": "elbow"}
     # defaults by device kind, then by "kind.joint" (e.g. a smaller push at the ankle)
     KIND_DEFAULTS: ClassVar[dict[str, dict[str, float | str]]] = {}
@@ -317,7 +318,10 @@ class SingleJointExercise(Protocol):
         self.joint = self.joints[self.j]
         self.flexion = FLEXION_SIGN[kind]
         self.capacity = float(nominal_torque_capacity(kind)[self.j])
+        self.low, self.high = (float(v) for v in self.range_of_motion[self.j])  # rad
         self.start_posture: np.ndarray | None = None  # measured at the first step
+        self.goal: np.ndarray | None = None  # the exercise's start posture (rad)
+        self.move_s = 0.0  # s, the move from the one to the other
         self.phase_started = 0.0  # s
 
     # -- checks for subclasses -----------------------------------------------
@@ -339,6 +343,12 @@ class SingleJointExercise(Protocol):
                                 f"high_deg = {self.params['high_deg']:g} deg")
         return low, high
 
+    def use_range(self) -> None:
+        """low_deg–high_deg, checked, as the exercised joint's range of motion
+        from the start (initial_range); the therapist may change it later."""
+        self.low, self.high = self.check_range()
+        self.range_of_motion[self.j] = (self.low, self.high)
+
     def check_torque(self, name: str, share: float = 1.0) -> float:
         """Parameter `name` (N·m), at most `share` of the joint's actuator capacity."""
         value = float(self.params[name])
@@ -357,6 +367,29 @@ class SingleJointExercise(Protocol):
         """+1 or −1: the sign of the exercised joint's angle change in
         'flexion' or 'extension' on this device."""
         return self.flexion if direction == "flexion" else -self.flexion
+
+    def move_to(self, t: float, sample: SampleView, angle: float) -> Instruction | None:
+        """The 'move' from where the session found the joints to the start
+        posture (the exercised joint at `angle`, rad): its instruction while
+        it lasts, None once it is over. The first one sets the control mode
+        (with no load: the exercise has not begun)."""
+        if self.start_posture is None:
+            self.start_posture = sample.angle.copy()
+            self.goal = self.posture(angle)
+            self.move_s = move_duration(self.start_posture, self.goal)
+            self.go("move", t)
+        tau = self.elapsed(t)
+        if self.phase != "move" or tau >= self.move_s:
+            return None
+        assert self.goal is not None
+        target, rate = approach(tau, self.start_posture, self.goal, self.move_s)
+        instruction = Instruction(target=target, velocity=rate, cue_target=target,
+                                  cue_velocity=rate)
+        if tau == 0:
+            instruction.mode = self.MODE
+            if self.MODE == ControlMode.TORQUE:
+                instruction.load_torque = np.zeros(len(self.joints))
+        return instruction
 
     def go(self, phase: str, t: float) -> None:
         self.enter(phase)

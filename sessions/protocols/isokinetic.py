@@ -41,8 +41,6 @@ from sessions.protocols.base import (
     ParameterSpec,
     SampleView,
     SingleJointExercise,
-    approach,
-    move_duration,
 )
 
 PUSH_SHARE = 0.8  # of the actuator's capacity, at most, for the push it takes
@@ -93,6 +91,7 @@ class Isokinetic(SingleJointExercise):
                       0.0, 100.0),
         ParameterSpec("rest_s", "s", 1.0, "rest between repetitions", 0.0, 60.0),
     )
+    MODE = ControlMode.POSITION
     KIND_DEFAULTS: ClassVar[dict[str, dict[str, float | str]]] = {
         "knee_ankle": {"direction": "extension", "low_deg": 60.0, "high_deg": 88.0,
                        "push_nm": 4.0},
@@ -102,39 +101,22 @@ class Isokinetic(SingleJointExercise):
     def __init__(self, kind: str, joints: tuple[str, ...], values: dict[str, Any],
                  range_of_motion: np.ndarray) -> None:
         super().__init__(kind, joints, values, range_of_motion)
-        self.low, self.high = self.check_range()
-        self.range_of_motion = self.initial_range()
+        self.use_range()
         self.push = self.check_torque("push_nm", PUSH_SHARE)
         self.speed = math.radians(float(self.params["speed_dps"]))
         self.strokes = STROKES[str(self.params["direction"])]
-        self.goal: np.ndarray | None = None
-        self.move_s = 0.0
         self.stroke = 0  # index in self.strokes
         self.ends = (0.0, 0.0)  # rad: (from, to) of the present stroke
-
-    def initial_range(self) -> np.ndarray:
-        rom = self.range_of_motion.copy()
-        rom[self.j] = (self.low, self.high)
-        return rom
 
     def _start_end(self) -> float:
         low, high = self.range_of_motion[self.j]
         return low if self.sign(self.strokes[0][0]) > 0 else high
 
     def step(self, t: float, sample: SampleView) -> Instruction:
-        mode = None
-        if self.goal is None:
-            self.start_posture = sample.angle.copy()
-            self.goal = self.posture(self._start_end())
-            self.move_s = move_duration(self.start_posture, self.goal)
-            self.go("move", t)
-            mode = ControlMode.POSITION
+        moving = self.move_to(t, sample, self._start_end())
+        if moving is not None:
+            return moving
         if self.phase == "move":
-            tau = self.elapsed(t)
-            if tau < self.move_s:
-                target, rate = approach(tau, self.start_posture, self.goal, self.move_s)
-                return Instruction(target=target, velocity=rate, mode=mode, cue_target=target,
-                                   cue_velocity=rate)
             self._begin_stroke(0, t)
         angle, rate, push = self._advance(t)
         target, velocity = self.posture(angle), self.along(rate)

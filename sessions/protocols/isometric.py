@@ -33,9 +33,7 @@ from sessions.protocols.base import (
     ParameterSpec,
     SampleView,
     SingleJointExercise,
-    approach,
     envelope,
-    move_duration,
 )
 
 PUSH_SHARE = 0.8  # of the actuator's capacity, at most, for the push it resists
@@ -60,6 +58,7 @@ class Isometric(SingleJointExercise):
                       f"{PUSH_SHARE:.0%} of the actuator's (elbow 1.5; knee 5; ankle 0.6)",
                       0.0, 100.0),
     )
+    MODE = ControlMode.POSITION
     KIND_DEFAULTS: ClassVar[dict[str, dict[str, float | str]]] = {
         "knee_ankle": {"angle_deg": 80.0, "push_direction": "extension", "push_nm": 5.0},
         "knee_ankle.ankle": {"push_nm": 0.6},
@@ -71,23 +70,14 @@ class Isometric(SingleJointExercise):
         self.angle = self.check_angle("angle_deg")
         self.push = self.sign(str(self.params["push_direction"])) * self.check_torque(
             "push_nm", PUSH_SHARE)
-        self.hold_posture: np.ndarray | None = None
-        self.move_s = 0.0
 
     def step(self, t: float, sample: SampleView) -> Instruction:
         n = len(self.joints)
-        if self.hold_posture is None:
-            self.start_posture = sample.angle.copy()
-            self.hold_posture = self.posture(self.angle)
-            self.move_s = move_duration(self.start_posture, self.hold_posture)
-            self.go("move", t)
+        moving = self.move_to(t, sample, self.angle)
+        if moving is not None:
+            return moving
+        assert self.goal is not None  # the hold posture
         if self.phase == "move":
-            tau = self.elapsed(t)
-            if tau < self.move_s:
-                target, rate = approach(tau, self.start_posture, self.hold_posture, self.move_s)
-                mode = ControlMode.POSITION if tau == 0 else None
-                return Instruction(target=target, velocity=rate, mode=mode, cue_target=target,
-                                   cue_velocity=rate)
             self._hold(t)
         hold_s, reps = float(self.params["hold_s"]), int(self.params["reps"])
         if self.phase == "hold" and self.elapsed(t) >= hold_s:
@@ -99,11 +89,11 @@ class Isometric(SingleJointExercise):
         elif self.phase == "rest" and self.elapsed(t) >= float(self.params["rest_s"]):
             self._hold(t)
         push = np.zeros(n)
-        cue = self.hold_posture
+        cue = self.goal
         if self.phase == "hold":
             push = self.along(self.push * envelope(self.elapsed(t), hold_s, PUSH_EDGE_S))
             cue = sample.angle.copy()
-        return Instruction(target=self.hold_posture, velocity=np.zeros(n), cue_target=cue,
+        return Instruction(target=self.goal, velocity=np.zeros(n), cue_target=cue,
                            cue_velocity=np.zeros(n), cue_push=push)
 
     def _hold(self, t: float) -> None:

@@ -38,8 +38,6 @@ from sessions.protocols.base import (
     ParameterSpec,
     SampleView,
     SingleJointExercise,
-    approach,
-    move_duration,
     sweep,
 )
 
@@ -66,6 +64,7 @@ class Isotonic(SingleJointExercise):
         ParameterSpec("tolerance_deg", "deg", 5.0, "how close to an end of the range counts as "
                       "reaching it", 0.5, 20.0),
     )
+    MODE = ControlMode.TORQUE
     KIND_DEFAULTS: ClassVar[dict[str, dict[str, float | str]]] = {
         "knee_ankle": {"low_deg": 50.0, "high_deg": 88.0, "load_nm": 4.0,
                        "resisted": "extension"},
@@ -75,25 +74,15 @@ class Isotonic(SingleJointExercise):
     def __init__(self, kind: str, joints: tuple[str, ...], values: dict[str, Any],
                  range_of_motion: np.ndarray) -> None:
         super().__init__(kind, joints, values, range_of_motion)
-        self.low, self.high = self.check_range()
-        # the exercise's range from the start (the runner applies initial_range
-        # to the device only; range_changed brings later changes)
-        self.range_of_motion = self.initial_range()
+        self.use_range()
         self.load = -self.sign(str(self.params["resisted"])) * self.check_torque("load_nm")
         self.tolerance = np.radians(float(self.params["tolerance_deg"]))
-        self.goal: np.ndarray | None = None
-        self.move_s = 0.0
         self.exercise_started = 0.0  # s
         self.attempt = -1  # cued sweep, from 0
         self.ends = (0.0, 0.0)  # rad: (start, far) of the present sweep
         self.armed = False  # the joint has been at the start end since the exercise began
         self.out = False  # the joint has left the start end
         self.reached = False  # … and came within tolerance of the far end
-
-    def initial_range(self) -> np.ndarray:
-        rom = self.range_of_motion.copy()
-        rom[self.j] = (self.low, self.high)
-        return rom
 
     def _ends(self) -> tuple[float, float]:
         """(start, far): sweeps start at the extended end of the present range."""
@@ -102,24 +91,12 @@ class Isotonic(SingleJointExercise):
 
     def step(self, t: float, sample: SampleView) -> Instruction:
         n = len(self.joints)
-        if self.goal is None:
-            self.start_posture = sample.angle.copy()
-            self.goal = self.posture(self._ends()[0])
-            self.move_s = move_duration(self.start_posture, self.goal)
-            self.go("move", t)
-            # no load while the patient takes up the start posture
-            return Instruction(target=self.start_posture, velocity=np.zeros(n),
-                               mode=ControlMode.TORQUE, load_torque=np.zeros(n),
-                               cue_target=self.start_posture, cue_velocity=np.zeros(n))
-        if self.phase == "move":
-            tau = self.elapsed(t)
-            if tau < self.move_s:
-                target, rate = approach(tau, self.start_posture, self.goal, self.move_s)
-                return Instruction(target=target, velocity=rate, cue_target=target,
-                                   cue_velocity=rate)
-            self.exercise_started = t
+        moving = self.move_to(t, sample, self._ends()[0])  # no load while moving in
+        if moving is not None:
+            return moving
         instruction = Instruction()
-        if self.phase == "move":
+        if self.phase == "move":  # the exercise begins: the load on
+            self.exercise_started = t
             instruction.mode, instruction.load_torque = ControlMode.TORQUE, self.along(self.load)
         self._count(float(sample.angle[self.j]))
         period, rest = float(self.params["period_s"]), float(self.params["rest_s"])
