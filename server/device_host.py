@@ -250,6 +250,7 @@ class DeviceHost:
         self.sensors = sensor_names(device)
         self.info = device_info(device, device_id, batch_size)
         self.stats = HostStats()
+        self._stats_lock = threading.Lock()
         self.t0_monotonic: float | None = None
         self._owns_transport = owns_transport
         self._commands: queue.SimpleQueue[_PendingCommand] = queue.SimpleQueue()
@@ -332,9 +333,10 @@ class DeviceHost:
         self._commands.put(_PendingCommand(cmd, self._ticks_started, time.monotonic()))
 
     def _answer(self, seq: int, ctype: int, outcome: _Outcome, device_time: float) -> None:
-        self.stats.commands += 1
-        if not outcome.accepted:
-            self.stats.refused += 1
+        with self._stats_lock:  # both the control loop and Zenoh's thread answer
+            self.stats.commands += 1
+            if not outcome.accepted:
+                self.stats.refused += 1
         status = AckStatus.ACCEPTED if outcome.accepted else AckStatus.REFUSED
         reason = RefusalReason.NONE if outcome.accepted else outcome.reason
         text = outcome.text.encode("utf-8")[:1024].decode("utf-8", "ignore")
