@@ -68,6 +68,10 @@ class ElbowParameters:
                                    min=0.0, max=5.0)
     voltage_limit: float = param(45.0, "V", "armature voltage saturation (paper: 45 V)",
                                  min=0.0, max=1000.0)
+    brake_holding_torque: float = param(15.0, "N.m", "joint brake at full engagement (chosen: "
+                                        "about 3× the motor's stall torque)", min=0.0, max=500.0)
+    brake_slip_velocity: float = param(0.02, "rad/s", "speed over which the brake's friction "
+                                       "builds up", min=1e-4, max=1.0)
     angle_min: float = param(0.0, "rad", "joint stop", min=-10.0, max=10.0)
     angle_max: float = param(150 * DEG, "rad", "joint stop (150°)", min=-10.0, max=10.0)
     gravity: float = param(9.81, "m/s2", "gravitational acceleration", min=0.0, max=20.0)
@@ -161,6 +165,8 @@ INPUTS = (
              max=1000.0),
     Variable("human_torque", "input", "continuous", "N.m",
              "the patient's elbow torque (raises θ)", start=0.0, min=-500.0, max=500.0),
+    Variable("brake", "input", "continuous", "1",
+             "joint brake engagement, 0 released … 1 full", start=0.0, min=0.0, max=1.0),
 )
 OUTPUTS = (
     _out("elbow_angle", "rad", "θ, forearm elevation above the horizontal"),

@@ -91,6 +91,13 @@ class KneeAnkleParameters:
                                      min=0.0, max=1e4)
     knee_force_limit: float = param(60.0, "N", "knee actuator saturation (Fig. 9: ≈ 60 N)",
                                     min=0.0, max=1e4)
+    ankle_brake_torque: float = param(150.0, "N.m", "the worm gear's holding torque at the "
+                                      "ankle when braked (chosen; worm drives self-lock)",
+                                      min=0.0, max=2000.0)
+    knee_brake_torque: float = param(150.0, "N.m", "the worm gear's holding torque at the knee "
+                                     "when braked (chosen)", min=0.0, max=2000.0)
+    brake_slip_velocity: float = param(0.02, "rad/s", "speed over which the brake's friction "
+                                       "builds up", min=1e-4, max=1.0)
     sea_quasi_steady: float = param(0.0, "1",
                                     "1: quasi-steady SEA (eq. 30) instead of its fast dynamics",
                                     min=0.0, max=1.0)
@@ -212,6 +219,8 @@ INPUTS = (
     _io("human_ankle_torque", "input", "N.m", "τ_h1, the patient's ankle torque (raises θ1)",
         1e3),
     _io("human_knee_torque", "input", "N.m", "τ_h2, the patient's knee extension torque", 1e3),
+    Variable("brake", "input", "continuous", "1",
+             "joint brakes engagement, 0 released … 1 full", start=0.0, min=0.0, max=1.0),
 )
 OUTPUTS = (
     _io("ankle_angle", "output", "rad", "θ1, shank angle from the horizontal"),

@@ -130,6 +130,16 @@ class SitToStandParameters:
                                      min=0.0, max=1e4)
     hip_torque_limit: float = param(70.0, "N.m", "per actuator (thesis spec: 70 N·m hip)",
                                     min=0.0, max=1e4)
+    # brakes hold twice what the actuators drive (chosen): they must stop the
+    # body against a patient who takes a reaction time to stop pushing
+    ankle_brake_torque: float = param(240.0, "N.m", "both ankle brakes' holding torque",
+                                      min=0.0, max=5000.0)
+    knee_brake_torque: float = param(480.0, "N.m", "both knee brakes' holding torque",
+                                     min=0.0, max=5000.0)
+    hip_brake_torque: float = param(280.0, "N.m", "both hip brakes' holding torque",
+                                    min=0.0, max=5000.0)
+    brake_slip_velocity: float = param(0.02, "rad/s", "speed over which the brakes' friction "
+                                       "builds up", min=1e-4, max=1.0)
     joint_damping: float = param(0.0, "N.m.s/rad", "passive viscous damping at every joint",
                                  min=0.0, max=1e4)
     ankle_min: float = param(50 * DEG, "rad", "stop: shank forward of vertical",
@@ -233,7 +243,8 @@ INPUTS = tuple(
 ) + tuple(
     _input(f"human_{j}_torque", "N.m", f"the patient's {j} torque, both legs ({_SENSE[j]})", 1e4)
     for j in JOINTS
-)
+) + (Variable("brake", "input", "continuous", "1",
+              "joint brakes engagement, 0 released … 1 full", start=0.0, min=0.0, max=1.0),)
 OUTPUTS = (
     tuple(_output(f"{j}_angle", "rad", f"q, {j}") for j in JOINTS)
     + tuple(_output(f"{j}_velocity", "rad/s", f"dq/dt, {j}") for j in JOINTS)

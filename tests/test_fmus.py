@@ -36,7 +36,8 @@ def test_declared_units_are_si(built_fmus):
     for kind in KINDS:
         fmu = NamedFmu(built_fmus[kind])
         for v in fmu.md.modelVariables:
-            if v.causality in ("input", "output") and v.name not in ("seated", "seat_damping"):
+            dimensionless = ("seated", "brake")
+            if v.causality in ("input", "output") and v.name not in dimensionless:
                 assert v.unit, f"{kind}.{v.name} has no unit"
         assert {u.name for u in fmu.md.unitDefinitions} >= {"s", "rad"}
 
@@ -448,3 +449,28 @@ def test_elbow_joint_stops_hold(built_fmus):
     for _ in range(2000):
         fmu.step(0.001)
     assert fmu.get("elbow_angle")[0] == 0.0
+
+
+@pytest.mark.parametrize("kind, moving, start", [
+    # the motor's circuit open, so only the brake (not back-EMF) slows the forearm
+    ("elbow", "elbow_velocity", dict(angle_start=-0.5, velocity_start=3.0, angle_min=-3.0,
+                                     armature_resistance=1e12)),
+    ("knee_ankle", "ankle_velocity", dict(ankle_angle_start=1.2, knee_angle_start=1.2,
+                                          ankle_velocity_start=1.0)),
+    # braking the knee hands its momentum to the whole body about the ankle, which
+    # the ankle brakes then take longer to stop: only the knee is checked here
+    ("sit_to_stand", "knee_velocity", dict(chair_height=0.0, ankle_angle_start=1.57,
+                                           knee_angle_start=0.2, hip_angle_start=0.2,
+                                           knee_velocity_start=2.0)),
+])
+def test_the_brake_stops_a_moving_joint_within_100_ms(built_fmus, kind, moving, start):
+    fmu = NamedFmu(built_fmus[kind])
+    fmu.start(brake=1.0, **start)
+    assert abs(fmu.get(moving)[0]) >= 1.0
+    for _ in range(100):
+        fmu.step(0.001)
+    assert abs(fmu.get(moving)[0]) < 0.05
+    fmu.start(brake=0.0, **start)  # released, the same start keeps moving
+    for _ in range(100):
+        fmu.step(0.001)
+    assert abs(fmu.get(moving)[0]) > 0.2

@@ -191,11 +191,6 @@ def _stand_up(dev: SimulatedDevice) -> Callable[[int], None]:
     return command
 
 
-@pytest.mark.xfail(strict=True, raises=AssertionError, reason=(
-    "no device halts within 100 ms: the holds are position loops, not brakes. 100–200 ms "
-    "after the stop, elbow 0.9 rad/s (from 1.9; 30 N·m/rad on a 4.2 N·m motor that gravity "
-    "nearly takes), knee–ankle knee 0.14 (from 0.46; 12.7 N·m actuator), sit-to-stand hip "
-    "0.69 (from 0.35; the PD regulation gains 400/50 used as torques on 40/16/6 kg·m²)"))
 @pytest.mark.parametrize("kind", ["elbow", "knee_ankle", "sit_to_stand"])
 def test_emergency_stop_halts_motion_within_100_ms(built_fmus, kind):
     dev = device(kind)

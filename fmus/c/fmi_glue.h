@@ -64,4 +64,11 @@ static inline double clamp(double value, double lo, double hi) {
     return value < lo ? lo : (value > hi ? hi : value);
 }
 
+/* Torque of a joint brake engaged to `engaged` (0..1) of its holding torque:
+ * Coulomb friction regularised over `slip` rad/s so that it stops the joint
+ * without chattering (RK4 resolves the steep part at the internal step). */
+static inline double brake_torque(double engaged, double holding, double slip, double rate) {
+    return -engaged * holding * tanh(rate / slip);
+}
+
 #endif

@@ -1,8 +1,9 @@
 """A simulated device: what a real exoskeleton's firmware does, plus its body.
 
 Per control tick (1 kHz by default):
-    measured state → safety supervisor checks → controller (or hold) →
-    command caps → simulated patient's torque → plant FMU step → sample.
+    measured state → safety supervisor checks → controller (or hold with the
+    brakes on) → command caps → simulated patient's torque → plant FMU step →
+    sample.
 Commands from the session (setpoint, control mode, assist gain, range of
 motion, run state, emergency stop) are applied between ticks and
 acknowledged with the tick they take effect at, so an emergency stop takes
@@ -243,7 +244,11 @@ class SimulatedDevice:
         physics, sup, m = self.physics, self.supervisor, self._measured
         self._emit(sup.check(m.angle, m.velocity, self.dt))
         push = np.zeros(len(self.joints))
-        if sup.holding or self.run_state != RunState.RUNNING:
+        # A device that is not running, or is stopped for safety, holds its joints
+        # with the brakes as well as its controller: the brakes are what stop a
+        # moving limb within a fraction of a second, which the actuators cannot.
+        brake = 1.0 if (sup.holding or self.run_state != RunState.RUNNING) else 0.0
+        if brake:
             if self._hold_angle is None:
                 self._hold_angle = m.angle.copy()
             setpoint = self._hold_angle
@@ -272,7 +277,7 @@ class SimulatedDevice:
         command = sup.cap_command(command)
         human = self.patient.torque(m.angle, m.velocity, cue, cue_rate,
                                     physics.static_torque(m.angle), push)
-        physics.inputs(command, human, self.plant.inputs)
+        physics.inputs(command, human, brake, self.plant.inputs)
         self.plant.write()
         self.plant.advance()
         self.tick_count += 1

@@ -32,7 +32,7 @@ HOLD_DAMPING = 3.0  # N·m·s/rad
 class ElbowPhysics:
     kind = "elbow"
     joints = ("elbow",)
-    plant_inputs = ("armature_voltage", "human_torque")
+    plant_inputs = ("armature_voltage", "human_torque", "brake")
     plant_outputs = ("elbow_angle", "elbow_velocity", "motor_torque", "armature_current",
                      "motor_speed", "applied_voltage")
     sensor_names = ("armature_current", "motor_speed", "applied_voltage")
@@ -90,9 +90,11 @@ class ElbowPhysics:
     def hold(self, m: Measured, hold_angle: np.ndarray, dt: float) -> np.ndarray:
         return self._position(float(m.angle[0]), float(m.velocity[0]), float(hold_angle[0]), 0.0)
 
-    def inputs(self, command: np.ndarray, human_torque: np.ndarray, out: np.ndarray) -> None:
+    def inputs(self, command: np.ndarray, human_torque: np.ndarray, brake: float,
+               out: np.ndarray) -> None:
         out[0] = command[0]
         out[1] = human_torque[0]
+        out[2] = brake
 
     def reset(self) -> None:
         pass

@@ -21,7 +21,7 @@ class KneeAnklePhysics:
     kind = "knee_ankle"
     joints = ("ankle", "knee")
     plant_inputs = ("ankle_motor_force", "knee_motor_force", "human_ankle_torque",
-                    "human_knee_torque")
+                    "human_knee_torque", "brake")
     plant_outputs = ("ankle_angle", "knee_angle", "ankle_velocity", "knee_velocity",
                      "ankle_device_torque", "knee_device_torque", "ankle_spring_deflection",
                      "knee_spring_deflection", "ankle_actuator_force", "knee_actuator_force")
@@ -73,9 +73,11 @@ class KneeAnklePhysics:
     def hold(self, m: Measured, hold_angle: np.ndarray, dt: float) -> np.ndarray:
         return self.controller(m.angle, m.velocity, hold_angle, HOLD_GAIN)
 
-    def inputs(self, command: np.ndarray, human_torque: np.ndarray, out: np.ndarray) -> None:
+    def inputs(self, command: np.ndarray, human_torque: np.ndarray, brake: float,
+               out: np.ndarray) -> None:
         out[0:2] = command
         out[2:4] = human_torque
+        out[4] = brake
 
     def reset(self) -> None:
         pass

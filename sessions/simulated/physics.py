@@ -67,8 +67,10 @@ class DevicePhysics(Protocol):
 
     def hold(self, m: Measured, hold_angle: np.ndarray, dt: float) -> np.ndarray: ...
 
-    def inputs(self, command: np.ndarray, human_torque: np.ndarray, out: np.ndarray) -> None:
-        """Fill the plant's input vector from motor commands and human torques."""
+    def inputs(self, command: np.ndarray, human_torque: np.ndarray, brake: float,
+               out: np.ndarray) -> None:
+        """Fill the plant's input vector: motor commands, human torques and the
+        joint brakes' engagement (0 released, 1 full)."""
         ...
 
     def reset(self) -> None:

@@ -26,7 +26,7 @@ class SitToStandPhysics:
     kind = "sit_to_stand"
     joints = JOINTS
     plant_inputs = tuple(f"{j}_torque_{s}" for j in JOINTS for s in SIDES) + tuple(
-        f"human_{j}_torque" for j in JOINTS)
+        f"human_{j}_torque" for j in JOINTS) + ("brake",)
     plant_outputs = (
         tuple(f"{j}_angle" for j in JOINTS) + tuple(f"{j}_velocity" for j in JOINTS)
         + tuple(f"{j}_device_torque" for j in JOINTS)
@@ -86,9 +86,11 @@ class SitToStandPhysics:
         brake = self.holder.step(m.angle, m.velocity, hold_angle, zero, zero, dt)
         return brake + self._rigid.gravity_torques(m.angle)
 
-    def inputs(self, command: np.ndarray, human_torque: np.ndarray, out: np.ndarray) -> None:
+    def inputs(self, command: np.ndarray, human_torque: np.ndarray, brake: float,
+               out: np.ndarray) -> None:
         out[0:6] = np.repeat(command / 2, 2)  # left, right per joint
         out[6:9] = human_torque
+        out[9] = brake
 
     def reset(self) -> None:
         self.tracker.reset()

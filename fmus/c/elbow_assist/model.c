@@ -34,7 +34,10 @@ static double current(const ModelData *m, const double *x) {
 static double acceleration(const ModelData *m, const double *x) {
     double n = V(gear_ratio);
     double motor = n * V(torque_constant) * current(m, x) - n * n * V(motor_friction) * x[OMEGA];
-    return (motor - static_moment(m) * cos(x[THETA]) + V(human_torque)) / total_inertia(m);
+    double brake = brake_torque(V(brake), V(brake_holding_torque), V(brake_slip_velocity),
+                                x[OMEGA]);
+    return (motor - static_moment(m) * cos(x[THETA]) + V(human_torque) + brake) /
+           total_inertia(m);
 }
 
 const char *model_initialize(ModelData *m) {

@@ -51,8 +51,11 @@ static void actuator_forces(const ModelData *m, const double *x, double *fa) {
 
 /* Generalized joint forces: actuators, the patient and passive damping. */
 static void joint_torques(const ModelData *m, const double *x, const double *fa, double *tau) {
-    tau[0] = V(ankle_lever) * fa[0] + V(human_ankle_torque) - V(joint_damping) * x[QD1];
-    tau[1] = -(V(knee_lever) * fa[1] + V(human_knee_torque)) - V(joint_damping) * x[QD2];
+    double slip = V(brake_slip_velocity);
+    tau[0] = V(ankle_lever) * fa[0] + V(human_ankle_torque) - V(joint_damping) * x[QD1] +
+             brake_torque(V(brake), V(ankle_brake_torque), slip, x[QD1]);
+    tau[1] = -(V(knee_lever) * fa[1] + V(human_knee_torque)) - V(joint_damping) * x[QD2] +
+             brake_torque(V(brake), V(knee_brake_torque), slip, x[QD2]);
 }
 
 const char *model_initialize(ModelData *m) {

@@ -78,11 +78,13 @@ static SeatForce seat_force(const ModelData *m, const PlanarChain *c, const doub
 
 static void joint_torques(const ModelData *m, const PlanarChain *c, const double *x, double *tau) {
     const double human[NJ] = {V(human_ankle_torque), V(human_knee_torque), V(human_hip_torque)};
+    const double holding[NJ] = {V(ankle_brake_torque), V(knee_brake_torque), V(hip_brake_torque)};
     double seat[NJ];
     SeatForce f = seat_force(m, c, x);
     chain_point_force(c, x, 2, f.friction, f.normal, seat);
     for (int j = 0; j < NJ; j++) {
-        tau[j] = human[j] + seat[j] - V(joint_damping) * x[NJ + j];
+        tau[j] = human[j] + seat[j] - V(joint_damping) * x[NJ + j] +
+                 brake_torque(V(brake), holding[j], V(brake_slip_velocity), x[NJ + j]);
         for (int s = 0; s < NS; s++) tau[j] += coupling_torque(m, x, j, s);
     }
 }
