@@ -2,11 +2,13 @@
 
 from __future__ import annotations
 
+import dataclasses
 import sqlite3
 from collections.abc import Callable, Mapping
 from typing import Any
 
 from fmus.anthropometry import Patient
+from fmus.devices import device
 from sessions import store
 from sessions.protocols import protocol_class
 from sessions.runner import SessionInfo, SessionRunner, model_parameters, profile_dict
@@ -17,15 +19,18 @@ SETTLE_S = 0.5  # recorded after the protocol finishes, so the last motion is co
 
 
 def simulated_device_for(conn: sqlite3.Connection, kind: str, patient: int | str, seed: int,
-                         strength: float = 1.0) -> SimulatedDevice:
+                         strength: float = 1.0, plant: Mapping[str, float] | None = None
+                         ) -> SimulatedDevice:
     """A simulated device scaled to a stored patient, with that patient's
-    affected side and a seeded simulated patient."""
+    affected side and a seeded simulated patient; `plant` overrides model
+    parameters the session sets (the chair height of a sit-to-stand)."""
     record = store.get_patient(conn, patient)
     body = Patient(body_mass=record.body_mass_kg, height=record.height_m,
                    sex=record.sex)  # type: ignore[arg-type]
     profile = PatientProfile(strength=strength, affected_side=record.affected_side,  # type: ignore[arg-type]
                              seed=seed)
-    return SimulatedDevice.for_patient(kind, body, profile=profile)
+    parameters = dataclasses.replace(device(kind).for_patient(body), **(plant or {}))
+    return SimulatedDevice(kind, parameters, profile=profile)
 
 
 def run_headless(conn: sqlite3.Connection, kind: str, protocol_name: str, patient: int | str,
@@ -39,7 +44,7 @@ def run_headless(conn: sqlite3.Connection, kind: str, protocol_name: str, patien
         raise ValueError(f"protocol {protocol_name} does not run on {kind}; it runs on "
                          f"{', '.join(cls.kinds)}")
     store.get_patient(conn, patient)
-    dev = simulated_device_for(conn, kind, patient, seed)
+    dev = simulated_device_for(conn, kind, patient, seed, plant=cls.plant_parameters(settings))
     protocol = cls(kind, dev.joints, settings, dev.supervisor.range_of_motion)
     info = SessionInfo(kind=kind, joints=dev.joints, channels=dev.channels,
                        device_id=f"sim-{kind}", simulated=True,
