@@ -17,7 +17,9 @@ with q, q̇ at the period's middle and q̈ the period's change of velocity. For 
 signals first pass a first-order low-pass (`filter_time_constant_s`, 2 ms by default, 0 to
 disable), all with the same filter so every term carries the same lag: q̈ is thus the
 filtered derivative of the measured velocity. τ_passive is the plant's own viscous terms
-(joint damping, the elbow motor's friction through the gear). τ_device is the period's
+(joint damping, the elbow motor's friction through the gear) and, while the device holds
+(not running, or an e-stop, fault or watchdog flag: the simulated devices then engage their
+joint brakes), the model's brake torque. τ_device is the period's
 value: the sample's own for the sit-to-stand (a servo torque held over the period and
 coupled rigidly), the mean of the period's two ends for the elbow motor and the knee–ankle
 springs, whose torque evolves within the period. τ_ext is the wearer plus, for the
@@ -41,8 +43,9 @@ and not for backlash, a slipping belt or a failing motor. |mismatch| > `threshol
 default) at a horizon's end flags it with a message such as "knee lags the model by 4.1°
 over 200 ms: backlash or transmission fault?". A sit-to-stand with 0.05 rad of backlash
 lags by 1–2° over 50 ms, 3–5° over 100 ms and 5–20° over 200 ms, hence the defaults. A
-horizon in which a joint touches a mechanical stop is not judged (a stop's impact is an
-impulse no period-wise torque carries). The sit-to-stand's shadow FMU runs without its
+horizon in which a joint touches a mechanical stop, or the device holds with its brakes,
+is not judged (a stop's impact is an impulse no period-wise torque carries; a braked joint
+has nothing to say about its transmission). The sit-to-stand's shadow FMU runs without its
 chair (chair_height = 0): the seat's reaction is already inside τ_ext.
 
 Estimates are published on `exotwin/device/<id>/shadow` (`shadow_key`, payload
@@ -69,6 +72,7 @@ import pinocchio as pin
 from fmus.devices import device as device_spec
 from server.protocol import ROOT, DeviceInfo, ProtocolError, validate_id
 from server.transport import Transport
+from sessions.device_interface import RunState, SafetyFlag
 from sessions.plant import Plant
 from sessions.simulated.device import make_physics
 
@@ -80,6 +84,8 @@ DEFAULT_FILTER_TIME_CONSTANT_S = 0.002
 # A window in which a joint comes this close to a mechanical stop is not judged: the stop's
 # impact is an impulse that no period-wise torque estimate can carry.
 STOP_MARGIN_RAD = math.radians(0.5)
+# Safety states in which a device holds with its brakes (sessions.safety.Supervisor.holding)
+_HOLDING_FLAGS = SafetyFlag.ESTOP | SafetyFlag.FAULT | SafetyFlag.WATCHDOG
 SHADOW_FORMAT = "exotwin-shadow/1"
 
 
@@ -164,6 +170,19 @@ class _Kinematics:
         if self.kind == "elbow":
             return np.array([[p.angle_min, p.angle_max]])
         return np.asarray(p.joint_limits(), float)
+
+    def brake(self, v_rigid: np.ndarray, engaged: float) -> np.ndarray:
+        """The joint brakes' torque as the FMU applies it (regularised Coulomb friction)."""
+        if not engaged:
+            return np.zeros_like(v_rigid)
+        p = self.p
+        names = {"elbow": ("brake_holding_torque",),
+                 "knee_ankle": ("ankle_brake_torque", "knee_brake_torque"),
+                 "sit_to_stand": ("ankle_brake_torque", "knee_brake_torque",
+                                  "hip_brake_torque")}[self.kind]
+        holding = np.array([getattr(p, n, 0.0) for n in names])
+        slip = getattr(p, "brake_slip_velocity", 1.0)
+        return -engaged * holding * np.tanh(v_rigid / slip)
 
     def passive(self, v_rigid: np.ndarray) -> np.ndarray:
         """The plant's viscous torques, which the FMU applies and RNEA does not know."""
@@ -258,7 +277,7 @@ class ShadowTwin:
         self._stops = self._kin.stops()
         self.events: list[MismatchEvent] = []
         self.windows = 0  # judged horizons
-        self.skipped_windows = 0  # horizons touching a mechanical stop: not judged
+        self.skipped_windows = 0  # horizons at a mechanical stop or braked: not judged
         self.flagged_windows = 0
         self.max_abs_mismatch = np.zeros(len(self.joints))
         self.reset()
@@ -278,7 +297,7 @@ class ShadowTwin:
         self._filtered: dict[str, np.ndarray] | None = None
         self._deflection_rate = np.zeros(2)
         self._window_steps = 0
-        self._window_at_stop = False
+        self._window_unjudged = False
         self._mismatch = np.full(len(self.joints), np.nan)
         self._flag = False
 
@@ -320,14 +339,16 @@ class ShadowTwin:
                           p.ankle_lever * v[0] + rate[0], -p.knee_lever * v[1] + rate[1]])
         self._writer.write(x)
 
-    def _external_torque(self, prev: dict[str, np.ndarray], cur: dict[str, np.ndarray]
-                         ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def _external_torque(self, prev: dict[str, np.ndarray], cur: dict[str, np.ndarray],
+                         brake: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """τ_ext over the period between two samples (device convention, N·m), and the
         rigid-body q, q̇ at the period's middle."""
         accel = (cur["velocity"] - prev["velocity"]) / self.dt
         q, v, a = self._kin.to_rigid(0.5 * (cur["angle"] + prev["angle"]),
                                      0.5 * (cur["velocity"] + prev["velocity"]), accel)
-        tau = self._kin.from_rigid(self.rigid.inverse_dynamics(q, v, a) + self._kin.passive(v))
+        needed = (self.rigid.inverse_dynamics(q, v, a) + self._kin.passive(v)
+                  - self._kin.brake(v, brake))
+        tau = self._kin.from_rigid(needed)
         if self._torque_held:
             tau_dev = cur["tau_dev"]
         else:
@@ -382,8 +403,16 @@ class ShadowTwin:
             if self.kind == "knee_ankle":  # unfiltered: it seeds the prediction
                 self._deflection_rate = (raw["deflection"] - prev_raw["deflection"]) / self.dt
 
+            # A device that holds (not running, e-stop, fault, watchdog) has its joint
+            # brakes on, as the simulated devices do; the model's brake torque is taken out.
+            holding = (int(samples["run_state"][i]) != RunState.RUNNING
+                       or int(samples["safety"][i]) & _HOLDING_FLAGS)
+            brake = 1.0 if holding else 0.0
+            if holding:
+                self._window_unjudged = True
+
             # filtered estimate, for display: what the wearer does
-            tau_h, q, v = self._external_torque(prev, cur)
+            tau_h, q, v = self._external_torque(prev, cur, brake)
             if self.kind == "sit_to_stand":  # the seat's reaction, filtered like the rest
                 normal = 0.5 * float(cur["seat"][0] + prev["seat"][0])
                 if normal > 0:
@@ -396,15 +425,15 @@ class ShadowTwin:
             # Raw period estimate, for the prediction: summed over a horizon the velocity
             # differences telescope to the measured change, so encoder noise does not
             # accumulate and no filter lag enters the comparison.
-            tau_ext = self._external_torque(prev_raw, raw)[0]
+            tau_ext = self._external_torque(prev_raw, raw, brake)[0]
             command = joints["motor_command"][i].astype(float)
-            self._physics.inputs(command, tau_ext, self.plant.inputs)
+            self._physics.inputs(command, tau_ext, brake, self.plant.inputs)
             predicted = self._physics.measure(self.plant.step()).angle
             self._window_steps += 1
             q_now = self._kin.to_rigid(raw["angle"], raw["velocity"], raw["velocity"])[0]
             if np.any(q_now < self._stops[:, 0] + STOP_MARGIN_RAD) or np.any(
                     q_now > self._stops[:, 1] - STOP_MARGIN_RAD):
-                self._window_at_stop = True
+                self._window_unjudged = True
             if self._window_steps >= self.horizon_steps:
                 self._close_window(seq, float(samples["t"][i]), raw["angle"], predicted,
                                    raw["velocity"], events)
@@ -417,8 +446,8 @@ class ShadowTwin:
 
     def _close_window(self, seq: int, t: float, measured: np.ndarray, predicted: np.ndarray,
                       velocity: np.ndarray, events: list[MismatchEvent]) -> None:
-        if self._window_at_stop:
-            self._window_at_stop = False
+        if self._window_unjudged:
+            self._window_unjudged = False
             self.skipped_windows += 1
             self._mismatch = np.full(len(self.joints), np.nan)
             self._flag = False

@@ -194,3 +194,15 @@ def test_shadow_service_publishes_per_batch_and_reports_mismatch():
     flags = np.concatenate([d["channels"]["mismatch_flag"] for d in received])
     assert flags.any() and events
     assert any(e["message"] == events[0].message for d in received for e in d["events"])
+
+
+def test_a_holding_device_is_not_judged():
+    real = sts_with_backlash(0.05)  # its transmission is bad, but it holds with its brakes
+    rows = np.array([real.tick().copy() for _ in range(600)])  # idle: never started
+    samples = rows_to_samples(rows, 1, 3, len(sensor_names(real)))
+    nominal = device_spec("sit_to_stand").default_parameters()
+    shadow = ShadowTwin("sit_to_stand", nominal, sensors=sensor_names(real))
+    result = shadow.update(samples)
+    assert shadow.windows == 0 and shadow.skipped_windows == 2
+    assert np.isnan(result.mismatch).all() and not result.flag.any()
+    assert np.isfinite(result.human_torque[1:]).all()  # the wearer's estimate still runs
