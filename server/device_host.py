@@ -383,14 +383,11 @@ class DeviceHost:
             ahead = (dev.tick_count - getattr(dev, "_setpoint_tick", dev.tick_count)) * dev.dt
             target = dev.target + dev.target_velocity * ahead
             velocity = dev.target_velocity.copy()
+            # A setpoint beyond the range of motion is accepted and clamped by the
+            # supervisor (ROM_LIMIT flag), as on every device: a protocol whose
+            # range was just narrowed must not lose its whole reference.
             for j, k in zip(joints, range(0, len(cmd.values), 2), strict=True):
-                angle = cmd.values[k]
-                lo, hi = sup.range_of_motion[j]
-                if not lo <= angle <= hi:
-                    return _refused(RefusalReason.OUT_OF_RANGE,
-                                    f"setpoint {angle:.4f} rad for {dev.joints[j]} is outside the "
-                                    f"range of motion [{lo:.4f}, {hi:.4f}] rad")
-                target[j], velocity[j] = angle, cmd.values[k + 1]
+                target[j], velocity[j] = cmd.values[k], cmd.values[k + 1]
             return self._from_ack(dev.set_setpoint(target, velocity), ctype)
         if ctype == CommandType.SET_ASSIST_GAIN:
             gain = cmd.values[0]
@@ -435,6 +432,20 @@ class DeviceHost:
             return self._from_ack(dev.pause(), ctype)
         if ctype == CommandType.STOP:
             return self._from_ack(dev.stop(), ctype)
+        n = self.n_joints
+        if ctype == CommandType.SET_MODE:
+            if len(cmd.values) != 1 + n:
+                return _refused(RefusalReason.MALFORMED,
+                                f"SET_MODE needs the mode and {n} loads, got {len(cmd.values)}")
+            return self._from_ack(dev.set_mode(int(cmd.values[0]), np.array(cmd.values[1:])),
+                                  ctype)
+        if ctype == CommandType.PATIENT_CUE:
+            if len(cmd.values) != 3 * n + 1:
+                return _refused(RefusalReason.MALFORMED,
+                                f"PATIENT_CUE needs {3 * n + 1} values, got {len(cmd.values)}")
+            cue = np.array(cmd.values[:3 * n]).reshape(n, 3)
+            return self._from_ack(dev.set_patient_cue(cue[:, 0], cue[:, 1], cue[:, 2],
+                                                      int(cmd.values[-1])), ctype)
         return _refused(RefusalReason.UNKNOWN_COMMAND, f"command {ctype.name} not supported")
 
     def _from_ack(self, ack: Any, ctype: CommandType) -> _Outcome:

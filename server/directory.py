@@ -44,7 +44,7 @@ from server.protocol import (
 from server.protocol import Ack as WireAck
 from server.receiver import ReceiverEvent, ReceiverStats, StateReceiver
 from server.transport import Handle, Transport, fetch_device_info
-from sessions.device_interface import Ack, ControlMode, RunState
+from sessions.device_interface import Ack, RunState
 
 log = logging.getLogger(__name__)
 
@@ -247,22 +247,24 @@ class RemoteDevice:
         return self.command(CommandType.SET_RANGE_OF_MOTION, j, (low, high))
 
     def set_mode(self, mode: Any, load_torque: Any = None) -> Ack:
-        """Protocol v1 has no control-mode command: the device runs its own assist law
-        (ASSIST). Asking for ASSIST without a load is therefore a no-op that succeeds (from
-        the next sample on); POSITION or TORQUE is refused here, without sending."""
-        load = np.zeros(len(self.joints)) if load_torque is None else np.asarray(
-            load_torque, float)
-        if int(mode) == ControlMode.ASSIST and not np.any(load):
-            return Ack(True, self.last_seq + 1, "ASSIST is the only control mode of protocol v1")
-        name = ControlMode(int(mode)).name if int(mode) in ControlMode._value2member_map_ \
-            else str(mode)
-        return Ack(False, -1, f"control mode {name} not sent: device protocol v1 has no "
-                              "control-mode command")
+        """Control mode (ASSIST, POSITION, TORQUE) and the TORQUE mode's loads (N·m)."""
+        load = np.zeros(len(self.joints)) if load_torque is None else np.atleast_1d(
+            np.asarray(load_torque, float))
+        if load.shape != (len(self.joints),):
+            return Ack(False, -1, f"mode not sent: expected {len(self.joints)} loads")
+        return self.command(CommandType.SET_MODE, ALL_JOINTS, (float(int(mode)), *load))
 
-    def set_patient_cue(self, target: Any, velocity: Any = None, push: Any = None) -> Ack:
-        """Only a simulated patient can be instructed; over the protocol it is a person."""
-        return Ack(False, -1, "patient cue not sent: a protocol device has no simulated "
-                              "patient to instruct")
+    def set_patient_cue(self, target: Any, velocity: Any = None, push: Any = None,
+                        completed: int | None = None) -> Ack:
+        """What a simulated device's patient is asked to do; a real device refuses it."""
+        n = len(self.joints)
+        parts = [np.zeros(n) if v is None else np.atleast_1d(np.asarray(v, float))
+                 for v in (target, velocity, push)]
+        if any(p.shape != (n,) for p in parts):
+            return Ack(False, -1, f"patient cue not sent: expected {n} values per field")
+        values = np.column_stack(parts).ravel()
+        return self.command(CommandType.PATIENT_CUE, ALL_JOINTS,
+                            (*values, float(completed or 0)))
 
     def start(self) -> Ack:
         return self.command(CommandType.START)

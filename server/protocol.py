@@ -96,6 +96,8 @@ class CommandType(IntEnum):
     STOP = 6
     EMERGENCY_STOP = 7
     CLEAR_EMERGENCY_STOP = 8
+    SET_MODE = 9  # [mode, load_0 … load_{J−1}]: ASSIST 0, POSITION 1, TORQUE 2 (N·m loads)
+    PATIENT_CUE = 10  # simulated devices only: [target_j, velocity_j, push_j]·J, completed
 
 
 class AckStatus(IntEnum):
@@ -383,10 +385,13 @@ _COMMAND_ARITY: dict[CommandType, int | None] = {
     CommandType.STOP: 0,
     CommandType.EMERGENCY_STOP: 0,
     CommandType.CLEAR_EMERGENCY_STOP: 0,
+    CommandType.SET_MODE: None,
+    CommandType.PATIENT_CUE: None,
 }
 _WHOLE_DEVICE = {
     CommandType.START, CommandType.PAUSE, CommandType.STOP,
     CommandType.EMERGENCY_STOP, CommandType.CLEAR_EMERGENCY_STOP,
+    CommandType.SET_MODE, CommandType.PATIENT_CUE,
 }
 
 
@@ -416,7 +421,14 @@ def _check_command(cmd: Command) -> None:
         raise ProtocolError(f"{cmd.type.name}: {n} values, at most {MAX_COMMAND_VALUES}")
     if cmd.type in _WHOLE_DEVICE and cmd.joint != ALL_JOINTS:
         raise ProtocolError(f"{cmd.type.name} applies to the whole device: joint must be 255")
-    if arity is None:
+    if cmd.type == CommandType.SET_MODE:
+        if n < 2:
+            raise ProtocolError(f"SET_MODE needs the mode and one load per joint, got {n} values")
+    elif cmd.type == CommandType.PATIENT_CUE:
+        if n < 4 or (n - 1) % 3:
+            raise ProtocolError(f"PATIENT_CUE needs (target, velocity, push) per joint and the "
+                                f"completed repetitions, got {n} values")
+    elif arity is None:
         if cmd.joint == ALL_JOINTS:
             if n == 0 or n % 2:
                 raise ProtocolError(

@@ -256,7 +256,7 @@ def test_device_state_refusals_and_effective_times():
 
     host.run(duration_s=0.02, realtime=False)
     send(1, CommandType.PAUSE)  # idle: nothing to pause
-    send(2, CommandType.SETPOINT, 0, (3.0, 0.0))  # ankle far outside its range of motion
+    send(2, CommandType.SETPOINT, 0, (3.0, 0.0))  # outside the range: accepted, then clamped
     send(3, CommandType.SET_RANGE_OF_MOTION, 1, (0.1, 1.0))  # below the knee's stop (0.6)
     send(4, CommandType.START)
     host.run(duration_s=0.01, realtime=False)
@@ -267,12 +267,17 @@ def test_device_state_refusals_and_effective_times():
     host.run(duration_s=0.005, realtime=False)
     host.close()
     reasons = {seq: ack.reason for seq, ack in acks.items()}
-    assert reasons == {1: RefusalReason.INVALID_STATE, 2: RefusalReason.OUT_OF_RANGE,
+    assert reasons == {1: RefusalReason.INVALID_STATE, 2: RefusalReason.NONE,
                        3: RefusalReason.OUT_OF_RANGE, 4: RefusalReason.NONE,
                        5: RefusalReason.NONE, 6: RefusalReason.ESTOP_ACTIVE,
                        7: RefusalReason.NONE}
-    assert "range of motion" in acks[2].text and "mechanical" in acks[3].text
+    assert "mechanical" in acks[3].text
     s = np.concatenate([b.samples for b in batches])
+    running = s["run_state"] == RunState.RUNNING
+    # the 3 rad ankle setpoint is held at the range's upper end, flagged
+    hi = make_device("knee_ankle").supervisor.range_of_motion[0, 1]
+    assert np.all(s["joints"]["setpoint"][running, 0] == hi)
+    assert np.all(s["safety"][running] & SafetyFlag.ROM_LIMIT)
     # Accepted: effective from the next tick's sample; refused: at the last sample's time.
     assert acks[4].device_time == pytest.approx(0.021)
     assert acks[1].device_time == pytest.approx(0.020)
@@ -310,14 +315,17 @@ def test_remote_device_mirrors_the_simulated_device_methods():
         rom = remote.set_range_of_motion("knee", 0.7, 1.5)
         assert rom.accepted and rom.tick > 0, rom.message
         assert remote.set_setpoint([1.0, 1.2], [0.0, 0.1]).accepted
-        assert remote.set_setpoint([1.0, 1.6]).accepted is False  # knee above its new range
-        assert remote.last_ack.reason == RefusalReason.OUT_OF_RANGE
+        beyond = remote.set_setpoint([1.0, 1.6])  # knee above its new range: clamped
+        assert beyond.accepted
         assert "not sent" in remote.set_setpoint([1.0, float("nan")]).message
         assert remote.set_setpoint([1.0]).accepted is False  # wrong shape, not sent
         assert remote.set_assist_gain("hip", 0.5).tick == -1  # no such joint, not sent
         assert remote.set_mode(ControlMode.ASSIST).accepted
-        assert not remote.set_mode(ControlMode.POSITION).accepted
-        assert not remote.set_patient_cue([1.0, 1.0]).accepted
+        assert remote.set_mode(ControlMode.POSITION).accepted
+        assert device.mode == ControlMode.POSITION
+        assert not remote.set_mode(ControlMode.TORQUE, [0.0, 500.0]).accepted  # over capacity
+        assert remote.set_patient_cue([1.0, 1.0], [0.0, 0.1], [0.0, 2.0], 3).accepted
+        assert device.patient.repetitions_done == 3
         assert remote.pause().accepted is False and remote.start().accepted
         assert remote.pause().accepted and remote.stop().accepted
     finally:
