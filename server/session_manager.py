@@ -223,7 +223,8 @@ class LiveDevice(Protocol):
     def link(self) -> Any: ...
     def model_parameters(self) -> dict[str, float]: ...
     def patient_profile(self) -> dict[str, Any] | None: ...
-    def prepare(self, conn: sqlite3.Connection, patient: store.Patient, seed: int) -> None: ...
+    def prepare(self, conn: sqlite3.Connection, patient: store.Patient, seed: int,
+                plant: Mapping[str, float]) -> None: ...
     def release(self) -> None: ...
     def connection(self) -> str: ...
     def attach(self, manager: SessionManager) -> None: ...
@@ -231,7 +232,8 @@ class LiveDevice(Protocol):
 
 
 class _LockedLink:
-    """SimulatedDevice's command methods, serialised with its control ticks."""
+    """SimulatedDevice's command methods, serialised with its control ticks. Nothing else
+    touches the device during a session, so its command timeline replays it exactly."""
 
     def __init__(self, owner: LocalDevice) -> None:
         self._owner = owner
@@ -239,12 +241,7 @@ class _LockedLink:
     def __getattr__(self, name: str) -> Callable[..., Ack]:
         def call(*args: Any) -> Ack:
             with self._owner.lock:
-                method = getattr(self._owner.device, name)
-                ack: Ack = method(*args)
-                if name == "emergency_stop":
-                    # As the device protocol does (§5.1): latch the e-stop *and* stop, so that
-                    # clearing it never restarts motion by itself.
-                    self._owner.device.stop()
+                ack: Ack = getattr(self._owner.device, name)(*args)
                 return ack
         return call
 
@@ -310,9 +307,11 @@ class LocalDevice:
         late = f", {self.resyncs} clock re-anchors" if self.resyncs else ""
         return f"in-process{late}"
 
-    def prepare(self, conn: sqlite3.Connection, patient: store.Patient, seed: int) -> None:
-        """A fresh device for this patient; it does not tick until `release()`."""
-        fresh = simulated_device_for(conn, self.kind, patient.id, seed)
+    def prepare(self, conn: sqlite3.Connection, patient: store.Patient, seed: int,
+                plant: Mapping[str, float]) -> None:
+        """A fresh device for this patient (and the protocol's plant parameters, e.g. the
+        chair height); it does not tick until `release()`."""
+        fresh = simulated_device_for(conn, self.kind, patient.id, seed, plant=dict(plant))
         with self.lock:
             self._held = True
             old, self.device = self.device, fresh
@@ -340,9 +339,9 @@ class LocalDevice:
                         if self.device is not device:
                             n -= 1
                             break
-                        if self._manager is not None and self._manager.quiet(self.device_id):
-                            # no session, or one holding on purpose: silence is not a fault
-                            device.keep_alive()
+                        if self._manager is not None and not self._manager.has_session(
+                                self.device_id):
+                            device.keep_alive()  # idle: no session to fall silent
                         rows[n - 1] = device.tick()
                 if n and self._manager is not None:
                     self._manager.feed(self.device_id, generation, first_seq, rows[:n])
@@ -418,7 +417,10 @@ class RemoteLiveDevice:
         self.remote, self.info = remote, info
         self.generation += 1
 
-    def prepare(self, conn: sqlite3.Connection, patient: store.Patient, seed: int) -> None:
+    def prepare(self, conn: sqlite3.Connection, patient: store.Patient, seed: int,
+                plant: Mapping[str, float]) -> None:
+        # A device over the wire is built as it is; protocol v1 cannot set plant parameters
+        # (a simulated chair height stays the device's own).
         if self._relaunch is None:
             return
         remote = self._relaunch(self.device_id, patient, seed)
@@ -493,19 +495,11 @@ class SessionLink:
 
 
 class LiveRunner(SessionRunner):
-    """SessionRunner that sends no setpoints while the device holds (emergency stop):
-    a held device refuses them, and a refusal every 10 ms says nothing the e-stop event
-    did not. The protocol keeps its clock; recording goes on.
-
-    It also tells the protocol the range the session starts with: SessionRunner sends the
-    protocol's initial range to the device but leaves the protocol sweeping the range it
-    was built with (the mechanical one), whose ends a device over the wire refuses."""
+    """SessionRunner that sends no setpoints from the moment the console's emergency stop
+    is acknowledged: the runner stops the protocol when the device reports the stop, which
+    over the wire is a batch later, and a held device refuses setpoints meanwhile."""
 
     holding = False
-
-    def __init__(self, *args: Any, **kwargs: Any) -> None:
-        super().__init__(*args, **kwargs)
-        self.protocol.range_changed(self.range_of_motion)
 
     def _apply(self, instruction: Instruction) -> None:
         if not self.holding:
@@ -667,11 +661,6 @@ class SessionManager:
 
     def has_session(self, device_id: str) -> bool:
         return device_id in self._live
-
-    def quiet(self, device_id: str) -> bool:
-        """True when nobody is expected to send this device setpoints."""
-        live = self._live.get(device_id)
-        return live is None or live.runner.holding
 
     def devices(self) -> list[DeviceView]:
         with self._lock:
@@ -849,7 +838,8 @@ class SessionManager:
         return acks
 
     def clear_emergency_stop(self, device_id: str, source: str) -> Ack:
-        """Release the e-stop (and latched faults); the session stays paused until resumed."""
+        """Release the device's e-stop (and latched faults). The device stays stopped: a
+        session held by an e-stop has ended; motion needs a new session."""
         if device_id not in self._live:
             ack = self.device(device_id).link().clear_emergency_stop(source)
             if ack.accepted:
@@ -935,8 +925,9 @@ class SessionManager:
             self._record_estop(*payload)
 
     def _on_device_event(self, live: _Live, tick: int, event: SafetyEvent) -> None:
-        """Record a safety event (at its tick); a hold stops the session's motion until the
-        therapist clears it and resumes (clearing alone never restarts motion)."""
+        """Record a safety event (at its tick). After a safe stop or an e-stop the runner
+        stops the protocol and the session ends as stopped once its last motion is recorded;
+        the device stays held until the therapist clears it."""
         runner = live.runner
         live.events.append((tick, event))
         self._record_due_events(live)
@@ -945,9 +936,6 @@ class SessionManager:
                 runner.pause()
             runner.holding = True
             live.state = "emergency stop" if event.kind == "estop" else "safe stop"
-        elif event.kind == "cleared" and live.state in ("emergency stop", "safe stop"):
-            runner.holding = False
-            live.state = "paused"
         else:
             return
         self._update_view(live)
@@ -972,10 +960,11 @@ class SessionManager:
             if live.events:
                 self._record_due_events(live)
             runner.on_sample(row)
-        if runner.protocol.done and live.state == "running":
+        if runner.protocol.done:
+            # done, or given up after a safe stop or an e-stop: record the last motion, end
             live.settle -= int(keep.sum())
             if live.settle <= 0:
-                self._finish(live, "completed")
+                self._finish(live, "stopped" if runner.protocol.aborted else "completed")
                 return
         self._update_view(live)
 
@@ -1006,7 +995,7 @@ class SessionManager:
         except (store.StoreError, ProtocolError, ValueError) as exc:
             raise SessionError(str(exc)) from None
         try:
-            device.prepare(conn, patient, seed)
+            device.prepare(conn, patient, seed, cls.plant_parameters(settings))
         except Exception as exc:
             log.exception("preparing %s failed", device_id)
             raise SessionError(f"could not prepare {device_id} for {patient.code}: {exc}"
@@ -1099,11 +1088,10 @@ class SessionManager:
         self._changed()
 
     def _clear(self, device_id: str, source: str) -> Ack:
-        live = self._require(device_id)
+        live = self._live.get(device_id)
+        if live is None:  # the session ended meanwhile: clear the device itself
+            return self.device(device_id).link().clear_emergency_stop(source)
         ack = live.runner.clear_emergency_stop(source)
-        if ack.accepted:
-            live.runner.holding = False
-            live.state = "paused"  # the device is stopped: motion needs a deliberate resume
         self._update_view(live)
         self._changed()
         return ack

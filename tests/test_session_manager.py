@@ -26,6 +26,7 @@ from server.session_manager import (
 from server.transport import ZenohTransport, free_tcp_port, tcp_endpoint, zenoh_config
 from sessions import store
 from sessions.device_interface import RunState, SafetyFlag
+from sessions.replay import replay_session
 from sessions.simulated.device import SimulatedDevice
 
 DEG = math.pi / 180
@@ -125,18 +126,19 @@ def test_live_session_changes_are_acked_within_a_setpoint_period_and_logged(mana
     assert m.session("el-test").range_of_motion["elbow"] == pytest.approx((20 * DEG, 70 * DEG))
     time.sleep(2.5)  # a full sweep up to the new limit and back
 
+    wait_until(lambda: abs(float(m.recent("el-test").latest()[
+        m.recent("el-test").index["elbow_velocity"]])) > 0.3, 6, "the forearm moving")
     estop = m.emergency_stop("console test")["el-test"]
     assert estop.accepted, estop.message
-    wait_until(lambda: m.session("el-test").state == "emergency stop", 2, "the hold")
-    resume = m.resume("el-test", "therapist A")
-    assert not resume.accepted and "clear it first" in resume.message
-    time.sleep(0.3)
+    # the protocol gives up, the last motion is recorded, the session ends as stopped
+    wait_until(lambda: m.session("el-test").state == "stopped", 3, "the session to end")
+    assert m.devices()[0].session_id is None
+    assert m.devices()[0].state == "emergency stop"  # the device stays held
+    with pytest.raises(SessionError, match="no session"):
+        m.resume("el-test", "therapist A")
     cleared = m.clear_emergency_stop("el-test", "therapist A")
-    assert cleared.accepted and m.session("el-test").state == "paused"
-    assert m.resume("el-test", "therapist A").accepted
-    time.sleep(0.2)
-    final = m.stop("el-test", "therapist A")
-    assert final.state == "stopped" and m.devices()[0].session_id is None
+    assert cleared.accepted, cleared.message
+    wait_until(lambda: m.devices()[0].state == "stopped", 2, "the e-stop to clear")
 
     with m.reading() as conn:
         session = store.get_session(conn, view.session_id)
@@ -146,6 +148,10 @@ def test_live_session_changes_are_acked_within_a_setpoint_period_and_logged(mana
         events = [e.kind for e in store.list_events(conn, view.session_id)]
         commands = store.list_device_commands(conn, view.session_id)
         metrics = {x.name for x in store.list_metrics(conn, view.session_id)}
+        # the therapist's changes and the e-stop came from other threads at arbitrary
+        # moments; the record still replays exactly, each at the tick its ack named
+        report = replay_session(conn, view.session_id)
+    assert report.identical, report.summary()
     ticks = telemetry.ticks
     assert ticks[0] == 1 and np.all(np.diff(ticks) == 1)  # every sample, once, in order
     logged = [(c.name, c.old_value, c.new_value, c.changed_by, c.tick) for c in changes]
@@ -160,19 +166,21 @@ def test_live_session_changes_are_acked_within_a_setpoint_period_and_logged(mana
     assert angle[settled & before_estop].max() < 72 * DEG  # and stops at the new limit now
     flags = telemetry.channels["safety"].astype(int)
     assert not (flags[ticks <= estop.tick] & SafetyFlag.ESTOP).any()
-    held = (ticks > estop.tick) & (ticks <= cleared.tick)
+    held = ticks > estop.tick
     assert (flags[held] & SafetyFlag.ESTOP).all()
-    assert (telemetry.channels["run_state"][held] == RunState.STOPPED).all()
+    assert ticks[-1] - estop.tick >= 490  # the settling half second is recorded
+    velocity = telemetry.channels["elbow_velocity"]
+    assert abs(velocity[ticks == estop.tick][0]) > 0.3
+    halted = ticks[held & (np.abs(velocity) < 0.05)][0] - estop.tick
+    assert halted <= 100  # ms: the brakes hold the forearm within a tenth of a second
     names = [c.command for c in commands]
     assert names[:3] == ["set_range_of_motion", "set_assist_gain", "start"]
-    # no setpoints while the device held
-    assert not any(c.command == "set_setpoint" and estop.tick < c.tick < cleared.tick
-                   for c in commands)
-    assert {"started", "estop", "cleared", "resumed", "stop", "finished"} <= set(events)
+    assert not any(c.command == "set_setpoint" and c.tick > estop.tick for c in commands)
+    assert {"started", "estop", "stopped", "finished"} <= set(events)
     assert "refused" not in events
     assert {"effort_share_elbow", "rom_elbow"} <= metrics
     kinds = [n.kind for n in notices]
-    assert "estop" in kinds and "cleared" in kinds and kinds[-1] == "finished"
+    assert "estop" in kinds and "finished" in kinds and kinds[-1] == "cleared"
 
 
 def test_session_completes_by_itself_and_frees_the_device(manager):
@@ -183,11 +191,15 @@ def test_session_completes_by_itself_and_frees_the_device(manager):
     wait_until(lambda: m.session("el-test").state != "running", 10, "the session to end")
     final = m.session("el-test")
     assert final.state == "completed" and final.repetition == 1
-    assert final.time_s == pytest.approx(4.0 + 0.5, abs=0.05)  # the sweep, then 0.5 s settle
     assert not m.has_session("el-test")
     with m.reading() as conn:
         assert store.get_session(conn, view.session_id).status == "completed"
         history = store.patient_history(conn, "P-01")
+        # paced in real time, fed through the session thread, yet a pure function of its
+        # parameters, seed and command timeline: the replay is identical, bit for bit
+        report = replay_session(conn, view.session_id)
+    assert report.identical, report.summary()
+    assert report.samples == round(final.time_s * 1000)
     assert [s.session.id for s in history.sessions] == [view.session_id]
     assert "effort_share_elbow" in history.trends
     # the device is free again: a second session starts on it
@@ -256,9 +268,7 @@ def test_zenoh_device_session_is_recorded_in_session_ticks(manager):
         time.sleep(0.3)
         estop = m.emergency_stop("console test")["el-zenoh"]
         assert estop.accepted, estop.message
-        wait_until(lambda: m.session("el-zenoh").state == "emergency stop", 2, "the hold")
-        time.sleep(0.3)
-        m.stop("el-zenoh", "therapist A")
+        wait_until(lambda: m.session("el-zenoh").state == "stopped", 3, "the session to end")
     finally:
         stop.set()
         host.join(5)
@@ -285,5 +295,6 @@ def test_zenoh_device_session_is_recorded_in_session_ticks(manager):
     # the final STOP while its e-stop is latched (it refuses every command but the clear).
     refused = [e.message for e in events if e.kind == "refused"]
     assert len(refused) == 1 and refused[0].startswith("STOP refused"), refused
+    assert not any(c.command == "set_setpoint" and c.tick > estop.tick for c in commands)
     assert np.isfinite(gains).all()
     assert any(n.kind == "device" and "appeared" in n.message for n in notices)

@@ -65,6 +65,7 @@ NOTIFY = {
     "cleared": ("Cleared", "green"), "started": ("Session started", "blue"),
     "finished": ("Session ended", "green"), "paused": ("Paused", "blue"),
     "resumed": ("Resumed", "blue"), "device": ("Device", "gray"),
+    "stopped": ("Exercise stopped", "orange"),
 }
 
 
