@@ -48,7 +48,12 @@ def estimate_human_torque(kind: str, parameters: Any, angle: np.ndarray, velocit
         out[k] = _from_rigid_body(kind, rigid.inverse_dynamics(q, v, a))
     if kind == "elbow":
         out += parameters.gear_ratio**2 * parameters.motor_friction * velocity
-    return out - _midpoints(np.atleast_2d(device_torque))
+    device_torque = np.atleast_2d(device_torque)
+    if kind != "sit_to_stand":
+        # the elbow's back-EMF and the knee–ankle's springs change the delivered
+        # torque within a period; the sit-to-stand's rigid drives hold it constant
+        device_torque = _midpoints(device_torque)
+    return out - device_torque
 
 
 def _to_rigid_body(kind: str, angle: np.ndarray, velocity: np.ndarray, accel: np.ndarray
