@@ -100,6 +100,15 @@ def _bench(args: argparse.Namespace) -> int:
     return 0
 
 
+def _serve(args: argparse.Namespace) -> int:
+    import logging
+
+    from server.serve import serve_command
+
+    logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
+    return serve_command(args)
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="exotwin", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True)
@@ -120,6 +129,12 @@ def build_parser() -> argparse.ArgumentParser:
     model.add_argument("--sex", choices=("male", "female"), default="male")
     model.add_argument("--json", action="store_true")
     model.set_defaults(handler=_model)
+
+    serve = sub.add_parser("serve", help="the clinician console on the embedded defaults")
+    from server.serve import add_serve_arguments
+
+    add_serve_arguments(serve)
+    serve.set_defaults(handler=_serve)
 
     reproduce = sub.add_parser("reproduce", help="the papers' results next to ours")
     reproduce.add_argument("device", nargs="?", choices=("knee_ankle", "sit_to_stand", "elbow"))
