@@ -208,10 +208,21 @@ def replay_command(args: argparse.Namespace) -> int:
         report = replay_session(conn, int(args.session), progress=progress)
     finally:
         progress.close()
+    shadow = None
+    if not report.simulated:
+        # a real device's session: its recorded motion goes through the twin
+        from server.shadow import shadow_recorded_session
+
+        shadow = shadow_recorded_session(conn, int(args.session))
     if args.json:
-        print(json.dumps(report.as_dict(), indent=2))
+        doc = report.as_dict()
+        if shadow is not None:
+            doc["shadow"] = shadow.as_dict()
+        print(json.dumps(doc, indent=2))
     else:
         print(report.summary())
+        if shadow is not None:
+            print(shadow.summary())
     return 0 if report.identical else 1
 
 

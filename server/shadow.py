@@ -583,3 +583,58 @@ class ShadowService:
         self._queue.put(None)
         self._thread.join(timeout_s)
         self.twin.close()
+
+
+# --------------------------------------------------------------------------- recorded sessions
+
+
+@dataclass(frozen=True)
+class ShadowReplay:
+    """What the twin makes of a recorded session: the largest model mismatch per joint
+    (rad) and the horizons it flagged."""
+
+    samples: int
+    max_mismatch: dict[str, float]
+    events: list[MismatchEvent]
+
+    def as_dict(self) -> dict[str, Any]:
+        return {"samples": self.samples, "max_mismatch_rad": self.max_mismatch,
+                "flagged": [dataclasses.asdict(e) for e in self.events]}
+
+    def summary(self) -> str:
+        worst = ", ".join(f"{j} {math.degrees(v):.2f}°" for j, v in self.max_mismatch.items())
+        lines = [f"  shadow twin over {self.samples} samples: largest mismatch {worst}"]
+        lines += [f"  flagged at t = {e.t:.3f} s: {e.message}" for e in self.events[:10]]
+        return "\n".join(lines)
+
+
+def shadow_recorded_session(conn: Any, session_id: int,
+                            threshold: float = DEFAULT_THRESHOLD_RAD) -> ShadowReplay:
+    """Feed a stored session's recorded motion through its device's twin (the
+    replay of a session from a real device, which has nothing to re-simulate)."""
+    from server.device_host import rows_to_samples
+    from sessions import store
+
+    session = store.get_session(conn, session_id)
+    model = session.model
+    kind, joints = model["kind"], tuple(model["joints"])
+    names = list(model["channels"])
+    telemetry = store.read_telemetry(conn, session_id)
+    rows = np.column_stack([telemetry.channels[c] for c in names])
+    n_sensors = len(names) - 3 - 6 * len(joints)
+    samples = rows_to_samples(rows, int(telemetry.ticks[0]) if len(rows) else 0, len(joints),
+                              n_sensors)
+    parameters = _parameters_from(kind, model["parameters"])
+    twin = ShadowTwin(kind, parameters, threshold, sensors=names[3 + 6 * len(joints):])
+    try:
+        events: list[MismatchEvent] = []
+        worst = np.zeros(len(joints))
+        for start in range(0, len(samples), 1000):
+            result = twin.update(samples[start:start + 1000])
+            events += result.events
+            finite = np.where(np.isfinite(result.mismatch), np.abs(result.mismatch), 0.0)
+            if len(finite):
+                worst = np.maximum(worst, finite.max(axis=0))
+    finally:
+        twin.close()
+    return ShadowReplay(len(samples), dict(zip(joints, worst.tolist(), strict=True)), events)
