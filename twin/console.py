@@ -530,13 +530,15 @@ class Console:
         self._dirty.set()
 
     def _on_estop(self, event: viser.GuiEvent) -> None:
+        pressed = time.perf_counter()
         acks = self.manager.emergency_stop(f"the console ({self._who(event)})")
+        took_ms = 1e3 * (time.perf_counter() - pressed)
         lines = [f"{i}: {'holding' if a.accepted else 'NOT CONFIRMED — ' + a.message}"
                  for i, a in sorted(acks.items())]
         bad = any(not a.accepted for a in acks.values())
         self._tell_all("EMERGENCY STOP pressed",
-                       "; ".join(lines) or "no device is connected",
-                       "red" if bad or not acks else "orange")
+                       "; ".join(lines) + f" (confirmed in {took_ms:.0f} ms)" if acks
+                       else "no device is connected", "red" if bad or not acks else "orange")
         self._dirty.set()
 
     # ------------------------------------------------------------------ assist and range

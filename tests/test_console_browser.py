@@ -1,0 +1,361 @@
+"""The console in a real browser: headless Debian Chromium driven by Playwright against
+`python -m server.serve` on a loopback port, with the elbow device as a device_host process
+over Zenoh (the real path). The tests run in file order on one server and one session:
+
+    page loads, 3D canvas drawn → create a patient, start an elbow-assist session (SQLite)
+    → k_g slider changes the human effort share (parameter-change log)
+    → narrowing the range stops the joint at the new limit
+    → a second page shows the same state; the e-stop halts the joint within 100 ms
+
+Timings are measured on the device's clock from the stored telemetry (1 kHz), not on the
+test's wall clock. Needs /usr/bin/chromium (apt-get install chromium).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from collections.abc import Callable, Iterator
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from sessions import store
+from sessions.device_interface import SafetyFlag
+
+CHROMIUM = "/usr/bin/chromium"
+LAUNCH_FLAGS = ["--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
+                "--disable-background-networking", "--disable-component-update",
+                "--disable-sync"]
+VIEWPORT = {"width": 1600, "height": 1000}
+DEG = math.pi / 180
+CODE = "P-BROWSER"
+
+pytestmark = pytest.mark.skipif(not os.path.exists(CHROMIUM), reason="needs Debian chromium")
+sync_api = pytest.importorskip("playwright.sync_api")
+
+# Measured numbers, printed at the end of the module (pytest -s shows them).
+MEASURED: dict[str, float] = {}
+
+
+def wait_until(condition: Callable[[], object], timeout_s: float, what: str) -> object:
+    deadline = time.monotonic() + timeout_s
+    while True:
+        value = condition()
+        if value:
+            return value
+        if time.monotonic() > deadline:
+            raise AssertionError(f"timed out after {timeout_s} s waiting for {what}")
+        time.sleep(0.05)
+
+
+# --------------------------------------------------------------------------- fixtures
+
+
+class Console:
+    """The server process, its store and the first browser page."""
+
+    def __init__(self, proc: subprocess.Popen[str], url: str, db: Path, page: object,
+                 context: object) -> None:
+        self.proc, self.url, self.db, self.page, self.context = proc, url, db, page, context
+        self.session_id: int | None = None
+
+    def read(self, fn: Callable[..., object]) -> object:
+        conn = store.open_store(self.db, recover=False)
+        try:
+            return fn(conn)
+        finally:
+            conn.close()
+
+    def telemetry(self) -> store.Telemetry:
+        return self.read(lambda c: store.read_telemetry(c, self.session_id))  # type: ignore
+
+    def changes(self) -> list[store.ParameterChange]:
+        return self.read(lambda c: store.list_parameter_changes(c, self.session_id))  # type: ignore
+
+
+@pytest.fixture(scope="module")
+def console(built_fmus) -> Iterator[Console]:
+    tmp = Path(tempfile.mkdtemp(prefix="exotwin-browser-"))
+    db = tmp / "exotwin.sqlite"
+    log = tmp / "serve.log"  # a file, not a pipe: a full pipe would stall the server
+    with open(log, "w") as out:
+        proc = subprocess.Popen(
+            [sys.executable, "-m", "server.serve", "--port", "0", "--db", str(db),
+             "--demo-kinds", "elbow"],
+            stdout=out, stderr=subprocess.STDOUT, text=True,
+            cwd=Path(__file__).resolve().parents[1])
+    try:
+        def ready() -> str | None:
+            for line in log.read_text().splitlines():
+                if line.startswith("{") and json.loads(line).get("event") == "ready":
+                    return json.loads(line)["url"]
+            assert proc.poll() is None, f"server exited: {log.read_text()}"
+            return None
+
+        url = wait_until(ready, 60, "the server to be ready")
+        assert url.startswith("http://127.0.0.1:")  # loopback by default
+        with sync_api.sync_playwright() as pw:
+            context = pw.chromium.launch_persistent_context(
+                str(tmp / "chromium-profile"), executable_path=CHROMIUM, headless=True,
+                args=LAUNCH_FLAGS, viewport=VIEWPORT)
+            page = context.new_page()
+            started = time.monotonic()
+            page.goto(url)
+            page.get_by_role("button", name="EMERGENCY STOP").wait_for(timeout=30_000)
+            MEASURED["page_load_s"] = time.monotonic() - started
+            yield Console(proc, url, db, page, context)
+            context.close()
+    finally:
+        proc.terminate()
+        try:
+            proc.wait(20)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+        print("\nmeasured:", json.dumps({k: round(v, 4) for k, v in MEASURED.items()}))
+
+
+# --------------------------------------------------------------------------- page helpers
+
+
+def row(page: object, label: str) -> object:
+    """The control next to a label (viser puts the label and its input side by side; it
+    breaks labels after '_' with <wbr>, which :text-is does not see through)."""
+    return page.locator(f'label:text("{label}")').locator(  # type: ignore[attr-defined]
+        "xpath=../../following-sibling::div[1]")
+
+
+def status_text(page: object) -> str:
+    return page.locator("text=/view \\d+ fps/").first.inner_text()  # type: ignore
+
+
+def canvas_pixels(page: object) -> np.ndarray:
+    import io
+
+    from PIL import Image
+
+    png = page.locator("canvas").first.screenshot()  # type: ignore[attr-defined]
+    return np.asarray(Image.open(io.BytesIO(png)).convert("RGB"), dtype=float)
+
+
+def drag_range_thumb(page: object, label: str, thumb: int, value: float, lo: float,
+                     hi: float) -> None:
+    """Drag one handle of a two-handled range slider to `value` with the mouse."""
+    control = row(page, label)
+    track = control.locator(".multi-slider-track-container")
+    box = track.bounding_box()
+    handle = control.locator(".multi-slider-thumb").nth(thumb).bounding_box()
+    x0, y = handle["x"] + handle["width"] / 2, handle["y"] + handle["height"] / 2
+    x1 = box["x"] + (value - lo) / (hi - lo) * box["width"]
+    page.mouse.move(x0, y)  # type: ignore[attr-defined]
+    page.mouse.down()  # type: ignore[attr-defined]
+    page.mouse.move(x1, y, steps=8)  # type: ignore[attr-defined]
+    page.mouse.up()  # type: ignore[attr-defined]
+
+
+def window_mean(telemetry: store.Telemetry, channel: str, start: int, stop: int) -> float:
+    keep = (telemetry.ticks > start) & (telemetry.ticks <= stop)
+    return float(telemetry.channels[channel][keep].mean())
+
+
+# --------------------------------------------------------------------------- the tests
+
+
+def test_page_loads_and_the_twin_is_drawn(console):
+    page = console.page
+    assert MEASURED["page_load_s"] < 20
+    wait_until(lambda: "idle" in status_text(page), 20, "the elbow device to be listed")
+    pixels = canvas_pixels(page)
+    assert pixels.shape[0] > 300 and pixels.shape[1] > 300
+    # not blank: the twin's colours are there, not one background shade
+    MEASURED["canvas_pixel_std"] = float(pixels.std())
+    colours = len(np.unique(pixels.reshape(-1, 3)[::7], axis=0))
+    MEASURED["canvas_colours"] = colours
+    assert pixels.std() > 5.0 and colours > 50
+    assert "DEMO-01" in page.content()  # the demo patient, under its code
+
+
+def test_create_patient_and_start_a_session_records_it(console):
+    page = console.page
+    page.get_by_text("New patient").click()
+    row(page, "Code (pseudonym)").locator("input").fill(CODE)
+    row(page, "Body mass (kg)").locator("input").fill("82")
+    row(page, "Height (m)").locator("input").fill("1.81")
+    page.get_by_role("combobox", name="Affected side").click()
+    page.get_by_role("option", name="right").click()
+    time.sleep(0.5)  # let the typed values reach the server before the click
+    page.get_by_role("button", name="Create patient").click()
+    patient = wait_until(lambda: console.read(lambda c: next(
+        (p for p in store.list_patients(c) if p.code == CODE), None)), 10, "the patient")
+    assert (patient.body_mass_kg, patient.height_m, patient.affected_side) == (82.0, 1.81,
+                                                                               "right")
+    wait_until(lambda: page.get_by_role("combobox", name="Patient").input_value() == CODE, 5,
+               "the new patient to be selected")
+
+    # the protocol's parameters on the page: enough repetitions to outlast these tests
+    page.get_by_role("tab", name="Protocol").click()
+    assert page.get_by_role("combobox", name="Protocol").input_value() == "Elbow assist"
+    reps = page.get_by_role("textbox", name="repetitions", exact=True)
+    reps.fill("30")
+    wait_until(lambda: reps.input_value() == "30", 5, "the repetitions to be set")
+    time.sleep(0.5)
+    page.get_by_role("button", name="Start session").click()
+    wait_until(lambda: "running" in status_text(page) and CODE in status_text(page), 30,
+               "the session to run")
+    sessions = console.read(lambda c: store.list_sessions(c, patient=CODE))
+    assert len(sessions) == 1 and sessions[0].protocol == "elbow_assist"
+    assert sessions[0].status == "running"
+    console.session_id = sessions[0].id
+    parameters = console.read(lambda c: store.get_protocol_parameters(c, console.session_id))
+    assert parameters["reps"].value == 30 and parameters["period_s"].unit == "s"
+    # the device is opaque, never the patient: no patient data in its id (the Zenoh keys)
+    assert CODE not in sessions[0].device_id and sessions[0].device_id.startswith("el-")
+    wait_until(lambda: len(console.telemetry()) >= 2000, 15, "2 s of stored telemetry")
+    telemetry = console.telemetry()
+    assert np.all(np.diff(telemetry.ticks) == 1)
+    angle = telemetry.channels["elbow_angle"]
+    assert np.ptp(angle) > 10 * DEG  # the forearm moves
+
+
+def test_moving_the_assist_slider_changes_the_effort_share(console):
+    page = console.page
+    page.get_by_role("tab", name="Assist & range").click()
+    slider = row(page, "k_g elbow (%)").locator("[role=slider]")
+    slider.wait_for()
+    assert slider.get_attribute("aria-valuenow") == "50"  # the protocol's k_g
+    time.sleep(1.5)  # a stretch at 50 % to compare with
+    slider.focus()
+    slider.press("End")  # → 100 %: the device carries all the static torque
+    change = wait_until(lambda: next((c for c in console.changes()
+                                      if c.name == "assist_gain.elbow"), None), 5,
+                        "the change in the log")
+    assert (change.old_value, change.new_value) == (0.5, 1.0)
+    assert change.changed_by.startswith("console browser")
+    wait_until(lambda: console.telemetry().ticks[-1] > change.tick + 2500, 15,
+               "2.5 s of telemetry after the change")
+    telemetry = console.telemetry()
+    before = window_mean(telemetry, "elbow_effort_share", change.tick - 1500, change.tick)
+    after = window_mean(telemetry, "elbow_effort_share", change.tick + 500, change.tick + 2500)
+    MEASURED["effort_share_at_kg_50"] = before
+    MEASURED["effort_share_at_kg_100"] = after
+    assert after < before - 0.1, (before, after)
+
+
+def test_narrowing_the_range_stops_the_joint_at_the_new_limit(console):
+    page = console.page
+    wait_until(lambda: "phase rest" in status_text(page), 12, "the rest between sweeps")
+    drag_range_thumb(page, "Range elbow (°)", thumb=1, value=70, lo=0, hi=150)
+    # a drag sends the values it passes through; each is applied and logged, the last stays
+    def last_change() -> store.ParameterChange | None:
+        changes = [c for c in console.changes() if c.name == "range_of_motion.elbow.high"]
+        return changes[-1] if changes and float(changes[-1].new_value) < 80 * DEG else None
+
+    change = wait_until(last_change, 5, "the range change in the log")
+    new_high = float(change.new_value)
+    MEASURED["range_changes_logged_for_one_drag"] = len(
+        [c for c in console.changes() if c.name == "range_of_motion.elbow.high"])
+    assert 60 * DEG < new_high < 80 * DEG, math.degrees(new_high)
+    wait_until(lambda: console.telemetry().ticks[-1] > change.tick + 5000, 15,
+               "a whole sweep at the new range")
+    telemetry = console.telemetry()
+    ticks, angle = telemetry.ticks, telemetry.channels["elbow_angle"]
+    earlier = angle[ticks <= change.tick].max()
+    later = angle[(ticks > change.tick + 300) & (ticks <= change.tick + 5000)].max()
+    MEASURED["range_high_deg"] = math.degrees(new_high)
+    MEASURED["max_angle_before_deg"] = math.degrees(earlier)
+    MEASURED["max_angle_after_deg"] = math.degrees(later)
+    assert earlier > new_high + 15 * DEG  # it used to go well past the new limit
+    assert later < new_high + 2 * DEG  # and now stops at it
+    assert later > new_high - 10 * DEG  # still moving up to it, not stuck low
+    events = console.read(lambda c: [e.kind for e in store.list_events(c, console.session_id)])
+    assert "safe_stop" not in events
+
+
+def test_two_pages_agree_and_the_emergency_stop_halts_within_100_ms(console):
+    page = console.page
+    other = console.context.new_page()
+    other.goto(console.url)
+    other.get_by_role("button", name="EMERGENCY STOP").wait_for(timeout=30_000)
+    wait_until(lambda: f"session {console.session_id} ({CODE})" in status_text(other), 10,
+               "the second page to show the running session")
+    # a change on one page shows on the other
+    other.get_by_role("tab", name="Assist & range").click()
+    mirrored = row(other, "k_g elbow (%)").locator("[role=slider]")
+    assert mirrored.get_attribute("aria-valuenow") == "100"
+    slider = row(page, "k_g elbow (%)").locator("[role=slider]")
+    slider.focus()
+    for _ in range(3):
+        slider.press("ArrowLeft")
+    wait_until(lambda: mirrored.get_attribute("aria-valuenow") == "97", 5,
+               "the other page's slider to follow")
+
+    # e-stop mid-sweep, while the forearm moves fast: a quarter into the 4 s sweep (the
+    # store has each repetition's start a few ms after it happens)
+    def repetitions() -> int:
+        return len(console.read(lambda c: store.list_events(c, console.session_id,
+                                                            kind="repetition_start")))
+
+    seen = repetitions()
+    wait_until(lambda: repetitions() > seen, 8, "the next repetition to start")
+    time.sleep(0.9)
+    # when the browser dispatches the click (Playwright first waits for the button to be
+    # stable, which on a loaded software-rendered page takes frames)
+    page.evaluate("document.addEventListener('pointerdown', () => "
+                  "{ window.exotwinPressedAt = Date.now(); }, {capture: true, once: true})")
+    clicked, clicked_at = time.monotonic(), time.time()
+    page.get_by_role("button", name="EMERGENCY STOP").click()
+    pressed_at = page.evaluate("window.exotwinPressedAt") / 1000.0
+    notice = other.get_by_text("confirmed in").first
+    notice.wait_for(timeout=5_000)
+    MEASURED["estop_click_to_other_page_notice_s"] = time.monotonic() - clicked
+    # the server's own measure: button callback to every device's ack
+    server_ms = float(notice.inner_text().split("confirmed in ")[1].split(" ms")[0])
+    MEASURED["estop_callback_to_acks_ms"] = server_ms
+    assert server_ms < 100
+    change = wait_until(lambda: next((c for c in console.changes()
+                                      if c.name == "emergency_stop"), None), 5,
+                        "the e-stop in the log")
+    # the exercise gives up, the last half second is recorded and the session ends stopped
+    MEASURED["estop_playwright_click_to_recorded_s"] = change.changed_at.timestamp() - clicked_at
+    press_to_recorded = change.changed_at.timestamp() - pressed_at
+    MEASURED["estop_browser_press_to_recorded_s"] = press_to_recorded
+    assert press_to_recorded < 0.5  # press → websocket → device ack → stored
+    wait_until(lambda: console.read(lambda c: store.get_session(
+        c, console.session_id).status) == "stopped", 10, "the stored session to stop")
+    telemetry = console.telemetry()
+    ticks = telemetry.ticks
+    flags = telemetry.channels["safety"].astype(int)
+    velocity = telemetry.channels["elbow_velocity"]
+    angle = telemetry.channels["elbow_angle"]
+    after = ticks > change.tick
+    assert not (flags[ticks <= change.tick] & SafetyFlag.ESTOP).any()
+    assert (flags[after] & SafetyFlag.ESTOP).all()  # from the ack tick on, every sample
+    moving = abs(velocity[ticks == change.tick][0])
+    stopped = np.flatnonzero(after & (np.abs(velocity) < 0.05))
+    halt_ms = float(ticks[stopped[0]] - change.tick)  # 1 tick = 1 ms
+    MEASURED["estop_velocity_at_ack_rad_s"] = moving
+    MEASURED["estop_halt_ms"] = halt_ms
+    held = after & (ticks > change.tick + 100)
+    MEASURED["estop_max_velocity_after_100ms_rad_s"] = float(np.abs(velocity[held]).max())
+    MEASURED["estop_drift_after_100ms_deg"] = float(np.ptp(angle[held]) / DEG)
+    assert moving > 0.3  # it was moving when the button was pressed
+    assert halt_ms <= 100
+    assert np.ptp(angle[held]) < 2 * DEG  # and it is held there
+    assert ticks[-1] - change.tick >= 400
+
+    # both pages show the device held; clearing it on the second shows on the first
+    for p in (page, other):
+        wait_until(lambda p=p: "emergency stop" in status_text(p) and "last session" in
+                   status_text(p), 10, "the held device on both pages")
+    other.get_by_role("button", name="Clear emergency stop").click()
+    wait_until(lambda: "emergency stop" not in status_text(page).split("\n")[0], 10,
+               "the first page to show the device released")
+    events = console.read(lambda c: [e.kind for e in store.list_events(c, console.session_id)])
+    assert {"estop", "stopped", "finished"} <= set(events)
+    other.close()
