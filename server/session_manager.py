@@ -44,6 +44,7 @@ from sessions.device_interface import JOINT_FIELDS, Ack, RunState, SafetyFlag
 from sessions.headless import SETTLE_S, simulated_device_for
 from sessions.protocols import PROTOCOLS, protocol_class
 from sessions.protocols.base import Instruction, ProtocolError
+from sessions.protocols.base import Protocol as TherapyProtocol
 from sessions.runner import SessionInfo, SessionRunner, model_parameters, profile_dict
 from sessions.safety import SafetyEvent
 from sessions.simulated.device import SimulatedDevice
@@ -554,6 +555,7 @@ class SessionManager:
         self._queue: queue.PriorityQueue[tuple[int, int, str, Any]] = queue.PriorityQueue()
         self._order = itertools.count()
         self._pending: dict[tuple[str, str, str], _Pending] = {}
+        self._preparing: set[str] = set()
         self._notice_listeners: list[Callable[[Notice], None]] = []
         self._state_listeners: list[Callable[[], None]] = []
         self._thread: threading.Thread | None = None
@@ -674,6 +676,8 @@ class SessionManager:
         state = "offline" if offline else device_state(latest)
         if live is None and state == "watchdog hold":
             state = "idle (holding)"
+        if device_id in self._preparing:
+            state = "preparing a session"
         return DeviceView(
             device_id=device_id, kind=device.kind, joints=device.joints,
             channels=device.channels, simulated=device.simulated, source=device.source,
@@ -774,13 +778,39 @@ class SessionManager:
     def start_session(self, device_id: str, patient: int | str, protocol: str,
                       settings: Mapping[str, Any], *, started_by: str,
                       seed: int | None = None) -> SessionView:
-        """Validate, prepare the device for the patient, record, and start the protocol."""
-        seed = secrets.randbelow(2**31) if seed is None else seed
+        """Validate, prepare the device for the patient, record, and start the protocol.
 
-        def start(conn: sqlite3.Connection) -> SessionView:
-            return self._start(conn, device_id, patient, protocol, dict(settings), seed,
-                               started_by)
-        return self._blocking(start, START_TIMEOUT_S)
+        Preparing a simulated device may restart its process (a second or so): that runs
+        here, in the caller's thread, so that the session thread goes on serving the other
+        devices' sessions meanwhile."""
+        seed = secrets.randbelow(2**31) if seed is None else seed
+        settings = dict(settings)
+        with self._lock:
+            if device_id in self._preparing:
+                raise SessionError(f"{device_id} is being prepared for another session")
+            self._preparing.add(device_id)
+        self._changed()
+        device = None
+        try:
+            with self.reading() as conn:
+                device, record, cls = self._check_start(conn, device_id, patient, protocol,
+                                                        settings)
+                try:
+                    device.prepare(conn, record, seed, cls.plant_parameters(settings))
+                except Exception as exc:
+                    log.exception("preparing %s failed", device_id)
+                    raise SessionError(f"could not prepare {device_id} for {record.code}: "
+                                       f"{exc}") from None
+
+            def begin(conn: sqlite3.Connection) -> SessionView:
+                return self._begin(conn, device, record, cls, settings, seed)
+            return self._blocking(begin, START_TIMEOUT_S)
+        finally:
+            if device is not None:
+                device.release()
+            with self._lock:
+                self._preparing.discard(device_id)
+            self._changed()
 
     def set_assist_gain(self, device_id: str, joint: str, gain: float, changed_by: str) -> Ack:
         """k_g of one joint (0–1) in the running session; the device's ack."""
@@ -974,9 +1004,10 @@ class SessionManager:
             raise SessionError(f"no session is running on {device_id}")
         return live
 
-    def _start(self, conn: sqlite3.Connection, device_id: str, patient_ref: int | str,
-               protocol_name: str, settings: dict[str, Any], seed: int,
-               started_by: str) -> SessionView:
+    def _check_start(self, conn: sqlite3.Connection, device_id: str, patient_ref: int | str,
+                     protocol_name: str, settings: dict[str, Any]
+                     ) -> tuple[LiveDevice, store.Patient, type[TherapyProtocol]]:
+        """Everything a start needs, checked before anything is touched or written."""
         device = self.device(device_id)
         if device_id in self._offline:
             raise SessionError(f"{device_id} is offline")
@@ -994,12 +1025,15 @@ class SessionManager:
             cls(device.kind, device.joints, settings, device.mechanical_range)  # validate only
         except (store.StoreError, ProtocolError, ValueError) as exc:
             raise SessionError(str(exc)) from None
-        try:
-            device.prepare(conn, patient, seed, cls.plant_parameters(settings))
-        except Exception as exc:
-            log.exception("preparing %s failed", device_id)
-            raise SessionError(f"could not prepare {device_id} for {patient.code}: {exc}"
-                               ) from None
+        return device, patient, cls
+
+    def _begin(self, conn: sqlite3.Connection, device: LiveDevice, patient: store.Patient,
+               cls: type[TherapyProtocol], settings: dict[str, Any], seed: int) -> SessionView:
+        """In the session thread: record the session and start the protocol."""
+        device_id = device.device_id
+        if device_id in self._live:  # checked before, but a start may have raced this one
+            raise SessionError(f"{device_id} already runs session "
+                               f"{self._live[device_id].runner.session_id}")
         try:
             protocol = cls(device.kind, device.joints, settings, device.mechanical_range)
             info = SessionInfo(kind=device.kind, joints=device.joints, channels=device.channels,

@@ -298,3 +298,47 @@ def test_zenoh_device_session_is_recorded_in_session_ticks(manager):
     assert not any(c.command == "set_setpoint" and c.tick > estop.tick for c in commands)
     assert np.isfinite(gains).all()
     assert any(n.kind == "device" and "appeared" in n.message for n in notices)
+
+
+def test_a_relaunched_device_takes_the_patient_and_others_keep_running(manager):
+    """serve's demo devices are device_host processes, restarted for each session's
+    patient; the restart happens outside the session thread, so a session already running
+    on another device is not starved (its device would hold on its watchdog)."""
+    from server.serve import SimulatorProcesses
+
+    m, _ = manager
+    m.add_patient("P-TALL", body_mass_kg=95.0, height_m=1.90, sex="male")
+    elbow(m)
+    running = m.start_session("el-test", "P-01", "elbow_assist", {}, started_by="therapist A")
+    endpoint = tcp_endpoint(free_tcp_port())
+    transport = ZenohTransport.open(zenoh_config(listen=[endpoint]))
+    bridge = DirectoryBridge(m)
+    simulators = SimulatorProcesses(endpoint, bridge)
+    bridge.relaunch = simulators.relaunch
+    bridge.open(transport)
+    try:
+        simulators.launch("elbow", "el-proc")
+        simulators.wait_for("el-proc")
+        before = bridge.directory.device("el-proc")
+        default_mass = before.info.model_parameters["forearm_mass"]
+        started = time.monotonic()
+        view = m.start_session("el-proc", "P-TALL", "elbow_assist", {},
+                               started_by="therapist B")
+        took = time.monotonic() - started
+        after = bridge.directory.device("el-proc")
+        assert after is not before  # a new process
+        assert after.info.model_parameters["forearm_mass"] > default_mass * 1.2
+        time.sleep(0.5)
+        assert m.session("el-proc").state == "running"
+        with m.reading() as conn:
+            model = store.get_session(conn, view.session_id).model
+            assert model["parameters"]["forearm_mass"] == after.info.model_parameters[
+                "forearm_mass"]
+            events = [e.kind for e in store.list_events(conn, running.session_id)]
+        assert took > 0.5  # the restart outlasted the device watchdog (0.5 s) ...
+        assert "watchdog" not in events and m.session("el-test").state == "running"
+        m.stop("el-proc", "therapist B")
+    finally:
+        simulators.close()
+        bridge.close()
+        transport.close()

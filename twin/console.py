@@ -88,7 +88,10 @@ def joint_label(kind: str, joint: str) -> str:
 def parameter_label(spec: ParameterSpec) -> str:
     """A short label with the unit; the description becomes the hint."""
     words = spec.description.split(",")[0]
-    text = words if len(words) <= 32 else spec.name.replace("_", " ")
+    name = spec.name
+    for suffix in ("_deg", "_dps", "_nm", "_m", "_s"):  # the unit is shown after the label
+        name = name.removesuffix(suffix)
+    text = words if len(words) <= 32 else name.replace("_", " ")
     if _is_share(spec):
         return f"{text} (%)"
     return text if spec.unit in ("", "1") else f"{text} ({spec.unit})"
