@@ -6,6 +6,7 @@ over Zenoh (the real path). The tests run in file order on one server and one se
     → k_g slider changes the human effort share (parameter-change log)
     → narrowing the range stops the joint at the new limit
     → a second page shows the same state; the e-stop halts the joint within 100 ms
+    → the history lists the session, with its trend; names only when asked; CSV export
 
 Timings are measured on the device's clock from the stored telemetry (1 kHz), not on the
 test's wall clock. Needs /usr/bin/chromium (apt-get install chromium).
@@ -185,6 +186,7 @@ def test_create_patient_and_start_a_session_records_it(console):
     page = console.page
     page.get_by_text("New patient").click()
     row(page, "Code (pseudonym)").locator("input").fill(CODE)
+    row(page, "Display name (optional)").locator("input").fill("Test Person")
     row(page, "Body mass (kg)").locator("input").fill("82")
     row(page, "Height (m)").locator("input").fill("1.81")
     page.get_by_role("combobox", name="Affected side").click()
@@ -359,3 +361,31 @@ def test_two_pages_agree_and_the_emergency_stop_halts_within_100_ms(console):
     events = console.read(lambda c: [e.kind for e in store.list_events(c, console.session_id)])
     assert {"estop", "stopped", "finished"} <= set(events)
     other.close()
+
+
+def test_history_shows_the_session_with_its_trend_and_exports_csv(console):
+    page = console.page
+    assert "Test Person" not in page.content()  # names stay hidden ...
+    page.get_by_role("tab", name="Patient").click()
+    page.get_by_text("Show names").click()
+    wait_until(lambda: page.get_by_role("combobox", name="Patient").input_value()
+               == f"{CODE} — Test Person", 5, "the name, once asked for")
+    page.get_by_text("Show names").click()
+    wait_until(lambda: "Test Person" not in page.content(), 5, "the name to hide again")
+
+    page.get_by_role("tab", name="History").click()
+    table = page.locator("table").filter(has_text="elbow assist")
+    wait_until(lambda: table.count() == 1 and "stopped" in table.inner_text(), 10,
+               "the session in the history table")
+    assert str(console.session_id) in table.inner_text()
+    assert page.locator(".js-plotly-plot").count() >= 1  # the metric's trend
+    metric = page.get_by_role("combobox", name="Metric").input_value()
+    assert metric.startswith("effort_share")
+    assert page.get_by_text("since baseline").count() >= 1  # the change, in words
+    with page.expect_download(timeout=20_000) as download:
+        page.get_by_role("button", name="Telemetry CSV").click()
+    lines = Path(download.value.path()).read_text().splitlines()
+    assert download.value.suggested_filename == (
+        f"{CODE}_session{console.session_id}_telemetry.csv")
+    assert lines[0].startswith("tick,time_s,t,safety,run_state,elbow_angle")
+    assert len(lines) - 1 == len(console.telemetry())  # every stored sample

@@ -41,7 +41,7 @@ from server.session_manager import (
 from sessions import export, store
 from sessions.protocols import PROTOCOLS
 from sessions.protocols.base import ParameterSpec
-from twin.plots import LivePlots, empty_figure, sessions_table, trend_figure
+from twin.plots import LivePlots, empty_figure, sessions_table, trend_figure, trend_summary
 from twin.scene import TwinScene, camera_view, pose_from_row
 
 log = logging.getLogger(__name__)
@@ -239,6 +239,7 @@ class Console:
         with self.tabs.add_tab("History", viser.Icon.HISTORY):
             self.history_md = gui.add_markdown("_Pick a patient._")
             self.metric_dropdown = gui.add_dropdown("Metric", ("–",))
+            self.trend_md = gui.add_markdown("")
             self.trend_plot = gui.add_plotly(empty_figure("No sessions yet"), aspect=1.6)
             self.export_session = gui.add_dropdown("Session to export", ("–",))
             self.export_telemetry = gui.add_button("Telemetry CSV", icon=viser.Icon.DOWNLOAD)
@@ -788,6 +789,7 @@ class Console:
 
     def _show_trend(self) -> None:
         trend = self._history_trends.get(self.metric_dropdown.value)
+        self._set_text(self.trend_md, "" if trend is None else trend_summary(trend))
         self.trend_plot.figure = trend_figure(trend) if trend is not None else \
             empty_figure("No sessions with metrics yet")
 

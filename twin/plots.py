@@ -88,12 +88,13 @@ class LivePlots:
 
 # --------------------------------------------------------------------------- history
 
-# The metrics the session table shows, when a session has them (per joint: the first joint).
-TABLE_METRICS = ("repetitions", "duration", "rom", "effort_share", "peak_human_torque",
-                 "tracking_error_rms")
+# The metrics the session table shows, when a session has them (per joint: the first
+# joint); the Metric chooser below the table shows any metric's trend.
+TABLE_METRICS = ("repetitions", "rom", "effort_share")
+SHORT = {"repetitions": "reps", "rom": "range", "effort_share": "human share"}
 
 
-def _metric_value(metrics: dict, name: str, joints_first: bool = True) -> tuple[str, str]:
+def _metric_value(metrics: dict, name: str) -> tuple[str, str]:
     if name in metrics:
         m = metrics[name]
         return f"{m.value:.3g}", m.unit
@@ -108,18 +109,19 @@ def sessions_table(history: PatientHistory) -> str:
     """Every session of the patient, one row each (markdown)."""
     if not history.sessions:
         return "_No sessions yet._"
-    header = ["#", "date (UTC)", "protocol", "status"]
+    header = ["#", "UTC", "protocol", "status"]
     units: dict[str, str] = {}
     rows = []
     for summary in history.sessions:
         s = summary.session
-        cells = [str(s.id), s.started_at.strftime("%Y-%m-%d %H:%M"), s.protocol, s.status]
+        cells = [str(s.id), s.started_at.strftime("%m-%d %H:%M"), s.protocol.replace("_", " "),
+                 s.status]
         for name in TABLE_METRICS:
             value, unit = _metric_value(summary.metrics, name)
             units.setdefault(name, unit)
             cells.append(value)
         rows.append(cells)
-    header += [f"{n.replace('_', ' ')} ({units[n]})" if units.get(n) else n.replace("_", " ")
+    header += [f"{SHORT[n]} ({units[n]})" if units.get(n) not in (None, "", "1") else SHORT[n]
                for n in TABLE_METRICS]
     lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
     lines += ["| " + " | ".join(r) + " |" for r in rows]
@@ -131,6 +133,14 @@ def change_text(trend: MetricTrend) -> str:
     unit = f" {trend.unit}" if trend.unit and trend.unit != "1" else ""
     pct = "" if trend.change_pct is None else f" ({trend.change_pct:+.0f} %)"
     return f"{trend.change:+.3g}{unit}{pct} since baseline"
+
+
+def trend_summary(trend: MetricTrend) -> str:
+    """Baseline, latest and the change, in words (markdown)."""
+    unit = "" if trend.unit in ("", "1") else f" {trend.unit}"
+    return (f"**{trend.name}**: baseline {trend.baseline:.3g}{unit}, latest "
+            f"{trend.latest:.3g}{unit} — **{change_text(trend)}** "
+            f"({len(trend.points)} sessions)")
 
 
 def trend_figure(trend: MetricTrend) -> go.Figure:
@@ -147,8 +157,7 @@ def trend_figure(trend: MetricTrend) -> go.Figure:
     unit = "" if trend.unit in ("", "1") else f" ({trend.unit})"
     slope = ("" if trend.slope_per_session is None or not math.isfinite(trend.slope_per_session)
              else f", {trend.slope_per_session:+.3g}/session")
-    fig.update_layout(title=dict(text=f"{trend.name}{unit}: {change_text(trend)}{slope}",
-                                 font=dict(size=12)),
+    fig.update_layout(title=dict(text=f"{trend.name}{unit}{slope}", font=dict(size=12)),
                       xaxis_title="session", yaxis_title=f"{trend.name}{unit}",
                       margin=dict(l=50, r=10, t=40, b=40), height=280, showlegend=False)
     fig.update_xaxes(dtick=1)
