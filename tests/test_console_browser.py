@@ -114,12 +114,15 @@ def console(built_fmus) -> Iterator[Console]:
             yield Console(proc, url, db, page, context)
             context.close()
     finally:
-        proc.terminate()
+        proc.terminate()  # SIGTERM, as a service manager stops it
         try:
-            proc.wait(20)
+            code = proc.wait(20)
         except subprocess.TimeoutExpired:
             proc.kill()
+            code = None
         print("\nmeasured:", json.dumps({k: round(v, 4) for k, v in MEASURED.items()}))
+    assert code == 0, log.read_text()[-3000:]  # a clean shutdown ...
+    assert "Traceback" not in log.read_text(), log.read_text()[-3000:]  # ... without errors
 
 
 # --------------------------------------------------------------------------- page helpers

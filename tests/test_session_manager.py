@@ -8,6 +8,7 @@ import math
 import threading
 import time
 from collections.abc import Callable, Iterator
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -342,3 +343,54 @@ def test_a_relaunched_device_takes_the_patient_and_others_keep_running(manager):
         simulators.close()
         bridge.close()
         transport.close()
+
+
+# --------------------------------------------------------------------------- serve
+
+
+def test_serve_refuses_to_leave_loopback_unless_told(tmp_path):
+    from server.serve import serve
+
+    with pytest.raises(ValueError, match="allow-remote"):
+        serve(host="0.0.0.0", port=0, db=str(tmp_path / "x.sqlite"), demo=False)
+    assert not (tmp_path / "x.sqlite").exists()  # refused before anything was opened
+
+
+def test_serve_shuts_down_cleanly_ending_a_running_session(tmp_path, built_fmus):
+    """A stop (what SIGINT/SIGTERM set) ends a running session as stopped, with its
+    metrics, and the device processes go away."""
+    from server.serve import Served, serve
+
+    db = tmp_path / "exotwin.sqlite"
+    stop = threading.Event()
+    served: list[Served] = []
+    thread = threading.Thread(target=serve, kwargs=dict(
+        port=0, db=str(db), demo_kinds=("elbow",), stop=stop, on_ready=served.append))
+    thread.start()
+    try:
+        wait_until(lambda: served, 30, "the console")
+        s = served[0]
+        assert s.url.startswith("http://127.0.0.1:")
+        (device_id,) = s.device_ids
+        view = s.manager.start_session(device_id, "DEMO-01", "elbow_assist", {},
+                                       started_by="therapist A")
+        time.sleep(1.0)
+    finally:
+        stop.set()
+        thread.join(60)
+    assert not thread.is_alive()
+    with store.open_store(db) as conn:
+        session = store.get_session(conn, view.session_id)
+        assert session.status == "stopped"
+        assert store.list_metrics(conn, view.session_id)  # computed at the stop
+        assert [p.code for p in store.list_patients(conn)] == ["DEMO-01"]
+    hosts = [p for p in Path("/proc").iterdir() if p.name.isdigit()
+             and device_id in _cmdline(p)]
+    assert hosts == []  # the device_host process exited with the server
+
+
+def _cmdline(proc: Path) -> str:
+    try:
+        return (proc / "cmdline").read_bytes().decode(errors="replace")
+    except OSError:
+        return ""
