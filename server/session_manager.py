@@ -43,8 +43,8 @@ from sessions import store
 from sessions.device_interface import JOINT_FIELDS, Ack, RunState, SafetyFlag
 from sessions.headless import SETTLE_S, simulated_device_for
 from sessions.protocols import PROTOCOLS, protocol_class
-from sessions.protocols.base import Instruction, ProtocolError
 from sessions.protocols.base import Protocol as TherapyProtocol
+from sessions.protocols.base import ProtocolError
 from sessions.runner import SessionInfo, SessionRunner, model_parameters, profile_dict
 from sessions.safety import SafetyEvent
 from sessions.simulated.device import SimulatedDevice
@@ -56,6 +56,7 @@ RECENT_S = 20.0  # seconds of telemetry kept per device for the live view
 MAX_BACKLOG_S = 0.5  # a local device further behind than this re-anchors its clock
 ACTION_TIMEOUT_S = 5.0
 START_TIMEOUT_S = 30.0  # preparing a simulated device may restart its process
+MOTION_COMMANDS = ("set_setpoint", "set_patient_cue", "set_mode")
 
 
 class SessionError(RuntimeError):
@@ -373,7 +374,6 @@ class RemoteLiveDevice:
     """
 
     source = "zenoh"
-    has_patient_cue = False  # the wire protocol cannot instruct a simulated patient (yet)
     reports_events = False  # protocol v1 carries the safety word, not the reasons
     ack_lead = 1
 
@@ -386,6 +386,8 @@ class RemoteLiveDevice:
         self.joints = tuple(j.name for j in info.joints)
         self.channels = channel_names(self.joints, tuple(info.sensors))
         self.simulated = info.simulated
+        # PATIENT_CUE reaches a simulated device's patient; a real patient hears the therapist
+        self.has_patient_cue = info.simulated
         self.dt = 1.0 / info.control_rate_hz
         self.mechanical_range = np.array([(j.min_rad, j.max_rad) for j in info.joints])
         self.generation = 0
@@ -496,15 +498,17 @@ class SessionLink:
 
 
 class LiveRunner(SessionRunner):
-    """SessionRunner that sends no setpoints from the moment the console's emergency stop
-    is acknowledged: the runner stops the protocol when the device reports the stop, which
-    over the wire is a batch later, and a held device refuses setpoints meanwhile."""
+    """SessionRunner that sends no motion commands (setpoints, cues, modes) from the moment
+    the console sends its emergency stop: the runner stops the protocol only when the
+    device reports the stop, a batch later over the wire, and a held device refuses motion
+    commands meanwhile. Checked at each command, so at most one can be on its way."""
 
     holding = False
 
-    def _apply(self, instruction: Instruction) -> None:
-        if not self.holding:
-            super()._apply(instruction)
+    def _send(self, command: str, *args: Any) -> Ack:
+        if self.holding and command in MOTION_COMMANDS:
+            return Ack(False, self.tick, f"{command} not sent: the device holds")
+        return super()._send(command, *args)
 
 
 @dataclass
@@ -848,6 +852,12 @@ class SessionManager:
             targets = [d for i, d in self._devices.items()
                        if (device_id is None or i == device_id) and i not in self._offline]
         acks: dict[str, Ack] = {}
+        for d in targets:
+            live = self._live.get(d.device_id)
+            if live is not None:
+                # before the command goes out: the session thread sends no setpoint from
+                # now on (a held device would refuse it); at most one already on its way
+                live.runner.holding = True
 
         def stop_one(device: LiveDevice) -> None:
             acks[device.device_id] = device.link().emergency_stop(source)
@@ -857,13 +867,16 @@ class SessionManager:
             t.start()
         for t in threads:
             t.join(2.0)
-        for dev_id, ack in list(acks.items()):
+        for d in targets:
+            dev_id = d.device_id
+            ack = acks.get(dev_id) or Ack(False, -1, "no answer within 2 s")
             live = self._live.get(dev_id)
             if live is not None:
                 acks[dev_id] = ack = live.link.translate(ack)  # in the session's ticks
                 self._put(0, "estop", (dev_id, ack, source))
-            elif not ack.accepted:
-                self._notify(Notice("refused", f"emergency stop of {dev_id} not confirmed: "
+            if not ack.accepted:
+                acks[dev_id] = ack
+                self._notify(Notice("refused", f"emergency stop of {dev_id} NOT confirmed: "
                                                f"{ack.message}", dev_id))
         return acks
 
@@ -1115,8 +1128,8 @@ class SessionManager:
             return
         live.link.pending_estop = ack
         live.runner.emergency_stop(source)
+        live.runner.holding = ack.accepted  # not confirmed: the exercise may go on
         if ack.accepted:
-            live.runner.holding = True
             live.state = "emergency stop"
         self._update_view(live)
         self._changed()

@@ -298,6 +298,8 @@ def test_zenoh_device_session_is_recorded_in_session_ticks(manager):
     assert len(refused) == 1 and refused[0].startswith("STOP refused"), refused
     assert not any(c.command == "set_setpoint" and c.tick > estop.tick for c in commands)
     assert np.isfinite(gains).all()
+    # a simulated device over the wire is told what its patient is asked to do
+    assert any(c.command == "set_patient_cue" for c in commands)
     assert any(n.kind == "device" and "appeared" in n.message for n in notices)
 
 
