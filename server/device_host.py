@@ -372,7 +372,7 @@ class DeviceHost:
             return outcome
         if ctype == CommandType.CLEAR_EMERGENCY_STOP:
             return self._from_ack(dev.clear_emergency_stop("a protocol command"), ctype)
-        if sup.estop:
+        if sup.estop and ctype != CommandType.STOP:  # stopping is always allowed
             return _refused(RefusalReason.ESTOP_ACTIVE,
                             f"{ctype.name} refused: the emergency stop is latched; clear it first")
         joints = range(self.n_joints) if cmd.joint == ALL_JOINTS else (cmd.joint,)

@@ -83,8 +83,8 @@ def session_metrics(kind: str, joints: Sequence[str], channels: Mapping[str, np.
                     dt: float, events: Sequence[Any], model_parameters: Mapping[str, float]
                     ) -> dict[int | None, Metrics]:
     """{None: whole-session metrics, repetition: its metrics}."""
-    n = len(channels["t"])
-    if n == 0:
+    n = len(channels["t"]) if "t" in channels else 0
+    if n == 0:  # a session that ended before its first sample
         return {None: {"duration": (0.0, "s")}}
     parameters = dataclasses.replace(device(kind).default_parameters(), **model_parameters)
     angle = np.column_stack([channels[f"{j}_angle"] for j in joints])
