@@ -104,9 +104,13 @@ def _serve(args: argparse.Namespace) -> int:
     import logging
 
     from server.serve import serve_command
+    from server.session_manager import SessionError
 
     logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
-    return serve_command(args)
+    try:
+        return serve_command(args)
+    except SessionError as exc:
+        raise UsageError(str(exc)) from exc
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -32,7 +32,7 @@ import signal
 import sys
 import threading
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
@@ -657,18 +657,7 @@ def device_command(args: argparse.Namespace) -> int:
     return 0
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m server.device_host",
-                                     description=__doc__.splitlines()[0])
-    add_device_arguments(parser)
-    args = parser.parse_args(argv)
-    logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
-    try:
-        return device_command(args)
-    except (ValueError, ProtocolError) as exc:
-        print(f"device_host: error: {exc}", file=sys.stderr)
-        return 2
+if __name__ == "__main__":  # `python -m server.device_host ...` is `exotwin device ...`
+    from server.cli import main
 
-
-if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(main(["device", *sys.argv[1:]]))

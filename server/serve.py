@@ -293,18 +293,7 @@ def serve_command(args: argparse.Namespace) -> int:
                  zenoh_connect=args.zenoh_connect, on_ready=ready)
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m server.serve",
-                                     description=__doc__.splitlines()[0])
-    add_serve_arguments(parser)
-    args = parser.parse_args(argv)
-    logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
-    try:
-        return serve_command(args)
-    except (ValueError, SessionError) as exc:
-        print(f"exotwin serve: error: {exc}", file=sys.stderr)
-        return 2
+if __name__ == "__main__":  # `python -m server.serve ...` is `exotwin serve ...`
+    from server.cli import main
 
-
-if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(main(["serve", *sys.argv[1:]]))
