@@ -548,6 +548,8 @@ class SessionManager:
     """
 
     def __init__(self, db_path: str, *, recent_s: float = RECENT_S) -> None:
+        # shadow mode: device id -> the twin's pose, set by the DirectoryBridge
+        self.shadow_source: Callable[[str], np.ndarray | None] | None = None
         self.db_path = str(db_path)
         self.recent_s = recent_s
         self._lock = threading.RLock()
@@ -664,6 +666,11 @@ class SessionManager:
     def recent(self, device_id: str) -> RecentTelemetry:
         with self._lock:
             return self._recent[device_id]
+
+    def predicted_pose(self, device_id: str) -> np.ndarray | None:
+        """Shadow mode: the twin's pose of a device not simulated here (rad), or None."""
+        source = self.shadow_source
+        return None if source is None else source(device_id)
 
     def has_session(self, device_id: str) -> bool:
         return device_id in self._live
@@ -1234,6 +1241,8 @@ class DirectoryBridge:
         self.directory: Any = None
         self.restarting: set[str] = set()
         self._devices: dict[str, RemoteLiveDevice] = {}
+        self._shadows: dict[str, Any] = {}  # device id -> ShadowService, real devices only
+        self._transport: Any = None
         self._lock = threading.Lock()
 
     def open(self, transport: Any, **options: Any) -> Any:
@@ -1243,6 +1252,8 @@ class DirectoryBridge:
         # silent for half a second, as long as the device's own watchdog waits, is "lost";
         # shorter gaps happen on a loaded machine and are not worth an alarm
         options.setdefault("timeout_s", 0.5)
+        self._transport = transport
+        self.manager.shadow_source = self.predicted
         self.directory = DeviceDirectory(transport, on_change=self.on_change,
                                          on_samples=self.on_samples, on_event=self.on_event,
                                          **options)
@@ -1251,6 +1262,28 @@ class DirectoryBridge:
     def close(self) -> None:
         if self.directory is not None:
             self.directory.close()
+        for shadow in self._shadows.values():
+            shadow.close()
+
+    def predicted(self, device_id: str) -> np.ndarray | None:
+        shadow = self._shadows.get(device_id)
+        return None if shadow is None else shadow.predicted_angles
+
+    def _shadow_for(self, info: Any) -> None:
+        """Shadow mode: a device not simulated here gets its twin, which publishes what
+        the hardware cannot measure (human torque share, model mismatch)."""
+        if info.simulated or info.device_id in self._shadows or self._transport is None:
+            return
+        from server.shadow import ShadowService
+
+        def flagged(event: Any) -> None:
+            self.manager.notify_device(info.device_id, event.message, kind="shadow")
+
+        try:
+            self._shadows[info.device_id] = ShadowService(self._transport, info,
+                                                          on_event=flagged)
+        except (ValueError, RuntimeError) as exc:
+            log.warning("%s: no shadow twin: %s", info.device_id, exc)
 
     def on_change(self, status: Any) -> None:
         device_id = status.device_id
@@ -1271,12 +1304,16 @@ class DirectoryBridge:
                     self.relaunch if remote.info.simulated else None)
             elif live.remote is not remote:
                 live.replace_remote(remote, remote.info)
+            self._shadow_for(remote.info)
         self.manager.add_device(live)
 
     def on_samples(self, device_id: str, samples: np.ndarray) -> None:
         live = self._devices.get(device_id)
         if live is not None and live.remote is self.directory.device(device_id):
             live.on_samples(samples)
+        shadow = self._shadows.get(device_id)
+        if shadow is not None:
+            shadow.feed(samples)
 
     def on_event(self, event: Any) -> None:
         if event.kind in ("appeared", "disappeared") and event.device_id in self.restarting:

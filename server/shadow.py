@@ -550,6 +550,7 @@ class ShadowService:
                  threshold: float = DEFAULT_THRESHOLD_RAD, *,
                  on_event: Callable[[MismatchEvent], None] | None = None,
                  **twin_options: Any) -> None:
+        self.predicted_angles: np.ndarray | None = None  # rad, the latest twin pose
         self.transport = transport
         self.device_id = info.device_id
         self.twin = ShadowTwin.from_device_info(info, threshold, **twin_options)
@@ -568,6 +569,11 @@ class ShadowService:
         while (samples := self._queue.get()) is not None:
             try:
                 result = self.twin.update(samples)
+                if len(result):
+                    # the twin's own prediction of the pose, for the console's ghost
+                    measured = samples["joints"]["angle"][-1]
+                    mismatch = np.nan_to_num(result.mismatch[-1])
+                    self.predicted_angles = measured - mismatch
                 self.transport.publish(self.key, encode_shadow(self.device_id,
                                                                self.twin.joints, result))
                 self.published += 1

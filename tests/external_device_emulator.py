@@ -4,7 +4,7 @@ It deliberately imports nothing from this project (and no numpy): if it interope
 with the server, the document is a sufficient contract. Single-threaded on purpose, like
 a microcontroller main loop: commands and queries are polled between batches.
 
-usage: external_device_emulator.py --id ID [--kind knee_ankle|sit_to_stand|elbow]
+usage: external_device_emulator.py --id ID [--kind knee_ankle|sit_to_stand|elbow] [--simulated no]
        [--mode peer|client] [--listen EP]... [--connect EP]... [--duration S]
        [--start-seq N]
 Prints "READY <id>" on stdout once the liveliness token is declared; exits after
@@ -47,7 +47,7 @@ ACK_HEADER = struct.Struct("<4sHBBQdBBHHH")  # 32 bytes
 
 def parse_args(argv):
     opts = {"id": None, "kind": "knee_ankle", "mode": "peer", "listen": [], "connect": [],
-            "duration": 20.0, "start_seq": 0}
+            "duration": 20.0, "start_seq": 0, "simulated": "yes"}
     i = 0
     while i < len(argv):
         name, value = argv[i], argv[i + 1]
@@ -57,7 +57,7 @@ def parse_args(argv):
             opts["duration"] = float(value)
         elif name == "--start-seq":
             opts["start_seq"] = int(value)
-        elif name in ("--id", "--kind", "--mode"):
+        elif name in ("--id", "--kind", "--mode", "--simulated"):
             opts[name[2:]] = value
         else:
             raise SystemExit(f"unknown option {name}")
@@ -68,8 +68,9 @@ def parse_args(argv):
 
 
 class Device:
-    def __init__(self, device_id, kind, start_seq):
+    def __init__(self, device_id, kind, start_seq, simulated=True):
         self.id = device_id
+        self.simulated = simulated
         self.kind = kind
         self.n = len(JOINTS[kind])
         self.limits = LIMITS[kind]
@@ -95,7 +96,7 @@ class Device:
                        for name, (lo, hi) in zip(JOINTS[self.kind], self.limits, strict=True)],
             "sensors": ["supply_voltage_v"],
             "model_parameters": {"tracking_time_constant_s": 0.05},
-            "simulated": True,
+            "simulated": self.simulated,
             "firmware": "external-emulator 1",
         }).encode()
 
@@ -212,7 +213,7 @@ def main(argv):
         conf.insert_json5("listen/endpoints", json.dumps(opts["listen"]))
     conf.insert_json5("connect/endpoints", json.dumps(opts["connect"]))
     conf.insert_json5("scouting/multicast/enabled", "false")
-    dev = Device(opts["id"], opts["kind"], opts["start_seq"])
+    dev = Device(opts["id"], opts["kind"], opts["start_seq"], opts["simulated"] != "no")
     base = f"exotwin/device/{dev.id}"
     with zenoh.open(conf) as session:
         info_q = session.declare_queryable(f"{base}/info")

@@ -292,10 +292,10 @@ def test_zenoh_device_session_is_recorded_in_session_ticks(manager):
     assert (flags[ticks > estop.tick] & SafetyFlag.ESTOP).all()
     estop_events = [e for e in events if e.kind == "estop"]
     assert [e.tick for e in estop_events] == [estop.tick]  # read from the safety word
-    # No setpoints went to the held device; the one refusal is the device host's answer to
-    # the final STOP while its e-stop is latched (it refuses every command but the clear).
+    # No setpoints went to the held device, and the final STOP is accepted even though
+    # the e-stop is latched (ending a session is never refused).
     refused = [e.message for e in events if e.kind == "refused"]
-    assert len(refused) == 1 and refused[0].startswith("STOP refused"), refused
+    assert refused == [], refused
     assert not any(c.command == "set_setpoint" and c.tick > estop.tick for c in commands)
     assert np.isfinite(gains).all()
     # a simulated device over the wire is told what its patient is asked to do

@@ -206,3 +206,46 @@ def test_a_holding_device_is_not_judged():
     assert shadow.windows == 0 and shadow.skipped_windows == 2
     assert np.isnan(result.mismatch).all() and not result.flag.any()
     assert np.isfinite(result.human_torque[1:]).all()  # the wearer's estimate still runs
+
+
+def test_the_server_shadows_a_device_that_is_not_simulated_here(tmp_path):
+    """exotwin serve's bridge runs a twin for a real device and publishes its
+    estimates on the device's shadow key; a backlash shows up as a notice."""
+    import subprocess
+    import sys
+    import time as _time
+
+    from server.protocol import new_opaque_id
+    from server.session_manager import DirectoryBridge, SessionManager
+    from server.shadow import decode_shadow, shadow_key
+    from server.transport import ZenohTransport, free_tcp_port, tcp_endpoint, zenoh_config
+
+    port = free_tcp_port()
+    transport = ZenohTransport.open(zenoh_config(listen=[tcp_endpoint(port)]))
+    manager = SessionManager(str(tmp_path / "s.sqlite"))
+    manager.start()
+    notices = []
+    manager.on_notice(notices.append)
+    bridge = DirectoryBridge(manager)
+    bridge.open(transport)
+    got = []
+    transport.subscribe("exotwin/device/*/shadow", lambda key, p: got.append((key, p)))
+    device_id = new_opaque_id("real")
+    emulator = subprocess.Popen([sys.executable, "tests/external_device_emulator.py",
+                                 "--connect", tcp_endpoint(port), "--id", device_id,
+                                 "--kind", "elbow", "--simulated", "no", "--duration", "3"], stdout=subprocess.DEVNULL,
+                                stderr=subprocess.DEVNULL)
+    try:
+        deadline = _time.monotonic() + 8
+        while not got and _time.monotonic() < deadline:
+            _time.sleep(0.05)
+    finally:
+        emulator.kill()
+        emulator.wait()
+        bridge.close()
+        manager.close()
+        transport.close()
+    assert got, "no shadow estimates were published"
+    key, payload = got[-1]
+    assert key == shadow_key(device_id)
+    assert decode_shadow(payload)

@@ -665,6 +665,7 @@ class Console:
             return
         pose = pose_from_row(device.kind, device.joints, recent.index, latest)
         self.scene.show(pose)
+        self.scene.set_ghost(self.manager.predicted_pose(device.device_id))
         if self.plots is not None and frame % PLOT_EVERY == 0:
             self.plots.update(recent.window(PLOT_SECONDS, PLOT_BLOCK, average=True),
                               recent.index)
