@@ -1254,6 +1254,7 @@ class DirectoryBridge:
         options.setdefault("timeout_s", 0.5)
         self._transport = transport
         self.manager.shadow_source = self.predicted
+        self.manager.on_notice(self._publish_session_event)
         self.directory = DeviceDirectory(transport, on_change=self.on_change,
                                          on_samples=self.on_samples, on_event=self.on_event,
                                          **options)
@@ -1264,6 +1265,21 @@ class DirectoryBridge:
             self.directory.close()
         for shadow in self._shadows.values():
             shadow.close()
+
+    def _publish_session_event(self, notice: Notice) -> None:
+        """Every session's events also go out on exotwin/session/<id>/events, for any
+        other client (a second console, a logger at another site)."""
+        if notice.session_id is None or self._transport is None:
+            return
+        from server.protocol import encode_event, session_events_key
+
+        event = {"type": notice.kind, "t": notice.time_s or 0.0, "message": notice.message,
+                 "device": notice.device_id}
+        try:
+            self._transport.publish(session_events_key(str(notice.session_id)),
+                                    encode_event(event))
+        except Exception:  # a publishing failure must never disturb the session
+            log.exception("session %s: event not published", notice.session_id)
 
     def predicted(self, device_id: str) -> np.ndarray | None:
         shadow = self._shadows.get(device_id)

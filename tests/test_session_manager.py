@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 
 from server.device_host import rows_to_samples, run_simulated_device
+from server.protocol import decode_event
 from server.session_manager import (
     DirectoryBridge,
     LocalDevice,
@@ -249,6 +250,9 @@ def test_zenoh_device_session_is_recorded_in_session_ticks(manager):
     transport = ZenohTransport.open(zenoh_config(listen=[endpoint]))
     bridge = DirectoryBridge(m)
     bridge.open(transport)
+    published = []  # what any other client sees of the session's events
+    events_handle = transport.subscribe("exotwin/session/*/events",
+                                        lambda key, payload: published.append((key, payload)))
     stop = threading.Event()
     host = threading.Thread(target=run_simulated_device,
                             args=("elbow", "el-zenoh", zenoh_config(connect=[endpoint])),
@@ -270,7 +274,9 @@ def test_zenoh_device_session_is_recorded_in_session_ticks(manager):
         estop = m.emergency_stop("console test")["el-zenoh"]
         assert estop.accepted, estop.message
         wait_until(lambda: m.session("el-zenoh").state == "stopped", 3, "the session to end")
+        wait_until(lambda: any(b"estop" in p for _, p in published), 3, "the e-stop event")
     finally:
+        del events_handle
         stop.set()
         host.join(5)
         bridge.close()
@@ -298,6 +304,10 @@ def test_zenoh_device_session_is_recorded_in_session_ticks(manager):
     assert refused == [], refused
     assert not any(c.command == "set_setpoint" and c.tick > estop.tick for c in commands)
     assert np.isfinite(gains).all()
+    keys = {k for k, _ in published}
+    assert keys == {f"exotwin/session/{view.session_id}/events"}
+    kinds = {decode_event(p)["type"] for _, p in published}
+    assert "estop" in kinds
     # a simulated device over the wire is told what its patient is asked to do
     assert any(c.command == "set_patient_cue" for c in commands)
     assert any(n.kind == "device" and "appeared" in n.message for n in notices)
