@@ -349,7 +349,9 @@ def test_two_pages_agree_and_the_emergency_stop_halts_within_100_ms(console):
     held = after & (ticks > change.tick + 100)
     MEASURED["estop_max_velocity_after_100ms_rad_s"] = float(np.abs(velocity[held]).max())
     MEASURED["estop_drift_after_100ms_deg"] = float(np.ptp(angle[held]) / DEG)
-    assert moving > 0.3  # it was moving when the button was pressed
+    # it was moving when the button was pressed (the press lands 1–3 s into a 4 s sweep,
+    # Playwright's own wait for a stable button varying with the machine's load)
+    assert moving > 0.1
     assert halt_ms <= 100
     assert np.ptp(angle[held]) < 2 * DEG  # and it is held there
     assert ticks[-1] - change.tick >= 400
