@@ -1338,6 +1338,19 @@ class DirectoryBridge:
             self.manager.notify_device(event.device_id, event.message)
         elif event.kind in ("lost", "resumed", "gap", "ack_timeout", "restart"):
             self.manager.notify_device(event.device_id, event.message, kind="connection")
+            if event.kind == "lost" and self.manager.has_session(event.device_id):
+                # Pause the session: the device holds by its own watchdog if it cannot
+                # hear us either. Off the Zenoh thread, since pausing waits for an ack.
+                threading.Thread(target=self._pause_lost, args=(event.device_id,),
+                                 name=f"lost-{event.device_id}", daemon=True).start()
+
+    def _pause_lost(self, device_id: str) -> None:
+        try:
+            ack = self.manager.pause(device_id, "connection watchdog")
+            if not ack.accepted:
+                log.warning("%s: lost; pause not confirmed: %s", device_id, ack.message)
+        except SessionError as exc:
+            log.warning("%s: lost; %s", device_id, exc)
 
 
 # --------------------------------------------------------------------------- helpers
