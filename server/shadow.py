@@ -73,6 +73,7 @@ from fmus.devices import device as device_spec
 from server.protocol import ROOT, DeviceInfo, ProtocolError, validate_id
 from server.transport import Transport
 from sessions.device_interface import RunState, SafetyFlag
+from sessions.human_torque import from_rigid_body, to_rigid_body
 from sessions.plant import Plant
 from sessions.simulated.device import make_physics
 
@@ -149,17 +150,10 @@ class _Kinematics:
 
     def to_rigid(self, angle: np.ndarray, velocity: np.ndarray, accel: np.ndarray
                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        if self.kind == "knee_ankle":
-            # paper angles (θ1 shank, θ2 thigh) → (ankle q1 = θ1, knee flexion π − θ1 − θ2)
-            return (np.array([angle[0], math.pi - angle[0] - angle[1]]),
-                    np.array([velocity[0], -velocity[0] - velocity[1]]),
-                    np.array([accel[0], -accel[0] - accel[1]]))
-        return angle, velocity, accel
+        return to_rigid_body(self.kind, angle, velocity, accel)
 
     def from_rigid(self, tau: np.ndarray) -> np.ndarray:
-        if self.kind == "knee_ankle":
-            return np.array([tau[0], -tau[1]])  # ankle torque, knee *extension* torque
-        return tau
+        return from_rigid_body(self.kind, tau)
 
     def stops(self) -> np.ndarray:
         """The FMU's mechanical stops in rigid-body coordinates, rows (low, high), rad."""

@@ -44,8 +44,8 @@ def estimate_human_torque(kind: str, parameters: Any, angle: np.ndarray, velocit
     rigid = device(kind).rigid_body(parameters)
     out = np.empty_like(angle)
     for k in range(angle.shape[0]):
-        q, v, a = _to_rigid_body(kind, angle[k], velocity[k], accel[k])
-        out[k] = _from_rigid_body(kind, rigid.inverse_dynamics(q, v, a))
+        q, v, a = to_rigid_body(kind, angle[k], velocity[k], accel[k])
+        out[k] = from_rigid_body(kind, rigid.inverse_dynamics(q, v, a))
     if kind == "elbow":
         out += parameters.gear_ratio**2 * parameters.motor_friction * velocity
     device_torque = np.atleast_2d(device_torque)
@@ -56,8 +56,9 @@ def estimate_human_torque(kind: str, parameters: Any, angle: np.ndarray, velocit
     return out - device_torque
 
 
-def _to_rigid_body(kind: str, angle: np.ndarray, velocity: np.ndarray, accel: np.ndarray
-                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def to_rigid_body(kind: str, angle: np.ndarray, velocity: np.ndarray, accel: np.ndarray
+                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The device's joint angles, rates and accelerations in the URDF's coordinates."""
     if kind == "knee_ankle":
         # paper angles (θ1, θ2) → (ankle, knee flexion = π − θ1 − θ2)
         return (np.array([angle[0], math.pi - angle[0] - angle[1]]),
@@ -66,7 +67,8 @@ def _to_rigid_body(kind: str, angle: np.ndarray, velocity: np.ndarray, accel: np
     return angle, velocity, accel
 
 
-def _from_rigid_body(kind: str, tau: np.ndarray) -> np.ndarray:
+def from_rigid_body(kind: str, tau: np.ndarray) -> np.ndarray:
+    """URDF generalized forces as the device's joint torques."""
     if kind == "knee_ankle":
         return np.array([tau[0], -tau[1]])  # ankle torque, knee extension torque
     return tau
