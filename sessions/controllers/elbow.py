@@ -47,6 +47,7 @@ from typing import Literal
 import numpy as np
 from numpy.typing import ArrayLike
 
+from fmus import elbow as _elbow_device
 from sessions.controllers.joint_pid import saturate
 from sessions.controllers.validation import (
     FloatArray,
@@ -58,14 +59,15 @@ from sessions.controllers.validation import (
     vector,
 )
 
-ELBOW_A = -0.684190  # motor pole: H(z) = b/(z + a), dimensionless
-ELBOW_B = 2.639179  # motor gain, (rad/s)/V (the paper does not state its speed unit)
-ELBOW_SAMPLE_TIME = 0.0625  # s
+# the paper's identification, stated once with the device's parameter set
+ELBOW_A = _elbow_device.IDENTIFIED_A  # motor pole: H(z) = b/(z + a), dimensionless
+ELBOW_B = _elbow_device.IDENTIFIED_B  # motor gain, (rad/s)/V (the paper's speed unit is unstated)
+ELBOW_SAMPLE_TIME = _elbow_device.IDENTIFICATION_STEP  # s
 # J·(N1/N2) in kg·m². The paper gives neither J nor N1/N2, only R = 0.0563 to three
 # figures; its L₁ = −26.3269 needs R = 0.056302..., which is exactly b/(750 h). The
 # rounded R = 0.0563 would give L₁ = −26.3281. 1/750 kg·m² reproduces both printed values.
 ELBOW_INERTIA_GEAR = 1.0 / 750.0
-ELBOW_VOLTAGE_LIMIT = 45.0  # V, motor rating
+ELBOW_VOLTAGE_LIMIT = _elbow_device.ElbowParameters().voltage_limit  # V, motor rating
 GRAVITY = 9.81  # m/s²
 
 Measurement = Literal["torque", "speed"]

@@ -28,6 +28,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from fmus.sit_to_stand import SitToStandParameters
 from sessions.controllers.bezier import SIT_TO_STAND_JOINTS
 from sessions.controllers.validation import (
     FloatArray,
@@ -41,7 +42,8 @@ from sessions.controllers.validation import (
 # Thesis §6.4: actuator spec recommended after the GPI + Bézier simulation with a 70 kg
 # patient (with margin), N·m. Presets here follow SIT_TO_STAND_JOINTS (ankle, knee, hip).
 JOINT_ORDER: tuple[str, ...] = SIT_TO_STAND_JOINTS
-ACTUATOR_TORQUE_LIMITS_NM: tuple[float, float, float] = (60.0, 120.0, 70.0)
+ACTUATOR_TORQUE_LIMITS_NM: tuple[float, float, float] = tuple(
+    float(t) for t in SitToStandParameters().torque_limits())  # type: ignore[assignment]
 
 
 @dataclass(frozen=True)
