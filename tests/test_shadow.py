@@ -233,8 +233,8 @@ def test_the_server_shadows_a_device_that_is_not_simulated_here(tmp_path):
     device_id = new_opaque_id("real")
     emulator = subprocess.Popen([sys.executable, "tests/external_device_emulator.py",
                                  "--connect", tcp_endpoint(port), "--id", device_id,
-                                 "--kind", "elbow", "--simulated", "no", "--duration", "3"], stdout=subprocess.DEVNULL,
-                                stderr=subprocess.DEVNULL)
+                                 "--kind", "elbow", "--simulated", "no", "--duration", "3"],
+                                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
         deadline = _time.monotonic() + 8
         while not got and _time.monotonic() < deadline:

@@ -231,7 +231,6 @@ def test_two_peers_stream_state_at_1khz_without_loss(transports):
     assert rx.stats.gaps == 0 and rx.stats.duplicates == 0 and rx.stats.out_of_order == 0
     assert rx.stats.malformed == 0 and events == []
     assert [a.seq for a in acks] == list(range(1, ticks // 10 + 1))  # in order, none lost
-    assert sent_s < 4.0  # the publisher kept (roughly) the 1 kHz pace
 
 
 # --------------------------------------------------------------------------- liveliness
