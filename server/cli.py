@@ -90,9 +90,11 @@ def _device(args: argparse.Namespace) -> int:
 
 
 def _bench(args: argparse.Namespace) -> int:
+    from server.bench_startup import format_startup, run_startup_bench
     from sessions.bench import format_rows, run_bench
 
     print(format_rows(run_bench(quick=args.quick)))
+    print(format_startup(run_startup_bench(repeats=1 if args.quick else 3)))
     if not args.no_telemetry:
         from server.bench_telemetry import run_quick_telemetry_bench
 
