@@ -115,6 +115,49 @@ def _serve(args: argparse.Namespace) -> int:
         raise UsageError(str(exc)) from exc
 
 
+def add_serve_arguments(parser: argparse.ArgumentParser) -> None:
+    """Options of `exotwin serve` (also `python -m server.cli serve`)."""
+    parser.add_argument("--host", default="127.0.0.1",
+                        help="address to serve the console on (default 127.0.0.1; anything "
+                             "else needs --allow-remote)")
+    parser.add_argument("--port", type=int, default=8080)
+    parser.add_argument("--db", default="exotwin.sqlite", help="SQLite store")
+    parser.add_argument("--allow-remote", action="store_true",
+                        help="permit serving beyond loopback (viser has no authentication)")
+    parser.add_argument("--no-demo", dest="demo", action="store_false",
+                        help="no demo devices and no demo patient")
+    parser.add_argument("--demo-kinds", default=None,
+                        help="comma-separated device kinds to simulate (default: every kind)")
+    parser.add_argument("--devices", choices=("process", "thread"), default="process",
+                        help="demo devices as device_host processes over Zenoh, or threads")
+    parser.add_argument("--zenoh-listen", action="append", default=[], metavar="EP")
+    parser.add_argument("--zenoh-connect", action="append", default=[], metavar="EP")
+
+
+def add_device_arguments(parser: argparse.ArgumentParser) -> None:
+    """Options of `exotwin device` (also `python -m server.cli device`)."""
+    parser.add_argument("--sim", required=True, choices=("knee_ankle", "sit_to_stand", "elbow"),
+                        help="simulate this device kind")
+    parser.add_argument("--id", required=True, help="opaque device id, e.g. ka-3f9c2a1b7d04")
+    parser.add_argument("--listen", action="append", default=[], metavar="EP",
+                        help="Zenoh endpoint to listen on, e.g. tcp/127.0.0.1:7447")
+    parser.add_argument("--connect", action="append", default=[], metavar="EP",
+                        help="Zenoh endpoint to connect to (a server or router)")
+    parser.add_argument("--mode", choices=("peer", "client"), default="peer")
+    parser.add_argument("--allow-remote", action="store_true",
+                        help="permit endpoints off the loopback interface")
+    parser.add_argument("--duration", type=float, default=None, metavar="S",
+                        help="stop after S seconds of device time (default: run until killed)")
+    parser.add_argument("--batch-size", type=int, default=None,
+                        help="samples per state batch (default: the device host's)")
+    parser.add_argument("--patient-mass", type=float, help="body mass, kg")
+    parser.add_argument("--patient-height", type=float, help="height, m")
+    parser.add_argument("--sex", choices=("male", "female"), default="male")
+    parser.add_argument("--seed", type=int, default=0, help="simulated patient's noise seed")
+    parser.add_argument("--stop-on-stdin-eof", action="store_true",
+                        help="stop when stdin closes (a parent process going away)")
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="exotwin", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True)
@@ -137,8 +180,6 @@ def build_parser() -> argparse.ArgumentParser:
     model.set_defaults(handler=_model)
 
     serve = sub.add_parser("serve", help="the clinician console on the embedded defaults")
-    from server.serve import add_serve_arguments
-
     add_serve_arguments(serve)
     serve.set_defaults(handler=_serve)
 
@@ -148,8 +189,6 @@ def build_parser() -> argparse.ArgumentParser:
     reproduce.set_defaults(handler=_reproduce)
 
     dev = sub.add_parser("device", help="run one simulated device speaking the protocol")
-    from server.device_host import add_device_arguments
-
     add_device_arguments(dev)
     dev.set_defaults(handler=_device)
 

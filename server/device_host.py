@@ -17,7 +17,7 @@ Three threads, so that the network can never stall control:
 Commands arrive on Zenoh's own callback thread, are validated there (§5.1 order) and handed
 to the control loop through a queue.
 
-    python -m server.device_host --sim elbow --id e1 --connect tcp/127.0.0.1:7447
+    exotwin device --sim elbow --id e1 --connect tcp/127.0.0.1:7447
 """
 
 from __future__ import annotations
@@ -595,29 +595,6 @@ def run_simulated_device(
 # --------------------------------------------------------------------------- command line
 
 
-def add_device_arguments(parser: argparse.ArgumentParser) -> None:
-    """Options of `exotwin device` (also `python -m server.device_host`)."""
-    parser.add_argument("--sim", required=True, choices=("knee_ankle", "sit_to_stand", "elbow"),
-                        help="simulate this device kind")
-    parser.add_argument("--id", required=True, help="opaque device id, e.g. ka-3f9c2a1b7d04")
-    parser.add_argument("--listen", action="append", default=[], metavar="EP",
-                        help="Zenoh endpoint to listen on, e.g. tcp/127.0.0.1:7447")
-    parser.add_argument("--connect", action="append", default=[], metavar="EP",
-                        help="Zenoh endpoint to connect to (a server or router)")
-    parser.add_argument("--mode", choices=("peer", "client"), default="peer")
-    parser.add_argument("--allow-remote", action="store_true",
-                        help="permit endpoints off the loopback interface")
-    parser.add_argument("--duration", type=float, default=None, metavar="S",
-                        help="stop after S seconds of device time (default: run until killed)")
-    parser.add_argument("--batch-size", type=int, default=DEFAULT_BATCH_SIZE)
-    parser.add_argument("--patient-mass", type=float, help="body mass, kg")
-    parser.add_argument("--patient-height", type=float, help="height, m")
-    parser.add_argument("--sex", choices=("male", "female"), default="male")
-    parser.add_argument("--seed", type=int, default=0, help="simulated patient's noise seed")
-    parser.add_argument("--stop-on-stdin-eof", action="store_true",
-                        help="stop when stdin closes (a parent process going away)")
-
-
 def device_command(args: argparse.Namespace) -> int:
     """`exotwin device --sim KIND --id ID ...`: prints one JSON line when ready and one
     with the statistics when it stops (SIGINT/SIGTERM, --duration or stdin EOF)."""
@@ -649,15 +626,10 @@ def device_command(args: argparse.Namespace) -> int:
         print(json.dumps({"event": "ready", "device_id": host.device_id, "kind": args.sim,
                           "sensors": list(host.sensors)}), flush=True)
 
+    batch_size = DEFAULT_BATCH_SIZE if args.batch_size is None else args.batch_size
     stats = run_simulated_device(
         args.sim, args.id, config, patient=patient, profile=PatientProfile(seed=args.seed),
-        duration_s=args.duration, batch_size=args.batch_size, stop_event=stop, on_ready=ready)
+        duration_s=args.duration, batch_size=batch_size, stop_event=stop, on_ready=ready)
     print(json.dumps({"event": "stopped", "device_id": args.id, "stats": stats.as_dict()}),
           flush=True)
     return 0
-
-
-if __name__ == "__main__":  # `python -m server.device_host ...` is `exotwin device ...`
-    from server.cli import main
-
-    sys.exit(main(["device", *sys.argv[1:]]))

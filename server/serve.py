@@ -81,7 +81,7 @@ class SimulatorProcesses:
 
     def launch(self, kind: str, device_id: str, patient: store.Patient | None = None,
                seed: int = 0) -> None:
-        args = [sys.executable, "-m", "server.device_host", "--sim", kind, "--id", device_id,
+        args = [sys.executable, "-m", "server.cli", "device", "--sim", kind, "--id", device_id,
                 "--connect", self.endpoint, "--seed", str(seed), "--stop-on-stdin-eof"]
         if patient is not None:
             args += ["--patient-mass", str(patient.body_mass_kg),
@@ -263,37 +263,13 @@ def _install_signal_handlers(stop: threading.Event) -> None:
 # --------------------------------------------------------------------------- command line
 
 
-def add_serve_arguments(parser: argparse.ArgumentParser) -> None:
-    """Options of `exotwin serve` (also `python -m server.serve`)."""
-    parser.add_argument("--host", default="127.0.0.1",
-                        help="address to serve the console on (default 127.0.0.1; anything "
-                             "else needs --allow-remote)")
-    parser.add_argument("--port", type=int, default=8080)
-    parser.add_argument("--db", default="exotwin.sqlite", help="SQLite store")
-    parser.add_argument("--allow-remote", action="store_true",
-                        help="permit serving beyond loopback (viser has no authentication)")
-    parser.add_argument("--no-demo", dest="demo", action="store_false",
-                        help="no demo devices and no demo patient")
-    parser.add_argument("--demo-kinds", default=",".join(DEMO_KINDS),
-                        help="comma-separated device kinds to simulate")
-    parser.add_argument("--devices", choices=("process", "thread"), default="process",
-                        help="demo devices as device_host processes over Zenoh, or threads")
-    parser.add_argument("--zenoh-listen", action="append", default=[], metavar="EP")
-    parser.add_argument("--zenoh-connect", action="append", default=[], metavar="EP")
-
-
 def serve_command(args: argparse.Namespace) -> int:
     def ready(served: Served) -> None:
         print(json.dumps({"event": "ready", "url": served.url, "port": served.port,
                           "devices": served.device_ids, "pid": os.getpid()}), flush=True)
 
     return serve(args.host, args.port, args.db, allow_remote=args.allow_remote,
-                 demo=args.demo, demo_kinds=tuple(k for k in args.demo_kinds.split(",") if k),
+                 demo=args.demo, demo_kinds=(DEMO_KINDS if args.demo_kinds is None
+                             else tuple(k for k in args.demo_kinds.split(",") if k)),
                  devices=args.devices, zenoh_listen=args.zenoh_listen or None,
                  zenoh_connect=args.zenoh_connect, on_ready=ready)
-
-
-if __name__ == "__main__":  # `python -m server.serve ...` is `exotwin serve ...`
-    from server.cli import main
-
-    sys.exit(main(["serve", *sys.argv[1:]]))

@@ -1,5 +1,5 @@
 """The console in a real browser: headless Debian Chromium driven by Playwright against
-`python -m server.serve` on a loopback port, with the elbow device as a device_host process
+`python -m server.cli serve` on a loopback port, with the elbow device as a device_host process
 over Zenoh (the real path). The tests run in file order on one server and one session:
 
     page loads, 3D canvas drawn → create a patient, start an elbow-assist session (SQLite)
@@ -88,7 +88,7 @@ def console(built_fmus) -> Iterator[Console]:
     log = tmp / "serve.log"  # a file, not a pipe: a full pipe would stall the server
     with open(log, "w") as out:
         proc = subprocess.Popen(
-            [sys.executable, "-m", "server.serve", "--port", "0", "--db", str(db),
+            [sys.executable, "-m", "server.cli", "serve", "--port", "0", "--db", str(db),
              "--demo-kinds", "elbow"],
             stdout=out, stderr=subprocess.STDOUT, text=True,
             cwd=Path(__file__).resolve().parents[1])

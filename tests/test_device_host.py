@@ -1,6 +1,6 @@
 """Simulated devices over the device protocol, and the server's directory of devices.
 
-The process tests run `python -m server.device_host` as a separate process on 127.0.0.1
+The process tests run `python -m server.cli device` (`exotwin device`) as a separate process on 127.0.0.1
 (scouting off, explicit ports) and talk to it only through `DeviceDirectory`, as the
 server does with hardware. Device processes stop when the test closes their stdin and
 after a hard --duration whatever happens.
@@ -64,12 +64,12 @@ def wait_until(predicate: Callable[[], bool], timeout_s: float, what: str) -> No
 
 
 class DeviceProcess:
-    """`python -m server.device_host` with its JSON stdout lines read on a thread."""
+    """`python -m server.cli device` with its JSON stdout lines read on a thread."""
 
     def __init__(self, *args: str) -> None:
         env = dict(os.environ, PYTHONPATH=str(REPO), PYTHONUNBUFFERED="1")
         self.proc = subprocess.Popen(
-            [sys.executable, "-m", "server.device_host", *args, "--stop-on-stdin-eof",
+            [sys.executable, "-m", "server.cli", "device", *args, "--stop-on-stdin-eof",
              "--duration", str(DEVICE_LIFETIME_S)],
             stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True, env=env, cwd=REPO)
         self.lines: queue.Queue[dict] = queue.Queue()
