@@ -1,9 +1,9 @@
 """Simulated devices over the device protocol, and the server's directory of devices.
 
-The process tests run `python -m server.cli device` (`exotwin device`) as a separate process on 127.0.0.1
-(scouting off, explicit ports) and talk to it only through `DeviceDirectory`, as the
-server does with hardware. Device processes stop when the test closes their stdin and
-after a hard --duration whatever happens.
+The process tests run `python -m server.cli device` (`exotwin device`) as a separate
+process on 127.0.0.1 (scouting off, explicit ports) and talk to it only through
+`DeviceDirectory`, as the server does with hardware. Device processes stop when the test
+closes their stdin and after a hard --duration whatever happens.
 """
 
 from __future__ import annotations
