@@ -68,13 +68,16 @@ from server.protocol import (
     validate_id,
 )
 from server.transport import Transport, ZenohTransport, zenoh_config
-from sessions.device_interface import JOINT_FIELDS, RunState, SafetyFlag
+from sessions.device_interface import JOINT_FIELDS, ControlMode, RunState, SafetyFlag
 from sessions.simulated.device import SimulatedDevice
 from sessions.simulated_patient import PatientProfile
 
 log = logging.getLogger(__name__)
 
 DEFAULT_BATCH_SIZE = 10
+# Refused with FAULT while a safe stop is latched (§5.1): they would move the joints.
+MOTION_COMMANDS = frozenset({CommandType.SETPOINT, CommandType.SET_MODE,
+                             CommandType.PATIENT_CUE, CommandType.START})
 # A control loop further behind than this (the process was suspended, the machine froze)
 # re-anchors its deadlines instead of bursting through thousands of ticks at full speed.
 MAX_BACKLOG_S = 0.5
@@ -171,25 +174,43 @@ def validate_command(payload: bytes, n_joints: int) -> tuple[int, int, Command |
         cmd = decode_command(payload)
     except ProtocolError as exc:
         return seq, ctype, None, _refused(RefusalReason.MALFORMED, str(exc))
-    if cmd.type == CommandType.SETPOINT and joint == ALL_JOINTS and n != 2 * n_joints:
-        return seq, ctype, None, _refused(
-            RefusalReason.MALFORMED,
-            f"SETPOINT for all joints needs {2 * n_joints} values, got {n}")
+    problem = _shape_problem(cmd, n_joints)
+    if problem:
+        return seq, ctype, None, _refused(RefusalReason.MALFORMED, problem)
     return seq, ctype, cmd, _Outcome(True)
+
+
+def _shape_problem(cmd: Command, n_joints: int) -> str:
+    """What makes a decoded command malformed for a device with `n_joints` joints ('' if
+    nothing): the value counts that depend on J, and the integers carried as f64."""
+    n = len(cmd.values)
+    if cmd.type == CommandType.SETPOINT and cmd.joint == ALL_JOINTS and n != 2 * n_joints:
+        return f"SETPOINT for all joints needs {2 * n_joints} values, got {n}"
+    if cmd.type == CommandType.SET_MODE:
+        if n != 1 + n_joints:
+            return f"SET_MODE needs the mode and {n_joints} loads, got {n} values"
+        if not float(cmd.values[0]).is_integer():
+            return f"SET_MODE: mode {cmd.values[0]!r} is not an integer"
+    if cmd.type == CommandType.PATIENT_CUE:
+        if n != 3 * n_joints + 1:
+            return f"PATIENT_CUE needs {3 * n_joints + 1} values, got {n}"
+        if not float(cmd.values[-1]).is_integer():
+            return f"PATIENT_CUE: completed repetitions {cmd.values[-1]!r} is not an integer"
+    return ""
 
 
 def device_info(device: SimulatedDevice, device_id: str,
                 batch_size: int = DEFAULT_BATCH_SIZE) -> DeviceInfo:
-    """The info document (§6) of a simulated device: mechanical limits from its supervisor,
-    its plant parameters as floats (SI), its extra channels as sensors."""
+    """The info document (§6) of a simulated device: mechanical limits and speed limits from
+    its supervisor, what its actuators deliver, its plant parameters as floats (SI), its
+    extra channels as sensors."""
     limits = device.supervisor.limits
     unit = device.physics.command_unit
     joints = tuple(
-        JointInfo(name, float(lo), float(hi), unit,
-                  # the cap is a torque only when the motor command is one
-                  float(cap) if unit == "N.m" else None)
-        for name, (lo, hi), cap in zip(limits.joints, limits.mechanical_range,
-                                       limits.command_cap, strict=True)
+        JointInfo(name, float(lo), float(hi), unit, float(torque), float(speed))
+        for name, (lo, hi), torque, speed in zip(
+            limits.joints, limits.mechanical_range, device.physics.torque_capacity,
+            limits.speed_cap, strict=True)
     )
     params = {
         name: float(value) for name, value in dataclasses.asdict(device.parameters).items()
@@ -375,7 +396,13 @@ class DeviceHost:
         if sup.estop and ctype != CommandType.STOP:  # stopping is always allowed
             return _refused(RefusalReason.ESTOP_ACTIVE,
                             f"{ctype.name} refused: the emergency stop is latched; clear it first")
+        if sup.fault is not None and ctype in MOTION_COMMANDS:
+            return _refused(RefusalReason.FAULT,
+                            f"{ctype.name} refused: {sup.fault}; clear the fault first")
         joints = range(self.n_joints) if cmd.joint == ALL_JOINTS else (cmd.joint,)
+        beyond = self._beyond_bounds(cmd, joints)
+        if beyond:
+            return _refused(RefusalReason.OUT_OF_RANGE, beyond)
         if ctype == CommandType.SETPOINT:
             # The device extrapolates every joint's reference linearly from its last
             # setpoint; a one-joint setpoint restarts that clock for all joints, so the
@@ -416,8 +443,6 @@ class DeviceHost:
                 texts.append(outcome.text)
             return _Outcome(True, text="; ".join(t for t in texts if t))
         if ctype == CommandType.START:
-            if sup.fault is not None:
-                return _refused(RefusalReason.FAULT, f"start refused: {sup.fault}")
             if sup.flags & SafetyFlag.WATCHDOG:
                 # This command is itself the session speaking: end the watchdog hold now
                 # rather than at the next tick, or a START after a silence would be refused.
@@ -434,19 +459,42 @@ class DeviceHost:
             return self._from_ack(dev.stop(), ctype)
         n = self.n_joints
         if ctype == CommandType.SET_MODE:
-            if len(cmd.values) != 1 + n:
-                return _refused(RefusalReason.MALFORMED,
-                                f"SET_MODE needs the mode and {n} loads, got {len(cmd.values)}")
             return self._from_ack(dev.set_mode(int(cmd.values[0]), np.array(cmd.values[1:])),
                                   ctype)
         if ctype == CommandType.PATIENT_CUE:
-            if len(cmd.values) != 3 * n + 1:
-                return _refused(RefusalReason.MALFORMED,
-                                f"PATIENT_CUE needs {3 * n + 1} values, got {len(cmd.values)}")
             cue = np.array(cmd.values[:3 * n]).reshape(n, 3)
             return self._from_ack(dev.set_patient_cue(cue[:, 0], cue[:, 1], cue[:, 2],
                                                       int(cmd.values[-1])), ctype)
         return _refused(RefusalReason.UNKNOWN_COMMAND, f"command {ctype.name} not supported")
+
+    def _beyond_bounds(self, cmd: Command, joints: range | tuple[int, ...]) -> str:
+        """Why a value is beyond the device's physical bounds ('' if none): a velocity above
+        a joint's speed limit (it would latch OVER_VELOCITY), a load or a push above what its
+        actuators deliver (the joint would be driven off its range). Refused, so that an
+        absurd but finite number never reaches the controller."""
+        speed = self.device.supervisor.limits.speed_cap
+        torque = self.device.physics.torque_capacity
+        names = self.device.joints
+        values = cmd.values
+        if cmd.type == CommandType.SETPOINT:
+            checks = [(j, "velocity", values[k + 1], speed[j], "rad/s", "speed limit")
+                      for j, k in zip(joints, range(0, len(values), 2), strict=True)]
+        elif cmd.type == CommandType.SET_MODE:
+            if int(values[0]) not in ControlMode._value2member_map_:
+                return f"mode {int(values[0])} is not 0 (ASSIST), 1 (POSITION) or 2 (TORQUE)"
+            checks = [(j, "load", values[1 + j], torque[j], "N·m", "actuator capacity")
+                      for j in range(self.n_joints)]
+        elif cmd.type == CommandType.PATIENT_CUE:
+            checks = [check for j in range(self.n_joints) for check in (
+                (j, "cue velocity", values[3 * j + 1], speed[j], "rad/s", "speed limit"),
+                (j, "push", values[3 * j + 2], torque[j], "N·m", "actuator capacity"))]
+        else:
+            return ""
+        for j, what, value, bound, unit, name in checks:
+            if abs(value) > bound:
+                return (f"{what} {value:.4g} {unit} at the {names[j]} is beyond its {name} "
+                        f"({float(bound):.4g} {unit})")
+        return ""
 
     def _from_ack(self, ack: Any, ctype: CommandType) -> _Outcome:
         if ack.accepted:

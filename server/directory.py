@@ -42,7 +42,7 @@ from server.protocol import (
     state_key,
 )
 from server.protocol import Ack as WireAck
-from server.receiver import ReceiverEvent, ReceiverStats, StateReceiver
+from server.receiver import LOST_TIMEOUT_S, ReceiverEvent, ReceiverStats, StateReceiver
 from server.transport import Handle, Transport, fetch_device_info
 from sessions.device_interface import Ack, RunState
 
@@ -313,7 +313,7 @@ class DeviceDirectory:
       array), in strictly increasing seq, on a Zenoh thread; keep it short.
     on_event(event): every DirectoryEvent, each irregularity reported once.
     Call `check()` every ~20 ms (or pass `check_period_s` to run a timer thread) to detect
-    devices whose state stopped for `timeout_s` (100 ms) while their token stays alive.
+    devices whose state stopped for `timeout_s` (LOST_TIMEOUT_S) while their token stays alive.
     """
 
     def __init__(
@@ -323,7 +323,7 @@ class DeviceDirectory:
         on_samples: Callable[[str, np.ndarray], None] | None = None,
         on_event: Callable[[DirectoryEvent], None] | None = None,
         *,
-        timeout_s: float = 0.1,
+        timeout_s: float = LOST_TIMEOUT_S,
         ack_timeout_s: float = DEFAULT_ACK_TIMEOUT_S,
         info_timeout_s: float = DEFAULT_INFO_TIMEOUT_S,
         check_period_s: float | None = None,

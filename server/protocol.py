@@ -584,7 +584,8 @@ class JointInfo:
     min_rad: float  # mechanical limits: the device never goes beyond, whatever the ROM setting
     max_rad: float
     motor_command_unit: str  # 'N' (SEA force), 'N.m' or 'V' (servo / DC motor voltage)
-    max_torque_nm: float | None = None
+    max_torque_nm: float | None = None  # what the actuators deliver: loads and pushes above
+    max_velocity_rad_s: float | None = None  # the speed limit (OVER_VELOCITY above it)
 
 
 @dataclass(frozen=True)
@@ -615,6 +616,9 @@ def _check_info(info: DeviceInfo) -> None:
     for j in info.joints:
         if not (math.isfinite(j.min_rad) and math.isfinite(j.max_rad) and j.min_rad < j.max_rad):
             raise ProtocolError(f"joint {j.name}: limits {j.min_rad}..{j.max_rad} rad invalid")
+        for what, bound in (("torque", j.max_torque_nm), ("speed", j.max_velocity_rad_s)):
+            if bound is not None and not (math.isfinite(bound) and bound > 0):
+                raise ProtocolError(f"joint {j.name}: {what} limit {bound!r} must be positive")
         if j.motor_command_unit not in _MOTOR_UNITS:
             raise ProtocolError(
                 f"joint {j.name}: motor command unit {j.motor_command_unit!r} not in "
@@ -650,6 +654,8 @@ def encode_info(info: DeviceInfo) -> bytes:
                 "max_rad": j.max_rad,
                 "motor_command_unit": j.motor_command_unit,
                 **({"max_torque_nm": j.max_torque_nm} if j.max_torque_nm is not None else {}),
+                **({"max_velocity_rad_s": j.max_velocity_rad_s}
+                   if j.max_velocity_rad_s is not None else {}),
             }
             for j in info.joints
         ],
@@ -659,6 +665,10 @@ def encode_info(info: DeviceInfo) -> bytes:
         "firmware": info.firmware,
     }
     return json.dumps(doc, allow_nan=False, sort_keys=True).encode("utf-8")
+
+
+def _optional_float(doc: dict[str, Any], name: str) -> float | None:
+    return None if doc.get(name) is None else float(doc[name])
 
 
 def decode_info(payload: bytes) -> DeviceInfo:
@@ -678,9 +688,8 @@ def decode_info(payload: bytes) -> DeviceInfo:
                     min_rad=float(j["min_rad"]),
                     max_rad=float(j["max_rad"]),
                     motor_command_unit=j["motor_command_unit"],
-                    max_torque_nm=(
-                        float(j["max_torque_nm"]) if j.get("max_torque_nm") is not None else None
-                    ),
+                    max_torque_nm=_optional_float(j, "max_torque_nm"),
+                    max_velocity_rad_s=_optional_float(j, "max_velocity_rad_s"),
                 )
                 for j in doc["joints"]
             ),

@@ -19,10 +19,16 @@ from typing import Literal
 import numpy as np
 
 from server.protocol import BatchFlag, ProtocolError, StateBatch, decode_state_batch
+from sessions.safety import WATCHDOG_TIMEOUT_S
 
 log = logging.getLogger(__name__)
 
 EventKind = Literal["gap", "duplicate", "out_of_order", "restart", "malformed", "lost", "resumed"]
+
+# Silence after which a device is declared lost (docs/device-protocol.md §5.3): as long as
+# a device's own watchdog waits before it holds, so that "lost" and the device's hold
+# describe the same silence; shorter gaps happen on a loaded machine and are no alarm.
+LOST_TIMEOUT_S = WATCHDOG_TIMEOUT_S
 
 # Gaps remembered to tell a late sample (it was missing) from a duplicate (it was delivered).
 _GAP_MEMORY = 256
@@ -76,7 +82,7 @@ class StateReceiver:
         sink: Callable[[StateBatch], None],
         *,
         on_event: Callable[[ReceiverEvent], None] | None = None,
-        timeout_s: float = 0.1,
+        timeout_s: float = LOST_TIMEOUT_S,
         now: float | None = None,
         clock: Callable[[], float] = time.monotonic,
     ) -> None:

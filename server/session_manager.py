@@ -1249,9 +1249,6 @@ class DirectoryBridge:
         from server.directory import DeviceDirectory
 
         options.setdefault("check_period_s", 0.02)
-        # silent for half a second, as long as the device's own watchdog waits, is "lost";
-        # shorter gaps happen on a loaded machine and are not worth an alarm
-        options.setdefault("timeout_s", 0.5)
         self._transport = transport
         self.manager.shadow_source = self.predicted
         self.manager.on_notice(self._publish_session_event)

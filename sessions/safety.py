@@ -44,6 +44,10 @@ _ESTOP, _ROM_LIMIT, _TORQUE_CAP, _WATCHDOG, _FAULT, _SENSOR_FAULT, _OVER_VELOCIT
 _LATCHED = _ESTOP | _FAULT | _WATCHDOG
 
 
+# s without any command before a device holds (WATCHDOG); docs/device-protocol.md §5.3
+WATCHDOG_TIMEOUT_S = 0.5
+
+
 @dataclass(frozen=True)
 class SafetyLimits:
     """What a device may never exceed, in SI units."""
@@ -53,7 +57,7 @@ class SafetyLimits:
     command_cap: tuple[float, ...]  # per motor command, in its unit (N, N·m or V)
     speed_cap: tuple[float, ...]  # rad/s, per joint
     margin: float = 0.087  # rad (5°) past the range before a safe stop
-    watchdog: float = 0.5  # s without any command from the session
+    watchdog: float = WATCHDOG_TIMEOUT_S  # s without any command from the session
 
 
 @dataclass(frozen=True)

@@ -291,6 +291,54 @@ def test_device_state_refusals_and_effective_times():
     assert host.stats.max_command_delay_ticks <= 1
 
 
+def test_values_beyond_physical_bounds_and_fractional_integers_are_refused_before_a_fault():
+    """Issue 13: 1e308 is finite, but no joint moves that fast and no actuator delivers that
+    torque; a mode or a repetition count of 0.5 is not an integer."""
+    transport = InMemoryTransport()
+    acks = {}
+    transport.subscribe(ack_key("ka-b"), lambda _k, p: acks.setdefault(decode_ack(p).seq,
+                                                                       decode_ack(p)))
+    batches = []
+    transport.subscribe(state_key("ka-b"), lambda _k, p: batches.append(decode_state_batch(p)))
+    device = make_device("knee_ankle")
+    host = DeviceHost(device, "ka-b", transport)
+    host.open()
+    speed = device.supervisor.limits.speed_cap
+    torque = device.physics.torque_capacity
+
+    def send(seq: int, ctype: CommandType, values=()) -> None:
+        transport.publish(command_key("ka-b"),
+                          encode_command(Command(seq, ctype, ALL_JOINTS, values)))
+
+    send(1, CommandType.START)
+    send(2, CommandType.SETPOINT, (1.5, 0.0, 1.5, 1e308))  # knee velocity
+    send(3, CommandType.SETPOINT, (1.5, speed[0], 1.5, 0.0))  # at the limit: accepted
+    send(4, CommandType.SET_MODE, (2.0, 1e308, 0.0))  # load
+    send(5, CommandType.SET_MODE, (0.5, 0.0, 0.0))  # not an integer
+    send(6, CommandType.SET_MODE, (7.0, 0.0, 0.0))  # no such mode
+    send(7, CommandType.PATIENT_CUE, (1.5, 0.0, 1e308, 1.5, 0.0, 0.0, 2.0))  # ankle push
+    send(8, CommandType.PATIENT_CUE, (1.5, 0.0, 0.0, 1.5, 1e3, 0.0, 2.0))  # cue velocity
+    send(9, CommandType.PATIENT_CUE, (1.5, 0.0, 0.0, 1.5, 0.0, 0.0, 2.5))  # repetitions
+    send(10, CommandType.SET_MODE, (2.0, 0.9 * torque[0], 0.0))
+    send(11, CommandType.SET_MODE, (0.0, 0.0, 0.0))
+    host.run(duration_s=0.3, realtime=False)
+    host.close()
+    reasons = {seq: ack.reason for seq, ack in acks.items()}
+    assert reasons == {1: RefusalReason.NONE, 2: RefusalReason.OUT_OF_RANGE,
+                       3: RefusalReason.NONE, 4: RefusalReason.OUT_OF_RANGE,
+                       5: RefusalReason.MALFORMED, 6: RefusalReason.OUT_OF_RANGE,
+                       7: RefusalReason.OUT_OF_RANGE, 8: RefusalReason.OUT_OF_RANGE,
+                       9: RefusalReason.MALFORMED, 10: RefusalReason.NONE,
+                       11: RefusalReason.NONE}
+    assert "knee" in acks[2].text and "speed limit" in acks[2].text
+    assert "ankle" in acks[7].text and "actuator capacity" in acks[7].text
+    s = np.concatenate([b.samples for b in batches])
+    assert not (s["safety"] & SafetyFlag.FAULT).any()  # nothing absurd reached the device
+    info = device_info(device, "ka-b")
+    assert [j.max_velocity_rad_s for j in info.joints] == list(speed)
+    assert [j.max_torque_nm for j in info.joints] == torque.tolist()
+
+
 def test_paced_loop_never_runs_ahead_of_real_time():
     host = DeviceHost(make_device("elbow"), "e-pace", InMemoryTransport())
     stats = host.run(duration_s=0.5)
@@ -461,6 +509,43 @@ def test_kill_malformed_payload_and_server_restart(spawn_device):
         assert kinds.count("appeared") == 1
         assert directory.devices() == [] and directory.device("ka-7") is None
         print(f"\nSIGKILL noticed after {noticed * 1e3:.0f} ms")
+    finally:
+        directory.close()
+        transport.close()
+
+
+def test_a_device_process_with_a_fault_refuses_motion_until_cleared(spawn_device):
+    """Issue 13: after a safe stop (FAULT), setpoints are no longer acked as accepted."""
+    endpoint = tcp_endpoint(free_tcp_port())
+    rec = Recorder()
+    transport, directory = open_directory(zenoh_config(listen=[endpoint]), rec)
+    try:
+        proc = spawn_device("--sim", "elbow", "--id", "el-f", "--connect", endpoint)
+        proc.expect("ready")
+        remote = directory.wait_for("el-f", timeout_s=10)
+        assert remote.start().accepted
+        assert remote.set_setpoint([0.6], [0.0]).accepted
+        # A range of motion the arm is far outside of: the supervisor latches a safe stop.
+        assert remote.set_range_of_motion(0, 1.5, 2.5).accepted
+        wait_until(lambda: rec.count("el-f") and rec.samples("el-f")["safety"][-1]
+                   & SafetyFlag.FAULT, 5, "the safe stop")
+        refused = {
+            "setpoint": remote.send(CommandType.SETPOINT, ALL_JOINTS, (1.6, 0.0)),
+            "mode": remote.send(CommandType.SET_MODE, ALL_JOINTS, (1.0, 0.0)),
+            "cue": remote.send(CommandType.PATIENT_CUE, ALL_JOINTS, (1.6, 0.0, 0.0, 0.0)),
+            "start": remote.send(CommandType.START),
+        }
+        assert {name: (a.accepted, a.reason) for name, a in refused.items()} == {
+            name: (False, RefusalReason.FAULT) for name in refused}
+        assert "outside the allowed range" in refused["setpoint"].text
+        # Stopping and setting the range are not motion: the therapist can still do both.
+        assert remote.stop().accepted
+        assert remote.set_range_of_motion(0, 0.0, 2.5).accepted
+        assert remote.clear_emergency_stop().accepted  # releases the latched safe stop
+        wait_until(lambda: not rec.samples("el-f")["safety"][-1] & SafetyFlag.FAULT, 5,
+                   "the fault cleared")
+        assert remote.set_setpoint([0.6], [0.0]).accepted
+        assert remote.start().accepted
     finally:
         directory.close()
         transport.close()
