@@ -1,47 +1,146 @@
-"""The three devices, by kind: one place to find each one's model pieces."""
+"""The device kinds: the one registry of what the rest of the project knows per kind.
+
+Each entry names a kind's facts (label, joints and their order, wire code, id prefix,
+flexion sign, demo and bench settings, how the console shows it) and points at its
+parameter module for everything computed from a parameter set (FMU definition, URDF,
+mechanical stops, brakes, torque caps, joint conventions). Code outside `fmus` asks the
+entry; it does not compare kind names. docs/architecture.md lists what a new kind adds.
+"""
 
 from __future__ import annotations
 
-from collections.abc import Callable
-from dataclasses import dataclass
-from typing import Any
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
 
 from fmus import elbow, knee_ankle, sit_to_stand
 from fmus.anthropometry import Patient
-from fmus.rigid_body import RigidBody, load
 from fmus.variables import FmuDefinition
 
+if TYPE_CHECKING:
+    from fmus.rigid_body import RigidBody
 
-@dataclass(frozen=True)
+Vector3 = tuple[float, float, float]
+
+
+def _same_coordinates(angle: np.ndarray, velocity: np.ndarray, accel: np.ndarray
+                      ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    return angle, velocity, accel
+
+
+def _same_torques(tau: np.ndarray) -> np.ndarray:
+    return tau
+
+
+def _same_angles(angles: np.ndarray) -> np.ndarray:
+    return np.array(angles, dtype=float)
+
+
+def _unchanged(parameters: Any) -> Any:
+    return parameters
+
+
+@dataclass(frozen=True, kw_only=True)
 class Device:
-    kind: str
+    kind: str  # the name everywhere: store, info documents, command line
+    label: str  # for the console
     model_name: str  # FMU model identifier
-    joints: tuple[str, ...]
+    joints: tuple[str, ...]  # telemetry and wire order
+    wire_code: int  # the state batch's device-kind byte (docs/device-protocol.md)
+    id_prefix: str  # of the opaque device ids, e.g. 'ka-3f9c2a1b7d04'
+    # Sign of a joint angle's change in flexion (+1: the angle grows as the joint flexes).
+    flexion_sign: float
     default_parameters: Callable[[], Any]
     for_patient: Callable[[Patient], Any]
     fmu_definition: Callable[[Any], FmuDefinition]
     urdf: Callable[[Any], str]
     armature: Callable[[Any], Any]
     reference_postures: dict[str, tuple[float, ...]]
+    stops: Callable[[Any], np.ndarray]  # rad, rows (low, high), rigid-body coordinates
+    brake_torques: Callable[[Any], np.ndarray]  # N·m, each joint's brake holding torque
+    viscous_torque: Callable[[Any, np.ndarray], np.ndarray]  # N·m at rigid-body rates
+    torque_capacity: Callable[[Any], np.ndarray]  # N·m, the most each joint's actuators give
+    # The device's joint convention against the URDF's (and FMU's) coordinates.
+    to_rigid: Callable[[np.ndarray, np.ndarray, np.ndarray],
+                       tuple[np.ndarray, np.ndarray, np.ndarray]] = _same_coordinates
+    from_rigid: Callable[[np.ndarray], np.ndarray] = _same_torques
+    link_angles: Callable[[np.ndarray], np.ndarray] = _same_angles  # world angle per link
+    # True when a sample's device torque is held over its control period (rigid servo
+    # drives); False when it evolves within it (a motor's back-EMF, a series spring).
+    torque_held: bool = False
+    # The joint whose link rests on a seat that measures its normal force in the
+    # `seat_reaction` sensor, with `seat_friction_coefficient`/`seat_slip_velocity`.
+    seat_joint: str | None = None
+    # The parameters of a twin that is fed the environment's measured reactions (the seat).
+    without_environment: Callable[[Any], Any] = _unchanged
+    # The joint single-joint exercises use by default; None: the kind does not run them.
+    exercise_joint: str | None = None
+    joint_labels: Mapping[str, str] = field(default_factory=dict)  # console, per joint
+    # The console's camera (position, target; m, x forward, y to the left, z up) and the
+    # torque drawn as a full-length arrow (about the limb's largest static torque).
+    camera: tuple[Vector3, Vector3]
+    torque_reference_nm: float
+    demo: bool = True  # `exotwin serve` starts one simulated device of this kind
+    bench_session: tuple[str, Mapping[str, Any]] | None = None  # protocol, settings
 
     def rigid_body(self, parameters: Any) -> RigidBody:
         """Pinocchio model of this device with these parameters."""
+        from fmus.rigid_body import load  # Pinocchio only where a model is built
+
         return load(self.urdf(parameters), parameters.gravity, self.armature(parameters))
 
+    def joint_label(self, joint: str) -> str:
+        return self.joint_labels.get(joint, joint)
 
-DEVICES: dict[str, Device] = {
-    knee_ankle.KIND: Device(knee_ankle.KIND, knee_ankle.MODEL_NAME, ("ankle", "knee"),
-                            knee_ankle.default_parameters, knee_ankle.for_patient,
-                            knee_ankle.fmu_definition, knee_ankle.urdf, knee_ankle.armature,
-                            knee_ankle.REFERENCE_POSTURES),
-    sit_to_stand.KIND: Device(sit_to_stand.KIND, sit_to_stand.MODEL_NAME, sit_to_stand.JOINTS,
-                              sit_to_stand.default_parameters, sit_to_stand.for_patient,
-                              sit_to_stand.fmu_definition, sit_to_stand.urdf,
-                              sit_to_stand.armature, sit_to_stand.REFERENCE_POSTURES),
-    elbow.KIND: Device(elbow.KIND, elbow.MODEL_NAME, ("elbow",), elbow.default_parameters,
-                       elbow.for_patient, elbow.fmu_definition, elbow.urdf, elbow.armature,
-                       elbow.REFERENCE_POSTURES),
-}
+
+DEVICES: dict[str, Device] = {d.kind: d for d in (
+    Device(
+        kind=knee_ankle.KIND, label="knee–ankle SEA", model_name=knee_ankle.MODEL_NAME,
+        joints=knee_ankle.JOINTS, wire_code=1, id_prefix="ka",
+        # absolute segment angles (90° upright) that fall as the leg flexes
+        flexion_sign=-1.0,
+        default_parameters=knee_ankle.default_parameters, for_patient=knee_ankle.for_patient,
+        fmu_definition=knee_ankle.fmu_definition, urdf=knee_ankle.urdf,
+        armature=knee_ankle.armature, reference_postures=knee_ankle.REFERENCE_POSTURES,
+        stops=knee_ankle.stops, brake_torques=knee_ankle.brake_torques,
+        viscous_torque=knee_ankle.viscous_torque, torque_capacity=knee_ankle.torque_capacity,
+        to_rigid=knee_ankle.to_rigid, from_rigid=knee_ankle.from_rigid,
+        link_angles=knee_ankle.link_angles,
+        exercise_joint="knee",
+        joint_labels={"ankle": "ankle (θ1, shank)", "knee": "knee (θ2, thigh)"},
+        camera=((0.1, -1.8, 0.45), (0.05, 0.0, 0.4)), torque_reference_nm=40.0,
+        bench_session=("knee_ankle_assist", {"reps": 7, "period_s": 8.0, "rest_s": 0.5}),
+    ),
+    Device(
+        kind=sit_to_stand.KIND, label="sit-to-stand", model_name=sit_to_stand.MODEL_NAME,
+        joints=sit_to_stand.JOINTS, wire_code=2, id_prefix="sts", flexion_sign=1.0,
+        default_parameters=sit_to_stand.default_parameters,
+        for_patient=sit_to_stand.for_patient, fmu_definition=sit_to_stand.fmu_definition,
+        urdf=sit_to_stand.urdf, armature=sit_to_stand.armature,
+        reference_postures=sit_to_stand.REFERENCE_POSTURES,
+        stops=sit_to_stand.stops, brake_torques=sit_to_stand.brake_torques,
+        viscous_torque=sit_to_stand.viscous_torque,
+        torque_capacity=sit_to_stand.torque_capacity, link_angles=sit_to_stand.link_angles,
+        torque_held=True, seat_joint="hip", without_environment=sit_to_stand.without_chair,
+        camera=((0.2, -2.6, 0.7), (0.1, 0.0, 0.55)), torque_reference_nm=150.0,
+        bench_session=("sit_to_stand", {"reps": 6}),
+    ),
+    Device(
+        kind=elbow.KIND, label="elbow assist", model_name=elbow.MODEL_NAME,
+        joints=elbow.JOINTS, wire_code=3, id_prefix="el", flexion_sign=1.0,
+        default_parameters=elbow.default_parameters, for_patient=elbow.for_patient,
+        fmu_definition=elbow.fmu_definition, urdf=elbow.urdf, armature=elbow.armature,
+        reference_postures=elbow.REFERENCE_POSTURES,
+        stops=elbow.stops, brake_torques=elbow.brake_torques,
+        viscous_torque=elbow.viscous_torque, torque_capacity=elbow.torque_capacity,
+        exercise_joint="elbow",
+        camera=((0.15, -1.1, 0.25), (0.15, 0.0, 0.15)), torque_reference_nm=6.0,
+        bench_session=("elbow_assist", {"reps": 15, "period_s": 3.0, "rest_s": 1.0}),
+    ),
+)}
+KINDS: tuple[str, ...] = tuple(DEVICES)
 
 
 def device(kind: str) -> Device:

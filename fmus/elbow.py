@@ -20,12 +20,15 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, replace
 
+import numpy as np
+
 from fmus.anthropometry import Patient, lump, segment
 from fmus.urdf import COUNTER_CLOCKWISE, Joint, Link, chain_urdf, point_mass
 from fmus.variables import FmuDefinition, Variable, param, parameter_variables
 
 KIND = "elbow"
 MODEL_NAME = "ElbowAssist"
+JOINTS = ("elbow",)
 DEG = math.pi / 180
 
 # The paper's identification (eq. 5, Table 1).
@@ -117,6 +120,27 @@ REFERENCE_POSTURES: dict[str, tuple[float, ...]] = {
 def armature(p: ElbowParameters) -> list[float]:
     """The rotor's inertia as the joint sees it, J_r n² (kg·m²)."""
     return [p.reflected_rotor_inertia]
+
+
+def stops(p: ElbowParameters) -> np.ndarray:
+    """The FMU's mechanical stops, rows (low, high), rad."""
+    return np.array([[p.angle_min, p.angle_max]])
+
+
+def brake_torques(p: ElbowParameters) -> np.ndarray:
+    """Holding torque of the joint brake, N·m."""
+    return np.array([p.brake_holding_torque])
+
+
+def viscous_torque(p: ElbowParameters, velocity: np.ndarray) -> np.ndarray:
+    """The motor's viscous friction as the joint feels it, through the gear (N·m)."""
+    return p.gear_ratio**2 * p.motor_friction * velocity
+
+
+def torque_capacity(p: ElbowParameters) -> np.ndarray:
+    """The most the motor delivers at the joint: stall torque at the voltage limit (N·m)."""
+    return np.array([p.voltage_limit * (p.gear_ratio * p.torque_constant
+                                        / p.armature_resistance)])
 
 
 def motor_speed_model(p: ElbowParameters) -> tuple[float, float]:

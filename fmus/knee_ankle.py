@@ -40,6 +40,7 @@ from fmus.variables import FmuDefinition, Variable, param, parameter_variables
 
 KIND = "knee_ankle"
 MODEL_NAME = "KneeAnkleSEA"
+JOINTS = ("ankle", "knee")  # telemetry order: θ1 the shank, θ2 the thigh (paper angles)
 SEA_EPSILON = 7.4e-6  # s², m_m / k_s (eq. 25)
 _L1, _L2, _M1, _M2 = 0.3683, 0.3887, 3.4875, 7.5
 _KS1, _KS2 = 173.8745, 181.0046
@@ -173,6 +174,45 @@ def to_joint(theta1: float, theta2: float) -> tuple[float, float]:
 
 def to_paper(ankle: float, knee_flexion: float) -> tuple[float, float]:
     return ankle, math.pi - ankle - knee_flexion
+
+
+def to_rigid(angle: np.ndarray, velocity: np.ndarray, accel: np.ndarray
+             ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Paper angles (θ1, θ2), their rates and accelerations in joint coordinates
+    (ankle, knee flexion = π − θ1 − θ2)."""
+    return (np.array([angle[0], math.pi - angle[0] - angle[1]]),
+            np.array([velocity[0], -velocity[0] - velocity[1]]),
+            np.array([accel[0], -accel[0] - accel[1]]))
+
+
+def from_rigid(tau: np.ndarray) -> np.ndarray:
+    """Joint-coordinate torques as the device's: ankle torque, knee *extension* torque."""
+    return np.array([tau[0], -tau[1]])
+
+
+def link_angles(angles: np.ndarray) -> np.ndarray:
+    """World angle (from +x towards +z) of shank and thigh: θ1 from +x, θ2 from −x."""
+    return np.array([angles[0], math.pi - angles[1]])
+
+
+def stops(p: KneeAnkleParameters) -> np.ndarray:
+    """The FMU's mechanical stops in joint coordinates, rows (low, high), rad."""
+    return np.array([[p.ankle_min, p.ankle_max], [p.knee_flexion_min, p.knee_flexion_max]])
+
+
+def brake_torques(p: KneeAnkleParameters) -> np.ndarray:
+    """Holding torque of each joint's brake (the worm gears), N·m."""
+    return np.array([p.ankle_brake_torque, p.knee_brake_torque])
+
+
+def viscous_torque(p: KneeAnkleParameters, velocity: np.ndarray) -> np.ndarray:
+    """Passive viscous torque at the joints (joint coordinates, N·m)."""
+    return p.joint_damping * velocity
+
+
+def torque_capacity(p: KneeAnkleParameters) -> np.ndarray:
+    """The most each joint's actuator delivers: saturation force × lever (N·m)."""
+    return np.array([p.ankle_force_limit * p.ankle_lever, p.knee_force_limit * p.knee_lever])
 
 
 def gravity_closed_form(p: KneeAnkleParameters, theta1: float, theta2: float) -> np.ndarray:

@@ -196,6 +196,37 @@ def armature(p: SitToStandParameters) -> None:
     return None
 
 
+def link_angles(angles: np.ndarray) -> np.ndarray:
+    """World angle (from +x towards +z) of shank, thigh and trunk: q1 the shank, q2 knee
+    flexion, q3 hip flexion (clockwise)."""
+    return np.array([angles[0], angles[0] + angles[1], angles[0] + angles[1] - angles[2]])
+
+
+def stops(p: SitToStandParameters) -> np.ndarray:
+    """The FMU's mechanical stops, rows (low, high), rad."""
+    return np.asarray(p.joint_limits(), float)
+
+
+def brake_torques(p: SitToStandParameters) -> np.ndarray:
+    """Holding torque of each joint's brakes (both sides), N·m."""
+    return np.array([p.ankle_brake_torque, p.knee_brake_torque, p.hip_brake_torque])
+
+
+def viscous_torque(p: SitToStandParameters, velocity: np.ndarray) -> np.ndarray:
+    """Passive viscous torque at the joints (N·m)."""
+    return p.joint_damping * velocity
+
+
+def torque_capacity(p: SitToStandParameters) -> np.ndarray:
+    """The most each joint's actuators deliver: both sides at their caps (N·m)."""
+    return 2 * p.torque_limits()
+
+
+def without_chair(p: SitToStandParameters) -> SitToStandParameters:
+    """The model with no chair (a twin fed the seat's measured reaction instead)."""
+    return replace(p, chair_height=0.0)
+
+
 def gravity_closed_form(p: SitToStandParameters, q: np.ndarray) -> np.ndarray:
     """The thesis' G (eq. 4.38–4.40) for point masses at l_c, evaluated in
     this model's coordinates (its q3 is our −q3, and its hip torque our −τ3)."""

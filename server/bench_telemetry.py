@@ -42,6 +42,7 @@ from typing import Any
 
 import numpy as np
 
+from fmus.devices import KINDS
 from server.transport import ZenohTransport, free_tcp_port, tcp_endpoint, zenoh_config
 
 REPO = Path(__file__).resolve().parents[1]
@@ -441,7 +442,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--capacity-seconds", type=float, default=None)
     parser.add_argument("--max-devices", type=int, default=8)
     parser.add_argument("--kind", default=DEFAULT_KIND,
-                        choices=("elbow", "knee_ankle", "sit_to_stand"))
+                        choices=KINDS)
     parser.add_argument("--json", metavar="PATH", help="also write the numbers here")
     # child roles (internal)
     parser.add_argument("--role", choices=("devices",), help=argparse.SUPPRESS)

@@ -13,6 +13,7 @@ import sys
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
+from fmus.devices import KINDS
 from server.cli_sessions import UsageError, add_parsers
 
 EXIT_USAGE = 2
@@ -136,7 +137,7 @@ def add_serve_arguments(parser: argparse.ArgumentParser) -> None:
 
 def add_device_arguments(parser: argparse.ArgumentParser) -> None:
     """Options of `exotwin device` (also `python -m server.cli device`)."""
-    parser.add_argument("--sim", required=True, choices=("knee_ankle", "sit_to_stand", "elbow"),
+    parser.add_argument("--sim", required=True, choices=KINDS,
                         help="simulate this device kind")
     parser.add_argument("--id", required=True, help="opaque device id, e.g. ka-3f9c2a1b7d04")
     parser.add_argument("--listen", action="append", default=[], metavar="EP",
@@ -172,7 +173,7 @@ def build_parser() -> argparse.ArgumentParser:
     listing.set_defaults(handler=_fmus_list)
 
     model = sub.add_parser("model", help="a device's parameter set, URDF and gravity torques")
-    model.add_argument("device", help="knee_ankle, sit_to_stand or elbow")
+    model.add_argument("device", help=", ".join(KINDS))
     model.add_argument("--patient-mass", type=float, help="body mass, kg")
     model.add_argument("--patient-height", type=float, help="height, m")
     model.add_argument("--sex", choices=("male", "female"), default="male")
@@ -184,7 +185,7 @@ def build_parser() -> argparse.ArgumentParser:
     serve.set_defaults(handler=_serve)
 
     reproduce = sub.add_parser("reproduce", help="the papers' results next to ours")
-    reproduce.add_argument("device", nargs="?", choices=("knee_ankle", "sit_to_stand", "elbow"))
+    reproduce.add_argument("device", nargs="?", choices=KINDS)
     reproduce.add_argument("--out", default="reproductions", help="folder for the PNG plots")
     reproduce.set_defaults(handler=_reproduce)
 

@@ -11,6 +11,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from fmus.devices import KINDS
 from sessions import export, store
 from sessions.protocols import protocol_class
 
@@ -229,7 +230,7 @@ def replay_command(args: argparse.Namespace) -> int:
 def add_parsers(sub: Any) -> None:
     run = sub.add_parser("run", help="run a protocol on a simulated device")
     run.add_argument("protocol")
-    run.add_argument("--device", required=True, help="knee_ankle, sit_to_stand or elbow")
+    run.add_argument("--device", required=True, help=", ".join(KINDS))
     who = run.add_mutually_exclusive_group()
     who.add_argument("--patient", help="patient id or code")
     who.add_argument("--demo-patient", action="store_true")

@@ -19,6 +19,7 @@ from typing import Any
 
 import numpy as np
 
+from fmus.devices import DEVICES, device
 from sessions.device_interface import JOINT_FIELDS, RunState, SafetyFlag  # noqa: F401 (wire vocabulary)
 
 PROTOCOL_VERSION = 1
@@ -49,10 +50,8 @@ class MessageType(IntEnum):
     ACK = 3
 
 
-class DeviceKind(IntEnum):
-    KNEE_ANKLE = 1
-    SIT_TO_STAND = 2
-    ELBOW = 3
+class _DeviceKindCodes(IntEnum):
+    """The state batch's device-kind byte; the members come from the registry."""
 
     @property
     def label(self) -> str:
@@ -60,11 +59,11 @@ class DeviceKind(IntEnum):
 
     @property
     def joints(self) -> tuple[str, ...]:
-        return JOINTS_BY_KIND[self]
+        return device(self.label).joints
 
     @classmethod
     def parse(cls, value: DeviceKind | str | int) -> DeviceKind:
-        if isinstance(value, DeviceKind):
+        if isinstance(value, cls):
             return value
         try:
             if isinstance(value, str):
@@ -74,11 +73,9 @@ class DeviceKind(IntEnum):
             raise ProtocolError(f"unknown device kind {value!r}") from None
 
 
-JOINTS_BY_KIND: dict[DeviceKind, tuple[str, ...]] = {
-    DeviceKind.KNEE_ANKLE: ("ankle", "knee"),
-    DeviceKind.SIT_TO_STAND: ("ankle", "knee", "hip"),
-    DeviceKind.ELBOW: ("elbow",),
-}
+# One member per registry entry: DeviceKind.KNEE_ANKLE == 1, … (fmus/devices.py).
+DeviceKind = _DeviceKindCodes(
+    "DeviceKind", {d.kind.upper(): d.wire_code for d in DEVICES.values()}, module=__name__)
 
 
 class BatchFlag(IntFlag):

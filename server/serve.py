@@ -30,6 +30,7 @@ from typing import Any, Literal
 
 import viser
 
+from fmus.devices import DEVICES, device
 from server.protocol import new_opaque_id
 from server.session_manager import DirectoryBridge, LocalDevice, SessionError, SessionManager
 from server.transport import ZenohTransport, free_tcp_port, tcp_endpoint, zenoh_config
@@ -38,10 +39,9 @@ from twin.console import Console
 
 log = logging.getLogger(__name__)
 
-DEMO_KINDS = ("elbow", "knee_ankle", "sit_to_stand")
+DEMO_KINDS = tuple(d.kind for d in DEVICES.values() if d.demo)
 DEMO_PATIENT = {"code": "DEMO-01", "body_mass_kg": 70.0, "height_m": 1.75, "sex": "male",
                 "affected_side": "left"}
-ID_PREFIX = {"elbow": "el", "knee_ankle": "ka", "sit_to_stand": "sts"}
 DEVICE_START_TIMEOUT_S = 20.0
 REMOTE_WARNING = (
     "WARNING: the console is served on {host}, beyond this machine. viser has no "
@@ -185,8 +185,7 @@ def serve(
         raise ValueError(f"serving on {host!r} exposes the console beyond this machine; pass "
                          "--allow-remote (allow_remote=True) to do so deliberately")
     for kind in demo_kinds:
-        if kind not in ID_PREFIX:
-            raise ValueError(f"unknown device kind {kind!r}; known: {', '.join(ID_PREFIX)}")
+        device(kind)  # an unknown kind fails before anything starts
     listen = list(zenoh_listen) if zenoh_listen else [tcp_endpoint(free_tcp_port())]
     stop = stop or threading.Event()
     _install_signal_handlers(stop)
@@ -207,7 +206,7 @@ def serve(
             bridge.relaunch = simulators.relaunch
             bridge.open(transport)
             for kind in demo_kinds:
-                device_id = new_opaque_id(ID_PREFIX[kind])
+                device_id = new_opaque_id(device(kind).id_prefix)
                 simulators.launch(kind, device_id)
                 device_ids[device_id] = kind
             for device_id in device_ids:
@@ -217,7 +216,7 @@ def serve(
             bridge.open(transport)
             if demo:
                 for kind in demo_kinds:
-                    device_id = new_opaque_id(ID_PREFIX[kind])
+                    device_id = new_opaque_id(device(kind).id_prefix)
                     manager.add_device(LocalDevice(kind, device_id))
                     device_ids[device_id] = kind
         viser_server = viser.ViserServer(host=host, port=port, label="exotwin console",

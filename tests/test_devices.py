@@ -1,0 +1,87 @@
+"""The device-kind registry (fmus/devices.py) is the one source of each kind's facts."""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+import numpy as np
+import pytest
+from fmpy import read_model_description
+
+from fmus.build import C_DIR
+from fmus.devices import DEVICES, KINDS, device
+from server.protocol import (
+    DeviceKind,
+    StateBatch,
+    decode_state_batch,
+    empty_samples,
+    encode_state_batch,
+    new_opaque_id,
+)
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def test_names_codes_prefixes_and_models_are_unique() -> None:
+    for attribute in ("kind", "wire_code", "id_prefix", "model_name", "label"):
+        values = [getattr(d, attribute) for d in DEVICES.values()]
+        assert len(set(values)) == len(values), attribute
+    assert all(name == d.kind for name, d in DEVICES.items())
+    assert KINDS == tuple(DEVICES)
+    # a code is one byte on the wire and 0 means "not a state batch"
+    assert all(0 < d.wire_code < 256 for d in DEVICES.values())
+
+
+@pytest.mark.parametrize("kind", KINDS)
+def test_wire_code_round_trips_through_the_protocol(kind: str) -> None:
+    spec = device(kind)
+    code = DeviceKind.parse(kind)
+    assert int(code) == spec.wire_code and code.label == kind and code.joints == spec.joints
+    assert DeviceKind.parse(spec.wire_code) is code
+    samples = empty_samples(kind, 3)
+    samples["seq"] = [7, 8, 9]
+    batch = decode_state_batch(encode_state_batch(StateBatch(code, samples)))
+    assert batch.kind is code and list(batch.samples["seq"]) == [7, 8, 9]
+    assert new_opaque_id(spec.id_prefix).startswith(f"{spec.id_prefix}-")
+
+
+def test_protocol_document_lists_the_registry_codes() -> None:
+    text = (REPO / "docs" / "device-protocol.md").read_text()
+    row = next(line for line in text.splitlines() if "| device kind |" in line)
+    listed = dict((name, int(code)) for code, name in re.findall(r"`(\d+)` (\w+)", row))
+    assert listed == {d.kind: d.wire_code for d in DEVICES.values()}
+
+
+@pytest.mark.parametrize("kind", KINDS)
+def test_every_kind_has_its_model_fmu_and_urdf(kind: str, built_fmus: dict[str, Path]) -> None:
+    spec = device(kind)
+    p = spec.default_parameters()
+    definition = spec.fmu_definition(p)
+    assert definition.model_name == spec.model_name
+    assert (C_DIR / definition.source_dir / "model.c").is_file()
+    md = read_model_description(str(built_fmus[kind]))
+    assert md.coSimulation.modelIdentifier == spec.model_name
+    names = {v.name for v in md.modelVariables}
+    assert {f"{j}_angle" for j in spec.joints} <= names
+    rigid = spec.rigid_body(p)  # the URDF, loaded by Pinocchio
+    assert [rigid.model.names[i] for i in range(1, rigid.model.njoints)] == list(spec.joints)
+
+
+@pytest.mark.parametrize("kind", KINDS)
+def test_per_joint_facts_have_one_value_per_joint(kind: str) -> None:
+    spec = device(kind)
+    p, n = spec.default_parameters(), len(spec.joints)
+    stops = spec.stops(p)
+    assert stops.shape == (n, 2) and np.all(stops[:, 0] < stops[:, 1])
+    assert spec.brake_torques(p).shape == (n,) and np.all(spec.brake_torques(p) > 0)
+    assert spec.torque_capacity(p).shape == (n,) and np.all(spec.torque_capacity(p) > 0)
+    assert spec.viscous_torque(p, np.ones(n)).shape == (n,)
+    assert all(len(posture) == n for posture in spec.reference_postures.values())
+    assert set(spec.joint_labels) <= set(spec.joints)
+    assert spec.exercise_joint is None or spec.exercise_joint in spec.joints
+    assert spec.seat_joint is None or spec.seat_joint in spec.joints
+    assert spec.flexion_sign in (-1.0, 1.0)
+    q = np.array(spec.reference_postures[next(iter(spec.reference_postures))])
+    assert len(spec.link_angles(q)) == n
+
