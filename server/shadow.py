@@ -55,7 +55,6 @@ twin and that key.
 
 from __future__ import annotations
 
-import ctypes
 import dataclasses
 import json
 import logging
@@ -193,37 +192,6 @@ def _parameters_from(kind: str, model_parameters: dict[str, float]) -> Any:
                                         if k in names})
 
 
-class _StateWriter:
-    """Writes the shadow FMU's continuous states through its serialized FMU state.
-
-    This project's FMI glue (fmus/c/fmi_glue.c) serializes {u32 magic, u32 size, i32 mode,
-    ModelData {f64 v[NV], f64 x[NX], u64 steps}} with ModelData at byte 16; NV follows from
-    the size. Checked once against a known parameter so a changed layout fails loudly.
-    """
-
-    def __init__(self, plant: Plant, n_states: int, parameters: Any) -> None:
-        self._fmu = plant._fmu  # Plant has no public state API; the FMU is ours
-        state = self._fmu.getFMUState()
-        blob = self._fmu.serializeFMUState(state)
-        self._state = state
-        n_v = (len(blob) - 16 - 8 - 8 * n_states) // 8
-        self._x_offset = 16 + 8 * n_v
-        self._n = n_states
-        vr = plant.variables["internal_step"].valueReference
-        got = np.frombuffer(blob, "<f8", 1, 16 + 8 * vr)[0]
-        if n_v <= vr or got != float(parameters.internal_step):
-            raise RuntimeError("FMU state layout not as expected: cannot re-sync the shadow")
-
-    def write(self, x: np.ndarray) -> None:
-        fmu = self._fmu
-        fmu.fmi3GetFMUState(fmu.component, ctypes.byref(self._state))  # reuses the copy
-        blob = bytearray(fmu.serializeFMUState(self._state))
-        blob[self._x_offset:self._x_offset + 8 * self._n] = np.asarray(
-            x, "<f8").tobytes()
-        self._state = fmu.deserializeFMUState(bytes(blob), self._state)
-        fmu.setFMUState(self._state)
-
-
 # --------------------------------------------------------------------------- the twin
 
 
@@ -259,8 +227,6 @@ class ShadowTwin:
         self._physics = make_physics(kind, plant_params)
         self.plant = Plant(kind, plant_params, self._physics.plant_inputs,
                            self._physics.plant_outputs, step=dt, name="shadow")
-        self._writer = _StateWriter(self.plant, spec.fmu_definition(plant_params).n_states,
-                                    plant_params)
         self._sensor_index = {name: i for i, name in enumerate(sensors)}
         # The sit-to-stand's servo torque is held over a period and reaches the joint
         # rigidly: a sample's device torque is that period's. The elbow motor's torque and
@@ -331,7 +297,7 @@ class ShadowTwin:
             x = np.array([q[0], q[1], v[0], v[1],
                           p.ankle_lever * q[0] + defl[0], -p.knee_lever * q[1] + defl[1],
                           p.ankle_lever * v[0] + rate[0], -p.knee_lever * v[1] + rate[1]])
-        self._writer.write(x)
+        self.plant.set_continuous_states(x)
 
     def _external_torque(self, prev: dict[str, np.ndarray], cur: dict[str, np.ndarray],
                          brake: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -4,7 +4,9 @@ The hot path calls fmpy's raw ctypes functions (fmi3SetFloat64, fmi3DoStep,
 fmi3GetFloat64) with value-reference and value arrays allocated once, and
 checks each status itself; the wrapper methods cost twice as much per call.
 Time is `step_index * step`, never an accumulated sum, so a session is a
-pure function of its step count.
+pure function of its step count. The continuous states are read and written
+through the glue's own exported functions (declared in fmus/c/fmi_glue.h),
+never through the layout of a serialized FMU state.
 """
 
 from __future__ import annotations
@@ -23,10 +25,18 @@ from fmus.build import fmu_path
 from fmus.devices import device
 
 _OK = 0
+_STATES = ctypes.POINTER(fmi3Float64)
 
 
 class PlantError(RuntimeError):
     """The FMU refused a call; the message carries the FMU's own log."""
+
+
+def _bind(dll: Any, name: str, *argtypes: Any) -> Any:
+    fn = getattr(dll, name)
+    fn.argtypes = [ctypes.c_void_p, *argtypes]
+    fn.restype = ctypes.c_int
+    return fn
 
 
 @functools.cache
@@ -54,6 +64,13 @@ class Plant:
         self._get_fn = self._fmu._functions["fmi3GetFloat64"]
         self._step_fn = self._fmu._functions["fmi3DoStep"]
         self._instance = self._fmu.component
+        dll = self._fmu.dll
+        count = _bind(dll, "exotwinGetNumberOfContinuousStates", ctypes.POINTER(ctypes.c_size_t))
+        self._get_states_fn = _bind(dll, "exotwinGetContinuousStates", _STATES, ctypes.c_size_t)
+        self._set_states_fn = _bind(dll, "exotwinSetContinuousStates", _STATES, ctypes.c_size_t)
+        n_states = ctypes.c_size_t()
+        self._check(count(self._instance, ctypes.byref(n_states)), "counting continuous states")
+        self.n_states = n_states.value
         self.input_names = tuple(inputs)
         self.output_names = tuple(outputs)
         self._in_vr = self._vrs(self.input_names)
@@ -145,6 +162,26 @@ class Plant:
         self.write()
         self.advance()
         return self.read()
+
+    # -------------------------------------------------------------- state
+
+    def continuous_states(self) -> np.ndarray:
+        """A copy of the FMU's `n_states` continuous states, in its model's order (SI)."""
+        x = (fmi3Float64 * self.n_states)()
+        self._check(self._get_states_fn(self._instance, x, self.n_states),
+                    "reading the continuous states")
+        return np.array(x, dtype=np.float64)
+
+    def set_continuous_states(self, x: np.ndarray | Sequence[float]) -> None:
+        """Replace the continuous states (model order, SI); time, inputs and parameters
+        stay, the outputs follow. The FMU refuses a wrong length or a non-finite value
+        (PlantError) and then keeps its state."""
+        values = np.ascontiguousarray(x, dtype=np.float64)
+        if values.ndim != 1:
+            raise ValueError(f"continuous states must be one-dimensional, not {values.shape}")
+        self._check(self._set_states_fn(self._instance, values.ctypes.data_as(_STATES),
+                                        values.size),
+                    f"setting {values.size} continuous states")
 
     @property
     def time(self) -> float:

@@ -2,17 +2,33 @@
 
 from __future__ import annotations
 
+import ctypes
 import math
+from collections.abc import Callable
 
 import numpy as np
 import pytest
-from fmpy import simulate_fmu
+from fmpy import extract, read_model_description, simulate_fmu
 from fmpy.fmi1 import FMICallException
+from fmpy.fmi3 import (
+    FMU3Slave,
+    fmi3Boolean,
+    fmi3Byte,
+    fmi3Error,
+    fmi3Float64,
+    fmi3FMUState,
+    fmi3IntermediateUpdateCallback,
+    fmi3LogMessageCallback,
+    fmi3OK,
+    fmi3ValueReference,
+)
 from fmpy.validation import validate_fmu
 
 from fmus import elbow, knee_ankle, sit_to_stand
 from fmus.anthropometry import Patient
-from fmus.devices import DEVICES
+from fmus.build import fmu_path
+from fmus.devices import DEVICES, device
+from sessions.plant import Plant, PlantError
 from tests.fmu_helpers import NamedFmu
 
 KINDS = list(DEVICES)
@@ -474,3 +490,301 @@ def test_the_brake_stops_a_moving_joint_within_100_ms(built_fmus, kind, moving, 
     for _ in range(100):
         fmu.step(0.001)
     assert abs(fmu.get(moving)[0]) > 0.2
+
+
+# ---------------------------------------------------------------- continuous-state contract
+
+
+def _plant(kind: str) -> Plant:
+    md = read_model_description(str(fmu_path(device(kind).model_name)))
+    names = {c: [v.name for v in md.modelVariables if v.causality == c]
+             for c in ("input", "output")}
+    return Plant(kind, device(kind).default_parameters(), names["input"], names["output"])
+
+
+def _drive(plant: Plant, steps: int, phase: float) -> list[np.ndarray]:
+    """Step with smooth inputs inside their declared ranges; the outputs of each step."""
+    rows = []
+    for k in range(steps):
+        for i, name in enumerate(plant.input_names):
+            v = plant.variables[name]
+            lo, hi = float(v.min), float(v.max)
+            span = min(hi - lo, 200.0)
+            centre = min(max(float(v.start), lo + 0.1 * span), hi - 0.1 * span)
+            plant.inputs[i] = centre + 0.05 * span * math.sin(k / 25 + i + phase)
+        rows.append(plant.step().copy())
+    return rows
+
+
+@pytest.mark.parametrize("kind", KINDS)
+def test_continuous_states_set_equal_a_simulation_that_reaches_them(built_fmus, kind):
+    """A state set through the glue continues exactly as the run that reached it."""
+    reached, other = _plant(kind), _plant(kind)
+    try:
+        _drive(reached, 150, phase=0.0)
+        _drive(other, 150, phase=2.0)  # same time, another state
+        x = reached.continuous_states()
+        assert len(x) == reached.n_states == device(kind).fmu_definition(
+            device(kind).default_parameters()).n_states
+        assert not np.array_equal(other.continuous_states(), x)
+        other.set_continuous_states(x)
+        assert np.array_equal(other.continuous_states(), x)
+        other.inputs[:] = reached.inputs
+        other.write()
+        assert np.array_equal(other.read(), reached.read())  # outputs follow the state
+        assert np.array_equal(np.array(_drive(other, 200, phase=5.0)),
+                              np.array(_drive(reached, 200, phase=5.0)))
+    finally:
+        reached.close()
+        other.close()
+
+
+@pytest.mark.parametrize("kind", KINDS)
+def test_continuous_states_of_wrong_size_or_not_finite_are_refused(built_fmus, kind):
+    plant = _plant(kind)
+    try:
+        _drive(plant, 20, phase=0.0)
+        before, outputs = plant.continuous_states(), plant.read().copy()
+        n, model = plant.n_states, device(kind).model_name
+        for bad, reason in [(np.zeros(n - 1), f"{n - 1} states given, {model} has {n}"),
+                            (np.zeros(n + 1), f"{n + 1} states given, {model} has {n}"),
+                            (np.zeros(0), f"0 states given, {model} has {n}")]:
+            with pytest.raises(PlantError, match=reason):
+                plant.set_continuous_states(bad)
+        for value in (math.nan, math.inf, -math.inf):
+            x = before.copy()
+            x[n - 1] = value
+            with pytest.raises(PlantError, match=f"state {n - 1} = .* refused "
+                                                 r"\(not a finite number\)"):
+                plant.set_continuous_states(x)
+        with pytest.raises(ValueError, match="one-dimensional"):
+            plant.set_continuous_states(np.zeros((1, n)))
+        assert np.array_equal(plant.continuous_states(), before)  # nothing changed
+        assert np.array_equal(plant.read(), outputs)
+    finally:
+        plant.close()
+
+
+# ---------------------------------------------------------------- FMI call order
+
+MODES = ("Instantiated", "Initialization Mode", "Step Mode", "Terminated")
+
+
+class RawFmu:
+    """Instances of one FMU created and driven only through fmpy's raw ctypes functions
+    (and ctypes for the glue's own exports), so that illegal call sequences reach the
+    FMU unfiltered."""
+
+    def __init__(self, path) -> None:
+        self.md = read_model_description(str(path))
+        self.slave = FMU3Slave(guid=self.md.guid, unzipDirectory=extract(str(path)),
+                               modelIdentifier=self.md.coSimulation.modelIdentifier)
+        self.f = dict(self.slave._functions)
+        size_p, states = ctypes.POINTER(ctypes.c_size_t), ctypes.POINTER(fmi3Float64)
+        for name, args in [("exotwinGetNumberOfContinuousStates", [size_p]),
+                           ("exotwinGetContinuousStates", [states, ctypes.c_size_t]),
+                           ("exotwinSetContinuousStates", [states, ctypes.c_size_t])]:
+            fn = getattr(self.slave.dll, name)
+            fn.argtypes, fn.restype = [ctypes.c_void_p, *args], ctypes.c_int
+            self.f[name] = fn
+        self.vr = {v.name: v.valueReference for v in self.md.modelVariables}
+        self.variables = {v.name: v for v in self.md.modelVariables}
+        self.messages: list[str] = []
+        self._log = fmi3LogMessageCallback(
+            lambda _env, _status, _cat, message: self.messages.append(message.decode()))
+        self._instances: list[int] = []
+        n = ctypes.c_size_t()
+        probe = self.instance("Instantiated")
+        assert self.f["exotwinGetNumberOfContinuousStates"](probe, ctypes.byref(n)) == fmi3OK
+        self.n_states = n.value
+
+    def instance(self, mode: str) -> int:
+        """A new instance brought into `mode` by the legal calls."""
+        inst = self.f["fmi3InstantiateCoSimulation"](
+            b"raw", self.md.guid.encode(), b"", False, True, False, False, None, 0, None,
+            self._log, fmi3IntermediateUpdateCallback())
+        assert inst
+        self._instances.append(inst)
+        steps = [lambda: self.f["fmi3EnterInitializationMode"](inst, False, 0.0, 0.0, False,
+                                                                0.0),
+                 lambda: self.f["fmi3ExitInitializationMode"](inst),
+                 lambda: self.f["fmi3Terminate"](inst)]
+        for step in steps[:MODES.index(mode)]:
+            assert step() == fmi3OK, self.messages[-1:]
+        return inst
+
+    def set(self, inst: int | None, name: str, value: float) -> int:
+        vr = (fmi3ValueReference * 1)(self.vr[name])
+        return self.f["fmi3SetFloat64"](inst, vr, 1, (fmi3Float64 * 1)(value), 1)
+
+    def get(self, inst: int | None, name: str) -> tuple[int, float]:
+        out = (fmi3Float64 * 1)()
+        status = self.f["fmi3GetFloat64"](inst, (fmi3ValueReference * 1)(self.vr[name]), 1,
+                                          out, 1)
+        return status, out[0]
+
+    def do_step(self, inst: int | None) -> int:
+        flags = [fmi3Boolean() for _ in range(3)]
+        return self.f["fmi3DoStep"](inst, 0.0, 1e-3, True, *map(ctypes.byref, flags),
+                                    ctypes.byref(fmi3Float64()))
+
+    def close(self) -> None:
+        for inst in self._instances:
+            self.f["fmi3FreeInstance"](inst)
+        self.slave.freeLibrary()
+
+
+@pytest.fixture(params=KINDS)
+def raw(request, built_fmus):
+    fmu = RawFmu(built_fmus[request.param])
+    yield fmu
+    fmu.close()
+
+
+def _calls(raw: RawFmu) -> dict[str, Callable[[int | None], int]]:
+    """One legal-argument call of each checked function (the instance is the argument)."""
+    an_input = next(v.name for v in raw.md.modelVariables if v.causality == "input")
+    states = (fmi3Float64 * raw.n_states)()
+
+    def fmu_state(inst: int | None, then: str) -> int:
+        state = fmi3FMUState()
+        status = raw.f["fmi3GetFMUState"](inst, ctypes.byref(state))
+        if then == "set" and status == fmi3OK:
+            status = raw.f["fmi3SetFMUState"](inst, state)
+        if then == "serialize" and status == fmi3OK:
+            size = ctypes.c_size_t()
+            status = raw.f["fmi3SerializedFMUStateSize"](inst, state, ctypes.byref(size))
+            blob = (fmi3Byte * size.value)()
+            status = status or raw.f["fmi3SerializeFMUState"](inst, state, blob, size.value)
+            status = status or raw.f["fmi3DeserializeFMUState"](inst, blob, size.value,
+                                                                 ctypes.byref(state))
+        if state:
+            assert raw.f["fmi3FreeFMUState"](inst, ctypes.byref(state)) == fmi3OK
+        return status
+
+    return {
+        "fmi3SetDebugLogging": lambda i: raw.f["fmi3SetDebugLogging"](i, True, 0, None),
+        "fmi3EnterInitializationMode": lambda i: raw.f["fmi3EnterInitializationMode"](
+            i, False, 0.0, 0.0, False, 0.0),
+        "fmi3ExitInitializationMode": lambda i: raw.f["fmi3ExitInitializationMode"](i),
+        "fmi3Terminate": lambda i: raw.f["fmi3Terminate"](i),
+        "fmi3Reset": lambda i: raw.f["fmi3Reset"](i),
+        "fmi3GetFloat64": lambda i: raw.get(i, "time")[0],
+        "fmi3SetFloat64": lambda i: raw.set(i, an_input, float(raw.variables[an_input].start)),
+        "fmi3DoStep": raw.do_step,
+        "fmi3GetFMUState": lambda i: fmu_state(i, "free"),
+        "fmi3SetFMUState": lambda i: fmu_state(i, "set"),
+        "fmi3SerializeFMUState": lambda i: fmu_state(i, "serialize"),
+        "exotwinGetNumberOfContinuousStates": lambda i: raw.f[
+            "exotwinGetNumberOfContinuousStates"](i, ctypes.byref(ctypes.c_size_t())),
+        "exotwinGetContinuousStates": lambda i: raw.f["exotwinGetContinuousStates"](
+            i, states, raw.n_states),
+        "exotwinSetContinuousStates": lambda i: raw.f["exotwinSetContinuousStates"](
+            i, states, raw.n_states),
+    }
+
+
+# The FMI 3.0 co-simulation state machine (without event mode), written out here
+# independently of the glue's table: the modes in which each call is legal.
+ALLOWED = {
+    "fmi3SetDebugLogging": MODES,
+    "fmi3EnterInitializationMode": ("Instantiated",),
+    "fmi3ExitInitializationMode": ("Initialization Mode",),
+    "fmi3Terminate": ("Step Mode",),
+    "fmi3Reset": MODES,
+    "fmi3GetFloat64": MODES,
+    "fmi3SetFloat64": ("Instantiated", "Initialization Mode", "Step Mode"),
+    "fmi3DoStep": ("Step Mode",),
+    "fmi3GetFMUState": MODES,
+    "fmi3SetFMUState": MODES,
+    "fmi3SerializeFMUState": MODES,
+    "exotwinGetNumberOfContinuousStates": MODES,
+    "exotwinGetContinuousStates": ("Step Mode", "Terminated"),
+    "exotwinSetContinuousStates": ("Step Mode",),
+}
+
+
+def test_every_call_is_checked_against_the_mode(raw):
+    calls = _calls(raw)
+    assert set(calls) == set(ALLOWED)
+    for name, call in calls.items():
+        for mode in MODES:
+            inst = raw.instance(mode)
+            raw.messages.clear()
+            status = call(inst)
+            if mode in ALLOWED[name]:
+                assert status == fmi3OK, (name, mode, raw.messages)
+            else:
+                assert status == fmi3Error, (name, mode)
+                allowed = ", ".join(ALLOWED[name])
+                assert raw.messages == [f"{name} refused in state {mode} (allowed in: {allowed})"]
+
+
+def test_every_call_refuses_a_null_instance(raw):
+    """No instance (e.g. getFMUState before instantiation): fmi3Error, nothing to log to."""
+    for name, call in _calls(raw).items():
+        assert call(None) == fmi3Error, name
+    raw.f["fmi3FreeInstance"](None)  # a no-op, not a crash
+    assert raw.messages == []
+
+
+def test_do_step_before_exit_initialization_is_refused_and_changes_nothing(raw):
+    for mode in ("Instantiated", "Initialization Mode"):
+        inst = raw.instance(mode)
+        before = raw.get(inst, "time")
+        assert raw.do_step(inst) == fmi3Error
+        assert raw.messages[-1] == f"fmi3DoStep refused in state {mode} (allowed in: Step Mode)"
+        assert raw.get(inst, "time") == before
+    assert raw.f["fmi3ExitInitializationMode"](inst) == fmi3OK  # still usable
+    assert raw.do_step(inst) == fmi3OK
+
+
+def test_a_fixed_parameter_cannot_be_set_after_initialization(raw):
+    fixed = next(v for v in raw.md.modelVariables
+                 if v.causality == "parameter" and v.variability == "fixed")
+    tunable = [v for v in raw.md.modelVariables if v.variability == "tunable"]
+    for mode in ("Instantiated", "Initialization Mode"):
+        assert raw.set(raw.instance(mode), fixed.name, float(fixed.start)) == fmi3OK
+    inst = raw.instance("Step Mode")
+    before = raw.get(inst, fixed.name)
+    assert raw.set(inst, fixed.name, float(fixed.start) * 0.5) == fmi3Error
+    assert raw.messages[-1] == f"setFloat64: {fixed.name} cannot be set in Step Mode"
+    assert raw.get(inst, fixed.name) == before
+    for v in tunable:  # tunable ones can
+        assert raw.set(inst, v.name, float(v.start)) == fmi3OK, raw.messages[-1:]
+
+
+def test_after_terminate_only_reading_and_reset_remain(raw):
+    inst = raw.instance("Terminated")
+    an_input = next(v.name for v in raw.md.modelVariables if v.causality == "input")
+    assert raw.do_step(inst) == fmi3Error
+    assert raw.messages[-1] == "fmi3DoStep refused in state Terminated (allowed in: Step Mode)"
+    assert raw.set(inst, an_input, 0.0) == fmi3Error
+    assert raw.f["fmi3Terminate"](inst) == fmi3Error
+    assert raw.messages[-1] == (
+        "fmi3Terminate refused in state Terminated (allowed in: Step Mode)")
+    status, t = raw.get(inst, "time")
+    assert status == fmi3OK and t == 0.0
+    assert raw.f["fmi3Reset"](inst) == fmi3OK  # and a reset starts over
+    assert raw.f["fmi3EnterInitializationMode"](inst, False, 0.0, 0.0, False, 0.0) == fmi3OK
+
+
+def test_a_foreign_or_corrupt_fmu_state_is_refused(raw):
+    inst = raw.instance("Step Mode")
+    state = fmi3FMUState()
+    assert raw.f["fmi3GetFMUState"](inst, ctypes.byref(state)) == fmi3OK
+    size = ctypes.c_size_t()
+    assert raw.f["fmi3SerializedFMUStateSize"](inst, state, ctypes.byref(size)) == fmi3OK
+    blob = (fmi3Byte * size.value)()
+    assert raw.f["fmi3SerializeFMUState"](inst, state, blob, size.value) == fmi3OK
+    blob[0] ^= 0xFF  # another tag: not a state of this FMU
+    restored = fmi3FMUState()
+    assert raw.f["fmi3DeserializeFMUState"](inst, blob, size.value,
+                                            ctypes.byref(restored)) == fmi3Error
+    assert "not a serialized" in raw.messages[-1] and not restored
+    assert raw.f["fmi3DeserializeFMUState"](inst, blob, size.value - 1,
+                                            ctypes.byref(restored)) == fmi3Error
+    garbage = (fmi3Byte * size.value)()
+    assert raw.f["fmi3SetFMUState"](inst, ctypes.cast(garbage, ctypes.c_void_p)) == fmi3Error
+    assert "not a state of" in raw.messages[-1]
+    assert raw.f["fmi3FreeFMUState"](inst, ctypes.byref(state)) == fmi3OK

@@ -7,16 +7,88 @@
  * step (zero-order hold), and calls the model's event handler after every
  * internal step.  Inputs and parameters are checked on every set: NaN,
  * infinities and values outside the declared [min, max] are refused with
- * fmi3Error and a logged message, never integrated. */
+ * fmi3Error and a logged message, never integrated.
+ *
+ * Every function first checks its instance and the instance's mode against
+ * the call table below; an illegal call is refused with fmi3Error and a
+ * logged message and changes nothing.  A refused call leaves the instance in
+ * its mode (FMI would allow treating it as terminated): a clinician's
+ * out-of-range value must not end the session's plant. */
 #include <stdarg.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
 
-#include "fmi3Functions.h"
 #include "fmi_glue.h"
 
-typedef enum { MODE_INSTANTIATED, MODE_INITIALIZATION, MODE_STEP, MODE_TERMINATED } Mode;
+/* One bit per mode (FMI 3.0's names in messages), so that a function's
+ * allowed modes form a mask.  There is no event, configuration or clock
+ * mode: the FMUs declare none. */
+typedef enum {
+    MODE_INSTANTIATED = 1 << 0,
+    MODE_INITIALIZATION = 1 << 1,
+    MODE_STEP = 1 << 2,
+    MODE_TERMINATED = 1 << 3
+} Mode;
+
+#define ANY_MODE (MODE_INSTANTIATED | MODE_INITIALIZATION | MODE_STEP | MODE_TERMINATED)
+
+static const struct {
+    Mode mode;
+    const char *name;
+} MODE_NAMES[] = {
+    {MODE_INSTANTIATED, "Instantiated"},
+    {MODE_INITIALIZATION, "Initialization Mode"},
+    {MODE_STEP, "Step Mode"},
+    {MODE_TERMINATED, "Terminated"},
+};
+
+typedef enum {
+    CALL_SetDebugLogging,
+    CALL_EnterInitializationMode,
+    CALL_ExitInitializationMode,
+    CALL_Terminate,
+    CALL_Reset,
+    CALL_GetFloat64,
+    CALL_SetFloat64,
+    CALL_DoStep,
+    CALL_GetFMUState,
+    CALL_SetFMUState,
+    CALL_FreeFMUState,
+    CALL_SerializedFMUStateSize,
+    CALL_SerializeFMUState,
+    CALL_DeserializeFMUState,
+    CALL_GetNumberOfContinuousStates,
+    CALL_GetContinuousStates,
+    CALL_SetContinuousStates,
+    N_CALLS
+} Call;
+
+/* The FMI 3.0 co-simulation state machine, restricted to our modes.  Which
+ * variables a set may change in a mode is decided per variable (settable). */
+static const struct {
+    const char *name;
+    unsigned modes;
+} CALLS[N_CALLS] = {
+    [CALL_SetDebugLogging] = {"fmi3SetDebugLogging", ANY_MODE},
+    [CALL_EnterInitializationMode] = {"fmi3EnterInitializationMode", MODE_INSTANTIATED},
+    [CALL_ExitInitializationMode] = {"fmi3ExitInitializationMode", MODE_INITIALIZATION},
+    [CALL_Terminate] = {"fmi3Terminate", MODE_STEP},
+    [CALL_Reset] = {"fmi3Reset", ANY_MODE},
+    [CALL_GetFloat64] = {"fmi3GetFloat64", ANY_MODE},
+    [CALL_SetFloat64] = {"fmi3SetFloat64",
+                         MODE_INSTANTIATED | MODE_INITIALIZATION | MODE_STEP},
+    [CALL_DoStep] = {"fmi3DoStep", MODE_STEP},
+    [CALL_GetFMUState] = {"fmi3GetFMUState", ANY_MODE},
+    [CALL_SetFMUState] = {"fmi3SetFMUState", ANY_MODE},
+    [CALL_FreeFMUState] = {"fmi3FreeFMUState", ANY_MODE},
+    [CALL_SerializedFMUStateSize] = {"fmi3SerializedFMUStateSize", ANY_MODE},
+    [CALL_SerializeFMUState] = {"fmi3SerializeFMUState", ANY_MODE},
+    [CALL_DeserializeFMUState] = {"fmi3DeserializeFMUState", ANY_MODE},
+    [CALL_GetNumberOfContinuousStates] = {"exotwinGetNumberOfContinuousStates", ANY_MODE},
+    [CALL_GetContinuousStates] = {"exotwinGetContinuousStates", MODE_STEP | MODE_TERMINATED},
+    [CALL_SetContinuousStates] = {"exotwinSetContinuousStates", MODE_STEP},
+};
 
 typedef struct {
     ModelData data;
@@ -27,7 +99,16 @@ typedef struct {
     int logging_on;
 } Instance;
 
-#define SERIAL_MAGIC 0x45584f54u /* "EXOT" */
+/* What fmi3GetFMUState copies and fmi3SerializeFMUState writes, byte for
+ * byte: the tag and size let a restore refuse a foreign or stale blob. */
+typedef struct {
+    unsigned int magic;
+    unsigned int size;
+    Mode mode;
+    ModelData data;
+} Snapshot;
+
+#define SNAPSHOT_MAGIC 0x45584f32u /* "EXO2": the second layout */
 
 static void log_error(Instance *inst, const char *fmt, ...) {
     char buffer[512];
@@ -39,6 +120,34 @@ static void log_error(Instance *inst, const char *fmt, ...) {
         inst->log_message(inst->environment, fmi3Error, "logStatusError", buffer);
     }
 }
+
+/* NULL for a value that is not one of the modes (a corrupt snapshot). */
+static const char *mode_name(Mode mode) {
+    for (size_t i = 0; i < sizeof MODE_NAMES / sizeof MODE_NAMES[0]; i++) {
+        if (MODE_NAMES[i].mode == mode) return MODE_NAMES[i].name;
+    }
+    return NULL;
+}
+
+/* The instance if `call` is allowed in its mode; NULL (logged) otherwise. */
+static Instance *enter(fmi3Instance instance, Call call) {
+    Instance *inst = instance;
+    if (!inst) return NULL; /* nothing to log to */
+    if (inst->mode & CALLS[call].modes) return inst;
+    char allowed[128] = "";
+    for (size_t i = 0; i < sizeof MODE_NAMES / sizeof MODE_NAMES[0]; i++) {
+        if (!(CALLS[call].modes & MODE_NAMES[i].mode)) continue;
+        if (allowed[0]) strncat(allowed, ", ", sizeof allowed - strlen(allowed) - 1);
+        strncat(allowed, MODE_NAMES[i].name, sizeof allowed - strlen(allowed) - 1);
+    }
+    log_error(inst, "%s refused in state %s (allowed in: %s)", CALLS[call].name,
+              mode_name(inst->mode), allowed);
+    return NULL;
+}
+
+#define ENTER(call)                               \
+    Instance *inst = enter(instance, CALL_##call); \
+    if (!inst) return fmi3Error
 
 static void reset_to_start_values(Instance *inst) {
     memset(&inst->data, 0, sizeof inst->data);
@@ -53,7 +162,8 @@ fmi3Status fmi3SetDebugLogging(fmi3Instance instance, fmi3Boolean loggingOn, siz
                                const fmi3String categories[]) {
     (void)nCategories;
     (void)categories;
-    ((Instance *)instance)->logging_on = loggingOn;
+    ENTER(SetDebugLogging);
+    inst->logging_on = loggingOn;
     return fmi3OK;
 }
 
@@ -117,7 +227,7 @@ fmi3Instance fmi3InstantiateScheduledExecution(
 }
 
 void fmi3FreeInstance(fmi3Instance instance) {
-    Instance *inst = instance;
+    Instance *inst = instance; /* allowed in every mode; NULL is a no-op */
     if (!inst) return;
     free(inst->name);
     free(inst);
@@ -127,22 +237,14 @@ fmi3Status fmi3EnterInitializationMode(fmi3Instance instance, fmi3Boolean tolera
                                        fmi3Float64 tolerance, fmi3Float64 startTime,
                                        fmi3Boolean stopTimeDefined, fmi3Float64 stopTime) {
     (void)toleranceDefined, (void)tolerance, (void)stopTimeDefined, (void)stopTime;
-    Instance *inst = instance;
-    if (inst->mode != MODE_INSTANTIATED) {
-        log_error(inst, "enterInitializationMode is only allowed after instantiate or reset");
-        return fmi3Error;
-    }
+    ENTER(EnterInitializationMode);
     inst->data.v[VR_time] = startTime;
     inst->mode = MODE_INITIALIZATION;
     return fmi3OK;
 }
 
 fmi3Status fmi3ExitInitializationMode(fmi3Instance instance) {
-    Instance *inst = instance;
-    if (inst->mode != MODE_INITIALIZATION) {
-        log_error(inst, "exitInitializationMode outside initialization mode");
-        return fmi3Error;
-    }
+    ENTER(ExitInitializationMode);
     if (!(INTERNAL_STEP(&inst->data) > 0)) {
         log_error(inst, "internal_step must be positive");
         return fmi3Error;
@@ -163,12 +265,13 @@ fmi3Status fmi3EnterEventMode(fmi3Instance instance) {
 }
 
 fmi3Status fmi3Terminate(fmi3Instance instance) {
-    ((Instance *)instance)->mode = MODE_TERMINATED;
+    ENTER(Terminate);
+    inst->mode = MODE_TERMINATED;
     return fmi3OK;
 }
 
 fmi3Status fmi3Reset(fmi3Instance instance) {
-    Instance *inst = instance;
+    ENTER(Reset);
     reset_to_start_values(inst);
     inst->mode = MODE_INSTANTIATED;
     return fmi3OK;
@@ -178,7 +281,7 @@ fmi3Status fmi3Reset(fmi3Instance instance) {
 
 fmi3Status fmi3GetFloat64(fmi3Instance instance, const fmi3ValueReference vr[], size_t nvr,
                           fmi3Float64 values[], size_t nValues) {
-    Instance *inst = instance;
+    ENTER(GetFloat64);
     if (nvr != nValues) {
         log_error(inst, "getFloat64: %zu value references but %zu values", nvr, nValues);
         return fmi3Error;
@@ -195,17 +298,17 @@ fmi3Status fmi3GetFloat64(fmi3Instance instance, const fmi3ValueReference vr[], 
 
 static int settable(const Instance *inst, const VariableInfo *info) {
     switch (info->causality) {
-    case CAUSALITY_INPUT: return inst->mode != MODE_TERMINATED;
+    case CAUSALITY_INPUT: return 1;
     case CAUSALITY_PARAMETER:
-        if (info->variability == VARIABILITY_TUNABLE) return inst->mode != MODE_TERMINATED;
-        return inst->mode == MODE_INSTANTIATED || inst->mode == MODE_INITIALIZATION;
+        return info->variability == VARIABILITY_TUNABLE ||
+               (inst->mode & (MODE_INSTANTIATED | MODE_INITIALIZATION));
     default: return 0;
     }
 }
 
 fmi3Status fmi3SetFloat64(fmi3Instance instance, const fmi3ValueReference vr[], size_t nvr,
                           const fmi3Float64 values[], size_t nValues) {
-    Instance *inst = instance;
+    ENTER(SetFloat64);
     if (nvr != nValues) {
         log_error(inst, "setFloat64: %zu value references but %zu values", nvr, nValues);
         return fmi3Error;
@@ -218,7 +321,8 @@ fmi3Status fmi3SetFloat64(fmi3Instance instance, const fmi3ValueReference vr[], 
         }
         const VariableInfo *info = &VARIABLES[vr[i]];
         if (!settable(inst, info)) {
-            log_error(inst, "setFloat64: %s cannot be set in the current mode", info->name);
+            log_error(inst, "setFloat64: %s cannot be set in %s", info->name,
+                      mode_name(inst->mode));
             return fmi3Error;
         }
         double value = values[i];
@@ -258,16 +362,12 @@ fmi3Status fmi3DoStep(fmi3Instance instance, fmi3Float64 currentCommunicationPoi
                       fmi3Boolean *eventHandlingNeeded, fmi3Boolean *terminateSimulation,
                       fmi3Boolean *earlyReturn, fmi3Float64 *lastSuccessfulTime) {
     (void)noSetFMUStatePriorToCurrentPoint;
-    Instance *inst = instance;
+    ENTER(DoStep);
     ModelData *m = &inst->data;
     *eventHandlingNeeded = fmi3False;
     *terminateSimulation = fmi3False;
     *earlyReturn = fmi3False;
     *lastSuccessfulTime = m->v[VR_time];
-    if (inst->mode != MODE_STEP) {
-        log_error(inst, "doStep is only allowed after exitInitializationMode");
-        return fmi3Error;
-    }
     if (!(communicationStepSize > 0) || !isfinite(communicationStepSize)) {
         log_error(inst, "doStep: communication step %g must be positive", communicationStepSize);
         return fmi3Error;
@@ -300,94 +400,152 @@ fmi3Status fmi3EnterStepMode(fmi3Instance instance) {
     return fmi3Error;
 }
 
+/* ---------------------------------------------------------------- continuous states */
+
+fmi3Status exotwinGetNumberOfContinuousStates(fmi3Instance instance, size_t *nx) {
+    ENTER(GetNumberOfContinuousStates);
+    if (!nx) {
+        log_error(inst, "exotwinGetNumberOfContinuousStates: nx is NULL");
+        return fmi3Error;
+    }
+    *nx = NX;
+    return fmi3OK;
+}
+
+static int states_array_ok(Instance *inst, const char *what, const fmi3Float64 x[], size_t nx) {
+    if (nx != NX) {
+        log_error(inst, "%s: %zu states given, %s has %d", what, nx, MODEL_NAME, NX);
+        return 0;
+    }
+    if (!x && nx > 0) {
+        log_error(inst, "%s: x is NULL", what);
+        return 0;
+    }
+    return 1;
+}
+
+fmi3Status exotwinGetContinuousStates(fmi3Instance instance, fmi3Float64 x[], size_t nx) {
+    ENTER(GetContinuousStates);
+    if (!states_array_ok(inst, CALLS[CALL_GetContinuousStates].name, x, nx)) return fmi3Error;
+    memcpy(x, inst->data.x, sizeof inst->data.x);
+    return fmi3OK;
+}
+
+fmi3Status exotwinSetContinuousStates(fmi3Instance instance, const fmi3Float64 x[], size_t nx) {
+    ENTER(SetContinuousStates);
+    const char *what = CALLS[CALL_SetContinuousStates].name;
+    if (!states_array_ok(inst, what, x, nx)) return fmi3Error;
+    for (size_t i = 0; i < nx; i++) {
+        if (!isfinite(x[i])) {
+            log_error(inst, "%s: state %zu = %g refused (not a finite number)", what, i, x[i]);
+            return fmi3Error;
+        }
+    }
+    memcpy(inst->data.x, x, sizeof inst->data.x);
+    model_outputs(&inst->data);
+    return fmi3OK;
+}
+
 /* ---------------------------------------------------------------- FMU state */
 
+static void take_snapshot(const Instance *inst, Snapshot *s) {
+    memset(s, 0, sizeof *s);
+    s->magic = SNAPSHOT_MAGIC;
+    s->size = (unsigned int)sizeof(Snapshot);
+    s->mode = inst->mode;
+    s->data = inst->data;
+}
+
+static int snapshot_ok(const Snapshot *s) {
+    return s->magic == SNAPSHOT_MAGIC && s->size == sizeof(Snapshot) &&
+           mode_name(s->mode) != NULL;
+}
+
 fmi3Status fmi3GetFMUState(fmi3Instance instance, fmi3FMUState *state) {
-    Instance *inst = instance;
+    ENTER(GetFMUState);
+    if (!state) {
+        log_error(inst, "getFMUState: state is NULL");
+        return fmi3Error;
+    }
     if (*state == NULL) {
-        *state = malloc(sizeof(Instance));
+        *state = malloc(sizeof(Snapshot));
         if (!*state) {
             log_error(inst, "getFMUState: out of memory");
             return fmi3Error;
         }
     }
-    Instance *copy = *state;
-    copy->data = inst->data;
-    copy->mode = inst->mode;
+    take_snapshot(inst, *state);
     return fmi3OK;
 }
 
 fmi3Status fmi3SetFMUState(fmi3Instance instance, fmi3FMUState state) {
-    Instance *inst = instance;
-    if (!state) {
-        log_error(inst, "setFMUState: null state");
+    ENTER(SetFMUState);
+    const Snapshot *s = state;
+    if (!s || !snapshot_ok(s)) {
+        log_error(inst, "setFMUState: not a state of %s", MODEL_NAME);
         return fmi3Error;
     }
-    const Instance *copy = state;
-    inst->data = copy->data;
-    inst->mode = copy->mode;
+    inst->data = s->data;
+    inst->mode = s->mode;
     return fmi3OK;
 }
 
 fmi3Status fmi3FreeFMUState(fmi3Instance instance, fmi3FMUState *state) {
-    (void)instance;
+    ENTER(FreeFMUState);
+    if (!state) {
+        log_error(inst, "freeFMUState: state is NULL");
+        return fmi3Error;
+    }
     free(*state);
     *state = NULL;
     return fmi3OK;
 }
 
-typedef struct {
-    unsigned int magic;
-    unsigned int size;
-    int mode;
-    ModelData data;
-} Serialized;
-
 fmi3Status fmi3SerializedFMUStateSize(fmi3Instance instance, fmi3FMUState state,
                                       size_t *size) {
-    (void)instance, (void)state;
-    *size = sizeof(Serialized);
+    (void)state;
+    ENTER(SerializedFMUStateSize);
+    *size = sizeof(Snapshot);
     return fmi3OK;
 }
 
 fmi3Status fmi3SerializeFMUState(fmi3Instance instance, fmi3FMUState state,
                                  fmi3Byte serializedState[], size_t size) {
-    if (size != sizeof(Serialized)) {
-        log_error(instance, "serializeFMUState: buffer of %zu bytes, need %zu", size,
-                  sizeof(Serialized));
+    ENTER(SerializeFMUState);
+    if (size != sizeof(Snapshot)) {
+        log_error(inst, "serializeFMUState: buffer of %zu bytes, need %zu", size,
+                  sizeof(Snapshot));
         return fmi3Error;
     }
-    const Instance *copy = state;
-    Serialized s;
-    memset(&s, 0, sizeof s);
-    s.magic = SERIAL_MAGIC;
-    s.size = (unsigned int)sizeof(Serialized);
-    s.mode = (int)copy->mode;
-    s.data = copy->data;
-    memcpy(serializedState, &s, sizeof s);
+    if (!state || !snapshot_ok(state)) {
+        log_error(inst, "serializeFMUState: not a state of %s", MODEL_NAME);
+        return fmi3Error;
+    }
+    memcpy(serializedState, state, sizeof(Snapshot));
     return fmi3OK;
 }
 
 fmi3Status fmi3DeserializeFMUState(fmi3Instance instance, const fmi3Byte serializedState[],
                                    size_t size, fmi3FMUState *state) {
-    Serialized s;
-    if (size != sizeof(Serialized)) {
-        log_error(instance, "deserializeFMUState: %zu bytes, expected %zu", size,
-                  sizeof(Serialized));
+    ENTER(DeserializeFMUState);
+    Snapshot s;
+    if (size != sizeof(Snapshot)) {
+        log_error(inst, "deserializeFMUState: %zu bytes, expected %zu", size, sizeof(Snapshot));
         return fmi3Error;
     }
     memcpy(&s, serializedState, sizeof s);
-    if (s.magic != SERIAL_MAGIC || s.size != sizeof(Serialized)) {
-        log_error(instance, "deserializeFMUState: not a serialized %s state", MODEL_NAME);
+    if (!snapshot_ok(&s)) {
+        log_error(inst, "deserializeFMUState: not a serialized %s state", MODEL_NAME);
         return fmi3Error;
     }
     if (*state == NULL) {
-        *state = malloc(sizeof(Instance));
-        if (!*state) return fmi3Error;
+        *state = malloc(sizeof(Snapshot));
+        if (!*state) {
+            log_error(inst, "deserializeFMUState: out of memory");
+            return fmi3Error;
+        }
     }
-    Instance *copy = *state;
-    copy->data = s.data;
-    copy->mode = (Mode)s.mode;
+    memcpy(*state, &s, sizeof s);
     return fmi3OK;
 }
 

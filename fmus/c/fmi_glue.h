@@ -9,6 +9,8 @@
 #include <math.h>
 #include <stddef.h>
 
+#include "fmi3Functions.h"
+
 #ifndef M_PI
 #define M_PI 3.14159265358979323846
 #endif
@@ -70,5 +72,31 @@ static inline double clamp(double value, double lo, double hi) {
 static inline double brake_torque(double engaged, double holding, double slip, double rate) {
     return -engaged * holding * tanh(rate / slip);
 }
+
+/* ------------------------------------------------------------------------
+ * Exported beyond FMI 3: the continuous states, for co-simulation importers.
+ *
+ * FMI 3 offers fmi3GetContinuousStates/fmi3SetContinuousStates to Model
+ * Exchange only.  The shadow twin re-synchronises a co-simulation instance to
+ * measured joint states every horizon; these functions let it do so without
+ * knowing how the glue lays out its memory.  x is in the order of the model's
+ * own state enum (its model.c), SI units; NX states.
+ *
+ * exotwinGetNumberOfContinuousStates: *nx = NX, in any mode.
+ * exotwinGetContinuousStates: copies the NX states into x (nx == NX), in step
+ *   mode or after terminate (the states exist from exitInitializationMode on).
+ * exotwinSetContinuousStates: replaces the NX states by x (nx == NX) and
+ *   recomputes the outputs; time, inputs, parameters and the internal step
+ *   count stay.  Step mode only: before, exitInitializationMode would
+ *   overwrite the states from the parameters.  The model's events (joint
+ *   stops) are not applied: the state is taken as given.
+ * Each returns fmi3Error, changing nothing, for a NULL instance (silently:
+ * there is no logger), a call in another mode, nx != NX, a NULL array, or
+ * (set) a state that is not a finite number; the reason is logged. */
+FMI3_Export fmi3Status exotwinGetNumberOfContinuousStates(fmi3Instance instance, size_t *nx);
+FMI3_Export fmi3Status exotwinGetContinuousStates(fmi3Instance instance, fmi3Float64 x[],
+                                                  size_t nx);
+FMI3_Export fmi3Status exotwinSetContinuousStates(fmi3Instance instance, const fmi3Float64 x[],
+                                                  size_t nx);
 
 #endif
