@@ -2,7 +2,8 @@
  * model.c.  A model only states its physics: how its continuous states start,
  * their derivatives, the discrete events after each internal step (joint
  * stops, impacts) and its outputs.  The glue owns everything FMI: variables,
- * validation of inputs, fixed-step RK4 integration, FMU state and logging. */
+ * validation of inputs, the order of calls, fixed-step RK4 integration, FMU
+ * state and logging. */
 #ifndef FMI_GLUE_H
 #define FMI_GLUE_H
 
