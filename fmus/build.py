@@ -26,10 +26,14 @@ def fmu_dir() -> Path:
     return Path(os.environ.get("EXOTWIN_FMU_DIR", REPO_ROOT / "build" / "fmus"))
 
 
+class FmuNotBuilt(FileNotFoundError):
+    """An FMU the command needs is not in the build folder (the user's set-up, not a bug)."""
+
+
 def fmu_path(model_name: str) -> Path:
     path = fmu_dir() / f"{model_name}.fmu"
     if not path.exists():
-        raise FileNotFoundError(f"{path} is not built; run `exotwin fmus build`")
+        raise FmuNotBuilt(f"{path} is not built; run `exotwin fmus build`")
     return path
 
 

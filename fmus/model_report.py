@@ -15,15 +15,21 @@ from fmus.build import REPO_ROOT
 from fmus.devices import device
 
 
+def body(mass: float | None, height: float | None, sex: str = "male") -> Patient | None:
+    """The body `exotwin model` scales for: None when neither mass (kg) nor height (m) is
+    given, else the reference body with what was given. ValueError outside the tables."""
+    if mass is None and height is None:
+        return None
+    given = {"body_mass": mass, "height": height}
+    return Patient(**{k: v for k, v in given.items() if v is not None}, sex=sex)  # type: ignore[arg-type]
+
+
 def parameters_for(kind: str, mass: float | None, height: float | None, sex: str = "male"
                    ) -> Any:
     """Seed defaults, or the patient's scaled set when mass or height is given."""
     d = device(kind)
-    if mass is None and height is None:
-        return d.default_parameters()
-    patient = Patient(body_mass=mass if mass is not None else 70.0,
-                      height=height if height is not None else 1.75, sex=sex)  # type: ignore[arg-type]
-    return d.for_patient(patient)
+    patient = body(mass, height, sex)
+    return d.default_parameters() if patient is None else d.for_patient(patient)
 
 
 def write_urdf(kind: str, parameters: Any) -> str:

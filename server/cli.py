@@ -2,7 +2,8 @@
 
 Handlers import what they need lazily so that `exotwin --help` and quick
 commands start fast. A bad argument or parameter prints a one-line error and
-exits with code 2, writing nothing.
+exits with code 2, writing nothing. Any other exception is a bug: its traceback,
+an "internal error" line, exit code 1.
 """
 
 from __future__ import annotations
@@ -10,13 +11,17 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+import traceback
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
 from fmus.devices import KINDS
-from server.cli_sessions import UsageError, add_parsers
+from server.cli_sessions import add_parsers
+from server.config import add_db_argument, add_zenoh_arguments
+from server.errors import UsageError, user_input
 
 EXIT_USAGE = 2
+EXIT_BUG = 1
 
 
 def _fmus_build(args: argparse.Namespace) -> int:
@@ -59,8 +64,12 @@ def _fmus_list(args: argparse.Namespace) -> int:
 
 
 def _model(args: argparse.Namespace) -> int:
-    from fmus.model_report import model_report
+    from fmus.devices import device
+    from fmus.model_report import body, model_report
 
+    with user_input():  # an unknown kind, or a body outside the anthropometric tables
+        device(args.device)
+        body(args.patient_mass, args.patient_height, args.sex)
     report = model_report(args.device, args.patient_mass, args.patient_height, args.sex)
     if args.json:
         print(json.dumps(report, indent=2))
@@ -122,17 +131,14 @@ def add_serve_arguments(parser: argparse.ArgumentParser) -> None:
                         help="address to serve the console on (default 127.0.0.1; anything "
                              "else needs --allow-remote)")
     parser.add_argument("--port", type=int, default=8080)
-    parser.add_argument("--db", default="exotwin.sqlite", help="SQLite store")
-    parser.add_argument("--allow-remote", action="store_true",
-                        help="permit serving beyond loopback (viser has no authentication)")
+    add_db_argument(parser)
     parser.add_argument("--no-demo", dest="demo", action="store_false",
                         help="no demo devices and no demo patient")
     parser.add_argument("--demo-kinds", default=None,
                         help="comma-separated device kinds to simulate (default: every kind)")
     parser.add_argument("--devices", choices=("process", "thread"), default="process",
                         help="demo devices as device_host processes over Zenoh, or threads")
-    parser.add_argument("--zenoh-listen", action="append", default=[], metavar="EP")
-    parser.add_argument("--zenoh-connect", action="append", default=[], metavar="EP")
+    add_zenoh_arguments(parser)  # --allow-remote too: viser has no authentication
 
 
 def add_device_arguments(parser: argparse.ArgumentParser) -> None:
@@ -140,13 +146,7 @@ def add_device_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--sim", required=True, choices=KINDS,
                         help="simulate this device kind")
     parser.add_argument("--id", required=True, help="opaque device id, e.g. ka-3f9c2a1b7d04")
-    parser.add_argument("--listen", action="append", default=[], metavar="EP",
-                        help="Zenoh endpoint to listen on, e.g. tcp/127.0.0.1:7447")
-    parser.add_argument("--connect", action="append", default=[], metavar="EP",
-                        help="Zenoh endpoint to connect to (a server or router)")
-    parser.add_argument("--mode", choices=("peer", "client"), default="peer")
-    parser.add_argument("--allow-remote", action="store_true",
-                        help="permit endpoints off the loopback interface")
+    add_zenoh_arguments(parser)
     parser.add_argument("--duration", type=float, default=None, metavar="S",
                         help="stop after S seconds of device time (default: run until killed)")
     parser.add_argument("--batch-size", type=int, default=None,
@@ -209,11 +209,25 @@ def main(argv: Sequence[str] | None = None) -> int:
     handler: Callable[[argparse.Namespace], int] = args.handler
     try:
         return handler(args)
-    except (UsageError, ValueError, FileNotFoundError) as exc:
-        # ValueError covers the validation errors of parameters, protocols,
-        # patients and the store (StoreError, ProtocolError): all user input
+    except Exception as exc:
+        if not _refused(exc):
+            traceback.print_exc()
+            print(f"exotwin: internal error (a bug, not your input): {type(exc).__name__}: "
+                  f"{exc}", file=sys.stderr)
+            return EXIT_BUG
         print(f"exotwin: error: {exc}", file=sys.stderr)
         return EXIT_USAGE
+
+
+def _refused(exc: Exception) -> bool:
+    """Our own refusals of what the user asked for; imported here, on the error path only,
+    so that quick commands do not load the store or the protocols."""
+    from fmus.build import FmuNotBuilt
+    from server.protocol import ProtocolError as WireError
+    from sessions.protocols.base import ProtocolError
+    from sessions.store import StoreError
+
+    return isinstance(exc, UsageError | StoreError | ProtocolError | WireError | FmuNotBuilt)
 
 
 if __name__ == "__main__":

@@ -6,26 +6,16 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import sys
 from pathlib import Path
 from typing import Any
 
 from fmus.devices import KINDS
+from server.config import add_db_argument, db_path
+from server.errors import UsageError, user_input
 from sessions import export, store
+from sessions.demo_patient import ensure_demo_patient
 from sessions.protocols import protocol_class
-
-DEFAULT_DB = "exotwin.sqlite"
-DEMO_PATIENT = {"code": "DEMO-01", "body_mass_kg": 70.0, "height_m": 1.75, "sex": "male",
-                "affected_side": "left", "notes": "demo patient (simulated)"}
-
-
-class UsageError(Exception):
-    """A problem with what the user asked for: one line, exit code 2."""
-
-
-def db_path(args: argparse.Namespace) -> Path:
-    return Path(args.db or os.environ.get("EXOTWIN_DB", DEFAULT_DB))
 
 
 def open_existing(path: Path) -> Any:
@@ -33,15 +23,6 @@ def open_existing(path: Path) -> Any:
     if not path.exists():
         raise UsageError(f"no database at {path}")
     return store.open_store(path)
-
-
-def ensure_demo_patient(conn: Any) -> str:
-    try:
-        store.get_patient(conn, DEMO_PATIENT["code"])
-    except store.StoreError:
-        fields = {k: v for k, v in DEMO_PATIENT.items() if k != "code"}
-        store.add_patient(conn, DEMO_PATIENT["code"], **fields)
-    return str(DEMO_PATIENT["code"])
 
 
 def parse_settings(pairs: list[str]) -> dict[str, str]:
@@ -81,7 +62,8 @@ def run_command(args: argparse.Namespace) -> int:
     if not args.headless:
         raise UsageError("only --headless runs are done from the command line; "
                          "use `exotwin serve` for a live session")
-    device(args.device)  # unknown kind: ValueError before anything is written
+    with user_input():  # an unknown kind, before anything is written
+        device(args.device)
     cls = protocol_class(args.protocol)
     if args.device not in cls.kinds:
         raise UsageError(f"protocol {args.protocol} does not run on {args.device}; "
@@ -92,7 +74,7 @@ def run_command(args: argparse.Namespace) -> int:
     parse_parameters(cls.PARAMETERS, settings)  # a bad value: error, nothing written
     if args.patient is None and not args.demo_patient:
         raise UsageError("say which patient: --patient ID or --demo-patient")
-    path = db_path(args)
+    path = db_path(args.db)
     if args.patient is not None:
         conn = open_existing(path)
         patient: int | str = int(args.patient) if args.patient.isdigit() else args.patient
@@ -121,7 +103,7 @@ def run_command(args: argparse.Namespace) -> int:
 
 
 def patients_command(args: argparse.Namespace) -> int:
-    path = db_path(args)
+    path = db_path(args.db)
     if args.patients_command == "add":
         conn = store.open_store(path)
         p = store.add_patient(conn, args.code, body_mass_kg=args.mass, height_m=args.height,
@@ -148,7 +130,7 @@ def _patient_json(p: store.Patient) -> dict[str, Any]:
 
 
 def history_command(args: argparse.Namespace) -> int:
-    conn = open_existing(db_path(args))
+    conn = open_existing(db_path(args.db))
     patient: int | str = int(args.patient) if args.patient.isdigit() else args.patient
     history = store.patient_history(conn, patient)
     if args.json:
@@ -178,8 +160,8 @@ def history_command(args: argparse.Namespace) -> int:
 
 
 def export_command(args: argparse.Namespace) -> int:
-    conn = open_existing(db_path(args))
-    session_id = int(args.session)
+    conn = open_existing(db_path(args.db))
+    session_id = args.session
     store.get_session(conn, session_id)
     out = Path(args.out) if args.out else None
     if args.format == "csv":
@@ -203,10 +185,10 @@ def export_command(args: argparse.Namespace) -> int:
 def replay_command(args: argparse.Namespace) -> int:
     from sessions.replay import replay_session
 
-    conn = open_existing(db_path(args))
+    conn = open_existing(db_path(args.db))
     progress = _Progress(f"replay of session {args.session}")
     try:
-        report = replay_session(conn, int(args.session), progress=progress)
+        report = replay_session(conn, args.session, progress=progress)
     finally:
         progress.close()
     shadow = None
@@ -214,7 +196,7 @@ def replay_command(args: argparse.Namespace) -> int:
         # a real device's session: its recorded motion goes through the twin
         from server.shadow import shadow_recorded_session
 
-        shadow = shadow_recorded_session(conn, int(args.session))
+        shadow = shadow_recorded_session(conn, args.session)
     if args.json:
         doc = report.as_dict()
         if shadow is not None:
@@ -237,7 +219,7 @@ def add_parsers(sub: Any) -> None:
     run.add_argument("--set", action="append", metavar="NAME=VALUE",
                      help="a protocol parameter (repeatable)")
     run.add_argument("--seed", type=int, default=0)
-    run.add_argument("--db", help=f"SQLite file (default {DEFAULT_DB} or $EXOTWIN_DB)")
+    add_db_argument(run)
     run.add_argument("--headless", action="store_true", help="as fast as the CPU allows")
     run.add_argument("--json", action="store_true")
     run.set_defaults(handler=run_command)
@@ -254,27 +236,27 @@ def add_parsers(sub: Any) -> None:
     add.add_argument("--name", help="display name (kept out of telemetry)")
     add.add_argument("--notes")
     add.add_argument("--json", action="store_true")
-    add.add_argument("--db", dest="db")
+    add_db_argument(add)
     listing = psub.add_parser("list")
     listing.add_argument("--json", action="store_true")
-    listing.add_argument("--db", dest="db")
+    add_db_argument(listing)
     patients.set_defaults(handler=patients_command)
 
     history = sub.add_parser("history", help="a patient's sessions and trends")
     history.add_argument("patient")
-    history.add_argument("--db")
+    add_db_argument(history)
     history.add_argument("--json", action="store_true")
     history.set_defaults(handler=history_command)
 
     exp = sub.add_parser("export", help="a session's telemetry and metrics")
-    exp.add_argument("session")
+    exp.add_argument("session", type=int, help="session id")
     exp.add_argument("--format", choices=("csv", "json", "mcap"), default="csv")
     exp.add_argument("--out", help="file to write (default: standard output; mcap: a file)")
-    exp.add_argument("--db")
+    add_db_argument(exp)
     exp.set_defaults(handler=export_command)
 
     replay = sub.add_parser("replay", help="re-run a stored session and compare")
-    replay.add_argument("session")
-    replay.add_argument("--db")
+    replay.add_argument("session", type=int, help="session id")
+    add_db_argument(replay)
     replay.add_argument("--json", action="store_true")
     replay.set_defaults(handler=replay_command)

@@ -40,6 +40,8 @@ import numpy as np
 import zenoh
 
 from fmus.anthropometry import Patient
+from server.config import ZenohOptions
+from server.errors import UsageError, user_input
 from server.protocol import (
     ALL_JOINTS,
     COMMAND_HEADER_SIZE,
@@ -67,7 +69,7 @@ from server.protocol import (
     state_key,
     validate_id,
 )
-from server.transport import Transport, ZenohTransport, zenoh_config
+from server.transport import Transport, ZenohTransport
 from sessions.device_interface import JOINT_FIELDS, ControlMode, RunState, SafetyFlag
 from sessions.simulated.device import SimulatedDevice
 from sessions.simulated_patient import PatientProfile
@@ -649,13 +651,12 @@ def device_command(args: argparse.Namespace) -> int:
     patient = None
     if args.patient_mass is not None or args.patient_height is not None:
         if args.patient_mass is None or args.patient_height is None:
-            raise ValueError("give both --patient-mass and --patient-height")
-        patient = Patient(body_mass=args.patient_mass, height=args.patient_height, sex=args.sex)
+            raise UsageError("give both --patient-mass and --patient-height")
+        with user_input():  # the body's range check
+            patient = Patient(body_mass=args.patient_mass, height=args.patient_height,
+                              sex=args.sex)
     validate_id(args.id, "device id")
-    if args.mode == "client" and args.listen:
-        raise ValueError("a client does not listen; use --connect")
-    config = zenoh_config(listen=args.listen, connect=args.connect, mode=args.mode,
-                          allow_remote=args.allow_remote)
+    config = ZenohOptions.from_args(args).config(allow_remote=args.allow_remote)
     stop = threading.Event()
 
     def on_signal(_signum: int, _frame: object) -> None:

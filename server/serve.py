@@ -29,19 +29,28 @@ from dataclasses import dataclass, field
 from typing import Any, Literal
 
 import viser
+import zenoh
 
 from fmus.devices import DEVICES, device
+from server.config import ZenohOptions, db_path
+from server.errors import UsageError, user_input
 from server.protocol import new_opaque_id
 from server.session_manager import DirectoryBridge, LocalDevice, SessionError, SessionManager
-from server.transport import ZenohTransport, free_tcp_port, tcp_endpoint, zenoh_config
+from server.transport import (
+    ZenohTransport,
+    free_tcp_port,
+    is_loopback_endpoint,
+    listen_endpoints,
+    session_mode,
+    tcp_endpoint,
+)
 from sessions import store
+from sessions.demo_patient import ensure_demo_patient
 from twin.console import Console
 
 log = logging.getLogger(__name__)
 
 DEMO_KINDS = tuple(d.kind for d in DEVICES.values() if d.demo)
-DEMO_PATIENT = {"code": "DEMO-01", "body_mass_kg": 70.0, "height_m": 1.75, "sex": "male",
-                "affected_side": "left"}
 DEVICE_START_TIMEOUT_S = 20.0
 REMOTE_WARNING = (
     "WARNING: the console is served on {host}, beyond this machine. viser has no "
@@ -160,33 +169,37 @@ class Served:
 def serve(
     host: str = "127.0.0.1",
     port: int = 8080,
-    db: str = "exotwin.sqlite",
+    db: str | None = None,
     *,
     allow_remote: bool = False,
     demo: bool = True,
     demo_kinds: Sequence[str] = DEMO_KINDS,
     devices: Literal["process", "thread"] = "process",
-    zenoh_listen: Sequence[str] | None = None,
-    zenoh_connect: Sequence[str] = (),
+    zenoh_options: ZenohOptions | None = None,
     stop: threading.Event | None = None,
     on_ready: Callable[[Served], None] | None = None,
 ) -> int:
     """Run the console until `stop` is set (or SIGINT/SIGTERM in the main thread).
 
     host/port: where the console listens (viser moves to the next port if it is taken; the
-    real one is printed and passed to `on_ready`). db: the SQLite store. allow_remote: permit
-    a non-loopback host or Zenoh endpoint. demo: start one simulated device per kind in
-    `demo_kinds` and create the demo patient DEMO-01 if missing; `devices` says whether
-    they run as device_host processes over Zenoh (the real path) or as threads in this
-    process. zenoh_listen/zenoh_connect: Zenoh endpoints (default: listen on a free
-    loopback port) for devices elsewhere, e.g. a router.
+    real one is printed and passed to `on_ready`). db: the SQLite store (default
+    $EXOTWIN_DB, else exotwin.sqlite). allow_remote: permit a non-loopback host or Zenoh
+    endpoint. demo: start one simulated device per kind in `demo_kinds` and create the
+    demo patient if missing; `devices` says whether they run as device_host processes over
+    Zenoh (the real path) or as threads in this process. zenoh_options: the Zenoh options (a
+    config file, endpoints for devices elsewhere, e.g. a router); a peer listens on a free
+    loopback port unless given one, and that is where the demo device processes connect.
     """
     if not is_loopback(host) and not allow_remote:
-        raise ValueError(f"serving on {host!r} exposes the console beyond this machine; pass "
+        raise UsageError(f"serving on {host!r} exposes the console beyond this machine; pass "
                          "--allow-remote (allow_remote=True) to do so deliberately")
     for kind in demo_kinds:
-        device(kind)  # an unknown kind fails before anything starts
-    listen = list(zenoh_listen) if zenoh_listen else [tcp_endpoint(free_tcp_port())]
+        with user_input():  # an unknown kind fails before anything starts
+            device(kind)
+    db = str(db_path(db))
+    zenoh_conf = (zenoh_options or ZenohOptions()).config(allow_remote=allow_remote)
+    local_endpoint = _local_endpoint(zenoh_conf, needed=demo and devices == "process")
+    listen = listen_endpoints(zenoh_conf)
     stop = stop or threading.Event()
     _install_signal_handlers(stop)
 
@@ -194,15 +207,12 @@ def serve(
     transport = viser_server = console = simulators = bridge = None
     try:
         if demo:
-            with contextlib.suppress(SessionError):  # already there
-                manager.add_patient(DEMO_PATIENT["code"], **{
-                    k: v for k, v in DEMO_PATIENT.items() if k != "code"})
-        transport = ZenohTransport.open(zenoh_config(listen=listen, connect=list(zenoh_connect),
-                                                     allow_remote=allow_remote))
+            manager.call(ensure_demo_patient)
+        transport = ZenohTransport.open(zenoh_conf)
         device_ids: dict[str, str] = {}
         if demo and devices == "process":
             bridge = DirectoryBridge(manager)
-            simulators = SimulatorProcesses(listen[0], bridge)
+            simulators = SimulatorProcesses(str(local_endpoint), bridge)
             bridge.relaunch = simulators.relaunch
             bridge.open(transport)
             for kind in demo_kinds:
@@ -248,6 +258,26 @@ def serve(
     return 0
 
 
+def _local_endpoint(conf: zenoh.Config, *, needed: bool) -> str | None:
+    """A loopback tcp endpoint this server listens on, for the device processes it starts
+    and for devices on this machine; a free port is added when the options give none.
+    A client session listens nowhere: None, or a UsageError if the demo devices need it."""
+    if session_mode(conf) == "client":
+        if needed:
+            raise UsageError("a Zenoh client does not listen, so the demo device processes "
+                             "cannot reach this server: use peer mode, --devices thread or "
+                             "--no-demo")
+        return None
+    listen = listen_endpoints(conf)
+    for endpoint in listen:
+        if endpoint.startswith("tcp/") and is_loopback_endpoint(endpoint) \
+                and not endpoint.endswith(":0"):
+            return endpoint
+    endpoint = tcp_endpoint(free_tcp_port())
+    conf.insert_json5("listen/endpoints", json.dumps([*listen, endpoint]))
+    return endpoint
+
+
 def _install_signal_handlers(stop: threading.Event) -> None:
     if threading.current_thread() is not threading.main_thread():
         return
@@ -270,5 +300,5 @@ def serve_command(args: argparse.Namespace) -> int:
     return serve(args.host, args.port, args.db, allow_remote=args.allow_remote,
                  demo=args.demo, demo_kinds=(DEMO_KINDS if args.demo_kinds is None
                              else tuple(k for k in args.demo_kinds.split(",") if k)),
-                 devices=args.devices, zenoh_listen=args.zenoh_listen or None,
-                 zenoh_connect=args.zenoh_connect, on_ready=ready)
+                 devices=args.devices, zenoh_options=ZenohOptions.from_args(args),
+                 on_ready=ready)

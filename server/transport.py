@@ -11,10 +11,12 @@ from __future__ import annotations
 import ipaddress
 import json
 import logging
+import re
 import socket
 import threading
 from collections.abc import Callable
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Literal, Protocol
 
 import zenoh
@@ -70,7 +72,7 @@ def _endpoint_host(endpoint: str) -> str | None:
     return host[1:-1] if host.startswith("[") and host.endswith("]") else host
 
 
-def _is_loopback(endpoint: str) -> bool:
+def is_loopback_endpoint(endpoint: str) -> bool:
     host = _endpoint_host(endpoint)
     if host is None or host == "localhost":
         return True
@@ -83,44 +85,98 @@ def _is_loopback(endpoint: str) -> bool:
 def zenoh_config(
     listen: list[str] | None = None,
     connect: list[str] | None = None,
-    mode: Mode = "peer",
-    multicast_scouting: bool = False,
+    mode: Mode | None = None,
+    multicast_scouting: bool | None = None,
     *,
     allow_remote: bool = False,
     extra: dict[str, str] | None = None,
+    config_file: str | Path | None = None,
 ) -> zenoh.Config:
     """A Zenoh config that listens and connects only where told, loopback unless allowed.
 
     Zenoh's defaults listen on every interface and scout by multicast, which would expose
-    patient telemetry to the whole LAN: here `listen=None` means "listen nowhere" and
-    scouting is off. Endpoints off 127.0.0.1/::1 need `allow_remote=True` (site links through
-    a router, see docs/zenoh-routers.md). `extra` maps config paths to JSON5 text, e.g.
+    patient telemetry to the whole LAN. Without `config_file` the base is therefore ours:
+    peer mode, listen nowhere, connect nowhere, scouting off. With it, the base is that
+    JSON5 file in Zenoh's own format (the TLS and user/password set-ups of
+    docs/zenoh-routers.md). The arguments given here override the base; `extra` maps
+    further config paths to JSON5 text, e.g.
     {"transport/link/tls/root_ca_certificate": '"/etc/exotwin/ca.pem"'}.
+
+    Whatever the source, the resulting configuration is checked: an endpoint off
+    127.0.0.1/::1, or multicast scouting (Zenoh's default when a file does not turn it
+    off), needs `allow_remote=True`.
     """
-    if mode not in ("peer", "client", "router"):
+    if mode is not None and mode not in ("peer", "client", "router"):
         raise ValueError(f"mode must be peer, client or router, got {mode!r}")
-    listen = list(listen or [])
-    connect = list(connect or [])
+    if config_file is None:
+        conf = zenoh.Config()
+        # Set even when empty: an unset list falls back to tcp/[::]:0 (peer) or :7447 (router).
+        settings: dict[str, object] = {"mode": "peer", "listen/endpoints": [],
+                                       "connect/endpoints": [],
+                                       "scouting/multicast/enabled": False}
+    else:
+        conf = _config_from_file(config_file)
+        settings = {}
+    given = {"mode": mode, "listen/endpoints": listen, "connect/endpoints": connect,
+             "scouting/multicast/enabled": multicast_scouting}
+    settings.update({path: value for path, value in given.items() if value is not None})
+    for path, value in settings.items():
+        conf.insert_json5(path, json.dumps(value))
+    for path, text in (extra or {}).items():
+        conf.insert_json5(path, text)
+    _check_reach(conf, allow_remote)
+    return conf
+
+
+def _config_from_file(path: str | Path) -> zenoh.Config:
+    try:
+        return zenoh.Config.from_file(str(path))
+    except zenoh.ZError as exc:
+        # Zenoh's text spans lines and ends with its own source location: one line here.
+        text = re.sub(r"\s+at \S+\.rs:\d+\.?$", "", " ".join(str(exc).split()))
+        raise ValueError(f"Zenoh config {path}: {text}") from None
+
+
+def _read(conf: zenoh.Config, path: str) -> object:
+    return json.loads(conf.get_json(path))
+
+
+def _endpoints(value: object, mode: str) -> list[str]:
+    """An endpoint list as the config holds it: a list, or (unset) a list per mode."""
+    if isinstance(value, dict):
+        value = value.get(mode, [])
+    return [str(e) for e in value or []]  # type: ignore[union-attr]
+
+
+def session_mode(conf: zenoh.Config) -> str:
+    """The mode a session opened with `conf` runs in (peer when unset)."""
+    return str(_read(conf, "mode") or "peer")
+
+
+def listen_endpoints(conf: zenoh.Config) -> list[str]:
+    """Where a session opened with `conf` listens (Zenoh's per-mode default when unset)."""
+    return _endpoints(_read(conf, "listen/endpoints"), session_mode(conf))
+
+
+def _check_reach(conf: zenoh.Config, allow_remote: bool) -> None:
+    """Refuse what the session would reach beyond this machine unless allowed."""
+    mode = session_mode(conf)
+    listen = listen_endpoints(conf)
+    connect = _endpoints(_read(conf, "connect/endpoints"), mode)
     if mode == "client" and listen:
         raise ValueError("a client session does not listen; give it connect endpoints")
     if mode == "client" and not connect:
         raise ValueError("a client session needs at least one connect endpoint (a router)")
-    if not allow_remote:
-        remote = [e for e in listen + connect if not _is_loopback(e)]
-        if remote:
-            raise ValueError(f"non-loopback endpoints {remote} need allow_remote=True")
-    else:
+    if allow_remote:
         for e in listen + connect:
             _endpoint_host(e)  # syntax check only
-    conf = zenoh.Config()
-    conf.insert_json5("mode", json.dumps(mode))
-    # Set even when empty: an unset list falls back to tcp/[::]:0 (peer) or :7447 (router).
-    conf.insert_json5("listen/endpoints", json.dumps(listen))
-    conf.insert_json5("connect/endpoints", json.dumps(connect))
-    conf.insert_json5("scouting/multicast/enabled", json.dumps(multicast_scouting))
-    for path, value in (extra or {}).items():
-        conf.insert_json5(path, value)
-    return conf
+        return
+    remote = [e for e in listen + connect if not is_loopback_endpoint(e)]
+    if remote:
+        raise ValueError(f"non-loopback endpoints {remote} need allow_remote=True")
+    if _read(conf, "scouting/multicast/enabled") is not False:  # unset: Zenoh scouts
+        raise ValueError("multicast scouting reaches the whole network: set "
+                         "scouting/multicast/enabled to false, or allow_remote=True")
 
 
 def free_tcp_port(host: str = "127.0.0.1") -> int:

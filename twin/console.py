@@ -39,6 +39,7 @@ from server.session_manager import (
     protocols_for,
 )
 from sessions import export, store
+from sessions.demo_patient import DEMO_PATIENT
 from sessions.protocols import PROTOCOLS
 from sessions.protocols.base import ParameterSpec
 from twin.plots import LivePlots, empty_figure, sessions_table, trend_figure, trend_summary
@@ -313,7 +314,7 @@ class Console:
             if select_id is not None:
                 self.sel.patient_id = select_id
             if self.sel.patient_id is None and patients:
-                demo = next((p for p in patients if p.code == "DEMO-01"), patients[0])
+                demo = next((p for p in patients if p.code == DEMO_PATIENT.code), patients[0])
                 self.sel.patient_id = demo.id
             options = tuple(labels) or ("–",)
             current = next((label for label, pid in labels.items()
