@@ -173,10 +173,12 @@ def _check_reach(conf: zenoh.Config, allow_remote: bool) -> None:
         return
     remote = [e for e in listen + connect if not is_loopback_endpoint(e)]
     if remote:
-        raise ValueError(f"non-loopback endpoints {remote} need allow_remote=True")
+        raise ValueError(f"non-loopback endpoints {remote} need --allow-remote "
+                         "(allow_remote=True)")
     if _read(conf, "scouting/multicast/enabled") is not False:  # unset: Zenoh scouts
         raise ValueError("multicast scouting reaches the whole network: set "
-                         "scouting/multicast/enabled to false, or allow_remote=True")
+                         "scouting/multicast/enabled to false, or pass --allow-remote "
+                         "(allow_remote=True)")
 
 
 def free_tcp_port(host: str = "127.0.0.1") -> int:

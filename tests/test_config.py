@@ -1,0 +1,185 @@
+"""One configuration path: the store from --db or $EXOTWIN_DB for every command (serve
+too), the same Zenoh options on serve and device with --zenoh-config FILE, and the CLI's
+exit codes: 2 for what the user asked wrongly, 1 and a traceback for a bug."""
+
+from __future__ import annotations
+
+import json
+import re
+import subprocess
+import sys
+import threading
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from server import cli, cli_sessions
+from server.config import ZenohOptions, db_path
+from server.protocol import alive_key
+from server.transport import ZenohTransport, free_tcp_port, tcp_endpoint, zenoh_config
+from sessions import store
+from tests.support import wait_until
+
+REPO = Path(__file__).resolve().parents[1]
+DOC = REPO / "docs" / "zenoh-routers.md"
+
+
+def exotwin(*args: str, env: dict[str, str] | None = None) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "server.cli", *args], capture_output=True,
+                          text=True, timeout=120, cwd=REPO, env=env)
+
+
+# --------------------------------------------------------------------------- the store
+
+
+def test_db_is_the_option_else_the_environment_else_the_default(monkeypatch):
+    monkeypatch.delenv("EXOTWIN_DB", raising=False)
+    assert db_path(None) == Path("exotwin.sqlite")
+    monkeypatch.setenv("EXOTWIN_DB", "/data/clinic.sqlite")
+    assert db_path(None) == Path("/data/clinic.sqlite")
+    assert db_path("other.sqlite") == Path("other.sqlite")
+
+
+def test_patients_commands_honour_exotwin_db(tmp_path):
+    env_db, flag_db = tmp_path / "env.sqlite", tmp_path / "flag.sqlite"
+    env = {"EXOTWIN_DB": str(env_db), "PATH": "/usr/bin:/bin"}
+    added = exotwin("patients", "add", "ENV-1", "--mass", "70", "--height", "1.7", "--sex",
+                    "female", env=env)
+    assert added.returncode == 0, added.stderr
+    flagged = exotwin("patients", "add", "FLAG-1", "--mass", "70", "--height", "1.7",
+                      "--sex", "male", "--db", str(flag_db), env=env)
+    assert flagged.returncode == 0, flagged.stderr
+    with store.open_store(env_db) as conn:
+        assert [p.code for p in store.list_patients(conn)] == ["ENV-1"]
+    with store.open_store(flag_db) as conn:
+        assert [p.code for p in store.list_patients(conn)] == ["FLAG-1"]
+
+
+def test_serve_honours_exotwin_db(tmp_path, monkeypatch):
+    from server.serve import Served, serve
+
+    monkeypatch.setenv("EXOTWIN_DB", str(tmp_path / "served.sqlite"))
+    stop = threading.Event()
+    served: list[Served] = []
+    thread = threading.Thread(target=serve, kwargs=dict(port=0, demo=False, stop=stop,
+                                                        on_ready=served.append))
+    thread.start()
+    try:
+        wait_until(lambda: served, 60, "the console")
+        assert served[0].manager.db_path == str(tmp_path / "served.sqlite")
+    finally:
+        stop.set()
+        thread.join(60)
+    assert (tmp_path / "served.sqlite").exists()
+
+
+# --------------------------------------------------------------------------- exit codes
+
+
+def test_a_bug_is_reported_as_one_with_its_traceback(monkeypatch, capsys, tmp_path):
+    """A ValueError that is not ours (here numpy's) is not the user's fault: exit 1."""
+    def broken(_args):
+        np.zeros(3).reshape(2, 2)  # raises numpy's ValueError
+        return 0
+
+    monkeypatch.setattr(cli_sessions, "history_command", broken)
+    code = cli.main(["history", "P-1", "--db", str(tmp_path / "x.sqlite")])
+    err = capsys.readouterr().err
+    assert code == 1
+    assert "Traceback" in err and "reshape" in err
+    assert err.strip().splitlines()[-1].startswith("exotwin: internal error")
+    assert "usage" not in err
+
+
+def test_the_users_own_mistakes_stay_one_line_and_exit_2(capsys, tmp_path):
+    for argv, message in [
+        (["model", "elbow", "--patient-height", "9"], "height"),
+        (["device", "--sim", "elbow", "--id", "el-1", "--patient-mass", "70"], "both"),
+        (["device", "--sim", "elbow", "--id", "el-1", "--zenoh-listen", "tcp/0.0.0.0:7447"],
+         "--allow-remote"),
+        (["serve", "--host", "0.0.0.0", "--db", str(tmp_path / "x.sqlite")], "--allow-remote"),
+    ]:
+        assert cli.main(argv) == 2, argv
+        err = capsys.readouterr().err
+        assert err.count("\n") == 1 and message in err, (argv, err)
+    assert not (tmp_path / "x.sqlite").exists()
+
+
+# --------------------------------------------------------------------------- Zenoh options
+
+
+def _write(path: Path, text: str) -> str:
+    path.write_text(text)
+    return str(path)
+
+
+def test_zenoh_config_file_is_checked_like_the_options(tmp_path, capsys):
+    lan = _write(tmp_path / "lan.json5", '{ listen: { endpoints: ["tcp/10.0.0.5:7447"] },'
+                 ' scouting: { multicast: { enabled: false } } }')
+    scouting = _write(tmp_path / "scouting.json5",
+                      '{ listen: { endpoints: ["tcp/127.0.0.1:7447"] } }')
+    broken = _write(tmp_path / "broken.json5", "{ mode: ")
+    for path, message in [(lan, "tcp/10.0.0.5:7447"), (scouting, "multicast scouting"),
+                          (broken, "broken.json5"), (str(tmp_path / "none.json5"), "none")]:
+        assert cli.main(["device", "--sim", "elbow", "--id", "el-1",
+                         "--zenoh-config", path]) == 2
+        err = capsys.readouterr().err
+        assert err.count("\n") == 1 and message in err, err
+    conf = ZenohOptions(config_file=lan).config(allow_remote=True)  # deliberate: allowed
+    assert json.loads(conf.get_json("listen/endpoints")) == ["tcp/10.0.0.5:7447"]
+
+
+def test_options_override_the_file(tmp_path):
+    path = _write(tmp_path / "peer.json5", """{
+      // as docs/zenoh-routers.md writes them: JSON5, comments allowed
+      mode: "peer",
+      listen: { endpoints: ["tcp/127.0.0.1:7001"] },
+      scouting: { multicast: { enabled: false } },
+      transport: { link: { tx: { lease: 5000 } } },
+    }""")
+    conf = ZenohOptions(config_file=path, listen=("tcp/127.0.0.1:7002",)).config()
+    assert json.loads(conf.get_json("listen/endpoints")) == ["tcp/127.0.0.1:7002"]
+    assert json.loads(conf.get_json("transport/link/tx/lease")) == 5000  # the file's
+
+
+def _json5_blocks(text: str) -> list[str]:
+    return re.findall(r"```json5\n(.*?)```", text, re.S)
+
+
+def test_the_documented_router_set_ups_load_as_config_files(tmp_path):
+    blocks = _json5_blocks(DOC.read_text())
+    assert len(blocks) >= 2
+    for i, block in enumerate(blocks):
+        path = _write(tmp_path / f"doc{i}.json5", block)
+        with pytest.raises(ValueError, match="allow-remote"):  # they leave loopback
+            zenoh_config(config_file=path)
+        conf = zenoh_config(config_file=path, allow_remote=True)
+        assert json.loads(conf.get_json("scouting/multicast/enabled")) is False
+
+
+def test_a_device_runs_on_a_config_file(tmp_path):
+    """`exotwin device --zenoh-config FILE` really uses the file: it listens where the file
+    says, and a server that connects there sees the device's liveliness token."""
+    endpoint = tcp_endpoint(free_tcp_port())
+    path = _write(tmp_path / "device.json5", json.dumps({
+        "mode": "peer", "listen": {"endpoints": [endpoint]},
+        "scouting": {"multicast": {"enabled": False}}}))
+    proc = subprocess.Popen([sys.executable, "-m", "server.cli", "device", "--sim", "elbow",
+                             "--id", "el-config", "--zenoh-config", path, "--duration", "60",
+                             "--stop-on-stdin-eof"], stdin=subprocess.PIPE,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+                            cwd=REPO)
+    transport = ZenohTransport.open(zenoh_config(connect=[endpoint]))
+    alive: list[tuple[str, bool]] = []
+    handle = transport.subscribe_liveliness(alive_key("el-config"),
+                                            lambda k, up: alive.append((k, up)))
+    try:
+        wait_until(lambda: (alive_key("el-config"), True) in alive or proc.poll() is not None,
+                   60, "the device's token")
+        assert (alive_key("el-config"), True) in alive, proc.stderr.read()  # type: ignore
+    finally:
+        handle.close()
+        transport.close()
+        proc.stdin.close()  # type: ignore[union-attr]
+        proc.wait(30)
