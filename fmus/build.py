@@ -50,6 +50,12 @@ def write_source_fmu(definition: FmuDefinition, root: Path) -> Path:
     for name in SHARED_SOURCES:
         shutil.copy(C_DIR / name, sources / name)
     shutil.copy(C_DIR / definition.source_dir / "model.c", sources / "model.c")
+    if definition.firmware is not None:
+        # a virtual device: the plant above, the firmware, and the plant's
+        # binding to the firmware (its sensors and actuators)
+        shutil.copytree(C_DIR / "firmware", sources / "firmware")
+        shutil.copy(C_DIR / "virtual_device.c", sources / "virtual_device.c")
+        shutil.copy(C_DIR / definition.source_dir / "device_io.c", sources / "device_io.c")
     return unzipdir
 
 
@@ -80,6 +86,9 @@ def build_fmu(definition: FmuDefinition, out_dir: Path | None = None) -> Path:
 
 
 def build_all(out_dir: Path | None = None) -> list[Path]:
+    from fmus import elbow
     from fmus.devices import DEVICES
 
-    return [build_fmu(d.fmu_definition(d.default_parameters()), out_dir) for d in DEVICES.values()]
+    plants = [d.fmu_definition(d.default_parameters()) for d in DEVICES.values()]
+    virtual_devices = [elbow.device_definition()]
+    return [build_fmu(definition, out_dir) for definition in plants + virtual_devices]

@@ -25,10 +25,12 @@ import numpy as np
 from fmus.anthropometry import Patient, lump, segment
 from fmus.urdf import COUNTER_CLOCKWISE, Joint, Link, chain_urdf, point_mass
 from fmus.variables import FmuDefinition, Variable, param, parameter_variables
+from fmus.virtual_device import firmware_variables, virtual_device_definition
 
 KIND = "elbow"
 MODEL_NAME = "ElbowAssist"
 JOINTS = ("elbow",)
+DEVICE_MODEL_NAME = "ElbowAssistDevice"  # the virtual device: plant + firmware + wearer
 DEG = math.pi / 180
 
 # The paper's identification (eq. 5, Table 1).
@@ -217,3 +219,31 @@ def fmu_definition(p: ElbowParameters | None = None) -> FmuDefinition:
         n_states=2,
         step_size=1e-3,
     )
+
+
+# The firmware's laws (fmus/c/firmware/elbow.c): a virtual wall past the therapist's
+# range, and the position loop used for POSITION and for holding.
+SPEED_CAP = 4.0  # rad/s
+SENSORS = ("armature_current", "motor_speed", "applied_voltage")
+COMMAND_UNIT = "V"
+
+
+def _firmware_param(name: str, value: float, unit: str, description: str) -> Variable:
+    return Variable(name, "parameter", "fixed", unit, description, start=value, min=0.0,
+                    max=1e4)
+
+
+def device_definition(p: ElbowParameters | None = None) -> FmuDefinition:
+    """The elbow's virtual device: this plant, its firmware and a simulated wearer."""
+    p = p or default_parameters()
+    controller = (
+        _firmware_param("wall_stiffness", 40.0, "N.m/rad", "virtual wall past the range"),
+        _firmware_param("wall_damping", 2.0, "N.m.s/rad", "virtual wall damping"),
+        _firmware_param("hold_stiffness", 30.0, "N.m/rad", "position loop stiffness"),
+        _firmware_param("hold_damping", 3.0, "N.m.s/rad", "position loop damping"),
+    )
+    device = controller + firmware_variables(
+        1, len(SENSORS), ((p.angle_min, p.angle_max),), (p.angle_start,), (SPEED_CAP,),
+        load_limit=500.0)
+    return virtual_device_definition(fmu_definition(p), DEVICE_MODEL_NAME, "elbow",
+                                     tuple(v.name for v in INPUTS), device)

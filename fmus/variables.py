@@ -11,13 +11,14 @@ from __future__ import annotations
 
 import dataclasses
 import hashlib
+import math
 import uuid
 from dataclasses import dataclass
 from typing import Any, Literal
 from xml.sax.saxutils import quoteattr
 
 Causality = Literal["parameter", "input", "output", "local"]
-Variability = Literal["fixed", "tunable", "continuous"]
+Variability = Literal["fixed", "tunable", "discrete", "continuous"]
 
 # SI base-unit exponents (kg, m, s, A, rad) of every unit the devices use.
 UNITS: dict[str, dict[str, int]] = {
@@ -57,21 +58,40 @@ class Variable:
     variability: Variability
     unit: str
     description: str
-    start: float | None = None
+    start: float | tuple[float, ...] | None = None
     min: float | None = None
     max: float | None = None
+    shape: tuple[int, ...] = ()  # an array's dimensions (FMI 3 <Dimension>); () a scalar
 
     def __post_init__(self) -> None:
         if self.unit not in UNITS:
             raise ValueError(f"variable {self.name}: unknown unit {self.unit!r}")
+        if any(d < 1 for d in self.shape):
+            raise ValueError(f"variable {self.name}: dimensions must be >= 1, got {self.shape}")
         needs_start = self.causality in ("parameter", "input")
         if needs_start and self.start is None:
             raise ValueError(f"variable {self.name}: a {self.causality} needs a start value")
-        if self.start is not None:
-            if self.min is not None and self.start < self.min:
-                raise ValueError(f"variable {self.name}: start {self.start} < min {self.min}")
-            if self.max is not None and self.start > self.max:
-                raise ValueError(f"variable {self.name}: start {self.start} > max {self.max}")
+        if isinstance(self.start, tuple) and len(self.start) != self.size:
+            raise ValueError(f"variable {self.name}: {len(self.start)} start values for "
+                             f"{self.size} elements")
+        for value in self.starts() if self.start is not None else ():
+            if self.min is not None and value < self.min:
+                raise ValueError(f"variable {self.name}: start {value} < min {self.min}")
+            if self.max is not None and value > self.max:
+                raise ValueError(f"variable {self.name}: start {value} > max {self.max}")
+
+    @property
+    def size(self) -> int:
+        """Number of elements (1 for a scalar)."""
+        return math.prod(self.shape)
+
+    def starts(self) -> tuple[float, ...]:
+        """The start value of every element (0 where none is declared)."""
+        if self.start is None:
+            return (0.0,) * self.size
+        if isinstance(self.start, tuple):
+            return tuple(float(v) for v in self.start)
+        return (float(self.start),) * self.size
 
 
 def param(
@@ -142,6 +162,9 @@ class FmuDefinition:
     n_states: int
     step_size: float  # default communication step (s)
     stop_time: float = 10.0
+    # A virtual device (plant + firmware + simulated wearer): the firmware
+    # controller's name under fmus/c/firmware (e.g. "elbow"); None for a plant.
+    firmware: str | None = None
 
     def __post_init__(self) -> None:
         names = [v.name for v in self.variables]
@@ -209,9 +232,15 @@ class FmuDefinition:
             if v.max is not None:
                 attrs.append(f'max="{v.max!r}"')
             if v.start is not None:
-                attrs.append(f'start="{v.start!r}"')
+                attrs.append('start="' + " ".join(repr(x) for x in v.starts()) + '"'
+                             if v.shape else f'start="{v.start!r}"')
             attrs.append(f"description={quoteattr(v.description)}")
-            lines.append("    <Float64 " + " ".join(attrs) + "/>")
+            if not v.shape:
+                lines.append("    <Float64 " + " ".join(attrs) + "/>")
+                continue
+            lines.append("    <Float64 " + " ".join(attrs) + ">")
+            lines += [f'      <Dimension start="{d}"/>' for d in v.shape]
+            lines.append("    </Float64>")
         lines += ["  </ModelVariables>", "", "  <ModelStructure>"]
         for v in self.variables:
             if v.causality == "output":
@@ -222,6 +251,15 @@ class FmuDefinition:
         lines += ["  </ModelStructure>", "", "</fmiModelDescription>", ""]
         return "\n".join(lines)
 
+    def source_files(self) -> tuple[str, ...]:
+        """The C files compiled into the FMU, relative to its sources/ folder."""
+        plant = ("fmi_glue.c", "model.c")
+        if self.firmware is None:
+            return plant
+        return plant + ("virtual_device.c", "device_io.c", "firmware/device.c",
+                        "firmware/supervisor.c", "firmware/wearer.c",
+                        f"firmware/{self.firmware}.c")
+
     def build_description(self) -> str:
         return "\n".join(
             [
@@ -229,8 +267,9 @@ class FmuDefinition:
                 '<fmiBuildDescription fmiVersion="3.0">',
                 f'  <BuildConfiguration modelIdentifier="{self.model_name}">',
                 '    <SourceFileSet language="C99">',
-                '      <SourceFile name="fmi_glue.c"/>',
-                '      <SourceFile name="model.c"/>',
+                *(f'      <SourceFile name="{name}"/>' for name in self.source_files()),
+                *([f'      <PreprocessorDefinition name="FW_DEVICE_{self.firmware.upper()}" '
+                   'value="1"/>'] if self.firmware else []),
                 "    </SourceFileSet>",
                 "  </BuildConfiguration>",
                 "</fmiBuildDescription>",
@@ -243,8 +282,13 @@ class FmuDefinition:
             token = self.instantiation_token()
         causality = {"parameter": "PARAMETER", "input": "INPUT", "output": "OUTPUT",
                      "local": "LOCAL"}
-        variability = {"fixed": "FIXED", "tunable": "TUNABLE", "continuous": "CONTINUOUS"}
+        variability = {"fixed": "FIXED", "tunable": "TUNABLE", "discrete": "DISCRETE",
+                       "continuous": "CONTINUOUS"}
         refs = self.value_references()
+        offsets, slots = {}, 1  # slot 0 is time
+        for v in self.variables:
+            offsets[v.name] = slots
+            slots += v.size
         lines = [
             "/* Generated by `exotwin fmus build` from the device's variable list. Do not edit. */",
             "#ifndef MODEL_VARIABLES_H",
@@ -253,26 +297,32 @@ class FmuDefinition:
             f'#define MODEL_NAME "{self.model_name}"',
             f'#define INSTANTIATION_TOKEN "{token}"',
             f"#define NV {len(self.variables) + 1}",
+            f"#define NSLOTS {slots}",
             f"#define NX {self.n_states}",
-            "",
-            "enum {",
-            "    VR_time = 0,",
         ]
+        if self.firmware is not None:
+            lines.append("#define VIRTUAL_DEVICE 1")
+        lines += ["", "enum {", "    VR_time = 0,"]
         lines += [f"    VR_{v.name} = {refs[v.name]}," for v in self.variables]
+        lines += ["};", "", "enum {", "    AT_time = 0,"]
+        lines += [f"    AT_{v.name} = {offsets[v.name]}," for v in self.variables]
         lines += [
             "};",
             "",
             "static const VariableInfo VARIABLES[NV] = {",
-            '    {"time", CAUSALITY_INDEPENDENT, VARIABILITY_CONTINUOUS, 0.0, '
-            '-HUGE_VAL, HUGE_VAL},',
+            '    {"time", CAUSALITY_INDEPENDENT, VARIABILITY_CONTINUOUS, -HUGE_VAL, HUGE_VAL, '
+            '0, 1},',
         ]
         for v in self.variables:
-            start = repr(v.start) if v.start is not None else "0.0"
             lo = repr(v.min) if v.min is not None else "-HUGE_VAL"
             hi = repr(v.max) if v.max is not None else "HUGE_VAL"
             lines.append(
                 f'    {{"{v.name}", CAUSALITY_{causality[v.causality]}, '
-                f"VARIABILITY_{variability[v.variability]}, {start}, {lo}, {hi}}},"
+                f"VARIABILITY_{variability[v.variability]}, {lo}, {hi}, {offsets[v.name]}, "
+                f"{v.size}}},"
             )
+        starts = ["0.0"] + [repr(x) for v in self.variables for x in v.starts()]
+        lines += ["};", "", "static const double START_VALUES[NSLOTS] = {"]
+        lines += [f"    {', '.join(starts[i:i + 6])}," for i in range(0, len(starts), 6)]
         lines += ["};", "", "#endif", ""]
         return "\n".join(lines)

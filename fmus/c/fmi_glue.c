@@ -151,7 +151,7 @@ static Instance *enter(fmi3Instance instance, Call call) {
 
 static void reset_to_start_values(Instance *inst) {
     memset(&inst->data, 0, sizeof inst->data);
-    for (int i = 0; i < NV; i++) inst->data.v[i] = VARIABLES[i].start;
+    for (int i = 0; i < NSLOTS; i++) inst->data.v[i] = START_VALUES[i];
 }
 
 /* ---------------------------------------------------------------- life cycle */
@@ -238,7 +238,7 @@ fmi3Status fmi3EnterInitializationMode(fmi3Instance instance, fmi3Boolean tolera
                                        fmi3Boolean stopTimeDefined, fmi3Float64 stopTime) {
     (void)toleranceDefined, (void)tolerance, (void)stopTimeDefined, (void)stopTime;
     ENTER(EnterInitializationMode);
-    inst->data.v[VR_time] = startTime;
+    inst->data.v[AT_time] = startTime;
     inst->mode = MODE_INITIALIZATION;
     return fmi3OK;
 }
@@ -255,6 +255,14 @@ fmi3Status fmi3ExitInitializationMode(fmi3Instance instance) {
         return fmi3Error;
     }
     model_outputs(&inst->data);
+#ifdef VIRTUAL_DEVICE
+    problem = device_initialize(&inst->data);
+    if (problem) {
+        log_error(inst, "%s", problem);
+        return fmi3Error;
+    }
+    device_outputs(&inst->data);
+#endif
     inst->mode = MODE_STEP;
     return fmi3OK;
 }
@@ -282,16 +290,24 @@ fmi3Status fmi3Reset(fmi3Instance instance) {
 fmi3Status fmi3GetFloat64(fmi3Instance instance, const fmi3ValueReference vr[], size_t nvr,
                           fmi3Float64 values[], size_t nValues) {
     ENTER(GetFloat64);
-    if (nvr != nValues) {
-        log_error(inst, "getFloat64: %zu value references but %zu values", nvr, nValues);
-        return fmi3Error;
-    }
+    size_t needed = 0;
     for (size_t i = 0; i < nvr; i++) {
         if (vr[i] >= NV) {
             log_error(inst, "getFloat64: unknown value reference %u", vr[i]);
             return fmi3Error;
         }
-        values[i] = inst->data.v[vr[i]];
+        needed += (size_t)VARIABLES[vr[i]].size;
+    }
+    if (needed != nValues) {
+        log_error(inst, "getFloat64: the value references have %zu elements but %zu values "
+                  "were asked for", needed, nValues);
+        return fmi3Error;
+    }
+    size_t k = 0;
+    for (size_t i = 0; i < nvr; i++) {
+        const VariableInfo *info = &VARIABLES[vr[i]];
+        memcpy(&values[k], &inst->data.v[info->offset], (size_t)info->size * sizeof(double));
+        k += (size_t)info->size;
     }
     return fmi3OK;
 }
@@ -309,11 +325,8 @@ static int settable(const Instance *inst, const VariableInfo *info) {
 fmi3Status fmi3SetFloat64(fmi3Instance instance, const fmi3ValueReference vr[], size_t nvr,
                           const fmi3Float64 values[], size_t nValues) {
     ENTER(SetFloat64);
-    if (nvr != nValues) {
-        log_error(inst, "setFloat64: %zu value references but %zu values", nvr, nValues);
-        return fmi3Error;
-    }
     /* Check everything first so a refused call changes nothing. */
+    size_t k = 0;
     for (size_t i = 0; i < nvr; i++) {
         if (vr[i] >= NV) {
             log_error(inst, "setFloat64: unknown value reference %u", vr[i]);
@@ -325,20 +338,42 @@ fmi3Status fmi3SetFloat64(fmi3Instance instance, const fmi3ValueReference vr[], 
                       mode_name(inst->mode));
             return fmi3Error;
         }
-        double value = values[i];
-        if (!isfinite(value)) {
-            log_error(inst, "setFloat64: %s = %g refused (not a finite number)", info->name,
-                      value);
+        if (k + (size_t)info->size > nValues) {
+            log_error(inst, "setFloat64: %zu values are too few for the value references",
+                      nValues);
             return fmi3Error;
         }
-        if (value < info->min || value > info->max) {
-            log_error(inst, "setFloat64: %s = %g refused (allowed range [%g, %g])", info->name,
-                      value, info->min, info->max);
-            return fmi3Error;
+        for (int e = 0; e < info->size; e++, k++) {
+            double value = values[k];
+            if (!isfinite(value)) {
+                log_error(inst, "setFloat64: %s = %g refused (not a finite number)",
+                          info->name, value);
+                return fmi3Error;
+            }
+            if (value < info->min || value > info->max) {
+                log_error(inst, "setFloat64: %s = %g refused (allowed range [%g, %g])",
+                          info->name, value, info->min, info->max);
+                return fmi3Error;
+            }
         }
     }
-    for (size_t i = 0; i < nvr; i++) inst->data.v[vr[i]] = values[i];
-    if (inst->mode == MODE_STEP) model_outputs(&inst->data);
+    if (k != nValues) {
+        log_error(inst, "setFloat64: the value references have %zu elements but %zu values "
+                  "were given", k, nValues);
+        return fmi3Error;
+    }
+    k = 0;
+    for (size_t i = 0; i < nvr; i++) {
+        const VariableInfo *info = &VARIABLES[vr[i]];
+        memcpy(&inst->data.v[info->offset], &values[k], (size_t)info->size * sizeof(double));
+        k += (size_t)info->size;
+    }
+    if (inst->mode == MODE_STEP) {
+        model_outputs(&inst->data);
+#ifdef VIRTUAL_DEVICE
+        device_outputs(&inst->data);
+#endif
+    }
     return fmi3OK;
 }
 
@@ -367,18 +402,34 @@ fmi3Status fmi3DoStep(fmi3Instance instance, fmi3Float64 currentCommunicationPoi
     *eventHandlingNeeded = fmi3False;
     *terminateSimulation = fmi3False;
     *earlyReturn = fmi3False;
-    *lastSuccessfulTime = m->v[VR_time];
+    *lastSuccessfulTime = m->v[AT_time];
     if (!(communicationStepSize > 0) || !isfinite(communicationStepSize)) {
         log_error(inst, "doStep: communication step %g must be positive", communicationStepSize);
         return fmi3Error;
     }
+#ifdef VIRTUAL_DEVICE
+    unsigned long n;
+    double h;
+    const char *problem = device_begin_step(m, communicationStepSize, &n, &h);
+    if (problem) {
+        log_error(inst, "doStep: %s", problem);
+        return fmi3Error;
+    }
+#else
     double h_max = INTERNAL_STEP(m);
     unsigned long n = (unsigned long)ceil(communicationStepSize / h_max - 1e-9);
     if (n == 0) n = 1;
     double h = communicationStepSize / (double)n;
+#endif
     for (unsigned long k = 0; k < n; k++) {
+#ifdef VIRTUAL_DEVICE
+        device_before_internal_step(m);
+#endif
         rk4_step(m, h);
         model_events(m);
+#ifdef VIRTUAL_DEVICE
+        device_after_internal_step(m);
+#endif
         m->steps++;
     }
     for (int i = 0; i < NX; i++) {
@@ -389,9 +440,12 @@ fmi3Status fmi3DoStep(fmi3Instance instance, fmi3Float64 currentCommunicationPoi
             return fmi3Error;
         }
     }
-    m->v[VR_time] = currentCommunicationPoint + communicationStepSize;
+    m->v[AT_time] = currentCommunicationPoint + communicationStepSize;
     model_outputs(m);
-    *lastSuccessfulTime = m->v[VR_time];
+#ifdef VIRTUAL_DEVICE
+    device_outputs(m);
+#endif
+    *lastSuccessfulTime = m->v[AT_time];
     return fmi3OK;
 }
 

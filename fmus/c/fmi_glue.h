@@ -24,28 +24,44 @@ typedef enum {
     CAUSALITY_LOCAL
 } Causality;
 
-typedef enum { VARIABILITY_FIXED, VARIABILITY_TUNABLE, VARIABILITY_CONTINUOUS } Variability;
+typedef enum {
+    VARIABILITY_FIXED,
+    VARIABILITY_TUNABLE,
+    VARIABILITY_DISCRETE,
+    VARIABILITY_CONTINUOUS
+} Variability;
 
+/* A variable is a scalar or an array (FMI 3 <Dimension>); its `size`
+ * elements sit at v[offset …], row-major. */
 typedef struct {
     const char *name;
     Causality causality;
     Variability variability;
-    double start;
     double min;
     double max;
+    int offset;
+    int size;
 } VariableInfo;
 
 #include "model_variables.h"
 
+#ifdef VIRTUAL_DEVICE
+#include "firmware/device.h"
+#endif
+
 /* Everything that evolves; copied whole by get/set FMU state, so a restored
  * state continues bit-identically. */
 typedef struct {
-    double v[NV]; /* every variable, indexed by its value reference */
+    double v[NSLOTS]; /* every variable's elements, a variable at its offset (AT_name) */
     double x[NX]; /* continuous states */
     unsigned long long steps; /* internal steps taken since initialization */
+#ifdef VIRTUAL_DEVICE
+    FwDevice fw; /* the device firmware and its simulated wearer */
+#endif
 } ModelData;
 
-#define V(name) (m->v[VR_##name])
+#define V(name) (m->v[AT_##name])
+#define A(name) (&m->v[AT_##name]) /* an array variable's first element */
 
 /* Provided by each device's model.c.
  * model_initialize: set the continuous states from the parameters; return
@@ -59,9 +75,23 @@ void model_derivatives(const ModelData *m, const double *x, double *dx);
 void model_events(ModelData *m);
 void model_outputs(ModelData *m);
 
+#ifdef VIRTUAL_DEVICE
+/* A virtual device (plant + firmware + simulated wearer, virtual_device.c):
+ * the firmware runs once per control period of `control_period` s, at the
+ * start of it, and each period is integrated in a fixed number of internal
+ * steps, so that a batch stepped whole or tick by tick is bit-identical.
+ * fmi3DoStep must cover 1 to FW_BATCH whole control periods. */
+const char *device_initialize(ModelData *m);
+const char *device_begin_step(ModelData *m, double step, unsigned long *n_internal,
+                              double *h_internal);
+void device_before_internal_step(ModelData *m);
+void device_after_internal_step(ModelData *m);
+void device_outputs(ModelData *m);
+#endif
+
 /* The internal integration step (s) the model asks for; read from a
  * parameter named `internal_step` that every model declares. */
-#define INTERNAL_STEP(m) ((m)->v[VR_internal_step])
+#define INTERNAL_STEP(m) ((m)->v[AT_internal_step])
 
 static inline double clamp(double value, double lo, double hi) {
     return value < lo ? lo : (value > hi ? hi : value);

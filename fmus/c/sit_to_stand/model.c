@@ -33,9 +33,9 @@ static PlanarChain body(const ModelData *m) {
 
 /* Saturated motor torque of joint j, side s. */
 static double motor_torque(const ModelData *m, int j, int s) {
-    static const int command[NJ][NS] = {{VR_ankle_torque_left, VR_ankle_torque_right},
-                                        {VR_knee_torque_left, VR_knee_torque_right},
-                                        {VR_hip_torque_left, VR_hip_torque_right}};
+    static const int command[NJ][NS] = {{AT_ankle_torque_left, AT_ankle_torque_right},
+                                        {AT_knee_torque_left, AT_knee_torque_right},
+                                        {AT_hip_torque_left, AT_hip_torque_right}};
     const double limit[NJ] = {V(ankle_torque_limit), V(knee_torque_limit), V(hip_torque_limit)};
     return clamp(m->v[command[j][s]], -limit[j], limit[j]);
 }
@@ -141,16 +141,16 @@ void model_outputs(ModelData *m) {
     const double *x = m->x;
     PlanarChain c = body(m);
     double tau[NJ], qdd[NJ], px, py;
-    static const int angle[NJ] = {VR_ankle_angle, VR_knee_angle, VR_hip_angle};
-    static const int speed[NJ] = {VR_ankle_velocity, VR_knee_velocity, VR_hip_velocity};
-    static const int accel[NJ] = {VR_ankle_acceleration, VR_knee_acceleration,
-                                  VR_hip_acceleration};
-    static const int device[NJ] = {VR_ankle_device_torque, VR_knee_device_torque,
-                                   VR_hip_device_torque};
+    static const int angle[NJ] = {AT_ankle_angle, AT_knee_angle, AT_hip_angle};
+    static const int speed[NJ] = {AT_ankle_velocity, AT_knee_velocity, AT_hip_velocity};
+    static const int accel[NJ] = {AT_ankle_acceleration, AT_knee_acceleration,
+                                  AT_hip_acceleration};
+    static const int device[NJ] = {AT_ankle_device_torque, AT_knee_device_torque,
+                                   AT_hip_device_torque};
     static const int applied[NJ][NS] = {
-        {VR_ankle_torque_applied_left, VR_ankle_torque_applied_right},
-        {VR_knee_torque_applied_left, VR_knee_torque_applied_right},
-        {VR_hip_torque_applied_left, VR_hip_torque_applied_right}};
+        {AT_ankle_torque_applied_left, AT_ankle_torque_applied_right},
+        {AT_knee_torque_applied_left, AT_knee_torque_applied_right},
+        {AT_hip_torque_applied_left, AT_hip_torque_applied_right}};
     joint_torques(m, &c, x, tau);
     chain_accelerations(&c, x, &x[NJ], tau, qdd);
     double energy = chain_energy(&c, x, &x[NJ]);

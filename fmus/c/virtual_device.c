@@ -1,0 +1,143 @@
+/* The virtual-device half of the FMI glue: one device's plant (model.c),
+ * its firmware (firmware/) and the simulated wearer in one co-simulation
+ * FMU, the way virtual ECUs are shipped.  One fmi3DoStep advances one batch
+ * of FW_BATCH control ticks (or fewer); the protocol's commands are inputs
+ * (levels, and counters that say "this command again"), the batch's samples
+ * are the array output `samples`, in the layout of the protocol's state
+ * batch.  The plant-specific binding (its sensors and actuators) is the
+ * device's device_io.c. */
+#include <string.h>
+
+#include "fmi_glue.h"
+
+/* Provided by the device's device_io.c. */
+int device_joints(void);
+int device_sensors(void);
+const char *device_configure(ModelData *m, FwControllerParameters *p, double mechanical[][2],
+                             double cap[]);
+void device_capacity(const ModelData *m, double capacity[]);
+void device_sense(ModelData *m, FwMeasured *out);
+void device_actuate(ModelData *m, const FwActuation *a);
+
+static unsigned long ticks_internal(const ModelData *m) {
+    double ratio = V(control_period) / INTERNAL_STEP(m);
+    unsigned long n = (unsigned long)(ratio + 0.5);
+    return n ? n : 1;
+}
+
+const char *device_initialize(ModelData *m) {
+    int n = device_joints();
+    FwControllerParameters controller;
+    double mechanical[FW_MAX_JOINTS][2], cap[FW_MAX_JOINTS];
+    const char *problem = device_configure(m, &controller, mechanical, cap);
+    if (problem) return problem;
+    double dt = V(control_period);
+    double delay = V(wearer_reaction_delay) / dt;
+    FwWearerParameters wearer = {
+        .intrinsic_share = V(wearer_intrinsic_share),
+        .fatigue_per_repetition = V(wearer_fatigue_per_repetition),
+        .noise_torque = V(wearer_noise_torque),
+        .noise_time_constant = V(wearer_noise_time_constant),
+        .delay_ticks = (int)(delay + 0.5),
+        .dt = dt,
+    };
+    for (int j = 0; j < n; j++) {
+        wearer.kp[j] = A(wearer_kp)[j];
+        wearer.kd[j] = A(wearer_kd)[j];
+        wearer.ki[j] = A(wearer_ki)[j];
+        wearer.capacity[j] = A(wearer_capacity)[j];
+    }
+    problem = fw_device_init(&m->fw, n, device_sensors(), dt, &controller,
+                             (const double(*)[2])mechanical, cap, A(speed_cap),
+                             V(safety_margin), V(watchdog_timeout), &wearer,
+                             (unsigned long long)V(wearer_seed));
+    if (problem) return problem;
+    for (int j = 0; j < n; j++) {
+        A(mechanical_range)[2 * j] = mechanical[j][0];
+        A(mechanical_range)[2 * j + 1] = mechanical[j][1];
+        A(command_cap)[j] = cap[j];
+    }
+    device_capacity(m, A(torque_capacity));
+    device_sense(m, &m->fw.measured);
+    /* the reference starts where the joints are */
+    memcpy(m->fw.target, m->fw.measured.angle, sizeof m->fw.target);
+    return NULL;
+}
+
+const char *device_begin_step(ModelData *m, double step, unsigned long *n_internal,
+                              double *h_internal) {
+    double dt = V(control_period);
+    double ticks = step / dt;
+    unsigned long k = (unsigned long)(ticks + 0.5);
+    if (k < 1 || k > FW_BATCH || fabs(ticks - (double)k) > 1e-6)
+        return "a virtual device steps 1 to 10 whole control periods at a time";
+    unsigned long per_tick = ticks_internal(m);
+    *n_internal = k * per_tick;
+    *h_internal = dt / (double)per_tick;
+    fw_begin_batch(&m->fw);
+    return NULL;
+}
+
+static void read_commands(const ModelData *m, int n, FwCommands *c) {
+    size_t bytes = (size_t)n * sizeof(double);
+    memcpy(c->setpoint, A(setpoint), bytes);
+    memcpy(c->setpoint_velocity, A(setpoint_velocity), bytes);
+    memcpy(c->load_torque, A(load_torque), bytes);
+    memcpy(c->assist_gain, A(assist_gain), bytes);
+    memcpy(c->range_low, A(range_low), bytes);
+    memcpy(c->range_high, A(range_high), bytes);
+    memcpy(c->cue_target, A(cue_target), bytes);
+    memcpy(c->cue_velocity, A(cue_velocity), bytes);
+    memcpy(c->cue_push, A(cue_push), bytes);
+    c->setpoint_count = V(setpoint_count);
+    c->mode = V(mode);
+    c->range_count = V(range_count);
+    c->run_command = V(run_command);
+    c->run_count = V(run_count);
+    c->estop = V(estop);
+    c->clear_count = V(clear_count);
+    c->heard_count = V(heard_count);
+    c->cue_active = V(cue_active);
+    c->repetitions_done = V(repetitions_done);
+}
+
+void device_before_internal_step(ModelData *m) {
+    if (m->steps % ticks_internal(m) != 0) return;
+    FwCommands c;
+    read_commands(m, m->fw.n_joints, &c);
+    fw_begin_tick(&m->fw, &c, &m->fw.measured);
+    device_actuate(m, &m->fw.act);
+}
+
+void device_after_internal_step(ModelData *m) {
+    if ((m->steps + 1) % ticks_internal(m) != 0) return;
+    device_sense(m, &m->fw.measured);
+    fw_end_tick(&m->fw, &m->fw.measured);
+}
+
+void device_outputs(ModelData *m) {
+    const FwDevice *d = &m->fw;
+    int n = d->n_joints, width = fw_sample_width(d);
+    double *samples = A(samples);
+    for (int i = 0; i < d->n_samples; i++)
+        memcpy(samples + (size_t)i * width, d->samples[i], (size_t)width * sizeof(double));
+    V(sample_count) = d->n_samples;
+    memcpy(A(events), d->events, sizeof d->events);
+    V(event_count) = d->n_events;
+    V(events_lost) = d->events_lost;
+    V(holding) = fw_holding(&d->sup);
+    V(estop_latched) = d->sup.estop;
+    V(fault_code) = d->sup.fault;
+    V(fault_joint) = d->sup.fault_joint;
+    V(fault_value) = d->sup.fault_value;
+    V(ticks) = (double)d->tick;
+    for (int j = 0; j < n; j++) {
+        double r[2];
+        A(range_request_status)[j] =
+            fw_range_request(&d->sup, j, A(range_low)[j], A(range_high)[j], r);
+        A(range_requested)[2 * j] = r[0];
+        A(range_requested)[2 * j + 1] = r[1];
+        A(range_of_motion)[2 * j] = d->sup.rom[j][0];
+        A(range_of_motion)[2 * j + 1] = d->sup.rom[j][1];
+    }
+}

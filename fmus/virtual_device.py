@@ -1,0 +1,155 @@
+"""Virtual-device FMUs: a device's plant, its firmware and a simulated wearer in one
+FMI 3 co-simulation FMU (fmus/c/virtual_device.c, fmus/c/firmware/).
+
+One `fmi3DoStep` of `BATCH` control periods advances one state batch. The device
+protocol's commands are inputs: levels (setpoints, gains, range, mode, cue) and
+counters a host increments to say "this command again" (setpoint_count, range_count,
+run_count, clear_count, heard_count), read by the firmware at the top of every tick.
+The batch comes out as the array `samples[BATCH][4 + 6 J + S]`, one row per tick in
+the layout of the protocol's state batch (docs/device-protocol.md §4.2) with every
+field a float64: seq, t, safety flags, run state, then per joint angle, velocity,
+setpoint, device torque, human torque and motor command, then the S sensors.
+
+The wearer's gains and strength are design results (sessions/simulated_patient.py)
+given as parameters; the defaults describe a passive wearer (no torque, no noise).
+"""
+
+from __future__ import annotations
+
+from fmus.variables import FmuDefinition, Variable
+
+BATCH = 10  # control ticks per doStep and per state batch (FW_BATCH in firmware/device.h)
+MAX_EVENTS = 16  # per batch (FW_MAX_EVENTS)
+CONTROL_PERIOD = 1e-3  # s
+SAFETY_MARGIN = 0.087  # rad (5°) past the range before a safe stop
+WATCHDOG = 0.5  # s without any command from the session
+
+# event codes of the firmware's log (FwEventCode in firmware/supervisor.h)
+EVENT_WATCHDOG, EVENT_WATCHDOG_CLEARED, EVENT_OUT_OF_RANGE, EVENT_OVER_VELOCITY, \
+    EVENT_SENSOR_FAULT = 1, 2, 3, 4, 5
+
+
+def sample_width(n_joints: int, n_sensors: int) -> int:
+    return 4 + 6 * n_joints + n_sensors
+
+
+def _param(name: str, unit: str, description: str, start: float | tuple[float, ...],
+           lo: float | None = None, hi: float | None = None, shape: tuple[int, ...] = ()
+           ) -> Variable:
+    return Variable(name, "parameter", "fixed", unit, description, start=start, min=lo, max=hi,
+                    shape=shape)
+
+
+def _input(name: str, unit: str, description: str, start: float | tuple[float, ...],
+           lo: float | None = None, hi: float | None = None, shape: tuple[int, ...] = ()
+           ) -> Variable:
+    return Variable(name, "input", "discrete", unit, description, start=start, min=lo, max=hi,
+                    shape=shape)
+
+
+def _output(name: str, unit: str, description: str, shape: tuple[int, ...] = ()) -> Variable:
+    return Variable(name, "output", "discrete", unit, description, shape=shape)
+
+
+def firmware_variables(n_joints: int, n_sensors: int, mechanical: tuple[tuple[float, float], ...],
+                       initial_angle: tuple[float, ...], speed_cap: tuple[float, ...],
+                       load_limit: float) -> tuple[Variable, ...]:
+    """The firmware's and the wearer's parameters, the protocol's inputs and the batch
+    outputs, for a device of `n_joints` joints and `n_sensors` extra channels."""
+    j = (n_joints,)
+    lows = tuple(lo for lo, _ in mechanical)
+    highs = tuple(hi for _, hi in mechanical)
+    return (
+        _param("control_period", "s", "firmware tick", CONTROL_PERIOD, 1e-5, 0.1),
+        _param("safety_margin", "rad", "past the range of motion before a safe stop",
+               SAFETY_MARGIN, 0.0, 1.0),
+        _param("watchdog_timeout", "s", "silence from the session before the device holds",
+               WATCHDOG, 1e-3, 60.0),
+        _param("speed_cap", "rad/s", "joint speed that latches a safe stop", speed_cap, 0.0,
+               100.0, j),
+        _param("wearer_kp", "N.m/rad", "wearer's neuromuscular stiffness", (0.0,) * n_joints,
+               0.0, 1e5, j),
+        _param("wearer_kd", "N.m.s/rad", "wearer's neuromuscular damping", (0.0,) * n_joints,
+               0.0, 1e4, j),
+        _param("wearer_ki", "1", "wearer's integral gain, N·m/(rad·s)", (0.0,) * n_joints,
+               0.0, 1e6, j),
+        _param("wearer_capacity", "N.m", "wearer's peak torque per joint", (0.0,) * n_joints,
+               0.0, 1e4, j),
+        _param("wearer_intrinsic_share", "1", "share of stiffness and damping without delay",
+               0.6, 0.0, 1.0),
+        _param("wearer_reaction_delay", "s", "sensing to muscle torque", 0.08, 0.0, 1.0),
+        _param("wearer_noise_torque", "N.m", "motor noise standard deviation", 0.0, 0.0, 50.0),
+        _param("wearer_noise_time_constant", "s", "motor noise low-pass", 0.05, 1e-4, 10.0),
+        _param("wearer_fatigue_per_repetition", "1", "strength lost per repetition", 0.0,
+               0.0, 0.5),
+        _param("wearer_seed", "1", "seed of the wearer's noise (firmware/rng.h)", 0.0, 0.0,
+               2.0**53),
+        _input("setpoint", "rad", "reference per joint", initial_angle, -10.0, 10.0, j),
+        _input("setpoint_velocity", "rad/s", "reference rate per joint", (0.0,) * n_joints,
+               -100.0, 100.0, j),
+        _input("setpoint_count", "1", "+1 per setpoint", 0.0),
+        _input("mode", "1", "0 ASSIST, 1 POSITION, 2 TORQUE", 0.0, 0.0, 2.0),
+        _input("load_torque", "N.m", "TORQUE mode load per joint", (0.0,) * n_joints,
+               -load_limit, load_limit, j),
+        _input("assist_gain", "1", "k_g per joint", (0.0,) * n_joints, 0.0, 1.0, j),
+        _input("range_low", "rad", "requested range of motion, low end", lows, -1e3, 1e3, j),
+        _input("range_high", "rad", "requested range of motion, high end", highs, -1e3, 1e3,
+               j),
+        _input("range_count", "1", "+1 per range-of-motion request", 0.0),
+        _input("run_command", "1", "requested run state: 0 idle, 1 running, 2 paused, "
+               "3 stopped", 0.0, 0.0, 3.0),
+        _input("run_count", "1", "+1 per run-state command", 0.0),
+        _input("estop", "1", "1 while an emergency stop is asked for (latches)", 0.0, 0.0,
+               1.0),
+        _input("clear_count", "1", "+1 per clear of the e-stop and faults", 0.0),
+        _input("heard_count", "1", "+1 per word from the session (watchdog)", 0.0),
+        _input("cue_active", "1", "1: the wearer follows the cue instead of the setpoint",
+               0.0, 0.0, 1.0),
+        _input("cue_target", "rad", "what the wearer is asked to follow", initial_angle,
+               -10.0, 10.0, j),
+        _input("cue_velocity", "rad/s", "its rate", (0.0,) * n_joints, -100.0, 100.0, j),
+        _input("cue_push", "N.m", "voluntary push asked of the wearer", (0.0,) * n_joints,
+               -1e4, 1e4, j),
+        _input("repetitions_done", "1", "repetitions so far (the wearer's fatigue)", 0.0, 0.0,
+               1e6),
+        _output("samples", "1", "the last doStep's samples in the state batch layout",
+                (BATCH, sample_width(n_joints, n_sensors))),
+        _output("sample_count", "1", "rows of samples filled by the last doStep"),
+        _output("events", "1", "safety events of the last doStep: tick, code, joint, value",
+                (MAX_EVENTS, 4)),
+        _output("event_count", "1", "rows of events filled"),
+        _output("events_lost", "1", "events beyond the log's room"),
+        _output("holding", "1", "1 while the device holds (e-stop, fault or watchdog)"),
+        _output("estop_latched", "1", "1 while the e-stop is latched"),
+        _output("fault_code", "1", "the latched safe stop's event code, 0 if none"),
+        _output("fault_joint", "1", "its joint, -1 for the whole device"),
+        _output("fault_value", "1", "the angle (rad) or speed (rad/s) that broke the rule"),
+        _output("ticks", "1", "control ticks completed"),
+        _output("range_of_motion", "rad", "range in force per joint: low, high", (n_joints, 2)),
+        _output("range_requested", "rad", "what range_low/high would give, clamped into the "
+                "mechanical range", (n_joints, 2)),
+        _output("range_request_status", "1", "per joint: 0 as asked, 1 clamped, -1 refused",
+                j),
+        _output("mechanical_range", "rad", "mechanical range per joint: low, high",
+                (n_joints, 2)),
+        _output("command_cap", "1", "motor command cap per joint, the command's unit", j),
+        _output("torque_capacity", "N.m", "the most each joint's actuators deliver", j),
+    )
+
+
+def virtual_device_definition(plant: FmuDefinition, model_name: str, firmware: str,
+                              plant_inputs: tuple[str, ...],
+                              device_variables: tuple[Variable, ...]) -> FmuDefinition:
+    """A virtual device from a plant's definition: the plant's inputs become locals the
+    firmware drives; the firmware's and device's variables are added."""
+    variables = tuple(
+        Variable(v.name, "local", "continuous", v.unit, v.description) if v.name in plant_inputs
+        else v
+        for v in plant.variables
+    ) + device_variables
+    return FmuDefinition(
+        model_name=model_name,
+        description=f"Virtual device: {plant.description}, with its firmware and a simulated "
+        "wearer; one doStep is one state batch",
+        source_dir=plant.source_dir, variables=variables, n_states=plant.n_states,
+        step_size=BATCH * CONTROL_PERIOD, stop_time=plant.stop_time, firmware=firmware)

@@ -1,0 +1,484 @@
+"""A simulated device backed by its virtual-device FMU (plant + C firmware + wearer).
+
+The firmware (fmus/c/firmware/) runs the 1 kHz loop inside the FMU: supervisor,
+controller, run states, the simulated wearer. This class is only the device's
+command surface, as a session sees it: each command is checked here for the
+refusal the therapist reads (a reason in words), then handed to the FMU as the
+inputs and counters of fmus/virtual_device.py, taking effect at the next tick.
+`step_batch()` advances one state batch (10 ticks) with one fmi3DoStep; `tick()`
+advances one tick (bit-identical to stepping the batch whole). Rows have the
+channels of `telemetry_channels`: t, safety, run state, the joint fields, the
+sensors, and each joint's effort share |τ_h| / (|τ_h| + |τ_device|).
+
+Design stays in Python and reaches the firmware as parameters: the wearer's
+neuromuscular gains and strength (sessions/simulated_patient.py) and the plant's
+patient-scaled parameters.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import dataclasses
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from fmpy import extract, read_model_description
+from fmpy.fmi3 import FMU3Slave, fmi3Float64, fmi3ValueReference
+
+from fmus import virtual_device as vd
+from fmus.build import fmu_path
+from fmus.devices import device as device_spec
+from sessions.device_interface import JOINT_FIELDS, Ack, ControlMode, RunState, SafetyFlag
+from sessions.safety import SafetyEvent, SafetyLimits
+from sessions.simulated_patient import (
+    INTRINSIC_SHARE,
+    MuscleGains,
+    PatientProfile,
+    joint_capacity,
+)
+
+CONTROL_PERIOD = vd.CONTROL_PERIOD
+
+
+class DeviceError(RuntimeError):
+    """The virtual-device FMU refused a call; the message carries its own log."""
+
+
+@dataclass(frozen=True)
+class Design:
+    """What the Python side knows of a kind to configure its virtual device."""
+
+    model_name: str
+    sensors: tuple[str, ...]
+    command_unit: str
+    joint_inertia: Callable[[Any], np.ndarray]  # kg·m², what each joint moves
+    sides: Callable[[dict[str, Any]], tuple[tuple[str, ...], ...]]  # body sides per joint
+
+
+def _elbow_design() -> Design:
+    from fmus import elbow
+
+    return Design(elbow.DEVICE_MODEL_NAME, elbow.SENSORS, elbow.COMMAND_UNIT,
+                  lambda p: np.array([p.load_inertia + p.reflected_rotor_inertia]),
+                  lambda options: ((options.get("side", "right"),),))
+
+
+DESIGNS: dict[str, Callable[[], Design]] = {"elbow": _elbow_design}
+
+
+def telemetry_channels(joints: tuple[str, ...], sensors: tuple[str, ...]) -> tuple[str, ...]:
+    """Names of the float64 channels of one row, in order."""
+    per_joint = tuple(f"{j}_{f}" for j in joints for f in JOINT_FIELDS)
+    shares = tuple(f"{j}_effort_share" for j in joints)
+    return ("t", "safety", "run_state") + per_joint + sensors + shares
+
+
+def wearer_parameters(profile: PatientProfile, joints: tuple[str, ...],
+                      sides: tuple[tuple[str, ...], ...], inertia: np.ndarray
+                      ) -> dict[str, Any]:
+    """The simulated wearer's FMU parameters from their profile (the design side)."""
+    gains = MuscleGains.for_limb(np.asarray(inertia, float), profile.reaction_delay)
+    capacity = [joint_capacity(profile, j, s) for j, s in zip(joints, sides, strict=True)]
+    return {"wearer_kp": gains.kp, "wearer_kd": gains.kd, "wearer_ki": gains.ki,
+            "wearer_capacity": capacity, "wearer_intrinsic_share": INTRINSIC_SHARE,
+            "wearer_reaction_delay": profile.reaction_delay,
+            "wearer_noise_torque": profile.noise_torque,
+            "wearer_noise_time_constant": profile.noise_time_constant,
+            "wearer_fatigue_per_repetition": profile.fatigue_per_repetition,
+            "wearer_seed": profile.seed}
+
+
+_OK = 0
+_FLAG_WATCHDOG = int(SafetyFlag.WATCHDOG)
+
+
+@dataclass
+class VirtualDevice:
+    kind: str
+    parameters: Any
+    profile: PatientProfile = field(default_factory=PatientProfile)
+    dt: float = CONTROL_PERIOD
+    options: dict[str, Any] = field(default_factory=dict)
+    on_event: Callable[[int, SafetyEvent], None] | None = None
+
+    def __post_init__(self) -> None:
+        if self.kind not in DESIGNS:
+            raise ValueError(f"no virtual device for kind {self.kind!r}")
+        if self.dt != CONTROL_PERIOD:
+            raise ValueError(f"the firmware's control period is {CONTROL_PERIOD} s")
+        design = DESIGNS[self.kind]()
+        self.design = design
+        self.joints = device_spec(self.kind).joints
+        self.command_unit = design.command_unit
+        self.channels = telemetry_channels(self.joints, design.sensors)
+        self.events: list[tuple[int, SafetyEvent]] = []
+        self.log: list[str] = []
+        self.tick_count = 0
+        self.fault: str | None = None
+        self._estop = False
+        self._counters = {"setpoint_count": 0.0, "range_count": 0.0, "run_count": 0.0,
+                          "clear_count": 0.0, "heard_count": 0.0}
+        self._open()
+
+    # ------------------------------------------------------------ the FMU
+
+    def _open(self) -> None:
+        path = fmu_path(self.design.model_name)
+        md = read_model_description(str(path))
+        self._unzipdir = extract(str(path))
+        self._variables = {v.name: v for v in md.modelVariables}
+        self._sizes = {v.name: math.prod(int(d.start) for d in v.dimensions) if v.dimensions
+                       else 1 for v in md.modelVariables}
+        self._fmu = FMU3Slave(guid=md.guid, unzipDirectory=self._unzipdir,
+                              modelIdentifier=md.coSimulation.modelIdentifier,
+                              instanceName=self.kind)
+        self._fmu.instantiate(loggingOn=True, logMessage=self._log_message)
+        self._set_fn = self._fmu._functions["fmi3SetFloat64"]
+        self._get_fn = self._fmu._functions["fmi3GetFloat64"]
+        self._step_fn = self._fmu._functions["fmi3DoStep"]
+        self._instance = self._fmu.component
+        self._flags = [ctypes.c_bool() for _ in range(3)]
+        self._last = fmi3Float64()
+        self._fmu.enterInitializationMode(startTime=0.0)
+        design = self.design
+        values: dict[str, Any] = {k: float(v) for k, v in
+                                  dataclasses.asdict(self.parameters).items()
+                                  if k in self._variables}
+        values |= wearer_parameters(self.profile, self.joints, design.sides(self.options),
+                                    design.joint_inertia(self.parameters))
+        self.set(**values)
+        self._fmu.exitInitializationMode()
+        width = vd.sample_width(len(self.joints), len(design.sensors))
+        self._width = width
+        # the batch read: samples, sample_count, events, event_count, events_lost
+        self._batch = self._reader("samples", "sample_count", "events", "event_count",
+                                   "events_lost")
+        self._inputs: dict[str, np.ndarray] = {
+            name: np.array(self.get(name)) for name in (
+                "setpoint", "setpoint_velocity", "mode", "load_torque", "assist_gain",
+                "range_low", "range_high", "run_command", "estop", "cue_active",
+                "cue_target", "cue_velocity", "cue_push", "repetitions_done",
+                *self._counters)}
+        self._dirty: set[str] = set()
+        n = len(self.joints)
+        self._mechanical = np.array(self.get("mechanical_range")).reshape(n, 2)
+        self._command_cap = np.array(self.get("command_cap"))
+        self.torque_capacity = np.array(self.get("torque_capacity"))
+        self._speed_cap = np.array(self.get("speed_cap"))
+        self._margin, self._watchdog = self.get("safety_margin", "watchdog_timeout")
+        self.range_of_motion = np.array(self.get("range_of_motion")).reshape(n, 2)
+        self._last_flags = 0
+        self._run_state = RunState.IDLE
+
+    def _log_message(self, _env: Any, _status: int, _category: bytes, message: bytes) -> None:
+        self.log.append(message.decode(errors="replace"))
+
+    def _check(self, status: int, what: str) -> None:
+        if status != _OK:
+            detail = self.log[-1] if self.log else "no message"
+            raise DeviceError(f"{self.kind} virtual device: {what} failed: {detail}")
+
+    def _reader(self, *names: str) -> tuple[Any, Any, int, np.ndarray]:
+        vrs = (fmi3ValueReference * len(names))(*[self._variables[n].valueReference
+                                                  for n in names])
+        total = sum(self._sizes[n] for n in names)
+        buffer = (fmi3Float64 * total)()
+        return vrs, buffer, total, np.frombuffer(buffer, dtype=np.float64)
+
+    def set(self, **values: Any) -> None:
+        """Set variables by name (scalars, or sequences for arrays)."""
+        names = list(values)
+        flat = np.concatenate([np.atleast_1d(np.asarray(values[n], float)).ravel()
+                               for n in names])
+        for n in names:
+            if np.size(values[n]) != self._sizes[n]:
+                raise ValueError(f"{n}: {self._sizes[n]} values expected")
+        vrs = (fmi3ValueReference * len(names))(*[self._variables[n].valueReference
+                                                  for n in names])
+        arr = (fmi3Float64 * flat.size)(*flat.tolist())
+        self._check(self._set_fn(self._instance, vrs, len(names), arr, flat.size),
+                    f"setting {', '.join(names)}")
+
+    def get(self, *names: str) -> list[float]:
+        vrs, buffer, total, _ = self._reader(*names)
+        self._check(self._get_fn(self._instance, vrs, len(names), buffer, total), "get")
+        return list(buffer)
+
+    def _write(self, name: str, value: Any) -> None:
+        self._inputs[name] = np.atleast_1d(np.asarray(value, float)).copy()
+        self._dirty.add(name)
+
+    def _count(self, name: str) -> None:
+        self._counters[name] += 1.0
+        self._write(name, self._counters[name])
+
+    def _flush(self) -> None:
+        if self._dirty:
+            self.set(**{n: self._inputs[n] for n in self._dirty})
+            self._dirty.clear()
+
+    # ------------------------------------------------------------ commands
+
+    def _emit(self, events: list[SafetyEvent], tick: int | None = None) -> None:
+        for e in events:
+            at = self.tick_count if tick is None else tick
+            self.events.append((at, e))
+            if self.on_event:
+                self.on_event(at, e)
+
+    def _refuse(self, message: str) -> Ack:
+        return Ack(False, self.tick_count, message)
+
+    def _joint_index(self, joint: int | str) -> int | None:
+        if isinstance(joint, str):
+            return self.joints.index(joint) if joint in self.joints else None
+        return joint if 0 <= joint < len(self.joints) else None
+
+    def _vector(self, values: Any, what: str) -> np.ndarray | str:
+        n = len(self.joints)
+        v = np.zeros(n) if values is None else np.asarray(values, float)
+        if v.shape != (n,):
+            return f"{what} refused: expected {n} values, got {v.size}"
+        if not np.all(np.isfinite(v)):
+            return f"{what} refused: not a finite number"
+        return v
+
+    def keep_alive(self) -> None:
+        self._count("heard_count")
+
+    def set_setpoint(self, target: Any, velocity: Any = None) -> Ack:
+        """New reference (rad, rad/s) for every joint, from this tick on."""
+        self.keep_alive()
+        target_v = self._vector(target, "setpoint")
+        velocity_v = self._vector(velocity, "setpoint velocity")
+        for v in (target_v, velocity_v):
+            if isinstance(v, str):
+                return self._refuse(v)
+        self._write("setpoint", target_v)
+        self._write("setpoint_velocity", velocity_v)
+        self._count("setpoint_count")
+        return Ack(True, self.tick_count)
+
+    def set_mode(self, mode: ControlMode | int, load_torque: Any = None) -> Ack:
+        """Switch the controller (ASSIST, POSITION, TORQUE with a load, N·m)."""
+        self.keep_alive()
+        try:
+            mode = ControlMode(mode)
+        except ValueError:
+            return self._refuse(f"mode refused: unknown control mode {mode!r}")
+        load = self._vector(load_torque, "load torque")
+        if isinstance(load, str):
+            return self._refuse(load)
+        capacity = self.torque_capacity
+        if np.any(np.abs(load) > capacity):
+            j = int(np.argmax(np.abs(load) - capacity))
+            return self._refuse(f"load torque refused: {load[j]:.2f} N·m at the {self.joints[j]} "
+                                f"is more than the actuator delivers ({capacity[j]:.2f} N·m)")
+        self._write("mode", float(mode))
+        self._write("load_torque", load)
+        return Ack(True, self.tick_count)
+
+    def set_patient_cue(self, target: Any, velocity: Any = None, push: Any = None,
+                        completed: int | None = None) -> Ack:
+        """What the simulated wearer is asked to do: follow `target` (rad, rad/s) and push
+        with `push` (N·m); `completed` repetitions so far set their fatigue."""
+        if completed is not None:
+            if completed < 0:
+                return self._refuse("cue refused: completed repetitions must be >= 0")
+            self._write("repetitions_done", float(int(completed)))
+        target_v = self._vector(target, "cue")
+        velocity_v = self._vector(velocity, "cue velocity")
+        push_v = self._vector(push, "cue push")
+        for v in (target_v, velocity_v, push_v):
+            if isinstance(v, str):
+                return self._refuse(v)
+        self._write("cue_target", target_v)
+        self._write("cue_velocity", velocity_v)
+        self._write("cue_push", push_v)
+        self._write("cue_active", 1.0)
+        return Ack(True, self.tick_count)
+
+    def set_assist_gain(self, joint: int | str, gain: float) -> Ack:
+        self.keep_alive()
+        j = self._joint_index(joint)
+        if j is None:
+            return self._refuse(f"assist gain refused: no joint {joint!r} on {self.kind}")
+        if not (np.isfinite(gain) and 0.0 <= gain <= 1.0):
+            return self._refuse(f"assist gain for {self.joints[j]} refused: {gain} is outside "
+                                "[0, 1] (0–100 %)")
+        gains = self._inputs["assist_gain"].copy()
+        gains[j] = gain
+        self._write("assist_gain", gains)
+        return Ack(True, self.tick_count)
+
+    def set_range_of_motion(self, joint: int | str, low: float, high: float) -> Ack:
+        """The firmware clamps the range into the mechanical one (or refuses it); the
+        FMU says which before the range takes effect at the next tick."""
+        self.keep_alive()
+        j = self._joint_index(joint)
+        if j is None:
+            return self._refuse(f"range of motion refused: no joint {joint!r} on {self.kind}")
+        name = self.joints[j]
+        if not (np.isfinite(low) and np.isfinite(high)) or low >= high:
+            return self._refuse(f"range of motion for {name} refused: need low < high, got "
+                                f"[{low:.3f}, {high:.3f}] rad")
+        lows, highs = self._inputs["range_low"].copy(), self._inputs["range_high"].copy()
+        before = lows[j], highs[j]
+        lows[j], highs[j] = np.clip([low, high], -1e3, 1e3)
+        self._write("range_low", lows)
+        self._write("range_high", highs)
+        self._flush()
+        status = self.get("range_request_status")[j]
+        got = self.get("range_requested")[2 * j:2 * j + 2]
+        if status < 0:
+            lows[j], highs[j] = before
+            self._write("range_low", lows)
+            self._write("range_high", highs)
+            lo_mech, hi_mech = self._mechanical[j]
+            return self._refuse(f"range of motion for {name} refused: [{low:.3f}, {high:.3f}] "
+                                f"rad lies outside the mechanical range [{lo_mech:.3f}, "
+                                f"{hi_mech:.3f}] rad")
+        self._count("range_count")
+        self.range_of_motion[j] = got
+        if status > 0:
+            event = SafetyEvent("rom_clamp", f"range of motion for {name} clamped to the "
+                                f"mechanical range: [{got[0]:.3f}, {got[1]:.3f}] rad", name)
+            self._emit([event])
+            return Ack(True, self.tick_count, event.message)
+        return Ack(True, self.tick_count)
+
+    @property
+    def holding(self) -> bool:
+        """True while the device must hold still (e-stop, fault or watchdog)."""
+        return self._estop or self.fault is not None or bool(self._last_flags & _FLAG_WATCHDOG)
+
+    def _run(self, state: RunState) -> None:
+        self._write("run_command", float(state))
+        self._count("run_count")
+        self._run_state = state
+
+    def start(self) -> Ack:
+        self.keep_alive()
+        if self.holding:
+            reason = "emergency stop is active" if self._estop else \
+                self.fault or "the session is silent"
+            return self._refuse(f"start refused: {reason}; clear it first")
+        self._run(RunState.RUNNING)
+        return Ack(True, self.tick_count)
+
+    def pause(self) -> Ack:
+        self.keep_alive()
+        self._run(RunState.PAUSED)
+        return Ack(True, self.tick_count)
+
+    def stop(self) -> Ack:
+        self.keep_alive()
+        self._run(RunState.STOPPED)
+        return Ack(True, self.tick_count)
+
+    def emergency_stop(self, source: str = "console") -> Ack:
+        events = []
+        if not self._estop:
+            self._estop = True
+            self._write("estop", 1.0)
+            events.append(SafetyEvent("estop", f"emergency stop from {source}: the device holds"))
+        self._emit(events)
+        return Ack(True, self.tick_count, "; ".join(e.message for e in events))
+
+    def clear_emergency_stop(self, source: str = "console") -> Ack:
+        self.keep_alive()
+        events = []
+        if self._estop or self.fault is not None:
+            self._estop, self.fault = False, None
+            self._write("estop", 0.0)
+            self._count("clear_count")
+            events.append(SafetyEvent("cleared", f"emergency stop and faults cleared by {source}"))
+        self._emit(events)
+        return Ack(True, self.tick_count, "; ".join(e.message for e in events))
+
+    @property
+    def limits(self) -> SafetyLimits:
+        return SafetyLimits(joints=self.joints,
+                            mechanical_range=tuple(map(tuple, self._mechanical.tolist())),
+                            command_cap=tuple(self._command_cap.tolist()),
+                            speed_cap=tuple(self._speed_cap.tolist()),
+                            margin=self._margin, watchdog=self._watchdog)
+
+    # ------------------------------------------------------------ the loop
+
+    @property
+    def time(self) -> float:
+        return self.tick_count * self.dt
+
+    def _advance(self, ticks: int) -> np.ndarray:
+        self._flush()
+        f = self._flags
+        t = self.tick_count * self.dt
+        status = self._step_fn(self._instance, fmi3Float64(t), fmi3Float64(ticks * self.dt),
+                               ctypes.c_bool(True), ctypes.byref(f[0]), ctypes.byref(f[1]),
+                               ctypes.byref(f[2]), ctypes.byref(self._last))
+        self._check(status, f"doStep at t = {t:.6f} s")
+        vrs, buffer, total, values = self._batch
+        self._check(self._get_fn(self._instance, vrs, 5, buffer, total), "reading the batch")
+        n_samples = vd.BATCH * self._width
+        samples = values[:n_samples].reshape(vd.BATCH, self._width)[:ticks]
+        events = values[n_samples + 1:n_samples + 1 + 4 * vd.MAX_EVENTS].reshape(-1, 4)
+        n_events = int(values[n_samples + 1 + 4 * vd.MAX_EVENTS])
+        rows = self._rows(samples)
+        self.tick_count += ticks
+        self._last_flags = int(samples[-1, 2])
+        if n_events:
+            self._report(events[:n_events])
+        return rows
+
+    def _rows(self, samples: np.ndarray) -> np.ndarray:
+        n = len(self.joints)
+        rows = np.empty((len(samples), len(self.channels)))
+        body = samples.shape[1] - 1
+        rows[:, :body] = samples[:, 1:]
+        fields = samples[:, 4:4 + 6 * n].reshape(len(samples), n, 6)
+        human, device = np.abs(fields[:, :, 4]), np.abs(fields[:, :, 3])
+        total = human + device
+        safe = np.where(total > 0, total, 1.0)
+        rows[:, body:] = np.where(total > 0, human / safe, 0.0)
+        return rows
+
+    def _report(self, events: np.ndarray) -> None:
+        for tick, code, joint, value in events.tolist():
+            self._emit([self._event(int(code), int(joint), value)], int(tick))
+
+    def _event(self, code: int, j: int, value: float) -> SafetyEvent:
+        if code == vd.EVENT_WATCHDOG:
+            return SafetyEvent("watchdog", f"no command from the session for "
+                               f"{self._watchdog:.2f} s: holding the joints where they are")
+        if code == vd.EVENT_WATCHDOG_CLEARED:
+            return SafetyEvent("cleared", "session is back: watchdog hold released")
+        if code == vd.EVENT_OUT_OF_RANGE:
+            name = self.joints[j]
+            lo, hi = self.range_of_motion[j]
+            reason = (f"{name} at {math.degrees(value):.1f}° is more than "
+                      f"{math.degrees(self._margin):.0f}° outside the allowed range "
+                      f"[{math.degrees(lo):.1f}°, {math.degrees(hi):.1f}°]")
+        elif code == vd.EVENT_OVER_VELOCITY:
+            name = self.joints[j]
+            reason = (f"{name} moved at {value:.2f} rad/s, above its cap of "
+                      f"{self._speed_cap[j]:.2f} rad/s")
+        else:
+            name, reason = None, "measurement is not a number (sensor fault)"
+        self.fault = reason
+        return SafetyEvent("safe_stop", f"safe stop: {reason}; the device holds", name)
+
+    def tick(self) -> np.ndarray:
+        """One control period; returns its row."""
+        return self._advance(1)[0]
+
+    def step_batch(self) -> np.ndarray:
+        """One state batch (BATCH control periods, one fmi3DoStep); returns its rows."""
+        return self._advance(vd.BATCH)
+
+    def close(self) -> None:
+        self._fmu.terminate()
+        self._fmu.freeInstance()

@@ -1,0 +1,314 @@
+"""The device firmware in C (fmus/c/firmware/): its laws checked against analytic
+results, and the elbow's virtual-device FMU (plant + firmware + wearer) checked as an
+FMU and as a device: every safety rule triggered, save/restore exact, NaN refused,
+one batch stepped whole identical to ten single ticks."""
+
+from __future__ import annotations
+
+import ctypes
+import math
+
+import numpy as np
+import pytest
+from fmpy.validation import validate_fmu
+
+from fmus import elbow
+from fmus.build import fmu_path
+from sessions.controllers.elbow import (
+    ELBOW_MODEL,
+    ElbowRegulator,
+    deadbeat_observer_gain,
+    deadbeat_state_feedback,
+    disturbance_observer_gain,
+)
+from sessions.device_interface import ControlMode, SafetyFlag
+from sessions.simulated.virtual import DeviceError, VirtualDevice
+from sessions.simulated_patient import PatientProfile
+from tests import firmware_lib
+
+QUIET = PatientProfile(noise_torque=0.0, seed=1)
+
+
+@pytest.fixture(scope="module")
+def lib(tmp_path_factory: pytest.TempPathFactory) -> ctypes.CDLL:
+    return firmware_lib.build(tmp_path_factory.mktemp("firmware"))
+
+
+def deadbeat(phi: np.ndarray, gamma: np.ndarray, c: np.ndarray, gain: np.ndarray,
+             share: float = 1.0) -> firmware_lib.Deadbeat:
+    r = firmware_lib.Deadbeat()
+    n = phi.shape[0]
+    r.n = n
+    for i in range(n):
+        r.gamma[i], r.c[i], r.k[i] = gamma[i], c[i], gain[i]
+        for j in range(n):
+            r.phi[i][j] = phi[i, j]
+    r.l[0], r.l[1] = deadbeat_state_feedback(ELBOW_MODEL)
+    r.share, r.limit = share, 1e9
+    return r
+
+
+# ------------------------------------------------------------------ C level
+
+
+def test_deadbeat_accelerating_torque_is_zero_at_the_second_sample(lib):
+    """Seed 002, P(z) = z²: with the state known, τ(2) = 0 from any start; with the
+    paper's observer starting from nothing, the observer converges in two samples more."""
+    m = ELBOW_MODEL
+    k = deadbeat_observer_gain(m, "torque")
+    for known in (True, False):
+        r = deadbeat(m.phi, m.gamma, m.c_torque, k)
+        x = np.array([0.5, 2.0])
+        if known:
+            r.x[0], r.x[1] = x
+        torque = []
+        for _ in range(6):
+            torque.append(x[0])
+            u = lib.fw_deadbeat_step(ctypes.byref(r), float(m.c_torque @ x), 0.0)
+            x = m.phi @ x + m.gamma * u
+        first_zero = 2 if known else 4
+        assert abs(torque[first_zero - 1]) > 1e-3
+        assert np.all(np.abs(torque[first_zero:]) < 1e-12), torque
+
+
+def test_deadbeat_disturbance_observer_cancels_the_gravity_voltage(lib):
+    """The [x; v] observer from the speed finds a constant input disturbance and the
+    law cancels it: the accelerating torque is zero after the dead-beat transient, the
+    estimate equals v, and the C law gives the design code's voltages."""
+    m = ELBOW_MODEL
+    phi_a, gamma_a, c_a = m.augmented("speed")
+    r = deadbeat(phi_a, gamma_a, c_a, disturbance_observer_gain(m, "speed"))
+    reference = ElbowRegulator(m, measurement="speed", voltage_limit=1e9)
+    v = 3.0  # V
+    x = np.array([0.0, 0.0])
+    torque = []
+    for _ in range(10):
+        y = float(m.c_speed @ x)
+        u = lib.fw_deadbeat_step(ctypes.byref(r), y, 0.0)
+        assert u == pytest.approx(reference.step(y), abs=1e-9)
+        torque.append(x[0])
+        x = m.phi @ x + m.gamma * (u + v)
+    assert r.x[2] == pytest.approx(v, abs=1e-9)
+    assert np.all(np.abs(torque[6:]) < 1e-9), torque
+
+
+def test_supervisor_latches_a_sensor_fault_on_a_non_finite_measurement(lib):
+    s = firmware_lib.Supervisor()
+    mech = ((ctypes.c_double * 2) * 1)((0.0, 2.0))
+    one = (ctypes.c_double * 1)
+    lib.fw_supervisor_init(ctypes.byref(s), 1, mech, one(45.0), one(4.0), 0.087, 0.5)
+    events = (firmware_lib.Event * 4)()
+    assert lib.fw_check(ctypes.byref(s), one(1.0), one(0.0), 1e-3, events) == 0
+    assert lib.fw_check(ctypes.byref(s), one(math.nan), one(0.0), 1e-3, events) == 1
+    assert events[0].code == 5  # FW_EVENT_SENSOR_FAULT
+    assert s.flags & SafetyFlag.SENSOR_FAULT and s.flags & SafetyFlag.FAULT
+
+
+# ------------------------------------------------------------------ the FMU
+
+
+def device(**kw) -> VirtualDevice:
+    return VirtualDevice("elbow", elbow.default_parameters(), kw.pop("profile", QUIET), **kw)
+
+
+def run(dev: VirtualDevice, seconds: float, each_batch=None) -> np.ndarray:
+    rows = []
+    for _ in range(round(seconds / 0.01)):
+        if each_batch:
+            each_batch(dev)
+        rows.append(dev.step_batch().copy())
+    return np.concatenate(rows)
+
+
+def col(dev: VirtualDevice, rows: np.ndarray, name: str) -> np.ndarray:
+    return rows[:, dev.channels.index(name)]
+
+
+def hold_at(angle: float):
+    def command(dev: VirtualDevice) -> None:
+        dev.set_setpoint([angle], [0.0])
+        dev.set_patient_cue([angle], [0.0], [0.0], 0)
+    return command
+
+
+def test_virtual_device_fmu_validates():
+    assert validate_fmu(str(fmu_path(elbow.DEVICE_MODEL_NAME))) == []
+
+
+def test_nan_input_is_refused_and_changes_nothing():
+    dev = device()
+    before = dev.get("setpoint")
+    with pytest.raises(DeviceError, match="not a finite number"):
+        dev.set(setpoint=[math.nan])
+    assert dev.get("setpoint") == before
+    dev.close()
+
+
+def test_one_batch_equals_ten_single_ticks_bit_for_bit():
+    a, b = device(profile=PatientProfile(seed=4)), device(profile=PatientProfile(seed=4))
+    for dev in (a, b):
+        dev.set_assist_gain(0, 0.5)
+        dev.start()
+    for k in range(30):
+        for dev in (a, b):
+            hold_at(0.6 + 0.2 * math.sin(k / 5))(dev)
+        whole = a.step_batch()
+        ticks = np.array([b.tick() for _ in range(10)])
+        assert (whole.view(np.uint64) == ticks.view(np.uint64)).all()
+    a.close()
+    b.close()
+
+
+def test_state_save_and_restore_continue_bit_identically():
+    dev = device(profile=PatientProfile(seed=9))
+    dev.set_assist_gain(0, 0.3)
+    dev.start()
+    run(dev, 0.3, hold_at(0.9))
+    fmu = dev._fmu
+    state = fmu.getFMUState()
+    serialized = fmu.serializeFMUState(state)
+    tick = dev.tick_count
+    first = run(dev, 0.2, hold_at(1.1))
+    fmu.setFMUState(state)
+    dev.tick_count = tick
+    again = run(dev, 0.2, hold_at(1.1))
+    fmu.setFMUState(fmu.deserializeFMUState(serialized))
+    dev.tick_count = tick
+    third = run(dev, 0.2, hold_at(1.1))
+    assert (first.view(np.uint64) == again.view(np.uint64)).all()
+    assert (first.view(np.uint64) == third.view(np.uint64)).all()
+    fmu.freeFMUState(state)
+    dev.close()
+
+
+def test_wearer_at_rest_carries_one_minus_k_g_of_gravity():
+    """Seed 000 eq. 23–24: holding still, the wearer's torque settles at (1 − k_g) g(θ)."""
+    p = elbow.default_parameters()
+    angle, k_g = 1.0, 0.4
+    dev = device()
+    dev.set_assist_gain(0, k_g)
+    dev.start()
+    rows = run(dev, 10.0, hold_at(angle))[-1000:]
+    theta = col(dev, rows, "elbow_angle")
+    assert np.abs(theta - angle).max() < 0.01
+    expected = (1 - k_g) * p.static_moment * np.cos(theta)
+    assert col(dev, rows, "elbow_human_torque") == pytest.approx(expected, rel=0.02)
+    assert col(dev, rows, "elbow_device_torque") == pytest.approx(
+        k_g * p.static_moment * np.cos(theta), rel=0.02)
+    dev.close()
+
+
+def test_brakes_are_on_unless_running():
+    dev = device()
+    run(dev, 0.02)
+    assert dev.get("brake") == [1.0]
+    dev.start()
+    run(dev, 0.02, hold_at(0.6))
+    assert dev.get("brake") == [0.0]
+    dev.pause()
+    run(dev, 0.02)
+    assert dev.get("brake") == [1.0]
+    dev.close()
+
+
+def test_setpoint_is_clamped_into_the_range_of_motion():
+    dev = device()
+    assert dev.set_range_of_motion(0, 0.3, 1.2).accepted
+    dev.start()
+    rows = run(dev, 0.05, lambda d: d.set_setpoint([2.0], [0.5]))
+    assert np.all(col(dev, rows, "elbow_setpoint") == 1.2)
+    assert np.all(col(dev, rows, "safety").astype(int) & SafetyFlag.ROM_LIMIT)
+    dev.close()
+
+
+def test_range_of_motion_is_clamped_into_the_mechanical_range_or_refused():
+    p = elbow.default_parameters()
+    dev = device()
+    ack = dev.set_range_of_motion(0, -1.0, 1.0)
+    assert ack.accepted and "clamped" in ack.message
+    run(dev, 0.01)
+    assert dev.get("range_of_motion") == [p.angle_min, 1.0]
+    refused = dev.set_range_of_motion(0, 5.0, 6.0)
+    assert not refused.accepted and "outside the mechanical range" in refused.message
+    run(dev, 0.01)
+    assert dev.get("range_of_motion") == [p.angle_min, 1.0]
+    dev.close()
+
+
+def test_beyond_the_range_by_the_margin_latches_a_safe_stop():
+    dev = device()
+    dev.start()
+    run(dev, 0.05, hold_at(0.52))
+    dev.set_range_of_motion(0, 0.1, 0.4)  # the forearm is at 0.52 rad: beyond 0.4 + 5°
+    rows = run(dev, 0.3, hold_at(0.52))
+    stops = [e for _, e in dev.events if e.kind == "safe_stop"]
+    assert len(stops) == 1 and "outside the allowed range" in stops[0].message
+    flags = col(dev, rows, "safety").astype(int)
+    assert np.all(flags[1:] & SafetyFlag.FAULT)
+    assert dev.get("brake") == [1.0]
+    assert abs(col(dev, rows, "elbow_velocity")[-1]) < 0.05
+    refused = dev.start()
+    assert not refused.accepted and "outside the allowed range" in refused.message
+    dev.clear_emergency_stop("test")
+    dev.set_range_of_motion(0, 0.1, 1.5)
+    run(dev, 0.02)
+    assert dev.start().accepted
+    dev.close()
+
+
+def test_a_joint_faster_than_its_cap_latches_a_safe_stop():
+    dev = device()
+    dev.start()
+    rows = run(dev, 1.0, lambda d: d.set_patient_cue([2.5], [0.0], [40.0], 0))
+    stops = [e for _, e in dev.events if e.kind == "safe_stop"]
+    assert len(stops) == 1 and "above its cap" in stops[0].message
+    flags = col(dev, rows, "safety").astype(int)
+    assert np.any(flags & SafetyFlag.OVER_VELOCITY) and flags[-1] & SafetyFlag.FAULT
+    dev.close()
+
+
+def test_motor_command_is_capped():
+    p = elbow.default_parameters()
+    dev = device()
+    capacity = float(dev.torque_capacity[0])
+    assert not dev.set_mode(ControlMode.TORQUE, [capacity * 1.01]).accepted
+    assert dev.set_mode(ControlMode.TORQUE, [capacity]).accepted
+    dev.set_assist_gain(0, 1.0)
+    dev.start()
+    rows = run(dev, 0.02, hold_at(0.5))
+    assert np.all(col(dev, rows, "elbow_motor_command") == p.voltage_limit)
+    assert np.all(col(dev, rows, "safety").astype(int) & SafetyFlag.TORQUE_CAP)
+    dev.close()
+
+
+def test_emergency_stop_latches_until_cleared():
+    dev = device()
+    dev.start()
+    run(dev, 0.2, lambda d: d.set_patient_cue([1.2], [0.0], [5.0], 0))
+    dev.emergency_stop("test")
+    rows = run(dev, 0.5, lambda d: d.keep_alive())
+    flags = col(dev, rows, "safety").astype(int)
+    assert np.all(flags & SafetyFlag.ESTOP)
+    assert abs(col(dev, rows, "elbow_velocity")[-1]) < 0.05
+    assert not dev.start().accepted
+    dev.clear_emergency_stop("test")
+    rows = run(dev, 0.02, lambda d: d.keep_alive())
+    assert not np.any(col(dev, rows, "safety").astype(int) & SafetyFlag.ESTOP)
+    assert dev.start().accepted
+    dev.close()
+
+
+def test_silence_from_the_session_holds_until_it_is_heard_again():
+    dev = device()
+    dev.start()
+    run(dev, 0.1, hold_at(0.6))
+    rows = run(dev, 0.6)  # nothing from the session
+    flags = col(dev, rows, "safety").astype(int)
+    assert flags[-1] & SafetyFlag.WATCHDOG and not flags[0] & SafetyFlag.WATCHDOG
+    assert [e.kind for _, e in dev.events] == ["watchdog"]
+    assert dev.get("brake") == [1.0]
+    dev.keep_alive()
+    rows = run(dev, 0.02)
+    assert not col(dev, rows, "safety").astype(int)[-1] & SafetyFlag.WATCHDOG
+    assert [e.kind for _, e in dev.events] == ["watchdog", "cleared"]
+    dev.close()
