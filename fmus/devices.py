@@ -70,6 +70,9 @@ class Device:
     # True when a sample's device torque is held over its control period (rigid servo
     # drives); False when it evolves within it (a motor's back-EMF, a series spring).
     torque_held: bool = False
+    # Sensors that carry FMU continuous states beyond the joints' angles and rates (the
+    # series springs' deflections): a shadow twin re-synchronises its model from them.
+    state_sensors: tuple[str, ...] = ()
     # The joint whose link rests on a seat that measures its normal force in the
     # `seat_reaction` sensor, with `seat_friction_coefficient`/`seat_slip_velocity`.
     seat_joint: str | None = None
@@ -82,6 +85,8 @@ class Device:
     # torque drawn as a full-length arrow (about the limb's largest static torque).
     camera: tuple[Vector3, Vector3]
     torque_reference_nm: float
+    # The console draws the feet's support and the centre of mass (sensors com_x, com_y).
+    shows_balance: bool = False
     demo: bool = True  # `exotwin serve` starts one simulated device of this kind
     bench_session: tuple[str, Mapping[str, Any]] | None = None  # protocol, settings
 
@@ -108,6 +113,7 @@ DEVICES: dict[str, Device] = {d.kind: d for d in (
         viscous_torque=knee_ankle.viscous_torque, torque_capacity=knee_ankle.torque_capacity,
         to_rigid=knee_ankle.to_rigid, from_rigid=knee_ankle.from_rigid,
         link_angles=knee_ankle.link_angles,
+        state_sensors=("ankle_spring_deflection", "knee_spring_deflection"),
         exercise_joint="knee",
         joint_labels={"ankle": "ankle (θ1, shank)", "knee": "knee (θ2, thigh)"},
         camera=((0.1, -1.8, 0.45), (0.05, 0.0, 0.4)), torque_reference_nm=40.0,
@@ -124,6 +130,7 @@ DEVICES: dict[str, Device] = {d.kind: d for d in (
         viscous_torque=sit_to_stand.viscous_torque,
         torque_capacity=sit_to_stand.torque_capacity, link_angles=sit_to_stand.link_angles,
         torque_held=True, seat_joint="hip", without_environment=sit_to_stand.without_chair,
+        shows_balance=True,
         camera=((0.2, -2.6, 0.7), (0.1, 0.0, 0.55)), torque_reference_nm=150.0,
         bench_session=("sit_to_stand", {"reps": 6}),
     ),

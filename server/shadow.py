@@ -72,7 +72,6 @@ from fmus.devices import device as device_spec
 from server.protocol import ROOT, DeviceInfo, ProtocolError, validate_id
 from server.transport import Transport
 from sessions.device_interface import RunState, SafetyFlag
-from sessions.human_torque import from_rigid_body, to_rigid_body
 from sessions.plant import Plant
 from sessions.simulated.device import make_physics
 
@@ -141,47 +140,34 @@ class ShadowResult:
 
 
 class _Kinematics:
-    """The device's joint convention against the rigid-body (and FMU) coordinates."""
+    """The device's joint convention, stops, brakes and viscous terms (fmus/devices.py) with
+    this twin's parameters, in the rigid-body (and FMU) coordinates."""
 
     def __init__(self, kind: str, parameters: Any) -> None:
-        self.kind = kind
+        self.spec = device_spec(kind)
         self.p = parameters
 
     def to_rigid(self, angle: np.ndarray, velocity: np.ndarray, accel: np.ndarray
                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        return to_rigid_body(self.kind, angle, velocity, accel)
+        return self.spec.to_rigid(angle, velocity, accel)
 
     def from_rigid(self, tau: np.ndarray) -> np.ndarray:
-        return from_rigid_body(self.kind, tau)
+        return self.spec.from_rigid(tau)
 
     def stops(self) -> np.ndarray:
         """The FMU's mechanical stops in rigid-body coordinates, rows (low, high), rad."""
-        p = self.p
-        if self.kind == "knee_ankle":
-            return np.array([[p.ankle_min, p.ankle_max],
-                             [p.knee_flexion_min, p.knee_flexion_max]])
-        if self.kind == "elbow":
-            return np.array([[p.angle_min, p.angle_max]])
-        return np.asarray(p.joint_limits(), float)
+        return self.spec.stops(self.p)
 
     def brake(self, v_rigid: np.ndarray, engaged: float) -> np.ndarray:
         """The joint brakes' torque as the FMU applies it (regularised Coulomb friction)."""
         if not engaged:
             return np.zeros_like(v_rigid)
-        p = self.p
-        names = {"elbow": ("brake_holding_torque",),
-                 "knee_ankle": ("ankle_brake_torque", "knee_brake_torque"),
-                 "sit_to_stand": ("ankle_brake_torque", "knee_brake_torque",
-                                  "hip_brake_torque")}[self.kind]
-        holding = np.array([getattr(p, n, 0.0) for n in names])
-        slip = getattr(p, "brake_slip_velocity", 1.0)
-        return -engaged * holding * np.tanh(v_rigid / slip)
+        holding = self.spec.brake_torques(self.p)
+        return -engaged * holding * np.tanh(v_rigid / self.p.brake_slip_velocity)
 
     def passive(self, v_rigid: np.ndarray) -> np.ndarray:
         """The plant's viscous torques, which the FMU applies and RNEA does not know."""
-        if self.kind == "elbow":
-            return self.p.gear_ratio**2 * self.p.motor_friction * v_rigid
-        return getattr(self.p, "joint_damping", 0.0) * v_rigid
+        return self.spec.viscous_torque(self.p, v_rigid)
 
 
 def _parameters_from(kind: str, model_parameters: dict[str, float]) -> Any:
@@ -221,9 +207,8 @@ class ShadowTwin:
         self.rigid = spec.rigid_body(parameters)
         self._kin = _Kinematics(kind, parameters)
         self._alpha = 1.0 if filter_time_constant_s <= 0 else dt / (filter_time_constant_s + dt)
-        plant_params = parameters
-        if kind == "sit_to_stand":
-            plant_params = dataclasses.replace(parameters, chair_height=0.0)
+        # a seat's reaction is measured (and inside τ_ext): the plant runs without the seat
+        plant_params = spec.without_environment(parameters)
         self._physics = make_physics(kind, plant_params)
         self.plant = Plant(kind, plant_params, self._physics.plant_inputs,
                            self._physics.plant_outputs, step=dt, name="shadow")
@@ -231,9 +216,10 @@ class ShadowTwin:
         # The sit-to-stand's servo torque is held over a period and reaches the joint
         # rigidly: a sample's device torque is that period's. The elbow motor's torque and
         # the SEA spring force evolve within the period: its average is the midpoint.
-        self._torque_held = kind == "sit_to_stand"
-        if kind == "sit_to_stand":
-            self._hip_joint = self.rigid.model.getJointId("hip")
+        self._torque_held = spec.torque_held
+        self._state_sensors = spec.state_sensors
+        self._seat_joint = (None if spec.seat_joint is None
+                            else self.rigid.model.getJointId(spec.seat_joint))
         self._stops = self._kin.stops()
         self.events: list[MismatchEvent] = []
         self.windows = 0  # judged horizons
@@ -255,7 +241,7 @@ class ShadowTwin:
         self._last_seq: int | None = None
         self._prev_raw: dict[str, np.ndarray] | None = None
         self._filtered: dict[str, np.ndarray] | None = None
-        self._deflection_rate = np.zeros(2)
+        self._deflection_rate = np.zeros(len(self._state_sensors))
         self._window_steps = 0
         self._window_unjudged = False
         self._mismatch = np.full(len(self.joints), np.nan)
@@ -320,7 +306,7 @@ class ShadowTwin:
         the model's friction law (μ F_n tanh(v_x / v_slip)) for the unmeasured friction."""
         model, data, p = self.rigid.model, self.rigid.data, self.parameters
         pin.computeJointJacobians(model, data, q)
-        jac = pin.getJointJacobian(model, data, self._hip_joint,
+        jac = pin.getJointJacobian(model, data, self._seat_joint,
                                    pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)
         # the URDF's sagittal plane is x–z: x forward, z up
         friction = -p.seat_friction_coefficient * normal * math.tanh(
@@ -345,22 +331,22 @@ class ShadowTwin:
             raw = {"angle": joints["angle"][i].astype(float),
                    "velocity": joints["velocity"][i].astype(float),
                    "tau_dev": joints["device_torque"][i].astype(float)}
-            if self.kind == "knee_ankle":
-                d = [self._sensor(sensors, f"{j}_spring_deflection") for j in self.joints]
+            if self._state_sensors:
+                d = [self._sensor(sensors, name) for name in self._state_sensors]
                 raw["deflection"] = np.array([0.0 if x is None else x for x in d])
-            elif self.kind == "sit_to_stand":
+            if self._seat_joint is not None:
                 normal = self._sensor(sensors, "seat_reaction")
                 raw["seat"] = np.array([0.0 if normal is None else normal])
             prev_raw = self._prev_raw
             self._prev_raw = raw
             prev, cur = self._filter(raw)
             if prev_raw is None:  # first sample of a stream: nothing to differentiate yet
-                self._deflection_rate = np.zeros(2)
+                self._deflection_rate = np.zeros(len(self._state_sensors))
                 self._resync(raw)
                 self._window_steps = 0
                 mismatch[i], flag[i] = self._mismatch, self._flag
                 continue
-            if self.kind == "knee_ankle":  # unfiltered: it seeds the prediction
+            if self._state_sensors:  # unfiltered: it seeds the prediction
                 self._deflection_rate = (raw["deflection"] - prev_raw["deflection"]) / self.dt
 
             # A device that holds (not running, e-stop, fault, watchdog) has its joint
@@ -373,7 +359,7 @@ class ShadowTwin:
 
             # filtered estimate, for display: what the wearer does
             tau_h, q, v = self._external_torque(prev, cur, brake)
-            if self.kind == "sit_to_stand":  # the seat's reaction, filtered like the rest
+            if self._seat_joint is not None:  # the seat's reaction, filtered like the rest
                 normal = 0.5 * float(cur["seat"][0] + prev["seat"][0])
                 if normal > 0:
                     tau_h = tau_h - self._seat_torque(q, v, normal)

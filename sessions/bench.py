@@ -21,6 +21,7 @@ import math
 import pstats
 import tempfile
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -29,15 +30,10 @@ from scipy.integrate import solve_ivp
 
 from fmus import elbow as elbow_model
 from fmus.build import fmu_path
+from fmus.devices import DEVICES
 from sessions import store
 from sessions.headless import run_headless
 from sessions.replay import replay_session
-
-CASES = {
-    "elbow": ("elbow_assist", {"reps": 15, "period_s": 3.0, "rest_s": 1.0}),
-    "knee_ankle": ("knee_ankle_assist", {"reps": 7, "period_s": 8.0, "rest_s": 0.5}),
-    "sit_to_stand": None,  # filled from the registry when the protocol exists
-}
 
 
 @dataclass
@@ -151,19 +147,15 @@ def simulate_fmu_elbow(seconds: float) -> float:
 
 
 def run_bench(quick: bool = False) -> list[Row]:
-    from sessions.protocols import PROTOCOLS
-
-    if "sit_to_stand" in PROTOCOLS:
-        CASES["sit_to_stand"] = ("sit_to_stand", {"reps": 6})
     rows: list[Row] = []
     with tempfile.TemporaryDirectory() as tmp:
         folder = Path(tmp)
-        for kind, case in CASES.items():
-            if case is None:
+        for kind, spec in DEVICES.items():
+            if spec.bench_session is None:
                 continue
-            protocol, settings = case
+            protocol, settings = spec.bench_session[0], dict(spec.bench_session[1])
             if quick:
-                settings = settings | {"reps": 1}
+                settings["reps"] = 1
             simulated, wall, session_id = headless_factor(kind, protocol, settings, folder)
             factor = simulated / wall
             rows.append(Row(f"{kind}: headless real-time factor ({simulated:.0f} s session)",
@@ -177,16 +169,25 @@ def run_bench(quick: bool = False) -> list[Row]:
                             "identical" if report.identical else "DIFFERS"))
             for part, us in tick_profile(kind, protocol, settings, folder).items():
                 rows.append(Row(f"{kind}: per tick, {part}", us, "µs", "profiled"))
-            if kind == "elbow":
-                ours = wall / simulated
-                baseline = 0.2 if quick else 1.0
-                scipy_cost = scipy_elbow(baseline)
-                rows.append(Row("elbow: SciPy solve_ivp loop, wall per simulated s",
-                                scipy_cost, "s", f"ours is {scipy_cost / ours:.1f}× faster"))
-                fmu_cost = simulate_fmu_elbow(0.05 if quick else 0.2)
-                rows.append(Row("elbow: simulate_fmu loop, wall per simulated s", fmu_cost, "s",
-                                f"ours is {fmu_cost / ours:.1f}× faster"))
+            if kind in REFERENCE_LOOPS:
+                rows += REFERENCE_LOOPS[kind](wall / simulated, quick)
     return rows
+
+
+def elbow_reference_loops(ours: float, quick: bool) -> list[Row]:
+    """The elbow simulated by SciPy's solve_ivp and by fmpy's simulate_fmu, against our
+    headless loop's `ours` (wall s per simulated s)."""
+    scipy_cost = scipy_elbow(0.2 if quick else 1.0)
+    fmu_cost = simulate_fmu_elbow(0.05 if quick else 0.2)
+    return [Row("elbow: SciPy solve_ivp loop, wall per simulated s", scipy_cost, "s",
+                f"ours is {scipy_cost / ours:.1f}× faster"),
+            Row("elbow: simulate_fmu loop, wall per simulated s", fmu_cost, "s",
+                f"ours is {fmu_cost / ours:.1f}× faster")]
+
+
+# device kind → rows comparing its headless loop with general-purpose simulators
+REFERENCE_LOOPS: dict[str, Callable[[float, bool], list[Row]]] = {
+    elbow_model.KIND: elbow_reference_loops}
 
 
 def format_rows(rows: list[Row]) -> str:

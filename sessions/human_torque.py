@@ -17,7 +17,6 @@ formula would book to the patient).
 
 from __future__ import annotations
 
-import math
 from typing import Any
 
 import numpy as np
@@ -41,34 +40,16 @@ def estimate_human_torque(kind: str, parameters: Any, angle: np.ndarray, velocit
     accel = np.zeros_like(velocity)
     accel[1:] = np.diff(velocity, axis=0) / dt
     angle, velocity = _midpoints(angle), _midpoints(velocity)
-    rigid = device(kind).rigid_body(parameters)
+    spec = device(kind)
+    rigid = spec.rigid_body(parameters)
     out = np.empty_like(angle)
     for k in range(angle.shape[0]):
-        q, v, a = to_rigid_body(kind, angle[k], velocity[k], accel[k])
-        out[k] = from_rigid_body(kind, rigid.inverse_dynamics(q, v, a))
-    if kind == "elbow":
-        out += parameters.gear_ratio**2 * parameters.motor_friction * velocity
+        q, v, a = spec.to_rigid(angle[k], velocity[k], accel[k])
+        out[k] = spec.from_rigid(rigid.inverse_dynamics(q, v, a)
+                                 + spec.viscous_torque(parameters, v))
     device_torque = np.atleast_2d(device_torque)
-    if kind != "sit_to_stand":
+    if not spec.torque_held:
         # the elbow's back-EMF and the knee–ankle's springs change the delivered
         # torque within a period; the sit-to-stand's rigid drives hold it constant
         device_torque = _midpoints(device_torque)
     return out - device_torque
-
-
-def to_rigid_body(kind: str, angle: np.ndarray, velocity: np.ndarray, accel: np.ndarray
-                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The device's joint angles, rates and accelerations in the URDF's coordinates."""
-    if kind == "knee_ankle":
-        # paper angles (θ1, θ2) → (ankle, knee flexion = π − θ1 − θ2)
-        return (np.array([angle[0], math.pi - angle[0] - angle[1]]),
-                np.array([velocity[0], -velocity[0] - velocity[1]]),
-                np.array([accel[0], -accel[0] - accel[1]]))
-    return angle, velocity, accel
-
-
-def from_rigid_body(kind: str, tau: np.ndarray) -> np.ndarray:
-    """URDF generalized forces as the device's joint torques."""
-    if kind == "knee_ankle":
-        return np.array([tau[0], -tau[1]])  # ankle torque, knee extension torque
-    return tau

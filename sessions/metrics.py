@@ -118,7 +118,7 @@ def _protocol_specific(kind: str, ch: Mapping[str, np.ndarray], events: Sequence
     out: Metrics = {}
     phases = [(e.tick, (e.details or {}).get("phase", ""), e.message) for e in events
               if e.kind == "phase"]
-    if kind == "sit_to_stand" and "seated" in ch:
+    if "seated" in ch:  # a device with a seat: the sit-to-stand's phases
         seated = ch["seated"]
         off = np.flatnonzero(np.diff(seated) < 0)
         if off.size:

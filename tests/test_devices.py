@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import ast
 import re
 from pathlib import Path
 
@@ -85,3 +86,41 @@ def test_per_joint_facts_have_one_value_per_joint(kind: str) -> None:
     q = np.array(spec.reference_postures[next(iter(spec.reference_postures))])
     assert len(spec.link_angles(q)) == n
 
+
+
+# Not yet on the registry: helpers splitting or replacing these files own them this round.
+COMPARISONS_ALLOWED_IN = ("server/session_manager.py", "sessions/store.py",
+                          "sessions/simulated/", "sessions/controllers/")
+
+
+def _kind_comparisons(source: str, name: str) -> list[str]:
+    """`x == "elbow"`, `x in ("elbow", …)`, `x != "elbow"` where a side names a kind."""
+    found = []
+    for node in ast.walk(ast.parse(source, name)):
+        if not isinstance(node, ast.Compare):
+            continue
+        for side in (node.left, *node.comparators):
+            values = side.elts if isinstance(side, ast.Tuple | ast.List | ast.Set) else [side]
+            if any(isinstance(v, ast.Constant) and v.value in KINDS for v in values):
+                found.append(f"{name}:{node.lineno}: {ast.unparse(node)}")
+                break
+    return found
+
+
+def test_no_code_compares_kind_names() -> None:
+    """Per-kind behaviour is data on the registry entry, not a comparison with a kind name."""
+    sources = [p for folder in ("fmus", "server", "sessions", "twin")
+               for p in sorted((REPO / folder).rglob("*.py"))]
+    assert len(sources) > 30  # the walk found the code
+    found = []
+    for path in sources:
+        name = str(path.relative_to(REPO))
+        if not name.startswith(COMPARISONS_ALLOWED_IN):
+            found += _kind_comparisons(path.read_text(), name)
+    assert found == []
+
+
+def test_the_check_sees_a_comparison() -> None:
+    probe = 'def f(kind):\n    return kind == "elbow" or kind in ("x", "knee_ankle")\n'
+    assert len(_kind_comparisons(probe, "probe.py")) == 2
+    assert _kind_comparisons('kind == "hip" or name == "elbow_assist"', "probe.py") == []

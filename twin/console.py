@@ -30,6 +30,7 @@ import numpy as np
 import viser
 
 from fmus.anthropometry import Patient as Body
+from fmus.devices import DEVICES
 from server.session_manager import (
     DeviceView,
     Notice,
@@ -53,11 +54,7 @@ STATUS_EVERY = 15  # frames per status refresh (2 Hz)
 PLOT_SECONDS = 10.0
 PLOT_BLOCK = 20  # samples averaged per plotted point (50 points/s at 1 kHz)
 EVENTS_SHOWN = 40
-KIND_LABELS = {"elbow": "elbow assist", "knee_ankle": "knee–ankle SEA",
-               "sit_to_stand": "sit-to-stand"}
-# What each telemetry angle is, where it is not the plain joint angle.
-ANGLE_LABELS = {("knee_ankle", "ankle"): "ankle (θ1, shank)",
-                ("knee_ankle", "knee"): "knee (θ2, thigh)"}
+DEFAULT_VIEW_KIND = "elbow"  # whose camera a page opens with before there is a device
 # kind → (title, colour); kinds not listed are logged but do not pop up.
 NOTIFY = {
     "estop": ("EMERGENCY STOP", "red"), "safe_stop": ("Safe stop", "red"),
@@ -82,8 +79,13 @@ class _Selection:
     events: list[str] = field(default_factory=list)
 
 
+def kind_label(kind: str) -> str:
+    return DEVICES[kind].label if kind in DEVICES else kind
+
+
 def joint_label(kind: str, joint: str) -> str:
-    return ANGLE_LABELS.get((kind, joint), joint)
+    """What a telemetry angle is, where it is not the plain joint angle."""
+    return DEVICES[kind].joint_label(joint) if kind in DEVICES else joint
 
 
 def parameter_label(spec: ParameterSpec) -> str:
@@ -256,7 +258,7 @@ class Console:
         return f"P-{secrets.token_hex(3).upper()}"
 
     def _on_connect(self, client: viser.ClientHandle) -> None:
-        kind = self._device().kind if self._device() else "elbow"
+        kind = self._device().kind if self._device() else DEFAULT_VIEW_KIND
         position, look_at = camera_view(kind)
         client.camera.position = position
         client.camera.look_at = look_at
@@ -384,7 +386,7 @@ class Console:
     def _refresh_devices(self, select_default: bool = False) -> None:
         devices = sorted(self.manager.devices(), key=lambda d: (d.kind, d.device_id))
         with self.lock:
-            options = tuple(f"{d.device_id} ({KIND_LABELS.get(d.kind, d.kind)})"
+            options = tuple(f"{d.device_id} ({kind_label(d.kind)})"
                             for d in devices) or ("–",)
             if self.sel.device_id is None and devices:
                 self.sel.device_id = devices[0].device_id
@@ -397,7 +399,7 @@ class Console:
         rows = ["| device | kind | state | connection | session |", "|---|---|---|---|---|"]
         for d in devices:
             session = "–" if d.session_id is None else str(d.session_id)
-            rows.append(f"| {d.device_id} | {KIND_LABELS.get(d.kind, d.kind)} | {d.state} | "
+            rows.append(f"| {d.device_id} | {kind_label(d.kind)} | {d.state} | "
                         f"{d.connection} | {session} |")
         self._set_text(self.device_table, "\n".join(rows) if devices
                        else "_No device found yet._")
@@ -413,7 +415,7 @@ class Console:
                 return
             self.sel.device_id = chosen
         self._refresh_protocols()
-        kind = self._device().kind if self._device() else "elbow"
+        kind = self._device().kind if self._device() else DEFAULT_VIEW_KIND
         position, look_at = camera_view(kind)
         for client in self.server.get_clients().values():
             client.camera.position, client.camera.look_at = position, look_at
@@ -429,7 +431,7 @@ class Console:
             self.sel.protocol = names[0] if names else None
         if device is not None and not names:
             self._set_text(self.protocol_note, f"_No protocol runs on the "
-                                               f"{KIND_LABELS.get(device.kind)} device yet._")
+                                               f"{kind_label(device.kind)} device yet._")
         else:
             self._set_text(self.protocol_note, "")
         self._build_parameters()
@@ -723,7 +725,7 @@ class Console:
                      live: SessionView | None) -> str:
         if device is None:
             return "**No device yet.** Waiting for devices on the network…"
-        parts = [f"**{device.device_id}** · {KIND_LABELS.get(device.kind, device.kind)} · "
+        parts = [f"**{device.device_id}** · {kind_label(device.kind)} · "
                  f"**{device.state}**"]
         patient = self._patient()
         if live is not None:
@@ -737,9 +739,9 @@ class Console:
                 parts.append(f"patient **{patient_label(patient, self.sel.show_names)}**")
             if view is not None:
                 parts.append(f"last session {view.session_id}: {view.state}")
-        if device.kind == "sit_to_stand" and self.scene is not None and \
-                self.scene.last_pose is not None and self.scene.last_pose.com is not None:
-            x, y = self.scene.last_pose.com
+        pose = self.scene.last_pose if self.scene is not None else None
+        if pose is not None and pose.com is not None:  # a device that reports its CoM
+            x, y = pose.com
             parts.append(f"CoM {100 * x:+.0f} cm forward of the ankle, {100 * y:.0f} cm up")
         parts.append(f"view {self.fps:.0f} fps · green arc: allowed range · arrows: "
                      "patient's torque (orange), device's (blue)")

@@ -26,8 +26,7 @@ import yourdfpy
 from viser.extras import ViserUrdf
 
 from fmus.anthropometry import Patient, segment
-from fmus.devices import DEVICES
-from fmus.knee_ankle import to_joint
+from fmus.devices import DEVICES, device
 
 HUMAN_RGB = (235, 120, 30)
 DEVICE_RGB = (40, 110, 220)
@@ -35,9 +34,8 @@ RANGE_RGB = (30, 160, 80)
 LIMIT_RGB = (200, 40, 40)
 COM_OK_RGB = (30, 160, 80)
 COM_OUT_RGB = (230, 120, 0)
-# The torque drawn as a 0.25 m arrow: about the largest static torque of each device's
-# limb, so that the arrows stay on the screen and a change of assist is visible.
-TORQUE_REFERENCE_NM = {"elbow": 6.0, "knee_ankle": 40.0, "sit_to_stand": 150.0}
+# The registry's torque_reference_nm is drawn this long: about the largest static torque
+# of each device's limb, so that the arrows stay on the screen and a change of assist shows.
 ARROW_LENGTH_M = 0.25
 ARC_RADIUS_M = 0.12
 ARC_POINTS = 24
@@ -63,19 +61,13 @@ def urdf_text(kind: str, patient: Patient | None) -> str:
 
 def urdf_configuration(kind: str, angles: np.ndarray) -> np.ndarray:
     """URDF joint values for telemetry angles."""
-    if kind == "knee_ankle":
-        return np.array(to_joint(float(angles[0]), float(angles[1])))
-    return np.asarray(angles, dtype=float)
+    a = np.asarray(angles, dtype=float)
+    return device(kind).to_rigid(a, np.zeros_like(a), np.zeros_like(a))[0]
 
 
 def link_world_angles(kind: str, angles: np.ndarray) -> np.ndarray:
     """World angle (from +x towards +z) of the link each joint turns."""
-    a = np.asarray(angles, dtype=float)
-    if kind == "knee_ankle":  # θ1 the shank from +x, θ2 the thigh from −x
-        return np.array([a[0], math.pi - a[1]])
-    if kind == "sit_to_stand":  # q1 shank, q2 knee flexion, q3 hip flexion (clockwise)
-        return np.array([a[0], a[0] + a[1], a[0] + a[1] - a[2]])
-    return a.copy()  # elbow: θ, the forearm's elevation
+    return device(kind).link_angles(np.asarray(angles, dtype=float))
 
 
 def torque_direction(kind: str, angles: np.ndarray) -> np.ndarray:
@@ -146,7 +138,7 @@ class TwinScene:
             f"{root}/torque/device", np.zeros((n, 2, 3)), DEVICE_RGB, shaft_radius=0.008,
             head_radius=0.02, head_length=0.04)
         self._com = self._com_line = self._feet = None
-        if kind == "sit_to_stand":
+        if DEVICES[kind].shows_balance:
             heel, toe = foot_support(patient)
             params = DEVICES[kind].for_patient(patient) if patient else \
                 DEVICES[kind].default_parameters()
@@ -225,7 +217,7 @@ class TwinScene:
     def _draw_torques(self, pose: TwinPose, angles: np.ndarray, joints: np.ndarray) -> None:
         world = link_world_angles(self.kind, angles)
         signs = torque_direction(self.kind, angles)
-        scale = ARROW_LENGTH_M / TORQUE_REFERENCE_NM.get(self.kind, 10.0)
+        scale = ARROW_LENGTH_M / device(self.kind).torque_reference_nm
         for handle, torque, at in ((self._human, pose.human_torque, 0.55),
                                    (self._device, pose.device_torque, 0.8)):
             arrows = np.zeros((len(self.joints), 2, 3))
@@ -279,8 +271,4 @@ def pose_from_row(kind: str, joints: Sequence[str], index: dict[str, int], row: 
 
 def camera_view(kind: str) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
     """Camera position and target showing the device from the patient's right side."""
-    if kind == "elbow":
-        return (0.15, -1.1, 0.25), (0.15, 0.0, 0.15)
-    if kind == "knee_ankle":
-        return (0.1, -1.8, 0.45), (0.05, 0.0, 0.4)
-    return (0.2, -2.6, 0.7), (0.1, 0.0, 0.55)
+    return device(kind).camera

@@ -17,6 +17,7 @@ from typing import Any, ClassVar
 
 import numpy as np
 
+from fmus.devices import DEVICES, device
 from sessions.device_interface import ControlMode
 
 
@@ -256,20 +257,10 @@ def envelope(t: float, duration: float, edge: float) -> float:
     return float(np.clip(min(t, duration - t) / edge, 0.0, 1.0))
 
 
-# Sign of a joint's angle change in flexion: the elbow and sit-to-stand joints
-# flex as their angle grows; the knee–ankle angles are absolute segment angles
-# (90° upright, seed 000) that fall as the leg flexes.
-FLEXION_SIGN: dict[str, float] = {"elbow": 1.0, "knee_ankle": -1.0, "sit_to_stand": 1.0}
-
-
 @functools.cache
 def _nominal_capacity(kind: str) -> tuple[float, ...]:
-    # imported here: the device model is needed only for this number
-    from fmus.devices import device
-    from sessions.simulated.device import make_physics
-
-    return tuple(float(c) for c in make_physics(kind, device(kind).default_parameters())
-                 .torque_capacity)
+    spec = device(kind)
+    return tuple(float(c) for c in spec.torque_capacity(spec.default_parameters()))
 
 
 def nominal_torque_capacity(kind: str) -> np.ndarray:
@@ -290,8 +281,13 @@ def move_duration(start: np.ndarray, end: np.ndarray) -> float:
     return max(MIN_MOVE_S, math.pi / 2 * distance / MOVE_SPEED)
 
 
-JOINT_PARAMETER = ParameterSpec("joint", "", "knee", "exercised joint (knee_ankle: ankle or "
-                                "knee; elbow: elbow)", choices=("ankle", "knee", "elbow"))
+# the kinds that run single-joint exercises, and the joint each exercises by default
+EXERCISE_KINDS = tuple(d for d in DEVICES.values() if d.exercise_joint is not None)
+JOINT_PARAMETER = ParameterSpec(
+    "joint", "", EXERCISE_KINDS[0].exercise_joint,
+    "exercised joint ({})".format("; ".join(f"{d.kind}: {' or '.join(d.joints)}"
+                                            for d in EXERCISE_KINDS)),
+    choices=tuple(dict.fromkeys(j for d in EXERCISE_KINDS for j in d.joints)))
 
 
 class SingleJointExercise(Protocol):
@@ -301,22 +297,22 @@ class SingleJointExercise(Protocol):
     come from KIND_DEFAULTS; efforts are checked against what the device's
     actuators deliver."""
 
-    kinds = ("knee_ankle", "elbow")
+    kinds = tuple(d.kind for d in EXERCISE_KINDS)
     MODE: ClassVar[ControlMode]  # the device's control mode for the whole session
-    DEFAULT_JOINT: ClassVar[dict[str, str]] = {"knee_ankle": "knee", "elbow": "elbow"}
     # defaults by device kind, then by "kind.joint" (e.g. a smaller push at the ankle)
     KIND_DEFAULTS: ClassVar[dict[str, dict[str, float | str]]] = {}
 
     def __init__(self, kind: str, joints: tuple[str, ...], values: Mapping[str, Any],
                  range_of_motion: np.ndarray) -> None:
-        joint = str(values.get("joint", self.DEFAULT_JOINT.get(kind, "")))
+        spec = DEVICES.get(kind)  # another kind is refused below, by Protocol
+        joint = str(values.get("joint", spec.exercise_joint if spec else None) or "")
         defaults: dict[str, Any] = {"joint": joint}
         defaults |= self.KIND_DEFAULTS.get(kind, {})
         defaults |= self.KIND_DEFAULTS.get(f"{kind}.{joint}", {})
         super().__init__(kind, joints, {**defaults, **values}, range_of_motion)
         self.j = self.joint_index(str(self.params["joint"]))
         self.joint = self.joints[self.j]
-        self.flexion = FLEXION_SIGN[kind]
+        self.flexion = device(kind).flexion_sign
         self.capacity = float(nominal_torque_capacity(kind)[self.j])
         self.low, self.high = (float(v) for v in self.range_of_motion[self.j])  # rad
         self.start_posture: np.ndarray | None = None  # measured at the first step

@@ -35,6 +35,7 @@ from fmus.elbow import (
     IDENTIFICATION_STEP,
     IDENTIFIED_A,
     IDENTIFIED_B,
+    KIND,
     PAPER_R,
     ElbowParameters,
     default_parameters,
@@ -55,7 +56,7 @@ from sessions.controllers.elbow import (
 from sessions.plant import Plant
 from sessions.reproduce.report import Row, make_row, new_figure, save_figure
 
-DEVICE = "elbow"
+DEVICE = KIND
 H = IDENTIFICATION_STEP  # s
 PRBS_ORDER = 9  # period 511 samples (32 s)
 PRBS_AMPLITUDE = 20.0  # V, within the 45 V limit

@@ -40,13 +40,13 @@ from pathlib import Path
 import numpy as np
 
 from fmus.devices import DEVICES
-from fmus.knee_ankle import KneeAnkleParameters, default_parameters, to_joint
+from fmus.knee_ankle import KIND, KneeAnkleParameters, default_parameters, to_joint
 from sessions.controllers.knee_ankle import KneeAnkleController, KneeAnkleGains
 from sessions.plant import Plant
 from sessions.reproduce.report import Row, make_row, new_figure, save_figure
 from sessions.simulated_patient import HumanMSD, PatientProfile, SimulatedPatient
 
-DEVICE = "knee_ankle"
+DEVICE = KIND
 DT = 1e-3  # s, control and communication step
 RANGE = (0.785, 1.57)  # rad, the paper's exercise range for θ1 and θ2
 AMPLITUDE = (RANGE[1] - RANGE[0]) / 2

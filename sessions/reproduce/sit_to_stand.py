@@ -40,7 +40,7 @@ from typing import Literal
 import numpy as np
 
 from fmus.devices import DEVICES
-from fmus.sit_to_stand import JOINTS, SEATED, SIDES, STANDING, SitToStandParameters
+from fmus.sit_to_stand import JOINTS, KIND, SEATED, SIDES, STANDING, SitToStandParameters
 from fmus.sit_to_stand import default_parameters as seed_parameters
 from sessions.controllers.bezier import TABLE_VI2_STAND_UP_DEG, stand_up_trajectory
 from sessions.controllers.gpi import GPIController
@@ -52,7 +52,7 @@ from sessions.controllers.joint_pid import (
 from sessions.plant import Plant
 from sessions.reproduce.report import Row, make_row, new_figure, save_figure
 
-DEVICE = "sit_to_stand"
+DEVICE = KIND
 DT_FINE = 1e-4  # s, control step of the independent-joint loops (see the module doc)
 DT_DEVICE = 1e-3  # s, the device's control period
 DURATION = 3.0  # s: Table VI.2's 2.3 s, then standing
