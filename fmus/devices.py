@@ -62,6 +62,10 @@ class Device:
     brake_torques: Callable[[Any], np.ndarray]  # N·m, each joint's brake holding torque
     viscous_torque: Callable[[Any, np.ndarray], np.ndarray]  # N·m at rigid-body rates
     torque_capacity: Callable[[Any], np.ndarray]  # N·m, the most each joint's actuators give
+    # The FMU's continuous state for a measured state (p, q, v in rigid-body coordinates,
+    # the state sensors' values and rates); what a shadow twin re-synchronises to.
+    continuous_state: Callable[[Any, np.ndarray, np.ndarray, np.ndarray, np.ndarray],
+                               np.ndarray]
     # The device's joint convention against the URDF's (and FMU's) coordinates.
     to_rigid: Callable[[np.ndarray, np.ndarray, np.ndarray],
                        tuple[np.ndarray, np.ndarray, np.ndarray]] = _same_coordinates
@@ -111,6 +115,7 @@ DEVICES: dict[str, Device] = {d.kind: d for d in (
         armature=knee_ankle.armature, reference_postures=knee_ankle.REFERENCE_POSTURES,
         stops=knee_ankle.stops, brake_torques=knee_ankle.brake_torques,
         viscous_torque=knee_ankle.viscous_torque, torque_capacity=knee_ankle.torque_capacity,
+        continuous_state=knee_ankle.continuous_state,
         to_rigid=knee_ankle.to_rigid, from_rigid=knee_ankle.from_rigid,
         link_angles=knee_ankle.link_angles,
         state_sensors=("ankle_spring_deflection", "knee_spring_deflection"),
@@ -129,6 +134,7 @@ DEVICES: dict[str, Device] = {d.kind: d for d in (
         stops=sit_to_stand.stops, brake_torques=sit_to_stand.brake_torques,
         viscous_torque=sit_to_stand.viscous_torque,
         torque_capacity=sit_to_stand.torque_capacity, link_angles=sit_to_stand.link_angles,
+        continuous_state=sit_to_stand.continuous_state,
         torque_held=True, seat_joint="hip", without_environment=sit_to_stand.without_chair,
         shows_balance=True,
         camera=((0.2, -2.6, 0.7), (0.1, 0.0, 0.55)), torque_reference_nm=150.0,
@@ -142,6 +148,7 @@ DEVICES: dict[str, Device] = {d.kind: d for d in (
         reference_postures=elbow.REFERENCE_POSTURES,
         stops=elbow.stops, brake_torques=elbow.brake_torques,
         viscous_torque=elbow.viscous_torque, torque_capacity=elbow.torque_capacity,
+        continuous_state=elbow.continuous_state,
         exercise_joint="elbow",
         camera=((0.15, -1.1, 0.25), (0.15, 0.0, 0.15)), torque_reference_nm=6.0,
         bench_session=("elbow_assist", {"reps": 15, "period_s": 3.0, "rest_s": 1.0}),

@@ -145,6 +145,12 @@ def torque_capacity(p: ElbowParameters) -> np.ndarray:
                                         / p.armature_resistance)])
 
 
+def continuous_state(p: ElbowParameters, q: np.ndarray, v: np.ndarray, sensed: np.ndarray,
+                     sensed_rate: np.ndarray) -> np.ndarray:
+    """The FMU's continuous state (θ, dθ/dt) for a measured joint state (rad, rad/s)."""
+    return np.array([q[0], v[0]])
+
+
 def motor_speed_model(p: ElbowParameters) -> tuple[float, float]:
     """(k1, k2) of the linear speed model ω' = −k2 ω + k1 u (gravity aside)."""
     j_eq = p.rotor_inertia + p.load_inertia / p.gear_ratio**2

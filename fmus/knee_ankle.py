@@ -210,6 +210,16 @@ def viscous_torque(p: KneeAnkleParameters, velocity: np.ndarray) -> np.ndarray:
     return p.joint_damping * velocity
 
 
+def continuous_state(p: KneeAnkleParameters, q: np.ndarray, v: np.ndarray, sensed: np.ndarray,
+                     sensed_rate: np.ndarray) -> np.ndarray:
+    """The FMU's continuous state for a measured state: joint coordinates q, v (rad, rad/s),
+    and the springs' deflections and their rates (m, m/s; `sensed`, `sensed_rate`). The
+    sliders sit at deflection = x_m − r s, with s = q1 (ankle), −q2 (knee)."""
+    return np.array([q[0], q[1], v[0], v[1],
+                     p.ankle_lever * q[0] + sensed[0], -p.knee_lever * q[1] + sensed[1],
+                     p.ankle_lever * v[0] + sensed_rate[0], -p.knee_lever * v[1] + sensed_rate[1]])
+
+
 def torque_capacity(p: KneeAnkleParameters) -> np.ndarray:
     """The most each joint's actuator delivers: saturation force × lever (N·m)."""
     return np.array([p.ankle_force_limit * p.ankle_lever, p.knee_force_limit * p.knee_lever])

@@ -222,6 +222,13 @@ def torque_capacity(p: SitToStandParameters) -> np.ndarray:
     return 2 * p.torque_limits()
 
 
+def continuous_state(p: SitToStandParameters, q: np.ndarray, v: np.ndarray,
+                     sensed: np.ndarray, sensed_rate: np.ndarray) -> np.ndarray:
+    """The FMU's continuous state for a measured joint state (rad, rad/s): the joints, then
+    every motor (left, right) on its joint, as the rigid couplings hold them."""
+    return np.concatenate([q, v, np.repeat(q, len(SIDES)), np.repeat(v, len(SIDES))])
+
+
 def without_chair(p: SitToStandParameters) -> SitToStandParameters:
     """The model with no chair (a twin fed the seat's measured reaction instead)."""
     return replace(p, chair_height=0.0)

@@ -241,7 +241,7 @@ class ShadowTwin:
         self._last_seq: int | None = None
         self._prev_raw: dict[str, np.ndarray] | None = None
         self._filtered: dict[str, np.ndarray] | None = None
-        self._deflection_rate = np.zeros(len(self._state_sensors))
+        self._state_sensor_rate = np.zeros(len(self._state_sensors))
         self._window_steps = 0
         self._window_unjudged = False
         self._mismatch = np.full(len(self.joints), np.nan)
@@ -271,19 +271,9 @@ class ShadowTwin:
     def _resync(self, raw: dict[str, np.ndarray]) -> None:
         """Set the shadow FMU's continuous state to the measured one."""
         q, v, _ = self._kin.to_rigid(raw["angle"], raw["velocity"], np.zeros(len(self.joints)))
-        if self.kind == "elbow":
-            x = np.array([q[0], v[0]])
-        elif self.kind == "sit_to_stand":
-            # rigid couplings: every motor (left, right) sits on its joint
-            x = np.concatenate([q, v, np.repeat(q, 2), np.repeat(v, 2)])
-        else:
-            p = self.parameters
-            defl, rate = raw["deflection"], self._deflection_rate
-            # slider positions: deflection = x_m − r s, with s = q1 (ankle), −q2 (knee)
-            x = np.array([q[0], q[1], v[0], v[1],
-                          p.ankle_lever * q[0] + defl[0], -p.knee_lever * q[1] + defl[1],
-                          p.ankle_lever * v[0] + rate[0], -p.knee_lever * v[1] + rate[1]])
-        self.plant.set_continuous_states(x)
+        sensed = raw.get("sensed", np.zeros(0))
+        self.plant.set_continuous_states(self._kin.spec.continuous_state(
+            self.parameters, q, v, sensed, self._state_sensor_rate))
 
     def _external_torque(self, prev: dict[str, np.ndarray], cur: dict[str, np.ndarray],
                          brake: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -333,7 +323,7 @@ class ShadowTwin:
                    "tau_dev": joints["device_torque"][i].astype(float)}
             if self._state_sensors:
                 d = [self._sensor(sensors, name) for name in self._state_sensors]
-                raw["deflection"] = np.array([0.0 if x is None else x for x in d])
+                raw["sensed"] = np.array([0.0 if x is None else x for x in d])
             if self._seat_joint is not None:
                 normal = self._sensor(sensors, "seat_reaction")
                 raw["seat"] = np.array([0.0 if normal is None else normal])
@@ -341,13 +331,13 @@ class ShadowTwin:
             self._prev_raw = raw
             prev, cur = self._filter(raw)
             if prev_raw is None:  # first sample of a stream: nothing to differentiate yet
-                self._deflection_rate = np.zeros(len(self._state_sensors))
+                self._state_sensor_rate = np.zeros(len(self._state_sensors))
                 self._resync(raw)
                 self._window_steps = 0
                 mismatch[i], flag[i] = self._mismatch, self._flag
                 continue
             if self._state_sensors:  # unfiltered: it seeds the prediction
-                self._deflection_rate = (raw["deflection"] - prev_raw["deflection"]) / self.dt
+                self._state_sensor_rate = (raw["sensed"] - prev_raw["sensed"]) / self.dt
 
             # A device that holds (not running, e-stop, fault, watchdog) has its joint
             # brakes on, as the simulated devices do; the model's brake torque is taken out.

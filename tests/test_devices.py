@@ -94,9 +94,14 @@ COMPARISONS_ALLOWED_IN = ("server/session_manager.py", "sessions/store.py",
 
 
 def _kind_comparisons(source: str, name: str) -> list[str]:
-    """`x == "elbow"`, `x in ("elbow", …)`, `x != "elbow"` where a side names a kind."""
+    """`x == "elbow"`, `x in ("elbow", …)`, `x != "elbow"` where a side names a kind, and
+    literal collections that name two kinds or more (a restated list of the kinds)."""
     found = []
     for node in ast.walk(ast.parse(source, name)):
+        items = (node.keys if isinstance(node, ast.Dict)
+                 else node.elts if isinstance(node, ast.Tuple | ast.List | ast.Set) else [])
+        if sum(isinstance(v, ast.Constant) and v.value in KINDS for v in items) >= 2:
+            found.append(f"{name}:{node.lineno}: {ast.unparse(node)[:80]}")
         if not isinstance(node, ast.Compare):
             continue
         for side in (node.left, *node.comparators):
@@ -124,3 +129,5 @@ def test_the_check_sees_a_comparison() -> None:
     probe = 'def f(kind):\n    return kind == "elbow" or kind in ("x", "knee_ankle")\n'
     assert len(_kind_comparisons(probe, "probe.py")) == 2
     assert _kind_comparisons('kind == "hip" or name == "elbow_assist"', "probe.py") == []
+    assert len(_kind_comparisons('LABELS = {"elbow": 1, "knee_ankle": 2}', "probe.py")) == 1
+    assert _kind_comparisons('GAIN = {"elbow": 1.0, "knee": 2.0}', "probe.py") == []
