@@ -159,6 +159,26 @@ def add_device_arguments(parser: argparse.ArgumentParser) -> None:
                         help="stop when stdin closes (a parent process going away)")
 
 
+def _device_check(args: argparse.Namespace) -> int:
+    from server.device_check import device_check_command
+
+    return device_check_command(args)
+
+
+def add_device_check_arguments(parser: argparse.ArgumentParser) -> None:
+    """Options of `exotwin device-check`."""
+    parser.add_argument("--device-id", required=True, help="the device's opaque id")
+    parser.add_argument("--zenoh-listen", action="append", default=[], metavar="EP",
+                        help="listen here for the device to connect (start the check first)")
+    parser.add_argument("--zenoh-connect", action="append", default=[], metavar="EP",
+                        help="connect to the device (or a router) here")
+    parser.add_argument("--allow-remote", action="store_true",
+                        help="permit endpoints off the loopback interface")
+    parser.add_argument("--wait", type=float, default=30.0, metavar="S",
+                        help="how long to wait for the device to appear (default 30 s)")
+    parser.add_argument("--json", action="store_true")
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="exotwin", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True)
@@ -192,6 +212,15 @@ def build_parser() -> argparse.ArgumentParser:
     dev = sub.add_parser("device", help="run one simulated device speaking the protocol")
     add_device_arguments(dev)
     dev.set_defaults(handler=_device)
+
+    check = sub.add_parser(
+        "device-check", help="check a device against the device protocol; MOVES THE DEVICE",
+        description="Check a device against docs/device-protocol.md, one row per rule; exit 1 "
+                    "on any failure. It MOVES THE DEVICE: slow setpoints (at most 0.1 rad, "
+                    "0.16 rad/s), an emergency stop while moving, a watchdog hold while "
+                    "drifting at 0.1 rad/s, then STOP. Run it with nobody wearing the device.")
+    add_device_check_arguments(check)
+    check.set_defaults(handler=_device_check)
 
     bench = sub.add_parser("bench", help="performance numbers (a table; no pass/fail)")
     bench.add_argument("--quick", action="store_true", help="shorter runs")

@@ -31,12 +31,15 @@ UNITS = {"knee_ankle": "N", "sit_to_stand": "V", "elbow": "V"}
 
 RATE = 1000
 BATCH = 10
+WATCHDOG_TICKS = 500  # 0.5 s without an accepted command: hold (§5.3)
+MAX_VELOCITY = 2.0  # rad/s, every joint
+MAX_TORQUE = 30.0  # N·m, every joint
 
-ESTOP, ROM_LIMIT = 1, 2
+ESTOP, ROM_LIMIT, WATCHDOG = 1, 2, 8
 IDLE, RUNNING, PAUSED, STOPPED = 0, 1, 2, 3
 
-SETPOINT, GAIN, ROM, START, PAUSE, STOP, EMERGENCY_STOP, CLEAR_ESTOP = range(1, 9)
-WHOLE_DEVICE = (START, PAUSE, STOP, EMERGENCY_STOP, CLEAR_ESTOP)
+SETPOINT, GAIN, ROM, START, PAUSE, STOP, EMERGENCY_STOP, CLEAR_ESTOP, SET_MODE = range(1, 10)
+WHOLE_DEVICE = (START, PAUSE, STOP, EMERGENCY_STOP, CLEAR_ESTOP, SET_MODE)
 R_NONE, R_UNKNOWN, R_BAD_JOINT, R_RANGE, R_ESTOP, R_STATE, R_FAULT, R_MALFORMED = range(8)
 
 HEADER = struct.Struct("<4sHBBBBHI")  # 16 bytes
@@ -78,7 +81,10 @@ class Device:
         self.angle = [(lo + hi) / 2 for lo, hi in self.limits]
         self.velocity = [0.0] * self.n
         self.setpoint = list(self.angle)
+        self.setpoint_velocity = [0.0] * self.n
         self.gain = [0.5] * self.n
+        self.mode = 0
+        self.silent_ticks = 0
         self.state = IDLE
         self.estop = False
         self.seq = start_seq
@@ -92,7 +98,8 @@ class Device:
             "control_rate_hz": float(RATE),
             "batch_size": BATCH,
             "joints": [{"name": name, "min_rad": lo, "max_rad": hi,
-                        "motor_command_unit": UNITS[self.kind], "max_torque_nm": 30.0}
+                        "motor_command_unit": UNITS[self.kind], "max_torque_nm": MAX_TORQUE,
+                        "max_velocity_rad_s": MAX_VELOCITY}
                        for name, (lo, hi) in zip(JOINTS[self.kind], self.limits, strict=True)],
             "sensors": ["supply_voltage_v"],
             "model_parameters": {"tracking_time_constant_s": 0.05},
@@ -103,17 +110,24 @@ class Device:
     def tick(self):
         """One control tick; returns the sample bytes."""
         t = self.seq / RATE
-        flags = ESTOP if self.estop else 0
+        self.silent_ticks += 1
+        watchdog = self.silent_ticks > WATCHDOG_TICKS
+        flags = (ESTOP if self.estop else 0) | (WATCHDOG if watchdog else 0)
         parts = []
         for j in range(self.n):
-            if self.state == RUNNING and not self.estop:
-                # first-order tracking of the setpoint, 50 ms time constant
+            lo, hi = self.rom[j]
+            if self.state == RUNNING and not self.estop and not watchdog:
+                # the reference moves on at the last setpoint's velocity, clamped into the
+                # range of motion; first-order tracking of it, 50 ms time constant
+                self.setpoint[j] += self.setpoint_velocity[j] / RATE
+                if not lo <= self.setpoint[j] <= hi:
+                    self.setpoint[j] = min(max(self.setpoint[j], lo), hi)
+                    flags |= ROM_LIMIT
                 dv = (self.setpoint[j] - self.angle[j]) / 0.05
                 self.velocity[j] = dv
                 self.angle[j] += dv / RATE
             else:
                 self.velocity[j] = 0.0
-            lo, hi = self.rom[j]
             if self.angle[j] <= lo or self.angle[j] >= hi:
                 self.angle[j] = min(max(self.angle[j], lo), hi)
                 flags |= ROM_LIMIT
@@ -144,6 +158,8 @@ class Device:
         # Commands are applied at the next tick boundary: that tick's t is the effective time.
         t = self.seq / RATE
         status, reason, text = self.apply(payload, ctype, joint, n)
+        if reason == R_NONE:
+            self.silent_ticks = 0
         text = text.encode()
         return ACK_HEADER.pack(MAGIC, VERSION, T_ACK, 0, seq, t, 0 if reason == R_NONE else 1,
                                ctype, reason, len(text), 0) + text
@@ -151,12 +167,13 @@ class Device:
     def apply(self, payload, ctype, joint, n):
         if len(payload) != CMD_HEADER.size + 8 * n:
             return 1, R_MALFORMED, f"length {len(payload)} != {CMD_HEADER.size + 8 * n}"
-        if not 1 <= ctype <= 8:
+        if not 1 <= ctype <= 9:
             return 1, R_UNKNOWN, f"unknown command type {ctype}"
         if joint != 255 and joint >= self.n:
             return 1, R_BAD_JOINT, f"joint {joint} but device has {self.n}"
         values = struct.unpack_from(f"<{n}d", payload, CMD_HEADER.size)
-        expected = {SETPOINT: 2 if joint != 255 else 2 * self.n, GAIN: 1, ROM: 2}.get(ctype, 0)
+        expected = {SETPOINT: 2 if joint != 255 else 2 * self.n, GAIN: 1, ROM: 2,
+                    SET_MODE: 1 + self.n}.get(ctype, 0)
         if n != expected:
             return 1, R_MALFORMED, f"{n} values, expected {expected}"
         if ctype in WHOLE_DEVICE and joint != 255:
@@ -165,23 +182,31 @@ class Device:
             return 1, R_MALFORMED, "non-finite value"
         if ctype == ROM and values[0] > values[1]:
             return 1, R_MALFORMED, "min > max"
+        if ctype == SET_MODE and values[0] != int(values[0]):
+            return 1, R_MALFORMED, "the mode must be an integer"
         if ctype == EMERGENCY_STOP:
             self.estop, self.state = True, STOPPED
             return 0, R_NONE, ""
         if ctype == CLEAR_ESTOP:
             self.estop = False
             return 0, R_NONE, ""
-        if self.estop:
+        if self.estop and ctype != STOP:
             return 1, R_ESTOP, "emergency stop latched"
         joints = range(self.n) if joint == 255 else [joint]
         if ctype == SETPOINT:
             pairs = [values[2 * k:2 * k + 2] for k in range(len(values) // 2)]
-            for j, (angle, _velocity) in zip(joints, pairs, strict=True):
-                lo, hi = self.rom[j]
-                if not lo <= angle <= hi:
-                    return 1, R_RANGE, f"setpoint {angle} outside {lo}..{hi} rad"
-            for j, (angle, _velocity) in zip(joints, pairs, strict=True):
-                self.setpoint[j] = angle
+            if any(abs(velocity) > MAX_VELOCITY for _angle, velocity in pairs):
+                return 1, R_RANGE, f"a velocity above {MAX_VELOCITY} rad/s"
+            for j, (angle, velocity) in zip(joints, pairs, strict=True):
+                lo, hi = self.rom[j]  # beyond the range: accepted, clamped
+                self.setpoint[j] = min(max(angle, lo), hi)
+                self.setpoint_velocity[j] = velocity
+        elif ctype == SET_MODE:
+            if values[0] not in (0, 1, 2):
+                return 1, R_RANGE, f"unknown mode {values[0]}"
+            if any(abs(v) > MAX_TORQUE for v in values[1:]):
+                return 1, R_RANGE, f"load above {MAX_TORQUE} N.m"
+            self.mode = int(values[0])
         elif ctype == GAIN:
             if not 0.0 <= values[0] <= 1.0:
                 return 1, R_RANGE, "gain outside [0, 1]"
@@ -205,7 +230,10 @@ class Device:
         return 0, R_NONE, ""
 
 
-def main(argv):
+def main(argv, device_class=None, token_first_s=None):
+    """Run the device. The two keywords are for tests/broken_device_emulator.py, which
+    breaks rules on purpose: another Device class, or the liveliness token declared
+    `token_first_s` before the queryable and the command subscriber."""
     opts = parse_args(argv)
     conf = zenoh.Config()
     conf.insert_json5("mode", json.dumps(opts["mode"]))
@@ -213,9 +241,13 @@ def main(argv):
         conf.insert_json5("listen/endpoints", json.dumps(opts["listen"]))
     conf.insert_json5("connect/endpoints", json.dumps(opts["connect"]))
     conf.insert_json5("scouting/multicast/enabled", "false")
-    dev = Device(opts["id"], opts["kind"], opts["start_seq"], opts["simulated"] != "no")
+    dev = (device_class or Device)(opts["id"], opts["kind"], opts["start_seq"],
+                                   opts["simulated"] != "no")
     base = f"exotwin/device/{dev.id}"
     with zenoh.open(conf) as session:
+        if token_first_s is not None:
+            token = session.liveliness().declare_token(f"exotwin/alive/{dev.id}")
+            time.sleep(token_first_s)
         info_q = session.declare_queryable(f"{base}/info")
         commands = session.declare_subscriber(f"{base}/command")
         block = zenoh.CongestionControl.BLOCK
@@ -223,7 +255,8 @@ def main(argv):
         ack_pub = session.declare_publisher(f"{base}/ack", congestion_control=block,
                                             priority=zenoh.Priority.INTERACTIVE_HIGH,
                                             express=True)
-        token = session.liveliness().declare_token(f"exotwin/alive/{dev.id}")
+        if token_first_s is None:
+            token = session.liveliness().declare_token(f"exotwin/alive/{dev.id}")
         print("READY", dev.id, flush=True)
         start = time.monotonic()
         period = BATCH / RATE
