@@ -376,8 +376,9 @@ def test_device_written_from_the_document_alone(spawn, transports):
     assert abs(after["joints"]["angle"][-1, 0] - 1.3) < 0.01
     assert np.isnan(after["joints"]["human_torque"]).all()  # "not measured" on this device
 
-    bad = command(CommandType.SETPOINT, 1, (3.0, 0.0))
-    assert not bad.accepted and bad.reason == RefusalReason.OUT_OF_RANGE and "outside" in bad.text
+    assert command(CommandType.SETPOINT, 1, (3.0, 0.0)).accepted  # beyond the range: clamped
+    bad = command(CommandType.SETPOINT, 1, (1.3, 50.0))  # faster than the joint may move
+    assert not bad.accepted and bad.reason == RefusalReason.OUT_OF_RANGE and "velocity" in bad.text
     stop = command(CommandType.EMERGENCY_STOP)
     assert stop.accepted
     refused = command(CommandType.START)
