@@ -168,12 +168,7 @@ def _device_check(args: argparse.Namespace) -> int:
 def add_device_check_arguments(parser: argparse.ArgumentParser) -> None:
     """Options of `exotwin device-check`."""
     parser.add_argument("--device-id", required=True, help="the device's opaque id")
-    parser.add_argument("--zenoh-listen", action="append", default=[], metavar="EP",
-                        help="listen here for the device to connect (start the check first)")
-    parser.add_argument("--zenoh-connect", action="append", default=[], metavar="EP",
-                        help="connect to the device (or a router) here")
-    parser.add_argument("--allow-remote", action="store_true",
-                        help="permit endpoints off the loopback interface")
+    add_zenoh_arguments(parser)  # listen for the device to connect: start the check first
     parser.add_argument("--wait", type=float, default=30.0, metavar="S",
                         help="how long to wait for the device to appear (default 30 s)")
     parser.add_argument("--json", action="store_true")

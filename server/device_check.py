@@ -838,13 +838,13 @@ def check_device(config: zenoh.Config, device_id: str, *, wait_s: float = 30.0,
 
 def device_check_command(args: Any) -> int:
     """`exotwin device-check`: the table (or --json) on stdout, progress on stderr."""
-    from server.transport import zenoh_config
+    from server.config import ZenohOptions
+    from server.errors import UsageError
 
     validate_id(args.device_id, "device id")
-    if not args.zenoh_connect and not args.zenoh_listen:
-        raise ValueError("give --zenoh-connect EP or --zenoh-listen EP")
-    config = zenoh_config(listen=args.zenoh_listen, connect=args.zenoh_connect,
-                          allow_remote=args.allow_remote)
+    if not (args.zenoh_connect or args.zenoh_listen or args.zenoh_config):
+        raise UsageError("give --zenoh-connect EP or --zenoh-listen EP (or --zenoh-config)")
+    config = ZenohOptions.from_args(args).config(allow_remote=args.allow_remote)
 
     def progress(line: str) -> None:
         print(line, file=sys.stderr, flush=True)
