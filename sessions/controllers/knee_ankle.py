@@ -61,7 +61,7 @@ class KneeAnkleController:
         if gravity not in ("pinocchio", "paper"):
             raise ValueError(f"gravity must be 'pinocchio' or 'paper', not {gravity!r}")
         self.gravity_source = gravity
-        self._rigid = DEVICES["knee_ankle"].rigid_body(parameters)
+        self._rigid = DEVICES[knee_ankle.KIND].rigid_body(parameters)
         p = parameters
         self._lever = np.array([p.ankle_lever, p.knee_lever])
         self._ratio = np.array(

@@ -18,7 +18,7 @@ import math
 
 import numpy as np
 
-from fmus.elbow import ElbowParameters
+from fmus.elbow import JOINTS, KIND, ElbowParameters, torque_capacity
 from sessions.device_interface import ControlMode
 from sessions.safety import SafetyLimits
 from sessions.simulated.physics import ControlInput, Measured
@@ -30,8 +30,8 @@ HOLD_DAMPING = 3.0  # N·m·s/rad
 
 
 class ElbowPhysics:
-    kind = "elbow"
-    joints = ("elbow",)
+    kind = KIND
+    joints = JOINTS
     plant_inputs = ("armature_voltage", "human_torque", "brake")
     plant_outputs = ("elbow_angle", "elbow_velocity", "motor_torque", "armature_current",
                      "motor_speed", "applied_voltage")
@@ -48,7 +48,7 @@ class ElbowPhysics:
         self._torque_per_volt = p.gear_ratio * p.torque_constant / p.armature_resistance
         self._emf = p.back_emf_constant * p.gear_ratio
         self.joint_inertia = np.array([p.load_inertia + p.reflected_rotor_inertia])
-        self.torque_capacity = np.array([p.voltage_limit * self._torque_per_volt])
+        self.torque_capacity = torque_capacity(p)
 
     def limits(self) -> SafetyLimits:
         p = self.parameters

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from fmus.knee_ankle import KneeAnkleParameters, to_joint
+from fmus.knee_ankle import JOINTS, KIND, KneeAnkleParameters, to_joint, torque_capacity
 from sessions.controllers.knee_ankle import KneeAnkleController, KneeAnkleGains
 from sessions.device_interface import ControlMode
 from sessions.safety import SafetyLimits
@@ -18,8 +18,8 @@ HOLD_GAIN = np.ones(2)  # full gravity compensation while holding
 
 
 class KneeAnklePhysics:
-    kind = "knee_ankle"
-    joints = ("ankle", "knee")
+    kind = KIND
+    joints = JOINTS
     plant_inputs = ("ankle_motor_force", "knee_motor_force", "human_ankle_torque",
                     "human_knee_torque", "brake")
     plant_outputs = ("ankle_angle", "knee_angle", "ankle_velocity", "knee_velocity",
@@ -40,8 +40,7 @@ class KneeAnklePhysics:
         rigid = self.controller._rigid
         q = np.array(to_joint(*self.initial_angle))
         self.joint_inertia = np.diag(rigid.mass_matrix(q)).copy()
-        self.torque_capacity = np.array([parameters.ankle_force_limit * parameters.ankle_lever,
-                                         parameters.knee_force_limit * parameters.knee_lever])
+        self.torque_capacity = torque_capacity(parameters)
 
     def limits(self) -> SafetyLimits:
         p = self.parameters

@@ -12,7 +12,7 @@ from typing import Literal
 import numpy as np
 
 from fmus.devices import DEVICES
-from fmus.sit_to_stand import JOINTS, SEATED, SIDES, SitToStandParameters
+from fmus.sit_to_stand import JOINTS, KIND, SEATED, SIDES, SitToStandParameters, torque_capacity
 from sessions.controllers.gpi import GPIController
 from sessions.controllers.joint_pid import PD_REGULATION_GAINS, TRACKING_GAINS_NO_PATIENT, JointPID
 from sessions.device_interface import ControlMode
@@ -23,7 +23,7 @@ Tracking = Literal["gpi", "pid"]
 
 
 class SitToStandPhysics:
-    kind = "sit_to_stand"
+    kind = KIND
     joints = JOINTS
     plant_inputs = tuple(f"{j}_torque_{s}" for j in JOINTS for s in SIDES) + tuple(
         f"human_{j}_torque" for j in JOINTS) + ("brake",)
@@ -41,12 +41,12 @@ class SitToStandPhysics:
         self.initial_angle = np.array([parameters.ankle_angle_start,
                                        parameters.knee_angle_start,
                                        parameters.hip_angle_start])
-        self._rigid = DEVICES["sit_to_stand"].rigid_body(parameters)
+        self._rigid = DEVICES[KIND].rigid_body(parameters)
         # The independent-joint laws act on accelerations; J_e turns them into
         # torques with each joint's own inertia at the seated posture.
         inertia = np.diag(self._rigid.mass_matrix(SEATED)).copy()
         self.joint_inertia = inertia
-        limit = 2 * parameters.torque_limits()  # both sides
+        limit = torque_capacity(parameters)  # both sides
         if tracking == "gpi":
             self.tracker: GPIController | JointPID = GPIController(
                 effective_inertia=inertia, torque_limit=limit)
