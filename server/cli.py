@@ -211,9 +211,9 @@ def build_parser() -> argparse.ArgumentParser:
     check = sub.add_parser(
         "device-check", help="check a device against the device protocol; MOVES THE DEVICE",
         description="Check a device against docs/device-protocol.md, one row per rule; exit 1 "
-                    "on any failure. It MOVES THE DEVICE: slow setpoints (at most 0.1 rad, "
-                    "0.16 rad/s), an emergency stop while moving, a watchdog hold while "
-                    "drifting at 0.1 rad/s, then STOP. Run it with nobody wearing the device.")
+                    "on any failure. It MOVES THE DEVICE: slow setpoints, an emergency stop "
+                    "while moving, a watchdog hold while the reference drifts, then STOP "
+                    "(limits in §11 of the document). Run it with nobody wearing the device.")
     add_device_check_arguments(check)
     check.set_defaults(handler=_device_check)
 

@@ -78,6 +78,7 @@ MOVING_RAD_S = 0.02  # faster than this, a joint counts as moving
 HALT_WITHIN_S = 0.2  # after the e-stop or the watchdog took effect, every joint is slower
 ESTOP_WITHIN_S = 0.05  # from sending to taking effect (estimated on the device clock)
 MIN_WATCHDOG_S = 0.1  # §5.3: a device may use a shorter watchdog, not below this
+WATCHDOG_SLACK_TICKS = 10  # a device polling commands once per batch counts late by that
 RATE_TOLERANCE = 0.2  # device time per wall time: 1 ± this (a loaded machine wobbles)
 # Bounds to probe when the info does not state them: beyond any joint of any device.
 UNSTATED_SPEED_RAD_S = 1000.0
@@ -700,7 +701,7 @@ class DeviceCheck:
         if last is None or not last.accepted:
             self.row("5.3", "watchdog", "FAIL", "the drifting setpoint was not accepted")
             return
-        limit = WATCHDOG_TIMEOUT_S + 10 / self._rate
+        limit = WATCHDOG_TIMEOUT_S + WATCHDOG_SLACK_TICKS / self._rate
 
         def flagged(s: np.ndarray) -> bool:
             return bool(np.any(((s["safety"] & SafetyFlag.WATCHDOG) != 0)

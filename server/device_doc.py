@@ -2,8 +2,9 @@
 
 Two blocks of the document are written from the code, between marker comments, so that
 they cannot drift from it: the timing constants (watchdog, lost device, ack and info
-timeouts, the command interval) and, per device kind, the `model_parameters` names of its
-parameter set with the bounds our simulated device of that kind enforces.
+timeouts, the command interval), per device kind the `model_parameters` names of its
+parameter set with the bounds our simulated device of that kind enforces, and how far and
+fast `exotwin device-check` moves a device.
 tests/test_device_doc.py fails when the document and the code disagree;
 
     python -m server.device_doc           # rewrite the blocks in place
@@ -20,6 +21,7 @@ from pathlib import Path
 
 from fmus.devices import DEVICES
 from fmus.variables import parameter_variables
+from server import device_check
 from server.device_host import device_info, make_device
 from server.directory import DEFAULT_ACK_TIMEOUT_S, DEFAULT_INFO_TIMEOUT_S, INFO_ATTEMPTS
 from server.receiver import LOST_TIMEOUT_S
@@ -83,7 +85,31 @@ def kinds_block() -> str:
     return "\n".join(parts).rstrip()
 
 
-BLOCKS: dict[str, Callable[[], str]] = {"timing": timing_block, "kinds": kinds_block}
+def check_block() -> str:
+    """How far and how fast `exotwin device-check` moves a device, and how it judges it."""
+    c = device_check
+    return "\n".join([
+        f"1. it sets POSITION mode and starts the device, and sends setpoints every "
+        f"{c.SETPOINT_PERIOD_S * 1000:g} ms: a cosine from where the joints are, towards the "
+        f"middle of their range, at most {c.MOTION_AMPLITUDE_RAD:g} rad away and "
+        f"{c.MOTION_SPEED_RAD_S:.2f} rad/s fast;",
+        f"2. after {c.ESTOP_AFTER_S:g} s, moving at the peak speed, it sends "
+        f"`EMERGENCY_STOP`: the stop must take effect within {c.ESTOP_WITHIN_S * 1000:g} ms "
+        f"of being sent, and every joint must be slower than {c.MOVING_RAD_S:g} rad/s within "
+        f"{c.HALT_WITHIN_S * 1000:g} ms of the ack's device time, and stay so;",
+        "3. it checks the refusals while latched, then `STOP` and `CLEAR_EMERGENCY_STOP`;",
+        f"4. it starts the device again and sends one setpoint whose velocity is "
+        f"{c.DRIFT_SPEED_RAD_S:g} rad/s, then nothing: `WATCHDOG` must come on between "
+        f"{c.MIN_WATCHDOG_S * 1000:g} ms and the watchdog time (plus "
+        f"{c.WATCHDOG_SLACK_TICKS} control ticks) after "
+        f"that setpoint's ack, "
+        f"and the joints must halt as after the e-stop; a setpoint then clears it;",
+        "5. it sends `STOP` and leaves the device in ASSIST mode.",
+    ])
+
+
+BLOCKS: dict[str, Callable[[], str]] = {"timing": timing_block, "kinds": kinds_block,
+                                        "check": check_block}
 
 
 def _markers(name: str) -> tuple[str, str]:
