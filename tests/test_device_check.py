@@ -173,3 +173,28 @@ def test_usage_errors_are_one_line():
     proc = subprocess.run([sys.executable, "-m", "server.cli", "device-check", "--device-id",
                            "x"], capture_output=True, text=True, env=ENV, cwd=REPO, timeout=30)
     assert proc.returncode == 2 and "--zenoh-connect EP or --zenoh-listen EP" in proc.stderr
+
+
+def test_a_device_already_up_is_checked_without_the_rules_only_its_start_shows():
+    endpoint = tcp_endpoint(free_tcp_port())
+    device = subprocess.Popen([*emulated("chk-up"), "--listen", endpoint],
+                              stdout=subprocess.PIPE, text=True, env=ENV, cwd=REPO)
+    try:
+        assert device.stdout is not None and device.stdout.readline().startswith("READY")
+        transport = ZenohTransport.open(zenoh_config(connect=[endpoint]))
+        checker = DeviceCheck(transport, "chk-up")
+        try:
+            rows = checker.run(wait_s=30.0)
+        finally:
+            checker.close()
+            transport.close()
+    finally:
+        device.kill()
+        device.wait(timeout=10)
+    print("\n" + format_table(rows))
+    assert failing(rows) == set()
+    v = verdicts(rows)
+    assert v["token declared last: info answers at once"] == "SKIP"
+    assert v["token declared last: commands answered at once"] == "SKIP"
+    stream_start = next(r for r in rows if r.rule.startswith("STREAM_START"))
+    assert stream_start.status == "PASS" and "not observed" in stream_start.detail
