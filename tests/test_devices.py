@@ -47,11 +47,18 @@ def test_wire_code_round_trips_through_the_protocol(kind: str) -> None:
     assert new_opaque_id(spec.id_prefix).startswith(f"{spec.id_prefix}-")
 
 
-def test_protocol_document_lists_the_registry_codes() -> None:
+def test_protocol_document_lists_the_registry_codes_and_joints() -> None:
     text = (REPO / "docs" / "device-protocol.md").read_text()
     row = next(line for line in text.splitlines() if "| device kind |" in line)
-    listed = dict((name, int(code)) for code, name in re.findall(r"`(\d+)` (\w+)", row))
+    listed = {name: int(code) for code, name in re.findall(r"`(\d+)` (\w+)", row)}
     assert listed == {d.kind: d.wire_code for d in DEVICES.values()}
+    row = next(line for line in text.splitlines() if "| J, number of joints |" in line)
+    counts = {name: int(n) for name, n in re.findall(r"(\w+) (\d+)", row.split("|")[5])}
+    assert counts == {d.kind: len(d.joints) for d in DEVICES.values()}
+    order = " ".join(text.split("Joints are in the kind's fixed order")[1].split("\n\n")[0].split())
+    assert {name: tuple(j.strip() for j in joints.split(","))
+            for name, joints in re.findall(r"(\w+) `([^`]+)`", order)} == {
+        d.kind: d.joints for d in DEVICES.values()}
 
 
 @pytest.mark.parametrize("kind", KINDS)
