@@ -181,9 +181,8 @@ def urdf(p: ElbowParameters) -> str:
              radius=0.035),
         point_mass("load", p.load_mass),
     ]
-    effort = p.voltage_limit / p.armature_resistance * p.torque_constant * p.gear_ratio
-    joints = [Joint("elbow", "base", "forearm", 0.0, COUNTER_CLOCKWISE, p.angle_min,
-                    p.angle_max, effort)]
+    joints = [Joint("elbow", "base", "forearm", 0.0, COUNTER_CLOCKWISE, *stops(p)[0],
+                    torque_capacity(p)[0])]
     return chain_urdf("elbow_assist", links, joints, fixed=[("load", "forearm", p.bar_length)])
 
 

@@ -245,11 +245,10 @@ def urdf(p: KneeAnkleParameters) -> str:
         Link("thigh", p.thigh_length, p.thigh_mass, p.thigh_com, p.thigh_inertia, radius=0.05),
         point_mass("load", p.load_mass),
     ]
+    lim, effort = stops(p), torque_capacity(p)
     joints = [
-        Joint("ankle", "base", "shank", 0.0, COUNTER_CLOCKWISE, p.ankle_min, p.ankle_max,
-              p.ankle_force_limit * p.ankle_lever),
-        Joint("knee", "shank", "thigh", p.shank_length, COUNTER_CLOCKWISE, p.knee_flexion_min,
-              p.knee_flexion_max, p.knee_force_limit * p.knee_lever),
+        Joint("ankle", "base", "shank", 0.0, COUNTER_CLOCKWISE, *lim[0], effort[0]),
+        Joint("knee", "shank", "thigh", p.shank_length, COUNTER_CLOCKWISE, *lim[1], effort[1]),
     ]
     return chain_urdf("knee_ankle_sea", links, joints, fixed=[("load", "thigh", p.thigh_length)])
 

@@ -256,8 +256,7 @@ def urdf(p: SitToStandParameters) -> str:
         Link("hat", p.hat_length, p.hat_mass, p.hat_com, p.hat_inertia, radius=0.12,
              rgba="0.6 0.7 0.8 1"),
     ]
-    lim = p.joint_limits()
-    effort = 2 * p.torque_limits()
+    lim, effort = stops(p), torque_capacity(p)
     joints = [
         Joint("ankle", "base", "shank", 0.0, COUNTER_CLOCKWISE, *lim[0], effort[0]),
         Joint("knee", "shank", "thigh", p.shank_length, COUNTER_CLOCKWISE, *lim[1], effort[1]),
