@@ -14,28 +14,26 @@ withdraw from the network, nothing that completed is touched.
 from __future__ import annotations
 
 import argparse
-import contextlib
 import ipaddress
 import json
 import logging
 import os
 import signal
-import subprocess
 import sys
 import threading
-import time
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
-from typing import Any, Literal
+from dataclasses import dataclass
+from typing import Literal
 
 import viser
 import zenoh
 
 from fmus.devices import DEVICES, device
 from server.config import ZenohOptions, db_path
+from server.demo_devices import DeviceLaunch, LaunchState, SimulatorProcesses
 from server.errors import UsageError, user_input
 from server.protocol import new_opaque_id
-from server.session_manager import DirectoryBridge, LocalDevice, SessionError, SessionManager
+from server.session_manager import DirectoryBridge, LocalDevice, SessionManager
 from server.transport import (
     ZenohTransport,
     free_tcp_port,
@@ -44,14 +42,12 @@ from server.transport import (
     session_mode,
     tcp_endpoint,
 )
-from sessions import store
 from sessions.demo_patient import ensure_demo_patient
 from twin.console import Console
 
 log = logging.getLogger(__name__)
 
 DEMO_KINDS = tuple(d.kind for d in DEVICES.values() if d.demo)
-DEVICE_START_TIMEOUT_S = 20.0
 REMOTE_WARNING = (
     "WARNING: the console is served on {host}, beyond this machine. viser has no "
     "authentication: anyone who reaches port {port} can drive the devices and read patient "
@@ -68,88 +64,6 @@ def is_loopback(host: str) -> bool:
         return False
 
 
-# --------------------------------------------------------------------------- demo devices
-
-
-@dataclass
-class _Process:
-    kind: str
-    proc: subprocess.Popen[str]
-
-
-@dataclass
-class SimulatorProcesses:
-    """The demo devices as device_host processes on our Zenoh endpoint. Before a session a
-    device is restarted for the patient's body and the session's seed, so each simulated
-    session starts from a fresh device."""
-
-    endpoint: str
-    bridge: DirectoryBridge
-    processes: dict[str, _Process] = field(default_factory=dict)
-    lock: threading.Lock = field(default_factory=threading.Lock)
-
-    def launch(self, kind: str, device_id: str, patient: store.Patient | None = None,
-               seed: int = 0) -> None:
-        args = [sys.executable, "-m", "server.cli", "device", "--sim", kind, "--id", device_id,
-                "--connect", self.endpoint, "--seed", str(seed), "--stop-on-stdin-eof"]
-        if patient is not None:
-            args += ["--patient-mass", str(patient.body_mass_kg),
-                     "--patient-height", str(patient.height_m), "--sex", patient.sex]
-        # stdin stays open as a lifeline: if this server dies, the device stops too
-        proc = subprocess.Popen(args, stdin=subprocess.PIPE, stdout=subprocess.DEVNULL,
-                                text=True)
-        with self.lock:
-            self.processes[device_id] = _Process(kind, proc)
-
-    def wait_for(self, device_id: str, not_this: Any = None,
-                 timeout_s: float = DEVICE_START_TIMEOUT_S) -> Any:
-        deadline = time.monotonic() + timeout_s
-        directory = self.bridge.directory
-        while True:
-            remote = directory.device(device_id)
-            status = directory.status(device_id)
-            if remote is not None and remote is not not_this and status is not None \
-                    and status.samples > 0:
-                return remote
-            if time.monotonic() > deadline:
-                raise TimeoutError(f"device {device_id} did not come up within {timeout_s} s")
-            time.sleep(0.01)
-
-    def relaunch(self, device_id: str, patient: store.Patient, seed: int) -> Any:
-        """Restart `device_id` for `patient` and `seed`; returns its new RemoteDevice."""
-        with self.lock:
-            entry = self.processes.get(device_id)
-        if entry is None:
-            raise SessionError(f"{device_id} is not a device this server launched")
-        self.bridge.restarting.add(device_id)
-        try:
-            old = self.bridge.directory.device(device_id)
-            self._stop(entry.proc)
-            self.launch(entry.kind, device_id, patient, seed)
-            return self.wait_for(device_id, not_this=old)
-        finally:
-            self.bridge.restarting.discard(device_id)
-
-    @staticmethod
-    def _stop(proc: subprocess.Popen[str]) -> None:
-        if proc.poll() is None:
-            proc.send_signal(signal.SIGTERM)
-            try:
-                proc.wait(5.0)
-            except subprocess.TimeoutExpired:
-                proc.kill()
-                proc.wait(5.0)
-        with contextlib.suppress(Exception):
-            proc.stdin.close()  # type: ignore[union-attr]
-
-    def close(self) -> None:
-        with self.lock:
-            entries = list(self.processes.values())
-            self.processes.clear()
-        for entry in entries:
-            self._stop(entry.proc)
-
-
 # --------------------------------------------------------------------------- serve
 
 
@@ -163,7 +77,8 @@ class Served:
     manager: SessionManager
     console: Console
     viser_server: viser.ViserServer
-    device_ids: dict[str, str]  # demo device id → kind
+    device_ids: dict[str, str]  # demo device id → kind (processes: maybe still starting)
+    simulators: SimulatorProcesses | None  # the demo device processes, if any
 
 
 def serve(
@@ -178,6 +93,7 @@ def serve(
     zenoh_options: ZenohOptions | None = None,
     stop: threading.Event | None = None,
     on_ready: Callable[[Served], None] | None = None,
+    on_device: Callable[[DeviceLaunch], None] | None = None,
 ) -> int:
     """Run the console until `stop` is set (or SIGINT/SIGTERM in the main thread).
 
@@ -189,6 +105,10 @@ def serve(
     Zenoh (the real path) or as threads in this process. zenoh_options: the Zenoh options (a
     config file, endpoints for devices elsewhere, e.g. a router); a peer listens on a free
     loopback port unless given one, and that is where the demo device processes connect.
+
+    The console comes up without waiting for the demo device processes: each shows as
+    starting until it streams; one that fails is reported on the page and in the log with
+    its stderr, and `on_device` hears of each that becomes ready or fails.
     """
     if not is_loopback(host) and not allow_remote:
         raise UsageError(f"serving on {host!r} exposes the console beyond this machine; pass "
@@ -212,15 +132,14 @@ def serve(
         device_ids: dict[str, str] = {}
         if demo and devices == "process":
             bridge = DirectoryBridge(manager)
-            simulators = SimulatorProcesses(str(local_endpoint), bridge)
-            bridge.relaunch = simulators.relaunch
             bridge.open(transport)
+            simulators = SimulatorProcesses(str(local_endpoint), bridge,
+                                            on_change=_reporter(manager, on_device))
+            bridge.relaunch = simulators.relaunch
             for kind in demo_kinds:
                 device_id = new_opaque_id(device(kind).id_prefix)
                 simulators.launch(kind, device_id)
                 device_ids[device_id] = kind
-            for device_id in device_ids:
-                simulators.wait_for(device_id)
         else:
             bridge = DirectoryBridge(manager)
             bridge.open(transport)
@@ -234,12 +153,13 @@ def serve(
         real_port = viser_server.get_port()
         if not is_loopback(host):
             print(REMOTE_WARNING.format(host=host, port=real_port), file=sys.stderr, flush=True)
-        console = Console(viser_server, manager).start()
+        console = Console(viser_server, manager,
+                          launches=simulators.launches if simulators else None).start()
         url = f"http://{'127.0.0.1' if host in ('0.0.0.0', '::') else host}:{real_port}"
         print(f"exotwin console: {url}  (devices: {len(device_ids)}, store: {db})", flush=True)
         if on_ready is not None:
             on_ready(Served(url, real_port, listen, manager, console, viser_server,
-                            device_ids))
+                            device_ids, simulators))
         while not stop.wait(0.2):
             pass
     finally:
@@ -256,6 +176,20 @@ def serve(
         if viser_server is not None:
             viser_server.stop()
     return 0
+
+
+def _reporter(manager: SessionManager, on_device: Callable[[DeviceLaunch], None] | None
+              ) -> Callable[[DeviceLaunch], None]:
+    """A demo device's news for the page (a notice) and for the caller."""
+    def report(launch: DeviceLaunch) -> None:
+        if launch.state is LaunchState.FAILED:
+            last = launch.stderr.splitlines()[-1:] or ["(nothing on stderr)"]
+            manager.notify_device(launch.device_id, f"failed: {launch.reason}: "
+                                  f"{last[0]}")
+        if on_device is not None:
+            on_device(launch)
+
+    return report
 
 
 def _local_endpoint(conf: zenoh.Config, *, needed: bool) -> str | None:
@@ -297,8 +231,13 @@ def serve_command(args: argparse.Namespace) -> int:
         print(json.dumps({"event": "ready", "url": served.url, "port": served.port,
                           "devices": served.device_ids, "pid": os.getpid()}), flush=True)
 
+    def device_news(launch: DeviceLaunch) -> None:
+        print(json.dumps({"event": "device", "device_id": launch.device_id,
+                          "kind": launch.kind, "state": launch.state.value,
+                          "reason": launch.reason, "stderr": launch.stderr}), flush=True)
+
     return serve(args.host, args.port, args.db, allow_remote=args.allow_remote,
                  demo=args.demo, demo_kinds=(DEMO_KINDS if args.demo_kinds is None
                              else tuple(k for k in args.demo_kinds.split(",") if k)),
                  devices=args.devices, zenoh_options=ZenohOptions.from_args(args),
-                 on_ready=ready)
+                 on_ready=ready, on_device=device_news)

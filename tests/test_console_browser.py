@@ -94,11 +94,15 @@ def console(built_fmus) -> Iterator[Console]:
             cwd=Path(__file__).resolve().parents[1])
     try:
         def ready() -> str | None:
-            for line in log.read_text().splitlines():
-                if line.startswith("{") and json.loads(line).get("event") == "ready":
-                    return json.loads(line)["url"]
+            """The console's URL once the console and its elbow device are up (the
+            console comes up first; the device shows as starting until it streams)."""
+            events = [json.loads(line) for line in log.read_text().splitlines()
+                      if line.startswith("{") and line.endswith("}")]
             assert proc.poll() is None, f"server exited: {log.read_text()}"
-            return None
+            devices = [e for e in events if e.get("event") == "device"]
+            assert all(e["state"] == "ready" for e in devices), devices
+            url = next((e["url"] for e in events if e.get("event") == "ready"), None)
+            return url if devices else None
 
         url = wait_until(ready, 60, "the server to be ready")
         assert url.startswith("http://127.0.0.1:")  # loopback by default

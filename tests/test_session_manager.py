@@ -319,7 +319,7 @@ def test_a_relaunched_device_takes_the_patient_and_others_keep_running(manager):
     """serve's demo devices are device_host processes, restarted for each session's
     patient; the restart happens outside the session thread, so a session already running
     on another device is not starved (its device would hold on its watchdog)."""
-    from server.serve import SimulatorProcesses
+    from server.demo_devices import LaunchState, SimulatorProcesses
 
     m, _ = manager
     m.add_patient("P-TALL", body_mass_kg=95.0, height_m=1.90, sex="male")
@@ -333,7 +333,7 @@ def test_a_relaunched_device_takes_the_patient_and_others_keep_running(manager):
     bridge.open(transport)
     try:
         simulators.launch("elbow", "el-proc")
-        simulators.wait_for("el-proc")
+        assert simulators.wait("el-proc").state is LaunchState.READY
         before = bridge.directory.device("el-proc")
         default_mass = before.info.model_parameters["forearm_mass"]
         started = time.monotonic()
@@ -386,6 +386,7 @@ def test_serve_shuts_down_cleanly_ending_a_running_session(tmp_path, built_fmus)
         s = served[0]
         assert s.url.startswith("http://127.0.0.1:")
         (device_id,) = s.device_ids
+        assert s.simulators is not None and s.simulators.wait(device_id).state.value == "ready"
         view = s.manager.start_session(device_id, "DEMO-01", "elbow_assist", {},
                                        started_by="therapist A")
         time.sleep(1.0)

@@ -21,7 +21,7 @@ import queue
 import secrets
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from typing import Any
@@ -31,6 +31,7 @@ import viser
 
 from fmus.anthropometry import Patient as Body
 from fmus.devices import DEVICES
+from server.demo_devices import DeviceLaunch, LaunchState
 from server.session_manager import (
     DeviceView,
     Notice,
@@ -114,9 +115,13 @@ def patient_label(p: store.Patient, show_names: bool) -> str:
 class Console:
     """The viser app. `start()` builds the page and the view thread; `close()` stops them."""
 
-    def __init__(self, server: viser.ViserServer, manager: SessionManager) -> None:
+    def __init__(self, server: viser.ViserServer, manager: SessionManager, *,
+                 launches: Callable[[], Sequence[DeviceLaunch]] | None = None) -> None:
+        """`launches`: the demo device processes this server started (shown as starting
+        or failed until they stream)."""
         self.server = server
         self.manager = manager
+        self.launches = launches or (lambda: ())
         self.sel = _Selection()
         self.lock = threading.RLock()
         self._notices: queue.SimpleQueue[Notice] = queue.SimpleQueue()
@@ -401,8 +406,17 @@ class Console:
             session = "–" if d.session_id is None else str(d.session_id)
             rows.append(f"| {d.device_id} | {kind_label(d.kind)} | {d.state} | "
                         f"{d.connection} | {session} |")
-        self._set_text(self.device_table, "\n".join(rows) if devices
-                       else "_No device found yet._")
+        known = {d.device_id for d in devices}
+        pending = [launch for launch in self.launches() if launch.device_id not in known
+                   or launch.state is LaunchState.FAILED]
+        for launch in pending:
+            if launch.device_id not in known:
+                rows.append(f"| {launch.device_id} | {kind_label(launch.kind)} | "
+                            f"{launch.state.value} | – | – |")
+        failures = [_failure_text(launch) for launch in pending
+                    if launch.state is LaunchState.FAILED]
+        table = "\n".join(rows) if devices or pending else "_No device found yet._"
+        self._set_text(self.device_table, "\n\n".join([table, *failures]))
         if select_default or self.sel.protocol is None:
             self._refresh_protocols()
 
@@ -724,7 +738,10 @@ class Console:
     def _status_text(self, device: DeviceView | None, view: SessionView | None,
                      live: SessionView | None) -> str:
         if device is None:
-            return "**No device yet.** Waiting for devices on the network…"
+            starting = [f"{launch.device_id} ({kind_label(launch.kind)}): "
+                        f"{launch.state.value}" for launch in self.launches()]
+            return "  \n".join(["**No device yet.** Waiting for devices on the network…",
+                                *starting])
         parts = [f"**{device.device_id}** · {kind_label(device.kind)} · "
                  f"**{device.state}**"]
         patient = self._patient()
@@ -822,6 +839,13 @@ class Console:
             self._tell(event, "Export failed", str(exc), "red")
             return
         client.send_file_download(name, (text or "").encode("utf-8"), save_immediately=True)
+
+
+def _failure_text(launch: DeviceLaunch) -> str:
+    """A failed demo device on the page: why, and the end of what it wrote to stderr."""
+    stderr = launch.stderr or "(nothing on stderr)"
+    return (f"**{launch.device_id} failed**: {launch.reason}.\n\n"
+            f"```\n{stderr}\n```")
 
 
 def start_console(server: viser.ViserServer, manager: SessionManager) -> Console:

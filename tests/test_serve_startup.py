@@ -1,0 +1,174 @@
+"""`exotwin serve` comes up whatever its demo devices do: on a machine loaded by
+CPU-burning processes, and when a device cannot start (its FMU is missing), which the
+page and the log then show with the device's stderr.
+
+The server is the real command (`python -m server.cli serve`) on loopback with a port of
+its own choosing and a temporary store; every wait is on a condition (a line in its
+output, an answer from the console), never on a fixed sleep.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+import signal
+import subprocess
+import sys
+import threading
+import urllib.request
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+import viser
+from websockets.sync.client import connect
+
+from tests.support import wait_until
+
+REPO = Path(__file__).resolve().parents[1]
+KINDS = ("elbow", "knee_ankle", "sit_to_stand")
+
+
+class ServeProcess:
+    """The real `exotwin serve`, its output in a file (a full pipe would stall it)."""
+
+    def __init__(self, tmp: Path, env: dict[str, str] | None = None) -> None:
+        self.log = tmp / "serve.log"
+        with open(self.log, "w") as out:
+            self.proc = subprocess.Popen(
+                [sys.executable, "-m", "server.cli", "serve", "--port", "0",
+                 "--db", str(tmp / "exotwin.sqlite"), "--demo-kinds", ",".join(KINDS)],
+                stdout=out, stderr=subprocess.STDOUT, text=True, cwd=REPO,
+                env={**os.environ, **(env or {})})
+
+    def events(self, kind: str) -> list[dict]:
+        docs = []
+        for line in self.log.read_text().splitlines():
+            if line.startswith("{") and line.endswith("}"):
+                doc = json.loads(line)
+                if doc.get("event") == kind:
+                    docs.append(doc)
+        return docs
+
+    def url(self) -> str | None:
+        assert self.proc.poll() is None, f"serve exited: {self.log.read_text()[-3000:]}"
+        ready = self.events("ready")
+        return ready[0]["url"] if ready else None
+
+    def device_states(self) -> dict[str, str]:
+        return {d["device_id"]: d["state"] for d in self.events("device")}
+
+    def stop(self) -> int | None:
+        if self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGTERM)
+            try:
+                return self.proc.wait(60)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait(10)
+                return None
+        return self.proc.returncode
+
+
+@pytest.fixture
+def burners() -> Iterator[list[subprocess.Popen]]:
+    """Two CPU-bound processes per core, killed whatever happens."""
+    procs = [subprocess.Popen([sys.executable, "-c", "while True: pass"])
+             for _ in range(2 * (os.cpu_count() or 2))]
+    try:
+        yield procs
+    finally:
+        for proc in procs:
+            proc.kill()
+        for proc in procs:
+            proc.wait(10)
+
+
+def _console_answers(url: str) -> None:
+    """The page's HTML over HTTP, and the GUI state over viser's websocket."""
+    with urllib.request.urlopen(url, timeout=30) as response:
+        assert response.status == 200 and b"<html" in response.read().lower()
+    ws_url = url.replace("http://", "ws://", 1)
+    with connect(ws_url, subprotocols=[f"viser-v{viser.__version__}"],  # type: ignore[list-item]
+                 open_timeout=30, max_size=None) as ws:
+        assert ws.recv(timeout=30)  # the first message of the GUI state
+
+
+def test_the_console_comes_up_on_a_loaded_machine(tmp_path, built_fmus, burners):
+    serve = ServeProcess(tmp_path)
+    try:
+        url = wait_until(serve.url, 300, "the console's ready line", poll_s=0.1)
+        assert url.startswith("http://127.0.0.1:")
+        _console_answers(url)
+        assert "failed" not in serve.device_states().values(), serve.log.read_text()
+        for proc in burners:  # the load goes; the slow devices then stream
+            proc.kill()
+        wait_until(lambda: len(serve.device_states()) == len(KINDS), 300,
+                   "every demo device to report", poll_s=0.1)
+        assert set(serve.device_states().values()) == {"ready"}, serve.log.read_text()
+    finally:
+        code = serve.stop()
+    assert code == 0, serve.log.read_text()[-3000:]
+    assert "Traceback" not in serve.log.read_text()
+
+
+def test_a_device_that_cannot_start_is_reported_not_a_traceback(tmp_path, built_fmus):
+    """No FMUs where the devices look for them: each device process exits with its
+    one-line error, which serve reports; the console stays up and serve stops cleanly."""
+    empty = tmp_path / "no-fmus"
+    empty.mkdir()
+    serve = ServeProcess(tmp_path, env={"EXOTWIN_FMU_DIR": str(empty)})
+    try:
+        url = wait_until(serve.url, 300, "the console's ready line", poll_s=0.1)
+        _console_answers(url)
+        wait_until(lambda: len(serve.device_states()) == len(KINDS), 300,
+                   "every demo device to report", poll_s=0.1)
+        failures = serve.events("device")
+        assert {f["state"] for f in failures} == {"failed"}
+        for failure in failures:
+            assert "exited with code 2" in failure["reason"]
+            assert "is not built" in failure["stderr"]  # the device's own words
+        _console_answers(url)  # still serving
+    finally:
+        code = serve.stop()
+    text = serve.log.read_text()
+    assert code == 0, text[-3000:]
+    assert "Traceback" not in text
+    assert text.count("failed: it exited with code 2; its stderr:") == len(KINDS)  # the log
+
+
+def test_the_page_shows_a_failed_device_with_its_stderr(tmp_path, built_fmus, monkeypatch,
+                                                        caplog):
+    """The same failure as the console's Device tab, status line and events show it."""
+    from server.demo_devices import LaunchState
+    from server.serve import Served, serve
+
+    empty = tmp_path / "no-fmus"
+    empty.mkdir()
+    monkeypatch.setenv("EXOTWIN_FMU_DIR", str(empty))  # inherited by the device process
+    stop = threading.Event()
+    served: list[Served] = []
+    thread = threading.Thread(target=serve, kwargs=dict(
+        port=0, db=str(tmp_path / "exotwin.sqlite"), demo_kinds=("elbow",), stop=stop,
+        on_ready=served.append))
+    caplog.set_level(logging.WARNING, logger="server.demo_devices")
+    thread.start()
+    try:
+        s = wait_until(lambda: served, 120, "the console")[0]
+        (device_id,) = s.device_ids
+        assert s.simulators is not None
+        assert s.simulators.wait(device_id).state is LaunchState.FAILED
+        console = s.console
+        wait_until(lambda: "failed" in console.device_table.content, 30, "the device table")
+        table = console.device_table.content
+        assert device_id in table and "exited with code 2" in table and "is not built" in table
+        wait_until(lambda: "failed" in console.events_md.content, 30, "the events")
+        assert "is not built" in console.events_md.content
+        assert f"{device_id} (elbow assist): failed" in console.status.content
+    finally:
+        stop.set()
+        thread.join(60)
+    assert not thread.is_alive()
+    assert any(device_id in r.getMessage() and "is not built" in r.getMessage()
+               for r in caplog.records)
