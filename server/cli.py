@@ -248,10 +248,12 @@ def _refused(exc: Exception) -> bool:
     so that quick commands do not load the store or the protocols."""
     from fmus.build import FmuNotBuilt
     from server.protocol import ProtocolError as WireError
+    from sessions.output_file import OutputRefused
     from sessions.protocols.base import ProtocolError
     from sessions.store import StoreError
 
-    return isinstance(exc, UsageError | StoreError | ProtocolError | WireError | FmuNotBuilt)
+    return isinstance(exc, UsageError | StoreError | ProtocolError | WireError | FmuNotBuilt
+                      | OutputRefused)
 
 
 if __name__ == "__main__":

@@ -15,6 +15,7 @@ from server.config import add_db_argument, db_path
 from server.errors import UsageError, user_input
 from sessions import export, store
 from sessions.demo_patient import ensure_demo_patient
+from sessions.output_file import check_target, store_files
 from sessions.protocols import protocol_class
 
 
@@ -164,16 +165,18 @@ def export_command(args: argparse.Namespace) -> int:
     session_id = args.session
     store.get_session(conn, session_id)
     out = Path(args.out) if args.out else None
+    if out is None and args.format == "mcap":
+        out = Path(f"session-{session_id}.mcap")
+    if out is not None:  # refused before the telemetry is read
+        check_target(out, replace=args.force, protect=store_files(conn))
     if args.format == "csv":
-        text = export.telemetry_csv(conn, session_id, out)
+        text = export.telemetry_csv(conn, session_id, out, replace=args.force)
     elif args.format == "json":
-        text = export.session_json(conn, session_id, out)
+        text = export.session_json(conn, session_id, out, replace=args.force)
     else:
         from sessions.mcap_export import session_mcap
 
-        if out is None:
-            out = Path(f"session-{session_id}.mcap")
-        session_mcap(conn, session_id, out)
+        session_mcap(conn, session_id, out, replace=args.force)
         text = None
     if text is not None:
         sys.stdout.write(text)
@@ -251,7 +254,10 @@ def add_parsers(sub: Any) -> None:
     exp = sub.add_parser("export", help="a session's telemetry and metrics")
     exp.add_argument("session", type=int, help="session id")
     exp.add_argument("--format", choices=("csv", "json", "mcap"), default="csv")
-    exp.add_argument("--out", help="file to write (default: standard output; mcap: a file)")
+    exp.add_argument("--out", help="file to write (default: standard output; mcap: "
+                                   "session-ID.mcap); an existing file is kept")
+    exp.add_argument("--force", action="store_true",
+                     help="replace an existing --out file (never the store's own files)")
     add_db_argument(exp)
     exp.set_defaults(handler=export_command)
 

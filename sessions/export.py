@@ -1,7 +1,9 @@
 """Export of stored sessions and patient histories to CSV and JSON.
 
 Every function writes to `path` when one is given (and returns None), else
-returns the text. Floats are written with Python's shortest round-trip repr,
+returns the text. A file is written whole or not at all, 0600, an existing one
+replaced only with `replace=True`, and never the store's own files (see
+`sessions.output_file`). Floats are written with Python's shortest round-trip repr,
 so a value read back from the CSV or JSON is the stored float64 exactly.
 CSV keeps NaN/inf as `nan`/`inf` (Python and numpy parse them); JSON has no
 such numbers, so non-finite values become `null` there (strict JSON, which
@@ -21,6 +23,7 @@ from dataclasses import asdict
 from datetime import datetime
 from typing import Any, TextIO
 
+from sessions.output_file import store_files, write_text_file
 from sessions.store import (
     get_protocol_parameters,
     get_session,
@@ -34,14 +37,14 @@ from sessions.store import (
 PathLike = str | os.PathLike[str]
 
 
-def _emit(path: PathLike | None, write: Callable[[TextIO], None]) -> str | None:
+def _emit(conn: sqlite3.Connection, path: PathLike | None, write: Callable[[TextIO], None],
+          replace: bool) -> str | None:
+    # newline="" (here and in write_text_file): the csv module writes its own line endings.
     if path is None:
         buffer = io.StringIO(newline="")
         write(buffer)
         return buffer.getvalue()
-    # newline="": the csv module writes its own line endings.
-    with open(path, "w", encoding="utf-8", newline="") as handle:
-        write(handle)
+    write_text_file(path, write, replace=replace, protect=store_files(conn))
     return None
 
 
@@ -63,7 +66,8 @@ def _plain(value: Any) -> Any:
 
 
 def telemetry_csv(
-    conn: sqlite3.Connection, session_id: int, path: PathLike | None = None
+    conn: sqlite3.Connection, session_id: int, path: PathLike | None = None,
+    *, replace: bool = False
 ) -> str | None:
     """Columns tick, time_s, then the channels in recorded order; one row per sample."""
     telemetry = read_telemetry(conn, session_id)
@@ -77,11 +81,12 @@ def telemetry_csv(
         # str(float) is the shortest repr that parses back to the same float64.
         writer.writerows(zip(*columns, strict=True))
 
-    return _emit(path, write)
+    return _emit(conn, path, write, replace)
 
 
 def metrics_csv(
-    conn: sqlite3.Connection, session_id: int, path: PathLike | None = None
+    conn: sqlite3.Connection, session_id: int, path: PathLike | None = None,
+    *, replace: bool = False
 ) -> str | None:
     """Columns session_id, repetition (empty for whole-session), name, value, unit."""
     metrics = list_metrics(conn, session_id)
@@ -93,7 +98,7 @@ def metrics_csv(
             repetition = "" if m.repetition is None else m.repetition
             writer.writerow([m.session_id, repetition, m.name, m.value, m.unit])
 
-    return _emit(path, write)
+    return _emit(conn, path, write, replace)
 
 
 def session_json(
@@ -101,6 +106,7 @@ def session_json(
     session_id: int,
     path: PathLike | None = None,
     *,
+    replace: bool = False,
     include_telemetry: bool = True,
 ) -> str | None:
     """One JSON object: session, protocol parameters, parameter changes, events, metrics,
@@ -126,7 +132,7 @@ def session_json(
     def write(out: TextIO) -> None:
         json.dump(document, out, allow_nan=False)
 
-    return _emit(path, write)
+    return _emit(conn, path, write, replace)
 
 
 HISTORY_COLUMNS = (
@@ -146,6 +152,7 @@ def patient_history_csv(
     patient: int | str,
     path: PathLike | None = None,
     *,
+    replace: bool = False,
     statuses: Collection[str] | None = None,
     protocol: str | None = None,
 ) -> str | None:
@@ -176,7 +183,7 @@ def patient_history_csv(
                     ]
                 )
 
-    return _emit(path, write)
+    return _emit(conn, path, write, replace)
 
 
 TREND_COLUMNS = (
@@ -197,6 +204,7 @@ def patient_trends_csv(
     patient: int | str,
     path: PathLike | None = None,
     *,
+    replace: bool = False,
     statuses: Collection[str] | None = None,
     protocol: str | None = None,
 ) -> str | None:
@@ -225,4 +233,4 @@ def patient_trends_csv(
                 ]
             )
 
-    return _emit(path, write)
+    return _emit(conn, path, write, replace)

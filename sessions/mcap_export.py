@@ -4,7 +4,9 @@ Two channels with JSON Schema-described JSON messages (MCAP's well-known
 "json" message encoding): `/exotwin/telemetry`, one message per control
 sample with every channel of the session, and `/exotwin/events`. Log times
 are the session's device time in nanoseconds from its start, so the file
-plays back in device time; the wall-clock start is in the metadata. JSON
+plays back in device time; the wall-clock start is in the metadata. An event
+without a tick (a note about the whole session) is logged at the start, its
+`tick` null. JSON
 numbers are written with Python's shortest round-trip repr, so every
 float64 reads back bit-identical.
 """
@@ -14,10 +16,12 @@ from __future__ import annotations
 import json
 import sqlite3
 from pathlib import Path
+from typing import BinaryIO
 
 from mcap.writer import Writer
 
 from sessions import store
+from sessions.output_file import check_target, store_files, write_file
 
 TELEMETRY_TOPIC = "/exotwin/telemetry"
 EVENTS_TOPIC = "/exotwin/events"
@@ -32,7 +36,7 @@ def _telemetry_schema(channels: list[str], units: dict[str, str]) -> bytes:
 
 _EVENT_SCHEMA = json.dumps({
     "title": "exotwin session event", "type": "object",
-    "properties": {"tick": {"type": "integer"}, "time_s": {"type": "number"},
+    "properties": {"tick": {"type": ["integer", "null"]}, "time_s": {"type": ["number", "null"]},
                    "kind": {"type": "string"}, "message": {"type": "string"},
                    "details": {"type": "object"}},
 }).encode()
@@ -46,13 +50,17 @@ def _unit(channel: str) -> str:
     return ""
 
 
-def session_mcap(conn: sqlite3.Connection, session_id: int, path: Path) -> Path:
+def session_mcap(conn: sqlite3.Connection, session_id: int, path: Path, *,
+                 replace: bool = False) -> Path:
+    """Write the session to `path`: whole or not at all, 0600, an existing file only with
+    `replace` and never the store's own files (`sessions.output_file`)."""
     session = store.get_session(conn, session_id)
+    check_target(path, replace=replace, protect=store_files(conn))  # before the long read
     telemetry = store.read_telemetry(conn, session_id)
     channels = list(session.model.get("channels") or telemetry.channels)
     period_ns = round(1e9 / session.control_rate_hz)
-    tmp = path.with_suffix(path.suffix + ".part")
-    with open(tmp, "wb") as f:
+
+    def write(f: BinaryIO) -> None:
         writer = Writer(f)
         writer.start(profile="", library="exotwin")
         writer.add_metadata("session", {
@@ -72,10 +80,10 @@ def session_mcap(conn: sqlite3.Connection, session_id: int, path: Path) -> Path:
             t = int(tick) * period_ns
             writer.add_message(tele, t, json.dumps(message).encode(), t, sequence=int(tick))
         for e in store.list_events(conn, session_id):
-            t = e.tick * period_ns
+            t = 0 if e.tick is None else e.tick * period_ns  # a session-level note: its start
             writer.add_message(events, t, json.dumps({
                 "tick": e.tick, "time_s": e.time_s, "kind": e.kind, "message": e.message,
                 "details": e.details or {}}).encode(), t)
         writer.finish()
-    tmp.replace(path)
-    return path
+
+    return write_file(path, write, replace=replace, protect=store_files(conn))

@@ -23,6 +23,8 @@ from typing import Literal
 from matplotlib.axes import Axes
 from matplotlib.figure import Figure
 
+from sessions.output_file import write_file
+
 Check = Literal["rel", "abs", "max", "min"]
 
 # Above this relative difference a row must carry a note saying why.
@@ -164,8 +166,8 @@ def new_figure(nrows: int, ncols: int = 1, *, title: str, size: tuple[float, flo
 
 
 def save_figure(fig: Figure, out_dir: Path, name: str) -> Path:
-    """Write ``out_dir/name`` (PNG, 110 dpi), creating the folder."""
+    """Write ``out_dir/name`` (PNG, 110 dpi), creating the folder; a plot of an earlier run
+    is replaced, whole (`sessions.output_file`)."""
     out_dir.mkdir(parents=True, exist_ok=True)
-    path = out_dir / name
-    fig.savefig(path, dpi=110)
-    return path
+    return write_file(out_dir / name, lambda f: fig.savefig(f, format="png", dpi=110),
+                      replace=True)
