@@ -83,7 +83,11 @@ class Plant:
         self._last = fmi3Float64()
         self.step_index = 0
         self.parameters = parameters
-        self._initialize(parameters)
+        try:
+            self._initialize(parameters)
+        except PlantError:
+            self.close()
+            raise
 
     # -------------------------------------------------------------- set-up
 
@@ -103,11 +107,16 @@ class Plant:
             raise PlantError(f"{self.kind} FMU: {what} failed: {detail}")
 
     def _initialize(self, parameters: Any) -> None:
-        self._fmu.enterInitializationMode(startTime=0.0)
+        self._stepping = False
+        functions = self._fmu._functions
+        self._check(functions["fmi3EnterInitializationMode"](self._instance, False, 0.0, 0.0,
+                                                              False, 0.0),
+                    "entering initialization")
         values = {k: float(v) for k, v in dataclasses.asdict(parameters).items()
                   if k in self.variables}
         self.set(**values)
-        self._fmu.exitInitializationMode()
+        self._check(functions["fmi3ExitInitializationMode"](self._instance), "initialization")
+        self._stepping = True
         self.step_index = 0
         self.read()
 
@@ -188,5 +197,8 @@ class Plant:
         return self.step_index * self.step_size
 
     def close(self) -> None:
-        self._fmu.terminate()
+        """Free the instance; the FMU allows terminate only once it is stepping, which a
+        plant whose (re)initialization was refused never got to."""
+        if self._stepping:
+            self._fmu.terminate()
         self._fmu.freeInstance()

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import ctypes
+import dataclasses
 import math
 from collections.abc import Callable
 
@@ -563,6 +564,18 @@ def test_continuous_states_of_wrong_size_or_not_finite_are_refused(built_fmus, k
         assert np.array_equal(plant.read(), outputs)
     finally:
         plant.close()
+
+
+def test_a_plant_refused_initialization_says_why_and_still_closes(built_fmus):
+    good = device("elbow").default_parameters()
+    bad = dataclasses.replace(good, angle_min=2.0, angle_max=1.0)
+    with pytest.raises(PlantError, match="initialization failed: angle_min must be below"):
+        Plant("elbow", bad, ("armature_voltage",), ("elbow_angle",))
+    plant = Plant("elbow", good, ("armature_voltage",), ("elbow_angle",))
+    with pytest.raises(PlantError, match="angle_min must be below angle_max"):
+        plant.reset(bad)
+    plant.close()  # not stepping: freed without the terminate the FMU would refuse
+    assert not any("fmi3Terminate refused" in m for m in plant.log)
 
 
 # ---------------------------------------------------------------- FMI call order
