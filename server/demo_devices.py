@@ -23,7 +23,8 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import IO, Any
 
-from server.session_manager import DirectoryBridge, SessionError
+from server.backend import SessionError
+from server.directory_bridge import DirectoryBridge
 from sessions import store
 
 log = logging.getLogger(__name__)

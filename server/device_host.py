@@ -65,7 +65,7 @@ from server.protocol import (
     encode_info,
     encode_state_batch,
     info_key,
-    sample_dtype,
+    rows_to_samples,
     state_key,
     validate_id,
 )
@@ -229,27 +229,6 @@ def device_info(device: SimulatedDevice, device_id: str,
 def sensor_names(device: SimulatedDevice) -> tuple[str, ...]:
     """The protocol's extra channels: everything after the per-joint fields."""
     return device.channels[3 + len(JOINT_FIELDS) * len(device.joints):]
-
-
-def rows_to_samples(rows: np.ndarray, first_seq: int, n_joints: int,
-                    n_sensors: int) -> np.ndarray:
-    """Channel rows of a SimulatedDevice (t, safety, run_state, joint fields, sensors) as
-    protocol samples. The channel order after the first three is exactly the wire's float
-    block (joints in order, JOINT_FIELDS per joint, then sensors), so it is one copy."""
-    dtype = sample_dtype(n_joints, n_sensors)
-    n_floats = len(JOINT_FIELDS) * n_joints + n_sensors
-    flat = np.dtype({
-        "names": ["seq", "t", "safety", "run_state", "floats"],
-        "formats": ["<u8", "<f8", "<u4", "<u4", ("<f8", (n_floats,))],
-        "itemsize": dtype.itemsize,
-    })
-    out = np.zeros(len(rows), dtype=flat)
-    out["seq"] = np.arange(first_seq, first_seq + len(rows), dtype=np.uint64)
-    out["t"] = rows[:, 0]
-    out["safety"] = rows[:, 1].astype(np.uint32)
-    out["run_state"] = rows[:, 2].astype(np.uint32)
-    out["floats"] = rows[:, 3:3 + n_floats]
-    return out.view(dtype)
 
 
 class DeviceHost:

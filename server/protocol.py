@@ -366,6 +366,56 @@ def decode_state_batch(payload: bytes) -> StateBatch:
     return StateBatch(kind=kind, samples=samples, flags=flags)
 
 
+# --------------------------------------------------------------------------- channel rows
+# A device's samples as the runner and the store see them: float64 rows of channels
+# t, safety, run_state, the joint fields joint by joint (JOINT_FIELDS), then the sensors,
+# which is SimulatedDevice.channels. rows_to_samples and samples_to_rows are one codec: a
+# remote simulated device's rows are bit for bit those of the same device in process.
+
+
+def channel_names(joints: tuple[str, ...], sensors: tuple[str, ...]) -> tuple[str, ...]:
+    """The runner's channels of a device: the same order as SimulatedDevice.channels."""
+    per_joint = tuple(f"{j}_{f}" for j in joints for f in JOINT_FIELDS)
+    return ("t", "safety", "run_state") + per_joint + tuple(sensors)
+
+
+def samples_to_rows(samples: np.ndarray) -> np.ndarray:
+    """Protocol samples (sample_dtype) as channel rows, the inverse of rows_to_samples.
+    Returns an (N, 3 + 6·J + S) array."""
+    n_joints = samples.dtype["joints"].shape[0]
+    n_sensors = samples.dtype["sensors"].shape[0]
+    n_fields = len(JOINT_FIELDS)
+    rows = np.empty((len(samples), 3 + n_fields * n_joints + n_sensors))
+    rows[:, 0] = samples["t"]
+    rows[:, 1] = samples["safety"]
+    rows[:, 2] = samples["run_state"]
+    joints = samples["joints"]
+    for f, name in enumerate(JOINT_FIELDS):
+        rows[:, 3 + f:3 + n_fields * n_joints:n_fields] = joints[name]
+    rows[:, 3 + n_fields * n_joints:] = samples["sensors"]
+    return rows
+
+
+def rows_to_samples(rows: np.ndarray, first_seq: int, n_joints: int,
+                    n_sensors: int) -> np.ndarray:
+    """Channel rows as protocol samples numbered from `first_seq`. The channel order after
+    the first three is exactly the wire's float block, so it is one copy."""
+    dtype = sample_dtype(n_joints, n_sensors)
+    n_floats = len(JOINT_FIELDS) * n_joints + n_sensors
+    flat = np.dtype({
+        "names": ["seq", "t", "safety", "run_state", "floats"],
+        "formats": ["<u8", "<f8", "<u4", "<u4", ("<f8", (n_floats,))],
+        "itemsize": dtype.itemsize,
+    })
+    out = np.zeros(len(rows), dtype=flat)
+    out["seq"] = np.arange(first_seq, first_seq + len(rows), dtype=np.uint64)
+    out["t"] = rows[:, 0]
+    out["safety"] = rows[:, 1].astype(np.uint32)
+    out["run_state"] = rows[:, 2].astype(np.uint32)
+    out["floats"] = rows[:, 3:3 + n_floats]
+    return out.view(dtype)
+
+
 # --------------------------------------------------------------------------- commands
 
 # prefix, u64 seq, u8 type, u8 joint, u8 n values, u8 reserved, u32 reserved -> 24 bytes

@@ -31,9 +31,11 @@ import zenoh
 from fmus.devices import DEVICES, device
 from server.config import ZenohOptions, db_path
 from server.demo_devices import DeviceLaunch, LaunchState, SimulatorProcesses
+from server.directory_bridge import DirectoryBridge
 from server.errors import UsageError, user_input
+from server.live_devices import LocalDevice
 from server.protocol import new_opaque_id
-from server.session_manager import DirectoryBridge, LocalDevice, SessionManager
+from server.session_manager import SessionManager
 from server.transport import (
     ZenohTransport,
     free_tcp_port,

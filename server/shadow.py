@@ -554,7 +554,7 @@ def shadow_recorded_session(conn: Any, session_id: int,
                             threshold: float = DEFAULT_THRESHOLD_RAD) -> ShadowReplay:
     """Feed a stored session's recorded motion through its device's twin (the
     replay of a session from a real device, which has nothing to re-simulate)."""
-    from server.device_host import rows_to_samples
+    from server.protocol import rows_to_samples
     from sessions import store
 
     session = store.get_session(conn, session_id)

@@ -13,18 +13,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from server.device_host import rows_to_samples, run_simulated_device
-from server.protocol import decode_event
-from server.session_manager import (
-    DirectoryBridge,
-    LocalDevice,
-    Notice,
-    RecentTelemetry,
-    SessionError,
-    SessionManager,
-    channel_names,
-    samples_to_rows,
-)
+from server.backend import DeviceState, Notice, SessionError, SessionState
+from server.device_host import run_simulated_device
+from server.directory_bridge import DirectoryBridge
+from server.live_devices import LocalDevice
+from server.protocol import channel_names, decode_event, rows_to_samples, samples_to_rows
+from server.recent_telemetry import RecentTelemetry
+from server.session_manager import SessionManager
 from server.transport import ZenohTransport, free_tcp_port, tcp_endpoint, zenoh_config
 from sessions import store
 from sessions.device_interface import RunState, SafetyFlag
@@ -105,7 +100,7 @@ def test_live_session_changes_are_acked_within_a_setpoint_period_and_logged(mana
     device = elbow(m)
     view = m.start_session("el-test", "P-01", "elbow_assist", {"reps": 5},
                            started_by="therapist A")
-    assert (view.state, view.assist) == ("running", {"elbow": 0.5})
+    assert (view.state, view.assist) == (SessionState.RUNNING, {"elbow": 0.5})
     assert m.devices()[0].session_id == view.session_id
     recent = m.recent("el-test")
     share = recent.index["elbow_effort_share"]
@@ -135,14 +130,14 @@ def test_live_session_changes_are_acked_within_a_setpoint_period_and_logged(mana
     estop = m.emergency_stop("console test")["el-test"]
     assert estop.accepted, estop.message
     # the protocol gives up, the last motion is recorded, the session ends as stopped
-    wait_until(lambda: m.session("el-test").state == "stopped", 3, "the session to end")
+    wait_until(lambda: m.session("el-test").state is SessionState.STOPPED, 3, "the session to end")
     assert m.devices()[0].session_id is None
-    assert m.devices()[0].state == "emergency stop"  # the device stays held
+    assert m.devices()[0].state is DeviceState.EMERGENCY_STOP  # the device stays held
     with pytest.raises(SessionError, match="no session"):
         m.resume("el-test", "therapist A")
     cleared = m.clear_emergency_stop("el-test", "therapist A")
     assert cleared.accepted, cleared.message
-    wait_until(lambda: m.devices()[0].state == "stopped", 2, "the e-stop to clear")
+    wait_until(lambda: m.devices()[0].state is DeviceState.STOPPED, 2, "the e-stop to clear")
 
     with m.reading() as conn:
         session = store.get_session(conn, view.session_id)
@@ -192,9 +187,10 @@ def test_session_completes_by_itself_and_frees_the_device(manager):
     elbow(m)
     view = m.start_session("el-test", "P-01", "elbow_assist",
                            {"reps": 1, "rest_s": 0.0}, started_by="therapist A")
-    wait_until(lambda: m.session("el-test").state != "running", 10, "the session to end")
+    wait_until(lambda: m.session("el-test").state is not SessionState.RUNNING, 10,
+               "the session to end")
     final = m.session("el-test")
-    assert final.state == "completed" and final.repetition == 1
+    assert final.state is SessionState.COMPLETED and final.repetition == 1
     assert not m.has_session("el-test")
     with m.reading() as conn:
         assert store.get_session(conn, view.session_id).status == "completed"
@@ -266,7 +262,7 @@ def test_zenoh_device_session_is_recorded_in_session_ticks(manager):
         wait_until(lambda: m.recent("el-zenoh").written > 700, 5, "0.7 s of telemetry")
         device = m.devices()[0]
         assert (device.source, device.kind, device.simulated) == ("zenoh", "elbow", True)
-        assert device.state == "idle (holding)"  # no session: the watchdog hold is its rest
+        assert device.state is DeviceState.IDLE_HOLDING  # no session: the watchdog hold is its rest
         view = m.start_session("el-zenoh", "P-01", "elbow_assist", {},
                                started_by="therapist A")
         time.sleep(1.0)
@@ -275,7 +271,8 @@ def test_zenoh_device_session_is_recorded_in_session_ticks(manager):
         time.sleep(0.3)
         estop = m.emergency_stop("console test")["el-zenoh"]
         assert estop.accepted, estop.message
-        wait_until(lambda: m.session("el-zenoh").state == "stopped", 3, "the session to end")
+        wait_until(lambda: m.session("el-zenoh").state is SessionState.STOPPED, 3,
+                   "the session to end")
         wait_until(lambda: any(b"estop" in p for _, p in published), 3, "the e-stop event")
     finally:
         del events_handle
@@ -344,14 +341,14 @@ def test_a_relaunched_device_takes_the_patient_and_others_keep_running(manager):
         assert after is not before  # a new process
         assert after.info.model_parameters["forearm_mass"] > default_mass * 1.2
         time.sleep(0.5)
-        assert m.session("el-proc").state == "running"
+        assert m.session("el-proc").state is SessionState.RUNNING
         with m.reading() as conn:
             model = store.get_session(conn, view.session_id).model
             assert model["parameters"]["forearm_mass"] == after.info.model_parameters[
                 "forearm_mass"]
             events = [e.kind for e in store.list_events(conn, running.session_id)]
         assert took > 0.5  # the restart outlasted the device watchdog (0.5 s) ...
-        assert "watchdog" not in events and m.session("el-test").state == "running"
+        assert "watchdog" not in events and m.session("el-test").state is SessionState.RUNNING
         m.stop("el-proc", "therapist B")
     finally:
         simulators.close()

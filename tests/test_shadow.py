@@ -15,8 +15,8 @@ import numpy as np
 import pytest
 
 from fmus.devices import device as device_spec
-from server.device_host import device_info, make_device, rows_to_samples, sensor_names
-from server.protocol import DeviceInfo, ProtocolError
+from server.device_host import device_info, make_device, sensor_names
+from server.protocol import DeviceInfo, ProtocolError, rows_to_samples
 from server.shadow import (
     DEFAULT_HORIZON_S,
     DEFAULT_THRESHOLD_RAD,
@@ -215,8 +215,9 @@ def test_the_server_shadows_a_device_that_is_not_simulated_here(tmp_path):
     import sys
     import time as _time
 
+    from server.directory_bridge import DirectoryBridge
     from server.protocol import new_opaque_id
-    from server.session_manager import DirectoryBridge, SessionManager
+    from server.session_manager import SessionManager
     from server.shadow import decode_shadow, shadow_key
     from server.transport import ZenohTransport, free_tcp_port, tcp_endpoint, zenoh_config
 

@@ -2,8 +2,8 @@
 history. Every browser sees the same console (server.gui and server.scene are shared), so
 a change made in one appears in the others; notifications go to every browser.
 
-    therapist ─ click/slider ─▶ callback (viser thread pool) ─▶ SessionManager ─▶ device ─▶ Ack
-    SessionManager ─ notices, state changes ─▶ queue ─▶ view thread ─▶ notifications, controls
+    therapist ─ click/slider ─▶ callback (viser thread pool) ─▶ backend ─▶ device ─▶ Ack
+    backend ─ notices, state changes ─▶ queue ─▶ view thread ─▶ notifications, controls
     RecentTelemetry ─▶ view thread (30 Hz) ─▶ TwinScene (3D) · LivePlots (10 Hz) · status (2 Hz)
     store (own connection per read) ─▶ History tab: sessions table, Plotly trends, CSV exports
 
@@ -31,18 +31,18 @@ import viser
 
 from fmus.anthropometry import Patient as Body
 from fmus.devices import DEVICES
-from server.demo_devices import DeviceLaunch, LaunchState
-from server.session_manager import (
+from server.backend import (
+    ConsoleBackend,
     DeviceView,
     Notice,
     SessionError,
-    SessionManager,
+    SessionState,
     SessionView,
-    protocols_for,
 )
+from server.demo_devices import DeviceLaunch, LaunchState
 from sessions import export, store
 from sessions.demo_patient import DEMO_PATIENT
-from sessions.protocols import PROTOCOLS
+from sessions.protocols import PROTOCOLS, protocols_for
 from sessions.protocols.base import ParameterSpec
 from twin.plots import LivePlots, empty_figure, sessions_table, trend_figure, trend_summary
 from twin.scene import TwinScene, camera_view, pose_from_row
@@ -115,7 +115,7 @@ def patient_label(p: store.Patient, show_names: bool) -> str:
 class Console:
     """The viser app. `start()` builds the page and the view thread; `close()` stops them."""
 
-    def __init__(self, server: viser.ViserServer, manager: SessionManager, *,
+    def __init__(self, server: viser.ViserServer, manager: ConsoleBackend, *,
                  launches: Callable[[], Sequence[DeviceLaunch]] | None = None) -> None:
         """`launches`: the demo device processes this server started (shown as starting
         or failed until they stream)."""
@@ -282,7 +282,7 @@ class Console:
 
     def _live_session(self) -> SessionView | None:
         view = self._session()
-        if view is None or view.state in ("completed", "stopped", "aborted"):
+        if view is None or view.state.ended:
             return None
         return view
 
@@ -404,7 +404,7 @@ class Console:
         rows = ["| device | kind | state | connection | session |", "|---|---|---|---|---|"]
         for d in devices:
             session = "–" if d.session_id is None else str(d.session_id)
-            rows.append(f"| {d.device_id} | {kind_label(d.kind)} | {d.state} | "
+            rows.append(f"| {d.device_id} | {kind_label(d.kind)} | {d.state.label} | "
                         f"{d.connection} | {session} |")
         known = {d.device_id for d in devices}
         pending = [launch for launch in self.launches() if launch.device_id not in known
@@ -594,7 +594,7 @@ class Console:
 
     def _sync_assist(self, device: DeviceView, view: SessionView | None) -> None:
         """Show the device-confirmed values; enable the controls only while a session runs."""
-        live = view is not None and view.state not in ("completed", "stopped", "aborted")
+        live = view is not None and not view.state.ended
         for joint, slider in self._assist_handles.items():
             slider.disabled = not live
             if view is not None and live:
@@ -726,12 +726,12 @@ class Console:
 
     def _sync_buttons(self, device: DeviceView | None, live: SessionView | None) -> None:
         running = live is not None
-        held = running and live.state in ("emergency stop", "safe stop")
-        device_held = device is not None and device.state in ("emergency stop", "safe stop")
+        held = running and live.state.held
+        device_held = device is not None and device.state.held
         self.start_button.visible = not running
         self.start_button.disabled = device is None or self.sel.protocol is None or device_held
-        self.pause_button.visible = running and live.state == "running"
-        self.resume_button.visible = running and live.state == "paused"
+        self.pause_button.visible = running and live.state is SessionState.RUNNING
+        self.resume_button.visible = running and live.state is SessionState.PAUSED
         self.stop_button.visible = running
         self.clear_button.visible = held or device_held
 
@@ -743,19 +743,19 @@ class Console:
             return "  \n".join(["**No device yet.** Waiting for devices on the network…",
                                 *starting])
         parts = [f"**{device.device_id}** · {kind_label(device.kind)} · "
-                 f"**{device.state}**"]
+                 f"**{device.state.label}**"]
         patient = self._patient()
         if live is not None:
             reps = live.parameters.get("reps")
             of = f"/{reps}" if reps is not None else ""
             parts.append(f"session **{live.session_id}** ({live.patient_code}) · {live.title} · "
-                         f"{live.state} · repetition {live.repetition}{of} · phase "
+                         f"{live.state.label} · repetition {live.repetition}{of} · phase "
                          f"**{live.phase}** · {live.time_s:.1f} s")
         else:
             if patient is not None:
                 parts.append(f"patient **{patient_label(patient, self.sel.show_names)}**")
             if view is not None:
-                parts.append(f"last session {view.session_id}: {view.state}")
+                parts.append(f"last session {view.session_id}: {view.state.label}")
         pose = self.scene.last_pose if self.scene is not None else None
         if pose is not None and pose.com is not None:  # a device that reports its CoM
             x, y = pose.com
@@ -848,5 +848,5 @@ def _failure_text(launch: DeviceLaunch) -> str:
             f"```\n{stderr}\n```")
 
 
-def start_console(server: viser.ViserServer, manager: SessionManager) -> Console:
+def start_console(server: viser.ViserServer, manager: ConsoleBackend) -> Console:
     return Console(server, manager).start()

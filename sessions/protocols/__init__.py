@@ -19,3 +19,8 @@ def protocol_class(name: str) -> type[Protocol]:
     if name not in PROTOCOLS:
         raise ProtocolError(f"unknown protocol {name!r}; known: {', '.join(PROTOCOLS)}")
     return PROTOCOLS[name]
+
+
+def protocols_for(kind: str) -> list[str]:
+    """Names of the protocols that run on a device kind."""
+    return [name for name, cls in PROTOCOLS.items() if kind in cls.kinds]

@@ -1,0 +1,143 @@
+"""The Zenoh devices a DeviceDirectory finds, as live devices of the SessionManager; and
+for each real (not simulated) device its shadow twin. Session events also go out on the
+network here, for clients other than this console."""
+
+from __future__ import annotations
+
+import logging
+import threading
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+
+from server.backend import Notice, SessionError
+from server.live_devices import RemoteLiveDevice
+from server.session_manager import SessionManager
+from sessions import store
+
+log = logging.getLogger(__name__)
+
+
+class DirectoryBridge:
+    """Every device a DeviceDirectory finds becomes a RemoteLiveDevice of the manager.
+
+    `relaunch(device_id, patient, seed)`, when given, restarts a simulated device this
+    server launched, for the patient, and returns its new RemoteDevice; while it runs the
+    device's disappearance is expected and not reported as a lost device.
+    """
+
+    def __init__(self, manager: SessionManager,
+                 relaunch: Callable[[str, store.Patient, int], Any] | None = None) -> None:
+        self.manager = manager
+        self.relaunch = relaunch
+        self.directory: Any = None
+        self.restarting: set[str] = set()
+        self._devices: dict[str, RemoteLiveDevice] = {}
+        self._shadows: dict[str, Any] = {}  # device id -> ShadowService, real devices only
+        self._transport: Any = None
+        self._lock = threading.Lock()
+
+    def open(self, transport: Any, **options: Any) -> Any:
+        from server.directory import DeviceDirectory
+
+        options.setdefault("check_period_s", 0.02)
+        self._transport = transport
+        self.manager.shadow_source = self.predicted
+        self.manager.on_notice(self._publish_session_event)
+        self.directory = DeviceDirectory(transport, on_change=self.on_change,
+                                         on_samples=self.on_samples, on_event=self.on_event,
+                                         **options)
+        return self.directory
+
+    def close(self) -> None:
+        if self.directory is not None:
+            self.directory.close()
+        for shadow in self._shadows.values():
+            shadow.close()
+
+    def _publish_session_event(self, notice: Notice) -> None:
+        """Every session's events also go out on exotwin/session/<id>/events, for any
+        other client (a second console, a logger at another site)."""
+        if notice.session_id is None or self._transport is None:
+            return
+        from server.protocol import encode_event, session_events_key
+
+        event = {"type": notice.kind, "t": notice.time_s or 0.0, "message": notice.message,
+                 "device": notice.device_id}
+        try:
+            self._transport.publish(session_events_key(str(notice.session_id)),
+                                    encode_event(event))
+        except Exception:  # a publishing failure must never disturb the session
+            log.exception("session %s: event not published", notice.session_id)
+
+    def predicted(self, device_id: str) -> np.ndarray | None:
+        shadow = self._shadows.get(device_id)
+        return None if shadow is None else shadow.predicted_angles
+
+    def _shadow_for(self, info: Any) -> None:
+        """Shadow mode: a device not simulated here gets its twin, which publishes what
+        the hardware cannot measure (human torque share, model mismatch)."""
+        if info.simulated or info.device_id in self._shadows or self._transport is None:
+            return
+        from server.shadow import ShadowService
+
+        def flagged(event: Any) -> None:
+            self.manager.notify_device(info.device_id, event.message, kind="shadow")
+
+        try:
+            self._shadows[info.device_id] = ShadowService(self._transport, info,
+                                                          on_event=flagged)
+        except (ValueError, RuntimeError) as exc:
+            log.warning("%s: no shadow twin: %s", info.device_id, exc)
+
+    def on_change(self, status: Any) -> None:
+        device_id = status.device_id
+        if status.state == "gone":
+            if device_id not in self.restarting:
+                self.manager.device_gone(device_id, f"device {device_id} left the network")
+            return
+        if status.state != "live":
+            return
+        remote = self.directory.device(device_id)
+        if remote is None:
+            return
+        with self._lock:
+            live = self._devices.get(device_id)
+            if live is None:
+                live = self._devices[device_id] = RemoteLiveDevice(
+                    remote, remote.info, lambda: self.directory.status(device_id),
+                    self.relaunch if remote.info.simulated else None)
+            elif live.remote is not remote:
+                live.replace_remote(remote, remote.info)
+            self._shadow_for(remote.info)
+        self.manager.add_device(live)
+
+    def on_samples(self, device_id: str, samples: np.ndarray) -> None:
+        live = self._devices.get(device_id)
+        if live is not None and live.remote is self.directory.device(device_id):
+            live.on_samples(samples)
+        shadow = self._shadows.get(device_id)
+        if shadow is not None:
+            shadow.feed(samples)
+
+    def on_event(self, event: Any) -> None:
+        if event.kind in ("appeared", "disappeared") and event.device_id in self.restarting:
+            return
+        if event.kind in ("appeared", "disappeared", "info_failed"):
+            self.manager.notify_device(event.device_id, event.message)
+        elif event.kind in ("lost", "resumed", "gap", "ack_timeout", "restart"):
+            self.manager.notify_device(event.device_id, event.message, kind="connection")
+            if event.kind == "lost" and self.manager.has_session(event.device_id):
+                # Pause the session: the device holds by its own watchdog if it cannot
+                # hear us either. Off the Zenoh thread, since pausing waits for an ack.
+                threading.Thread(target=self._pause_lost, args=(event.device_id,),
+                                 name=f"lost-{event.device_id}", daemon=True).start()
+
+    def _pause_lost(self, device_id: str) -> None:
+        try:
+            ack = self.manager.pause(device_id, "connection watchdog")
+            if not ack.accepted:
+                log.warning("%s: lost; pause not confirmed: %s", device_id, ack.message)
+        except SessionError as exc:
+            log.warning("%s: lost; %s", device_id, exc)

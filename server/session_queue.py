@@ -1,0 +1,98 @@
+"""The session thread's work: typed messages, taken in priority order, then in the order
+they were put (so samples stay in arrival order and a quit comes after what was queued)."""
+
+from __future__ import annotations
+
+import itertools
+import queue
+from collections.abc import Callable
+from concurrent.futures import Future
+from dataclasses import dataclass
+from enum import IntEnum
+from typing import Any, ClassVar
+
+import numpy as np
+
+from sessions.device_interface import Ack
+from sessions.safety import SafetyEvent
+
+
+class Priority(IntEnum):
+    """Lower goes first: a therapist's action reaches the device within one setpoint
+    period however many samples wait to be recorded."""
+
+    ACTION = 0  # calls into the store, settings, the e-stop's record
+    DEVICE_EVENT = 1  # a safety event, before the samples that follow it
+    SAMPLES = 5
+    QUIT = 9  # after everything already queued
+
+
+@dataclass(frozen=True)
+class Call:
+    """Run `fn(conn)` in the session thread; its result or exception goes to `future`."""
+
+    priority: ClassVar[Priority] = Priority.ACTION
+    fn: Callable[[Any], Any]
+    future: Future[Any]
+
+
+@dataclass(frozen=True)
+class ApplySetting:
+    """The latest pending value of one setting (coalesced while it waited)."""
+
+    priority: ClassVar[Priority] = Priority.ACTION
+    key: tuple[str, str, str]  # device id, setting, ''
+
+
+@dataclass(frozen=True)
+class RecordEstop:
+    """An emergency stop the caller already sent: record it with the device's ack."""
+
+    priority: ClassVar[Priority] = Priority.ACTION
+    device_id: str
+    ack: Ack
+    source: str
+
+
+@dataclass(frozen=True)
+class DeviceEvent:
+    """A safety event of a device, at its tick on the device's counter."""
+
+    priority: ClassVar[Priority] = Priority.DEVICE_EVENT
+    device_id: str
+    generation: int
+    tick: int
+    event: SafetyEvent
+
+
+@dataclass(frozen=True)
+class Samples:
+    """Channel rows of a device for its session's runner, with their sample seqs."""
+
+    priority: ClassVar[Priority] = Priority.SAMPLES
+    device_id: str
+    generation: int
+    seqs: np.ndarray
+    rows: np.ndarray
+
+
+@dataclass(frozen=True)
+class Quit:
+    priority: ClassVar[Priority] = Priority.QUIT
+
+
+Message = Call | ApplySetting | RecordEstop | DeviceEvent | Samples | Quit
+
+
+class SessionQueue:
+    """A priority queue of messages; thread-safe."""
+
+    def __init__(self) -> None:
+        self._queue: queue.PriorityQueue[tuple[int, int, Message]] = queue.PriorityQueue()
+        self._order = itertools.count()
+
+    def put(self, message: Message) -> None:
+        self._queue.put((message.priority, next(self._order), message))
+
+    def get(self) -> Message:
+        return self._queue.get()[2]
