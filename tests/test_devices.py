@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import ast
+import math
 import re
 from pathlib import Path
 
@@ -138,3 +139,22 @@ def test_the_check_sees_a_comparison() -> None:
     assert _kind_comparisons('kind == "hip" or name == "elbow_assist"', "probe.py") == []
     assert len(_kind_comparisons('LABELS = {"elbow": 1, "knee_ankle": 2}', "probe.py")) == 1
     assert _kind_comparisons('GAIN = {"elbow": 1.0, "knee": 2.0}', "probe.py") == []
+
+
+@pytest.mark.parametrize("kind", KINDS)
+def test_link_angles_and_joint_convention_agree_with_the_urdf(kind: str) -> None:
+    """The drawing's link angles (from telemetry angles) are the URDF's forward kinematics
+    at the joint values the convention gives: the console and the model see one pose."""
+    import pinocchio as pin
+
+    spec = device(kind)
+    rigid = spec.rigid_body(spec.default_parameters())
+    rng = np.random.default_rng(3)
+    for _ in range(5):
+        angles = rng.uniform(0.2, 1.4, len(spec.joints))
+        q = spec.to_rigid(angles, np.zeros_like(angles), np.zeros_like(angles))[0]
+        pin.forwardKinematics(rigid.model, rigid.data, q)
+        world = [math.atan2(rigid.data.oMi[i].rotation[2, 0], rigid.data.oMi[i].rotation[0, 0])
+                 for i in range(1, rigid.model.njoints)]
+        drawn = spec.link_angles(angles)
+        np.testing.assert_allclose(np.angle(np.exp(1j * (drawn - world))), 0.0, atol=1e-12)
