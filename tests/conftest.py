@@ -1,13 +1,19 @@
-"""Shared fixtures: the FMUs are built once (make test builds them first)."""
+"""Shared fixtures: the FMUs are built once (make test builds them first); child processes
+and Zenoh sessions a test opens are closed after it whatever happens."""
 
 from __future__ import annotations
 
+import sys
+from collections.abc import Callable, Iterator
 from pathlib import Path
 
 import pytest
+import zenoh
 
 from fmus.build import build_all, fmu_dir
 from fmus.devices import DEVICES
+from server.transport import ZenohTransport
+from tests.support import Child
 
 
 @pytest.fixture(scope="session")
@@ -17,3 +23,34 @@ def built_fmus() -> dict[str, Path]:
     if not all(p.exists() for p in paths.values()):
         build_all()
     return paths
+
+
+@pytest.fixture
+def spawn() -> Iterator[Callable[..., Child]]:
+    """`spawn(*args)` runs `python *args` from the checkout as a `Child`; every child is
+    stopped (stdin closed, then killed if need be) after the test, last first."""
+    children: list[Child] = []
+
+    def start(*args: str) -> Child:
+        child = Child([sys.executable, *args])
+        children.append(child)
+        return child
+
+    yield start
+    for child in reversed(children):
+        child.stop()
+
+
+@pytest.fixture
+def transports() -> Iterator[Callable[[zenoh.Config], ZenohTransport]]:
+    """`transports(config)` opens a ZenohTransport that is closed after the test."""
+    opened: list[ZenohTransport] = []
+
+    def open_(config: zenoh.Config) -> ZenohTransport:
+        transport = ZenohTransport.open(config)
+        opened.append(transport)
+        return transport
+
+    yield open_
+    for transport in reversed(opened):
+        transport.close()

@@ -1,15 +1,25 @@
-"""Helpers the tests share (fixtures built on them live in tests/conftest.py).
+"""Helpers the tests share (the fixtures built on them live in tests/conftest.py).
 
 Waiting is on conditions: `wait_until` polls until the condition holds and fails with what
-it waited for; the timeout only bounds a test that would otherwise hang."""
+it waited for, and `Child.expect` waits for a line; their timeouts only bound a test that
+would otherwise hang."""
 
 from __future__ import annotations
 
+import json
+import os
+import queue
+import signal
+import subprocess
+import sys
+import threading
 import time
-from collections.abc import Callable
-from typing import TypeVar
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any, TypeVar
 
 T = TypeVar("T")
+REPO = Path(__file__).resolve().parents[1]
 
 
 def wait_until(condition: Callable[[], T], timeout_s: float, what: str,
@@ -24,3 +34,105 @@ def wait_until(condition: Callable[[], T], timeout_s: float, what: str,
         if time.monotonic() > deadline:
             raise AssertionError(f"timed out after {timeout_s} s waiting for {what}")
         time.sleep(poll_s)
+
+
+class Child:
+    """A subprocess of the checkout whose stdout lines are read on a thread, so that
+    waiting for a line can fail instead of hanging. Its stdin stays open: the helper
+    processes of the tests stop when it closes."""
+
+    def __init__(self, argv: Sequence[str]) -> None:
+        env = dict(os.environ, PYTHONPATH=str(REPO), PYTHONUNBUFFERED="1")
+        self.proc = subprocess.Popen(list(argv), stdin=subprocess.PIPE,
+                                     stdout=subprocess.PIPE, text=True, env=env, cwd=REPO)
+        self.lines: queue.Queue[str] = queue.Queue()
+        threading.Thread(target=self._read, daemon=True).start()
+
+    def _read(self) -> None:
+        assert self.proc.stdout is not None
+        for line in self.proc.stdout:
+            self.lines.put(line.strip())
+
+    def expect(self, prefix: str, timeout_s: float = 10.0) -> str:
+        """The next line that starts with `prefix` (earlier lines are dropped)."""
+        deadline = time.monotonic() + timeout_s
+        while True:
+            try:
+                line = self.lines.get(timeout=max(0.0, deadline - time.monotonic()))
+            except queue.Empty:
+                raise AssertionError(f"{self.proc.args[1:3]} did not print {prefix!r} "
+                                     f"(exit {self.proc.poll()})") from None
+            if line.startswith(prefix):
+                return line
+
+    def expect_event(self, event: str, timeout_s: float = 15.0) -> dict[str, Any]:
+        """The next JSON line whose "event" is `event`."""
+        deadline = time.monotonic() + timeout_s
+        while True:
+            line = self.expect("{", max(0.0, deadline - time.monotonic()))
+            doc = json.loads(line)
+            if doc.get("event") == event:
+                return doc
+
+    def close_stdin(self) -> None:
+        assert self.proc.stdin is not None
+        self.proc.stdin.close()
+
+    def stop(self, timeout_s: float = 3.0) -> None:
+        """Close stdin (a clean stop) and wait; kill what does not stop."""
+        if self.proc.poll() is None:
+            try:
+                self.close_stdin()
+                self.proc.wait(timeout=timeout_s)
+            except (OSError, subprocess.TimeoutExpired):
+                self.proc.kill()
+                self.proc.wait(timeout=timeout_s)
+
+
+class ServeProcess:
+    """The real `exotwin serve` on a port of its choosing, its store and its output (a file,
+    not a pipe: a full pipe would stall the server) in `tmp`."""
+
+    def __init__(self, tmp: Path, kinds: Sequence[str],
+                 env: dict[str, str] | None = None) -> None:
+        self.db = tmp / "exotwin.sqlite"
+        self.log = tmp / "serve.log"
+        with open(self.log, "w") as out:
+            self.proc = subprocess.Popen(
+                [sys.executable, "-m", "server.cli", "serve", "--port", "0",
+                 "--db", str(self.db), "--demo-kinds", ",".join(kinds)],
+                stdout=out, stderr=subprocess.STDOUT, text=True, cwd=REPO,
+                env={**os.environ, **(env or {})})
+
+    def events(self, kind: str) -> list[dict[str, Any]]:
+        """Its JSON lines of this "event" kind so far ("ready", "device")."""
+        docs = []
+        for line in self.log.read_text().splitlines():
+            if line.startswith("{") and line.endswith("}"):
+                doc = json.loads(line)
+                if doc.get("event") == kind:
+                    docs.append(doc)
+        return docs
+
+    def url(self) -> str | None:
+        """The console's URL once it is up; AssertionError if serve exited."""
+        assert self.proc.poll() is None, f"serve exited: {self.log.read_text()[-3000:]}"
+        ready = self.events("ready")
+        return ready[0]["url"] if ready else None
+
+    def device_states(self) -> dict[str, str]:
+        """Demo device id → "ready" or "failed", for those that reported."""
+        return {d["device_id"]: d["state"] for d in self.events("device")}
+
+    def stop(self) -> int | None:
+        """SIGTERM, as a service manager stops it; its exit code (None: it had to be
+        killed)."""
+        if self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGTERM)
+            try:
+                return self.proc.wait(60)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait(10)
+                return None
+        return self.proc.returncode

@@ -17,7 +17,7 @@ import pytest
 from server import cli, cli_sessions
 from server.config import ZenohOptions, db_path
 from server.protocol import alive_key
-from server.transport import ZenohTransport, free_tcp_port, tcp_endpoint, zenoh_config
+from server.transport import free_tcp_port, tcp_endpoint, zenoh_config
 from sessions import store
 from tests.support import wait_until
 
@@ -158,28 +158,21 @@ def test_the_documented_router_set_ups_load_as_config_files(tmp_path):
         assert json.loads(conf.get_json("scouting/multicast/enabled")) is False
 
 
-def test_a_device_runs_on_a_config_file(tmp_path):
+def test_a_device_runs_on_a_config_file(tmp_path, spawn, transports):
     """`exotwin device --zenoh-config FILE` really uses the file: it listens where the file
     says, and a server that connects there sees the device's liveliness token."""
     endpoint = tcp_endpoint(free_tcp_port())
     path = _write(tmp_path / "device.json5", json.dumps({
         "mode": "peer", "listen": {"endpoints": [endpoint]},
         "scouting": {"multicast": {"enabled": False}}}))
-    proc = subprocess.Popen([sys.executable, "-m", "server.cli", "device", "--sim", "elbow",
-                             "--id", "el-config", "--zenoh-config", path, "--duration", "60",
-                             "--stop-on-stdin-eof"], stdin=subprocess.PIPE,
-                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
-                            cwd=REPO)
-    transport = ZenohTransport.open(zenoh_config(connect=[endpoint]))
+    device = spawn("-m", "server.cli", "device", "--sim", "elbow", "--id", "el-config",
+                   "--zenoh-config", path, "--duration", "60", "--stop-on-stdin-eof")
+    device.expect_event("ready", 60)
     alive: list[tuple[str, bool]] = []
-    handle = transport.subscribe_liveliness(alive_key("el-config"),
-                                            lambda k, up: alive.append((k, up)))
+    server = transports(zenoh_config(connect=[endpoint]))
+    handle = server.subscribe_liveliness(alive_key("el-config"),
+                                         lambda key, up: alive.append((key, up)))
     try:
-        wait_until(lambda: (alive_key("el-config"), True) in alive or proc.poll() is not None,
-                   60, "the device's token")
-        assert (alive_key("el-config"), True) in alive, proc.stderr.read()  # type: ignore
+        wait_until(lambda: (alive_key("el-config"), True) in alive, 30, "the device's token")
     finally:
         handle.close()
-        transport.close()
-        proc.stdin.close()  # type: ignore[union-attr]
-        proc.wait(30)

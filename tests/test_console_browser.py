@@ -14,11 +14,11 @@ test's wall clock. Needs /usr/bin/chromium (apt-get install chromium).
 
 from __future__ import annotations
 
+import functools
 import json
 import math
 import os
 import subprocess
-import sys
 import tempfile
 import time
 from collections.abc import Callable, Iterator
@@ -29,6 +29,7 @@ import pytest
 
 from sessions import store
 from sessions.device_interface import SafetyFlag
+from tests import support
 
 CHROMIUM = "/usr/bin/chromium"
 LAUNCH_FLAGS = ["--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
@@ -45,15 +46,8 @@ sync_api = pytest.importorskip("playwright.sync_api")
 MEASURED: dict[str, float] = {}
 
 
-def wait_until(condition: Callable[[], object], timeout_s: float, what: str) -> object:
-    deadline = time.monotonic() + timeout_s
-    while True:
-        value = condition()
-        if value:
-            return value
-        if time.monotonic() > deadline:
-            raise AssertionError(f"timed out after {timeout_s} s waiting for {what}")
-        time.sleep(0.05)
+# Page and store reads are heavy: poll them at 20 Hz.
+wait_until = functools.partial(support.wait_until, poll_s=0.05)
 
 
 # --------------------------------------------------------------------------- fixtures
@@ -84,24 +78,13 @@ class Console:
 @pytest.fixture(scope="module")
 def console(built_fmus) -> Iterator[Console]:
     tmp = Path(tempfile.mkdtemp(prefix="exotwin-browser-"))
-    db = tmp / "exotwin.sqlite"
-    log = tmp / "serve.log"  # a file, not a pipe: a full pipe would stall the server
-    with open(log, "w") as out:
-        proc = subprocess.Popen(
-            [sys.executable, "-m", "server.cli", "serve", "--port", "0", "--db", str(db),
-             "--demo-kinds", "elbow"],
-            stdout=out, stderr=subprocess.STDOUT, text=True,
-            cwd=Path(__file__).resolve().parents[1])
+    serve = support.ServeProcess(tmp, ["elbow"])
     try:
         def ready() -> str | None:
             """The console's URL once the console and its elbow device are up (the
             console comes up first; the device shows as starting until it streams)."""
-            events = [json.loads(line) for line in log.read_text().splitlines()
-                      if line.startswith("{") and line.endswith("}")]
-            assert proc.poll() is None, f"server exited: {log.read_text()}"
-            devices = [e for e in events if e.get("event") == "device"]
-            assert all(e["state"] == "ready" for e in devices), devices
-            url = next((e["url"] for e in events if e.get("event") == "ready"), None)
+            url, devices = serve.url(), serve.device_states()
+            assert set(devices.values()) <= {"ready"}, serve.events("device")
             return url if devices else None
 
         url = wait_until(ready, 60, "the server to be ready")
@@ -115,18 +98,14 @@ def console(built_fmus) -> Iterator[Console]:
             page.goto(url)
             page.get_by_role("button", name="EMERGENCY STOP").wait_for(timeout=30_000)
             MEASURED["page_load_s"] = time.monotonic() - started
-            yield Console(proc, url, db, page, context)
+            yield Console(serve.proc, url, serve.db, page, context)
             context.close()
     finally:
-        proc.terminate()  # SIGTERM, as a service manager stops it
-        try:
-            code = proc.wait(20)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            code = None
+        code = serve.stop()
         print("\nmeasured:", json.dumps({k: round(v, 4) for k, v in MEASURED.items()}))
-    assert code == 0, log.read_text()[-3000:]  # a clean shutdown ...
-    assert "Traceback" not in log.read_text(), log.read_text()[-3000:]  # ... without errors
+    log = serve.log.read_text()
+    assert code == 0, log[-3000:]  # a clean shutdown ...
+    assert "Traceback" not in log, log[-3000:]  # ... without errors
 
 
 # --------------------------------------------------------------------------- page helpers

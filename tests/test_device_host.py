@@ -8,13 +8,9 @@ closes their stdin and after a hard --duration whatever happens.
 
 from __future__ import annotations
 
-import json
 import os
-import queue
 import signal
 import struct
-import subprocess
-import sys
 import threading
 import time
 from collections.abc import Callable
@@ -50,74 +46,29 @@ from server.transport import (
     zenoh_config,
 )
 from sessions.device_interface import ControlMode, RunState
+from tests.support import Child, wait_until
 
 REPO = Path(__file__).resolve().parents[1]
 DEVICE_LIFETIME_S = 30.0
 
 
-def wait_until(predicate: Callable[[], bool], timeout_s: float, what: str) -> None:
-    deadline = time.monotonic() + timeout_s
-    while not predicate():
-        if time.monotonic() > deadline:
-            raise AssertionError(f"timed out after {timeout_s} s waiting for {what}")
-        time.sleep(0.005)
-
-
-class DeviceProcess:
-    """`python -m server.cli device` with its JSON stdout lines read on a thread."""
-
-    def __init__(self, *args: str) -> None:
-        env = dict(os.environ, PYTHONPATH=str(REPO), PYTHONUNBUFFERED="1")
-        self.proc = subprocess.Popen(
-            [sys.executable, "-m", "server.cli", "device", *args, "--stop-on-stdin-eof",
-             "--duration", str(DEVICE_LIFETIME_S)],
-            stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True, env=env, cwd=REPO)
-        self.lines: queue.Queue[dict] = queue.Queue()
-        threading.Thread(target=self._read, daemon=True).start()
-
-    def _read(self) -> None:
-        assert self.proc.stdout is not None
-        for line in self.proc.stdout:
-            if line.startswith("{"):
-                self.lines.put(json.loads(line))
-
-    def expect(self, event: str, timeout_s: float = 15.0) -> dict:
-        deadline = time.monotonic() + timeout_s
-        while True:
-            try:
-                doc = self.lines.get(timeout=max(0.0, deadline - time.monotonic()))
-            except queue.Empty:
-                raise AssertionError(f"device did not print {event!r} "
-                                     f"(exit {self.proc.poll()})") from None
-            if doc.get("event") == event:
-                return doc
-
-    def stop(self) -> dict:
-        """Close stdin (a clean stop) and return its final statistics."""
-        assert self.proc.stdin is not None
-        self.proc.stdin.close()
-        doc = self.expect("stopped", 10.0)
-        self.proc.wait(timeout=5)
-        return doc["stats"]
-
-    def kill(self) -> None:
-        if self.proc.poll() is None:
-            self.proc.kill()
-            self.proc.wait(timeout=5)
-
-
 @pytest.fixture
-def spawn_device():
-    procs: list[DeviceProcess] = []
+def spawn_device(spawn: Callable[..., Child]) -> Callable[..., Child]:
+    """`exotwin device ...` as a child process; it stops when its stdin closes, and after
+    DEVICE_LIFETIME_S whatever happens."""
+    def start(*args: str) -> Child:
+        return spawn("-m", "server.cli", "device", *args, "--stop-on-stdin-eof",
+                     "--duration", str(DEVICE_LIFETIME_S))
 
-    def start(*args: str) -> DeviceProcess:
-        proc = DeviceProcess(*args)
-        procs.append(proc)
-        return proc
+    return start
 
-    yield start
-    for proc in procs:
-        proc.kill()
+
+def stop_device(device: Child) -> dict:
+    """Close its stdin (a clean stop) and return its final statistics."""
+    device.close_stdin()
+    doc = device.expect_event("stopped", 10.0)
+    device.proc.wait(timeout=5)
+    return doc["stats"]
 
 
 class Recorder:
@@ -402,7 +353,7 @@ def test_discovered_device_streams_without_gaps_and_obeys_commands(spawn_device)
     transport, directory = open_directory(zenoh_config(listen=[endpoint]), rec)
     try:
         proc = spawn_device("--sim", "elbow", "--id", "el-1", "--connect", endpoint)
-        proc.expect("ready")
+        proc.expect_event("ready")
         remote = directory.wait_for("el-1", timeout_s=10)
         status = directory.status("el-1")
         assert status is not None and (status.kind, status.simulated) == ("elbow", True)
@@ -456,7 +407,7 @@ def test_discovered_device_streams_without_gaps_and_obeys_commands(spawn_device)
         blocked = remote.set_assist_gain(0, 0.5)
         assert not blocked.accepted and remote.last_ack.reason == RefusalReason.ESTOP_ACTIVE
 
-        final = proc.stop()
+        final = stop_device(proc)
         # Every command was applied at the first tick that started after it arrived.
         assert final["commands"] == 6 and final["max_command_delay_ticks"] <= 1
         assert final["batches_dropped"] == 0 and final["encode_errors"] == 0
@@ -470,7 +421,7 @@ def test_discovered_device_streams_without_gaps_and_obeys_commands(spawn_device)
 def test_kill_malformed_payload_and_server_restart(spawn_device):
     device_ep = tcp_endpoint(free_tcp_port())
     proc = spawn_device("--sim", "knee_ankle", "--id", "ka-7", "--listen", device_ep)
-    proc.expect("ready")
+    proc.expect_event("ready")
 
     rec = Recorder()
     transport, directory = open_directory(zenoh_config(connect=[device_ep]), rec)
@@ -521,7 +472,7 @@ def test_a_device_process_with_a_fault_refuses_motion_until_cleared(spawn_device
     transport, directory = open_directory(zenoh_config(listen=[endpoint]), rec)
     try:
         proc = spawn_device("--sim", "elbow", "--id", "el-f", "--connect", endpoint)
-        proc.expect("ready")
+        proc.expect_event("ready")
         remote = directory.wait_for("el-f", timeout_s=10)
         assert remote.start().accepted
         assert remote.set_setpoint([0.6], [0.0]).accepted

@@ -9,66 +9,21 @@ output, an answer from the console), never on a fixed sleep.
 
 from __future__ import annotations
 
-import json
 import logging
 import os
-import signal
 import subprocess
 import sys
 import threading
 import urllib.request
 from collections.abc import Iterator
-from pathlib import Path
 
 import pytest
 import viser
 from websockets.sync.client import connect
 
-from tests.support import wait_until
+from tests.support import ServeProcess, wait_until
 
-REPO = Path(__file__).resolve().parents[1]
 KINDS = ("elbow", "knee_ankle", "sit_to_stand")
-
-
-class ServeProcess:
-    """The real `exotwin serve`, its output in a file (a full pipe would stall it)."""
-
-    def __init__(self, tmp: Path, env: dict[str, str] | None = None) -> None:
-        self.log = tmp / "serve.log"
-        with open(self.log, "w") as out:
-            self.proc = subprocess.Popen(
-                [sys.executable, "-m", "server.cli", "serve", "--port", "0",
-                 "--db", str(tmp / "exotwin.sqlite"), "--demo-kinds", ",".join(KINDS)],
-                stdout=out, stderr=subprocess.STDOUT, text=True, cwd=REPO,
-                env={**os.environ, **(env or {})})
-
-    def events(self, kind: str) -> list[dict]:
-        docs = []
-        for line in self.log.read_text().splitlines():
-            if line.startswith("{") and line.endswith("}"):
-                doc = json.loads(line)
-                if doc.get("event") == kind:
-                    docs.append(doc)
-        return docs
-
-    def url(self) -> str | None:
-        assert self.proc.poll() is None, f"serve exited: {self.log.read_text()[-3000:]}"
-        ready = self.events("ready")
-        return ready[0]["url"] if ready else None
-
-    def device_states(self) -> dict[str, str]:
-        return {d["device_id"]: d["state"] for d in self.events("device")}
-
-    def stop(self) -> int | None:
-        if self.proc.poll() is None:
-            self.proc.send_signal(signal.SIGTERM)
-            try:
-                return self.proc.wait(60)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait(10)
-                return None
-        return self.proc.returncode
 
 
 @pytest.fixture
@@ -96,7 +51,7 @@ def _console_answers(url: str) -> None:
 
 
 def test_the_console_comes_up_on_a_loaded_machine(tmp_path, built_fmus, burners):
-    serve = ServeProcess(tmp_path)
+    serve = ServeProcess(tmp_path, KINDS)
     try:
         url = wait_until(serve.url, 300, "the console's ready line", poll_s=0.1)
         assert url.startswith("http://127.0.0.1:")
@@ -118,7 +73,7 @@ def test_a_device_that_cannot_start_is_reported_not_a_traceback(tmp_path, built_
     one-line error, which serve reports; the console stays up and serve stops cleanly."""
     empty = tmp_path / "no-fmus"
     empty.mkdir()
-    serve = ServeProcess(tmp_path, env={"EXOTWIN_FMU_DIR": str(empty)})
+    serve = ServeProcess(tmp_path, KINDS, env={"EXOTWIN_FMU_DIR": str(empty)})
     try:
         url = wait_until(serve.url, 300, "the console's ready line", poll_s=0.1)
         _console_answers(url)

@@ -7,7 +7,7 @@ from __future__ import annotations
 import math
 import threading
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
@@ -25,16 +25,9 @@ from sessions import store
 from sessions.device_interface import RunState, SafetyFlag
 from sessions.replay import replay_session
 from sessions.simulated.device import SimulatedDevice
+from tests.support import wait_until
 
 DEG = math.pi / 180
-
-
-def wait_until(condition: Callable[[], bool], timeout_s: float, what: str) -> None:
-    deadline = time.monotonic() + timeout_s
-    while not condition():
-        if time.monotonic() > deadline:
-            raise AssertionError(f"timed out waiting for {what}")
-        time.sleep(0.005)
 
 
 @pytest.fixture

@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import time
 
 import numpy as np
 import pytest
@@ -30,6 +29,7 @@ from server.shadow import (
 from server.transport import InMemoryTransport
 from sessions.controllers.bezier import stand_up_trajectory
 from sessions.simulated.device import SimulatedDevice
+from tests.support import wait_until
 
 DEG = math.pi / 180
 
@@ -184,9 +184,8 @@ def test_shadow_service_publishes_per_batch_and_reports_mismatch():
     service = ShadowService(transport, info, on_event=events.append)
     for k in range(0, len(samples), 10):
         service.feed(samples[k:k + 10])
-    deadline = time.monotonic() + 10
-    while service.published < len(samples) // 10 and time.monotonic() < deadline:
-        time.sleep(0.01)
+    wait_until(lambda: service.published >= len(samples) // 10, 10, "every estimate published",
+               poll_s=0.01)
     service.close()
     assert len(received) == len(samples) // 10
     seqs = np.concatenate([d["seq"] for d in received])
@@ -213,7 +212,6 @@ def test_the_server_shadows_a_device_that_is_not_simulated_here(tmp_path):
     estimates on the device's shadow key; a backlash shows up as a notice."""
     import subprocess
     import sys
-    import time as _time
 
     from server.directory_bridge import DirectoryBridge
     from server.protocol import new_opaque_id
@@ -237,16 +235,13 @@ def test_the_server_shadows_a_device_that_is_not_simulated_here(tmp_path):
                                  "--kind", "elbow", "--simulated", "no", "--duration", "3"],
                                 stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
-        deadline = _time.monotonic() + 8
-        while not got and _time.monotonic() < deadline:
-            _time.sleep(0.05)
+        wait_until(lambda: got, 8, "a shadow estimate", poll_s=0.05)
     finally:
         emulator.kill()
         emulator.wait()
         bridge.close()
         manager.close()
         transport.close()
-    assert got, "no shadow estimates were published"
     key, payload = got[-1]
     assert key == shadow_key(device_id)
     assert decode_shadow(payload)

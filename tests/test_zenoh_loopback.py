@@ -12,11 +12,9 @@ import json
 import os
 import queue
 import signal
-import subprocess
 import sys
 import threading
 import time
-from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -59,86 +57,13 @@ from server.transport import (
     tcp_endpoint,
     zenoh_config,
 )
+from tests.support import wait_until
 
 REPO = Path(__file__).resolve().parents[1]
 EMULATOR = REPO / "tests" / "external_device_emulator.py"
 HELPER_LIFETIME_S = 30.0
 BLOCK = zenoh.CongestionControl.BLOCK
-
-
-def wait_until(predicate: Callable[[], bool], timeout_s: float, what: str) -> None:
-    deadline = time.monotonic() + timeout_s
-    while not predicate():
-        if time.monotonic() > deadline:
-            raise AssertionError(f"timed out after {timeout_s} s waiting for {what}")
-        time.sleep(0.005)
-
-
-class Helper:
-    """A subprocess whose stdout lines are read on a thread, so waits can time out."""
-
-    def __init__(self, argv: list[str]) -> None:
-        env = dict(os.environ, PYTHONPATH=str(REPO), PYTHONUNBUFFERED="1")
-        self.proc = subprocess.Popen(
-            argv, stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True, env=env, cwd=REPO
-        )
-        self.lines: queue.Queue[str] = queue.Queue()
-        threading.Thread(target=self._read, daemon=True).start()
-
-    def _read(self) -> None:
-        assert self.proc.stdout is not None
-        for line in self.proc.stdout:
-            self.lines.put(line.strip())
-
-    def expect(self, prefix: str, timeout_s: float = 10.0) -> str:
-        deadline = time.monotonic() + timeout_s
-        while True:
-            try:
-                line = self.lines.get(timeout=max(0.0, deadline - time.monotonic()))
-            except queue.Empty:
-                raise AssertionError(
-                    f"{self.proc.args[1:3]} did not print {prefix!r} (exit {self.proc.poll()})"
-                ) from None
-            if line.startswith(prefix):
-                return line
-
-    def stop(self) -> None:
-        if self.proc.poll() is None:
-            try:
-                assert self.proc.stdin is not None
-                self.proc.stdin.close()
-                self.proc.wait(timeout=3)
-            except (OSError, subprocess.TimeoutExpired):
-                self.proc.kill()
-                self.proc.wait(timeout=3)
-
-
-@pytest.fixture
-def spawn():
-    helpers: list[Helper] = []
-
-    def start(*args: str, script: Path = Path(__file__)) -> Helper:
-        helper = Helper([sys.executable, str(script), *args])
-        helpers.append(helper)
-        return helper
-
-    yield start
-    for helper in reversed(helpers):
-        helper.stop()
-
-
-@pytest.fixture
-def transports():
-    opened: list[ZenohTransport] = []
-
-    def open_(config: zenoh.Config) -> ZenohTransport:
-        t = ZenohTransport.open(config)
-        opened.append(t)
-        return t
-
-    yield open_
-    for t in reversed(opened):
-        t.close()
+HERE = str(Path(__file__))  # the helper processes' roles (see `_main`)
 
 
 def ka_info(device_id: str) -> DeviceInfo:
@@ -243,7 +168,7 @@ def test_liveliness_token_appears_and_vanishes_when_its_process_is_killed(spawn,
     seen: queue.Queue[tuple[str, bool, float]] = queue.Queue()
     server.subscribe_liveliness(ALIVE_ALL, lambda k, a: seen.put((k, a, time.monotonic())))
 
-    helper = spawn("token", endpoint, "ka-doomed")
+    helper = spawn(HERE, "token", endpoint, "ka-doomed")
     helper.expect("READY")
     key, alive, _ = seen.get(timeout=5)
     assert (parse_alive_key(key), alive) == ("ka-doomed", True)
@@ -265,9 +190,9 @@ def test_liveliness_token_appears_and_vanishes_when_its_process_is_killed(spawn,
 
 def test_clients_reach_each_other_only_through_a_router(spawn, transports):
     router_ep = tcp_endpoint(free_tcp_port())
-    router = spawn("router", router_ep)
+    router = spawn(HERE, "router", router_ep)
     router.expect("READY")
-    device = spawn("device", router_ep, "ka-routed")
+    device = spawn(HERE, "device", router_ep, "ka-routed")
     line = device.expect("READY")
     assert "routers=1 peers=0" in line, line
 
@@ -337,8 +262,8 @@ def test_device_written_from_the_document_alone(spawn, transports):
     acks: queue.Queue[Ack] = queue.Queue()
     server.subscribe(ack_key(device_id), lambda k, p: acks.put(decode_ack(p)))
 
-    emulator = spawn("--id", device_id, "--connect", endpoint, "--duration", "20",
-                     script=EMULATOR)
+    emulator = spawn(str(EMULATOR), "--id", device_id, "--connect", endpoint, "--duration",
+                     "20")
     emulator.expect("READY")
     assert liveliness.get(timeout=5) == (device_id, True)  # discovered
 
