@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import collections
 import contextlib
-import enum
 import logging
 import signal
 import subprocess
@@ -24,6 +23,7 @@ from dataclasses import dataclass, field
 from typing import IO, Any
 
 from server.backend import SessionError
+from server.device_launch import DeviceLaunch, LaunchState
 from server.directory_bridge import DirectoryBridge
 from sessions import store
 
@@ -35,23 +35,6 @@ START_TIMEOUT_S = 120.0
 STDERR_LINES_KEPT = 30
 WATCH_PERIOD_S = 0.05
 STOP_WAIT_S = 5.0
-
-
-class LaunchState(enum.Enum):
-    STARTING = "starting"
-    READY = "ready"
-    FAILED = "failed"
-
-
-@dataclass(frozen=True)
-class DeviceLaunch:
-    """What became of one demo device process (what the console and the log show)."""
-
-    device_id: str
-    kind: str
-    state: LaunchState
-    reason: str = ""  # why it failed: its exit code, or that it sent no telemetry
-    stderr: str = ""  # the last lines the process wrote to stderr
 
 
 @dataclass

@@ -30,7 +30,8 @@ import zenoh
 
 from fmus.devices import DEVICES, device
 from server.config import ZenohOptions, db_path
-from server.demo_devices import DeviceLaunch, LaunchState, SimulatorProcesses
+from server.demo_devices import SimulatorProcesses
+from server.device_launch import DeviceLaunch, LaunchState
 from server.directory_bridge import DirectoryBridge
 from server.errors import UsageError, user_input
 from server.live_devices import LocalDevice

@@ -96,7 +96,7 @@ def test_a_device_that_cannot_start_is_reported_not_a_traceback(tmp_path, built_
 def test_the_page_shows_a_failed_device_with_its_stderr(tmp_path, built_fmus, monkeypatch,
                                                         caplog):
     """The same failure as the console's Device tab, status line and events show it."""
-    from server.demo_devices import LaunchState
+    from server.device_launch import LaunchState
     from server.serve import Served, serve
 
     empty = tmp_path / "no-fmus"

@@ -309,7 +309,8 @@ def test_a_relaunched_device_takes_the_patient_and_others_keep_running(manager):
     """serve's demo devices are device_host processes, restarted for each session's
     patient; the restart happens outside the session thread, so a session already running
     on another device is not starved (its device would hold on its watchdog)."""
-    from server.demo_devices import LaunchState, SimulatorProcesses
+    from server.demo_devices import SimulatorProcesses
+    from server.device_launch import LaunchState
 
     m, _ = manager
     m.add_patient("P-TALL", body_mass_kg=95.0, height_m=1.90, sex="male")

@@ -39,7 +39,7 @@ from server.backend import (
     SessionState,
     SessionView,
 )
-from server.demo_devices import DeviceLaunch, LaunchState
+from server.device_launch import DeviceLaunch, LaunchState
 from sessions import export, store
 from sessions.demo_patient import DEMO_PATIENT
 from sessions.protocols import PROTOCOLS, protocols_for
