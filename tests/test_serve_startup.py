@@ -120,7 +120,8 @@ def test_the_page_shows_a_failed_device_with_its_stderr(tmp_path, built_fmus, mo
         assert device_id in table and "exited with code 2" in table and "is not built" in table
         wait_until(lambda: "failed" in console.events_md.content, 30, "the events")
         assert "is not built" in console.events_md.content
-        assert f"{device_id} (elbow assist): failed" in console.status.content
+        wait_until(lambda: f"{device_id} (elbow assist): failed" in console.status.content, 30,
+                   "the status line")
     finally:
         stop.set()
         thread.join(60)
