@@ -138,7 +138,7 @@ class LocalDevice:
         self.joints = self.device.joints
         self.channels = self.device.channels
         self.dt = self.device.dt
-        self.mechanical_range = np.array(self.device.supervisor.limits.mechanical_range)
+        self.mechanical_range = np.array(self.device.limits.mechanical_range)
         self.generation = 0
         self.resyncs = 0
         self._held = False

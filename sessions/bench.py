@@ -3,7 +3,13 @@
 Prints numbers; asserts nothing. For each device, on the same FMU and the
 same protocol:
   - our headless session: real-time factor with controller, supervisor,
-    simulated patient and SQLite recording in the loop;
+    simulated patient and SQLite recording in the loop (the virtual-device
+    FMU where the kind has one: firmware and wearer in C, one fmi3DoStep per
+    10-tick batch);
+  - the device loop alone, replaying that session's command timeline: the
+    virtual-device FMU against the Python per-tick loop it replaced (kept
+    here only as the baseline), and the bare plant FMU integrating the same
+    simulated time in one fmi3DoStep (the floor: C integration, no control);
   - the same plant and controller the way a researcher would write them
     without this project: SciPy `solve_ivp` on the model equations between
     control ticks, and a loop calling `fmpy.simulate_fmu` once per tick;
@@ -33,7 +39,10 @@ from fmus.build import fmu_path
 from fmus.devices import DEVICES
 from sessions import store
 from sessions.headless import run_headless
-from sessions.replay import replay_session
+from sessions.plant import Plant
+from sessions.replay import rebuild_device, replay_commands, replay_session
+from sessions.simulated.device import SimulatedDevice
+from sessions.simulated.virtual import DESIGNS
 
 
 @dataclass
@@ -50,15 +59,16 @@ def _patient(conn: object) -> str:
 
 
 def headless_factor(kind: str, protocol: str, settings: dict, folder: Path
-                    ) -> tuple[float, float, int]:
-    """(simulated s, wall s, session id) of one headless session."""
+                    ) -> tuple[float, float, float, int]:
+    """(simulated s, wall s, CPU s of this process, session id) of one headless session.
+    On a shared machine the CPU time is the steadier measure of what a run costs."""
     conn = store.open_store(folder / f"{kind}.sqlite")
     patient = _patient(conn)
-    start = time.perf_counter()
+    start, cpu = time.perf_counter(), time.process_time()
     runner = run_headless(conn, kind, protocol, patient, settings, seed=1)
-    wall = time.perf_counter() - start
+    wall, cpu = time.perf_counter() - start, time.process_time() - cpu
     conn.close()
-    return runner.tick / 1000.0, wall, runner.session_id
+    return runner.tick / 1000.0, wall, cpu, runner.session_id
 
 
 def tick_profile(kind: str, protocol: str, settings: dict, folder: Path) -> dict[str, float]:
@@ -86,6 +96,41 @@ def tick_profile(kind: str, protocol: str, settings: dict, folder: Path) -> dict
                 total += cumulative
         out[label] = total / runner.tick * 1e6
     conn.close()
+    return out
+
+
+def device_loop_factors(kind: str, session_id: int, folder: Path
+                        ) -> dict[str, tuple[float, float]]:
+    """Real-time factors (wall, CPU) of the device loop alone, replaying a stored
+    session's command timeline: the kind's simulated device, the Python per-tick loop,
+    and the bare plant FMU's C integration of the same simulated time (one fmi3DoStep)."""
+    conn = store.open_store(folder / f"{kind}.sqlite")
+    session = store.get_session(conn, session_id)
+    commands = store.list_device_commands(conn, session_id)
+    n = len(store.read_telemetry(conn, session_id).ticks)
+    conn.close()
+    model = session.model
+    out = {}
+    devices = {"device loop": rebuild_device(model)}
+    if kind in DESIGNS:
+        parameters = devices["device loop"].parameters
+        devices["Python per-tick loop (baseline)"] = SimulatedDevice(
+            kind, parameters, devices["device loop"].profile)
+    seconds = n / 1000.0
+
+    def factors(start: float, cpu: float) -> tuple[float, float]:
+        return (seconds / (time.perf_counter() - start), seconds / (time.process_time() - cpu))
+
+    for label, dev in devices.items():
+        start, cpu = time.perf_counter(), time.process_time()
+        replay_commands(dev, commands, n, lambda _tick, _row: True)
+        out[label] = factors(start, cpu)
+        dev.close()
+    plant = Plant(kind, devices["device loop"].parameters, (), (), step=seconds)
+    start, cpu = time.perf_counter(), time.process_time()
+    plant.advance()
+    out["bare plant FMU, C integration (floor)"] = factors(start, cpu)
+    plant.close()
     return out
 
 
@@ -156,10 +201,11 @@ def run_bench(quick: bool = False) -> list[Row]:
             protocol, settings = spec.bench_session[0], dict(spec.bench_session[1])
             if quick:
                 settings["reps"] = 1
-            simulated, wall, session_id = headless_factor(kind, protocol, settings, folder)
+            simulated, wall, cpu, session_id = headless_factor(kind, protocol, settings,
+                                                               folder)
             factor = simulated / wall
             rows.append(Row(f"{kind}: headless real-time factor ({simulated:.0f} s session)",
-                            factor, "×", "target ≥ 100×"))
+                            factor, "×", f"target ≥ 100×; {simulated / cpu:.0f}× per CPU second"))
             conn = store.open_store(folder / f"{kind}.sqlite")
             start = time.perf_counter()
             report = replay_session(conn, session_id)
@@ -167,8 +213,12 @@ def run_bench(quick: bool = False) -> list[Row]:
             conn.close()
             rows.append(Row(f"{kind}: replay of that session", replay_wall, "s",
                             "identical" if report.identical else "DIFFERS"))
-            for part, us in tick_profile(kind, protocol, settings, folder).items():
-                rows.append(Row(f"{kind}: per tick, {part}", us, "µs", "profiled"))
+            for label, (loop, per_cpu) in device_loop_factors(kind, session_id, folder).items():
+                rows.append(Row(f"{kind}: {label}, real-time factor", loop, "×",
+                                f"replaying the session's commands; {per_cpu:.0f}× per CPU s"))
+            if kind not in DESIGNS:  # a Python device loop: where its tick goes
+                for part, us in tick_profile(kind, protocol, settings, folder).items():
+                    rows.append(Row(f"{kind}: per tick, {part}", us, "µs", "profiled"))
             if kind in REFERENCE_LOOPS:
                 rows += REFERENCE_LOOPS[kind](wall / simulated, quick)
     return rows

@@ -12,15 +12,15 @@ from fmus.devices import device
 from sessions import store
 from sessions.protocols import protocol_class
 from sessions.runner import SessionInfo, SessionRunner, model_parameters, profile_dict
-from sessions.simulated.device import SimulatedDevice
+from sessions.simulated.virtual import simulated_device
 from sessions.simulated_patient import PatientProfile
 
 SETTLE_S = 0.5  # recorded after the protocol finishes, so the last motion is complete
 
 
 def simulated_device_for(conn: sqlite3.Connection, kind: str, patient: int | str, seed: int,
-                         strength: float = 1.0, plant: Mapping[str, float] | None = None
-                         ) -> SimulatedDevice:
+                         strength: float = 1.0, plant: Mapping[str, float] | None = None,
+                         options: Mapping[str, Any] | None = None) -> Any:
     """A simulated device scaled to a stored patient, with that patient's
     affected side and a seeded simulated patient; `plant` overrides model
     parameters the session sets (the chair height of a sit-to-stand)."""
@@ -30,22 +30,27 @@ def simulated_device_for(conn: sqlite3.Connection, kind: str, patient: int | str
     profile = PatientProfile(strength=strength, affected_side=record.affected_side,  # type: ignore[arg-type]
                              seed=seed)
     parameters = dataclasses.replace(device(kind).for_patient(body), **(plant or {}))
-    return SimulatedDevice(kind, parameters, profile=profile)
+    return simulated_device(kind, parameters, profile, dict(options or {}))
 
 
 def run_headless(conn: sqlite3.Connection, kind: str, protocol_name: str, patient: int | str,
                  settings: Mapping[str, Any], seed: int = 0, max_duration_s: float = 600.0,
                  progress: Callable[[float, float], None] | None = None,
-                 on_runner: Callable[[SessionRunner, SimulatedDevice], None] | None = None
+                 on_runner: Callable[[SessionRunner, Any], None] | None = None,
+                 strength: float = 1.0, device_options: Mapping[str, Any] | None = None
                  ) -> SessionRunner:
-    """Validate everything first (nothing is written on a bad request), then run."""
+    """Validate everything first (nothing is written on a bad request), then run.
+    `strength` scales the simulated patient's (fraction of a healthy person's);
+    `device_options` go to the simulated device (a virtual device: values of its
+    firmware parameters, e.g. a lower speed cap)."""
     cls = protocol_class(protocol_name)
     if kind not in cls.kinds:
         raise ValueError(f"protocol {protocol_name} does not run on {kind}; it runs on "
                          f"{', '.join(cls.kinds)}")
     store.get_patient(conn, patient)
-    dev = simulated_device_for(conn, kind, patient, seed, plant=cls.plant_parameters(settings))
-    protocol = cls(kind, dev.joints, settings, dev.supervisor.range_of_motion)
+    dev = simulated_device_for(conn, kind, patient, seed, strength,
+                               plant=cls.plant_parameters(settings), options=device_options)
+    protocol = cls(kind, dev.joints, settings, dev.range_of_motion)
     info = SessionInfo(kind=kind, joints=dev.joints, channels=dev.channels,
                        device_id=f"sim-{kind}", simulated=True,
                        control_rate_hz=1.0 / dev.dt,
@@ -59,11 +64,23 @@ def run_headless(conn: sqlite3.Connection, kind: str, protocol_name: str, patien
         runner.begin()
         settle = round(SETTLE_S / dev.dt)
         max_ticks = round(max_duration_s / dev.dt)
+        # A virtual device steps a state batch at a time: the protocol steps on the
+        # batch's last sample, so its commands take effect at the next batch's first
+        # tick. The record ends exactly SETTLE_S after the protocol (samples the last
+        # batch computed beyond that are not recorded). The Python device loop, until
+        # every kind has firmware, steps tick by tick.
+        advance = getattr(dev, "step_batch", None) or (lambda: dev.tick()[None])
         while runner.tick < max_ticks and settle > 0:
-            runner.on_sample(dev.tick())
-            if protocol.done:
+            rows = advance()
+            settling = protocol.done  # a safety event of this batch may have ended it
+            rows = rows[:min(settle if settling else len(rows), max_ticks - runner.tick)]
+            before = runner.tick
+            runner.on_batch(rows)
+            if settling:
+                settle -= len(rows)
+            elif protocol.done:  # it ended at this batch's last sample
                 settle -= 1
-            if progress and runner.tick % 1000 == 0:
+            if progress and runner.tick // 1000 > before // 1000:
                 progress(runner.tick * dev.dt, max_duration_s)
         runner.finish("completed" if protocol.done and not protocol.aborted else "stopped")
     except BaseException:

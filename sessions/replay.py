@@ -27,9 +27,10 @@ from typing import Any
 import numpy as np
 
 from fmus.devices import device as device_spec
+from fmus.virtual_device import BATCH
 from sessions import store
 from sessions.metrics import session_metrics
-from sessions.simulated.device import SimulatedDevice
+from sessions.simulated.virtual import simulated_device
 from sessions.simulated_patient import PatientProfile
 
 
@@ -78,32 +79,40 @@ class ReplayReport:
 
 
 def rebuild_device(model: Mapping[str, Any], device_options: Mapping[str, Any] | None = None,
-                   parameter_overrides: Mapping[str, float] | None = None) -> SimulatedDevice:
+                   parameter_overrides: Mapping[str, float] | None = None) -> Any:
     """The simulated device of a stored session (optionally altered, to ask
     'what if'; an altered replay is expected to diverge)."""
     kind = model["kind"]
     parameters = dataclasses.replace(device_spec(kind).default_parameters(),
                                      **model["parameters"], **(parameter_overrides or {}))
     profile = PatientProfile(**model["patient_profile"])
-    return SimulatedDevice(kind, parameters, profile, options=dict(device_options or {}))
+    return simulated_device(kind, parameters, profile, dict(device_options or {}))
 
 
-def replay_commands(dev: SimulatedDevice, commands: list[store.DeviceCommand], n: int,
+def replay_commands(dev: Any, commands: list[store.DeviceCommand], n: int,
                     on_sample: Callable[[int, np.ndarray], bool],
                     progress: Callable[[float, float], None] | None = None) -> None:
     """Tick the device n times, applying each command before the tick it
-    took effect at; `on_sample(tick, row)` returns False to stop early."""
+    took effect at; `on_sample(tick, row)` returns False to stop early.
+    Stepped a state batch at a time where no command falls inside the batch
+    (a device stepped whole or tick by tick gives the same samples)."""
     by_tick: dict[int, list[store.DeviceCommand]] = defaultdict(list)
     for c in commands:
         by_tick[c.tick].append(c)
-    for k in range(n):
-        for c in by_tick.get(dev.tick_count, ()):
+    inside = {t - k for t in by_tick for k in range(1, BATCH)}  # batch starts to split
+    done = 0
+    while done < n:
+        start = dev.tick_count
+        for c in by_tick.get(start, ()):
             getattr(dev, c.command)(*c.arguments)
-        row = dev.tick()
-        if not on_sample(dev.tick_count, row):
-            return
-        if progress and k % 1000 == 0:
-            progress(k * dev.dt, n * dev.dt)
+        whole = n - done >= BATCH and start not in inside and hasattr(dev, "step_batch")
+        rows = dev.step_batch() if whole else dev.tick()[None]
+        for i, row in enumerate(rows):
+            if not on_sample(start + i + 1, row):
+                return
+        done += len(rows)
+        if progress and done % 1000 < len(rows):
+            progress(done * dev.dt, n * dev.dt)
 
 
 def _metric_differences(conn: sqlite3.Connection, session: store.Session,

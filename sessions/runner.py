@@ -51,7 +51,7 @@ class DeviceLink(TypingProtocol):
 
 def _plain(value: Any) -> Any:
     if isinstance(value, np.ndarray):
-        return [float(v) for v in value]
+        return value.tolist()
     if isinstance(value, np.floating | np.integer):
         return value.item()
     return value
@@ -157,13 +157,32 @@ class SessionRunner:
         self.tick += 1
         if self.writer.append(self.tick, row):
             self._flush_commands()
-        if self.tick % PROTOCOL_EVERY == 0 and not self.protocol.done:
-            self._view.row = row
-            instruction = self.protocol.step(self.tick * self.dt, self._view)
-            for e in self.protocol.drain_events():
-                self._record_event(e.kind, e.message, {"phase": e.phase,
-                                                       "repetition": e.repetition})
-            self._apply(instruction)
+        if self.tick % PROTOCOL_EVERY == 0:
+            self._protocol_step(row)
+
+    def on_batch(self, rows: np.ndarray) -> None:
+        """Record consecutive samples in one go (a device's state batch), stepping
+        the protocol on every 10th as `on_sample` does."""
+        if self.finished or not len(rows):
+            return
+        first = self.tick + 1
+        if self.writer.append_block(first, rows):
+            self._flush_commands()
+        end = first + len(rows)
+        for tick in range(-(-first // PROTOCOL_EVERY) * PROTOCOL_EVERY, end, PROTOCOL_EVERY):
+            self.tick = tick
+            self._protocol_step(rows[tick - first])
+        self.tick = end - 1
+
+    def _protocol_step(self, row: np.ndarray) -> None:
+        if self.protocol.done:
+            return
+        self._view.row = row
+        instruction = self.protocol.step(self.tick * self.dt, self._view)
+        for e in self.protocol.drain_events():
+            self._record_event(e.kind, e.message, {"phase": e.phase,
+                                                   "repetition": e.repetition})
+        self._apply(instruction)
 
     def _flush_commands(self) -> None:
         store.record_device_commands(self.conn, self.session.id, self._commands)

@@ -46,13 +46,14 @@ def main() -> None:
 
     def report(runner, dev) -> None:
         _say(f"running {runner.session_id}")
-        record = runner.on_sample
+        record = runner.on_batch
 
-        def on_sample(row) -> None:
-            record(row)
-            if runner.tick % REPORT_EVERY == 0:
-                _say(f"a {runner.tick}")
-        runner.on_sample = on_sample
+        def on_batch(rows) -> None:
+            before = runner.tick
+            record(rows)
+            if runner.tick // REPORT_EVERY > before // REPORT_EVERY:
+                _say(f"a {runner.tick // REPORT_EVERY * REPORT_EVERY}")
+        runner.on_batch = on_batch
 
     kind, protocol, settings, seed = LONG
     run_headless(conn, kind, protocol, PATIENT["code"], settings, seed=seed, on_runner=report)

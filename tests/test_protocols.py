@@ -8,7 +8,6 @@ under the instruction the protocol gave at that step.
 
 from __future__ import annotations
 
-import dataclasses
 import math
 import sqlite3
 from dataclasses import dataclass
@@ -29,7 +28,6 @@ from sessions.protocols.base import (
 )
 from sessions.protocols.isometric import PUSH_EDGE_S, PUSH_SHARE
 from sessions.protocols.sit_to_stand import TIMEOUT_FACTOR, TIMEOUT_MARGIN_S
-from sessions.simulated_patient import SimulatedPatient
 
 PATIENT = "P-70"
 DT = 1e-3  # s, the control period
@@ -73,15 +71,6 @@ def run(conn: sqlite3.Connection, kind: str, protocol: str, settings: dict[str, 
                store.list_events(conn, sid),
                {m.name: m.value for m in metrics if m.repetition is None}, per_rep,
                {k: p.value for k, p in store.get_protocol_parameters(conn, sid).items()})
-
-
-def weak_patient(strength: float):
-    """on_runner hook: the device's simulated patient replaced by a weaker one."""
-    def hook(runner: Any, dev: Any) -> None:
-        dev.patient = SimulatedPatient(dataclasses.replace(dev.profile, strength=strength),
-                                       dev.joints, dev.physics.patient_sides,
-                                       dev.physics.joint_inertia, dt=dev.dt)
-    return hook
 
 
 @pytest.fixture(scope="module")
@@ -210,7 +199,7 @@ def test_isotonic_load_is_constant_and_opposes_the_resisted_motion(isotonic_elbo
 def test_isotonic_gives_up_on_a_patient_who_cannot_lift(conn):
     # 7.7 N·m of elbow flexion: the forearm's 4.7 N·m at 20° plus the 4 N·m load is more
     r = run(conn, "elbow", "isotonic", {"reps": 1, "period_s": 2.0, "rest_s": 0.0,
-                                        "load_nm": 4.0}, on_runner=weak_patient(0.11))
+                                        "load_nm": 4.0}, strength=0.11)
     (timeout,) = r.of("timeout")
     assert "0 of 1 full sweeps after 2 cued sweeps" in timeout.message
     assert r.metrics["repetitions"] == 0 and not r.of("repetition_end")
@@ -342,7 +331,7 @@ def test_sit_to_stand_phase_times_follow_the_trajectory(sts):
 
 def test_sit_to_stand_times_out_and_holds(conn):
     r = run(conn, "sit_to_stand", "sit_to_stand", {"reps": 1, "rest_s": 0.5},
-            on_runner=weak_patient(0.0))  # the device alone cannot lift the patient
+            strength=0.0)  # the device alone cannot lift the patient
     (timeout,) = r.of("timeout")
     legs = r.phases("legs")[0]
     nominal = stand_up_trajectory("slow").joints[0].segments[0].duration

@@ -2,13 +2,10 @@
 
 from __future__ import annotations
 
-import dataclasses
-
 import pytest
 
 from sessions import store
 from sessions.headless import run_headless
-from sessions.safety import Supervisor
 
 
 @pytest.fixture
@@ -19,12 +16,9 @@ def conn(tmp_path):
 
 
 def test_a_safe_stop_ends_the_protocol_and_the_session_as_stopped(conn):
-    def slow_cap(runner, dev):
-        limits = dataclasses.replace(dev.supervisor.limits, speed_cap=(0.2,))
-        dev.supervisor = Supervisor(limits)  # any real motion trips the speed rule
-
+    # any real motion trips the speed rule of the device's firmware
     runner = run_headless(conn, "elbow", "elbow_assist", "RUN-1", {"reps": 3, "period_s": 2},
-                          on_runner=slow_cap)
+                          device_options={"speed_cap": [0.2]})
     session = store.get_session(conn, runner.session_id)
     assert session.status == "stopped"
     events = store.list_events(conn, runner.session_id)
@@ -39,16 +33,16 @@ def test_a_safe_stop_ends_the_protocol_and_the_session_as_stopped(conn):
 
 def test_therapist_changes_are_logged_with_tick_old_new_and_who(conn):
     def change_midway(runner, dev):
-        original = runner.on_sample
+        original = runner.on_batch
 
-        def on_sample(row):
-            original(row)
-            if runner.tick == 1500:
+        def on_batch(rows):
+            original(rows)
+            if runner.tick == 1500:  # a batch boundary
                 assert runner.change_assist_gain("elbow", 0.9, "dr-ana").accepted
                 assert not runner.change_assist_gain("elbow", 1.5, "dr-ana").accepted
                 assert runner.change_range_of_motion("elbow", 0.4, 1.45, "dr-luis").accepted
 
-        runner.on_sample = on_sample
+        runner.on_batch = on_batch
 
     runner = run_headless(conn, "elbow", "elbow_assist", "RUN-1", {"reps": 1, "period_s": 3},
                           on_runner=change_midway)

@@ -30,7 +30,7 @@ from fmus.anthropometry import Patient
 from fmus.devices import device as device_spec
 from sessions.device_interface import JOINT_FIELDS, Ack, ControlMode, RunState
 from sessions.plant import Plant
-from sessions.safety import SafetyEvent, Supervisor
+from sessions.safety import SafetyEvent, SafetyLimits, Supervisor
 from sessions.simulated.elbow import ElbowPhysics
 from sessions.simulated.knee_ankle import KneeAnklePhysics
 from sessions.simulated.physics import ControlInput, DevicePhysics
@@ -232,6 +232,16 @@ class SimulatedDevice:
 
     def keep_alive(self) -> None:
         self.supervisor.heard_from_session()
+
+    # ------------------------------------------------------------ what a session reads
+
+    @property
+    def limits(self) -> SafetyLimits:
+        return self.supervisor.limits
+
+    @property
+    def range_of_motion(self) -> np.ndarray:
+        return self.supervisor.range_of_motion
 
     # ------------------------------------------------------------ the loop
 

@@ -91,6 +91,11 @@ def wearer_parameters(profile: PatientProfile, joints: tuple[str, ...],
             "wearer_seed": profile.seed}
 
 
+# the protocol's commands: the virtual device's inputs (fmus/virtual_device.py)
+INPUTS = ("setpoint", "setpoint_velocity", "setpoint_count", "mode", "load_torque",
+          "assist_gain", "range_low", "range_high", "range_count", "run_command", "run_count",
+          "estop", "clear_count", "heard_count", "cue_active", "cue_target", "cue_velocity",
+          "cue_push", "repetitions_done")
 _OK = 0
 _FLAG_WATCHDOG = int(SafetyFlag.WATCHDOG)
 
@@ -119,8 +124,6 @@ class VirtualDevice:
         self.tick_count = 0
         self.fault: str | None = None
         self._estop = False
-        self._counters = {"setpoint_count": 0.0, "range_count": 0.0, "run_count": 0.0,
-                          "clear_count": 0.0, "heard_count": 0.0}
         self._open()
 
     # ------------------------------------------------------------ the FMU
@@ -149,6 +152,8 @@ class VirtualDevice:
                                   if k in self._variables}
         values |= wearer_parameters(self.profile, self.joints, design.sides(self.options),
                                     design.joint_inertia(self.parameters))
+        # options naming firmware parameters override their defaults (e.g. speed_cap)
+        values |= {k: v for k, v in self.options.items() if k in self._variables}
         self.set(**values)
         self._fmu.exitInitializationMode()
         width = vd.sample_width(len(self.joints), len(design.sensors))
@@ -156,13 +161,18 @@ class VirtualDevice:
         # the batch read: samples, sample_count, events, event_count, events_lost
         self._batch = self._reader("samples", "sample_count", "events", "event_count",
                                    "events_lost")
-        self._inputs: dict[str, np.ndarray] = {
-            name: np.array(self.get(name)) for name in (
-                "setpoint", "setpoint_velocity", "mode", "load_torque", "assist_gain",
-                "range_low", "range_high", "run_command", "estop", "cue_active",
-                "cue_target", "cue_velocity", "cue_push", "repetitions_done",
-                *self._counters)}
-        self._dirty: set[str] = set()
+        # Every command input in one buffer, sent whole by one fmi3SetFloat64
+        # before the next step when a command changed it.
+        self._in_vrs, in_buffer, _, self._in = self._reader(*INPUTS)
+        self._in_buffer = in_buffer
+        self._slices: dict[str, slice] = {}
+        at = 0
+        for name in INPUTS:
+            self._slices[name] = slice(at, at + self._sizes[name])
+            at += self._sizes[name]
+        self._check(self._get_fn(self._instance, self._in_vrs, len(INPUTS), in_buffer, at),
+                    "reading the inputs")
+        self._dirty = False
         n = len(self.joints)
         self._mechanical = np.array(self.get("mechanical_range")).reshape(n, 2)
         self._command_cap = np.array(self.get("command_cap"))
@@ -207,18 +217,24 @@ class VirtualDevice:
         self._check(self._get_fn(self._instance, vrs, len(names), buffer, total), "get")
         return list(buffer)
 
+    def _input(self, name: str) -> np.ndarray:
+        """An input's values as they will be sent (a view)."""
+        return self._in[self._slices[name]]
+
     def _write(self, name: str, value: Any) -> None:
-        self._inputs[name] = np.atleast_1d(np.asarray(value, float)).copy()
-        self._dirty.add(name)
+        self._in[self._slices[name]] = value
+        self._dirty = True
 
     def _count(self, name: str) -> None:
-        self._counters[name] += 1.0
-        self._write(name, self._counters[name])
+        self._in[self._slices[name]] += 1.0
+        self._dirty = True
 
     def _flush(self) -> None:
         if self._dirty:
-            self.set(**{n: self._inputs[n] for n in self._dirty})
-            self._dirty.clear()
+            n = len(self._in)
+            self._check(self._set_fn(self._instance, self._in_vrs, len(INPUTS), self._in_buffer,
+                                     n), "setting the commands")
+            self._dirty = False
 
     # ------------------------------------------------------------ commands
 
@@ -242,7 +258,7 @@ class VirtualDevice:
         v = np.zeros(n) if values is None else np.asarray(values, float)
         if v.shape != (n,):
             return f"{what} refused: expected {n} values, got {v.size}"
-        if not np.all(np.isfinite(v)):
+        if not all(map(math.isfinite, v.tolist())):
             return f"{what} refused: not a finite number"
         return v
 
@@ -309,7 +325,7 @@ class VirtualDevice:
         if not (np.isfinite(gain) and 0.0 <= gain <= 1.0):
             return self._refuse(f"assist gain for {self.joints[j]} refused: {gain} is outside "
                                 "[0, 1] (0–100 %)")
-        gains = self._inputs["assist_gain"].copy()
+        gains = self._input("assist_gain").copy()
         gains[j] = gain
         self._write("assist_gain", gains)
         return Ack(True, self.tick_count)
@@ -325,7 +341,7 @@ class VirtualDevice:
         if not (np.isfinite(low) and np.isfinite(high)) or low >= high:
             return self._refuse(f"range of motion for {name} refused: need low < high, got "
                                 f"[{low:.3f}, {high:.3f}] rad")
-        lows, highs = self._inputs["range_low"].copy(), self._inputs["range_high"].copy()
+        lows, highs = self._input("range_low").copy(), self._input("range_high").copy()
         before = lows[j], highs[j]
         lows[j], highs[j] = np.clip([low, high], -1e3, 1e3)
         self._write("range_low", lows)
@@ -349,6 +365,11 @@ class VirtualDevice:
             self._emit([event])
             return Ack(True, self.tick_count, event.message)
         return Ack(True, self.tick_count)
+
+    @property
+    def assist_gain(self) -> np.ndarray:
+        """k_g per joint as last commanded."""
+        return self._input("assist_gain").copy()
 
     @property
     def holding(self) -> bool:
@@ -439,11 +460,11 @@ class VirtualDevice:
         rows = np.empty((len(samples), len(self.channels)))
         body = samples.shape[1] - 1
         rows[:, :body] = samples[:, 1:]
-        fields = samples[:, 4:4 + 6 * n].reshape(len(samples), n, 6)
-        human, device = np.abs(fields[:, :, 4]), np.abs(fields[:, :, 3])
-        total = human + device
-        safe = np.where(total > 0, total, 1.0)
-        rows[:, body:] = np.where(total > 0, human / safe, 0.0)
+        human = np.abs(samples[:, 8:4 + 6 * n:6])
+        total = human + np.abs(samples[:, 7:4 + 6 * n:6])
+        share = rows[:, body:]
+        np.divide(human, total, out=share, where=total > 0)
+        share[total == 0] = 0.0
         return rows
 
     def _report(self, events: np.ndarray) -> None:
@@ -482,3 +503,13 @@ class VirtualDevice:
     def close(self) -> None:
         self._fmu.terminate()
         self._fmu.freeInstance()
+
+
+def simulated_device(kind: str, parameters: Any, profile: PatientProfile | None = None,
+                     options: dict[str, Any] | None = None) -> Any:
+    """The simulated device of a kind: its virtual-device FMU where the kind has one,
+    else the Python device loop (sessions/simulated/device.py) until it is ported."""
+    from sessions.simulated.device import SimulatedDevice
+
+    cls = VirtualDevice if kind in DESIGNS else SimulatedDevice
+    return cls(kind, parameters, profile or PatientProfile(), options=dict(options or {}))
