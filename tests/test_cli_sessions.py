@@ -5,19 +5,12 @@ from __future__ import annotations
 import csv
 import io
 import json
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
 
 from sessions import store
-
-
-def exotwin(*args: str, db: Path | None = None) -> subprocess.CompletedProcess:
-    extra = ["--db", str(db)] if db is not None else []
-    return subprocess.run([sys.executable, "-m", "server.cli", *args, *extra],
-                          capture_output=True, text=True, timeout=300)
+from tests.cli_support import exotwin
 
 
 @pytest.fixture(scope="module")

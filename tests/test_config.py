@@ -6,8 +6,6 @@ from __future__ import annotations
 
 import json
 import re
-import subprocess
-import sys
 import threading
 from pathlib import Path
 
@@ -19,15 +17,11 @@ from server.config import ZenohOptions, db_path
 from server.protocol import alive_key
 from server.transport import free_tcp_port, tcp_endpoint, zenoh_config
 from sessions import store
+from tests.cli_support import exotwin
 from tests.support import wait_until
 
 REPO = Path(__file__).resolve().parents[1]
 DOC = REPO / "docs" / "zenoh-routers.md"
-
-
-def exotwin(*args: str, env: dict[str, str] | None = None) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "server.cli", *args], capture_output=True,
-                          text=True, timeout=120, cwd=REPO, env=env)
 
 
 # --------------------------------------------------------------------------- the store
@@ -43,7 +37,7 @@ def test_db_is_the_option_else_the_environment_else_the_default(monkeypatch):
 
 def test_patients_commands_honour_exotwin_db(tmp_path):
     env_db, flag_db = tmp_path / "env.sqlite", tmp_path / "flag.sqlite"
-    env = {"EXOTWIN_DB": str(env_db), "PATH": "/usr/bin:/bin"}
+    env = {"EXOTWIN_DB": str(env_db)}
     added = exotwin("patients", "add", "ENV-1", "--mass", "70", "--height", "1.7", "--sex",
                     "female", env=env)
     assert added.returncode == 0, added.stderr

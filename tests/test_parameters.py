@@ -3,8 +3,6 @@
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
 
 import pytest
 
@@ -12,6 +10,7 @@ from fmus import anthropometry, elbow, knee_ankle, sit_to_stand
 from fmus.anthropometry import Patient
 from fmus.devices import DEVICES
 from fmus.variables import check_parameters
+from tests.cli_support import exotwin
 
 # Table VI.1 of the sit-to-stand thesis: segment masses of a 70 kg patient (kg).
 TABLE_VI_1 = {"head": 4.858, "trunk": 30.422, "upper_arm": 1.897, "forearm": 1.134,
@@ -66,13 +65,8 @@ def test_fmu_start_values_are_the_parameter_set():
             assert getattr(p, name) == value
 
 
-def _exotwin(*args: str) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "server.cli", *args], capture_output=True,
-                          text=True, timeout=120)
-
-
 def test_cli_model_prints_parameters_urdf_and_gravity(tmp_path):
-    out = _exotwin("model", "sit_to_stand", "--patient-mass", "70", "--patient-height", "1.75",
+    out = exotwin("model", "sit_to_stand", "--patient-mass", "70", "--patient-height", "1.75",
                    "--json")
     assert out.returncode == 0, out.stderr
     report = json.loads(out.stdout)
@@ -86,7 +80,7 @@ def test_cli_model_prints_parameters_urdf_and_gravity(tmp_path):
 
 
 def test_cli_fmus_list_json(built_fmus):
-    out = _exotwin("fmus", "list", "--json")
+    out = exotwin("fmus", "list", "--json")
     assert out.returncode == 0, out.stderr
     listing = {item["name"]: item for item in json.loads(out.stdout)}
     assert set(listing) == {"KneeAnkleSEA", "SitToStand", "ElbowAssist"}
@@ -98,7 +92,7 @@ def test_cli_fmus_list_json(built_fmus):
 @pytest.mark.parametrize("args", [["model", "hovercraft"], ["model", "elbow", "--patient-mass",
                                                             "5"]])
 def test_cli_errors_are_one_line_with_exit_code_2(args):
-    out = _exotwin(*args)
+    out = exotwin(*args)
     assert out.returncode == 2
     assert out.stderr.count("\n") == 1 and "error" in out.stderr
 

@@ -5,8 +5,6 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import subprocess
-import sys
 
 import numpy as np
 import pytest
@@ -17,6 +15,7 @@ from sessions.controllers.bezier import stand_up_trajectory
 from sessions.protocols.base import Instruction, ParameterSpec, Protocol
 from sessions.runner import SessionInfo, SessionRunner, model_parameters
 from sessions.simulated.device import SimulatedDevice
+from tests.cli_support import exotwin
 
 
 class _StandUp(Protocol):
@@ -68,8 +67,7 @@ def recorded(tmp_path_factory):
 
 
 def _replay(path, session: int) -> tuple[int, dict]:
-    out = subprocess.run([sys.executable, "-m", "server.cli", "replay", str(session), "--db",
-                          str(path), "--json"], capture_output=True, text=True, timeout=300)
+    out = exotwin("replay", str(session), "--json", db=path)
     return out.returncode, json.loads(out.stdout)
 
 
