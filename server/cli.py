@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 import traceback
 from collections.abc import Callable, Sequence
@@ -228,6 +229,10 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    # Whatever the shell's umask: every file and socket a command creates (the store and its
+    # -wal/-shm, exports, plots, a device's unix socket) is this user's alone, and the demo
+    # device processes inherit it.
+    os.umask(0o077)
     parser = build_parser()
     args = parser.parse_args(argv)
     handler: Callable[[argparse.Namespace], int] = args.handler

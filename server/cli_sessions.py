@@ -1,12 +1,18 @@
 """The `exotwin` commands about patients and sessions: run, patients,
 history, export, replay. Everything is validated before the store is
-touched, so a refused command writes nothing."""
+touched, so a refused command writes nothing. The commands that only read
+(patients list, history, export, replay) open the store with
+`store.open_for_reading`: they never create or migrate a file, and work on
+read-only media. A problem with the store file itself (damaged, locked, a full
+disk) is one line naming the file (`store.file_errors`), not a traceback."""
 
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import sys
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -19,11 +25,16 @@ from sessions.output_file import check_target, store_files
 from sessions.protocols import protocol_class
 
 
-def open_existing(path: Path) -> Any:
-    """Open a store that must already exist (reading commands create nothing)."""
-    if not path.exists():
-        raise UsageError(f"no database at {path}")
-    return store.open_store(path)
+def _on_store(handler: Callable[[argparse.Namespace], int]
+              ) -> Callable[[argparse.Namespace], int]:
+    """A command whose errors about the store file name the file (`store.file_errors`)."""
+
+    @functools.wraps(handler)
+    def command(args: argparse.Namespace) -> int:
+        with store.file_errors(db_path(args.db)):
+            return handler(args)
+
+    return command
 
 
 def parse_settings(pairs: list[str]) -> dict[str, str]:
@@ -56,6 +67,7 @@ class _Progress:
             sys.stderr.write("\n")
 
 
+@_on_store
 def run_command(args: argparse.Namespace) -> int:
     from fmus.devices import device
     from sessions.headless import run_headless
@@ -77,7 +89,7 @@ def run_command(args: argparse.Namespace) -> int:
         raise UsageError("say which patient: --patient ID or --demo-patient")
     path = db_path(args.db)
     if args.patient is not None:
-        conn = open_existing(path)
+        conn = store.open_store(path, create=False)
         patient: int | str = int(args.patient) if args.patient.isdigit() else args.patient
         store.get_patient(conn, patient)
     else:
@@ -103,6 +115,7 @@ def run_command(args: argparse.Namespace) -> int:
     return 0
 
 
+@_on_store
 def patients_command(args: argparse.Namespace) -> int:
     path = db_path(args.db)
     if args.patients_command == "add":
@@ -112,7 +125,7 @@ def patients_command(args: argparse.Namespace) -> int:
                               display_name=args.name, notes=args.notes or "")
         print(p.id if not args.json else json.dumps(_patient_json(p)))
         return 0
-    conn = open_existing(path)
+    conn = store.open_for_reading(path)
     patients = store.list_patients(conn)
     if args.json:
         print(json.dumps([_patient_json(p) for p in patients], indent=2))
@@ -130,8 +143,9 @@ def _patient_json(p: store.Patient) -> dict[str, Any]:
             "created_at": p.created_at.isoformat()}
 
 
+@_on_store
 def history_command(args: argparse.Namespace) -> int:
-    conn = open_existing(db_path(args.db))
+    conn = store.open_for_reading(db_path(args.db))
     patient: int | str = int(args.patient) if args.patient.isdigit() else args.patient
     history = store.patient_history(conn, patient)
     if args.json:
@@ -160,8 +174,9 @@ def history_command(args: argparse.Namespace) -> int:
     return 0
 
 
+@_on_store
 def export_command(args: argparse.Namespace) -> int:
-    conn = open_existing(db_path(args.db))
+    conn = store.open_for_reading(db_path(args.db))
     session_id = args.session
     store.get_session(conn, session_id)
     out = Path(args.out) if args.out else None
@@ -185,10 +200,11 @@ def export_command(args: argparse.Namespace) -> int:
     return 0
 
 
+@_on_store
 def replay_command(args: argparse.Namespace) -> int:
     from sessions.replay import replay_session
 
-    conn = open_existing(db_path(args.db))
+    conn = store.open_for_reading(db_path(args.db))
     progress = _Progress(f"replay of session {args.session}")
     try:
         report = replay_session(conn, args.session, progress=progress)

@@ -1,7 +1,8 @@
 """The patient-history store: one SQLite file (stdlib sqlite3, WAL).
 
-Use `open_store(path)` for every connection: it sets the pragmas, migrates the
-schema forward and marks sessions orphaned by a dead process as aborted. All
+Use `open_store(path)` for every connection that writes: it sets the pragmas, migrates
+the schema forward and marks sessions orphaned by a dead process as aborted; a command
+that only reads uses `open_for_reading(path)`, which never creates or migrates a file. All
 other functions take that connection as first argument. A connection belongs
 to one thread (sqlite3's default check); open one per thread, WAL lets readers
 run beside the single writer.
@@ -22,20 +23,23 @@ ISO 8601 text with microseconds so that text order is time order.
 from __future__ import annotations
 
 import contextlib
+import errno
 import itertools
 import json
 import math
 import os
 import socket
 import sqlite3
+import urllib.parse
 from collections.abc import Collection, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from sessions.migrations import MIGRATIONS, Migration
+from sessions.migrations import LATEST_VERSION, MIGRATIONS, Migration
 
 SEXES = ("male", "female")
 SIDES = ("left", "right", "none")
@@ -154,18 +158,88 @@ class Telemetry:
 
 
 def open_store(
-    path: str | os.PathLike[str], *, recover: bool = True, timeout_s: float = 10.0
+    path: str | os.PathLike[str], *, recover: bool = True, timeout_s: float = 10.0,
+    create: bool = True,
 ) -> sqlite3.Connection:
-    """Open (creating if needed) the store at `path`, migrated to the latest schema.
+    """Open (creating if needed, unless `create=False`) the store at `path` for writing,
+    migrated to the latest schema.
 
-    With `recover`, sessions left 'running' by a process that no longer exists
-    are marked 'aborted' (see `recover_interrupted_sessions`); sessions of a
-    live process, e.g. the server while a CLI export opens the file, are left
-    alone, so recovery is safe from any process.
+    A new file is created 0600 (its -wal and -shm take the database's mode from SQLite).
+    Anything that keeps the file from being opened (a missing folder, not a database, a
+    damaged file, a newer schema, a read-only medium or file) is a StoreError naming the
+    file and the cause. With `recover`, sessions left 'running' by a process that no longer
+    exists are marked 'aborted' (see `recover_interrupted_sessions`); sessions of a live
+    process, e.g. the server while a CLI export opens the file, are left alone, so recovery
+    is safe from any process.
     """
-    # isolation_level=None: we issue BEGIN/COMMIT ourselves (see `transaction`),
-    # so no statement is ever silently part of an implicit transaction.
-    conn = sqlite3.connect(os.fspath(path), timeout=timeout_s, isolation_level=None)
+    if os.fspath(path) == ":memory:":
+        return _configure(sqlite3.connect(":memory:", isolation_level=None), path, recover)
+    file = Path(path)
+    _check_location(file)
+    if not file.exists():
+        if not create:
+            raise StoreError(f"no database at {file}")
+        _create_private(file)
+    refusal = _write_refusal(file)
+    if refusal is not None:
+        raise StoreError(f"store {file}: {refusal[1]}; only reading commands (patients list, "
+                         "history, export) work on it")
+    with file_errors(file):
+        # isolation_level=None: we issue BEGIN/COMMIT ourselves (see `transaction`), so no
+        # statement is ever silently part of an implicit transaction. mode=rw: a file
+        # removed since the checks above is not silently re-created.
+        conn = sqlite3.connect(_uri(file, "rw"), uri=True, timeout=timeout_s,
+                               isolation_level=None)
+        return _configure(conn, file, recover)
+
+
+def open_for_reading(path: str | os.PathLike[str], *, timeout_s: float = 10.0
+                     ) -> sqlite3.Connection:
+    """Open an existing store to read it: never created, never migrated.
+
+    A file this process may write is opened read-write only so that recovery can mark
+    sessions of a dead process aborted (no session should read as running when nothing
+    runs it); the connection is then query_only. A file it may not write (read-only media,
+    an immutable file, permissions) is opened read-only, and as immutable where SQLite
+    could not create the -shm file (a read-only file system or folder) or nobody can write
+    the file (chattr +i), if no write-ahead log is pending. An empty file, or a schema older
+    or newer than this program's, is a StoreError: reading it would need a migration.
+    """
+    file = Path(path)
+    _check_location(file)
+    if not file.exists():
+        raise StoreError(f"no database at {file}")
+    refusal = _write_refusal(file)
+    with file_errors(file):
+        if refusal is None:
+            conn = sqlite3.connect(_uri(file, "rw"), uri=True, timeout=timeout_s,
+                                   isolation_level=None)
+        else:
+            # Immutable (no locks, no -shm) where SQLite could not create the -shm file or
+            # nobody can write the file; never with a write-ahead log pending, whose commits
+            # it would not see. Without a -wal file no writer has the store open.
+            wal = Path(f"{file}-wal")
+            pending = wal.exists() and wal.stat().st_size > 0
+            no_shm = refusal[0] in (errno.EROFS, errno.EPERM) or not os.access(file.parent,
+                                                                               os.W_OK)
+            immutable = "&immutable=1" if no_shm and not pending else ""
+            conn = sqlite3.connect(_uri(file, "ro") + immutable, uri=True, timeout=timeout_s,
+                                   isolation_level=None)
+        try:
+            version = schema_version(conn)
+            if version != LATEST_VERSION:
+                raise StoreError(f"store {file}: {_schema_mismatch(version)}")
+            if refusal is None:
+                recover_interrupted_sessions(conn)
+                conn.execute("PRAGMA query_only = ON")
+        except BaseException:
+            conn.close()
+            raise
+    return conn
+
+
+def _configure(conn: sqlite3.Connection, path: str | os.PathLike[str], recover: bool
+               ) -> sqlite3.Connection:
     try:
         conn.execute("PRAGMA foreign_keys = ON")
         mode = conn.execute("PRAGMA journal_mode = WAL").fetchone()[0]
@@ -180,13 +254,98 @@ def open_store(
         # writer commits about once per second per session plus human-rate
         # events: negligible.
         conn.execute("PRAGMA synchronous = FULL")
-        migrate(conn)
+        try:
+            migrate(conn)
+        except StoreError as exc:
+            raise StoreError(f"store {path}: {exc}") from None
         if recover:
             recover_interrupted_sessions(conn)
     except BaseException:
         conn.close()
         raise
     return conn
+
+
+def _schema_mismatch(version: int, known: int = LATEST_VERSION) -> str:
+    """Why a store at schema `version` (not this program's `known`) cannot be read as is."""
+    if version == 0:
+        return "holds no exotwin schema (an empty or foreign database)"
+    if version > known:
+        return (f"database schema version {version} is newer than this program's "
+                f"({known}): upgrade exotwin rather than open it with an old one")
+    return (f"database schema version {version} is older than this program's "
+            f"({known}); a command that writes (exotwin serve, patients add, run) "
+            "migrates it")
+
+
+def _check_location(file: Path) -> None:
+    if not file.parent.is_dir():
+        raise StoreError(f"store {file}: folder {file.parent} does not exist")
+    if file.is_dir():
+        raise StoreError(f"store {file}: is a folder, not a database file")
+
+
+def _create_private(file: Path) -> None:
+    """An empty file (SQLite's empty database) readable by this user only."""
+    try:
+        os.close(os.open(file, os.O_WRONLY | os.O_CREAT | os.O_EXCL | os.O_CLOEXEC, 0o600))
+    except FileExistsError:
+        pass  # another process created it first: open theirs
+    except OSError as exc:
+        raise StoreError(f"store {file}: cannot create it: {exc.strerror}") from None
+
+
+def _write_refusal(file: Path) -> tuple[int, str] | None:
+    """Why this process cannot write the store (errno, cause), or None if it can."""
+    try:
+        os.close(os.open(file, os.O_RDWR | os.O_CLOEXEC))
+    except OSError as exc:
+        if exc.errno == errno.EROFS:
+            return exc.errno, "on a read-only file system"
+        if exc.errno == errno.EPERM:
+            return exc.errno, "the file is immutable or append-only (lsattr shows the flag)"
+        if exc.errno == errno.EACCES:
+            return exc.errno, "the file is read-only for this user"
+        return exc.errno, f"cannot be opened for writing: {exc.strerror}"
+    folder = file.parent
+    if not os.access(folder, os.W_OK):
+        readonly_fs = os.statvfs(folder).f_flag & os.ST_RDONLY
+        return (errno.EROFS, "on a read-only file system") if readonly_fs else (
+            errno.EACCES, f"its folder {folder} is not writable (SQLite keeps the -wal and "
+                          "-shm files beside the database)")
+    return None
+
+
+def _uri(file: Path, mode: str) -> str:
+    return f"file:{urllib.parse.quote(os.path.abspath(file))}?mode={mode}"
+
+
+# SQLite result codes (the part before an extended code's suffix) that say something about
+# the file or its medium rather than about our SQL: shown to the user, not as a bug.
+_FILE_CAUSES = {
+    "SQLITE_CORRUPT": "the file is damaged (truncated or corrupted); restore it from a backup",
+    "SQLITE_NOTADB": "not an SQLite database",
+    "SQLITE_BUSY": "locked by another program for longer than the timeout",
+    "SQLITE_READONLY": "cannot be written",
+    "SQLITE_CANTOPEN": "cannot be opened",
+    "SQLITE_IOERR": "an input/output error on its medium",
+    "SQLITE_FULL": "the disk is full",
+    "SQLITE_PERM": "permission denied",
+}
+
+
+@contextlib.contextmanager
+def file_errors(path: str | os.PathLike[str]) -> Iterator[None]:
+    """sqlite3 errors about the store file at `path` (damaged, locked, read-only, full disk)
+    as a StoreError naming the file and the cause; other sqlite3 errors are bugs and pass."""
+    try:
+        yield
+    except sqlite3.DatabaseError as exc:
+        name = getattr(exc, "sqlite_errorname", "") or ""
+        cause = _FILE_CAUSES.get("_".join(name.split("_")[:2]))
+        if cause is None:
+            raise
+        raise StoreError(f"store {path}: {cause} ({exc})") from None
 
 
 _savepoints = itertools.count()
@@ -247,10 +406,7 @@ def migrate(
         raise StoreError(f"unknown schema version {target} (known: 0..{len(steps)})")
     current = schema_version(conn)
     if current > len(steps):
-        raise StoreError(
-            f"database schema version {current} is newer than this program's "
-            f"({len(steps)}): upgrade exotwin rather than open it with an old one"
-        )
+        raise StoreError(_schema_mismatch(current, len(steps)))
     for step in steps[current:target]:
         with transaction(conn):
             # Re-read under the write lock: another process may have migrated

@@ -46,8 +46,12 @@ class StoreState:
 
 
 def store_state(path: Path) -> StoreState:
-    """Read read-only (mode=ro), so that looking at the file does not change it."""
-    conn = sqlite3.connect(f"file:{path}?mode=ro", uri=True)
+    """Looking changes nothing: never created (mode=rw), nothing written; a file nobody here
+    can write is read as immutable, since a read-only connection would leave -wal and -shm
+    files beside it."""
+    writable = os.access(path, os.W_OK) and os.access(path.parent, os.W_OK)
+    mode = "rw" if writable else "ro&immutable=1"
+    conn = sqlite3.connect(f"file:{path}?mode={mode}", uri=True)
     try:
         tables = [name for (name,) in conn.execute(
             "SELECT name FROM sqlite_schema WHERE type = 'table' ORDER BY name")]
