@@ -27,6 +27,17 @@ def exotwin(*args: str, db: Path | None = None, cwd: Path | None = None,
                           env=full_env, preexec_fn=preexec)
 
 
+def make_clinic(path: Path) -> Path:
+    """A store at `path` with patient P-7 and one short elbow session (id 1), closed."""
+    out = exotwin("patients", "add", "P-7", "--mass", "81", "--height", "1.83", "--sex",
+                  "male", db=path)
+    assert out.returncode == 0, out.stderr
+    out = exotwin("run", "elbow_assist", "--device", "elbow", "--patient", "P-7", "--set",
+                  "reps=2", "--set", "period_s=2", "--headless", db=path)
+    assert out.returncode == 0, out.stderr
+    return path
+
+
 def assert_refused(out: subprocess.CompletedProcess, *fragments: str) -> None:
     """Exit 2 and one line on stderr holding every fragment."""
     assert out.returncode == 2, (out.returncode, out.stdout, out.stderr)

@@ -12,7 +12,7 @@ import stat
 from pathlib import Path
 
 import pytest
-from cli_support import assert_refused, exotwin, store_state
+from cli_support import assert_refused, exotwin, make_clinic, store_state
 
 from sessions import export, store
 from sessions.output_file import OutputRefused
@@ -20,14 +20,7 @@ from sessions.output_file import OutputRefused
 
 @pytest.fixture(scope="module")
 def db(tmp_path_factory) -> Path:
-    path = tmp_path_factory.mktemp("files") / "victim.sqlite"
-    out = exotwin("patients", "add", "P-7", "--mass", "81", "--height", "1.83", "--sex",
-                  "male", db=path)
-    assert out.returncode == 0, out.stderr
-    out = exotwin("run", "elbow_assist", "--device", "elbow", "--patient", "P-7", "--set",
-                  "reps=2", "--set", "period_s=2", "--headless", db=path)
-    assert out.returncode == 0, out.stderr
-    return path
+    return make_clinic(tmp_path_factory.mktemp("files") / "victim.sqlite")
 
 
 def _mode(path: Path) -> int:

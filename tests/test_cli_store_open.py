@@ -21,7 +21,7 @@ from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
-from cli_support import REPO, assert_refused, exotwin, store_state
+from cli_support import REPO, assert_refused, exotwin, make_clinic, store_state
 from support import wait_until
 
 from sessions import store
@@ -42,13 +42,7 @@ WRITES = {
 @pytest.fixture(scope="module")
 def clinic(tmp_path_factory) -> Path:
     """A store with one patient and one session, closed (no -wal or -shm beside it)."""
-    path = tmp_path_factory.mktemp("clinic") / "clinic.sqlite"
-    out = exotwin("patients", "add", "P-7", "--mass", "81", "--height", "1.83", "--sex",
-                  "male", db=path)
-    assert out.returncode == 0, out.stderr
-    out = exotwin("run", "elbow_assist", "--device", "elbow", "--patient", "P-7", "--set",
-                  "reps=1", "--set", "period_s=2", "--headless", db=path)
-    assert out.returncode == 0, out.stderr
+    path = make_clinic(tmp_path_factory.mktemp("clinic") / "clinic.sqlite")
     assert sorted(p.name for p in path.parent.iterdir()) == ["clinic.sqlite"]
     return path
 
