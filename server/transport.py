@@ -21,6 +21,7 @@ from typing import Literal, Protocol
 
 import zenoh
 
+from server.errors import UsageError
 from server.protocol import DeviceInfo, ProtocolError, decode_info, info_key
 
 log = logging.getLogger(__name__)
@@ -132,9 +133,12 @@ def _config_from_file(path: str | Path) -> zenoh.Config:
     try:
         return zenoh.Config.from_file(str(path))
     except zenoh.ZError as exc:
-        # Zenoh's text spans lines and ends with its own source location: one line here.
-        text = re.sub(r"\s+at \S+\.rs:\d+\.?$", "", " ".join(str(exc).split()))
-        raise ValueError(f"Zenoh config {path}: {text}") from None
+        raise ValueError(f"Zenoh config {path}: {_one_line(exc)}") from None
+
+
+def _one_line(exc: zenoh.ZError) -> str:
+    """Zenoh's text spans lines and ends with its own source location: one line here."""
+    return re.sub(r"\s+at \S+\.rs:\d+\.?$", "", " ".join(str(exc).split()))
 
 
 def _read(conf: zenoh.Config, path: str) -> object:
@@ -262,7 +266,12 @@ class ZenohTransport:
 
     @classmethod
     def open(cls, config: zenoh.Config) -> ZenohTransport:
-        return cls(zenoh.open(config))
+        """A session on `config`. A session Zenoh refuses to open (no router answers, a
+        TLS handshake or a password fails) is a UsageError: the set-up's, not a bug."""
+        try:
+            return cls(zenoh.open(config))
+        except zenoh.ZError as exc:
+            raise UsageError(f"no Zenoh session: {_one_line(exc)}") from None
 
     def publisher(self, key: str) -> zenoh.Publisher:
         with self._lock:

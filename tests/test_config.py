@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import json
 import re
+import subprocess
 import threading
 from pathlib import Path
 
@@ -14,7 +15,7 @@ import pytest
 
 from server import cli, cli_sessions
 from server.config import ZenohOptions, db_path
-from server.protocol import alive_key
+from server.protocol import alive_key, state_key
 from server.transport import free_tcp_port, tcp_endpoint, zenoh_config
 from sessions import store
 from tests.cli_support import exotwin
@@ -170,3 +171,79 @@ def test_a_device_runs_on_a_config_file(tmp_path, spawn, transports):
         wait_until(lambda: (alive_key("el-config"), True) in alive, 30, "the device's token")
     finally:
         handle.close()
+
+
+# --------------------------------------------------------------------------- TLS, as documented
+
+
+def _openssl(*args: str) -> None:
+    subprocess.run(["openssl", *args], check=True, capture_output=True, timeout=60)
+
+
+def _certificates(folder: Path) -> dict[str, str]:
+    """A CA, a router certificate for localhost and a client certificate, by openssl."""
+    _openssl("req", "-x509", "-newkey", "rsa:2048", "-nodes", "-days", "1", "-subj",
+             "/CN=exotwin test CA", "-keyout", str(folder / "ca-key.pem"),
+             "-out", str(folder / "ca.pem"))
+    (folder / "san.cnf").write_text("subjectAltName=DNS:localhost,IP:127.0.0.1\n")
+    for name in ("router", "client"):
+        _openssl("req", "-newkey", "rsa:2048", "-nodes", "-subj", f"/CN={name}",
+                 "-keyout", str(folder / f"{name}-key.pem"),
+                 "-out", str(folder / f"{name}.csr"))
+        _openssl("x509", "-req", "-in", str(folder / f"{name}.csr"), "-days", "1",
+                 "-CA", str(folder / "ca.pem"), "-CAkey", str(folder / "ca-key.pem"),
+                 "-CAcreateserial", "-extfile", str(folder / "san.cnf"),
+                 "-out", str(folder / f"{name}.pem"))
+    return {name: str(folder / f"{name}.pem") for name in ("ca", "router", "client")} | {
+        f"{name}-key": str(folder / f"{name}-key.pem") for name in ("router", "client")}
+
+
+def test_a_device_reaches_a_router_over_mutual_tls_from_a_config_file(tmp_path, spawn,
+                                                                     transports):
+    """docs/zenoh-routers.md's client set-up from the command line: a router that accepts
+    only TLS clients with a certificate of its CA, `exotwin device --zenoh-config` with the
+    client file, and a server client on the same file sees the device and its telemetry."""
+    pem = _certificates(tmp_path)
+    endpoint = f"tls/localhost:{free_tcp_port()}"
+    transports(zenoh_config(listen=[endpoint], mode="router", extra={  # the router (kept open)
+        "transport/link/tls/root_ca_certificate": json.dumps(pem["ca"]),
+        "transport/link/tls/listen_certificate": json.dumps(pem["router"]),
+        "transport/link/tls/listen_private_key": json.dumps(pem["router-key"]),
+        "transport/link/tls/enable_mtls": "true"}))
+    client = _write(tmp_path / "client.json5", f"""{{
+      mode: "client",
+      connect: {{ endpoints: ["{endpoint}"] }},
+      scouting: {{ multicast: {{ enabled: false }} }},
+      transport: {{ link: {{ tls: {{
+        root_ca_certificate: "{pem['ca']}",
+        enable_mtls: true,
+        connect_certificate: "{pem['client']}",
+        connect_private_key: "{pem['client-key']}",
+        verify_name_on_connect: true,
+      }} }} }},
+    }}""")
+    device = spawn("-m", "server.cli", "device", "--sim", "elbow", "--id", "el-tls",
+                   "--zenoh-config", client, "--duration", "60", "--stop-on-stdin-eof")
+    device.expect_event("ready", 60)
+    server = transports(zenoh_config(config_file=client))
+    alive: list[tuple[str, bool]] = []
+    batches: list[bytes] = []
+    handles = [server.subscribe_liveliness(alive_key("el-tls"),
+                                           lambda key, up: alive.append((key, up))),
+               server.subscribe(state_key("el-tls"), lambda _key, p: batches.append(p))]
+    try:
+        wait_until(lambda: (alive_key("el-tls"), True) in alive, 30, "the device's token")
+        wait_until(lambda: batches, 30, "a state batch through the router")
+    finally:
+        for handle in handles:
+            handle.close()
+    without_certificate = _write(tmp_path / "no-cert.json5", f"""{{
+      mode: "client", connect: {{ endpoints: ["{endpoint}"] }},
+      scouting: {{ multicast: {{ enabled: false }} }},
+      transport: {{ link: {{ tls: {{ root_ca_certificate: "{pem['ca']}" }} }} }},
+    }}""")
+    refused = exotwin("device", "--sim", "elbow", "--id", "el-tls2", "--duration", "1",
+                      "--zenoh-config", without_certificate)
+    assert refused.returncode == 2  # mTLS: no client certificate, no session; no traceback
+    assert refused.stderr.startswith("exotwin: error: no Zenoh session: "), refused.stderr
+    assert refused.stderr.count("\n") == 1
