@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: run test fmus browser lint bench
+.PHONY: run test fmus browser openssl lint bench
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -20,10 +20,14 @@ fmus: $(STAMP)
 browser:
 	@command -v chromium >/dev/null 2>&1 || (apt-get update -qq && apt-get install -y -qq chromium)
 
+# openssl makes the certificates of the TLS test (tests/test_config.py).
+openssl:
+	@command -v openssl >/dev/null 2>&1 || (apt-get update -qq && apt-get install -y -qq openssl)
+
 run: fmus
 	$(BIN)/exotwin serve
 
-test: fmus browser
+test: fmus browser openssl
 	$(BIN)/python -m pytest -q
 
 lint: $(STAMP)
