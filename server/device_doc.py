@@ -41,6 +41,10 @@ def timing_block() -> str:
     rows = [
         ("device watchdog", f"{WATCHDOG_TIMEOUT_S * 1000:g} ms",
          "a device that accepted no command for this long sets `WATCHDOG` and holds (§5.3)"),
+        ("shortest watchdog", f"{device_check.MIN_WATCHDOG_S * 1000:g} ms",
+         "a device may use a shorter watchdog time than ours, not below this "
+         f"({device_check.MIN_WATCHDOG_S * 1000 / interval_ms:g} command intervals; "
+         "`device-check` fails a device whose watchdog fires sooner)"),
         ("lost device", f"{LOST_TIMEOUT_S * 1000:g} ms",
          "the server declares a device lost when no state batch arrived for this long "
          "while its token stays alive (§1)"),
