@@ -453,8 +453,9 @@ class DeviceHost:
         a joint's speed limit (it would latch OVER_VELOCITY), a load or a push above what its
         actuators deliver (the joint would be driven off its range). Refused, so that an
         absurd but finite number never reaches the controller."""
-        speed = self.device.supervisor.limits.speed_cap
-        torque = self.device.physics.torque_capacity
+        # the bounds the info document states (§6), so that what is refused is what is told
+        speed = [j.max_velocity_rad_s for j in self.info.joints]
+        torque = [j.max_torque_nm for j in self.info.joints]
         names = self.device.joints
         values = cmd.values
         if cmd.type == CommandType.SETPOINT:
