@@ -21,6 +21,7 @@ from server.config import add_db_argument, db_path
 from server.errors import UsageError, user_input
 from sessions import export, store
 from sessions.demo_patient import ensure_demo_patient
+from sessions.history import patient_history
 from sessions.output_file import check_target, store_files
 from sessions.protocols import protocol_class
 
@@ -147,7 +148,7 @@ def _patient_json(p: store.Patient) -> dict[str, Any]:
 def history_command(args: argparse.Namespace) -> int:
     conn = store.open_for_reading(db_path(args.db))
     patient: int | str = int(args.patient) if args.patient.isdigit() else args.patient
-    history = store.patient_history(conn, patient)
+    history = patient_history(conn, patient)
     if args.json:
         print(json.dumps({
             "patient": _patient_json(history.patient),

@@ -74,6 +74,7 @@ from server.transport import Transport
 from sessions.device_interface import RunState, SafetyFlag
 from sessions.plant import Plant
 from sessions.simulated.device import make_physics
+from sessions.telemetry import read_telemetry
 
 log = logging.getLogger(__name__)
 
@@ -561,7 +562,7 @@ def shadow_recorded_session(conn: Any, session_id: int,
     model = session.model
     kind, joints = model["kind"], tuple(model["joints"])
     names = list(model["channels"])
-    telemetry = store.read_telemetry(conn, session_id)
+    telemetry = read_telemetry(conn, session_id)
     rows = np.column_stack([telemetry.channels[c] for c in names])
     n_sensors = len(names) - 3 - 6 * len(joints)
     samples = rows_to_samples(rows, int(telemetry.ticks[0]) if len(rows) else 0, len(joints),

@@ -23,6 +23,7 @@ from dataclasses import asdict
 from datetime import datetime
 from typing import Any, TextIO
 
+from sessions.history import patient_history
 from sessions.output_file import store_files, write_text_file
 from sessions.store import (
     get_protocol_parameters,
@@ -30,9 +31,8 @@ from sessions.store import (
     list_events,
     list_metrics,
     list_parameter_changes,
-    patient_history,
-    read_telemetry,
 )
+from sessions.telemetry import read_telemetry
 
 PathLike = str | os.PathLike[str]
 

@@ -32,6 +32,7 @@ from sessions import store
 from sessions.headless import run_headless
 from sessions.protocols import PROTOCOLS
 from sessions.replay import rebuild_device, replay_commands
+from sessions.telemetry import read_telemetry
 
 GOLDEN_DIR = Path(__file__).resolve().parent.parent / "tests" / "replay"
 BLOCK = 1000  # samples per digest: 1 s at 1 kHz
@@ -82,7 +83,7 @@ def _record(case: GoldenCase, folder: Path) -> dict[str, Any]:
     runner = run_headless(conn, case.kind, case.protocol, PATIENT["code"], case.settings,
                           seed=case.seed)
     session = store.get_session(conn, runner.session_id)
-    telemetry = store.read_telemetry(conn, session.id)
+    telemetry = read_telemetry(conn, session.id)
     channels = list(session.model["channels"])
     commands = store.list_device_commands(conn, session.id)
     metrics = {m.name: m.value for m in store.list_metrics(conn, session.id,

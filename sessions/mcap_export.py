@@ -22,6 +22,7 @@ from mcap.writer import Writer
 
 from sessions import store
 from sessions.output_file import check_target, store_files, write_file
+from sessions.telemetry import read_telemetry
 
 TELEMETRY_TOPIC = "/exotwin/telemetry"
 EVENTS_TOPIC = "/exotwin/events"
@@ -56,7 +57,7 @@ def session_mcap(conn: sqlite3.Connection, session_id: int, path: Path, *,
     `replace` and never the store's own files (`sessions.output_file`)."""
     session = store.get_session(conn, session_id)
     check_target(path, replace=replace, protect=store_files(conn))  # before the long read
-    telemetry = store.read_telemetry(conn, session_id)
+    telemetry = read_telemetry(conn, session_id)
     channels = list(session.model.get("channels") or telemetry.channels)
     period_ns = round(1e9 / session.control_rate_hz)
 

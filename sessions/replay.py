@@ -32,6 +32,7 @@ from sessions import store
 from sessions.metrics import session_metrics
 from sessions.simulated.virtual import simulated_device
 from sessions.simulated_patient import PatientProfile
+from sessions.telemetry import read_telemetry
 
 
 @dataclass
@@ -137,7 +138,7 @@ def replay_session(conn: sqlite3.Connection, session_id: int,
                    device_options: Mapping[str, Any] | None = None,
                    parameter_overrides: Mapping[str, float] | None = None) -> ReplayReport:
     session = store.get_session(conn, session_id)
-    recorded = store.read_telemetry(conn, session_id)
+    recorded = read_telemetry(conn, session_id)
     device_record = store.get_device(conn, session.device_id)
     n = len(recorded.ticks)
     if not device_record.simulated:

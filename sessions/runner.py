@@ -28,6 +28,7 @@ from sessions.device_interface import Ack
 from sessions.metrics import session_metrics
 from sessions.protocols.base import Instruction, Protocol, SampleView
 from sessions.safety import SafetyEvent
+from sessions.telemetry import TelemetryWriter, read_telemetry
 
 PROTOCOL_EVERY = 10  # control ticks per protocol step: 100 Hz at 1 kHz
 
@@ -92,7 +93,7 @@ class SessionRunner:
         self.session = store.start_session(conn, patient, info.device_id, protocol.name,
                                            seed=seed, control_rate_hz=info.control_rate_hz,
                                            model=model, parameters=params)
-        self.writer = store.TelemetryWriter(conn, self.session.id, info.channels)
+        self.writer = TelemetryWriter(conn, self.session.id, info.channels)
         self.finished = False
 
     @property
@@ -247,7 +248,7 @@ class SessionRunner:
         self.writer.close()
         self._flush_commands()
         self.finished = True
-        telemetry = store.read_telemetry(self.conn, self.session.id)
+        telemetry = read_telemetry(self.conn, self.session.id)
         events = store.list_events(self.conn, self.session.id)
         metrics = session_metrics(self.info.kind, self.info.joints, telemetry.channels,
                                   self.dt, events, self.info.model_parameters)

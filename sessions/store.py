@@ -7,13 +7,9 @@ other functions take that connection as first argument. A connection belongs
 to one thread (sqlite3's default check); open one per thread, WAL lets readers
 run beside the single writer.
 
-Telemetry layout (table `telemetry_chunks`): each chunk holds `n_samples`
-consecutive ticks starting at `first_tick`, for the channels named in the
-chunk's JSON `channels`; `data` is the little-endian float64 values in
-channel-major order (all samples of channel 0, then of channel 1, ...), i.e.
-`np.frombuffer(data, "<f8").reshape(n_channels, n_samples)`. The bytes are the
-caller's float64 bytes, so values read back are bit-identical (NaN payloads
-and -0.0 included), which replay comparison relies on.
+Telemetry (chunks of samples) is written and read by sessions/telemetry.py, the
+trends of a patient's history are computed by sessions/history.py, and the identity of
+the process writing a session is sessions/process_identity.py.
 
 Time: `time_s` of a telemetry sample is `tick / control_rate_hz` of its
 session. Wall-clock timestamps are timezone-aware UTC `datetime`s, stored as
@@ -28,22 +24,23 @@ import itertools
 import json
 import math
 import os
-import socket
 import sqlite3
 import urllib.parse
 from collections.abc import Collection, Iterator, Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from fmus.devices import DEVICES
 from sessions.migrations import LATEST_VERSION, MIGRATIONS, Migration
+from sessions.process_identity import current_owner, owner_alive
 
 SEXES = ("male", "female")
 SIDES = ("left", "right", "none")
-DEVICE_KINDS = ("knee_ankle", "sit_to_stand", "elbow")
+DEVICE_KINDS = tuple(DEVICES)  # the registry's kinds
 STATUSES = ("running", "completed", "aborted", "stopped")
 END_STATUSES = ("completed", "aborted", "stopped")
 MASS_RANGE_KG = (20.0, 300.0)
@@ -137,21 +134,6 @@ class Metric:
     name: str
     value: float
     unit: str
-
-
-@dataclass(frozen=True, eq=False)  # == on arrays is elementwise: compare fields yourself
-class Telemetry:
-    session_id: int
-    control_rate_hz: float
-    ticks: np.ndarray  # int64, strictly increasing
-    channels: dict[str, np.ndarray]  # float64, one entry per channel, len(ticks) each
-
-    @property
-    def time_s(self) -> np.ndarray:
-        return self.ticks / self.control_rate_hz
-
-    def __len__(self) -> int:
-        return len(self.ticks)
 
 
 # ---------------------------------------------------------------- opening
@@ -450,7 +432,7 @@ def _json(value: Mapping[str, Any] | None, name: str) -> str:
         raise StoreError(f"{name} is not JSON-serialisable: {exc}") from None
 
 
-def _text(value: Any, name: str, *, allow_empty: bool = False) -> str:
+def check_text(value: Any, name: str, *, allow_empty: bool = False) -> str:
     if not isinstance(value, str):
         raise StoreError(f"{name} must be a string, got {value!r}")
     if not allow_empty and not value.strip():
@@ -464,7 +446,7 @@ def _choice(value: Any, name: str, choices: Sequence[str]) -> str:
     return value
 
 
-def _number(value: Any, name: str, *, allow_nan: bool = False) -> float:
+def check_number(value: Any, name: str, *, allow_nan: bool = False) -> float:
     # bool is an int subclass; True kg is a bug in the caller, not a mass.
     if isinstance(value, bool) or not isinstance(value, int | float | np.integer | np.floating):
         raise StoreError(f"{name} must be a number, got {value!r}")
@@ -475,14 +457,14 @@ def _number(value: Any, name: str, *, allow_nan: bool = False) -> float:
 
 
 def _in_range(value: Any, name: str, bounds: tuple[float, float], unit: str) -> float:
-    number = _number(value, name)
+    number = check_number(value, name)
     low, high = bounds
     if not low <= number <= high:
         raise StoreError(f"{name} must be between {low:g} and {high:g} {unit}, got {number:g}")
     return number
 
 
-def _integer(value: Any, name: str, *, minimum: int | None = None) -> int:
+def check_integer(value: Any, name: str, *, minimum: int | None = None) -> int:
     if isinstance(value, bool) or not isinstance(value, int | np.integer):
         raise StoreError(f"{name} must be an integer, got {value!r}")
     value = int(value)
@@ -499,9 +481,9 @@ def _param_value(value: Any, name: str, *, allow_none: bool = False) -> ParamVal
     if isinstance(value, str):
         return value
     if isinstance(value, bool | int | np.integer) and not isinstance(value, float):
-        return _integer(int(value), name)
+        return check_integer(int(value), name)
     # SQLite stores a NaN REAL as NULL, which would silently lose the value.
-    return _number(value, name)
+    return check_number(value, name)
 
 
 # ---------------------------------------------------------------- patients
@@ -519,9 +501,9 @@ def _validated_patient_fields(fields: Mapping[str, Any]) -> dict[str, Any]:
     checked: dict[str, Any] = {}
     for name, value in fields.items():
         if name == "code":
-            checked[name] = _text(value, "code").strip()
+            checked[name] = check_text(value, "code").strip()
         elif name == "display_name":
-            checked[name] = _text(value, name, allow_empty=True) if value is not None else None
+            checked[name] = check_text(value, name, allow_empty=True) if value is not None else None
         elif name == "body_mass_kg":
             checked[name] = _in_range(value, "body_mass_kg", MASS_RANGE_KG, "kg")
         elif name == "height_m":
@@ -531,7 +513,7 @@ def _validated_patient_fields(fields: Mapping[str, Any]) -> dict[str, Any]:
         elif name == "affected_side":
             checked[name] = _choice(value, "affected_side", SIDES)
         elif name == "notes":
-            checked[name] = _text(value, "notes", allow_empty=True)
+            checked[name] = check_text(value, "notes", allow_empty=True)
         else:
             raise StoreError(f"unknown patient field {name!r}")
     return checked
@@ -582,7 +564,7 @@ def get_patient(conn: sqlite3.Connection, patient: int | str) -> Patient:
         if row is None:
             raise StoreError(f"unknown patient code {patient!r}")
     else:
-        pid = _integer(patient, "patient id")
+        pid = check_integer(patient, "patient id")
         sql = f"SELECT {_PATIENT_COLUMNS} FROM patients WHERE id = ?"
         row = conn.execute(sql, (pid,)).fetchone()
         if row is None:
@@ -629,7 +611,7 @@ def register_device(
     A known device_id announcing another kind is refused: its past sessions
     were recorded as that kind.
     """
-    device_id = _text(device_id, "device_id")
+    device_id = check_text(device_id, "device_id")
     kind = _choice(kind, "kind", DEVICE_KINDS)
     if not isinstance(simulated, bool):
         raise StoreError(f"simulated must be a bool, got {simulated!r}")
@@ -691,13 +673,13 @@ def _parameter_items(
 ) -> list[tuple[str, ParamValue, str]]:
     items = []
     for name, spec in (parameters or {}).items():
-        name = _text(name, "protocol parameter name")
+        name = check_text(name, "protocol parameter name")
         value, unit = spec if isinstance(spec, tuple) else (spec, "")
         items.append(
             (
                 name,
                 _param_value(value, f"protocol parameter {name!r}"),
-                _text(unit, f"unit of {name!r}", allow_empty=True),
+                check_text(unit, f"unit of {name!r}", allow_empty=True),
             )
         )
     return items
@@ -720,9 +702,9 @@ def start_session(
     `parameters` maps name -> value or (value, unit); `model` is the JSON
     description of the model (FMU name and version, start values...).
     """
-    protocol = _text(protocol, "protocol")
-    seed = _integer(seed, "seed", minimum=0)
-    rate = _number(control_rate_hz, "control_rate_hz")
+    protocol = check_text(protocol, "protocol")
+    seed = check_integer(seed, "seed", minimum=0)
+    rate = check_number(control_rate_hz, "control_rate_hz")
     if not (rate > 0 and math.isfinite(rate)):
         raise StoreError(f"control_rate_hz must be positive and finite, got {rate:g}")
     model_text = _json(model, "model")
@@ -745,7 +727,7 @@ def start_session(
 
 
 def get_session(conn: sqlite3.Connection, session_id: int) -> Session:
-    sid = _integer(session_id, "session id")
+    sid = check_integer(session_id, "session id")
     row = conn.execute(f"SELECT {_SESSION_COLUMNS} FROM sessions WHERE id = ?", (sid,)).fetchone()
     if row is None:
         raise StoreError(f"unknown session id {sid}")
@@ -775,7 +757,7 @@ def list_sessions(
     return [_session_from_row(row) for row in rows]
 
 
-def _running_session(conn: sqlite3.Connection, session_id: int, action: str) -> Session:
+def running_session(conn: sqlite3.Connection, session_id: int, action: str) -> Session:
     session = get_session(conn, session_id)
     if session.status != "running":
         raise StoreError(f"cannot {action}: session {session.id} is {session.status!r}")
@@ -797,7 +779,7 @@ def end_session(
     status = _choice(status, "status", END_STATUSES)
     stamp = _ts(ended_at, "ended_at")
     with transaction(conn):
-        session = _running_session(conn, session_id, f"end it as {status!r}")
+        session = running_session(conn, session_id, f"end it as {status!r}")
         conn.execute(
             "UPDATE sessions SET status = ?, ended_at = ? WHERE id = ?", (status, stamp, session.id)
         )
@@ -816,68 +798,6 @@ def get_protocol_parameters(
 
 
 # ------------------------------------------------- owners and crash recovery
-
-
-def _read_proc(path: str) -> str | None:
-    try:
-        with open(path, encoding="ascii", errors="replace") as handle:
-            return handle.read().strip()
-    except OSError:
-        return None
-
-
-def _boot_id() -> str:
-    return _read_proc("/proc/sys/kernel/random/boot_id") or "-"
-
-
-def _proc_start(pid: int) -> str | None:
-    """Start time of `pid` in clock ticks since boot, or None if unknown/gone/zombie."""
-    stat = _read_proc(f"/proc/{pid}/stat")
-    if stat is None:
-        return None
-    # The command name (field 2) may contain spaces and ')': split after the last ')'.
-    rest = stat[stat.rfind(")") + 2 :].split()
-    if rest[0] in ("Z", "X"):  # a zombie holds its pid but will never write again
-        return None
-    return rest[19]
-
-
-def _identity(pid: int) -> str:
-    start = _proc_start(pid) if os.path.isdir("/proc") else "-"
-    return f"{socket.gethostname()}/{_boot_id()}/{pid}/{start or '-'}"
-
-
-def current_owner() -> str:
-    """This process's identity as stored in `sessions.owner`.
-
-    host/boot id/pid/start time: a pid alone is reused after the process
-    dies, and start time alone repeats across reboots.
-    """
-    return _identity(os.getpid())
-
-
-def owner_alive(owner: str | None) -> bool:
-    """Whether the process that wrote `owner` may still be writing its session."""
-    if not owner:
-        return False
-    parts = owner.split("/")
-    if len(parts) != 4:
-        return False
-    host, boot, pid_text, start = parts
-    # Another host cannot be checked; SQLite WAL does not work across hosts
-    # anyway, so a session of another host can only be a leftover.
-    if host != socket.gethostname() or boot != _boot_id() or not pid_text.isdigit():
-        return False
-    pid = int(pid_text)
-    if os.path.isdir("/proc"):
-        return start != "-" and _proc_start(pid) == start
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:
-        return True
-    return True
 
 
 def recover_interrupted_sessions(
@@ -962,15 +882,15 @@ def record_parameter_change(
     changed_at: datetime | None = None,
 ) -> ParameterChange:
     """Log a parameter change during a running session (who, when, old -> new)."""
-    tick = _integer(tick, "tick")
-    time_s = _number(time_s, "time_s")
-    name = _text(name, "parameter name")
+    tick = check_integer(tick, "tick")
+    time_s = check_number(time_s, "time_s")
+    name = check_text(name, "parameter name")
     old = _param_value(old, "old value", allow_none=True)
     new = _param_value(new, "new value")
-    changed_by = _text(changed_by, "changed_by")
+    changed_by = check_text(changed_by, "changed_by")
     stamp = _ts(changed_at, "changed_at")
     with transaction(conn):
-        session = _running_session(conn, session_id, "record a parameter change")
+        session = running_session(conn, session_id, "record a parameter change")
         cur = conn.execute(
             "INSERT INTO parameter_changes (session_id, tick, time_s, name, old_value, new_value,"
             " changed_by, changed_at) VALUES (?, ?, ?, ?, ?, ?, ?, ?)",
@@ -1022,10 +942,10 @@ def record_event(
     details: Mapping[str, Any] | None = None,
 ) -> Event:
     """Log an event (phase change, safety stop, note...). Allowed in any session state."""
-    tick = None if tick is None else _integer(tick, "tick")
-    time_s = None if time_s is None else _number(time_s, "time_s")
-    kind = _text(kind, "event kind")
-    message = _text(message, "event message", allow_empty=True)
+    tick = None if tick is None else check_integer(tick, "tick")
+    time_s = None if time_s is None else check_number(time_s, "time_s")
+    kind = check_text(kind, "event kind")
+    message = check_text(message, "event message", allow_empty=True)
     text = _json(details, "details")
     with transaction(conn):
         session = get_session(conn, session_id)
@@ -1065,13 +985,13 @@ def record_metrics(
     replaced, so recomputing a session's metrics is idempotent.
     """
     if repetition is not None:
-        repetition = _integer(repetition, "repetition", minimum=0)
+        repetition = check_integer(repetition, "repetition", minimum=0)
     rows = []
     for name, spec in metrics.items():
-        name = _text(name, "metric name")
+        name = check_text(name, "metric name")
         value, unit = spec if isinstance(spec, tuple) else (spec, "")
-        value = _number(value, f"metric {name!r}")
-        rows.append((name, value, _text(unit, f"unit of {name!r}", allow_empty=True)))
+        value = check_number(value, f"metric {name!r}")
+        rows.append((name, value, check_text(unit, f"unit of {name!r}", allow_empty=True)))
     with transaction(conn):
         session = get_session(conn, session_id)
         conn.executemany(
@@ -1122,10 +1042,10 @@ def record_device_commands(conn: sqlite3.Connection, session_id: int,
     """Append commands as applied by the device (tick from its ack)."""
     if not commands:
         return
-    rows = [(session_id, _integer(c.tick, "tick", minimum=0), _text(c.command, "command"),
+    rows = [(session_id, check_integer(c.tick, "tick", minimum=0), check_text(c.command, "command"),
              json.dumps(c.arguments, allow_nan=False)) for c in commands]
     with transaction(conn):
-        _running_session(conn, session_id, "record device commands for")
+        running_session(conn, session_id, "record device commands for")
         conn.executemany(
             "INSERT INTO device_commands (session_id, tick, command, arguments) "
             "VALUES (?, ?, ?, ?)", rows)
@@ -1137,328 +1057,3 @@ def list_device_commands(conn: sqlite3.Connection, session_id: int) -> list[Devi
         "SELECT tick, command, arguments FROM device_commands WHERE session_id = ? "
         "ORDER BY tick, id", (session_id,)).fetchall()
     return [DeviceCommand(t, c, json.loads(a)) for t, c, a in rows]
-
-
-class TelemetryWriter:
-    """Buffers one session's samples and commits them as chunks.
-
-    A chunk is committed as soon as the buffer holds `max_chunk_s` (default
-    1 s) of device time at the session's control rate, when ticks jump (a
-    chunk's ticks are consecutive), and on `flush()`/`close()`. So after any
-    append returns, less than `max_chunk_s` of telemetry is uncommitted: that
-    is what a SIGKILL can lose. Ticks must strictly increase over the session.
-    """
-
-    def __init__(
-        self,
-        conn: sqlite3.Connection,
-        session_id: int,
-        channels: Sequence[str],
-        *,
-        max_chunk_s: float = 1.0,
-    ) -> None:
-        session = _running_session(conn, session_id, "write telemetry")
-        names = [_text(name, "channel name") for name in channels]
-        if not names:
-            raise StoreError("a telemetry writer needs at least one channel")
-        if len(set(names)) != len(names):
-            raise StoreError(f"duplicate channel names in {names}")
-        clash = sorted(set(names) & set(RESERVED_CHANNELS))
-        if clash:
-            raise StoreError(f"channel names {clash} are reserved for the export columns")
-        max_chunk_s = _number(max_chunk_s, "max_chunk_s")
-        if not 0 < max_chunk_s <= 1.0:
-            # More than 1 s per chunk would break the durability promise.
-            raise StoreError(f"max_chunk_s must be in (0, 1], got {max_chunk_s:g}")
-        self.conn = conn
-        self.session_id = session.id
-        self.channels: tuple[str, ...] = tuple(names)
-        self.chunk_samples = max(1, math.floor(session.control_rate_hz * max_chunk_s))
-        self._channels_json = json.dumps(list(names))
-        self._buffer = np.empty((len(names), self.chunk_samples), dtype="<f8")
-        self._count = 0
-        self._first_tick = 0
-        last = conn.execute(
-            "SELECT max(chunk_index), max(first_tick + n_samples - 1) FROM telemetry_chunks"
-            " WHERE session_id = ?",
-            (session.id,),
-        ).fetchone()
-        # Resume after chunks already stored (e.g. a writer re-created mid-session).
-        self._next_chunk = 0 if last[0] is None else last[0] + 1
-        if last[0] is not None:
-            (stored,) = conn.execute(
-                "SELECT channels FROM telemetry_chunks WHERE session_id = ? AND chunk_index = ?",
-                (session.id, last[0]),
-            ).fetchone()
-            if json.loads(stored) != names:
-                # One channel set per session keeps read_telemetry a plain table.
-                raise StoreError(
-                    f"session {session.id} already has telemetry with channels "
-                    f"{json.loads(stored)}, not {names}"
-                )
-        self.last_tick: int | None = last[1]
-        self.committed_samples = 0
-
-    def _check_tick(self, tick: int) -> None:
-        if self.last_tick is not None and tick <= self.last_tick:
-            raise StoreError(
-                f"session {self.session_id}: tick {tick} does not follow tick {self.last_tick}"
-            )
-
-    def append(self, tick: int, values: Sequence[float] | Mapping[str, float]) -> bool:
-        """Add one sample; return True if this call committed a chunk."""
-        tick = _integer(tick, "tick")
-        if isinstance(values, Mapping):
-            try:
-                values = [values[name] for name in self.channels]
-            except KeyError as exc:
-                raise StoreError(f"sample at tick {tick} lacks channel {exc.args[0]!r}") from None
-        row = np.asarray(values, dtype="<f8")
-        if row.shape != (len(self.channels),):
-            raise StoreError(
-                f"sample at tick {tick} has shape {row.shape}, expected ({len(self.channels)},)"
-            )
-        self._check_tick(tick)
-        flushed = False
-        if self._count == self.chunk_samples or (
-            self._count and tick != self._first_tick + self._count
-        ):
-            flushed = self.flush()  # a full buffer is left only by a failed commit
-        if not self._count:
-            self._first_tick = tick
-        self._buffer[:, self._count] = row
-        self._count += 1
-        self.last_tick = tick
-        if self._count == self.chunk_samples:
-            flushed = self.flush() or flushed
-        return flushed
-
-    def append_block(
-        self, ticks: int | Sequence[int] | np.ndarray, data: np.ndarray | Mapping[str, Any]
-    ) -> int:
-        """Add N samples: `data` is (N, C) in channel order, or channel -> (N,) array.
-
-        `ticks` is the first tick (then ticks are consecutive) or N ticks.
-        Return the number of chunks committed.
-        """
-        if isinstance(data, Mapping):
-            missing = [name for name in self.channels if name not in data]
-            if missing:
-                raise StoreError(f"telemetry block lacks channels {missing}")
-            block = np.stack([np.asarray(data[name], dtype="<f8") for name in self.channels], 1)
-        else:
-            block = np.asarray(data, dtype="<f8")
-        if block.ndim != 2 or block.shape[1] != len(self.channels):
-            raise StoreError(
-                f"telemetry block has shape {block.shape}, expected (N, {len(self.channels)})"
-            )
-        n = block.shape[0]
-        if isinstance(ticks, int | np.integer) and not isinstance(ticks, bool):
-            tick_array = np.arange(int(ticks), int(ticks) + n, dtype=np.int64)
-        else:
-            tick_array = np.asarray(ticks)
-            if tick_array.shape != (n,) or (n and tick_array.dtype.kind not in "iu"):
-                raise StoreError(
-                    f"ticks must be an int or {n} integers, got {tick_array.dtype} "
-                    f"of shape {tick_array.shape}"
-                )
-            tick_array = tick_array.astype(np.int64)
-        if n == 0:
-            return 0
-        if np.any(np.diff(tick_array) <= 0):
-            raise StoreError(f"session {self.session_id}: ticks in a block must strictly increase")
-        self._check_tick(int(tick_array[0]))
-        chunks = 0
-        if self._count == self.chunk_samples:  # left full by a failed commit
-            chunks += self.flush()
-        # Split at tick gaps, then copy runs into the buffer chunk by chunk.
-        breaks = np.flatnonzero(np.diff(tick_array) != 1) + 1
-        for run in np.split(np.arange(n), breaks):
-            start, stop = int(run[0]), int(run[-1]) + 1
-            first = int(tick_array[start])
-            if self._count and first != self._first_tick + self._count:
-                chunks += self.flush()
-            while start < stop:
-                if not self._count:
-                    self._first_tick = int(tick_array[start])
-                take = min(stop - start, self.chunk_samples - self._count)
-                self._buffer[:, self._count : self._count + take] = block[start : start + take].T
-                self._count += take
-                start += take
-                self.last_tick = int(tick_array[start - 1])
-                if self._count == self.chunk_samples:
-                    chunks += self.flush()
-        return chunks
-
-    @property
-    def buffered_samples(self) -> int:
-        return self._count
-
-    def flush(self) -> bool:
-        """Commit the buffered samples as one chunk; return False if there were none."""
-        if not self._count:
-            return False
-        data = np.ascontiguousarray(self._buffer[:, : self._count]).tobytes()
-        with transaction(self.conn):
-            self.conn.execute(
-                "INSERT INTO telemetry_chunks (session_id, chunk_index, first_tick, n_samples,"
-                " channels, data) VALUES (?, ?, ?, ?, ?, ?)",
-                (
-                    self.session_id,
-                    self._next_chunk,
-                    self._first_tick,
-                    self._count,
-                    self._channels_json,
-                    data,
-                ),
-            )
-        self._next_chunk += 1
-        self.committed_samples += self._count
-        self._count = 0
-        return True
-
-    def close(self) -> None:
-        self.flush()
-
-    def __enter__(self) -> TelemetryWriter:
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        # Flush on error too: the samples already appended are real measurements.
-        self.close()
-
-
-def read_telemetry(conn: sqlite3.Connection, session_id: int) -> Telemetry:
-    """A session's whole telemetry: ticks and channel -> float64 array, bit-identical."""
-    session = get_session(conn, session_id)
-    rows = conn.execute(
-        "SELECT chunk_index, first_tick, n_samples, channels, data FROM telemetry_chunks"
-        " WHERE session_id = ? ORDER BY chunk_index",
-        (session.id,),
-    ).fetchall()
-    names: list[str] | None = None
-    ticks, blocks = [], []
-    for index, first_tick, n, channels_text, data in rows:
-        chunk_names = json.loads(channels_text)
-        if names is None:
-            names = chunk_names
-        elif chunk_names != names:
-            raise StoreError(
-                f"session {session.id}: chunk {index} has channels {chunk_names}, "
-                f"earlier chunks {names}"
-            )
-        if len(data) != 8 * n * len(chunk_names):
-            raise StoreError(
-                f"session {session.id}: chunk {index} holds {len(data)} bytes, "
-                f"expected {8 * n * len(chunk_names)}"
-            )
-        ticks.append(np.arange(first_tick, first_tick + n, dtype=np.int64))
-        blocks.append(np.frombuffer(data, dtype="<f8").reshape(len(chunk_names), n))
-    if names is None:
-        return Telemetry(session.id, session.control_rate_hz, np.empty(0, np.int64), {})
-    # concatenate copies out of the read-only blob buffers, so callers may
-    # modify the arrays; asarray converts to native order on big-endian hosts.
-    matrix = np.concatenate(blocks, axis=1)
-    channels = {name: np.asarray(matrix[i], dtype=np.float64) for i, name in enumerate(names)}
-    return Telemetry(session.id, session.control_rate_hz, np.concatenate(ticks), channels)
-
-
-# ---------------------------------------------------------------- history
-
-
-@dataclass(frozen=True)
-class HistoryPoint:
-    session_id: int
-    started_at: datetime
-    protocol: str
-    status: str
-    value: float
-
-
-@dataclass(frozen=True)
-class MetricTrend:
-    name: str
-    unit: str
-    points: tuple[HistoryPoint, ...]  # sessions having this metric, in time order
-    baseline: float  # first session's value
-    latest: float
-    change: float  # latest - baseline
-    change_pct: float | None  # None when the baseline is 0
-    slope_per_day: float | None  # least squares on days since baseline; None if undefined
-    slope_per_session: float | None  # least squares on session index 0, 1, ...
-
-
-@dataclass(frozen=True)
-class SessionSummary:
-    session: Session
-    metrics: dict[str, Metric]  # whole-session metrics by name
-
-
-@dataclass(frozen=True)
-class PatientHistory:
-    patient: Patient
-    sessions: tuple[SessionSummary, ...]  # time order
-    trends: dict[str, MetricTrend] = field(default_factory=dict)  # by metric name
-
-
-def _slope(x: Sequence[float], y: Sequence[float]) -> float | None:
-    if len(x) < 2:
-        return None
-    xs, ys = np.asarray(x, float), np.asarray(y, float)
-    dx = xs - xs.mean()
-    denominator = float(dx @ dx)
-    if denominator == 0.0:  # all sessions at the same instant: no time axis
-        return None
-    return float(dx @ (ys - ys.mean())) / denominator
-
-
-def patient_history(
-    conn: sqlite3.Connection,
-    patient: int | str,
-    *,
-    statuses: Collection[str] | None = None,
-    protocol: str | None = None,
-) -> PatientHistory:
-    """Every session of a patient with its whole-session metrics, and a trend per metric.
-
-    `statuses`/`protocol` restrict the sessions considered (default: all);
-    pass statuses=("completed", "stopped") to keep aborted sessions' partial
-    metrics out of the trends. A metric's trend uses the sessions that have it.
-    """
-    who = get_patient(conn, patient)
-    sessions = [
-        s
-        for s in list_sessions(conn, patient=who.id, statuses=statuses)
-        if protocol is None or s.protocol == protocol
-    ]
-    summaries = []
-    series: dict[str, list[HistoryPoint]] = {}
-    units: dict[str, str] = {}
-    for session in sessions:
-        metrics = {m.name: m for m in list_metrics(conn, session.id, whole_session_only=True)}
-        summaries.append(SessionSummary(session, metrics))
-        for name, metric in metrics.items():
-            point = HistoryPoint(
-                session.id, session.started_at, session.protocol, session.status, metric.value
-            )
-            series.setdefault(name, []).append(point)
-            units[name] = metric.unit  # the latest session's unit names the trend
-    trends = {}
-    for name in sorted(series):
-        points = series[name]
-        baseline, latest = points[0].value, points[-1].value
-        t0 = points[0].started_at
-        days = [(p.started_at - t0).total_seconds() / 86400.0 for p in points]
-        values = [p.value for p in points]
-        trends[name] = MetricTrend(
-            name=name,
-            unit=units[name],
-            points=tuple(points),
-            baseline=baseline,
-            latest=latest,
-            change=latest - baseline,
-            change_pct=None if baseline == 0 else 100.0 * (latest - baseline) / abs(baseline),
-            slope_per_day=_slope(days, values),
-            slope_per_session=_slope(range(len(points)), values),
-        )
-    return PatientHistory(who, tuple(summaries), trends)

@@ -30,6 +30,8 @@ from pathlib import Path
 
 import numpy as np
 
+from sessions.telemetry import TelemetryWriter
+
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 CHANNELS = ("q_knee", "qd_knee", "tau_motor", "tau_human", "marker")
@@ -77,7 +79,7 @@ def main() -> None:
         parameters={"gain": (0.4, "1")},
         started_at=t0,
     )
-    with store.TelemetryWriter(conn, done.id, CHANNELS) as writer:
+    with TelemetryWriter(conn, done.id, CHANNELS) as writer:
         ticks = np.arange(completed_samples)
         writer.append_block(0, signal(ticks, salt=1))
     store.record_parameter_change(conn, done.id, 10, 10 / rate, "gain", 0.4, 0.5, "therapist-a")
@@ -97,7 +99,7 @@ def main() -> None:
         started_at=t0 + timedelta(days=1),
     )
     _say(f"running {live.id}")
-    writer = store.TelemetryWriter(conn, live.id, CHANNELS)
+    writer = TelemetryWriter(conn, live.id, CHANNELS)
     gain = 0.4
     block = 1000
     began = time.monotonic()

@@ -10,6 +10,7 @@ from pathlib import Path
 import pytest
 
 from sessions import store
+from sessions.telemetry import read_telemetry
 from tests.cli_support import exotwin
 
 
@@ -45,7 +46,7 @@ def test_patients_list_and_export(db):
     rows = list(csv.reader(io.StringIO(text)))
     assert rows[0][:3] == ["tick", "time_s", "t"]
     conn = store.open_store(db)
-    assert len(rows) - 1 == len(store.read_telemetry(conn, 1).ticks)
+    assert len(rows) - 1 == len(read_telemetry(conn, 1).ticks)
     doc = json.loads(exotwin("export", "1", "--format", "json", db=db).stdout)
     assert doc["session"]["id"] == 1
     assert len(doc["telemetry"]["ticks"]) == len(rows) - 1

@@ -29,6 +29,7 @@ import pytest
 
 from sessions import store
 from sessions.device_interface import SafetyFlag
+from sessions.telemetry import Telemetry, read_telemetry
 from tests import support
 
 CHROMIUM = "/usr/bin/chromium"
@@ -68,8 +69,8 @@ class Console:
         finally:
             conn.close()
 
-    def telemetry(self) -> store.Telemetry:
-        return self.read(lambda c: store.read_telemetry(c, self.session_id))  # type: ignore
+    def telemetry(self) -> Telemetry:
+        return self.read(lambda c: read_telemetry(c, self.session_id))  # type: ignore
 
     def changes(self) -> list[store.ParameterChange]:
         return self.read(lambda c: store.list_parameter_changes(c, self.session_id))  # type: ignore
@@ -146,7 +147,7 @@ def drag_range_thumb(page: object, label: str, thumb: int, value: float, lo: flo
     page.mouse.up()  # type: ignore[attr-defined]
 
 
-def window_mean(telemetry: store.Telemetry, channel: str, start: int, stop: int) -> float:
+def window_mean(telemetry: Telemetry, channel: str, start: int, stop: int) -> float:
     keep = (telemetry.ticks > start) & (telemetry.ticks <= stop)
     return float(telemetry.channels[channel][keep].mean())
 

@@ -96,9 +96,8 @@ def test_per_joint_facts_have_one_value_per_joint(kind: str) -> None:
 
 
 
-# Not yet on the registry: helpers splitting or replacing these files own them this round.
-COMPARISONS_ALLOWED_IN = ("server/session_manager.py", "sessions/store.py",
-                          "sessions/simulated/", "sessions/controllers/")
+# Not yet on the registry: helpers replacing these files own them this round.
+COMPARISONS_ALLOWED_IN = ("sessions/simulated/", "sessions/controllers/")
 
 
 def _kind_comparisons(source: str, name: str) -> list[str]:

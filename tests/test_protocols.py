@@ -28,6 +28,7 @@ from sessions.protocols.base import (
 )
 from sessions.protocols.isometric import PUSH_EDGE_S, PUSH_SHARE
 from sessions.protocols.sit_to_stand import TIMEOUT_FACTOR, TIMEOUT_MARGIN_S
+from sessions.telemetry import read_telemetry
 
 PATIENT = "P-70"
 DT = 1e-3  # s, the control period
@@ -67,7 +68,7 @@ def run(conn: sqlite3.Connection, kind: str, protocol: str, settings: dict[str, 
     for m in metrics:
         if m.repetition is not None:
             per_rep.setdefault(m.repetition, {})[m.name] = m.value
-    return Run(store.get_session(conn, sid), store.read_telemetry(conn, sid).channels,
+    return Run(store.get_session(conn, sid), read_telemetry(conn, sid).channels,
                store.list_events(conn, sid),
                {m.name: m.value for m in metrics if m.repetition is None}, per_rep,
                {k: p.value for k, p in store.get_protocol_parameters(conn, sid).items()})

@@ -16,6 +16,7 @@ from sessions.controllers.knee_ankle import KneeAnkleGains
 from sessions.headless import run_headless
 from sessions.mcap_export import TELEMETRY_TOPIC, session_mcap
 from sessions.replay import replay_session
+from sessions.telemetry import read_telemetry
 
 GOLDENS = sorted(p.stem for p in golden.GOLDEN_DIR.glob("*.json"))
 
@@ -84,7 +85,7 @@ def test_changed_gain_gives_the_true_first_divergence(recorded):
     assert not report.identical
     d = report.divergence
     assert d is not None and d.stored != d.replayed
-    stored = store.read_telemetry(conn, knee)
+    stored = read_telemetry(conn, knee)
     i = d.tick - 1
     assert stored.ticks[i] == d.tick
     assert stored.channels[d.channel][i] == d.stored
@@ -121,14 +122,14 @@ def test_cli_replay_exit_codes(recorded, tmp_path):
     assert bad.returncode == 1
     divergence = json.loads(bad.stdout)["first_divergence"]
     assert divergence["channel"] == "elbow_angle"
-    first_tick = int(store.read_telemetry(store.open_store(copy), elbow).ticks[0])
+    first_tick = int(read_telemetry(store.open_store(copy), elbow).ticks[0])
     assert divergence["tick"] == first_tick + 123
 
 
 def test_mcap_export_round_trips_every_sample(recorded, tmp_path):
     _, conn, elbow, _ = recorded
     out = session_mcap(conn, elbow, tmp_path / "s.mcap")
-    telemetry = store.read_telemetry(conn, elbow)
+    telemetry = read_telemetry(conn, elbow)
     rows = []
     with open(out, "rb") as f:
         reader = make_reader(f)

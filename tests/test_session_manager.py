@@ -23,8 +23,10 @@ from server.session_manager import SessionManager
 from server.transport import ZenohTransport, free_tcp_port, tcp_endpoint, zenoh_config
 from sessions import store
 from sessions.device_interface import RunState, SafetyFlag
+from sessions.history import patient_history
 from sessions.replay import replay_session
 from sessions.simulated.device import SimulatedDevice
+from sessions.telemetry import read_telemetry
 from tests.support import wait_until
 
 DEG = math.pi / 180
@@ -135,7 +137,7 @@ def test_live_session_changes_are_acked_within_a_setpoint_period_and_logged(mana
     with m.reading() as conn:
         session = store.get_session(conn, view.session_id)
         assert session.status == "stopped"
-        telemetry = store.read_telemetry(conn, view.session_id)
+        telemetry = read_telemetry(conn, view.session_id)
         changes = store.list_parameter_changes(conn, view.session_id)
         events = [e.kind for e in store.list_events(conn, view.session_id)]
         commands = store.list_device_commands(conn, view.session_id)
@@ -187,7 +189,7 @@ def test_session_completes_by_itself_and_frees_the_device(manager):
     assert not m.has_session("el-test")
     with m.reading() as conn:
         assert store.get_session(conn, view.session_id).status == "completed"
-        history = store.patient_history(conn, "P-01")
+        history = patient_history(conn, "P-01")
         # paced in real time, fed through the session thread, yet a pure function of its
         # parameters, seed and command timeline: the replay is identical, bit for bit
         report = replay_session(conn, view.session_id)
@@ -274,7 +276,7 @@ def test_zenoh_device_session_is_recorded_in_session_ticks(manager):
         bridge.close()
         transport.close()
     with m.reading() as conn:
-        telemetry = store.read_telemetry(conn, view.session_id)
+        telemetry = read_telemetry(conn, view.session_id)
         commands = store.list_device_commands(conn, view.session_id)
         events = store.list_events(conn, view.session_id)
     ticks = telemetry.ticks

@@ -16,6 +16,7 @@ import pytest
 
 from sessions import store
 from sessions.headless import run_headless
+from sessions.telemetry import read_telemetry
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import kill_child  # noqa: E402  (the child's session definitions)
@@ -29,7 +30,7 @@ def bits(a: np.ndarray) -> np.ndarray:
 
 
 def snapshot(conn, session_id: int) -> dict:
-    telemetry = store.read_telemetry(conn, session_id)
+    telemetry = read_telemetry(conn, session_id)
     return {
         "session": store.get_session(conn, session_id),
         "ticks": telemetry.ticks,
@@ -103,7 +104,7 @@ def test_sigkill_mid_session_aborts_it_and_keeps_the_rest(tmp_path, built_fmus):
     live = store.get_session(conn, live_id)
     assert live.status == "aborted"
     (aborted,) = [e for e in store.list_events(conn, live_id) if e.kind == "aborted"]
-    telemetry = store.read_telemetry(conn, live_id)
+    telemetry = read_telemetry(conn, live_id)
     kept = int(telemetry.ticks[-1])
     assert aborted.details["last_tick"] == kept and "no longer running" in aborted.message
     # whole 1 s chunks, contiguous from the first sample; at most the last second lost
@@ -126,7 +127,7 @@ def test_sigkill_mid_session_aborts_it_and_keeps_the_rest(tmp_path, built_fmus):
     kind, protocol, settings, seed = kill_child.LONG
     again = run_headless(conn, kind, protocol, kill_child.PATIENT["code"], settings, seed=seed,
                          max_duration_s=kept / 1000)
-    replayed = store.read_telemetry(conn, again.session_id)
+    replayed = read_telemetry(conn, again.session_id)
     assert len(replayed.ticks) >= kept
     for name, values in telemetry.channels.items():
         assert np.array_equal(bits(replayed.channels[name][:kept]), bits(values)), name

@@ -22,8 +22,11 @@ import numpy as np
 import pytest
 
 from sessions import export, store
+from sessions.history import patient_history
 from sessions.migrations import LATEST_VERSION, MIGRATIONS, Migration
+from sessions.process_identity import current_owner, owner_alive
 from sessions.store import StoreError
+from sessions.telemetry import TelemetryWriter, read_telemetry
 
 sys.path.insert(0, str(Path(__file__).parent))
 import store_child  # noqa: E402  (shared signal generator of the child process)
@@ -207,7 +210,7 @@ def test_session_lifecycle_and_protocol_parameters(conn: sqlite3.Connection) -> 
     s = _session(conn)
     assert (s.status, s.ended_at, s.seed, s.control_rate_hz) == ("running", None, 7, 100.0)
     assert s.model == {"fmu": "knee_ankle", "k_g": 0.8}
-    assert s.owner == store.current_owner()
+    assert s.owner == current_owner()
     params = store.get_protocol_parameters(conn, s.id)
     assert params["gain"] == store.ProtocolParameter("gain", 0.5, "1")
     assert params["mode"].value == "assist"
@@ -317,11 +320,11 @@ def test_telemetry_round_trip_is_bit_identical(conn: sqlite3.Connection) -> None
     s = _session(conn, rate=100.0)
     data = store_child.signal(np.arange(1000), salt=3)
     data[7] = [np.finfo(float).max, -np.inf, np.inf, -0.0, np.finfo(float).tiny]
-    with store.TelemetryWriter(conn, s.id, store_child.CHANNELS) as writer:
+    with TelemetryWriter(conn, s.id, store_child.CHANNELS) as writer:
         for tick in range(400):  # sample by sample ...
             writer.append(tick, data[tick])
         writer.append_block(400, data[400:1000])  # ... and as a block
-    telemetry = store.read_telemetry(conn, s.id)
+    telemetry = read_telemetry(conn, s.id)
     assert len(telemetry) == 1000
     np.testing.assert_array_equal(telemetry.ticks, np.arange(1000))
     np.testing.assert_array_equal(telemetry.time_s, np.arange(1000) / 100.0)
@@ -335,7 +338,7 @@ def test_telemetry_round_trip_is_bit_identical(conn: sqlite3.Connection) -> None
 def test_chunks_are_one_second_channel_major_and_split_at_gaps(conn: sqlite3.Connection) -> None:
     _patient(conn)
     s = _session(conn, rate=100.0)
-    writer = store.TelemetryWriter(conn, s.id, ["a", "b"])
+    writer = TelemetryWriter(conn, s.id, ["a", "b"])
     assert writer.chunk_samples == 100
     flushed = [writer.append(t, {"a": t, "b": -t}) for t in range(250)]
     # A chunk commits on the append that fills one second, never later.
@@ -362,7 +365,7 @@ def test_chunks_are_one_second_channel_major_and_split_at_gaps(conn: sqlite3.Con
     np.testing.assert_array_equal(first[0], np.arange(100.0))
     np.testing.assert_array_equal(first[1], -np.arange(100.0))
     assert rows[3][4] == np.array([[1.0, 3.0, 5.0], [2.0, 4.0, 6.0]], "<f8").tobytes()
-    telemetry = store.read_telemetry(conn, s.id)
+    telemetry = read_telemetry(conn, s.id)
     expected_ticks = [*range(250), 260, 261, 262, 300]
     np.testing.assert_array_equal(telemetry.ticks, expected_ticks)
     np.testing.assert_array_equal(telemetry.channels["b"][-4:], [2.0, 4.0, 6.0, 8.0])
@@ -372,11 +375,11 @@ def test_block_append_crosses_chunk_boundaries(conn: sqlite3.Connection) -> None
     _patient(conn)
     s = _session(conn, rate=50.0)
     data = np.random.default_rng(5).standard_normal((333, 3))
-    with store.TelemetryWriter(conn, s.id, ["x", "y", "z"]) as writer:
+    with TelemetryWriter(conn, s.id, ["x", "y", "z"]) as writer:
         writer.append(0, data[0])
         assert writer.append_block(1, {"x": data[1:, 0], "y": data[1:, 1], "z": data[1:, 2]}) == 6
         assert writer.buffered_samples == 333 - 6 * 50
-    telemetry = store.read_telemetry(conn, s.id)
+    telemetry = read_telemetry(conn, s.id)
     np.testing.assert_array_equal(np.stack(list(telemetry.channels.values()), 1), data)
     sizes = conn.execute("SELECT n_samples FROM telemetry_chunks ORDER BY chunk_index").fetchall()
     assert [n for (n,) in sizes] == [50] * 6 + [33]
@@ -386,12 +389,12 @@ def test_telemetry_bad_input(conn: sqlite3.Connection) -> None:
     _patient(conn)
     s = _session(conn)
     with pytest.raises(StoreError, match="reserved"):
-        store.TelemetryWriter(conn, s.id, ["tick", "q"])
+        TelemetryWriter(conn, s.id, ["tick", "q"])
     with pytest.raises(StoreError, match="duplicate"):
-        store.TelemetryWriter(conn, s.id, ["q", "q"])
+        TelemetryWriter(conn, s.id, ["q", "q"])
     with pytest.raises(StoreError, match="max_chunk_s"):
-        store.TelemetryWriter(conn, s.id, ["q"], max_chunk_s=2.0)
-    writer = store.TelemetryWriter(conn, s.id, ["q", "qd"])
+        TelemetryWriter(conn, s.id, ["q"], max_chunk_s=2.0)
+    writer = TelemetryWriter(conn, s.id, ["q", "qd"])
     writer.append(5, [0.0, 1.0])
     with pytest.raises(StoreError, match="tick 5 does not follow tick 5"):
         writer.append(5, [0.0, 1.0])
@@ -404,29 +407,29 @@ def test_telemetry_bad_input(conn: sqlite3.Connection) -> None:
     with pytest.raises(StoreError, match="shape"):
         writer.append_block(7, np.zeros((3, 3)))
     writer.close()
-    assert len(store.read_telemetry(conn, s.id)) == 1
+    assert len(read_telemetry(conn, s.id)) == 1
     store.end_session(conn, s.id)
     with pytest.raises(StoreError, match="write telemetry.*'completed'"):
-        store.TelemetryWriter(conn, s.id, ["q"])
+        TelemetryWriter(conn, s.id, ["q"])
     with pytest.raises(StoreError, match="unknown session id 404"):
-        store.read_telemetry(conn, 404)
+        read_telemetry(conn, 404)
     empty = _session(conn)
-    assert len(store.read_telemetry(conn, empty.id)) == 0
+    assert len(read_telemetry(conn, empty.id)) == 0
 
 
 def test_writer_recreated_mid_session_continues(conn: sqlite3.Connection) -> None:
     _patient(conn)
     s = _session(conn)
-    with store.TelemetryWriter(conn, s.id, ["q"]) as writer:
+    with TelemetryWriter(conn, s.id, ["q"]) as writer:
         writer.append_block(0, np.ones((30, 1)))
     with pytest.raises(StoreError, match=r"already has telemetry with channels \['q'\]"):
-        store.TelemetryWriter(conn, s.id, ["q", "qd"])
-    with store.TelemetryWriter(conn, s.id, ["q"]) as writer:
+        TelemetryWriter(conn, s.id, ["q", "qd"])
+    with TelemetryWriter(conn, s.id, ["q"]) as writer:
         assert writer.last_tick == 29
         with pytest.raises(StoreError, match="does not follow"):
             writer.append(10, [0.0])
         writer.append(30, [2.0])
-    telemetry = store.read_telemetry(conn, s.id)
+    telemetry = read_telemetry(conn, s.id)
     np.testing.assert_array_equal(telemetry.ticks, np.arange(31))
     assert telemetry.channels["q"][-1] == 2.0
 
@@ -436,7 +439,7 @@ def test_failed_commit_keeps_samples_for_the_next_one(tmp_path: Path) -> None:
     conn = store.open_store(db, timeout_s=0.05)
     _patient(conn)
     s = _session(conn, rate=10.0)
-    writer = store.TelemetryWriter(conn, s.id, ["q"])
+    writer = TelemetryWriter(conn, s.id, ["q"])
     locker = sqlite3.connect(db, isolation_level=None)
     locker.execute("BEGIN IMMEDIATE")  # another writer holds the lock too long
     for tick in range(9):
@@ -449,7 +452,7 @@ def test_failed_commit_keeps_samples_for_the_next_one(tmp_path: Path) -> None:
     locker.close()
     assert writer.append(10, [10.0])  # commits the full chunk left over, then buffers tick 10
     writer.close()
-    telemetry = store.read_telemetry(conn, s.id)
+    telemetry = read_telemetry(conn, s.id)
     np.testing.assert_array_equal(telemetry.channels["q"], np.arange(11.0))
     assert not conn.in_transaction
     conn.close()
@@ -552,7 +555,7 @@ def test_sigkill_mid_session_leaves_a_clean_store(
         # The completed session is untouched, byte for byte, and equal to what was written.
         assert store.get_session(conn, done_id).status == "completed"
         assert _dump_session(conn, done_id) == snapshot
-        done = store.read_telemetry(conn, done_id)
+        done = read_telemetry(conn, done_id)
         expected = store_child.signal(np.arange(completed_samples), salt=1)
         np.testing.assert_array_equal(done.ticks, np.arange(completed_samples))
         for i, name in enumerate(store_child.CHANNELS):
@@ -561,7 +564,7 @@ def test_sigkill_mid_session_leaves_a_clean_store(
         # The interrupted session is aborted, with an event saying why.
         live = store.get_session(conn, live_id)
         assert (live.status, live.ended_at) == ("aborted", None)
-        telemetry = store.read_telemetry(conn, live_id)
+        telemetry = read_telemetry(conn, live_id)
         stored = len(telemetry)
         (event,) = store.list_events(conn, live_id, kind="aborted")
         assert "no longer running" in event.message and event.details["last_tick"] == stored - 1
@@ -593,7 +596,7 @@ def test_recovery_spares_live_owners_and_aborts_dead_ones(tmp_path: Path) -> Non
     _patient(conn)
     mine = _session(conn)
     orphan = _session(conn)
-    with store.TelemetryWriter(conn, orphan.id, ["q"]) as writer:
+    with TelemetryWriter(conn, orphan.id, ["q"]) as writer:
         writer.append_block(0, np.zeros((42, 1)))
     # The identity of a process that has exited (and been reaped).
     child = subprocess.run(
@@ -604,8 +607,8 @@ def test_recovery_spares_live_owners_and_aborts_dead_ones(tmp_path: Path) -> Non
         check=True,
     )
     dead_owner = child.stdout.strip()
-    assert store.owner_alive(store.current_owner()) and not store.owner_alive(dead_owner)
-    assert not store.owner_alive(None) and not store.owner_alive("garbage")
+    assert owner_alive(current_owner()) and not owner_alive(dead_owner)
+    assert not owner_alive(None) and not owner_alive("garbage")
     conn.execute("UPDATE sessions SET owner = ? WHERE id = ?", (dead_owner, orphan.id))
     conn.close()
 
@@ -703,7 +706,7 @@ def test_migrate_forward_from_every_earlier_version(tmp_path: Path, version: int
     assert store.get_protocol_parameters(conn, 1)["gain"].value == 0.25
     assert store.list_parameter_changes(conn, 1)[0].changed_by == "dr-old"
     assert store.list_events(conn, 1)[0].message == "rise"
-    telemetry = store.read_telemetry(conn, 1)
+    telemetry = read_telemetry(conn, 1)
     np.testing.assert_array_equal(telemetry.ticks, np.arange(4))
     np.testing.assert_array_equal(_bits(telemetry.channels["q"]), _bits(data[:, 0]))
     np.testing.assert_array_equal(_bits(telemetry.channels["tau"]), _bits(data[:, 1]))
@@ -716,7 +719,7 @@ def test_migrate_forward_from_every_earlier_version(tmp_path: Path, version: int
     # New-version features work on migrated data.
     store.record_metric(conn, 1, "sts_time", 9.5, "s")
     assert store.list_metrics(conn, 1, whole_session_only=True)[0].value == 9.5
-    assert store.patient_history(conn, "OLD-1").trends["sts_time"].baseline == 9.5
+    assert patient_history(conn, "OLD-1").trends["sts_time"].baseline == 9.5
     conn.close()
 
 
@@ -767,7 +770,7 @@ def _history_fixture(conn: sqlite3.Connection) -> list[store.Session]:
 
 def test_patient_history_trends(conn: sqlite3.Connection) -> None:
     sessions = _history_fixture(conn)
-    history = store.patient_history(conn, "P-001")
+    history = patient_history(conn, "P-001")
     assert [s.session.id for s in history.sessions] == [s.id for s in sessions]
     assert history.sessions[0].metrics["peak_torque"].value == 10.0  # not the repetition's 99
     trend = history.trends["peak_torque"]
@@ -789,21 +792,21 @@ def test_patient_history_filters_and_degenerate_cases(conn: sqlite3.Connection) 
     extra = _session(conn, protocol="isokinetic", started_at=T0 + timedelta(days=20))
     store.record_metric(conn, extra.id, "peak_torque", 50.0, "N m")
     store.end_session(conn, extra.id, "aborted")
-    assert store.patient_history(conn, "P-001").trends["peak_torque"].latest == 50.0
-    kept = store.patient_history(conn, "P-001", statuses=("completed", "stopped"))
+    assert patient_history(conn, "P-001").trends["peak_torque"].latest == 50.0
+    kept = patient_history(conn, "P-001", statuses=("completed", "stopped"))
     assert kept.trends["peak_torque"].latest == 18.0 and len(kept.sessions) == 4
-    only = store.patient_history(conn, "P-001", protocol="isokinetic")
+    only = patient_history(conn, "P-001", protocol="isokinetic")
     trend = only.trends["peak_torque"]
     assert (len(trend.points), trend.change, trend.change_pct) == (1, 0.0, 0.0)
     assert trend.slope_per_day is None and trend.slope_per_session is None
     assert [s.session.id for s in only.sessions] == [extra.id]
     newcomer = _patient(conn, "P-NEW")
-    empty = store.patient_history(conn, newcomer.id)
+    empty = patient_history(conn, newcomer.id)
     assert empty.sessions == () and empty.trends == {}
     with pytest.raises(StoreError, match="unknown patient code 'P-404'"):
-        store.patient_history(conn, "P-404")
+        patient_history(conn, "P-404")
     with pytest.raises(StoreError, match="status"):
-        store.patient_history(conn, "P-001", statuses=("finished",))
+        patient_history(conn, "P-001", statuses=("finished",))
 
 
 # ---------------------------------------------------------------- export
@@ -814,7 +817,7 @@ def _exported_session(conn: sqlite3.Connection) -> tuple[store.Session, np.ndarr
     s = _session(conn, rate=250.0)
     data = store_child.signal(np.arange(300), salt=4)[:, 2:]
     data[3, 1] = np.inf
-    with store.TelemetryWriter(conn, s.id, ["q", "qd", "tau"]) as writer:
+    with TelemetryWriter(conn, s.id, ["q", "qd", "tau"]) as writer:
         writer.append_block(0, data)
     store.record_parameter_change(conn, s.id, 100, 0.4, "gain", 0.5, 0.75, "dr-a")
     store.record_event(conn, s.id, 120, 0.48, "phase", "flexion", {"rep": 2})

@@ -42,6 +42,7 @@ from server.backend import (
 from server.device_launch import DeviceLaunch, LaunchState
 from sessions import export, store
 from sessions.demo_patient import DEMO_PATIENT
+from sessions.history import patient_history
 from sessions.protocols import PROTOCOLS, protocols_for
 from sessions.protocols.base import ParameterSpec
 from twin.plots import LivePlots, empty_figure, sessions_table, trend_figure, trend_summary
@@ -786,7 +787,7 @@ class Console:
         if patient_id is None:
             return
         with self.manager.reading() as conn:
-            history = store.patient_history(conn, patient_id)
+            history = patient_history(conn, patient_id)
         with self.lock:
             self._set_text(self.history_md, f"**Sessions of {history.patient.code}**\n\n"
                                             + sessions_table(history))

@@ -18,7 +18,7 @@ import plotly.graph_objects as go
 import viser
 import viser.uplot as uplot
 
-from sessions.store import MetricTrend, PatientHistory
+from sessions.history import MetricTrend, PatientHistory
 
 JOINT_COLOURS = ("#1f77b4", "#d62728", "#2ca02c")
 HUMAN_COLOUR, DEVICE_COLOUR = "#eb781e", "#286edc"
