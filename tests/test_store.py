@@ -600,7 +600,8 @@ def test_recovery_spares_live_owners_and_aborts_dead_ones(tmp_path: Path) -> Non
         writer.append_block(0, np.zeros((42, 1)))
     # The identity of a process that has exited (and been reaped).
     child = subprocess.run(
-        [sys.executable, "-c", "from sessions.store import current_owner; print(current_owner())"],
+        [sys.executable, "-c",
+         "from sessions.process_identity import current_owner; print(current_owner())"],
         cwd=REPO,
         capture_output=True,
         text=True,
