@@ -43,6 +43,7 @@ from sessions.plant import Plant
 from sessions.replay import rebuild_device, replay_commands, replay_session
 from sessions.simulated.device import SimulatedDevice
 from sessions.simulated.virtual import DESIGNS
+from sessions.telemetry import read_telemetry
 
 
 @dataclass
@@ -107,7 +108,7 @@ def device_loop_factors(kind: str, session_id: int, folder: Path
     conn = store.open_store(folder / f"{kind}.sqlite")
     session = store.get_session(conn, session_id)
     commands = store.list_device_commands(conn, session_id)
-    n = len(store.read_telemetry(conn, session_id).ticks)
+    n = len(read_telemetry(conn, session_id).ticks)
     conn.close()
     model = session.model
     out = {}
