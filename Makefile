@@ -30,8 +30,10 @@ run: fmus
 test: fmus browser openssl
 	$(BIN)/python -m pytest -q
 
+# ruff, then the import contracts in pyproject.toml (layers fmus <- sessions <- server <- twin)
 lint: $(STAMP)
 	$(BIN)/ruff check fmus server sessions twin tests
+	$(BIN)/lint-imports
 
 bench: fmus
 	$(BIN)/exotwin bench
