@@ -131,15 +131,25 @@ def add_serve_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--host", default="127.0.0.1",
                         help="address to serve the console on (default 127.0.0.1; anything "
                              "else needs --allow-remote)")
-    parser.add_argument("--port", type=int, default=8080)
+    parser.add_argument("--port", type=int, default=8080,
+                        help="TCP port (default 8080); taken is an error, 0 picks a free one")
     add_db_argument(parser)
+    token = parser.add_mutually_exclusive_group()
+    token.add_argument("--token", help="the console's access token (default: a new random "
+                                       "one each start, printed in the URL)")
+    token.add_argument("--token-file", metavar="PATH",
+                       help="read the access token from the first line of PATH (unlike "
+                            "--token, not visible to other users in the process list)")
+    parser.add_argument("--allow-host", action="append", default=[], metavar="NAME",
+                        help="another name the console may be reached under (the Host "
+                             "header), e.g. a reverse proxy's; repeatable")
     parser.add_argument("--no-demo", dest="demo", action="store_false",
                         help="no demo devices and no demo patient")
     parser.add_argument("--demo-kinds", default=None,
                         help="comma-separated device kinds to simulate (default: every kind)")
     parser.add_argument("--devices", choices=("process", "thread"), default="process",
                         help="demo devices as device_host processes over Zenoh, or threads")
-    add_zenoh_arguments(parser)  # --allow-remote too: viser has no authentication
+    add_zenoh_arguments(parser)  # --allow-remote too
 
 
 def add_device_arguments(parser: argparse.ArgumentParser) -> None:

@@ -4,11 +4,13 @@
         └─ DeviceDirectory ─ DirectoryBridge ─▶ SessionManager (session thread, SQLite)
                                                     └─▶ Console (viser, 127.0.0.1:8080)
 
-Serving beyond loopback needs `allow_remote` and prints a warning: viser has no
-authentication, anyone who reaches the port drives the console (docs/console.md shows how
-to put an authenticating reverse proxy in front). Ctrl-C or SIGTERM stops it cleanly:
-running sessions end as 'stopped' with their telemetry and metrics, the device processes
-withdraw from the network, nothing that completed is touched.
+The console's port is bound first, so a bad or taken port is refused before anything is
+written; only `port=0` picks a free one. Every request to it passes the access gate
+(twin/access.py, twin/gated_server.py): the token printed in the URL, the Host allow-list and
+the Origin check. Serving beyond loopback needs `allow_remote` and prints a warning. Ctrl-C
+or SIGTERM stops it cleanly, also while it is still starting: running sessions end as
+'stopped' with their telemetry and metrics, the device processes withdraw from the network,
+nothing that completed is touched; a second signal ends the process at once.
 """
 
 from __future__ import annotations
@@ -46,15 +48,17 @@ from server.transport import (
     tcp_endpoint,
 )
 from sessions.demo_patient import ensure_demo_patient
+from twin.access import AccessPolicy, checked_token, new_token, read_token_file
 from twin.console import Console
+from twin.gated_server import bind_listener, start_gated_viser
 
 log = logging.getLogger(__name__)
 
 DEMO_KINDS = tuple(d.kind for d in DEVICES.values() if d.demo)
 REMOTE_WARNING = (
-    "WARNING: the console is served on {host}, beyond this machine. viser has no "
-    "authentication: anyone who reaches port {port} can drive the devices and read patient "
-    "data. Put an authenticating reverse proxy in front (docs/console.md)."
+    "WARNING: the console is served on {host}, beyond this machine, over plain HTTP: the "
+    "access token and the patient data cross the network unencrypted, and anyone holding "
+    "the token drives the devices. Put a TLS reverse proxy in front (docs/console.md)."
 )
 
 
@@ -74,7 +78,7 @@ def is_loopback(host: str) -> bool:
 class Served:
     """What a running `serve` consists of (passed to `on_ready`)."""
 
-    url: str
+    url: str  # with the access token: the address to open
     port: int
     zenoh_endpoints: list[str]
     manager: SessionManager
@@ -82,6 +86,7 @@ class Served:
     viser_server: viser.ViserServer
     device_ids: dict[str, str]  # demo device id → kind (processes: maybe still starting)
     simulators: SimulatorProcesses | None  # the demo device processes, if any
+    token: str
 
 
 def serve(
@@ -97,13 +102,17 @@ def serve(
     stop: threading.Event | None = None,
     on_ready: Callable[[Served], None] | None = None,
     on_device: Callable[[DeviceLaunch], None] | None = None,
+    token: str | None = None,
+    allow_hosts: Sequence[str] = (),
 ) -> int:
     """Run the console until `stop` is set (or SIGINT/SIGTERM in the main thread).
 
-    host/port: where the console listens (viser moves to the next port if it is taken; the
-    real one is printed and passed to `on_ready`). db: the SQLite store (default
-    $EXOTWIN_DB, else exotwin.sqlite). allow_remote: permit a non-loopback host or Zenoh
-    endpoint. demo: start one simulated device per kind in `demo_kinds` and create the
+    host/port: where the console listens; a taken or invalid port is an error (UsageError),
+    port 0 picks a free one (the real one is printed and passed to `on_ready`). db: the
+    SQLite store (default $EXOTWIN_DB, else exotwin.sqlite). allow_remote: permit a
+    non-loopback host or Zenoh endpoint. token: the console's access token (default: a new
+    random one); allow_hosts: names besides loopback the console may be reached under (the
+    Host header). demo: start one simulated device per kind in `demo_kinds` and create the
     demo patient if missing; `devices` says whether they run as device_host processes over
     Zenoh (the real path) or as threads in this process. zenoh_options: the Zenoh options (a
     config file, endpoints for devices elsewhere, e.g. a router); a peer listens on a free
@@ -123,12 +132,23 @@ def serve(
     zenoh_conf = (zenoh_options or ZenohOptions()).config(allow_remote=allow_remote)
     local_endpoint = _local_endpoint(zenoh_conf, needed=demo and devices == "process")
     listen = listen_endpoints(zenoh_conf)
-    stop = stop or threading.Event()
-    _install_signal_handlers(stop)
-
-    manager = SessionManager(db).start()
-    transport = viser_server = console = simulators = bridge = None
+    with user_input():
+        listener = bind_listener(host, port)  # before anything is written
     try:
+        with user_input():
+            policy = AccessPolicy.create(new_token() if token is None else token,
+                                         listener.getsockname()[1], allow_remote=allow_remote,
+                                         extra_hosts=allow_hosts)
+    except UsageError:
+        listener.close()
+        raise
+    stop = stop or threading.Event()
+    starting = threading.Event()
+    starting.set()
+    restore_signals = _install_signal_handlers(stop, starting)
+    manager = transport = viser_server = console = simulators = bridge = None
+    try:
+        manager = SessionManager(db).start()
         if demo:
             manager.call(ensure_demo_patient)
         transport = ZenohTransport.open(zenoh_conf)
@@ -151,25 +171,30 @@ def serve(
                     device_id = new_opaque_id(device(kind).id_prefix)
                     manager.add_device(LocalDevice(kind, device_id))
                     device_ids[device_id] = kind
-        viser_server = viser.ViserServer(host=host, port=port, label="exotwin console",
-                                         verbose=False)
+        viser_server = start_gated_viser(listener, policy, "exotwin console")
         real_port = viser_server.get_port()
         if not is_loopback(host):
-            print(REMOTE_WARNING.format(host=host, port=real_port), file=sys.stderr, flush=True)
+            print(REMOTE_WARNING.format(host=host), file=sys.stderr, flush=True)
         console = Console(viser_server, manager,
                           launches=simulators.launches if simulators else None).start()
-        url = f"http://{'127.0.0.1' if host in ('0.0.0.0', '::') else host}:{real_port}"
+        where = "127.0.0.1" if host in ("0.0.0.0", "::") else host
+        url = f"http://{where}:{real_port}/?token={policy.token}"
         print(f"exotwin console: {url}  (devices: {len(device_ids)}, store: {db})", flush=True)
         if on_ready is not None:
             on_ready(Served(url, real_port, listen, manager, console, viser_server,
-                            device_ids, simulators))
+                            device_ids, simulators, policy.token))
+        starting.clear()
         while not stop.wait(0.2):
             pass
+    except _StoppedWhileStarting:
+        pass
     finally:
+        starting.clear()
         # The order matters: sessions end (and record) while the devices still answer.
         if console is not None:
             console.close()
-        manager.close()
+        if manager is not None:
+            manager.close()
         if simulators is not None:
             simulators.close()
         if bridge is not None:
@@ -178,6 +203,9 @@ def serve(
             transport.close()
         if viser_server is not None:
             viser_server.stop()
+        else:
+            listener.close()
+        restore_signals()
     return 0
 
 
@@ -215,15 +243,38 @@ def _local_endpoint(conf: zenoh.Config, *, needed: bool) -> str | None:
     return endpoint
 
 
-def _install_signal_handlers(stop: threading.Event) -> None:
+class _StoppedWhileStarting(BaseException):
+    """SIGINT/SIGTERM arrived before the console was up: unwind whatever start-up step
+    was waiting (the store, Zenoh, viser) instead of finishing it first."""
+
+
+def _install_signal_handlers(stop: threading.Event,
+                             starting: threading.Event) -> Callable[[], None]:
+    """SIGINT and SIGTERM set `stop`; during start-up they also interrupt it. After the
+    first signal the default handlers are back, so a second one ends the process at once
+    whatever the shutdown is waiting for. Returns the function that restores the previous
+    handlers."""
     if threading.current_thread() is not threading.main_thread():
-        return
+        return lambda: None
+    signals = (signal.SIGINT, signal.SIGTERM)
+    previous = {sig: signal.getsignal(sig) for sig in signals}
 
     def on_signal(_signum: int, _frame: object) -> None:
         stop.set()
+        for sig in signals:
+            signal.signal(sig, signal.SIG_DFL)
+        if starting.is_set():
+            starting.clear()
+            raise _StoppedWhileStarting
 
-    for sig in (signal.SIGINT, signal.SIGTERM):
+    for sig in signals:
         signal.signal(sig, on_signal)
+
+    def restore() -> None:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+
+    return restore
 
 
 # --------------------------------------------------------------------------- command line
@@ -243,4 +294,13 @@ def serve_command(args: argparse.Namespace) -> int:
                  demo=args.demo, demo_kinds=(DEMO_KINDS if args.demo_kinds is None
                              else tuple(k for k in args.demo_kinds.split(",") if k)),
                  devices=args.devices, zenoh_options=ZenohOptions.from_args(args),
-                 on_ready=ready, on_device=device_news)
+                 on_ready=ready, on_device=device_news, token=console_token(args),
+                 allow_hosts=args.allow_host)
+
+
+def console_token(args: argparse.Namespace) -> str | None:
+    """--token, or the first line of --token-file; None: a new random one."""
+    with user_input():
+        if args.token_file is not None:
+            return read_token_file(args.token_file)
+        return None if args.token is None else checked_token(args.token)

@@ -94,13 +94,13 @@ class ServeProcess:
     not a pipe: a full pipe would stall the server) in `tmp`."""
 
     def __init__(self, tmp: Path, kinds: Sequence[str],
-                 env: dict[str, str] | None = None) -> None:
+                 env: dict[str, str] | None = None, extra: Sequence[str] = ()) -> None:
         self.db = tmp / "exotwin.sqlite"
         self.log = tmp / "serve.log"
         with open(self.log, "w") as out:
             self.proc = subprocess.Popen(
                 [sys.executable, "-m", "server.cli", "serve", "--port", "0",
-                 "--db", str(self.db), "--demo-kinds", ",".join(kinds)],
+                 "--db", str(self.db), "--demo-kinds", ",".join(kinds), *extra],
                 stdout=out, stderr=subprocess.STDOUT, text=True, cwd=REPO,
                 env={**os.environ, **(env or {})})
 

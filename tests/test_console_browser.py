@@ -39,6 +39,9 @@ LAUNCH_FLAGS = ["--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-r
 VIEWPORT = {"width": 1600, "height": 1000}
 DEG = math.pi / 180
 CODE = "P-BROWSER"
+# Only bounds a page that never comes: a loaded 2-core machine renders the first frame of
+# the software-GL page in 10–40 s.
+PAGE_LOAD_MS = 120_000
 
 pytestmark = pytest.mark.skipif(not os.path.exists(CHROMIUM), reason="needs Debian chromium")
 sync_api = pytest.importorskip("playwright.sync_api")
@@ -90,15 +93,20 @@ def console(built_fmus) -> Iterator[Console]:
 
         url = wait_until(ready, 60, "the server to be ready")
         assert url.startswith("http://127.0.0.1:")  # loopback by default
+        bare, _, token = url.partition("/?token=")
+        assert len(token) >= 32  # a fresh random access token in the printed URL
         with sync_api.sync_playwright() as pw:
             context = pw.chromium.launch_persistent_context(
                 str(tmp / "chromium-profile"), executable_path=CHROMIUM, headless=True,
                 args=LAUNCH_FLAGS, viewport=VIEWPORT)
             page = context.new_page()
+            refused = page.goto(bare)  # without the token: no console
+            assert refused.status == 403 and "EMERGENCY STOP" not in page.content()
             started = time.monotonic()
             page.goto(url)
-            page.get_by_role("button", name="EMERGENCY STOP").wait_for(timeout=30_000)
+            page.get_by_role("button", name="EMERGENCY STOP").wait_for(timeout=PAGE_LOAD_MS)
             MEASURED["page_load_s"] = time.monotonic() - started
+            assert "token" not in page.url  # kept as a cookie, not in the address bar
             yield Console(serve.proc, url, serve.db, page, context)
             context.close()
     finally:
@@ -269,7 +277,7 @@ def test_two_pages_agree_and_the_emergency_stop_halts_within_100_ms(console):
     page = console.page
     other = console.context.new_page()
     other.goto(console.url)
-    other.get_by_role("button", name="EMERGENCY STOP").wait_for(timeout=30_000)
+    other.get_by_role("button", name="EMERGENCY STOP").wait_for(timeout=PAGE_LOAD_MS)
     wait_until(lambda: f"session {console.session_id} ({CODE})" in status_text(other), 10,
                "the second page to show the running session")
     # a change on one page shows on the other
@@ -354,8 +362,14 @@ def test_history_shows_the_session_with_its_trend_and_exports_csv(console):
     assert "Test Person" not in page.content()  # names stay hidden ...
     page.get_by_role("tab", name="Patient").click()
     page.get_by_text("Show names").click()
-    wait_until(lambda: page.get_by_role("combobox", name="Patient").input_value()
-               == f"{CODE} — Test Person", 5, "the name, once asked for")
+    wait_until(lambda: "Test Person" in page.content(), 5, "the name, once asked for")
+    assert page.get_by_role("combobox", name="Patient").input_value() == CODE
+    other = console.context.new_page()  # another browser tab: its own console, no names
+    other.goto(console.url)
+    other.get_by_role("tab", name="Patient").click()
+    other.get_by_text("Show names").wait_for(timeout=PAGE_LOAD_MS)
+    assert "Test Person" not in other.content()
+    other.close()
     page.get_by_text("Show names").click()
     wait_until(lambda: "Test Person" not in page.content(), 5, "the name to hide again")
 

@@ -41,8 +41,10 @@ def burners() -> Iterator[list[subprocess.Popen]]:
 
 
 def _console_answers(url: str) -> None:
-    """The page's HTML over HTTP, and the GUI state over viser's websocket."""
-    with urllib.request.urlopen(url, timeout=30) as response:
+    """The page's HTML over HTTP, and the GUI state over viser's websocket (the URL carries
+    the access token; the page is reached through the cookie it leaves, as in a browser)."""
+    browser = urllib.request.build_opener(urllib.request.HTTPCookieProcessor())
+    with browser.open(url, timeout=30) as response:
         assert response.status == 200 and b"<html" in response.read().lower()
     ws_url = url.replace("http://", "ws://", 1)
     with connect(ws_url, subprotocols=[f"viser-v{viser.__version__}"],  # type: ignore[list-item]

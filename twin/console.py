@@ -9,7 +9,9 @@ a change made in one appears in the others; notifications go to every browser.
 
 The view thread is the only writer of the scene and the live plots, throttled to its frame
 rate; the control path (device → session thread) never waits for it. Patients appear under
-their pseudonymous code; names only when the therapist ticks "Show names".
+their pseudonymous code. Names and notes belong to one browser: "Show names", the names
+shown and the name and notes typed for a new patient are that browser's own GUI elements
+(viser's client scope), so no other browser ever receives them.
 """
 
 from __future__ import annotations
@@ -75,7 +77,6 @@ class _Selection:
 
     device_id: str | None = None
     patient_id: int | None = None
-    show_names: bool = False
     protocol: str | None = None
     scene_key: tuple[Any, ...] | None = None  # (device, kind, patient) the 3D twin was built for
     events: list[str] = field(default_factory=list)
@@ -107,10 +108,27 @@ def _is_share(spec: ParameterSpec) -> bool:
     return spec.unit == "1" and spec.minimum == 0.0 and spec.maximum == 1.0
 
 
-def patient_label(p: store.Patient, show_names: bool) -> str:
-    if show_names and p.display_name:
-        return f"{p.code} — {p.display_name}"
-    return p.code
+@dataclass
+class _BrowserOwn:
+    """The elements only one browser receives: whether it shows names, the names shown,
+    and the name and notes it types for a new patient."""
+
+    show_names: Any
+    names: Any
+    new_name: Any
+    new_notes: Any
+
+
+def names_text(patients: list[store.Patient], selected: int | None) -> str:
+    """Display names (and the selected patient's notes), for a browser that asked."""
+    named = [p for p in patients if p.display_name]
+    if not named:
+        return "_No patient has a display name._"
+    rows = ["| code | name |", "|---|---|"]
+    rows += [f"| **{p.code}** | **{p.display_name}** |" if p.id == selected
+             else f"| {p.code} | {p.display_name} |" for p in named]
+    notes = next((p.notes for p in patients if p.id == selected and p.notes), None)
+    return "\n".join(rows) + (f"\n\nNotes: {notes}" if notes else "")
 
 
 class Console:
@@ -134,6 +152,7 @@ class Console:
         self.plots: LivePlots | None = None
         self.fps = 0.0
         self._patients: dict[str, int] = {}  # dropdown label → patient id
+        self._own: dict[int, _BrowserOwn] = {}  # viser client id → its own elements
         self._param_handles: dict[str, Any] = {}
         self._assist_handles: dict[str, Any] = {}
         self._range_handles: dict[str, Any] = {}
@@ -188,6 +207,7 @@ class Console:
         self.manager.on_notice(self._notices.put)
         self.manager.on_state(self._dirty.set)
         self.server.on_client_connect(self._on_connect)
+        self.server.on_client_disconnect(lambda c: self._own.pop(c.client_id, None))
         self._refresh_patients()
         self._refresh_devices(select_default=True)
         self._thread = threading.Thread(target=self._view_loop, name="console-view",
@@ -202,26 +222,49 @@ class Console:
         self._work.shutdown(wait=False, cancel_futures=True)
 
     def _build_patient_tab(self) -> None:
+        """The shared part; each browser's own elements are added at its connection, at
+        the orders left free here (`_add_browser_own`)."""
         gui = self.server.gui
-        with self.tabs.add_tab("Patient", viser.Icon.USER):
-            self.patient_dropdown = gui.add_dropdown("Patient", ("–",))
-            self.show_names = gui.add_checkbox("Show names", False,
-                                               hint="Names are shown only while ticked")
-            self.patient_info = gui.add_markdown("")
-            with gui.add_folder("New patient", expand_by_default=False):
-                self.new_code = gui.add_text("Code (pseudonym)", self._new_code())
-                self.new_name = gui.add_text("Display name (optional)", "")
+        self.patient_tab = self.tabs.add_tab("Patient", viser.Icon.USER)
+        with self.patient_tab:
+            self.patient_dropdown = gui.add_dropdown("Patient", ("–",), order=0)
+            self.patient_info = gui.add_markdown("", order=3)
+            self.new_patient = gui.add_folder("New patient", expand_by_default=False, order=4)
+            with self.new_patient:
+                self.new_code = gui.add_text("Code (pseudonym)", self._new_code(), order=0)
                 lo, hi = store.MASS_RANGE_KG
-                self.new_mass = gui.add_number("Body mass (kg)", 70.0, min=lo, max=hi, step=0.5)
+                self.new_mass = gui.add_number("Body mass (kg)", 70.0, min=lo, max=hi, step=0.5,
+                                               order=2)
                 lo, hi = store.HEIGHT_RANGE_M
-                self.new_height = gui.add_number("Height (m)", 1.70, min=lo, max=hi, step=0.01)
-                self.new_sex = gui.add_dropdown("Sex", store.SEXES)
-                self.new_side = gui.add_dropdown("Affected side", store.SIDES, initial_value="none")
-                self.new_notes = gui.add_text("Notes", "")
-                self.create_patient = gui.add_button("Create patient", icon=viser.Icon.USER_PLUS)
+                self.new_height = gui.add_number("Height (m)", 1.70, min=lo, max=hi, step=0.01,
+                                                 order=3)
+                self.new_sex = gui.add_dropdown("Sex", store.SEXES, order=4)
+                self.new_side = gui.add_dropdown("Affected side", store.SIDES,
+                                                 initial_value="none", order=5)
+                self.create_patient = gui.add_button("Create patient", icon=viser.Icon.USER_PLUS,
+                                                     order=7)
         self.patient_dropdown.on_update(self._on_patient)
-        self.show_names.on_update(self._on_show_names)
         self.create_patient.on_click(self._on_create_patient)
+
+    def _add_browser_own(self, client: viser.ClientHandle) -> None:
+        """This browser's own elements, nested in the shared Patient tab (viser lets a
+        client's element sit in a server container; only that client receives it)."""
+        gui = client.gui
+        with self.lock:
+            with self.patient_tab:
+                show = gui.add_checkbox("Show names", False, order=1,
+                                        hint="Names are shown only while ticked, and only "
+                                             "in this browser")
+                names = gui.add_markdown("", order=2)
+            with self.new_patient:
+                own = _BrowserOwn(show, names, gui.add_text("Display name (optional)", "",
+                                                            order=1),
+                                  gui.add_text("Notes", "", order=6))
+            self._own[client.client_id] = own
+            if client.client_id not in self.server.get_clients():  # already gone again
+                self._own.pop(client.client_id, None)
+                return
+        show.on_update(lambda _e, cid=client.client_id: self._show_names(cid))
 
     def _build_device_tab(self) -> None:
         gui = self.server.gui
@@ -264,6 +307,7 @@ class Console:
         return f"P-{secrets.token_hex(3).upper()}"
 
     def _on_connect(self, client: viser.ClientHandle) -> None:
+        self._add_browser_own(client)
         kind = self._device().kind if self._device() else DEFAULT_VIEW_KIND
         position, look_at = camera_view(kind)
         client.camera.position = position
@@ -317,7 +361,7 @@ class Console:
     def _refresh_patients(self, select_id: int | None = None) -> None:
         patients = self.manager.patients()
         with self.lock:
-            labels = {patient_label(p, self.sel.show_names): p.id for p in patients}
+            labels = {p.code: p.id for p in patients}
             self._patients = labels
             if select_id is not None:
                 self.sel.patient_id = select_id
@@ -336,13 +380,11 @@ class Console:
         if patient is None:
             self._set_text(self.patient_info, "_No patient yet: create one below._")
             return
-        name = f" — {patient.display_name}" if self.sel.show_names and patient.display_name \
-            else ""
-        notes = f"\n\nNotes: {patient.notes}" if self.sel.show_names and patient.notes else ""
         self._set_text(self.patient_info,
-                       f"**{patient.code}**{name}: {patient.body_mass_kg:g} kg, "
+                       f"**{patient.code}**: {patient.body_mass_kg:g} kg, "
                        f"{patient.height_m:.2f} m, {patient.sex}, affected side "
-                       f"{patient.affected_side}{notes}")
+                       f"{patient.affected_side}")
+        self._show_names()
         self._work.submit(self._refresh_history)
 
     def _patient(self, patients: list[store.Patient] | None = None) -> store.Patient | None:
@@ -364,26 +406,37 @@ class Console:
         self._show_patient()
         self._dirty.set()
 
-    def _on_show_names(self, event: viser.GuiEvent) -> None:
-        self.sel.show_names = bool(self.show_names.value)
-        self._refresh_patients()
+    def _show_names(self, client_id: int | None = None) -> None:
+        """Names to the browsers that ticked "Show names" (all, or just `client_id`)."""
+        with self.lock:
+            owners = list(self._own.items()) if client_id is None else \
+                [(client_id, self._own[client_id])] if client_id in self._own else []
+        if not owners:
+            return
+        text = names_text(self.manager.patients(), self.sel.patient_id)
+        for _cid, own in owners:
+            content = text if own.show_names.value else ""
+            if own.names.content != content:
+                own.names.content = content
 
     def _on_create_patient(self, event: viser.GuiEvent) -> None:
+        own = None if event.client_id is None else self._own.get(event.client_id)
         try:
             patient = self.manager.add_patient(
                 self.new_code.value.strip(), body_mass_kg=float(self.new_mass.value),
                 height_m=float(self.new_height.value), sex=self.new_sex.value,
                 affected_side=self.new_side.value,
-                display_name=self.new_name.value.strip() or None,
-                notes=self.new_notes.value.strip())
+                display_name=(own.new_name.value.strip() or None) if own else None,
+                notes=own.new_notes.value.strip() if own else "")
         except (SessionError, ValueError) as exc:
             self._tell(event, "Patient not created", str(exc), "red")
             return
         self._tell(event, "Patient created", f"{patient.code} is now the selected patient",
                    "green")
         self.new_code.value = self._new_code()
-        self.new_name.value = ""
-        self.new_notes.value = ""
+        if own is not None:
+            own.new_name.value = ""
+            own.new_notes.value = ""
         self._refresh_patients(select_id=patient.id)
         self._dirty.set()
 
@@ -754,7 +807,7 @@ class Console:
                          f"**{live.phase}** · {live.time_s:.1f} s")
         else:
             if patient is not None:
-                parts.append(f"patient **{patient_label(patient, self.sel.show_names)}**")
+                parts.append(f"patient **{patient.code}**")
             if view is not None:
                 parts.append(f"last session {view.session_id}: {view.state.label}")
         pose = self.scene.last_pose if self.scene is not None else None

@@ -1,0 +1,133 @@
+"""The console's listening socket and the access gate in front of viser, on one port.
+
+viser 1.1.1 has no access check and no hook for one: its page, its client bundle and its
+websocket are all answered by one `websockets` server that it opens itself. So we open the
+listening socket ourselves (a bad or taken port is our one-line error, before anything is
+written; viser never gets to move to the next port) and, while viser starts, hand it to
+viser's websockets server with our gate placed in front of viser's own request handler.
+Every HTTP request and every websocket upgrade passes the gate (twin/access.py) before
+viser sees it; a refused one gets a 403 and the connection is closed, so it never receives
+a single GUI message.
+
+Whose API is whose:
+- viser (upstream, pinned in pyproject.toml): `viser.ViserServer(host, port, label,
+  verbose)`, `.get_port()`, `.stop()`. Internally viser calls
+  `websockets.asyncio.server.serve(handler, host, port, process_request=..., ...)`.
+- websockets (upstream, pinned): `websockets.asyncio.server.serve(..., sock=...,
+  process_request=...)`, `ServerConnection.respond()`, `http11.Request` — documented API.
+- ours: `bind_listener`, `start_gated_viser`, `gate_request`, and the policy in
+  twin/access.py. The one coupling to viser's internals is that it opens its server
+  through `websockets.asyncio.server.serve`; we substitute that documented function for
+  the duration of `viser.ViserServer(...)` only, and check afterwards that viser really
+  listened through it on our socket. If a viser upgrade changes that, the console refuses
+  to start (fail closed) instead of serving ungated.
+"""
+
+from __future__ import annotations
+
+import errno
+import http
+import logging
+import socket
+import threading
+from collections.abc import Awaitable, Callable
+from typing import Any
+
+import viser
+import websockets.asyncio.server
+from websockets.asyncio.server import ServerConnection
+from websockets.http11 import Request, Response
+
+from twin.access import AccessPolicy
+
+log = logging.getLogger(__name__)
+
+ProcessRequest = Callable[[ServerConnection, Request],
+                          Awaitable[Response | None] | Response | None]
+_SUBSTITUTION = threading.Lock()  # one viser start at a time may borrow `serve`
+
+
+class ConsoleStartError(ValueError):
+    """The console cannot listen where asked (one line for the CLI)."""
+
+
+def check_port(port: int) -> int:
+    if not 0 <= port <= 65535:
+        raise ConsoleStartError(f"--port {port}: not a TCP port (0–65535; 0 picks a free one)")
+    return port
+
+
+def bind_listener(host: str, port: int) -> socket.socket:
+    """A listening TCP socket on host:port (port 0: any free port). A taken port is an
+    error, never silently another one."""
+    check_port(port)
+    try:
+        family, _, _, _, address = socket.getaddrinfo(
+            host, port, type=socket.SOCK_STREAM, flags=socket.AI_PASSIVE)[0]
+    except socket.gaierror as exc:
+        raise ConsoleStartError(f"--host {host}: {exc.strerror}") from exc
+    try:
+        return socket.create_server(address, family=family, backlog=128)
+    except OSError as exc:
+        if exc.errno == errno.EADDRINUSE:
+            raise ConsoleStartError(
+                f"port {port} on {host} is already in use: choose another with --port, or "
+                "--port 0 for any free port") from exc
+        raise ConsoleStartError(f"cannot listen on {host} port {port}: "
+                                f"{exc.strerror or exc}") from exc
+
+
+def gate_request(policy: AccessPolicy, inner: ProcessRequest | None) -> ProcessRequest:
+    """A websockets `process_request` that applies `policy` and then hands what passes to
+    `inner` (viser's own: its page and client bundle; None lets an upgrade through)."""
+
+    def process_request(connection: ServerConnection, request: Request) -> Any:
+        try:
+            decision = policy.decide(request.path, request.headers)
+        except Exception as exc:  # a malformed request must not reach viser either
+            log.debug("unreadable request refused: %r", exc)
+            return connection.respond(http.HTTPStatus.BAD_REQUEST, "bad request\n")
+        if decision.refusal is not None:
+            log.warning("console: refused a connection from %s: %s",
+                        connection.remote_address, decision.refusal)
+            return connection.respond(http.HTTPStatus.FORBIDDEN,
+                                      f"exotwin console: {decision.refusal}\n")
+        if decision.redirect is not None:
+            response = connection.respond(http.HTTPStatus.SEE_OTHER, "")
+            response.headers["Location"] = decision.redirect
+            response.headers["Set-Cookie"] = policy.set_cookie_header()
+            return response
+        return None if inner is None else inner(connection, request)
+
+    return process_request
+
+
+def start_gated_viser(listener: socket.socket, policy: AccessPolicy,
+                      label: str) -> viser.ViserServer:
+    """viser's server, listening on `listener` behind `policy`'s gate. Raises
+    ConsoleStartError (and leaves nothing running) if viser did not open its server
+    through the gate."""
+    original = websockets.asyncio.server.serve
+    host, port = listener.getsockname()[:2]
+    calls: list[int] = []
+
+    def serve_through_gate(handler: Any, *_where: Any, process_request: Any = None,
+                           **options: Any) -> Any:
+        calls.append(port)
+        options.pop("sock", None)
+        return original(handler, sock=listener,
+                        process_request=gate_request(policy, process_request), **options)
+
+    with _SUBSTITUTION:
+        websockets.asyncio.server.serve = serve_through_gate  # type: ignore[misc,assignment]
+        try:
+            server = viser.ViserServer(host=host, port=port, label=label, verbose=False)
+        finally:
+            websockets.asyncio.server.serve = original  # type: ignore[misc]
+    if calls != [port] or server.get_port() != port:
+        server.stop()
+        listener.close()
+        raise ConsoleStartError(
+            f"viser {viser.__version__} did not open its server through exotwin's access "
+            "gate; refusing to serve the console without it (see twin/gated_server.py)")
+    return server
