@@ -6,11 +6,12 @@
 
 The console's port is bound first, so a bad or taken port is refused before anything is
 written; only `port=0` picks a free one. Every request to it passes the access gate
-(twin/access.py, twin/gated_server.py): the token printed in the URL, the Host allow-list and
-the Origin check. Serving beyond loopback needs `allow_remote` and prints a warning. Ctrl-C
-or SIGTERM stops it cleanly, also while it is still starting: running sessions end as
-'stopped' with their telemetry and metrics, the device processes withdraw from the network,
-nothing that completed is touched; a second signal ends the process at once.
+(server/console_access.py, server/console_gate.py): the token printed in the URL, the
+Host allow-list and the Origin check. Serving beyond loopback needs `allow_remote` and
+prints a warning. Ctrl-C or SIGTERM stops it cleanly, also while it is still starting:
+running sessions end as 'stopped' with their telemetry and metrics, the device processes
+withdraw from the network, nothing that completed is touched; a second signal ends the
+process at once.
 """
 
 from __future__ import annotations
@@ -32,6 +33,8 @@ import zenoh
 
 from fmus.devices import DEVICES, device
 from server.config import ZenohOptions, db_path
+from server.console_access import AccessPolicy, checked_token, new_token, read_token_file
+from server.console_gate import bind_listener, start_gated_viser
 from server.demo_devices import SimulatorProcesses
 from server.device_launch import DeviceLaunch, LaunchState
 from server.directory_bridge import DirectoryBridge
@@ -48,9 +51,7 @@ from server.transport import (
     tcp_endpoint,
 )
 from sessions.demo_patient import ensure_demo_patient
-from twin.access import AccessPolicy, checked_token, new_token, read_token_file
 from twin.console import Console
-from twin.gated_server import bind_listener, start_gated_viser
 
 log = logging.getLogger(__name__)
 

@@ -4,7 +4,7 @@ refused before viser sends anything (no patient code, no page); the token in the
 the cookie it leaves, from a loopback Origin and Host, opens the console. And per-browser
 privacy: a second browser never receives a name the first one asked for or typed.
 
-The access rules themselves are unit-tested first (twin/access.py).
+The access rules themselves are unit-tested first (server/console_access.py).
 """
 
 from __future__ import annotations
@@ -20,10 +20,16 @@ from pathlib import Path
 import pytest
 from websockets.exceptions import InvalidStatus
 
+from server.console_access import (
+    AccessError,
+    AccessPolicy,
+    checked_token,
+    host_name,
+    read_token_file,
+)
 from sessions import store
 from tests.support import ServeProcess, wait_until
 from tests.viser_wire import WireClient, open_socket
-from twin.access import AccessError, AccessPolicy, checked_token, host_name, read_token_file
 
 TOKEN = "test-token-0123456789abcdef"
 CODE = "P-PRIV"

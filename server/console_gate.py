@@ -5,7 +5,7 @@ websocket are all answered by one `websockets` server that it opens itself. So w
 listening socket ourselves (a bad or taken port is our one-line error, before anything is
 written; viser never gets to move to the next port) and, while viser starts, hand it to
 viser's websockets server with our gate placed in front of viser's own request handler.
-Every HTTP request and every websocket upgrade passes the gate (twin/access.py) before
+Every HTTP request and every websocket upgrade passes the gate (server/console_access.py) before
 viser sees it; a refused one gets a 403 and the connection is closed, so it never receives
 a single GUI message.
 
@@ -16,7 +16,7 @@ Whose API is whose:
 - websockets (upstream, pinned): `websockets.asyncio.server.serve(..., sock=...,
   process_request=...)`, `ServerConnection.respond()`, `http11.Request` — documented API.
 - ours: `bind_listener`, `start_gated_viser`, `gate_request`, and the policy in
-  twin/access.py. The one coupling to viser's internals is that it opens its server
+  server/console_access.py. The one coupling to viser's internals is that it opens its server
   through `websockets.asyncio.server.serve`; we substitute that documented function for
   the duration of `viser.ViserServer(...)` only, and check afterwards that viser really
   listened through it on our socket. If a viser upgrade changes that, the console refuses
@@ -38,7 +38,7 @@ import websockets.asyncio.server
 from websockets.asyncio.server import ServerConnection
 from websockets.http11 import Request, Response
 
-from twin.access import AccessPolicy
+from server.console_access import AccessPolicy
 
 log = logging.getLogger(__name__)
 
@@ -129,5 +129,5 @@ def start_gated_viser(listener: socket.socket, policy: AccessPolicy,
         listener.close()
         raise ConsoleStartError(
             f"viser {viser.__version__} did not open its server through exotwin's access "
-            "gate; refusing to serve the console without it (see twin/gated_server.py)")
+            "gate; refusing to serve the console without it (see server/console_gate.py)")
     return server

@@ -1,6 +1,6 @@
 """Who may open the console: an access token, the `Host` allow-list and the `Origin` check,
 in the manner of Jupyter Server. Pure decisions on a request's path and headers; the
-network side is twin/gated_server.py.
+network side is server/console_gate.py.
 
     request ─▶ Host allowed? ─▶ Origin same as Host (or absent)? ─▶ token (query, header,
                cookie) right? ─▶ let through (first visit with ?token=: 303 to the same page
