@@ -40,7 +40,7 @@ from server.directory import DEFAULT_ACK_TIMEOUT_S
 from server.protocol import (
     ALL_JOINTS,
     MAX_SAMPLES_PER_BATCH,
-    Ack,
+    AckMessage,
     BatchFlag,
     Command,
     CommandType,
@@ -115,7 +115,7 @@ class _Batch:
 class _Sent:
     ctype: int
     at: float
-    acks: list[Ack] = field(default_factory=list)
+    acks: list[AckMessage] = field(default_factory=list)
 
 
 def _patched(payload: bytes, changes: dict[int, int] | None = None,
@@ -269,7 +269,7 @@ class DeviceCheck:
         payload = _patched(encode_command(Command(seq, ctype, joint, tuple(valid))), **patch)
         return self._send_raw(payload, seq, payload[_COMMAND_TYPE_AT])
 
-    def wait_ack(self, seq: int, timeout_s: float = DEFAULT_ACK_TIMEOUT_S) -> Ack | None:
+    def wait_ack(self, seq: int, timeout_s: float = DEFAULT_ACK_TIMEOUT_S) -> AckMessage | None:
         deadline = time.monotonic() + timeout_s
         while True:
             with self._lock:
@@ -281,7 +281,7 @@ class DeviceCheck:
             time.sleep(0.001)
 
     def ask(self, ctype: CommandType, joint: int = ALL_JOINTS,
-            values: Sequence[float] = ()) -> Ack | None:
+            values: Sequence[float] = ()) -> AckMessage | None:
         return self.wait_ack(self.send(ctype, joint, values))
 
     def samples(self, since_t: float | None = None) -> np.ndarray:
@@ -453,7 +453,7 @@ class DeviceCheck:
                   else UNSTATED_TORQUE_NM for j in info.joints]
         return speed, torque
 
-    def _hold(self) -> Ack | None:
+    def _hold(self) -> AckMessage | None:
         """A setpoint at the joints' latest angles, at rest: what the check leaves behind."""
         angles = self.latest()["joints"]["angle"]
         return self.ask(CommandType.SETPOINT, ALL_JOINTS,
@@ -575,7 +575,7 @@ class DeviceCheck:
 
     # ------------------------------------------------------------------ in motion
 
-    def _effect_rows(self, section: str, what: str, ack: Ack | None,
+    def _effect_rows(self, section: str, what: str, ack: AckMessage | None,
                      shows: Callable[[np.void], bool]) -> bool:
         """The first sample reflecting an accepted command is the one at the ack's t."""
         if ack is None or not ack.accepted:

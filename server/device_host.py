@@ -45,7 +45,7 @@ from server.errors import UsageError, user_input
 from server.protocol import (
     ALL_JOINTS,
     COMMAND_HEADER_SIZE,
-    Ack,
+    AckMessage,
     AckStatus,
     BatchFlag,
     Command,
@@ -258,7 +258,7 @@ class DeviceHost:
         self._commands: queue.SimpleQueue[_PendingCommand] = queue.SimpleQueue()
         self._state_q: queue.Queue[tuple[int, np.ndarray, int] | None] = queue.Queue(
             STATE_QUEUE_BATCHES)
-        self._ack_q: queue.SimpleQueue[Ack | None] = queue.SimpleQueue()
+        self._ack_q: queue.SimpleQueue[AckMessage | None] = queue.SimpleQueue()
         self._ticks_started = 0
         self._first_batch = True
         self._handles: list[Any] = []
@@ -342,7 +342,7 @@ class DeviceHost:
         status = AckStatus.ACCEPTED if outcome.accepted else AckStatus.REFUSED
         reason = RefusalReason.NONE if outcome.accepted else outcome.reason
         text = outcome.text.encode("utf-8")[:1024].decode("utf-8", "ignore")
-        self._ack_q.put(Ack(seq, ctype, status, device_time, reason, text))
+        self._ack_q.put(AckMessage(seq, ctype, status, device_time, reason, text))
 
     # ------------------------------------------------------------------ control side
 

@@ -28,6 +28,7 @@ import numpy as np
 from server.protocol import (
     ALIVE_ALL,
     ALL_JOINTS,
+    AckMessage,
     Command,
     CommandType,
     DeviceInfo,
@@ -41,7 +42,6 @@ from server.protocol import (
     parse_alive_key,
     state_key,
 )
-from server.protocol import Ack as WireAck
 from server.receiver import LOST_TIMEOUT_S, ReceiverEvent, ReceiverStats, StateReceiver
 from server.transport import Handle, Transport, fetch_device_info
 from sessions.device_interface import Ack, RunState
@@ -107,7 +107,7 @@ class _Waiter:
 
     def __init__(self) -> None:
         self.event = threading.Event()
-        self.ack: WireAck | None = None
+        self.ack: AckMessage | None = None
 
 
 class RemoteDevice:
@@ -133,7 +133,7 @@ class RemoteDevice:
         self.joints = tuple(j.name for j in info.joints)
         self.dt = 1.0 / info.control_rate_hz
         self.ack_timeout_s = ack_timeout_s
-        self.last_ack: WireAck | None = None
+        self.last_ack: AckMessage | None = None
         self.last_seq = 0  # seq of the last sample the directory accepted from this device
         self._on_timeout = on_timeout
         self._key = command_key(info.device_id)
@@ -162,7 +162,7 @@ class RemoteDevice:
         waiter.event.set()
 
     def send(self, ctype: CommandType, joint: int = ALL_JOINTS,
-             values: Sequence[float] = (), timeout_s: float | None = None) -> WireAck | None:
+             values: Sequence[float] = (), timeout_s: float | None = None) -> AckMessage | None:
         """Publish one command and wait for its ack; None when none came in time.
 
         Raises ProtocolError when the command cannot be encoded (nothing is sent).

@@ -544,7 +544,7 @@ ACK_HEADER_SIZE = _ACK_HEADER.size
 
 
 @dataclass(frozen=True)
-class Ack:
+class AckMessage:
     """The device's answer to command `seq`; `device_time` is when it took effect (or was
     refused), on the clock of the state samples' `t`."""
 
@@ -569,7 +569,7 @@ def _command_type_or_byte(value: int) -> CommandType | int:
         return int(value)
 
 
-def _check_ack(ack: Ack, text_bytes: bytes) -> None:
+def _check_ack(ack: AckMessage, text_bytes: bytes) -> None:
     if not 0 <= ack.seq < 2**64:
         raise ProtocolError(f"ack seq {ack.seq} outside u64")
     if not math.isfinite(ack.device_time):
@@ -582,8 +582,8 @@ def _check_ack(ack: Ack, text_bytes: bytes) -> None:
         raise ProtocolError("refused ack needs a reason code")
 
 
-def encode_ack(ack: Ack) -> bytes:
-    ack = Ack(
+def encode_ack(ack: AckMessage) -> bytes:
+    ack = AckMessage(
         ack.seq, _command_type_or_byte(ack.command_type), AckStatus(ack.status),
         float(ack.device_time), RefusalReason(ack.reason), ack.text,
     )
@@ -596,7 +596,7 @@ def encode_ack(ack: Ack) -> bytes:
     return header + text
 
 
-def decode_ack(payload: bytes) -> Ack:
+def decode_ack(payload: bytes) -> AckMessage:
     _check_prefix(payload, MessageType.ACK)
     if len(payload) < ACK_HEADER_SIZE:
         raise ProtocolError(f"truncated ack: {len(payload)} bytes, header needs {ACK_HEADER_SIZE}")
@@ -617,7 +617,7 @@ def decode_ack(payload: bytes) -> Ack:
         text = raw.decode("utf-8")
     except UnicodeDecodeError:
         raise ProtocolError("ack text is not valid UTF-8") from None
-    ack = Ack(seq, ctype, status, t, reason, text)
+    ack = AckMessage(seq, ctype, status, t, reason, text)
     _check_ack(ack, raw)
     return ack
 

@@ -59,8 +59,7 @@ from sessions import store
 from sessions.device_interface import Ack, RunState, SafetyFlag
 from sessions.headless import SETTLE_S
 from sessions.protocols import protocol_class
-from sessions.protocols.base import Protocol as TherapyProtocol
-from sessions.protocols.base import ProtocolError
+from sessions.protocols.base import ProtocolError, TherapyProtocol
 from sessions.runner import DeviceLink, SessionInfo, SessionRunner
 from sessions.safety import SafetyEvent
 

@@ -18,22 +18,21 @@ import json
 import sqlite3
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any
-from typing import Protocol as TypingProtocol
+from typing import Any, Protocol
 
 import numpy as np
 
 from sessions import store
 from sessions.device_interface import Ack
 from sessions.metrics import session_metrics
-from sessions.protocols.base import Instruction, Protocol, SampleView
+from sessions.protocols.base import Instruction, SampleView, TherapyProtocol
 from sessions.safety import SafetyEvent
 from sessions.telemetry import TelemetryWriter, read_telemetry
 
 PROTOCOL_EVERY = 10  # control ticks per protocol step: 100 Hz at 1 kHz
 
 
-class DeviceLink(TypingProtocol):
+class DeviceLink(Protocol):
     """What the runner needs of a device; SimulatedDevice and the Zenoh
     RemoteDevice both provide it."""
 
@@ -72,7 +71,7 @@ class SessionInfo:
 
 class SessionRunner:
     def __init__(self, conn: sqlite3.Connection, link: DeviceLink, info: SessionInfo,
-                 protocol: Protocol, patient: int | str, seed: int,
+                 protocol: TherapyProtocol, patient: int | str, seed: int,
                  on_event: Callable[[str, str], None] | None = None,
                  simulated_patient: bool = False) -> None:
         self.conn, self.link, self.info, self.protocol = conn, link, info, protocol

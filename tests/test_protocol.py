@@ -13,7 +13,7 @@ from server.protocol import (
     ALIVE_ALL,
     ALL_JOINTS,
     STATE_HEADER_SIZE,
-    Ack,
+    AckMessage,
     AckStatus,
     BatchFlag,
     Command,
@@ -306,10 +306,10 @@ def test_invalid_commands_are_refused_by_the_encoder(cmd, reason):
 
 
 ACKS = [
-    Ack(1, CommandType.START, AckStatus.ACCEPTED, 1.234),
-    Ack(2, CommandType.SETPOINT, AckStatus.REFUSED, 2.5, RefusalReason.ESTOP_ACTIVE,
+    AckMessage(1, CommandType.START, AckStatus.ACCEPTED, 1.234),
+    AckMessage(2, CommandType.SETPOINT, AckStatus.REFUSED, 2.5, RefusalReason.ESTOP_ACTIVE,
         "emergency stop latched"),
-    Ack(3, 200, AckStatus.REFUSED, 0.0, RefusalReason.UNKNOWN_COMMAND, "unknown type 200 ✗"),
+    AckMessage(3, 200, AckStatus.REFUSED, 0.0, RefusalReason.UNKNOWN_COMMAND, "unknown type 200 ✗"),
 ]
 
 
@@ -325,7 +325,7 @@ def test_ack_layout_matches_the_document():
     text = b"out of range"
     payload = struct.pack("<4sHBBQdBBHHH", b"EXOT", 1, 3, 0, 5, 0.25, 1, 1, 3, len(text), 0)
     ack = decode_ack(payload + text)
-    assert ack == Ack(5, CommandType.SETPOINT, AckStatus.REFUSED, 0.25,
+    assert ack == AckMessage(5, CommandType.SETPOINT, AckStatus.REFUSED, 0.25,
                       RefusalReason.OUT_OF_RANGE, "out of range")
 
 
@@ -559,11 +559,12 @@ def test_in_memory_device_round_trip():
     t = InMemoryTransport()
     info = make_info("ka-7")
     alive: list[tuple[str, bool]] = []
-    acks: list[Ack] = []
+    acks: list[AckMessage] = []
 
     def on_command(key: str, payload: bytes) -> None:
         cmd = decode_command(payload)
-        t.publish(ack_key("ka-7"), encode_ack(Ack(cmd.seq, cmd.type, AckStatus.ACCEPTED, 0.5)))
+        t.publish(ack_key("ka-7"),
+                  encode_ack(AckMessage(cmd.seq, cmd.type, AckStatus.ACCEPTED, 0.5)))
 
     device = [
         t.declare_queryable(info_key("ka-7"), lambda selector: encode_info(info)),

@@ -12,13 +12,13 @@ import pytest
 from fmus import sit_to_stand
 from sessions import store
 from sessions.controllers.bezier import stand_up_trajectory
-from sessions.protocols.base import Instruction, ParameterSpec, Protocol
+from sessions.protocols.base import Instruction, ParameterSpec, TherapyProtocol
 from sessions.runner import SessionInfo, SessionRunner, model_parameters
 from sessions.simulated.device import SimulatedDevice
 from tests.cli_support import exotwin
 
 
-class _StandUp(Protocol):
+class _StandUp(TherapyProtocol):
     """The thesis' stand-up as plain setpoints, for a device we only record."""
 
     name = "stand_up_recording"

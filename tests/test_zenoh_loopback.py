@@ -24,7 +24,7 @@ import zenoh
 from server.protocol import (
     ALIVE_ALL,
     ALL_JOINTS,
-    Ack,
+    AckMessage,
     AckStatus,
     BatchFlag,
     Command,
@@ -99,10 +99,10 @@ def test_two_peers_stream_state_at_1khz_without_loss(transports):
     # The control path runs at the same time, as in a session: setpoints at 100 Hz, acked.
     def on_command(key: str, payload: bytes) -> None:
         cmd = decode_command(payload)
-        ack = Ack(cmd.seq, cmd.type, AckStatus.ACCEPTED, time.perf_counter())
+        ack = AckMessage(cmd.seq, cmd.type, AckStatus.ACCEPTED, time.perf_counter())
         device.publish(ack_key(device_id), encode_ack(ack))
 
-    acks: list[Ack] = []
+    acks: list[AckMessage] = []
     sent_at: dict[int, float] = {}
     round_trips: list[float] = []
 
@@ -208,7 +208,7 @@ def test_clients_reach_each_other_only_through_a_router(spawn, transports):
     batches: list[StateBatch] = []
     rx = StateReceiver("ka-routed", batches.append)
     server.subscribe(state_key("ka-routed"), lambda k, p: rx.feed_payload(p))
-    acks: queue.Queue[Ack] = queue.Queue()
+    acks: queue.Queue[AckMessage] = queue.Queue()
     server.subscribe(ack_key("ka-routed"), lambda k, p: acks.put(decode_ack(p)))
     wait_until(lambda: len(batches) >= 3, 5, "state batches through the router")
     assert rx.stats.gaps == 0 and batches[-1].kind == DeviceKind.KNEE_ANKLE
@@ -259,7 +259,7 @@ def test_device_written_from_the_document_alone(spawn, transports):
     events: list[ReceiverEvent] = []
     rx = StateReceiver(device_id, batches.append, on_event=events.append, timeout_s=0.1)
     server.subscribe(state_key(device_id), lambda k, p: rx.feed_payload(p))
-    acks: queue.Queue[Ack] = queue.Queue()
+    acks: queue.Queue[AckMessage] = queue.Queue()
     server.subscribe(ack_key(device_id), lambda k, p: acks.put(decode_ack(p)))
 
     emulator = spawn(str(EMULATOR), "--id", device_id, "--connect", endpoint, "--duration",
@@ -274,7 +274,7 @@ def test_device_written_from_the_document_alone(spawn, transports):
 
     seq = iter(range(1, 100))
 
-    def command(ctype: CommandType, joint: int = ALL_JOINTS, values=()) -> Ack:
+    def command(ctype: CommandType, joint: int = ALL_JOINTS, values=()) -> AckMessage:
         cmd = Command(next(seq), ctype, joint, tuple(values))
         server.publish(command_key(device_id), encode_command(cmd))
         ack = acks.get(timeout=3)
@@ -352,7 +352,7 @@ def _role_device(router_endpoint: str, device_id: str) -> None:
 
     def on_command(key: str, payload: bytes) -> None:
         cmd = decode_command(payload)
-        ack = Ack(cmd.seq, cmd.type, AckStatus.ACCEPTED, time.monotonic())
+        ack = AckMessage(cmd.seq, cmd.type, AckStatus.ACCEPTED, time.monotonic())
         transport.publish(ack_key(device_id), encode_ack(ack))
 
     transport.declare_queryable(info_key(device_id), lambda selector: encode_info(

@@ -2,20 +2,20 @@
 
 from __future__ import annotations
 
-from sessions.protocols.base import Protocol, ProtocolError
+from sessions.protocols.base import ProtocolError, TherapyProtocol
 from sessions.protocols.cyclic import ElbowAssist, KneeAnkleAssist
 from sessions.protocols.isokinetic import Isokinetic
 from sessions.protocols.isometric import Isometric
 from sessions.protocols.isotonic import Isotonic
 from sessions.protocols.sit_to_stand import SitToStand
 
-PROTOCOLS: dict[str, type[Protocol]] = {
+PROTOCOLS: dict[str, type[TherapyProtocol]] = {
     p.name: p for p in (ElbowAssist, KneeAnkleAssist, Isometric, Isotonic, Isokinetic,
                            SitToStand)
 }
 
 
-def protocol_class(name: str) -> type[Protocol]:
+def protocol_class(name: str) -> type[TherapyProtocol]:
     if name not in PROTOCOLS:
         raise ProtocolError(f"unknown protocol {name!r}; known: {', '.join(PROTOCOLS)}")
     return PROTOCOLS[name]

@@ -137,7 +137,7 @@ class SampleView:
         return float(self.row[self._index[channel]])
 
 
-class Protocol:
+class TherapyProtocol:
     """Base of the protocols; subclasses set the class attributes and `step`."""
 
     name: ClassVar[str]
@@ -290,7 +290,7 @@ JOINT_PARAMETER = ParameterSpec(
     choices=tuple(dict.fromkeys(j for d in EXERCISE_KINDS for j in d.joints)))
 
 
-class SingleJointExercise(Protocol):
+class SingleJointExercise(TherapyProtocol):
     """Isometric, isotonic and isokinetic exercise of one joint of the
     knee–ankle or elbow device; any other joint is kept where the session
     found it. Defaults that depend on the device (the joint, angles, loads)
@@ -304,7 +304,7 @@ class SingleJointExercise(Protocol):
 
     def __init__(self, kind: str, joints: tuple[str, ...], values: Mapping[str, Any],
                  range_of_motion: np.ndarray) -> None:
-        spec = DEVICES.get(kind)  # another kind is refused below, by Protocol
+        spec = DEVICES.get(kind)  # another kind is refused below, by TherapyProtocol
         joint = str(values.get("joint", spec.exercise_joint if spec else None) or "")
         defaults: dict[str, Any] = {"joint": joint}
         defaults |= self.KIND_DEFAULTS.get(kind, {})

@@ -17,8 +17,8 @@ import numpy as np
 from sessions.protocols.base import (
     Instruction,
     ParameterSpec,
-    Protocol,
     SampleView,
+    TherapyProtocol,
     approach,
     sweep,
 )
@@ -30,7 +30,7 @@ DEG = math.pi / 180
 PREPARE_S = 1.5  # s to bring the joints from where they are to the exercise's start
 
 
-class CyclicProtocol(Protocol):
+class CyclicProtocol(TherapyProtocol):
     """Shared timing: a smooth approach to the start, then sweep and rest,
     `reps` times. The approach spares the patient a jump of the target from
     wherever the session finds the joints."""

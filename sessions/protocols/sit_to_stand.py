@@ -51,9 +51,9 @@ from sessions.device_interface import ControlMode
 from sessions.protocols.base import (
     Instruction,
     ParameterSpec,
-    Protocol,
     ProtocolError,
     SampleView,
+    TherapyProtocol,
     parse_parameters,
 )
 
@@ -111,7 +111,7 @@ NEXT = {"relaxed": "legs", "legs": "hip", "hip": "up", "up": "erect", "erect": "
         "sit": "seated", "seated": "legs"}
 
 
-class SitToStand(Protocol):
+class SitToStand(TherapyProtocol):
     name = "sit_to_stand"
     title = "Sit to stand"
     kinds = ("sit_to_stand",)
