@@ -37,9 +37,11 @@ import numpy as np
 from fmus.anthropometry import Patient, segment
 from fmus.urdf import COUNTER_CLOCKWISE, Joint, Link, chain_urdf, point_mass
 from fmus.variables import FmuDefinition, Variable, param, parameter_variables
+from fmus.virtual_device import firmware_variables, virtual_device_definition
 
 KIND = "knee_ankle"
 MODEL_NAME = "KneeAnkleSEA"
+DEVICE_MODEL_NAME = "KneeAnkleSEADevice"  # the virtual device: plant + firmware + wearer
 JOINTS = ("ankle", "knee")  # telemetry order: θ1 the shank, θ2 the thigh (paper angles)
 SEA_EPSILON = 7.4e-6  # s², m_m / k_s (eq. 25)
 _L1, _L2, _M1, _M2 = 0.3683, 0.3887, 3.4875, 7.5
@@ -304,3 +306,34 @@ def fmu_definition(p: KneeAnkleParameters | None = None) -> FmuDefinition:
         n_states=8,
         step_size=1e-3,
     )
+
+
+# The firmware (fmus/c/firmware/knee_ankle.c): the paper's PD gains, and the limits the
+# device enforces.
+PD_GAINS = ((502.0, 495.0), (41.0, 38.0))  # kp (N·m/rad), kd (N·m·s/rad), ankle and knee
+# θ2's range: the paper's exercises use 0.785–1.57 rad; the stops allow a little more
+KNEE_ANGLE_RANGE = (0.6, 1.75)  # rad
+SPEED_CAP = (2.0, 2.0)  # rad/s
+SENSORS = ("ankle_spring_deflection", "knee_spring_deflection", "ankle_actuator_force",
+           "knee_actuator_force")
+COMMAND_UNIT = "N"
+
+
+def device_definition(p: KneeAnkleParameters | None = None) -> FmuDefinition:
+    """The knee–ankle's virtual device: this plant, its firmware and a simulated wearer."""
+    p = p or default_parameters()
+    (kp, kd) = PD_GAINS
+    controller = (
+        Variable("kp", "parameter", "fixed", "N.m/rad", "PD stiffness, ankle and knee",
+                 start=kp, min=0.0, max=1e5, shape=(2,)),
+        Variable("kd", "parameter", "fixed", "N.m.s/rad", "PD damping, ankle and knee",
+                 start=kd, min=0.0, max=1e4, shape=(2,)),
+        Variable("knee_angle_range", "parameter", "fixed", "rad",
+                 "θ2's mechanical range the supervisor enforces", start=KNEE_ANGLE_RANGE,
+                 min=-10.0, max=10.0, shape=(2,)),
+    )
+    device = controller + firmware_variables(
+        2, len(SENSORS), ((p.ankle_min, p.ankle_max), KNEE_ANGLE_RANGE),
+        (p.ankle_angle_start, p.knee_angle_start), SPEED_CAP, load_limit=1e3)
+    return virtual_device_definition(fmu_definition(p), DEVICE_MODEL_NAME, "knee_ankle",
+                                     tuple(v.name for v in INPUTS), device)

@@ -16,6 +16,10 @@ Measured:
   itself and the hand-off to the publisher thread; a batch's oldest sample is 9 ms older).
 - **loss**, N devices (3) for a duration: samples the devices published after the
   server's baseline and the server did not accept (gaps and the tail), per device.
+- **fleet**: N device processes (20) streaming at once for a duration: the worst device's
+  missed batch deadlines, samples lost, the age of each batch's newest sample when it
+  reaches the server (arrival − the end of that sample's period on the device's grid),
+  and each device process's CPU share of one core.
 - **capacity**: N simulated devices on this host, in N processes and as N threads of one
   process; per N the share of ticks whose sample was ready after the end of their period
   (missed deadlines), later than 1 ms and later than 10 ms (one batch). The criterion is
@@ -308,6 +312,65 @@ def measure_loss(n_devices: int = 3, seconds: float = 600.0, kind: str = DEFAULT
         server.close()
 
 
+@dataclass
+class FleetResult:
+    seconds: float
+    n_devices: int
+    missed_fraction: float  # worst device's share of late batches
+    lost: int
+    expected: int
+    batch_age: Percentiles  # all devices' batches
+    cpu_share_mean: float  # of one core, per device process
+    cpu_share_max: float
+    resyncs: int
+
+
+def measure_fleet(n_devices: int = 20, seconds: float = 600.0, kind: str = DEFAULT_KIND
+                  ) -> FleetResult:
+    """`n_devices` device processes streaming to this process at once for `seconds`."""
+    server = _Server()
+    children = [_spawn(server.endpoint, f"fleet{i}", 1, seconds, kind)
+                for i in range(n_devices)]
+    ids = [f"fleet{i}-0" for i in range(n_devices)]
+    try:
+        for child in children:
+            child.expect("ready", 120)
+        server.wait_for(ids, 60.0)
+        final = [child.expect("stopped", seconds + 120) for child in children]
+        time.sleep(0.5)  # the last batches in flight
+    finally:
+        for child in children:
+            child.kill()
+        server.close()
+    lost = expected = 0
+    ages = []
+    for device_id, doc in zip(ids, final, strict=True):
+        arrivals = np.array(server.arrivals.get(device_id, []), dtype=float).reshape(-1, 3)
+        baseline = int(arrivals[0, 0]) if len(arrivals) else doc["last_seq"] + 1
+        n = doc["last_seq"] - baseline + 1
+        expected += n
+        lost += n - server.received.get(device_id, 0)
+        # sample `seq` ends its period at t0 + seq·dt on the device's grid
+        ages.append(arrivals[:, 2] - (doc["t0_monotonic"] + arrivals[:, 1] * 1e-3))
+    stats = [doc["stats"] for doc in final]
+    shares = [d["cpu_share"] for d in stats]
+    return FleetResult(seconds, n_devices, max(d["missed_fraction"] for d in stats), lost,
+                       expected, Percentiles.of(np.concatenate(ages)),
+                       float(np.mean(shares)), max(shares), sum(d["resyncs"] for d in stats))
+
+
+def report_fleet(fleet: FleetResult, kind: str) -> list[str]:
+    return [
+        f"fleet, {fleet.n_devices} {kind} device processes for {fleet.seconds:g} s: worst "
+        f"device missed {100 * fleet.missed_fraction:.3f} % of batch deadlines (target "
+        f"< 0.1 %), {fleet.lost} of {fleet.expected} samples lost, {fleet.resyncs} resyncs",
+        f"  batch age at the server (newest sample's period end → callback): "
+        f"{_fmt(fleet.batch_age)} (target p99 < 5 ms)",
+        f"  CPU per device process: mean {100 * fleet.cpu_share_mean:.1f} %, max "
+        f"{100 * fleet.cpu_share_max:.1f} % of one core (target ≤ 3 %)",
+    ]
+
+
 def measure_capacity(counts: Sequence[int] = (1, 2, 3, 4, 6, 8), seconds: float = 20.0,
                      mode: str = "processes", kind: str = DEFAULT_KIND,
                      stop_after_failures: int = 2) -> list[CapacityPoint]:
@@ -373,7 +436,8 @@ def _fmt(p: Percentiles) -> str:
 
 def run(latency_s: float, loss_s: float, n_devices: int, capacity_s: float,
         counts: Sequence[int], kind: str = DEFAULT_KIND,
-        emit: Callable[[str], None] | None = None) -> dict[str, Any]:
+        emit: Callable[[str], None] | None = None, fleet: tuple[int, float] = (20, 600.0)
+        ) -> dict[str, Any]:
     """Everything, reported line by line to `emit` (print) as it completes; returns the
     numbers."""
     say = emit or _print_now
@@ -400,6 +464,11 @@ def run(latency_s: float, loss_s: float, n_devices: int, capacity_s: float,
         say(f"  {d['device_id']}: {d['received']}/{d['expected']} received, {d['gaps']} gaps, "
             f"device missed {100 * d['device_missed_fraction']:.2f} %")
 
+    fleet_result = measure_fleet(fleet[0], fleet[1], kind)
+    out["fleet"] = asdict(fleet_result)
+    for line in report_fleet(fleet_result, kind):
+        say(line)
+
     for mode in ("processes", "threads"):
         points = measure_capacity(counts, capacity_s, mode, kind)
         out[f"capacity_{mode}"] = [asdict(p) for p in points]
@@ -425,10 +494,11 @@ def _print_now(line: str) -> None:
 
 
 def run_quick_telemetry_bench(seconds: float = 10.0, kind: str = DEFAULT_KIND) -> str:
-    """For `exotwin bench`: latency and loss (3 devices) for `seconds` each, capacity for
-    1, 2 and 4 devices at 5 s each; returns the report as text."""
+    """For `exotwin bench`: latency and loss (3 devices) for `seconds` each, the fleet of
+    20 devices for `seconds`, capacity for 1, 2 and 4 devices at 5 s each; returns the
+    report as text."""
     lines: list[str] = []
-    run(seconds, seconds, 3, 5.0, (1, 2, 4), kind, emit=lines.append)
+    run(seconds, seconds, 3, 5.0, (1, 2, 4), kind, emit=lines.append, fleet=(20, seconds))
     return "\n".join(lines)
 
 
@@ -441,6 +511,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--devices", type=int, default=3, help="devices in the loss run")
     parser.add_argument("--capacity-seconds", type=float, default=None)
     parser.add_argument("--max-devices", type=int, default=8)
+    parser.add_argument("--fleet", type=int, default=20, help="devices in the fleet run")
+    parser.add_argument("--fleet-seconds", type=float, default=None,
+                        help="duration of the fleet run (default 600 s, --quick 10 s)")
     parser.add_argument("--kind", default=DEFAULT_KIND,
                         choices=KINDS)
     parser.add_argument("--json", metavar="PATH", help="also write the numbers here")
@@ -462,7 +535,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         loss_s = args.seconds or 600.0
         capacity_s = args.capacity_seconds or 20.0
         counts = [n for n in (1, 2, 3, 4, 6, 8, 10, 12, 16) if n <= args.max_devices]
-    out = run(latency_s, loss_s, args.devices, capacity_s, counts, args.kind)
+    fleet_s = args.fleet_seconds or (10.0 if args.quick else 600.0)
+    out = run(latency_s, loss_s, args.devices, capacity_s, counts, args.kind,
+              fleet=(args.fleet, fleet_s))
     if args.json:
         Path(args.json).write_text(json.dumps(out, indent=2))
     return 0

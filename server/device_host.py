@@ -1,16 +1,18 @@
 """Run one simulated device as a Zenoh device that speaks only the device protocol.
 
-A `SimulatedDevice` (FMU plant + device controller + simulated patient + safety supervisor)
-is paced to real time at its control rate and wrapped in exactly what a real exoskeleton's
-firmware does on the network (docs/device-protocol.md §9): an `info` queryable, a `command`
-subscriber, `state` and `ack` publishers, then the liveliness token. The server cannot tell
-it from hardware.
+A simulated device (a virtual-device FMU: plant, firmware with its controller and safety
+supervisor, and a simulated wearer) is paced to real time and wrapped in exactly what a real
+exoskeleton's firmware does on the network (docs/device-protocol.md §9): an `info`
+queryable, a `command` subscriber, `state` and `ack` publishers, then the liveliness token.
+The server cannot tell it from hardware.
 
 Three threads, so that the network can never stall control:
-- the **control loop** (the caller's thread) runs one tick per period against absolute
-  deadlines t_k = t0 + k·dt on the monotonic clock; it drains the command queue at the top
-  of every tick, so any command, the emergency stop included, takes effect at the first tick
-  that starts after it arrived (≤ 1 control period);
+- the **control loop** (the caller's thread) wakes once per state batch against absolute
+  deadlines t_k = t0 + k·10 ms on the monotonic clock, drains the command queue, and steps
+  the batch with one fmi3DoStep (the firmware inside runs the 10 ticks); so any command,
+  the emergency stop included, takes effect at the first tick of the next batch (≤ one
+  batch, 10 ms). A late wake-up steps the missed batches back to back: device time stays
+  exact, and the lateness is counted. (A kind still on the Python loop wakes every tick.)
 - a **state publisher** thread turns rows of channels into protocol batches and publishes
   them (state is BLOCK congestion control: a put may wait for the network);
 - an **ack publisher** thread, separate so that an ack never waits behind queued telemetry.
@@ -40,6 +42,8 @@ import numpy as np
 import zenoh
 
 from fmus.anthropometry import Patient
+from fmus.devices import device as device_spec
+from fmus.virtual_device import BATCH
 from server.config import ZenohOptions
 from server.errors import UsageError, user_input
 from server.protocol import (
@@ -70,9 +74,13 @@ from server.protocol import (
     validate_id,
 )
 from server.transport import Transport, ZenohTransport
-from sessions.device_interface import JOINT_FIELDS, ControlMode, RunState, SafetyFlag
-from sessions.simulated.device import SimulatedDevice
+from sessions.device_interface import JOINT_FIELDS, ControlMode, RunState
+from sessions.simulated.virtual import simulated_device
 from sessions.simulated_patient import PatientProfile
+
+# A simulated device: its virtual-device FMU (sessions/simulated/virtual.py) or, for a
+# kind not yet ported to firmware, the Python loop (sessions/simulated/device.py).
+SimulatedDevice = Any
 
 log = logging.getLogger(__name__)
 
@@ -111,6 +119,7 @@ class HostStats:
     max_command_delay_ticks: int = 0  # ticks started between receipt and application
     max_command_delay_s: float = 0.0  # wall time from receipt to application
     elapsed_s: float = 0.0
+    cpu_s: float = 0.0  # CPU time of the whole process (all its threads) over the run
     # overrun_histogram[i]: ticks whose sample was ready i·0.1 ms .. (i+1)·0.1 ms after the
     # end of their period (the last bin collects everything later)
     overrun_histogram: list[int] = dataclasses.field(
@@ -119,6 +128,11 @@ class HostStats:
     @property
     def missed_fraction(self) -> float:
         return self.missed_deadlines / self.ticks if self.ticks else 0.0
+
+    @property
+    def cpu_share(self) -> float:
+        """Share of one core the process used over the run."""
+        return self.cpu_s / self.elapsed_s if self.elapsed_s else 0.0
 
     def fraction_later_than(self, seconds: float) -> float:
         """Share of ticks whose sample was ready more than `seconds` after its period ended
@@ -131,7 +145,7 @@ class HostStats:
     def as_dict(self) -> dict[str, Any]:
         d = dataclasses.asdict(self)
         del d["overrun_histogram"]
-        return {**d, "missed_fraction": self.missed_fraction,
+        return {**d, "missed_fraction": self.missed_fraction, "cpu_share": self.cpu_share,
                 "later_than_1ms_fraction": self.fraction_later_than(1e-3),
                 "later_than_10ms_fraction": self.fraction_later_than(1e-2)}
 
@@ -206,12 +220,12 @@ def device_info(device: SimulatedDevice, device_id: str,
     """The info document (§6) of a simulated device: mechanical limits and speed limits from
     its supervisor, what its actuators deliver, its plant parameters as floats (SI), its
     extra channels as sensors."""
-    limits = device.supervisor.limits
-    unit = device.physics.command_unit
+    limits = device.limits
+    unit = device.command_unit
     joints = tuple(
         JointInfo(name, float(lo), float(hi), unit, float(torque), float(speed))
         for name, (lo, hi), torque, speed in zip(
-            limits.joints, limits.mechanical_range, device.physics.torque_capacity,
+            limits.joints, limits.mechanical_range, device.torque_capacity,
             limits.speed_cap, strict=True)
     )
     params = {
@@ -366,7 +380,7 @@ class DeviceHost:
 
     def _apply(self, cmd: Command) -> _Outcome:
         """Device-state checks of §5.1, then the SimulatedDevice's own command method."""
-        dev, sup = self.device, self.device.supervisor
+        dev = self.device
         ctype = cmd.type
         if ctype == CommandType.EMERGENCY_STOP:
             outcome = self._from_ack(dev.emergency_stop("a protocol command"), ctype)
@@ -374,12 +388,12 @@ class DeviceHost:
             return outcome
         if ctype == CommandType.CLEAR_EMERGENCY_STOP:
             return self._from_ack(dev.clear_emergency_stop("a protocol command"), ctype)
-        if sup.estop and ctype != CommandType.STOP:  # stopping is always allowed
+        if dev.estop and ctype != CommandType.STOP:  # stopping is always allowed
             return _refused(RefusalReason.ESTOP_ACTIVE,
                             f"{ctype.name} refused: the emergency stop is latched; clear it first")
-        if sup.fault is not None and ctype in MOTION_COMMANDS:
+        if dev.fault is not None and ctype in MOTION_COMMANDS:
             return _refused(RefusalReason.FAULT,
-                            f"{ctype.name} refused: {sup.fault}; clear the fault first")
+                            f"{ctype.name} refused: {dev.fault}; clear the fault first")
         joints = range(self.n_joints) if cmd.joint == ALL_JOINTS else (cmd.joint,)
         beyond = self._beyond_bounds(cmd, joints)
         if beyond:
@@ -388,9 +402,7 @@ class DeviceHost:
             # The device extrapolates every joint's reference linearly from its last
             # setpoint; a one-joint setpoint restarts that clock for all joints, so the
             # others continue from where their extrapolation is now.
-            ahead = (dev.tick_count - getattr(dev, "_setpoint_tick", dev.tick_count)) * dev.dt
-            target = dev.target + dev.target_velocity * ahead
-            velocity = dev.target_velocity.copy()
+            target, velocity = dev.reference()
             # A setpoint beyond the range of motion is accepted and clamped by the
             # supervisor (ROM_LIMIT flag), as on every device: a protocol whose
             # range was just narrowed must not lose its whole reference.
@@ -410,7 +422,7 @@ class DeviceHost:
         if ctype == CommandType.SET_RANGE_OF_MOTION:
             low, high = cmd.values
             for j in joints:
-                mech_lo, mech_hi = sup.limits.mechanical_range[j]
+                mech_lo, mech_hi = dev.limits.mechanical_range[j]
                 if low < mech_lo or high > mech_hi:
                     return _refused(RefusalReason.OUT_OF_RANGE,
                                     f"range [{low:.4f}, {high:.4f}] rad for {dev.joints[j]} is "
@@ -424,11 +436,9 @@ class DeviceHost:
                 texts.append(outcome.text)
             return _Outcome(True, text="; ".join(t for t in texts if t))
         if ctype == CommandType.START:
-            if sup.flags & SafetyFlag.WATCHDOG:
-                # This command is itself the session speaking: end the watchdog hold now
-                # rather than at the next tick, or a START after a silence would be refused.
-                dev.keep_alive()
-                sup.flags &= ~SafetyFlag.WATCHDOG
+            # This command is itself the session speaking: it ends a watchdog hold, or a
+            # START after a silence would be refused for the silence.
+            dev.session_speaks()
             return self._from_ack(dev.start(), ctype)
         if ctype == CommandType.PAUSE:
             if dev.run_state != RunState.RUNNING:
@@ -484,7 +494,7 @@ class DeviceHost:
         state_commands = (CommandType.START, CommandType.PAUSE, CommandType.STOP,
                           CommandType.CLEAR_EMERGENCY_STOP)
         if ctype in state_commands:
-            reason = (RefusalReason.FAULT if self.device.supervisor.fault is not None
+            reason = (RefusalReason.FAULT if self.device.fault is not None
                       else RefusalReason.INVALID_STATE)
         else:
             reason = RefusalReason.OUT_OF_RANGE
@@ -502,27 +512,37 @@ class DeviceHost:
     def run(self, duration_s: float | None = None, stop_event: threading.Event | None = None,
             *, realtime: bool = True) -> HostStats:
         """The control loop, in the calling thread, until `duration_s` (device time) or
-        `stop_event`. Real time: tick k starts no earlier than t0 + k·dt and a late loop
-        catches up back to back on the same absolute grid, so device time never drifts
-        from the monotonic clock (except after a backlog > MAX_BACKLOG_S, counted as a
-        resync). `realtime=False` runs as fast as the CPU allows (replay, benchmarks)."""
+        `stop_event`. Real time: a virtual device (firmware in its FMU) wakes once per
+        state batch, at the end of the batch's period (so that no sample is ahead of real
+        time), steps the batch with one fmi3DoStep and hands it to the publisher thread;
+        a Python device loop wakes at the start of each tick. The k-th wake-up is no
+        earlier than its place on the absolute grid t0 + k·period and a late loop catches
+        up back to back on the same grid, so device time never drifts from the monotonic
+        clock (except after a backlog > MAX_BACKLOG_S, counted as a resync); a step is
+        late when it ends more than one period after its wake-up time. `realtime=False`
+        runs as fast as the CPU allows (replay, benchmarks)."""
         self.open()
+        batched = hasattr(self.device, "step_batch") and self.batch_size == BATCH
+        ticks_per_step = self.batch_size if batched else 1
         dev, st = self.device, self.stats
-        dt = dev.dt
-        n_ticks = None if duration_s is None else max(0, round(duration_s / dt))
+        period = dev.dt * ticks_per_step
+        lag = 1 if batched else 0  # a batch is stepped once its period has passed
+        n_ticks = None if duration_s is None else max(0, round(duration_s / dev.dt))
         rows = np.empty((self.batch_size, len(dev.channels)))
         filled = 0
         first_seq = dev.tick_count + 1
         clock, sleep = time.monotonic, time.sleep
         t0 = clock()
+        cpu0 = time.process_time()
         self.t0_monotonic = t0
         k = 0
         try:
-            while n_ticks is None or k < n_ticks:
+            done = 0
+            while n_ticks is None or done < n_ticks:
                 if stop_event is not None and stop_event.is_set():
                     break
                 if realtime:
-                    deadline = t0 + k * dt
+                    deadline = t0 + (k + lag) * period
                     now = clock()
                     if now < deadline:
                         sleep(deadline - now)
@@ -535,28 +555,39 @@ class DeviceHost:
                         late = 0.0
                     if late > st.max_lateness_s:
                         st.max_lateness_s = late
+                if batched and n_ticks is not None:  # a duration that ends inside a batch
+                    ticks_per_step = min(BATCH, n_ticks - done)
+                # commands apply from the step's first tick: count it as started first
                 self._ticks_started += 1
                 self._drain_commands()
-                rows[filled] = dev.tick()
-                filled += 1
-                if filled == self.batch_size:
-                    self._emit_batch(rows, first_seq)
-                    first_seq += filled
-                    filled = 0
+                self._ticks_started += ticks_per_step - 1
+                if batched:
+                    self._emit_batch(dev.step_batch(ticks_per_step), first_seq)
+                    first_seq += ticks_per_step
+                else:
+                    rows[filled] = dev.tick()
+                    filled += 1
+                    if filled == self.batch_size:
+                        self._emit_batch(rows, first_seq)
+                        first_seq += filled
+                        filled = 0
                 k += 1
-                st.ticks += 1
+                done += ticks_per_step
+                st.ticks += ticks_per_step
                 if realtime:
-                    overrun = clock() - (deadline + dt)
-                    if overrun > 0:
-                        st.missed_deadlines += 1
+                    overrun = clock() - (deadline + period)
+                    if overrun > 0:  # every tick of a late step missed its deadline
+                        st.missed_deadlines += ticks_per_step
                         st.overrun_histogram[min(OVERRUN_BINS - 1,
-                                                 int(overrun / OVERRUN_BIN_S))] += 1
+                                                 int(overrun / OVERRUN_BIN_S))] += \
+                            ticks_per_step
                         if overrun > st.max_overrun_s:
                             st.max_overrun_s = overrun
         finally:
             if filled:
                 self._emit_batch(rows[:filled], first_seq)
             st.elapsed_s = clock() - t0
+            st.cpu_s = time.process_time() - cpu0
         return st
 
     def close(self, timeout_s: float = 5.0) -> None:
@@ -578,14 +609,13 @@ class DeviceHost:
 
 def make_device(kind: str, *, patient: Patient | None = None,
                 profile: PatientProfile | None = None, parameters: Any | None = None,
-                **options: Any) -> SimulatedDevice:
-    """A SimulatedDevice for `kind` from a patient, explicit parameters, or the defaults."""
-    kw: dict[str, Any] = {"options": options} if options else {}
-    if profile is not None:
-        kw["profile"] = profile
-    if parameters is not None:
-        return SimulatedDevice(kind, parameters, **kw)
-    return SimulatedDevice.for_patient(kind, patient, **kw)
+                **options: Any) -> Any:
+    """The simulated device of `kind` (its virtual-device FMU where it has one) from a
+    patient, explicit parameters, or the defaults."""
+    if parameters is None:
+        spec = device_spec(kind)
+        parameters = spec.for_patient(patient) if patient else spec.default_parameters()
+    return simulated_device(kind, parameters, profile, options)
 
 
 def run_simulated_device(

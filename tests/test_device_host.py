@@ -158,7 +158,7 @@ def test_info_document_states_mechanical_limits_parameters_and_sensors():
     info = decode_info(encode_info(device_info(device, "ka-1")))
     assert info.kind.label == "knee_ankle" and info.simulated
     assert info.control_rate_hz == 1000.0 and info.batch_size == 10
-    limits = device.supervisor.limits.mechanical_range
+    limits = device.limits.mechanical_range
     assert [(j.name, j.min_rad, j.max_rad) for j in info.joints] == [
         ("ankle", limits[0][0], limits[0][1]), ("knee", limits[1][0], limits[1][1])]
     assert {j.motor_command_unit for j in info.joints} == {"N"}
@@ -226,7 +226,7 @@ def test_device_state_refusals_and_effective_times():
     s = np.concatenate([b.samples for b in batches])
     running = s["run_state"] == RunState.RUNNING
     # the 3 rad ankle setpoint is held at the range's upper end, flagged
-    hi = make_device("knee_ankle").supervisor.range_of_motion[0, 1]
+    hi = make_device("knee_ankle").range_of_motion[0, 1]
     assert np.all(s["joints"]["setpoint"][running, 0] == hi)
     assert np.all(s["safety"][running] & SafetyFlag.ROM_LIMIT)
     # Accepted: effective from the next tick's sample; refused: at the last sample's time.
@@ -254,8 +254,8 @@ def test_values_beyond_physical_bounds_and_fractional_integers_are_refused_befor
     device = make_device("knee_ankle")
     host = DeviceHost(device, "ka-b", transport)
     host.open()
-    speed = device.supervisor.limits.speed_cap
-    torque = device.physics.torque_capacity
+    speed = device.limits.speed_cap
+    torque = device.torque_capacity
 
     def send(seq: int, ctype: CommandType, values=()) -> None:
         transport.publish(command_key("ka-b"),
@@ -326,14 +326,14 @@ def test_remote_device_mirrors_the_simulated_device_methods():
         assert device.mode == ControlMode.POSITION
         assert not remote.set_mode(ControlMode.TORQUE, [0.0, 500.0]).accepted  # over capacity
         assert remote.set_patient_cue([1.0, 1.0], [0.0, 0.1], [0.0, 2.0], 3).accepted
-        assert device.patient.repetitions_done == 3
+        assert device.repetitions_done == 3
         assert remote.pause().accepted is False and remote.start().accepted
         assert remote.pause().accepted and remote.stop().accepted
     finally:
         stop.set()
         runner.join()
         host.close()
-    assert device.supervisor.range_of_motion[1].tolist() == [0.7, 1.5]
+    assert device.range_of_motion[1].tolist() == [0.7, 1.5]
     assert device.run_state == RunState.STOPPED
 
     timeouts = []

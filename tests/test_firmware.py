@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 from fmpy.validation import validate_fmu
 
-from fmus import elbow
+from fmus import elbow, knee_ankle
 from fmus.build import fmu_path
 from sessions.controllers.elbow import (
     ELBOW_MODEL,
@@ -21,6 +21,7 @@ from sessions.controllers.elbow import (
     deadbeat_state_feedback,
     disturbance_observer_gain,
 )
+from sessions.controllers.knee_ankle import KneeAnkleController
 from sessions.device_interface import ControlMode, SafetyFlag
 from sessions.simulated.virtual import DeviceError, VirtualDevice
 from sessions.simulated_patient import PatientProfile
@@ -131,8 +132,9 @@ def hold_at(angle: float):
     return command
 
 
-def test_virtual_device_fmu_validates():
-    assert validate_fmu(str(fmu_path(elbow.DEVICE_MODEL_NAME))) == []
+@pytest.mark.parametrize("model", [elbow.DEVICE_MODEL_NAME, knee_ankle.DEVICE_MODEL_NAME])
+def test_virtual_device_fmus_validate(model):
+    assert validate_fmu(str(fmu_path(model))) == []
 
 
 def test_nan_input_is_refused_and_changes_nothing():
@@ -195,6 +197,34 @@ def test_wearer_at_rest_carries_one_minus_k_g_of_gravity():
     assert col(dev, rows, "elbow_human_torque") == pytest.approx(expected, rel=0.02)
     assert col(dev, rows, "elbow_device_torque") == pytest.approx(
         k_g * p.static_moment * np.cos(theta), rel=0.02)
+    dev.close()
+
+
+def test_knee_ankle_wearer_at_rest_carries_one_minus_k_g_of_gravity():
+    """The same on the knee–ankle's firmware, whose gravity model is the leg's rigid
+    body in C: it agrees with the design side's Pinocchio model."""
+    p = knee_ankle.default_parameters()
+    # shares within what the actuators deliver (the ankle's SEA gives at most 1.7 N·m)
+    posture, k_g = np.array([1.35, 1.45]), np.array([0.1, 0.6])
+    dev = VirtualDevice("knee_ankle", p, QUIET)
+    for j, gain in enumerate(k_g):
+        dev.set_assist_gain(j, gain)
+    dev.start()
+
+    def hold(d: VirtualDevice) -> None:
+        d.set_setpoint(posture, [0.0, 0.0])
+        d.set_patient_cue(posture, [0.0, 0.0], [0.0, 0.0], 0)
+
+    rows = run(dev, 10.0, hold)[-1000:]
+    theta = np.column_stack([col(dev, rows, "ankle_angle"), col(dev, rows, "knee_angle")])
+    assert np.abs(theta - posture).max() < 0.01
+    g = np.array([KneeAnkleController(p).gravity(t) for t in theta[::100]])
+    human = np.column_stack([col(dev, rows, "ankle_human_torque"),
+                             col(dev, rows, "knee_human_torque")])[::100]
+    device_torque = np.column_stack([col(dev, rows, "ankle_device_torque"),
+                                     col(dev, rows, "knee_device_torque")])[::100]
+    assert human == pytest.approx((1 - k_g) * g, rel=0.03)
+    assert device_torque == pytest.approx(k_g * g, rel=0.03)
     dev.close()
 
 

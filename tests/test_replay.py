@@ -12,7 +12,6 @@ import pytest
 from mcap.reader import make_reader
 
 from sessions import golden, store
-from sessions.controllers.knee_ankle import KneeAnkleGains
 from sessions.headless import run_headless
 from sessions.mcap_export import TELEMETRY_TOPIC, session_mcap
 from sessions.replay import replay_session
@@ -45,7 +44,7 @@ def test_golden_report_locates_a_changed_gain():
     g = golden.load("knee_ankle_assist")
     from sessions.replay import rebuild_device, replay_commands
 
-    dev = rebuild_device(g["model"], {"gains": KneeAnkleGains(kp=(600.0, 495.0))})
+    dev = rebuild_device(g["model"], {"kp": [600.0, 495.0]})  # the firmware's PD gains
     names = list(g["model"]["channels"])
     out = np.empty((g["samples"], len(names)))
 
@@ -80,8 +79,7 @@ def test_replay_of_a_stored_session_is_identical(recorded):
 
 def test_changed_gain_gives_the_true_first_divergence(recorded):
     _, conn, _, knee = recorded
-    report = replay_session(conn, knee, device_options={"gains": KneeAnkleGains(
-        kp=(502.0, 520.0))})
+    report = replay_session(conn, knee, device_options={"kp": [502.0, 520.0]})
     assert not report.identical
     d = report.divergence
     assert d is not None and d.stored != d.replayed

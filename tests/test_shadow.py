@@ -45,7 +45,7 @@ def record(device: SimulatedDevice, motion: str, seconds: float, gain: float = 1
     for j in range(n):
         device.set_assist_gain(j, gain)
     device.start()
-    q0 = device.physics.initial_angle.copy()
+    q0 = device.reference()[0].copy()  # the start posture
     amplitude = {"sit_to_stand": [0, 10, 10], "elbow": [10], "knee_ankle": [0, 10]}[device.kind]
     a = np.radians(amplitude)
     w = 2 * np.pi * 0.8

@@ -28,7 +28,7 @@ import numpy as np
 
 from fmus.anthropometry import Patient
 from fmus.devices import device as device_spec
-from sessions.device_interface import JOINT_FIELDS, Ack, ControlMode, RunState
+from sessions.device_interface import JOINT_FIELDS, Ack, ControlMode, RunState, SafetyFlag
 from sessions.plant import Plant
 from sessions.safety import SafetyEvent, SafetyLimits, Supervisor
 from sessions.simulated.elbow import ElbowPhysics
@@ -242,6 +242,33 @@ class SimulatedDevice:
     @property
     def range_of_motion(self) -> np.ndarray:
         return self.supervisor.range_of_motion
+
+    @property
+    def estop(self) -> bool:
+        return self.supervisor.estop
+
+    @property
+    def fault(self) -> str | None:
+        return self.supervisor.fault
+
+    @property
+    def command_unit(self) -> str:
+        return self.physics.command_unit
+
+    @property
+    def torque_capacity(self) -> np.ndarray:
+        return self.physics.torque_capacity
+
+    def reference(self) -> tuple[np.ndarray, np.ndarray]:
+        """The reference as extrapolated now (rad) and its rate (rad/s)."""
+        ahead = (self.tick_count - self._setpoint_tick) * self.dt
+        return self.target + self.target_velocity * ahead, self.target_velocity.copy()
+
+    def session_speaks(self) -> None:
+        """A command is the session speaking: a watchdog hold ends now, not at the
+        next tick (a START after a silence is not refused for the silence)."""
+        self.supervisor.heard_from_session()
+        self.supervisor.flags &= ~int(SafetyFlag.WATCHDOG)
 
     # ------------------------------------------------------------ the loop
 

@@ -66,7 +66,23 @@ def _elbow_design() -> Design:
                   lambda options: ((options.get("side", "right"),),))
 
 
-DESIGNS: dict[str, Callable[[], Design]] = {"elbow": _elbow_design}
+def _knee_ankle_design() -> Design:
+    from fmus import knee_ankle
+
+    def inertia(p: Any) -> np.ndarray:
+        q = np.array(knee_ankle.to_joint(p.ankle_angle_start, p.knee_angle_start))
+        return np.diag(device_spec(knee_ankle.KIND).rigid_body(p).mass_matrix(q)).copy()
+
+    def sides(options: dict[str, Any]) -> tuple[tuple[str, ...], ...]:
+        side = options.get("side", "right")  # one leg: the device's side
+        return ((side,), (side,))
+
+    return Design(knee_ankle.DEVICE_MODEL_NAME, knee_ankle.SENSORS, knee_ankle.COMMAND_UNIT,
+                  inertia, sides)
+
+
+DESIGNS: dict[str, Callable[[], Design]] = {"elbow": _elbow_design,
+                                            "knee_ankle": _knee_ankle_design}
 
 
 def telemetry_channels(joints: tuple[str, ...], sensors: tuple[str, ...]) -> tuple[str, ...]:
@@ -135,6 +151,9 @@ class VirtualDevice:
         self._variables = {v.name: v for v in md.modelVariables}
         self._sizes = {v.name: math.prod(int(d.start) for d in v.dimensions) if v.dimensions
                        else 1 for v in md.modelVariables}
+        unknown = sorted(set(self.options) - set(self._variables) - {"side"})
+        if unknown:
+            raise ValueError(f"{self.kind} virtual device has no options {unknown}")
         self._fmu = FMU3Slave(guid=md.guid, unzipDirectory=self._unzipdir,
                               modelIdentifier=md.coSimulation.modelIdentifier,
                               instanceName=self.kind)
@@ -182,6 +201,7 @@ class VirtualDevice:
         self.range_of_motion = np.array(self.get("range_of_motion")).reshape(n, 2)
         self._last_flags = 0
         self._run_state = RunState.IDLE
+        self._setpoint_tick = 0
 
     def _log_message(self, _env: Any, _status: int, _category: bytes, message: bytes) -> None:
         self.log.append(message.decode(errors="replace"))
@@ -265,6 +285,13 @@ class VirtualDevice:
     def keep_alive(self) -> None:
         self._count("heard_count")
 
+    def session_speaks(self) -> None:
+        """A command is the session speaking: a watchdog hold ends at the next tick,
+        before that tick's run-state command is applied (a START after a silence is
+        not refused for the silence)."""
+        self.keep_alive()
+        self._last_flags &= ~_FLAG_WATCHDOG
+
     def set_setpoint(self, target: Any, velocity: Any = None) -> Ack:
         """New reference (rad, rad/s) for every joint, from this tick on."""
         self.keep_alive()
@@ -276,7 +303,22 @@ class VirtualDevice:
         self._write("setpoint", target_v)
         self._write("setpoint_velocity", velocity_v)
         self._count("setpoint_count")
+        self._setpoint_tick = self.tick_count
         return Ack(True, self.tick_count)
+
+    def reference(self) -> tuple[np.ndarray, np.ndarray]:
+        """The reference as the firmware extrapolates it now (rad) and its rate (rad/s)."""
+        ahead = (self.tick_count - self._setpoint_tick) * self.dt
+        velocity = self._input("setpoint_velocity").copy()
+        return self._input("setpoint") + velocity * ahead, velocity
+
+    @property
+    def estop(self) -> bool:
+        return self._estop
+
+    @property
+    def run_state(self) -> RunState:
+        return self._run_state
 
     def set_mode(self, mode: ControlMode | int, load_torque: Any = None) -> Ack:
         """Switch the controller (ASSIST, POSITION, TORQUE with a load, N·m)."""
@@ -365,6 +407,15 @@ class VirtualDevice:
             self._emit([event])
             return Ack(True, self.tick_count, event.message)
         return Ack(True, self.tick_count)
+
+    @property
+    def mode(self) -> ControlMode:
+        return ControlMode(int(self._input("mode")[0]))
+
+    @property
+    def repetitions_done(self) -> int:
+        """Repetitions the wearer was told of (their fatigue)."""
+        return int(self._input("repetitions_done")[0])
 
     @property
     def assist_gain(self) -> np.ndarray:
@@ -462,9 +513,8 @@ class VirtualDevice:
         rows[:, :body] = samples[:, 1:]
         human = np.abs(samples[:, 8:4 + 6 * n:6])
         total = human + np.abs(samples[:, 7:4 + 6 * n:6])
-        share = rows[:, body:]
-        np.divide(human, total, out=share, where=total > 0)
-        share[total == 0] = 0.0
+        # |τ_h| / (|τ_h| + |τ_d|), 0 when both are 0 (then |τ_h| / ∞)
+        rows[:, body:] = human / np.where(total > 0, total, np.inf)
         return rows
 
     def _report(self, events: np.ndarray) -> None:
@@ -496,9 +546,10 @@ class VirtualDevice:
         """One control period; returns its row."""
         return self._advance(1)[0]
 
-    def step_batch(self) -> np.ndarray:
-        """One state batch (BATCH control periods, one fmi3DoStep); returns its rows."""
-        return self._advance(vd.BATCH)
+    def step_batch(self, ticks: int = vd.BATCH) -> np.ndarray:
+        """One state batch (BATCH control periods, or fewer: 1..BATCH) with one
+        fmi3DoStep; returns its rows."""
+        return self._advance(ticks)
 
     def close(self) -> None:
         self._fmu.terminate()

@@ -77,16 +77,21 @@ static void apply_commands(FwDevice *d, const FwCommands *c) {
         }
         d->setpoint_tick = d->tick;
     }
-    if (changed(d, SEEN_RUN, c->run_count)) {
-        FwRunState wanted = (FwRunState)(int)c->run_command;
-        if (wanted != FW_RUNNING) {
-            d->run_state = wanted;
-        } else if (!fw_holding(&d->sup)) { /* a start while holding is refused */
-            if (d->run_state != FW_RUNNING) fw_controller_reset(&d->state);
-            d->run_state = FW_RUNNING;
-        }
-    }
     if (d->has_wearer) d->wearer.repetitions_done = c->repetitions_done;
+}
+
+/* After the checks: a START that comes with the session's word ends a watchdog
+ * hold first (it is the session speaking), and is refused only for an e-stop or
+ * a fault. */
+static void apply_run_command(FwDevice *d, const FwCommands *c) {
+    if (!changed(d, SEEN_RUN, c->run_count)) return;
+    FwRunState wanted = (FwRunState)(int)c->run_command;
+    if (wanted != FW_RUNNING) {
+        d->run_state = wanted;
+    } else if (!fw_holding(&d->sup)) {
+        if (d->run_state != FW_RUNNING) fw_controller_reset(&d->state);
+        d->run_state = FW_RUNNING;
+    }
 }
 
 void fw_begin_tick(FwDevice *d, const FwCommands *c, const FwMeasured *m) {
@@ -95,6 +100,7 @@ void fw_begin_tick(FwDevice *d, const FwCommands *c, const FwMeasured *m) {
     FwEvent events[FW_MAX_JOINTS + 1];
     int n_events = fw_check(&d->sup, m->angle, m->velocity, d->dt, events);
     for (int i = 0; i < n_events; i++) log_event(d, &events[i]);
+    apply_run_command(d, c);
 
     double cue[FW_MAX_JOINTS], cue_rate[FW_MAX_JOINTS], push[FW_MAX_JOINTS] = {0};
     double *command = d->act.command;

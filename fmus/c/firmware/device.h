@@ -24,8 +24,10 @@
 /* the device's controller, chosen at build time: its FwControllerParameters/State */
 #if defined(FW_DEVICE_ELBOW)
 #include "elbow.h"
+#elif defined(FW_DEVICE_KNEE_ANKLE)
+#include "knee_ankle.h"
 #else
-#error "define the device: FW_DEVICE_ELBOW"
+#error "define the device: FW_DEVICE_ELBOW or FW_DEVICE_KNEE_ANKLE"
 #endif
 
 #define FW_BATCH 10       /* control ticks per state batch */

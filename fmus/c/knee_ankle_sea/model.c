@@ -14,7 +14,10 @@
 
 enum { Q1, Q2, QD1, QD2, XM1, XM2, VM1, VM2 };
 
-static PlanarChain leg(const ModelData *m) {
+/* The leg's rigid-body model; its virtual device's firmware compensates its gravity. */
+PlanarChain knee_ankle_leg(const ModelData *m);
+
+PlanarChain knee_ankle_leg(const ModelData *m) {
     PlanarChain c = {
         .n_links = 2,
         .length = {V(shank_length), V(thigh_length)},
@@ -76,7 +79,7 @@ const char *model_initialize(ModelData *m) {
 }
 
 void model_derivatives(const ModelData *m, const double *x, double *dx) {
-    PlanarChain c = leg(m);
+    PlanarChain c = knee_ankle_leg(m);
     double fa[2], tau[2], qdd[2];
     actuator_forces(m, x, fa);
     joint_torques(m, x, fa, tau);
@@ -100,14 +103,14 @@ void model_derivatives(const ModelData *m, const double *x, double *dx) {
 }
 
 void model_events(ModelData *m) {
-    PlanarChain c = leg(m);
+    PlanarChain c = knee_ankle_leg(m);
     chain_joint_stop(&c, &m->x[Q1], &m->x[QD1], 0, V(ankle_min), V(ankle_max));
     chain_joint_stop(&c, &m->x[Q1], &m->x[QD1], 1, V(knee_flexion_min), V(knee_flexion_max));
 }
 
 void model_outputs(ModelData *m) {
     const double *x = m->x;
-    PlanarChain c = leg(m);
+    PlanarChain c = knee_ankle_leg(m);
     double fa[2], tau[2], qdd[2], hx, hy;
     actuator_forces(m, x, fa);
     joint_torques(m, x, fa, tau);
