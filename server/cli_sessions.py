@@ -11,6 +11,7 @@ from __future__ import annotations
 import argparse
 import functools
 import json
+import re
 import sys
 from collections.abc import Callable
 from pathlib import Path
@@ -36,6 +37,34 @@ def _on_store(handler: Callable[[argparse.Namespace], int]
             return handler(args)
 
     return command
+
+
+_ID = re.compile(r"#([0-9]+)")
+
+
+def chosen_patient(args: argparse.Namespace) -> int | str | None:
+    """The patient a command names: `--patient CODE` is always a code (the code "3" too);
+    an id is `--patient #3` or `--patient-id 3`. None if neither was given."""
+    if args.patient_id is not None:
+        return args.patient_id
+    if args.patient is None:
+        return None
+    if args.patient.startswith("#"):
+        number = _ID.fullmatch(args.patient)
+        if number is None:
+            raise UsageError(f"#ID takes a patient id, e.g. #3, not {ascii(args.patient)}")
+        return int(number.group(1))
+    return args.patient
+
+
+def add_patient_arguments(group: Any, *, positional: bool = False) -> None:
+    """A patient by code or `#ID` (an option, or `history`'s argument), or by --patient-id."""
+    what = "pseudonymous code, or #ID for a patient id"
+    if positional:
+        group.add_argument("patient", nargs="?", help=what)
+    else:
+        group.add_argument("--patient", help=what)
+    group.add_argument("--patient-id", type=int, metavar="ID", help="patient id (a number)")
 
 
 def parse_settings(pairs: list[str]) -> dict[str, str]:
@@ -86,12 +115,12 @@ def run_command(args: argparse.Namespace) -> int:
 
     settings = parse_settings(args.set or [])
     parse_parameters(cls.PARAMETERS, settings)  # a bad value: error, nothing written
-    if args.patient is None and not args.demo_patient:
-        raise UsageError("say which patient: --patient ID or --demo-patient")
+    patient = chosen_patient(args)
+    if patient is None and not args.demo_patient:
+        raise UsageError("say which patient: --patient CODE, --patient-id ID or --demo-patient")
     path = db_path(args.db)
-    if args.patient is not None:
+    if patient is not None:
         conn = store.open_store(path, create=False)
-        patient: int | str = int(args.patient) if args.patient.isdigit() else args.patient
         store.get_patient(conn, patient)
     else:
         conn = store.open_store(path)
@@ -132,8 +161,10 @@ def patients_command(args: argparse.Namespace) -> int:
         print(json.dumps([_patient_json(p) for p in patients], indent=2))
     else:
         for p in patients:
-            print(f"{p.id:4d}  {p.code:12s} {p.body_mass_kg:6.1f} kg {p.height_m:5.2f} m "
-                  f"{p.sex:6s} affected: {p.affected_side}")
+            # "#3": the way to address an id, never to be read as the code "3"
+            print(f"{'#' + str(p.id):>5s}  {store.printable(p.code):12s} "
+                  f"{p.body_mass_kg:6.1f} kg {p.height_m:5.2f} m {p.sex:6s} "
+                  f"affected: {p.affected_side}")
     return 0
 
 
@@ -146,8 +177,10 @@ def _patient_json(p: store.Patient) -> dict[str, Any]:
 
 @_on_store
 def history_command(args: argparse.Namespace) -> int:
+    patient = chosen_patient(args)
+    if patient is None:
+        raise UsageError("say which patient: a code, #ID or --patient-id ID")
     conn = store.open_for_reading(db_path(args.db))
-    patient: int | str = int(args.patient) if args.patient.isdigit() else args.patient
     history = patient_history(conn, patient)
     if args.json:
         print(json.dumps({
@@ -164,7 +197,7 @@ def history_command(args: argparse.Namespace) -> int:
                        for k, t in history.trends.items()},
         }, indent=2))
         return 0
-    print(f"patient {history.patient.code}: {len(history.sessions)} sessions")
+    print(f"patient {store.printable(history.patient.code)}: {len(history.sessions)} sessions")
     for s in history.sessions:
         print(f"  {s.session.id:4d} {s.session.started_at:%Y-%m-%d %H:%M} "
               f"{s.session.protocol:18s} {s.session.status}")
@@ -234,7 +267,7 @@ def add_parsers(sub: Any) -> None:
     run.add_argument("protocol")
     run.add_argument("--device", required=True, help=", ".join(KINDS))
     who = run.add_mutually_exclusive_group()
-    who.add_argument("--patient", help="patient id or code")
+    add_patient_arguments(who)
     who.add_argument("--demo-patient", action="store_true")
     run.add_argument("--set", action="append", metavar="NAME=VALUE",
                      help="a protocol parameter (repeatable)")
@@ -247,7 +280,8 @@ def add_parsers(sub: Any) -> None:
     patients = sub.add_parser("patients", help="add or list patients")
     psub = patients.add_subparsers(dest="patients_command", required=True)
     add = psub.add_parser("add")
-    add.add_argument("code", help="pseudonymous code")
+    add.add_argument("code", help=f"pseudonymous code: 1 to {store.CODE_MAX_LENGTH} of "
+                                  f"{store.CODE_CHARACTERS}, unique without regard to case")
     add.add_argument("--mass", type=float, required=True, help="kg")
     add.add_argument("--height", type=float, required=True, help="m")
     add.add_argument("--sex", choices=("male", "female"), required=True)
@@ -263,7 +297,7 @@ def add_parsers(sub: Any) -> None:
     patients.set_defaults(handler=patients_command)
 
     history = sub.add_parser("history", help="a patient's sessions and trends")
-    history.add_argument("patient")
+    add_patient_arguments(history.add_mutually_exclusive_group(), positional=True)
     add_db_argument(history)
     history.add_argument("--json", action="store_true")
     history.set_defaults(handler=history_command)

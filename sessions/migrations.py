@@ -179,11 +179,36 @@ _V4 = _statements(
     "CREATE INDEX device_commands_by_session ON device_commands(session_id, tick, id)",
 )
 
+
+
+class MigrationRefused(ValueError):
+    """A step cannot apply to this database's contents; the message says what to change."""
+
+
+def _v5(conn: sqlite3.Connection) -> None:
+    """Version 5: patient codes unique without regard to case, so that P1 and p1 cannot
+    name two people. A database that already holds such a pair is left at version 4 with
+    the pair named: which of the two is the other patient is a clinician's decision."""
+    pair = conn.execute(
+        "SELECT a.id, a.code, b.id, b.code FROM patients a JOIN patients b"
+        " ON a.code = b.code COLLATE NOCASE AND a.id < b.id ORDER BY a.id, b.id LIMIT 1"
+    ).fetchone()
+    if pair is not None:
+        first_id, first, second_id, second = pair
+        raise MigrationRefused(
+            f"patient codes {first!r} (id {first_id}) and {second!r} (id {second_id}) differ "
+            "only in case, which this version forbids: give one of them another code (in "
+            f"the sqlite3 shell, e.g. UPDATE patients SET code = '{second}-2' WHERE id = "
+            f"{second_id};) and open the store again")
+    conn.execute("CREATE UNIQUE INDEX patients_code_nocase ON patients(code COLLATE NOCASE)")
+
+
 MIGRATIONS: tuple[Migration, ...] = (
     Migration(1, "initial schema", _V1),
     Migration(2, "session owner; indexes on parameter changes and events", _V2),
     Migration(3, "one value per (session, repetition, metric)", _V3),
     Migration(4, "device command timeline", _V4),
+    Migration(5, "patient codes unique without regard to case", _v5),
 )
 
 LATEST_VERSION = MIGRATIONS[-1].version

@@ -24,7 +24,9 @@ import itertools
 import json
 import math
 import os
+import re
 import sqlite3
+import unicodedata
 import urllib.parse
 from collections.abc import Collection, Iterator, Mapping, Sequence
 from dataclasses import dataclass
@@ -35,7 +37,7 @@ from typing import Any
 import numpy as np
 
 from fmus.devices import DEVICES
-from sessions.migrations import LATEST_VERSION, MIGRATIONS, Migration
+from sessions.migrations import LATEST_VERSION, MIGRATIONS, Migration, MigrationRefused
 from sessions.process_identity import current_owner, owner_alive
 
 SEXES = ("male", "female")
@@ -395,7 +397,11 @@ def migrate(
             # between our first read and BEGIN IMMEDIATE.
             if schema_version(conn) >= step.version:
                 continue
-            step.apply(conn)
+            try:
+                step.apply(conn)
+            except MigrationRefused as exc:
+                raise StoreError(f"cannot migrate to schema version {step.version}: {exc}"
+                                 ) from None
             # user_version is in the database header, written in this transaction.
             conn.execute(f"PRAGMA user_version = {int(step.version)}")
     return schema_version(conn)
@@ -497,13 +503,57 @@ def _patient_from_row(row: tuple[Any, ...]) -> Patient:
     return Patient(*row[:8], created_at=_parse_ts(row[8]))
 
 
+# A patient code: pseudonymous, typed on a command line and read off a screen, so plain
+# characters only; no terminal escapes, bidirectional overrides or line breaks, no '#'
+# (the command line's `#ID` means an id) and no spaces. Unique without regard to case.
+CODE_CHARACTERS = "A-Z a-z 0-9 . _ -"
+CODE_MAX_LENGTH = 32
+_CODE = re.compile(rf"[A-Za-z0-9._-]{{1,{CODE_MAX_LENGTH}}}")
+DISPLAY_NAME_MAX_LENGTH = 100
+NOTES_MAX_LENGTH = 10_000
+
+
+def _shown(text: str, limit: int = 40) -> str:
+    """`text` quoted for an error message: escapes visible, long text cut."""
+    return ascii(text[:limit]) + (f" ({len(text)} characters)" if len(text) > limit else "")
+
+
+def _code(value: Any) -> str:
+    code = check_text(value, "code", allow_empty=True).strip(" ")  # spaces around a paste only
+    if not _CODE.fullmatch(code):
+        raise StoreError(f"patient code must be 1 to {CODE_MAX_LENGTH} of {CODE_CHARACTERS}, "
+                         f"got {_shown(code)}")
+    return code
+
+
+def _plain_text(value: Any, name: str, limit: int, *, lines: bool) -> str:
+    """Text for a screen: no control or format characters (terminal escapes, bidirectional
+    overrides, zero-width marks); line breaks and tabs only where `lines`."""
+    text = check_text(value, name, allow_empty=True)
+    allowed = "\n\t" if lines else ""
+    bad = [c for c in text if unicodedata.category(c)[0] in "CZ" and c not in allowed + " "]
+    if bad:
+        raise StoreError(f"{name} must not contain control characters, got {_shown(text)}")
+    if len(text) > limit:
+        raise StoreError(f"{name} must be at most {limit} characters, got {len(text)}")
+    return text
+
+
+def printable(text: str) -> str:
+    """`text` safe to print on a terminal: control and format characters as escapes (for
+    values stored before they were validated)."""
+    return "".join(ascii(c)[1:-1] if unicodedata.category(c)[0] in "CZ" and c != " " else c
+                   for c in text)
+
+
 def _validated_patient_fields(fields: Mapping[str, Any]) -> dict[str, Any]:
     checked: dict[str, Any] = {}
     for name, value in fields.items():
         if name == "code":
-            checked[name] = check_text(value, "code").strip()
+            checked[name] = _code(value)
         elif name == "display_name":
-            checked[name] = check_text(value, name, allow_empty=True) if value is not None else None
+            checked[name] = (None if value is None else
+                             _plain_text(value, name, DISPLAY_NAME_MAX_LENGTH, lines=False))
         elif name == "body_mass_kg":
             checked[name] = _in_range(value, "body_mass_kg", MASS_RANGE_KG, "kg")
         elif name == "height_m":
@@ -513,10 +563,18 @@ def _validated_patient_fields(fields: Mapping[str, Any]) -> dict[str, Any]:
         elif name == "affected_side":
             checked[name] = _choice(value, "affected_side", SIDES)
         elif name == "notes":
-            checked[name] = check_text(value, "notes", allow_empty=True)
+            checked[name] = _plain_text(value, "notes", NOTES_MAX_LENGTH, lines=True)
         else:
             raise StoreError(f"unknown patient field {name!r}")
     return checked
+
+
+def _code_taken(conn: sqlite3.Connection, code: str, *, other_than: int | None = None) -> None:
+    row = conn.execute("SELECT code FROM patients WHERE code = ? COLLATE NOCASE AND id IS NOT ?",
+                       (code, other_than)).fetchone()
+    if row is not None:
+        same = "" if row[0] == code else f" as {row[0]!r} (codes ignore case)"
+        raise StoreError(f"patient code {code!r} already exists{same}")
 
 
 def add_patient(
@@ -531,7 +589,8 @@ def add_patient(
     notes: str = "",
     created_at: datetime | None = None,
 ) -> Patient:
-    """Add a patient under a pseudonymous `code` (unique). Raise StoreError on bad fields."""
+    """Add a patient under a pseudonymous `code` (`CODE_CHARACTERS`, at most
+    `CODE_MAX_LENGTH`, unique without regard to case). Raise StoreError on bad fields."""
     fields = _validated_patient_fields(
         {
             "code": code,
@@ -545,8 +604,7 @@ def add_patient(
     )
     stamp = _ts(created_at, "created_at")
     with transaction(conn):
-        if conn.execute("SELECT 1 FROM patients WHERE code = ?", (fields["code"],)).fetchone():
-            raise StoreError(f"patient code {fields['code']!r} already exists")
+        _code_taken(conn, fields["code"])
         cur = conn.execute(
             "INSERT INTO patients (code, display_name, body_mass_kg, height_m, sex,"
             " affected_side, notes, created_at) VALUES (?, ?, ?, ?, ?, ?, ?, ?)",
@@ -556,13 +614,15 @@ def add_patient(
 
 
 def get_patient(conn: sqlite3.Connection, patient: int | str) -> Patient:
-    """The patient with this id (int) or pseudonymous code (str)."""
+    """The patient with this id (int) or pseudonymous code (str, any case: codes are unique
+    without regard to case). A str is always a code, even "3"."""
     if isinstance(patient, str):
         row = conn.execute(
-            f"SELECT {_PATIENT_COLUMNS} FROM patients WHERE code = ?", (patient.strip(),)
+            f"SELECT {_PATIENT_COLUMNS} FROM patients WHERE code = ? COLLATE NOCASE",
+            (patient.strip(),),
         ).fetchone()
         if row is None:
-            raise StoreError(f"unknown patient code {patient!r}")
+            raise StoreError(f"unknown patient code {_shown(patient)}")
     else:
         pid = check_integer(patient, "patient id")
         sql = f"SELECT {_PATIENT_COLUMNS} FROM patients WHERE id = ?"
@@ -584,10 +644,8 @@ def update_patient(conn: sqlite3.Connection, patient: int | str, **changes: Any)
     if not fields:
         return current
     with transaction(conn):
-        if "code" in fields and fields["code"] != current.code:
-            taken = conn.execute("SELECT 1 FROM patients WHERE code = ?", (fields["code"],))
-            if taken.fetchone():
-                raise StoreError(f"patient code {fields['code']!r} already exists")
+        if "code" in fields:
+            _code_taken(conn, fields["code"], other_than=current.id)
         assignments = ", ".join(f"{name} = ?" for name in fields)
         conn.execute(
             f"UPDATE patients SET {assignments} WHERE id = ?", (*fields.values(), current.id)

@@ -692,7 +692,7 @@ def test_migrate_forward_from_every_earlier_version(tmp_path: Path, version: int
     assert conn.execute("PRAGMA integrity_check").fetchone() == ("ok",)
     indexes = {r[0] for r in conn.execute("SELECT name FROM sqlite_master WHERE type = 'index'")}
     assert {"events_by_session", "parameter_changes_by_session", "metrics_unique",
-            "device_commands_by_session"} <= indexes
+            "device_commands_by_session", "patients_code_nocase"} <= indexes
     if version == 0:
         assert store.list_patients(conn) == []
         conn.close()
@@ -748,6 +748,89 @@ def test_database_newer_than_code_is_refused(tmp_path: Path) -> None:
     raw.close()
     with pytest.raises(StoreError, match="newer"):
         store.open_store(path)
+
+
+def test_v5_refuses_a_pair_of_codes_differing_only_in_case(tmp_path: Path) -> None:
+    """Which of P1 and p1 is the other patient is not the program's to guess: the store
+    stays at version 4, whole, and the message names both."""
+    path = tmp_path / "pair.db"
+    old = _raw_at_version(path, 4)
+    for pid, code in ((1, "P1"), (2, "OTHER"), (3, "p1")):
+        old.execute("INSERT INTO patients (id, code, body_mass_kg, height_m, sex, affected_side,"
+                    " created_at) VALUES (?, ?, 70, 1.7, 'male', 'none', '2024-01-01')",
+                    (pid, code))
+    old.close()
+    with pytest.raises(StoreError, match=r"version 5: patient codes 'P1' \(id 1\) and 'p1' "
+                                         r"\(id 3\) differ only in case") as refused:
+        store.open_store(path)
+    assert str(path) in str(refused.value) and "UPDATE patients SET code" in str(refused.value)
+    raw = sqlite3.connect(path)
+    assert raw.execute("PRAGMA user_version").fetchone()[0] == 4
+    assert raw.execute("SELECT count(*) FROM patients").fetchone()[0] == 3
+    raw.execute("UPDATE patients SET code = 'p1-2' WHERE id = 3")  # what the message says
+    raw.commit()
+    raw.close()
+    conn = store.open_store(path)
+    assert store.schema_version(conn) == LATEST_VERSION
+    conn.close()
+
+
+# ---------------------------------------------------------------- patient identifiers
+
+
+@pytest.mark.parametrize("code", [
+    "", " ", "P 1", "P1\n", "P\x1b[31m1", "P\u202e1", "#3", "P1;", "Ünal",
+    "x" * (store.CODE_MAX_LENGTH + 1), "x" * 10_000,
+])
+def test_codes_outside_the_character_set_are_refused(conn: sqlite3.Connection,
+                                                      code: str) -> None:
+    with pytest.raises(StoreError, match="patient code must be 1 to 32 of") as refused:
+        _patient(conn, code)
+    assert "\n" not in str(refused.value) and "\x1b" not in str(refused.value)
+    assert len(str(refused.value)) < 200
+    assert _count(conn, "patients") == 0
+
+
+def test_codes_are_unique_and_found_without_regard_to_case(conn: sqlite3.Connection) -> None:
+    first = _patient(conn, "P1")
+    with pytest.raises(StoreError, match="'p1' already exists as 'P1'"):
+        _patient(conn, "p1")
+    other = _patient(conn, "x" * store.CODE_MAX_LENGTH)
+    with pytest.raises(StoreError, match="already exists"):
+        store.update_patient(conn, other.id, code="p1")
+    assert store.get_patient(conn, "p1") == first
+    assert store.update_patient(conn, first.id, code="p1").code == "p1"  # its own code
+    with pytest.raises(sqlite3.IntegrityError):  # the schema holds it, not only the Python
+        conn.execute("INSERT INTO patients (code, body_mass_kg, height_m, sex, affected_side,"
+                     " created_at) VALUES ('P1', 70, 1.7, 'male', 'none', 't')")
+    assert _count(conn, "patients") == 2
+
+
+def test_a_numeric_code_is_a_code(conn: sqlite3.Connection) -> None:
+    demo = _patient(conn, "DEMO-01")
+    coded_one = _patient(conn, "1")
+    assert demo.id == 1 and coded_one.id == 2
+    assert store.get_patient(conn, "1") == coded_one
+    assert store.get_patient(conn, 1) == demo
+
+
+@pytest.mark.parametrize("field, value", [
+    ("display_name", "Ann\x1b]0;owned\x07"),
+    ("display_name", "Ann\u202eenoj"),
+    ("display_name", "Ann\nSmith"),
+    ("display_name", "A" * 101),
+    ("notes", "fine\x1b[2J"),
+])
+def test_names_and_notes_are_plain_text(conn: sqlite3.Connection, field: str,
+                                        value: str) -> None:
+    with pytest.raises(StoreError, match=field):
+        _patient(conn, "P-1", **{field: value})
+    assert _count(conn, "patients") == 0
+
+
+def test_notes_keep_their_lines_and_printable_escapes_old_values() -> None:
+    assert store.printable("P\x1b[31m1\u202e") == "P\\x1b[31m1\\u202e"
+    assert store.printable("Ann Smith") == "Ann Smith"
 
 
 # ---------------------------------------------------------------- history
