@@ -85,6 +85,10 @@ UNSTATED_SPEED_RAD_S = 1000.0
 UNSTATED_TORQUE_NM = 1e4
 BOUND_FACTOR = 10.0  # a stated bound is probed at this multiple
 NOT_ANSWERED_WAIT_S = DEFAULT_ACK_TIMEOUT_S
+# How long the check waits for an ack before calling it missing. Whether it came within
+# the ack timeout of §5.2 is a timing row of its own, so that a slow moment of the machine
+# does not pass for a wrong or missing answer.
+ACK_PATIENCE_S = 5.0
 
 # Byte offsets of the command header (§5.1), for building commands the encoder refuses.
 _MESSAGE_TYPE_AT, _COMMAND_TYPE_AT, _JOINT_AT, _N_AT, _VALUES_AT = 6, 16, 17, 18, 24
@@ -116,6 +120,7 @@ class _Sent:
     ctype: int
     at: float
     acks: list[AckMessage] = field(default_factory=list)
+    answered_at: list[float] = field(default_factory=list)  # monotonic, s
 
 
 def _patched(payload: bytes, changes: dict[int, int] | None = None,
@@ -237,6 +242,7 @@ class DeviceCheck:
             self._batches.append(item)
 
     def _on_ack(self, _key: str, payload: bytes) -> None:
+        now = time.monotonic()
         try:
             ack = decode_ack(payload)
         except ProtocolError as exc:
@@ -249,6 +255,7 @@ class DeviceCheck:
                 self._stray_acks.append(f"ack for seq {ack.seq}, which was never sent")
             else:
                 sent.acks.append(ack)
+                sent.answered_at.append(now)
 
     def _send_raw(self, payload: bytes, seq: int, ctype: int) -> int:
         with self._lock:
@@ -269,7 +276,7 @@ class DeviceCheck:
         payload = _patched(encode_command(Command(seq, ctype, joint, tuple(valid))), **patch)
         return self._send_raw(payload, seq, payload[_COMMAND_TYPE_AT])
 
-    def wait_ack(self, seq: int, timeout_s: float = DEFAULT_ACK_TIMEOUT_S) -> AckMessage | None:
+    def wait_ack(self, seq: int, timeout_s: float = ACK_PATIENCE_S) -> AckMessage | None:
         deadline = time.monotonic() + timeout_s
         while True:
             with self._lock:
@@ -799,6 +806,12 @@ class DeviceCheck:
         self.row("5.2", "exactly one ack per command, naming its type",
                  "FAIL" if problems else "PASS",
                  "; ".join(problems) or f"{len(sent)} commands")
+        delays = [c.answered_at[0] - c.at for c in sent.values() if c.answered_at]
+        late = [d for d in delays if d > DEFAULT_ACK_TIMEOUT_S]
+        self.row("5.2", f"acks within the ack timeout ({DEFAULT_ACK_TIMEOUT_S * 1e3:g} ms)",
+                 "FAIL" if late else "PASS",
+                 f"{len(late)} late; slowest {max(delays, default=0.0) * 1e3:.0f} ms, median "
+                 f"{float(np.median(delays)) * 1e3 if delays else 0.0:.1f} ms", timing=True)
 
 
 def _type_name(ctype: int) -> str:
