@@ -39,8 +39,8 @@ LAUNCH_FLAGS = ["--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-r
 VIEWPORT = {"width": 1600, "height": 1000}
 DEG = math.pi / 180
 CODE = "P-BROWSER"
-# Only bounds a page that never comes: a loaded 2-core machine renders the first frame of
-# the software-GL page in 10–40 s.
+# Only bounds a page that never comes: on a loaded 2-core machine the software-GL page
+# takes 10–40 s to show, and as long for a screenshot of its canvas.
 PAGE_LOAD_MS = 120_000
 
 pytestmark = pytest.mark.skipif(not os.path.exists(CHROMIUM), reason="needs Debian chromium")
@@ -99,6 +99,7 @@ def console(built_fmus) -> Iterator[Console]:
             context = pw.chromium.launch_persistent_context(
                 str(tmp / "chromium-profile"), executable_path=CHROMIUM, headless=True,
                 args=LAUNCH_FLAGS, viewport=VIEWPORT)
+            context.set_default_timeout(PAGE_LOAD_MS)  # screenshots and clicks too
             page = context.new_page()
             refused = page.goto(bare)  # without the token: no console
             assert refused.status == 403 and "EMERGENCY STOP" not in page.content()
