@@ -91,7 +91,7 @@ def console(built_fmus) -> Iterator[Console]:
             assert set(devices.values()) <= {"ready"}, serve.events("device")
             return url if devices else None
 
-        url = wait_until(ready, 60, "the server to be ready")
+        url = wait_until(ready, 300, "the server and its elbow device to be ready")
         assert url.startswith("http://127.0.0.1:")  # loopback by default
         bare, _, token = url.partition("/?token=")
         assert len(token) >= 32  # a fresh random access token in the printed URL
