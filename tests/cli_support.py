@@ -16,13 +16,14 @@ REPO = Path(__file__).resolve().parents[1]
 
 def exotwin(*args: str, db: Path | None = None, cwd: Path | None = None,
             env: dict[str, str] | None = None,
-            preexec: Callable[[], None] | None = None) -> subprocess.CompletedProcess:
+            preexec: Callable[[], None] | None = None,
+            python: str = sys.executable) -> subprocess.CompletedProcess:
     """Run `python -m server.cli ARGS [--db DB]`; the repository stays importable from `cwd`."""
     extra = ["--db", str(db)] if db is not None else []
     full_env = {**os.environ, **(env or {})}
     full_env["PYTHONPATH"] = os.pathsep.join(filter(None, [str(REPO),
                                                            full_env.get("PYTHONPATH")]))
-    return subprocess.run([sys.executable, "-m", "server.cli", *args, *extra],
+    return subprocess.run([python, "-m", "server.cli", *args, *extra],
                           capture_output=True, text=True, timeout=300, cwd=cwd or REPO,
                           env=full_env, preexec_fn=preexec)
 

@@ -16,6 +16,7 @@ import sqlite3
 import stat
 import subprocess
 import sys
+import sysconfig
 import tempfile
 from collections.abc import Iterator
 from pathlib import Path
@@ -200,6 +201,25 @@ def test_read_only_media_still_allow_history_and_export(clinic, tmp_path):
         assert store_state(db) == before and _companions(db) == []
 
 
+def _python_for(as_user) -> tuple[str, dict[str, str]]:
+    """An interpreter that user can run, and the environment it needs: this venv's may sit
+    under root's 0700 home, then the system's of the same version with this venv's
+    packages on its path (skip if neither runs)."""
+    system = f"/usr/bin/python{sys.version_info.major}.{sys.version_info.minor}"
+    for python, env in ((sys.executable, {}),
+                        (system, {"PYTHONPATH": sysconfig.get_paths()["purelib"]})):
+        path = os.pathsep.join(filter(None, [str(REPO), env.get("PYTHONPATH")]))
+        try:
+            probe = subprocess.run([python, "-c", "import sessions.store"], cwd="/",
+                                   preexec_fn=as_user, capture_output=True,
+                                   env={**os.environ, "PYTHONPATH": path})
+        except OSError:
+            continue
+        if probe.returncode == 0:
+            return python, env
+    pytest.skip("user nobody can run neither this interpreter nor the system's")
+
+
 def test_a_file_read_only_for_its_user_is_read_but_not_written(clinic):
     """A 0444 file in a 0555 folder stops a user other than root: run as `nobody`."""
     if os.geteuid() != 0:
@@ -210,11 +230,7 @@ def test_a_file_read_only_for_its_user_is_read_but_not_written(clinic):
         os.setgroups([])
         os.setuid(65534)
 
-    try:
-        subprocess.run([sys.executable, "-c", "import sessions.store"], cwd="/",
-                       preexec_fn=as_nobody, check=True, capture_output=True)
-    except (OSError, subprocess.CalledProcessError) as exc:
-        pytest.skip(f"user nobody cannot run this interpreter and repository: {exc}")
+    python, env = _python_for(as_nobody)
     top = Path(tempfile.mkdtemp(prefix="exotwin-ro-"))
     try:
         top.chmod(0o755)
@@ -228,13 +244,14 @@ def test_a_file_read_only_for_its_user_is_read_but_not_written(clinic):
         os.chown(out_dir, 65534, 65534)
         before = store_state(db)
         listing = exotwin("patients", "list", db=db, preexec=as_nobody,
-                          env={"HOME": str(out_dir)})
+                          env={**env, "HOME": str(out_dir)}, python=python)
         assert listing.returncode == 0 and "P-7" in listing.stdout, listing.stderr
         exported = exotwin("export", "1", "--out", str(out_dir / "s.json"), "--format",
-                           "json", db=db, preexec=as_nobody, env={"HOME": str(out_dir)})
+                           "json", db=db, preexec=as_nobody, env={**env, "HOME": str(out_dir)},
+                           python=python)
         assert exported.returncode == 0, exported.stderr
         refused = exotwin(*WRITES["patients add"], db=db, preexec=as_nobody,
-                          env={"HOME": str(out_dir)})
+                          env={**env, "HOME": str(out_dir)}, python=python)
         assert_refused(refused, str(db), "read-only for this user")
         assert store_state(db) == before and _companions(db) == []
     finally:
