@@ -48,6 +48,7 @@ import numpy as np
 
 from fmus.devices import KINDS
 from server.transport import ZenohTransport, free_tcp_port, tcp_endpoint, zenoh_config
+from sessions.output_file import make_files_private
 
 REPO = Path(__file__).resolve().parents[1]
 DEFAULT_KIND = "elbow"
@@ -503,6 +504,7 @@ def run_quick_telemetry_bench(seconds: float = 10.0, kind: str = DEFAULT_KIND) -
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    make_files_private()  # its --json report, as the exotwin commands do
     parser = argparse.ArgumentParser(prog="python -m server.bench_telemetry",
                                      description=__doc__.splitlines()[0])
     parser.add_argument("--seconds", type=float, default=None,

@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import sys
 import traceback
 from collections.abc import Callable, Sequence
@@ -20,6 +19,7 @@ from fmus.devices import KINDS
 from server.cli_sessions import add_parsers
 from server.config import add_db_argument, add_zenoh_arguments
 from server.errors import UsageError, user_input
+from sessions.output_file import make_files_private
 
 EXIT_USAGE = 2
 EXIT_BUG = 1
@@ -239,10 +239,9 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    # Whatever the shell's umask: every file and socket a command creates (the store and its
-    # -wal/-shm, exports, plots, a device's unix socket) is this user's alone, and the demo
-    # device processes inherit it.
-    os.umask(0o077)
+    # The store and its -wal/-shm, exports, plots, a device's unix socket; the demo devices
+    # inherit it.
+    make_files_private()
     parser = build_parser()
     args = parser.parse_args(argv)
     handler: Callable[[argparse.Namespace], int] = args.handler

@@ -30,6 +30,7 @@ import numpy as np
 
 from sessions import store
 from sessions.headless import run_headless
+from sessions.output_file import make_files_private
 from sessions.protocols import PROTOCOLS
 from sessions.replay import rebuild_device, replay_commands
 from sessions.telemetry import read_telemetry
@@ -171,6 +172,7 @@ def regenerate(names: list[str] | None = None) -> list[Path]:
 
 
 def main() -> None:
+    make_files_private()  # its stores and files, as the exotwin commands do
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--regenerate", action="store_true")
     parser.add_argument("names", nargs="*")

@@ -32,6 +32,13 @@ STORE_SUFFIXES = ("", "-wal", "-shm", "-journal")
 PRIVATE_MODE = 0o600
 
 
+def make_files_private() -> None:
+    """For an entry point, before it creates anything: every file and socket this process
+    (and its children) creates is its user's alone (umask 077), whatever the shell's umask.
+    Files written through `write_file` and a new store are 0600 regardless."""
+    os.umask(0o077)
+
+
 class OutputRefused(ValueError):
     """The file cannot or must not be written: one line for the user, nothing written."""
 
