@@ -43,7 +43,7 @@ def test_export_onto_the_database_is_refused_even_with_force(db, fmt, force):
     assert _leftovers(db.parent) == []
 
 
-@pytest.mark.parametrize("alias", ["symlink", "hardlink", "wal", "shm", "dotted"])
+@pytest.mark.parametrize("alias", ["symlink", "hardlink", "wal", "shm", "dotted", "relative"])
 def test_export_onto_another_name_of_the_store_is_refused(db, alias, tmp_path):
     """The same file under another name is still the store (compared by inode and real path),
     and so are the WAL and SHM files whether or not they exist right now."""
@@ -54,12 +54,14 @@ def test_export_onto_another_name_of_the_store_is_refused(db, alias, tmp_path):
     elif alias == "hardlink":
         target = db.parent / "innocent-hard.csv"
         os.link(db, target)
-    elif alias == "dotted":
-        target = db.parent / "." / db.name
+    elif alias == "dotted":  # a string: Path would normalise the detour away
+        target = f"{db.parent}/./../{db.parent.name}/{db.name}"
+    elif alias == "relative":  # from another working folder
+        target = os.path.relpath(db, tmp_path)
     else:
         target = Path(f"{db}-{alias}")
     try:
-        out = exotwin("export", "1", "--out", str(target), "--force", db=db)
+        out = exotwin("export", "1", "--out", str(target), "--force", db=db, cwd=tmp_path)
         assert_refused(out, "store's own file")
         assert store_state(db) == before
     finally:
