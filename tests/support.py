@@ -36,6 +36,20 @@ def wait_until(condition: Callable[[], T], timeout_s: float, what: str,
         time.sleep(poll_s)
 
 
+def processes_naming(text: str) -> list[int]:
+    """Pids of the processes whose command line holds `text` (e.g. a device id)."""
+    pids = []
+    for entry in Path("/proc").iterdir():
+        if entry.name.isdigit():
+            try:
+                cmdline = (entry / "cmdline").read_bytes().decode(errors="replace")
+            except OSError:  # gone meanwhile
+                continue
+            if text in cmdline:
+                pids.append(int(entry.name))
+    return pids
+
+
 class Child:
     """A subprocess of the checkout whose stdout lines are read on a thread, so that
     waiting for a line can fail instead of hanging. Its stdin stays open: the helper

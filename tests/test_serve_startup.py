@@ -21,7 +21,8 @@ import pytest
 import viser
 from websockets.sync.client import connect
 
-from tests.support import ServeProcess, wait_until
+from server.device_launch import LaunchState
+from tests.support import ServeProcess, processes_naming, wait_until
 
 KINDS = ("elbow", "knee_ankle", "sit_to_stand")
 
@@ -98,7 +99,6 @@ def test_a_device_that_cannot_start_is_reported_not_a_traceback(tmp_path, built_
 def test_the_page_shows_a_failed_device_with_its_stderr(tmp_path, built_fmus, monkeypatch,
                                                         caplog):
     """The same failure as the console's Device tab, status line and events show it."""
-    from server.device_launch import LaunchState
     from server.serve import Served, serve
 
     empty = tmp_path / "no-fmus"
@@ -130,3 +130,31 @@ def test_the_page_shows_a_failed_device_with_its_stderr(tmp_path, built_fmus, mo
     assert not thread.is_alive()
     assert any(device_id in r.getMessage() and "is not built" in r.getMessage()
                for r in caplog.records)
+
+
+def test_a_device_that_never_streams_is_stopped_and_reported(tmp_path, built_fmus,
+                                                            transports):
+    """A device process that runs but is never heard (here: it connects to a port nobody
+    listens on) fails after the start timeout, and its process is stopped."""
+    from server.demo_devices import SimulatorProcesses
+    from server.directory_bridge import DirectoryBridge
+    from server.session_manager import SessionManager
+    from server.transport import free_tcp_port, tcp_endpoint, zenoh_config
+
+    manager = SessionManager(str(tmp_path / "exotwin.sqlite")).start()
+    bridge = DirectoryBridge(manager)
+    bridge.open(transports(zenoh_config(listen=[tcp_endpoint(free_tcp_port())])))
+    reports = []
+    simulators = SimulatorProcesses(tcp_endpoint(free_tcp_port()), bridge,
+                                    start_timeout_s=5.0, on_change=reports.append)
+    try:
+        simulators.launch("elbow", "el-unheard")
+        launch = simulators.wait("el-unheard")
+        assert launch.state is LaunchState.FAILED
+        assert launch.reason == "it sent no telemetry within 5 s"
+        assert reports == [launch]
+        assert processes_naming("el-unheard") == []  # stopped, not left running
+    finally:
+        simulators.close()
+        bridge.close()
+        manager.close()

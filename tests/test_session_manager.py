@@ -8,7 +8,6 @@ import math
 import threading
 import time
 from collections.abc import Iterator
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -27,7 +26,7 @@ from sessions.history import patient_history
 from sessions.replay import replay_session
 from sessions.simulated.device import SimulatedDevice
 from sessions.telemetry import read_telemetry
-from tests.support import wait_until
+from tests.support import processes_naming, wait_until
 
 DEG = math.pi / 180
 
@@ -392,13 +391,4 @@ def test_serve_shuts_down_cleanly_ending_a_running_session(tmp_path, built_fmus)
         assert session.status == "stopped"
         assert store.list_metrics(conn, view.session_id)  # computed at the stop
         assert [p.code for p in store.list_patients(conn)] == ["DEMO-01"]
-    hosts = [p for p in Path("/proc").iterdir() if p.name.isdigit()
-             and device_id in _cmdline(p)]
-    assert hosts == []  # the device_host process exited with the server
-
-
-def _cmdline(proc: Path) -> str:
-    try:
-        return (proc / "cmdline").read_bytes().decode(errors="replace")
-    except OSError:
-        return ""
+    assert processes_naming(device_id) == []  # the device process exited with the server
