@@ -34,8 +34,6 @@ from typing import Any, Literal
 import numpy as np
 import zenoh
 
-from fmus.devices import DEVICES
-from fmus.variables import parameter_variables
 from server.directory import DEFAULT_ACK_TIMEOUT_S
 from server.protocol import (
     ALL_JOINTS,
@@ -63,6 +61,7 @@ from server.protocol import (
 )
 from server.transport import ZenohTransport
 from sessions.device_interface import ControlMode
+from sessions.reported_parameters import parameter_names
 from sessions.safety import WATCHDOG_TIMEOUT_S
 
 Status = Literal["PASS", "FAIL", "WARN", "SKIP"]
@@ -133,10 +132,6 @@ def _patched(payload: bytes, changes: dict[int, int] | None = None,
     if values is not None:
         out[_VALUES_AT:] = struct.pack(f"<{len(values)}d", *values)
     return bytes(out[:len(out) - cut])
-
-
-def _parameter_names(kind: str) -> set[str]:
-    return {v.name for v in parameter_variables(DEVICES[kind].default_parameters())}
 
 
 def info_schema_problems(doc: Any, device_id: str) -> list[str]:
@@ -437,7 +432,7 @@ class DeviceCheck:
                  "WARN" if unstated else "PASS",
                  f"not stated: {', '.join(unstated)}; probed at {UNSTATED_SPEED_RAD_S:g} rad/s, "
                  f"{UNSTATED_TORQUE_NM:g} N·m" if unstated else "")
-        known = _parameter_names(info.kind.label)
+        known = parameter_names(info.kind.label)
         sent = set(info.model_parameters)
         notes = []
         if sent - known:

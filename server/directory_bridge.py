@@ -104,14 +104,18 @@ class DirectoryBridge:
             return
         with self._lock:
             live = self._devices.get(device_id)
+            adopted = live is None or live.remote is not remote
             if live is None:
                 live = self._devices[device_id] = RemoteLiveDevice(
                     remote, remote.info, lambda: self.directory.status(device_id),
                     self.relaunch if remote.info.simulated else None)
-            elif live.remote is not remote:
+            elif adopted:
                 live.replace_remote(remote, remote.info)
             self._shadow_for(remote.info)
         self.manager.add_device(live)
+        if adopted:
+            for notice in live.notices():
+                self.manager.notify_device(device_id, f"{device_id}: {notice}")
 
     def on_samples(self, device_id: str, samples: np.ndarray) -> None:
         live = self._devices.get(device_id)

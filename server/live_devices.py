@@ -14,11 +14,13 @@ from typing import Any, Protocol
 
 import numpy as np
 
+from server.derived_channels import missing_derived, with_derived
 from server.protocol import DeviceInfo, channel_names, samples_to_rows
 from server.recent_telemetry import RecentTelemetry
 from sessions import store
 from sessions.device_interface import Ack
 from sessions.headless import simulated_device_for
+from sessions.reported_parameters import check_model_parameters
 from sessions.runner import DeviceLink, model_parameters, profile_dict
 from sessions.safety import SafetyEvent
 from sessions.simulated.device import SimulatedDevice
@@ -61,6 +63,7 @@ class LiveDevice(Protocol):
     def link(self) -> DeviceLink: ...
     def model_parameters(self) -> dict[str, float]: ...
     def patient_profile(self) -> dict[str, Any] | None: ...
+    def notices(self) -> tuple[str, ...]: ...  # for each session's record, at its start
     def prepare(self, conn: sqlite3.Connection, patient: store.Patient, seed: int,
                 plant: Mapping[str, float]) -> None: ...
     def release(self) -> None: ...
@@ -170,6 +173,9 @@ class LocalDevice:
     def patient_profile(self) -> dict[str, Any] | None:
         return profile_dict(self.device.profile)
 
+    def notices(self) -> tuple[str, ...]:
+        return ()
+
     def connection(self) -> str:
         late = f", {self.resyncs} clock re-anchors" if self.resyncs else ""
         return f"in-process{late}"
@@ -245,20 +251,26 @@ class RemoteLiveDevice:
     def __init__(self, remote: Any, info: DeviceInfo, status: Callable[[], Any],
                  relaunch: Callable[[str, store.Patient, int], Any] | None = None) -> None:
         self.remote = remote
-        self.info = info
         self.device_id = info.device_id
+        self.generation = 0
+        self._status = status
+        self._relaunch = relaunch
+        self._sink: DeviceSink | None = None
+        self._adopt(info)
+
+    def _adopt(self, info: DeviceInfo) -> None:
+        """Everything that follows from the info document (it may change on a restart)."""
+        self.info = info
         self.kind = info.kind.label
         self.joints = tuple(j.name for j in info.joints)
-        self.channels = channel_names(self.joints, tuple(info.sensors))
+        self._derived = missing_derived(self.joints, info.sensors)
+        self.channels = channel_names(self.joints, tuple(info.sensors)) + self._derived
         self.simulated = info.simulated
         # PATIENT_CUE reaches a simulated device's patient; a real patient hears the therapist
         self.has_patient_cue = info.simulated
         self.dt = 1.0 / info.control_rate_hz
         self.mechanical_range = np.array([(j.min_rad, j.max_rad) for j in info.joints])
-        self.generation = 0
-        self._status = status
-        self._relaunch = relaunch
-        self._sink: DeviceSink | None = None
+        self.parameter_report = check_model_parameters(self.kind, info.model_parameters)
 
     def attach(self, sink: DeviceSink) -> None:
         self._sink = sink
@@ -267,10 +279,15 @@ class RemoteLiveDevice:
         return self.remote
 
     def model_parameters(self) -> dict[str, float]:
-        return dict(self.info.model_parameters)
+        # the complete set the twin uses: what fits the kind's set, defaults for the rest
+        return model_parameters(self.parameter_report.parameters())
 
     def patient_profile(self) -> dict[str, Any] | None:
         return None
+
+    def notices(self) -> tuple[str, ...]:
+        notice = self.parameter_report.notice()
+        return () if notice is None else (notice,)
 
     def connection(self) -> str:
         st = self._status()
@@ -282,7 +299,8 @@ class RemoteLiveDevice:
         return f"{st.state}, {share:.1f} % of samples delivered, {st.gaps} gaps{age}"
 
     def replace_remote(self, remote: Any, info: DeviceInfo) -> None:
-        self.remote, self.info = remote, info
+        self.remote = remote
+        self._adopt(info)
         self.generation += 1
 
     def prepare(self, conn: sqlite3.Connection, patient: store.Patient, seed: int,
@@ -302,8 +320,9 @@ class RemoteLiveDevice:
 
     def on_samples(self, samples: np.ndarray) -> None:
         if self._sink is not None and len(samples):
-            self._sink.feed(self.device_id, self.generation, int(samples["seq"][0]),
-                               samples_to_rows(samples), seqs=samples["seq"].astype(np.int64))
+            rows = with_derived(samples_to_rows(samples), self.joints, self._derived)
+            self._sink.feed(self.device_id, self.generation, int(samples["seq"][0]), rows,
+                            seqs=samples["seq"].astype(np.int64))
 
     def close(self) -> None:
         pass

@@ -696,7 +696,8 @@ class SessionManager:
                                device_id=device_id, simulated=device.simulated,
                                control_rate_hz=1.0 / device.dt,
                                model_parameters=device.model_parameters(),
-                               patient_profile=device.patient_profile())
+                               patient_profile=device.patient_profile(),
+                               notices=device.notices())
             link = SessionLink(device.link(), device.ack_lead)
             holder: dict[str, LiveRunner] = {}
 

@@ -73,6 +73,7 @@ from server.protocol import ROOT, DeviceInfo, ProtocolError, validate_id
 from server.transport import Transport
 from sessions.device_interface import RunState, SafetyFlag
 from sessions.plant import Plant
+from sessions.reported_parameters import parameter_set
 from sessions.simulated.device import make_physics
 from sessions.telemetry import read_telemetry
 
@@ -171,14 +172,6 @@ class _Kinematics:
         return self.spec.viscous_torque(self.p, v_rigid)
 
 
-def _parameters_from(kind: str, model_parameters: dict[str, float]) -> Any:
-    """The device's parameter dataclass with the values an info document reported."""
-    base = device_spec(kind).default_parameters()
-    names = {f.name for f in dataclasses.fields(base)}
-    return dataclasses.replace(base, **{k: float(v) for k, v in model_parameters.items()
-                                        if k in names})
-
-
 # --------------------------------------------------------------------------- the twin
 
 
@@ -234,7 +227,7 @@ class ShadowTwin:
                          **kwargs: Any) -> ShadowTwin:
         """A shadow built from what the device says about itself (its model parameters)."""
         kind = info.kind.label
-        return cls(kind, _parameters_from(kind, info.model_parameters), threshold,
+        return cls(kind, parameter_set(kind, info.model_parameters), threshold,
                    sensors=info.sensors, dt=1.0 / info.control_rate_hz, **kwargs)
 
     def reset(self) -> None:
@@ -567,7 +560,7 @@ def shadow_recorded_session(conn: Any, session_id: int,
     n_sensors = len(names) - 3 - 6 * len(joints)
     samples = rows_to_samples(rows, int(telemetry.ticks[0]) if len(rows) else 0, len(joints),
                               n_sensors)
-    parameters = _parameters_from(kind, model["parameters"])
+    parameters = parameter_set(kind, model["parameters"])
     twin = ShadowTwin(kind, parameters, threshold, sensors=names[3 + 6 * len(joints):])
     try:
         events: list[MismatchEvent] = []

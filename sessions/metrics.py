@@ -10,14 +10,13 @@ too. Angles are reported in degrees, torques in N·m, work in J, power in W.
 
 from __future__ import annotations
 
-import dataclasses
 from collections.abc import Mapping, Sequence
 from typing import Any
 
 import numpy as np
 
-from fmus.devices import device
 from sessions.human_torque import estimate_human_torque
+from sessions.reported_parameters import parameter_set
 
 Metrics = dict[str, tuple[float, str]]
 
@@ -86,7 +85,7 @@ def session_metrics(kind: str, joints: Sequence[str], channels: Mapping[str, np.
     n = len(channels["t"]) if "t" in channels else 0
     if n == 0:  # a session that ended before its first sample
         return {None: {"duration": (0.0, "s")}}
-    parameters = dataclasses.replace(device(kind).default_parameters(), **model_parameters)
+    parameters = parameter_set(kind, model_parameters)
     angle = np.column_stack([channels[f"{j}_angle"] for j in joints])
     velocity = np.column_stack([channels[f"{j}_velocity"] for j in joints])
     device_tau = np.column_stack([channels[f"{j}_device_torque"] for j in joints])

@@ -67,6 +67,9 @@ class SessionInfo:
     control_rate_hz: float
     model_parameters: dict[str, float]
     patient_profile: dict[str, Any] | None = None
+    # What the session should know of its device from the start (e.g. that the twin uses
+    # default model parameters): each becomes a 'notice' event at tick 0.
+    notices: tuple[str, ...] = ()
 
 
 class SessionRunner:
@@ -129,6 +132,8 @@ class SessionRunner:
 
     def begin(self) -> None:
         """Range of motion, assist gains, then start."""
+        for notice in self.info.notices:
+            self._record_event("notice", notice)
         for j, (low, high) in enumerate(self.range_of_motion):
             self._send("set_range_of_motion", j, float(low), float(high))
         self.protocol.range_changed(self.range_of_motion)

@@ -6,7 +6,12 @@ a microcontroller main loop: commands and queries are polled between batches.
 
 usage: external_device_emulator.py --id ID [--kind knee_ankle|sit_to_stand|elbow] [--simulated no]
        [--mode peer|client] [--listen EP]... [--connect EP]... [--duration S]
-       [--start-seq N]
+       [--start-seq N] [--model-parameters JSON] [--sensors NAME,...]
+       [--skip SEQ:COUNT] [--repeat-batch-at SEQ]
+--model-parameters replaces the info's model_parameters; --sensors names the extra sensor
+channels (each reads its position in the list, 1.0, 2.0, ...; default supply_voltage_v
+at 24.0); --skip leaves out COUNT seqs from SEQ on, as a lossy link would; --repeat-batch-at
+sends the batch holding SEQ a second time, as a duplicating link would.
 Prints "READY <id>" on stdout once the liveliness token is declared; exits after
 --duration seconds (default 20).
 """
@@ -50,7 +55,9 @@ ACK_HEADER = struct.Struct("<4sHBBQdBBHHH")  # 32 bytes
 
 def parse_args(argv):
     opts = {"id": None, "kind": "knee_ankle", "mode": "peer", "listen": [], "connect": [],
-            "duration": 20.0, "start_seq": 0, "simulated": "yes"}
+            "duration": 20.0, "start_seq": 0, "simulated": "yes",
+            "model_parameters": {"tracking_time_constant_s": 0.05},
+            "sensors": {"supply_voltage_v": 24.0}, "skip": None, "repeat_at": None}
     i = 0
     while i < len(argv):
         name, value = argv[i], argv[i + 1]
@@ -60,6 +67,16 @@ def parse_args(argv):
             opts["duration"] = float(value)
         elif name == "--start-seq":
             opts["start_seq"] = int(value)
+        elif name == "--model-parameters":
+            opts["model_parameters"] = json.loads(value)
+        elif name == "--sensors":
+            names = [n for n in value.split(",") if n]
+            opts["sensors"] = {n: float(k + 1) for k, n in enumerate(names)}
+        elif name == "--skip":
+            first, count = value.split(":")
+            opts["skip"] = (int(first), int(count))
+        elif name == "--repeat-batch-at":
+            opts["repeat_at"] = int(value)
         elif name in ("--id", "--kind", "--mode", "--simulated"):
             opts[name[2:]] = value
         else:
@@ -71,7 +88,12 @@ def parse_args(argv):
 
 
 class Device:
-    def __init__(self, device_id, kind, start_seq, simulated=True):
+    def __init__(self, device_id, kind, start_seq, simulated=True, opts=None):
+        opts = opts or parse_args(["--id", device_id])
+        self.model_parameters = opts["model_parameters"]
+        self.sensors = opts["sensors"]
+        self.skip = opts["skip"]
+        self.repeat_at = opts["repeat_at"]
         self.id = device_id
         self.simulated = simulated
         self.kind = kind
@@ -101,14 +123,16 @@ class Device:
                         "motor_command_unit": UNITS[self.kind], "max_torque_nm": MAX_TORQUE,
                         "max_velocity_rad_s": MAX_VELOCITY}
                        for name, (lo, hi) in zip(JOINTS[self.kind], self.limits, strict=True)],
-            "sensors": ["supply_voltage_v"],
-            "model_parameters": {"tracking_time_constant_s": 0.05},
+            "sensors": list(self.sensors),
+            "model_parameters": self.model_parameters,
             "simulated": self.simulated,
             "firmware": "external-emulator 1",
         }).encode()
 
     def tick(self):
         """One control tick; returns the sample bytes."""
+        if self.skip is not None and self.seq == self.skip[0]:
+            self.seq += self.skip[1]  # those samples are lost on the way
         t = self.seq / RATE
         self.silent_ticks += 1
         watchdog = self.silent_ticks > WATCHDOG_TICKS
@@ -138,15 +162,20 @@ class Device:
             parts.append(struct.pack("<6d", self.angle[j], self.velocity[j], self.setpoint[j],
                                      device_torque, human_torque, device_torque * 2.0))
         sample = SAMPLE_HEAD.pack(self.seq, t, flags, self.state) + b"".join(parts)
-        sample += struct.pack("<d", 24.0)  # the one sensor channel
+        sample += struct.pack(f"<{len(self.sensors)}d", *self.sensors.values())
         self.seq += 1
         return sample
 
     def batch(self):
         flags = 1 if self.first else 0
         self.first = False
-        header = HEADER.pack(MAGIC, VERSION, T_STATE, KINDS[self.kind], self.n, 1, BATCH, flags)
+        header = HEADER.pack(MAGIC, VERSION, T_STATE, KINDS[self.kind], self.n,
+                             len(self.sensors), BATCH, flags)
         return header + b"".join(self.tick() for _ in range(BATCH))
+
+    def repeats(self, first_seq):
+        """Whether the batch that began at first_seq goes out a second time."""
+        return self.repeat_at is not None and first_seq <= self.repeat_at < self.seq
 
     def handle(self, payload):
         """Returns ack bytes, or None when the command cannot be answered."""
@@ -242,7 +271,7 @@ def main(argv, device_class=None, token_first_s=None):
     conf.insert_json5("connect/endpoints", json.dumps(opts["connect"]))
     conf.insert_json5("scouting/multicast/enabled", "false")
     dev = (device_class or Device)(opts["id"], opts["kind"], opts["start_seq"],
-                                   opts["simulated"] != "no")
+                                   opts["simulated"] != "no", opts)
     base = f"exotwin/device/{dev.id}"
     with zenoh.open(conf) as session:
         if token_first_s is not None:
@@ -269,7 +298,11 @@ def main(argv, device_class=None, token_first_s=None):
                 ack = dev.handle(sample.payload.to_bytes())
                 if ack is not None:
                     ack_pub.put(ack)
-            state_pub.put(dev.batch())
+            first_seq = dev.seq
+            batch = dev.batch()
+            state_pub.put(batch)
+            if dev.repeats(first_seq):
+                state_pub.put(batch)
             k += 1
             delay = start + k * period - time.monotonic()
             if delay > 0:
