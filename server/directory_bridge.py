@@ -78,8 +78,11 @@ class DirectoryBridge:
     def _shadow_for(self, info: Any) -> None:
         """Shadow mode: a device not simulated here gets its twin, which publishes what
         the hardware cannot measure (human torque share, model mismatch)."""
-        if info.simulated or info.device_id in self._shadows or self._transport is None:
+        if info.simulated or self._transport is None:
             return
+        old = self._shadows.pop(info.device_id, None)
+        if old is not None:  # a new token: its info may differ (another model, sensors)
+            old.close()
         from server.shadow import ShadowService
 
         def flagged(event: Any) -> None:
@@ -111,7 +114,8 @@ class DirectoryBridge:
                     self.relaunch if remote.info.simulated else None)
             elif adopted:
                 live.replace_remote(remote, remote.info)
-            self._shadow_for(remote.info)
+            if adopted:
+                self._shadow_for(remote.info)
         self.manager.add_device(live)
         if adopted:
             for notice in live.notices():

@@ -319,10 +319,13 @@ class RemoteLiveDevice:
         pass
 
     def on_samples(self, samples: np.ndarray) -> None:
-        if self._sink is not None and len(samples):
-            rows = with_derived(samples_to_rows(samples), self.joints, self._derived)
-            self._sink.feed(self.device_id, self.generation, int(samples["seq"][0]), rows,
-                            seqs=samples["seq"].astype(np.int64))
+        if self._sink is None or not len(samples):
+            return
+        if self._sink.recent(self.device_id).channels != self.channels:
+            return  # a restart's new info is adopted, the manager's buffers not yet
+        rows = with_derived(samples_to_rows(samples), self.joints, self._derived)
+        self._sink.feed(self.device_id, self.generation, int(samples["seq"][0]), rows,
+                        seqs=samples["seq"].astype(np.int64))
 
     def close(self) -> None:
         pass

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import json
 import math
+import signal
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -13,14 +14,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from server.backend import Notice, SessionState
+from server.backend import DeviceState, Notice, SessionState
 from server.directory_bridge import DirectoryBridge
 from server.session_manager import SessionManager
 from server.transport import ZenohTransport, free_tcp_port, tcp_endpoint, zenoh_config
 from sessions import store
 from sessions.reported_parameters import check_model_parameters, parameter_names
 from sessions.telemetry import read_telemetry
-from tests.support import wait_until
+from tests.support import Child, wait_until
 
 EMULATOR = str(Path(__file__).resolve().parent / "external_device_emulator.py")
 # One short repetition the emulator's 2 rad/s joint can follow (peak 1.6 rad/s).
@@ -57,13 +58,15 @@ def server(tmp_path, built_fmus) -> Iterator[Server]:
     transport.close()
 
 
-def start_emulator(spawn, server: Server, device_id: str, *options: str) -> None:
+def start_emulator(spawn, server: Server, device_id: str, *options: str) -> Child:
     child = spawn(EMULATOR, "--id", device_id, "--kind", "elbow", "--simulated", "no",
                   "--connect", server.endpoint, "--duration", "60", *options)
     child.expect("READY")
-    wait_until(lambda: any(d.device_id == device_id for d in server.manager.devices())
+    wait_until(lambda: any(d.device_id == device_id and d.state is not DeviceState.OFFLINE
+                           for d in server.manager.devices())
                and server.manager.recent(device_id).written > 200, 15,
                f"{device_id} to be discovered and stream")
+    return child
 
 
 def run_to_end(server: Server, device_id: str, settings: dict) -> int:
@@ -121,3 +124,32 @@ def test_a_device_without_an_effort_share_channel_gets_the_servers(spawn, server
     whole = {m.name: m.value for m in metrics if m.repetition is None}
     # the twin's estimate gives the session's share from the recorded motion
     assert whole["repetitions"] == 1.0 and 0.0 <= whole["effort_share_elbow"] <= 1.0
+
+
+def test_a_restart_with_other_sensors_re_creates_the_receiver(spawn, server):
+    m = server.manager
+    first = start_emulator(spawn, server, "el-restart", "--sensors", "supply_voltage_v")
+    before = run_to_end(server, "el-restart", ONE_REP)
+    first.proc.send_signal(signal.SIGKILL)
+    first.proc.wait(timeout=10)
+    wait_until(lambda: m.devices()[0].state is DeviceState.OFFLINE, 10, "the device to go")
+    # the same id again, now with three sensor channels and a lower start seq
+    start_emulator(spawn, server, "el-restart", "--sensors",
+                   "supply_voltage_v,motor_temperature_c,cuff_pressure_kpa")
+    recent = m.recent("el-restart")
+    assert recent.channels[-4:] == ("supply_voltage_v", "motor_temperature_c",
+                                    "cuff_pressure_kpa", "elbow_effort_share")
+    assert recent.latest()[recent.index["cuff_pressure_kpa"]] == 3.0
+    after = run_to_end(server, "el-restart", ONE_REP)
+    assert m.session("el-restart").state is SessionState.COMPLETED
+    with m.reading() as conn:
+        sessions = {s: store.get_session(conn, s) for s in (before, after)}
+        telemetry = read_telemetry(conn, after)
+        metrics = store.list_metrics(conn, after)
+    assert [sessions[s].status for s in (before, after)] == ["completed", "completed"]
+    assert "cuff_pressure_kpa" not in sessions[before].model["channels"]
+    assert "cuff_pressure_kpa" in sessions[after].model["channels"]
+    assert telemetry.channels["motor_temperature_c"].tolist() == [2.0] * len(telemetry.ticks)
+    assert np.all(np.diff(telemetry.ticks) == 1)
+    whole = {m.name: m.value for m in metrics if m.repetition is None}
+    assert whole["repetitions"] == 1.0
