@@ -75,6 +75,12 @@ class SessionState(Enum):
         return self in (SessionState.EMERGENCY_STOP, SessionState.SAFE_STOP)
 
 
+# The kinds of a device's connection irregularities (the receiver's and the missing ack):
+# events of the running session's record, and a 'connection' notice when no session runs.
+CONNECTION_EVENTS = ("gap", "duplicate", "out_of_order", "malformed", "restart", "lost",
+                     "state_resumed", "ack_timeout")
+
+
 @dataclass(frozen=True)
 class Notice:
     """Something every console should show: what happened and what the system did."""

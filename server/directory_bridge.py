@@ -134,8 +134,15 @@ class DirectoryBridge:
             return
         if event.kind in ("appeared", "disappeared", "info_failed"):
             self.manager.notify_device(event.device_id, event.message)
-        elif event.kind in ("lost", "resumed", "gap", "ack_timeout", "restart"):
-            self.manager.notify_device(event.device_id, event.message, kind="connection")
+        else:
+            rx = event.receiver_event
+            # 'resumed' is the therapist's word for a session; the stream's is its own
+            kind = "state_resumed" if event.kind == "resumed" else event.kind
+            details = {} if rx is None else {
+                k: v for k, v in (("first_seq", rx.first_seq), ("last_seq", rx.last_seq),
+                                  ("count", rx.count)) if v}
+            self.manager.connection_event(event.device_id, kind, event.message,
+                                          None if rx is None else rx.first_seq, details)
             if event.kind == "lost" and self.manager.has_session(event.device_id):
                 # Pause the session: the device holds by its own watchdog if it cannot
                 # hear us either. Off the Zenoh thread, since pausing waits for an ack.

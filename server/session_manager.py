@@ -267,6 +267,32 @@ class SessionManager:
         self._notify(Notice(kind, message, device_id))
         self._changed()
 
+    def connection_event(self, device_id: str, kind: str, message: str,
+                         first_seq: int | None = None,
+                         details: Mapping[str, Any] | None = None) -> None:
+        """A connection irregularity of a device (one of CONNECTION_EVENTS; `first_seq`:
+        the device seq it begins at, when known). During a session an event of its record,
+        stored and announced on the session's clock; otherwise news of the device."""
+        if device_id not in self._live:
+            self.notify_device(device_id, message, kind="connection")
+            return
+        self._queue.put(Call(lambda conn: self._record_connection_event(
+            device_id, kind, message, first_seq, dict(details or {})), Future()))
+
+    def _record_connection_event(self, device_id: str, kind: str, message: str,
+                                 first_seq: int | None, details: dict[str, Any]) -> None:
+        live = self._live.get(device_id)
+        if live is None:  # the session ended meanwhile
+            self.notify_device(device_id, message, kind="connection")
+            return
+        runner = live.runner
+        tick = runner.tick
+        if first_seq is not None and live.link.base is not None:
+            tick = live.link.session_tick(first_seq)  # the first sample it concerns
+        store.record_event(runner.conn, runner.session_id, tick, tick * runner.dt, kind,
+                           message, details)
+        self._notify(Notice(kind, message, device_id, runner.session_id, tick * runner.dt))
+
     def _changed(self) -> None:
         for listener in list(self._state_listeners):
             try:
@@ -641,9 +667,11 @@ class SessionManager:
             return
         runner = live.runner
         keep = seqs > live.link.base + runner.tick
-        for row in rows[keep]:
+        for seq, row in zip(seqs[keep], rows[keep], strict=True):
             if live.events:
                 self._record_due_events(live)
+            # ticks are the device's seqs: samples lost on the way stay missing ticks
+            runner.tick = int(seq) - live.link.base - 1
             runner.on_sample(row)
         if runner.protocol.done:
             # done, or given up after a safe stop or an e-stop: record the last motion, end
@@ -826,7 +854,7 @@ class SessionManager:
             store.end_session(runner.conn, runner.session_id, SessionState.ABORTED.value)
             runner.finished = True
             self._notify(Notice("aborted", f"session {runner.session_id} aborted: {why}",
-                                device_id, runner.session_id))
+                                device_id, runner.session_id, runner.tick * runner.dt))
         finally:
             live.state = SessionState.ABORTED
             self._update_view(live)

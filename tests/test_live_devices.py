@@ -153,3 +153,62 @@ def test_a_restart_with_other_sensors_re_creates_the_receiver(spawn, server):
     assert np.all(np.diff(telemetry.ticks) == 1)
     whole = {m.name: m.value for m in metrics if m.repetition is None}
     assert whole["repetitions"] == 1.0
+
+
+def test_gaps_and_duplicates_are_session_events_stored_and_published(spawn, server):
+    m = server.manager
+    skip, lost, repeat = 7000, 25, 8000  # device seqs, inside the session below
+    start_emulator(spawn, server, "el-lossy", "--skip", f"{skip}:{lost}",
+                   "--repeat-batch-at", str(repeat))
+    view = m.start_session("el-lossy", "P-01", "elbow_assist", {**ONE_REP, "reps": 3},
+                           started_by="therapist A")
+    wait_until(lambda: m.session("el-lossy").state in ENDED, 40, "the session to end")
+    assert m.session("el-lossy").state is SessionState.COMPLETED
+    with m.reading() as conn:
+        events = store.list_events(conn, view.session_id)
+        telemetry = read_telemetry(conn, view.session_id)
+        metrics = store.list_metrics(conn, view.session_id)
+    ticks = telemetry.ticks
+    base = skip - int(ticks[np.flatnonzero(np.diff(ticks) > 1)[0]]) - 1
+    assert 0 < base < skip, "the session must begin before the skipped seqs"
+    # ticks are the device's seqs: the lost samples are missing ticks, nothing else is
+    assert np.diff(ticks).tolist().count(lost + 1) == 1
+    assert (np.diff(ticks) == 1).sum() == len(ticks) - 2
+    irregular = [(e.kind, e.tick, e.details) for e in events
+                 if e.kind in ("gap", "duplicate")]
+    assert irregular[0] == ("gap", skip - base,
+                            {"first_seq": skip, "last_seq": skip + lost - 1, "count": lost})
+    # the whole batch holding seq `repeat` came twice: its 10 samples were dropped once
+    kind, tick, details = irregular[1]
+    assert len(irregular) == 2 and kind == "duplicate" and details["count"] == 10
+    assert details["first_seq"] <= repeat <= details["last_seq"] == details["first_seq"] + 9
+    assert tick == details["first_seq"] - base
+    published = [json.loads(p) for k, p in server.published
+                 if k == f"exotwin/session/{view.session_id}/events"]
+    for kind, tick, _ in irregular:
+        (doc,) = [d for d in published if d["type"] == kind]
+        assert doc["t"] == pytest.approx(tick / 1000.0) and doc["device"] == "el-lossy"
+    whole = {m.name: m.value for m in metrics if m.repetition is None}
+    assert whole["repetitions"] == 3.0
+
+
+def test_a_device_lost_mid_session_aborts_it_on_the_session_clock(spawn, server):
+    m = server.manager
+    child = start_emulator(spawn, server, "el-gone")
+    view = m.start_session("el-gone", "P-01", "elbow_assist", ONE_REP,
+                           started_by="therapist A")
+    wait_until(lambda: m.session("el-gone").time_s > 1.0, 10, "a second of the session")
+    child.proc.send_signal(signal.SIGKILL)
+    wait_until(lambda: m.session("el-gone").state in ENDED, 15, "the session to end")
+    assert m.session("el-gone").state is SessionState.ABORTED
+    with m.reading() as conn:
+        session = store.get_session(conn, view.session_id)
+        events = store.list_events(conn, view.session_id)
+        recorded = len(read_telemetry(conn, view.session_id).ticks)
+    assert session.status == "aborted"
+    (aborted,) = [e for e in events if e.kind == "aborted"]
+    assert aborted.time_s > 1.0 and aborted.tick >= recorded
+    wait_until(lambda: any(json.loads(p)["type"] == "aborted" for _, p in server.published),
+               5, "the aborted event on the network")
+    (doc,) = [json.loads(p) for _, p in server.published if json.loads(p)["type"] == "aborted"]
+    assert doc["t"] == pytest.approx(aborted.time_s)

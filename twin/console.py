@@ -34,6 +34,7 @@ import viser
 from fmus.anthropometry import Patient as Body
 from fmus.devices import DEVICES
 from server.backend import (
+    CONNECTION_EVENTS,
     ConsoleBackend,
     DeviceView,
     Notice,
@@ -826,7 +827,8 @@ class Console:
         self.sel.events = ([line] + self.sel.events)[:EVENTS_SHOWN]
         self._set_text(self.events_md, "  \n".join(self.sel.events))
         in_session = notice.device_id is not None and self.manager.has_session(notice.device_id)
-        if notice.kind in NOTIFY or (notice.kind == "connection" and in_session):
+        connection = notice.kind == "connection" or notice.kind in CONNECTION_EVENTS
+        if notice.kind in NOTIFY or (connection and in_session):
             title, colour = NOTIFY.get(notice.kind, ("Connection", "yellow"))
             session = "" if notice.session_id is None else f"session {notice.session_id}, "
             self._tell_all(title, f"{session}{where}: {notice.message}{at}", colour)
