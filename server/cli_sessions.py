@@ -18,7 +18,7 @@ from pathlib import Path
 from typing import Any
 
 from fmus.devices import KINDS
-from server.config import add_db_argument, db_path
+from server.config import add_db_argument, add_zenoh_arguments, db_path
 from server.errors import UsageError, user_input
 from sessions import export, store
 from sessions.demo_patient import ensure_demo_patient
@@ -102,9 +102,14 @@ def run_command(args: argparse.Namespace) -> int:
     from fmus.devices import device
     from sessions.headless import run_headless
 
+    if args.device_id is not None:
+        return _live_run(args)
+    if args.device is None:
+        raise UsageError("say where to run: --device KIND --headless (simulated here) or "
+                         "--device-id ID (a live device on Zenoh)")
     if not args.headless:
-        raise UsageError("only --headless runs are done from the command line; "
-                         "use `exotwin serve` for a live session")
+        raise UsageError("a simulated device runs --headless; a live session runs on a "
+                         "Zenoh device: --device-id ID")
     with user_input():  # an unknown kind, before anything is written
         device(args.device)
     cls = protocol_class(args.protocol)
@@ -143,6 +148,28 @@ def run_command(args: argparse.Namespace) -> int:
         for name, m in metrics.items():
             print(f"  {name:40s} {m['value']:12.4g} {m['unit']}")
     return 0
+
+
+def _live_run(args: argparse.Namespace) -> int:
+    """`run --device-id`: checked like a headless run before anything is opened."""
+    from server.cli_live import live_run_command
+    from sessions.protocols.base import parse_parameters
+
+    if args.device is not None or args.headless:
+        raise UsageError("--device-id runs live on that device: no --device or --headless")
+    cls = protocol_class(args.protocol)
+    settings = parse_settings(args.set or [])
+    parse_parameters(cls.PARAMETERS, settings)  # a bad value: error, nothing written
+    patient = chosen_patient(args)
+    if patient is None and not args.demo_patient:
+        raise UsageError("say which patient: --patient CODE, --patient-id ID or --demo-patient")
+    conn = store.open_store(db_path(args.db), create=patient is None)
+    try:
+        patient = ensure_demo_patient(conn) if patient is None else store.get_patient(
+            conn, patient).id
+    finally:
+        conn.close()
+    return live_run_command(args, patient, settings)
 
 
 @_on_store
@@ -263,9 +290,17 @@ def replay_command(args: argparse.Namespace) -> int:
 
 
 def add_parsers(sub: Any) -> None:
-    run = sub.add_parser("run", help="run a protocol on a simulated device")
+    from server.cli_live import DISCOVERY_TIMEOUT_S
+    from server.cli_live import __doc__ as live_doc
+
+    run = sub.add_parser("run", help="run a protocol: headless on a simulated device, or "
+                                     "live on a Zenoh device",
+                         epilog=live_doc, formatter_class=argparse.RawDescriptionHelpFormatter)
     run.add_argument("protocol")
-    run.add_argument("--device", required=True, help=", ".join(KINDS))
+    where = run.add_mutually_exclusive_group()
+    where.add_argument("--device", help=f"a simulated device here ({', '.join(KINDS)})")
+    where.add_argument("--device-id", metavar="ID",
+                       help="a live device on Zenoh (real time; Ctrl-C stops)")
     who = run.add_mutually_exclusive_group()
     add_patient_arguments(who)
     who.add_argument("--demo-patient", action="store_true")
@@ -275,6 +310,9 @@ def add_parsers(sub: Any) -> None:
     add_db_argument(run)
     run.add_argument("--headless", action="store_true", help="as fast as the CPU allows")
     run.add_argument("--json", action="store_true")
+    run.add_argument("--wait", type=float, default=DISCOVERY_TIMEOUT_S, metavar="S",
+                     help="with --device-id: how long to wait for the device to answer")
+    add_zenoh_arguments(run)
     run.set_defaults(handler=run_command)
 
     patients = sub.add_parser("patients", help="add or list patients")
