@@ -166,6 +166,11 @@ def add_device_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--patient-height", type=float, help="height, m")
     parser.add_argument("--sex", choices=("male", "female"), default="male")
     parser.add_argument("--seed", type=int, default=0, help="simulated patient's noise seed")
+    parser.add_argument("--affected-side", choices=("left", "right", "none"), default="none",
+                        help="the simulated patient's affected side")
+    parser.add_argument("--strength", type=float, default=1.0,
+                        help="the simulated patient's strength (fraction of a healthy "
+                             "person's peak torque)")
     parser.add_argument("--stop-on-stdin-eof", action="store_true",
                         help="stop when stdin closes (a parent process going away)")
 

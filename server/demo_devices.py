@@ -26,6 +26,7 @@ from server.backend import SessionError
 from server.device_launch import DeviceLaunch, LaunchState
 from server.directory_bridge import DirectoryBridge
 from sessions import store
+from sessions.headless import patient_profile
 
 log = logging.getLogger(__name__)
 
@@ -77,8 +78,11 @@ class SimulatorProcesses:
         args = [sys.executable, "-m", "server.cli", "device", "--sim", kind, "--id", device_id,
                 "--connect", self.endpoint, "--seed", str(seed), "--stop-on-stdin-eof"]
         if patient is not None:
+            profile = patient_profile(patient, seed)
             args += ["--patient-mass", str(patient.body_mass_kg),
-                     "--patient-height", str(patient.height_m), "--sex", patient.sex]
+                     "--patient-height", str(patient.height_m), "--sex", patient.sex,
+                     "--affected-side", profile.affected_side,
+                     "--strength", repr(profile.strength)]
         # stdin stays open as a lifeline: if this server dies, the device stops too
         proc = subprocess.Popen(args, stdin=subprocess.PIPE, stdout=subprocess.DEVNULL,
                                 stderr=subprocess.PIPE, text=True)

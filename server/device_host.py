@@ -666,6 +666,9 @@ def device_command(args: argparse.Namespace) -> int:
             patient = Patient(body_mass=args.patient_mass, height=args.patient_height,
                               sex=args.sex)
     validate_id(args.id, "device id")
+    with user_input():  # the profile's range checks
+        profile = PatientProfile(strength=args.strength, affected_side=args.affected_side,
+                                 seed=args.seed)
     config = ZenohOptions.from_args(args).config(allow_remote=args.allow_remote)
     stop = threading.Event()
 
@@ -687,7 +690,7 @@ def device_command(args: argparse.Namespace) -> int:
 
     batch_size = DEFAULT_BATCH_SIZE if args.batch_size is None else args.batch_size
     stats = run_simulated_device(
-        args.sim, args.id, config, patient=patient, profile=PatientProfile(seed=args.seed),
+        args.sim, args.id, config, patient=patient, profile=profile,
         duration_s=args.duration, batch_size=batch_size, stop_event=stop, on_ready=ready)
     print(json.dumps({"event": "stopped", "device_id": args.id, "stats": stats.as_dict()}),
           flush=True)

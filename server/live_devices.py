@@ -19,7 +19,7 @@ from server.protocol import DeviceInfo, channel_names, samples_to_rows
 from server.recent_telemetry import RecentTelemetry
 from sessions import store
 from sessions.device_interface import Ack
-from sessions.headless import simulated_device_for
+from sessions.headless import patient_profile, simulated_device_for
 from sessions.reported_parameters import check_model_parameters
 from sessions.runner import DeviceLink, model_parameters, profile_dict
 from sessions.safety import SafetyEvent
@@ -256,6 +256,7 @@ class RemoteLiveDevice:
         self._status = status
         self._relaunch = relaunch
         self._sink: DeviceSink | None = None
+        self._profile: dict[str, Any] | None = None  # the simulated patient it was launched for
         self._adopt(info)
 
     def _adopt(self, info: DeviceInfo) -> None:
@@ -283,7 +284,7 @@ class RemoteLiveDevice:
         return model_parameters(self.parameter_report.parameters())
 
     def patient_profile(self) -> dict[str, Any] | None:
-        return None
+        return self._profile
 
     def notices(self) -> tuple[str, ...]:
         notice = self.parameter_report.notice()
@@ -312,6 +313,7 @@ class RemoteLiveDevice:
         remote = self._relaunch(self.device_id, patient, seed)
         if remote is not self.remote:
             self.replace_remote(remote, remote.info)
+        self._profile = profile_dict(patient_profile(patient, seed))
         if self._sink is not None:
             self._sink.recent(self.device_id).clear()
 

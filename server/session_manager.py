@@ -60,6 +60,7 @@ from sessions.device_interface import Ack, RunState, SafetyFlag
 from sessions.headless import SETTLE_S
 from sessions.protocols import protocol_class
 from sessions.protocols.base import ProtocolError, TherapyProtocol
+from sessions.replay import DEVICE_CLOCK_EVENT, TICK_OFFSET
 from sessions.runner import DeviceLink, SessionInfo, SessionRunner
 from sessions.safety import SafetyEvent
 
@@ -743,6 +744,10 @@ class SessionManager:
             with self._lock:
                 self._live[device_id] = live
             runner.begin()
+            if link.base:  # the device ticked before the session: a replay must too
+                store.record_event(conn, runner.session_id, 0, 0.0, DEVICE_CLOCK_EVENT,
+                                   f"session tick 0 is the device's tick {link.base}",
+                                   {TICK_OFFSET: link.base})
         finally:
             device.release()
         start = link.last_start

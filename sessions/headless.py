@@ -18,6 +18,14 @@ from sessions.simulated_patient import PatientProfile
 SETTLE_S = 0.5  # recorded after the protocol finishes, so the last motion is complete
 
 
+def patient_profile(record: store.Patient, seed: int, strength: float = 1.0
+                    ) -> PatientProfile:
+    """The simulated patient of a stored patient's session (the same in-process and in a
+    device process)."""
+    return PatientProfile(strength=strength, affected_side=record.affected_side,  # type: ignore[arg-type]
+                          seed=seed)
+
+
 def simulated_device_for(conn: sqlite3.Connection, kind: str, patient: int | str, seed: int,
                          strength: float = 1.0, plant: Mapping[str, float] | None = None,
                          options: Mapping[str, Any] | None = None) -> Any:
@@ -27,8 +35,7 @@ def simulated_device_for(conn: sqlite3.Connection, kind: str, patient: int | str
     record = store.get_patient(conn, patient)
     body = Patient(body_mass=record.body_mass_kg, height=record.height_m,
                    sex=record.sex)  # type: ignore[arg-type]
-    profile = PatientProfile(strength=strength, affected_side=record.affected_side,  # type: ignore[arg-type]
-                             seed=seed)
+    profile = patient_profile(record, seed, strength)
     parameters = dataclasses.replace(device(kind).for_patient(body), **(plant or {}))
     return simulated_device(kind, parameters, profile, dict(options or {}))
 

@@ -34,6 +34,16 @@ from sessions.simulated.virtual import simulated_device
 from sessions.simulated_patient import PatientProfile
 from sessions.telemetry import read_telemetry
 
+# The event that says where a session began on its device's own tick counter (a device
+# process that ran before the session): its details' TICK_OFFSET, 0 without the event.
+DEVICE_CLOCK_EVENT = "device_clock"
+TICK_OFFSET = "tick_offset"
+
+
+def tick_offset(events: list[store.Event]) -> int:
+    return next((int(e.details[TICK_OFFSET]) for e in events
+                 if e.kind == DEVICE_CLOCK_EVENT), 0)
+
 
 @dataclass
 class Divergence:
@@ -167,8 +177,16 @@ def replay_session(conn: sqlite3.Connection, session_id: int,
             return False
         return True
 
+    # a device that ran before the session: the same idle ticks first, then the commands
+    # at their ticks on the device's counter
+    offset = tick_offset(store.list_events(conn, session_id))
+    commands = [dataclasses.replace(c, tick=c.tick + offset)
+                for c in store.list_device_commands(conn, session_id)]
     try:
-        replay_commands(dev, store.list_device_commands(conn, session_id), n, compare, progress)
+        if offset:
+            replay_commands(dev, [], offset, lambda _tick, _row: True)
+        replay_commands(dev, commands, n, lambda tick, row: compare(tick - offset, row),
+                        progress)
     finally:
         dev.close()
     if first:

@@ -212,3 +212,38 @@ def test_a_device_lost_mid_session_aborts_it_on_the_session_clock(spawn, server)
                5, "the aborted event on the network")
     (doc,) = [json.loads(p) for _, p in server.published if json.loads(p)["type"] == "aborted"]
     assert doc["t"] == pytest.approx(aborted.time_s)
+
+
+def test_a_session_on_a_simulated_device_process_replays_bit_exactly(server):
+    """The demo's own device processes (`exotwin device --sim`), relaunched for the
+    patient: the record holds the patient profile and where the session began on the
+    device's tick counter, and the replay reproduces every channel of every sample."""
+    from server.demo_devices import SimulatorProcesses
+    from server.device_launch import LaunchState
+    from sessions.replay import replay_session
+
+    m = server.manager
+    m.add_patient("P-LEFT", body_mass_kg=80.0, height_m=1.80, sex="female",
+                  affected_side="left")
+    simulators = SimulatorProcesses(server.endpoint, server.bridge)
+    server.bridge.relaunch = simulators.relaunch
+    try:
+        simulators.launch("elbow", "el-sim")
+        assert simulators.wait("el-sim").state is LaunchState.READY
+        wait_until(lambda: m.recent("el-sim").written > 200, 10, "the device to stream")
+        view = m.start_session("el-sim", "P-LEFT", "elbow_assist", ONE_REP,
+                               started_by="therapist A", seed=11)
+        wait_until(lambda: m.session("el-sim").state in ENDED, 40, "the session to end")
+    finally:
+        simulators.close()
+    assert m.session("el-sim").state is SessionState.COMPLETED
+    with m.reading() as conn:
+        session = store.get_session(conn, view.session_id)
+        events = store.list_events(conn, view.session_id)
+        report = replay_session(conn, view.session_id)
+    profile = session.model["patient_profile"]
+    assert (profile["affected_side"], profile["seed"]) == ("left", 11)
+    (clock,) = [e for e in events if e.kind == "device_clock"]
+    assert clock.details["tick_offset"] > 0  # the process ticked before the session
+    assert report.samples > 4000 and report.divergence is None, report.summary()
+    assert report.identical, report.summary()
