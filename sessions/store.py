@@ -19,6 +19,7 @@ ISO 8601 text with microseconds so that text order is time order.
 from __future__ import annotations
 
 import contextlib
+import ctypes
 import errno
 import itertools
 import json
@@ -280,17 +281,21 @@ def _create_private(file: Path) -> None:
 
 
 def _write_refusal(file: Path) -> tuple[int, str] | None:
-    """Why this process cannot write the store (errno, cause), or None if it can."""
-    try:
-        os.close(os.open(file, os.O_RDWR | os.O_CLOEXEC))
-    except OSError as exc:
-        if exc.errno == errno.EROFS:
-            return exc.errno, "on a read-only file system"
-        if exc.errno == errno.EPERM:
-            return exc.errno, "the file is immutable or append-only (lsattr shows the flag)"
-        if exc.errno == errno.EACCES:
-            return exc.errno, "the file is read-only for this user"
-        return exc.errno, f"cannot be opened for writing: {exc.strerror}"
+    """Why this process cannot write the store (errno, cause), or None if it can.
+
+    Asked with access(2), never by opening the file: closing any descriptor of a database
+    file releases every POSIX lock this process holds on it, the locks of its other SQLite
+    connections included (the server opens a reading connection beside the session
+    thread's), and another process could then write under them."""
+    code = _access_errno(file, os.W_OK)
+    if code:
+        if code == errno.EROFS:
+            return code, "on a read-only file system"
+        if code == errno.EPERM:
+            return code, "the file is immutable or append-only (lsattr shows the flag)"
+        if code == errno.EACCES:
+            return code, "the file is read-only for this user"
+        return code, f"cannot be opened for writing: {os.strerror(code)}"
     folder = file.parent
     if not os.access(folder, os.W_OK):
         readonly_fs = os.statvfs(folder).f_flag & os.ST_RDONLY
@@ -298,6 +303,14 @@ def _write_refusal(file: Path) -> tuple[int, str] | None:
             errno.EACCES, f"its folder {folder} is not writable (SQLite keeps the -wal and "
                           "-shm files beside the database)")
     return None
+
+
+def _access_errno(file: Path, mode: int) -> int:
+    """access(2)'s errno for `mode` on `file` (0: allowed); os.access gives no errno."""
+    libc = ctypes.CDLL(None, use_errno=True)
+    if libc.access(os.fsencode(file), mode) == 0:
+        return 0
+    return ctypes.get_errno()
 
 
 def _uri(file: Path, mode: str) -> str:

@@ -980,3 +980,24 @@ def test_patient_history_and_trends_csv(conn: sqlite3.Connection, tmp_path: Path
     assert trends["peak_torque"]["change_pct"] == "80.0"
     assert trends["rom"]["change_pct"] == "" and trends["rom"]["n_sessions"] == "2"
     assert float(trends["peak_torque"]["slope_per_session"]) == pytest.approx(2.5)
+
+
+def test_opening_the_store_again_keeps_the_locks_of_this_process(tmp_path: Path):
+    """A second connection in the same process (the server's reading connection beside
+    the session thread's) must not release the first one's locks. Seen from another
+    process: when it closes its own connection, it must still see ours and leave the
+    write-ahead log alone (a process that believes it is the last one checkpoints and
+    deletes it under us)."""
+    path = tmp_path / "locks.db"
+    conn = store.open_store(path)
+    store.add_patient(conn, "LOCK-1", body_mass_kg=70, height_m=1.7, sex="male")
+    store.open_store(path).close()  # what every console refresh does
+    probe = ("import sqlite3, sys\n"
+             "c = sqlite3.connect(sys.argv[1])\n"
+             "c.execute('SELECT count(*) FROM patients').fetchone()\n"
+             "c.close()\n")
+    subprocess.run([sys.executable, "-c", probe, str(path)], check=True, timeout=60)
+    assert path.with_name(path.name + "-wal").exists()  # we are still known to be there
+    store.add_patient(conn, "LOCK-2", body_mass_kg=70, height_m=1.7, sex="male")
+    assert [p.code for p in store.list_patients(conn)] == ["LOCK-1", "LOCK-2"]
+    conn.close()
