@@ -86,9 +86,10 @@ def build_fmu(definition: FmuDefinition, out_dir: Path | None = None) -> Path:
 
 
 def build_all(out_dir: Path | None = None) -> list[Path]:
-    from fmus import elbow, knee_ankle
+    from fmus import elbow, knee_ankle, sit_to_stand
     from fmus.devices import DEVICES
 
     plants = [d.fmu_definition(d.default_parameters()) for d in DEVICES.values()]
-    virtual_devices = [elbow.device_definition(), knee_ankle.device_definition()]
+    virtual_devices = [elbow.device_definition(), knee_ankle.device_definition(),
+                       sit_to_stand.device_definition()]
     return [build_fmu(definition, out_dir) for definition in plants + virtual_devices]

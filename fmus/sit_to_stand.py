@@ -34,9 +34,11 @@ import numpy as np
 from fmus.anthropometry import Patient, ankle_height, both, head_arms_trunk, segment
 from fmus.urdf import CLOCKWISE, COUNTER_CLOCKWISE, Joint, Link, chain_urdf
 from fmus.variables import FmuDefinition, Variable, param, parameter_variables
+from fmus.virtual_device import firmware_variables, virtual_device_definition
 
 KIND = "sit_to_stand"
 MODEL_NAME = "SitToStand"
+DEVICE_MODEL_NAME = "SitToStandDevice"  # the virtual device: plant + firmware + wearer
 JOINTS = ("ankle", "knee", "hip")
 SIDES = ("left", "right")
 DEG = math.pi / 180
@@ -316,3 +318,45 @@ def fmu_definition(p: SitToStandParameters | None = None) -> FmuDefinition:
         n_states=N_STATES,
         step_size=1e-3,
     )
+
+
+# The firmware (fmus/c/firmware/sit_to_stand.c). Its gains are designed on the session
+# side (sessions/controllers: the thesis' GPI poles, its PID tables, J_e from the
+# patient's model) and set as parameters; the defaults (zero gains, unit inertia) make a
+# device that only compensates nothing until they are.
+SPEED_CAP = (4.0, 7.0, 7.0)  # rad/s: the thesis' rise peaks near 4 rad/s at hip and knee
+SENSORS = ("seat_reaction", "seated", "com_x", "com_y")
+COMMAND_UNIT = "N.m"
+GPI_INTEGRATORS = 4  # FW_GPI_INTEGRATORS
+
+
+def _gain(name: str, unit: str, description: str, shape: tuple[int, ...], start: float = 0.0,
+          hi: float = 1e7) -> Variable:
+    n = math.prod(shape)
+    return Variable(name, "parameter", "fixed", unit, description, start=(start,) * n,
+                    min=0.0, max=hi, shape=shape)
+
+
+def device_definition(p: SitToStandParameters | None = None) -> FmuDefinition:
+    """The sit-to-stand's virtual device: this plant, its firmware and a simulated wearer."""
+    p = p or default_parameters()
+    j = (len(JOINTS),)
+    controller = (
+        Variable("tracking", "parameter", "fixed", "1", "0: GPI tracking, 1: PID tracking",
+                 start=0.0, min=0.0, max=1.0),
+        _gain("gpi_gains", "1", "GPI gains k_0 … k_5 per joint (eq. 6.12; s^-6 … s^-1)",
+              (len(JOINTS), GPI_INTEGRATORS + 2), hi=1e12),
+        _gain("pid_kp", "1", "PID tracking k_p (1/s²)", j),
+        _gain("pid_ki", "1", "PID tracking k_i (1/s³)", j),
+        _gain("pid_kd", "1", "PID tracking k_d (1/s)", j),
+        _gain("hold_kp", "N.m/rad", "holding PD stiffness", j),
+        _gain("hold_ki", "1", "holding integral gain, N·m/(rad·s)", j),
+        _gain("hold_kd", "N.m.s/rad", "holding PD damping", j),
+        _gain("effective_inertia", "kg.m2", "J_e per joint, seated", j, start=1.0, hi=1e3),
+    )
+    device = controller + firmware_variables(
+        len(JOINTS), len(SENSORS), tuple(map(tuple, p.joint_limits())),
+        (p.ankle_angle_start, p.knee_angle_start, p.hip_angle_start), SPEED_CAP,
+        load_limit=1e4)
+    return virtual_device_definition(fmu_definition(p), DEVICE_MODEL_NAME, "sit_to_stand",
+                                     tuple(v.name for v in INPUTS), device)

@@ -12,8 +12,9 @@ import numpy as np
 import pytest
 from fmpy.validation import validate_fmu
 
-from fmus import elbow, knee_ankle
+from fmus import elbow, knee_ankle, sit_to_stand
 from fmus.build import fmu_path
+from sessions.controllers.bezier import TABLE_VI2_STAND_UP_DEG, stand_up_trajectory
 from sessions.controllers.elbow import (
     ELBOW_MODEL,
     ElbowRegulator,
@@ -132,7 +133,8 @@ def hold_at(angle: float):
     return command
 
 
-@pytest.mark.parametrize("model", [elbow.DEVICE_MODEL_NAME, knee_ankle.DEVICE_MODEL_NAME])
+@pytest.mark.parametrize("model", [elbow.DEVICE_MODEL_NAME, knee_ankle.DEVICE_MODEL_NAME,
+                                   sit_to_stand.DEVICE_MODEL_NAME])
 def test_virtual_device_fmus_validate(model):
     assert validate_fmu(str(fmu_path(model))) == []
 
@@ -225,6 +227,30 @@ def test_knee_ankle_wearer_at_rest_carries_one_minus_k_g_of_gravity():
                                      col(dev, rows, "knee_device_torque")])[::100]
     assert human == pytest.approx((1 - k_g) * g, rel=0.03)
     assert device_torque == pytest.approx(k_g * g, rel=0.03)
+    dev.close()
+
+
+@pytest.mark.parametrize(("tracking", "tolerance_deg"), [(0, 0.5), (1, 3.5)])
+def test_sit_to_stand_gpi_and_pid_reach_the_table_vi2_standing_posture(tracking, tolerance_deg):
+    """Seed 001: tracking the 10th-order Bézier stand-up of Table VI.2 (at the healthy
+    subject's normal speed) in POSITION with the firmware's GPI (J_e from the seated
+    mass matrix) or its PID, the wearer following, ends at (84°, 4°, 4°)."""
+    stand = stand_up_trajectory("normal")
+    final = np.radians([row[-1] for row in TABLE_VI2_STAND_UP_DEG[-1][2]])
+    dev = VirtualDevice("sit_to_stand", sit_to_stand.default_parameters(), QUIET,
+                        options={"tracking": tracking})
+    dev.set_mode(ControlMode.POSITION)
+    dev.start()
+    ticks = iter(range(10**6))
+
+    def follow(d: VirtualDevice) -> None:
+        t = next(ticks) * 0.01
+        d.set_setpoint(stand.position(t), stand.velocity(t))
+
+    rows = run(dev, 5.0, follow)
+    reached = np.array([col(dev, rows, f"{j}_angle")[-1] for j in ("ankle", "knee", "hip")])
+    assert np.degrees(np.abs(reached - final)).max() < tolerance_deg
+    assert not np.any(col(dev, rows, "safety").astype(int) & SafetyFlag.FAULT)
     dev.close()
 
 

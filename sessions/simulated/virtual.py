@@ -56,6 +56,8 @@ class Design:
     command_unit: str
     joint_inertia: Callable[[Any], np.ndarray]  # kg·m², what each joint moves
     sides: Callable[[dict[str, Any]], tuple[tuple[str, ...], ...]]  # body sides per joint
+    # the controller's designed gains, as FMU parameter values
+    controller: Callable[[Any], dict[str, Any]] = lambda _p: {}
 
 
 def _elbow_design() -> Design:
@@ -81,8 +83,31 @@ def _knee_ankle_design() -> Design:
                   inertia, sides)
 
 
+def _sit_to_stand_design() -> Design:
+    from fmus import sit_to_stand
+    from sessions.controllers.gpi import THESIS_GPI_GAINS
+    from sessions.controllers.joint_pid import PD_REGULATION_GAINS, TRACKING_GAINS_NO_PATIENT
+
+    def inertia(p: Any) -> np.ndarray:
+        # J_e: each joint's own inertia at the seated posture (independent joints)
+        rigid = device_spec(sit_to_stand.KIND).rigid_body(p)
+        return np.diag(rigid.mass_matrix(sit_to_stand.SEATED)).copy()
+
+    def controller(p: Any) -> dict[str, Any]:
+        n = len(sit_to_stand.JOINTS)
+        track, hold = TRACKING_GAINS_NO_PATIENT, PD_REGULATION_GAINS
+        return {"gpi_gains": np.tile(THESIS_GPI_GAINS.k, n), "pid_kp": track.kp,
+                "pid_ki": track.ki, "pid_kd": track.kd, "hold_kp": hold.kp,
+                "hold_ki": hold.ki, "hold_kd": hold.kd, "effective_inertia": inertia(p)}
+
+    return Design(sit_to_stand.DEVICE_MODEL_NAME, sit_to_stand.SENSORS,
+                  sit_to_stand.COMMAND_UNIT, inertia,
+                  lambda _options: (sit_to_stand.SIDES,) * len(sit_to_stand.JOINTS), controller)
+
+
 DESIGNS: dict[str, Callable[[], Design]] = {"elbow": _elbow_design,
-                                            "knee_ankle": _knee_ankle_design}
+                                            "knee_ankle": _knee_ankle_design,
+                                            "sit_to_stand": _sit_to_stand_design}
 
 
 def telemetry_channels(joints: tuple[str, ...], sensors: tuple[str, ...]) -> tuple[str, ...]:
@@ -171,6 +196,7 @@ class VirtualDevice:
                                   if k in self._variables}
         values |= wearer_parameters(self.profile, self.joints, design.sides(self.options),
                                     design.joint_inertia(self.parameters))
+        values |= design.controller(self.parameters)
         # options naming firmware parameters override their defaults (e.g. speed_cap)
         values |= {k: v for k, v in self.options.items() if k in self._variables}
         self.set(**values)

@@ -26,8 +26,10 @@
 #include "elbow.h"
 #elif defined(FW_DEVICE_KNEE_ANKLE)
 #include "knee_ankle.h"
+#elif defined(FW_DEVICE_SIT_TO_STAND)
+#include "sit_to_stand.h"
 #else
-#error "define the device: FW_DEVICE_ELBOW or FW_DEVICE_KNEE_ANKLE"
+#error "define the device: FW_DEVICE_ELBOW, FW_DEVICE_KNEE_ANKLE or FW_DEVICE_SIT_TO_STAND"
 #endif
 
 #define FW_BATCH 10       /* control ticks per state batch */
