@@ -148,6 +148,9 @@ def _role_devices(args: argparse.Namespace) -> int:
     for host in hosts:
         host.open()
     print(json.dumps({"event": "ready"}), flush=True)
+    if args.go_file:  # a fleet starts streaming together, once every process is up
+        while not Path(args.go_file).exists():
+            time.sleep(0.01)
     threads = [threading.Thread(target=h.run, args=(args.seconds,)) for h in hosts]
     for th in threads:
         th.start()
@@ -193,11 +196,13 @@ class _Child:
 
 
 def _spawn(endpoint: str, prefix: str, count: int, seconds: float, kind: str,
-           timestamps: str | None = None) -> _Child:
+           timestamps: str | None = None, go_file: str | None = None) -> _Child:
     argv = ["--role", "devices", "--connect", endpoint, "--id", prefix, "--count", str(count),
             "--seconds", str(seconds), "--kind", kind]
     if timestamps:
         argv += ["--timestamps", timestamps]
+    if go_file:
+        argv += ["--go-file", go_file]
     return _Child(argv)
 
 
@@ -328,21 +333,27 @@ class FleetResult:
 
 def measure_fleet(n_devices: int = 20, seconds: float = 600.0, kind: str = DEFAULT_KIND
                   ) -> FleetResult:
-    """`n_devices` device processes streaming to this process at once for `seconds`."""
+    """`n_devices` device processes streaming to this process at once for `seconds` (they
+    start together once every one is up)."""
     server = _Server()
-    children = [_spawn(server.endpoint, f"fleet{i}", 1, seconds, kind)
+    folder = tempfile.mkdtemp(prefix="exotwin-fleet-")
+    go = Path(folder) / "go"
+    children = [_spawn(server.endpoint, f"fleet{i}", 1, seconds, kind, go_file=str(go))
                 for i in range(n_devices)]
     ids = [f"fleet{i}-0" for i in range(n_devices)]
     try:
         for child in children:
-            child.expect("ready", 120)
-        server.wait_for(ids, 60.0)
-        final = [child.expect("stopped", seconds + 120) for child in children]
+            child.expect("ready", 600)
+        server.wait_for(ids, 120.0)
+        go.touch()
+        final = [child.expect("stopped", seconds + 300) for child in children]
         time.sleep(0.5)  # the last batches in flight
     finally:
         for child in children:
             child.kill()
         server.close()
+        go.unlink(missing_ok=True)
+        os.rmdir(folder)
     lost = expected = 0
     ages = []
     for device_id, doc in zip(ids, final, strict=True):
@@ -525,6 +536,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--id", help=argparse.SUPPRESS)
     parser.add_argument("--count", type=int, default=1, help=argparse.SUPPRESS)
     parser.add_argument("--timestamps", help=argparse.SUPPRESS)
+    parser.add_argument("--go-file", help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
     if args.role == "devices":
         return _role_devices(args)
