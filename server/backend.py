@@ -59,6 +59,7 @@ class SessionState(Enum):
     EMERGENCY_STOP = "emergency stop"
     SAFE_STOP = "safe stop"
     COMPLETED = "completed"
+    INCOMPLETE = "incomplete"
     STOPPED = "stopped"
     ABORTED = "aborted"
 
@@ -68,7 +69,8 @@ class SessionState(Enum):
 
     @property
     def ended(self) -> bool:
-        return self in (SessionState.COMPLETED, SessionState.STOPPED, SessionState.ABORTED)
+        return self in (SessionState.COMPLETED, SessionState.INCOMPLETE, SessionState.STOPPED,
+                        SessionState.ABORTED)
 
     @property
     def held(self) -> bool:
@@ -126,6 +128,8 @@ class SessionView:
     repetition: int
     time_s: float  # session time of the last recorded sample
     samples: int
+    completed: int = 0  # repetitions done
+    outcome_reason: str = ""  # once ended: what happened and why, as stored
 
 
 class ConsoleBackend(Protocol):

@@ -141,13 +141,15 @@ def run_command(args: argparse.Namespace) -> int:
                for m in store.list_metrics(conn, runner.session_id, whole_session_only=True)}
     if args.json:
         print(json.dumps({"session": session.id, "status": session.status,
+                          "reason": session.outcome_reason,
                           "protocol": session.protocol, "device": args.device,
                           "metrics": metrics}, indent=2))
     else:
         print(f"session {session.id} ({session.status}): {args.protocol} on {args.device}")
+        print(f"  {session.outcome_reason}")
         for name, m in metrics.items():
             print(f"  {name:40s} {m['value']:12.4g} {m['unit']}")
-    return 0
+    return 0 if session.status == "completed" else 1
 
 
 def _live_run(args: argparse.Namespace) -> int:
@@ -214,6 +216,7 @@ def history_command(args: argparse.Namespace) -> int:
             "patient": _patient_json(history.patient),
             "sessions": [{"id": s.session.id, "protocol": s.session.protocol,
                           "status": s.session.status,
+                          "reason": s.session.outcome_reason,
                           "started_at": s.session.started_at.isoformat(),
                           "metrics": {k: m.value for k, m in s.metrics.items()}}
                          for s in history.sessions],
@@ -227,7 +230,8 @@ def history_command(args: argparse.Namespace) -> int:
     print(f"patient {store.printable(history.patient.code)}: {len(history.sessions)} sessions")
     for s in history.sessions:
         print(f"  {s.session.id:4d} {s.session.started_at:%Y-%m-%d %H:%M} "
-              f"{s.session.protocol:18s} {s.session.status}")
+              f"{s.session.protocol:18s} {s.session.status}"
+              + (f": {s.session.outcome_reason}" if s.session.outcome_reason else ""))
     for name, t in sorted(history.trends.items()):
         pct = f"{t.change_pct:+.1f} %" if t.change_pct is not None else "—"
         print(f"  {name:40s} baseline {t.baseline:10.4g}  latest {t.latest:10.4g} {t.unit:5s}"

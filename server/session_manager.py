@@ -58,6 +58,7 @@ from server.session_queue import (
 from sessions import store
 from sessions.device_interface import Ack, RunState, SafetyFlag
 from sessions.headless import SETTLE_S
+from sessions.lifecycle import HoldCause
 from sessions.protocols import protocol_class
 from sessions.protocols.base import ProtocolError, TherapyProtocol
 from sessions.replay import DEVICE_CLOCK_EVENT, TICK_OFFSET
@@ -201,6 +202,7 @@ class SessionManager:
         self._offline: set[str] = set()
         self._live: dict[str, _Live] = {}  # device id → running session (session thread writes)
         self._views: dict[str, SessionView] = {}  # device id → last view of its session
+        self._outcomes: dict[str, str] = {}  # device id → its last session's outcome reason
         self._queue = SessionQueue()
         self._pending: dict[tuple[str, str, str], _Pending] = {}
         self._preparing: set[str] = set()
@@ -517,7 +519,7 @@ class SessionManager:
             store.record_event(conn, live.runner.session_id, live.runner.tick,
                                live.runner.tick * live.runner.dt, "stop",
                                f"session stopped by {changed_by}", {"by": changed_by})
-            return self._finish(live, SessionState.STOPPED)
+            return self._finish(live, stopped_by=changed_by)
         return self._blocking(stop, 60.0)
 
     def emergency_stop(self, source: str, device_id: str | None = None) -> dict[str, Ack]:
@@ -643,8 +645,9 @@ class SessionManager:
         live.events.append((tick, event))
         self._record_due_events(live)
         if event.kind in ("estop", "safe_stop"):
+            runner.hold(HoldCause(event.kind), event.message)
             if not runner.holding and event.kind == "safe_stop":
-                runner.pause()
+                runner.pause("the safe stop")  # a weaker hold: the safe stop's stays
             runner.holding = True
             live.state = (SessionState.EMERGENCY_STOP if event.kind == "estop"
                           else SessionState.SAFE_STOP)
@@ -675,11 +678,11 @@ class SessionManager:
             runner.tick = int(seq) - live.link.base - 1
             runner.on_sample(row)
         if runner.protocol.done:
-            # done, or given up after a safe stop or an e-stop: record the last motion, end
+            # done, given up, or stopped by a safe stop or an e-stop: record the last
+            # motion, end with the protocol's outcome
             live.settle -= int(keep.sum())
             if live.settle <= 0:
-                self._finish(live, SessionState.STOPPED if runner.protocol.aborted
-                             else SessionState.COMPLETED)
+                self._finish(live)
                 return
         self._update_view(live)
 
@@ -786,7 +789,8 @@ class SessionManager:
         if action == "resume" and runner.holding:
             return Ack(False, runner.tick, f"resume refused: the device is in {live.state.label}; "
                                            "clear it first")
-        ack = runner.pause() if action == "pause" else runner.resume()
+        ack = (runner.pause(changed_by) if action == "pause"
+               else runner.resume(changed_by, signal_back=self._data_flows(device_id)))
         if ack.accepted:
             live.state = SessionState.PAUSED if action == "pause" else SessionState.RUNNING
             store.record_event(conn, runner.session_id, ack.tick, ack.tick * runner.dt,
@@ -820,27 +824,22 @@ class SessionManager:
         self._changed()
         return ack
 
-    def _finish(self, live: _Live, status: SessionState) -> SessionView:
-        """End a session (in the session thread): stop the device, store metrics."""
+    def _data_flows(self, device_id: str) -> bool:
+        """The device's samples arrive again and it does not hold for want of commands."""
+        with self._lock:
+            if device_id in self._offline:
+                return False
+        return device_state(self._recent[device_id].latest()) is not DeviceState.CONNECTING
+
+    def _finish(self, live: _Live, stopped_by: str = "") -> SessionView:
+        """End a session (in the session thread): stop the device, store metrics and the
+        outcome (the runner's: a failure on the way ends it aborted, never running)."""
         runner = live.runner
         try:
-            if runner.tick == 0:
-                raise SessionError("no sample was recorded")
-            runner.finish(status.value)
-        except Exception as exc:
-            # The record must not stay 'running': end it without metrics, saying why.
-            log.warning("session %s: finishing normally failed (%s)", runner.session_id, exc)
-            if not runner.finished:
-                with contextlib.suppress(Exception):
-                    runner.link.stop()
-                runner.writer.close()
-                runner.finished = True
-                store.record_event(runner.conn, runner.session_id, runner.tick,
-                                   runner.tick * runner.dt, "finished",
-                                   f"session {status.label}; no metrics: {exc}")
-                store.end_session(runner.conn, runner.session_id, status.value)
+            session = runner.finish(stopped_by=stopped_by)
+            live.state = SessionState(session.status)
+            self._outcomes[live.device_id] = session.outcome_reason
         finally:
-            live.state = status
             self._update_view(live)
             with self._lock:
                 self._live.pop(live.device_id, None)
@@ -853,11 +852,8 @@ class SessionManager:
             return
         runner = live.runner
         try:
-            store.record_event(runner.conn, runner.session_id, runner.tick,
-                               runner.tick * runner.dt, "aborted", why)
-            runner.writer.close()
-            store.end_session(runner.conn, runner.session_id, SessionState.ABORTED.value)
-            runner.finished = True
+            runner.abort(why)
+            self._outcomes[device_id] = why
             self._notify(Notice("aborted", f"session {runner.session_id} aborted: {why}",
                                 device_id, runner.session_id, runner.tick * runner.dt))
         finally:
@@ -872,7 +868,7 @@ class SessionManager:
             try:
                 store.record_event(live.runner.conn, live.runner.session_id, live.runner.tick,
                                    live.runner.tick * live.runner.dt, "stop", reason)
-                self._finish(live, SessionState.STOPPED)
+                self._finish(live, stopped_by=reason)
             except Exception:
                 log.exception("stopping session %s at shutdown failed",
                               live.runner.session_id)
@@ -888,7 +884,8 @@ class SessionManager:
             range_of_motion={j: (float(lo), float(hi)) for j, (lo, hi)
                              in zip(runner.info.joints, runner.range_of_motion, strict=True)},
             state=live.state, phase=protocol.phase, repetition=protocol.repetition,
-            time_s=runner.tick * runner.dt, samples=runner.tick)
+            time_s=runner.tick * runner.dt, samples=runner.tick, completed=protocol.completed,
+            outcome_reason=self._outcomes.get(live.device_id, "") if live.state.ended else "")
         with self._lock:
             self._views[live.device_id] = view
 

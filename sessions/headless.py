@@ -89,11 +89,10 @@ def run_headless(conn: sqlite3.Connection, kind: str, protocol_name: str, patien
                 settle -= 1
             if progress and runner.tick // 1000 > before // 1000:
                 progress(runner.tick * dev.dt, max_duration_s)
-        runner.finish("completed" if protocol.done and not protocol.aborted else "stopped")
-    except BaseException:
+        runner.finish(stopped_by=f"the {max_duration_s:g} s limit of a headless run")
+    except BaseException as exc:
         if not runner.finished:
-            runner.writer.close()
-            store.end_session(conn, runner.session_id, "aborted")
+            runner.fail("the headless run", exc)
         raise
     finally:
         dev.close()

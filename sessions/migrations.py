@@ -203,12 +203,35 @@ def _v5(conn: sqlite3.Connection) -> None:
     conn.execute("CREATE UNIQUE INDEX patients_code_nocase ON patients(code COLLATE NOCASE)")
 
 
+def _v6(conn: sqlite3.Connection) -> None:
+    """Version 6: the `incomplete` outcome (the protocol's goal was not met) and the
+    outcome's reason. SQLite cannot alter a CHECK, and rebuilding `sessions` would
+    cascade-delete its device commands under the foreign keys the steps run with, so
+    the constraint's text is widened in place: the values it accepts grow, the stored
+    rows are unchanged (SQLite's documented way to relax a constraint). The column is
+    added first because ADD COLUMN edits the schema text SQLite parsed."""
+    conn.execute("ALTER TABLE sessions ADD COLUMN outcome_reason TEXT NOT NULL DEFAULT ''")
+    version = conn.execute("PRAGMA schema_version").fetchone()[0]
+    conn.execute("PRAGMA writable_schema = ON")
+    try:
+        changed = conn.execute(
+            "UPDATE sqlite_master SET sql = replace(sql, ?, ?) WHERE type = 'table'"
+            " AND name = 'sessions'",
+            ("'aborted', 'stopped')", "'aborted', 'stopped', 'incomplete')")).rowcount
+        conn.execute(f"PRAGMA schema_version = {int(version) + 1}")
+    finally:
+        conn.execute("PRAGMA writable_schema = OFF")
+    if changed != 1:
+        raise sqlite3.DatabaseError("sessions table: status CHECK not found")
+
+
 MIGRATIONS: tuple[Migration, ...] = (
     Migration(1, "initial schema", _V1),
     Migration(2, "session owner; indexes on parameter changes and events", _V2),
     Migration(3, "one value per (session, repetition, metric)", _V3),
     Migration(4, "device command timeline", _V4),
     Migration(5, "patient codes unique without regard to case", _v5),
+    Migration(6, "incomplete sessions and the outcome's reason", _v6),
 )
 
 LATEST_VERSION = MIGRATIONS[-1].version

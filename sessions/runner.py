@@ -13,6 +13,7 @@ it; refusals and safety events go to the event log with their reason.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import json
 import sqlite3
@@ -24,7 +25,14 @@ import numpy as np
 
 from sessions import store
 from sessions.device_interface import Ack
-from sessions.metrics import session_metrics
+from sessions.lifecycle import (
+    HoldCause,
+    Lifecycle,
+    Outcome,
+    failure_outcome,
+    protocol_outcome,
+)
+from sessions.metrics import refuse_implausible, session_metrics
 from sessions.protocols.base import Instruction, SampleView, TherapyProtocol
 from sessions.safety import SafetyEvent
 from sessions.telemetry import TelemetryWriter, read_telemetry
@@ -96,6 +104,9 @@ class SessionRunner:
                                            seed=seed, control_rate_hz=info.control_rate_hz,
                                            model=model, parameters=params)
         self.writer = TelemetryWriter(conn, self.session.id, info.channels)
+        self.body_mass_kg = store.get_patient(conn, patient).body_mass_kg
+        self.lifecycle = Lifecycle()
+        self._last_target: np.ndarray | None = None  # rad, the protocol's last setpoint
         self.finished = False
 
     @property
@@ -113,22 +124,50 @@ class SessionRunner:
             self._record_event("refused", ack.message, {"command": command})
         return ack
 
-    def _record_event(self, kind: str, message: str, details: dict[str, Any] | None = None
-                      ) -> None:
+    def _record_event(self, kind: str, message: str, details: dict[str, Any] | None = None,
+                      notify: bool = True) -> None:
         store.record_event(self.conn, self.session.id, self.tick, self.tick * self.dt, kind,
                            message, details)
-        if self.on_event:
+        if self.on_event and notify:
             self.on_event(kind, message)
 
     def device_event(self, tick: int, event: SafetyEvent) -> None:
         """Safety events reported by the device (supervisor). After a safe stop
         or an emergency stop the device holds, so the protocol asks no more."""
-        self._record_event(event.kind, event.message, {"joint": event.joint, "tick": tick})
+        # Once the protocol is over it sends nothing more while the last motion is
+        # recorded, so the device's watchdog holding then is its rest, not news.
+        resting = event.kind == "watchdog" and self.protocol.done
+        self._record_event(event.kind, event.message, {"joint": event.joint, "tick": tick},
+                           notify=not resting)
+        if resting:
+            return
         if event.kind in ("safe_stop", "estop"):
+            self.hold(HoldCause(event.kind), event.message)
             self.protocol.abort(event.message)
-            for e in self.protocol.drain_events():
-                self._record_event(e.kind, e.message, {"phase": e.phase,
-                                                       "repetition": e.repetition})
+            self._record_protocol_events()
+        elif event.kind == "watchdog":
+            self.hold(HoldCause.WATCHDOG, event.message)
+
+    def _record_protocol_events(self) -> None:
+        for e in self.protocol.drain_events():
+            self._record_event(e.kind, e.message, {"phase": e.phase,
+                                                   "repetition": e.repetition})
+
+    def hold(self, cause: HoldCause, message: str) -> bool:
+        """Hold the session from this tick: the protocol's clock and counting stop.
+        False when a hold as strong is already in force."""
+        if not self.lifecycle.begin_hold(cause, self.tick, message):
+            return False
+        self._record_event("held", f"session held ({cause.value}): {message}",
+                           {"cause": cause.value})
+        return True
+
+    def release(self, by: str) -> None:
+        hold = self.lifecycle.release(self.tick)
+        if hold is not None:
+            self._record_event("released", f"{hold.cause.value} hold released by {by} after "
+                               f"{(self.tick - hold.start_tick) * self.dt:.2f} s",
+                               {"cause": hold.cause.value, "by": by})
 
     def begin(self) -> None:
         """Range of motion, assist gains, then start."""
@@ -140,13 +179,15 @@ class SessionRunner:
         for joint, gain in self.protocol.assist_gains().items():
             if self._send("set_assist_gain", joint, gain).accepted:
                 self.assist[joint] = gain
-        self._send("start")
+        if self._send("start").accepted:
+            self.lifecycle.start()
         self._record_event("started", f"{self.protocol.title} started")
 
     def _apply(self, instruction: Instruction) -> None:
         if instruction.mode is not None:
             self._send("set_mode", int(instruction.mode), instruction.load_torque)
         if instruction.target is not None:
+            self._last_target = np.array(instruction.target, dtype=float)
             self._send("set_setpoint", instruction.target, instruction.velocity)
         if self.simulated_patient and instruction.cue_target is not None:
             self._send("set_patient_cue", instruction.cue_target, instruction.cue_velocity,
@@ -182,11 +223,17 @@ class SessionRunner:
     def _protocol_step(self, row: np.ndarray) -> None:
         if self.protocol.done:
             return
+        hold = self.lifecycle.hold
+        if hold is not None:
+            # the protocol stands still; the session keeps speaking to a device that
+            # may move again (a held setpoint each step keeps its watchdog quiet)
+            if not hold.cause.latching and self._last_target is not None:
+                self._send("set_setpoint", self._last_target, np.zeros(len(self._last_target)))
+            return
         self._view.row = row
-        instruction = self.protocol.step(self.tick * self.dt, self._view)
-        for e in self.protocol.drain_events():
-            self._record_event(e.kind, e.message, {"phase": e.phase,
-                                                   "repetition": e.repetition})
+        instruction = self.protocol.step(self.lifecycle.active_ticks(self.tick) * self.dt,
+                                         self._view)
+        self._record_protocol_events()
         self._apply(instruction)
 
     def _flush_commands(self) -> None:
@@ -236,30 +283,87 @@ class SessionRunner:
     def clear_emergency_stop(self, source: str) -> Ack:
         return self._send("clear_emergency_stop", source)
 
-    def pause(self) -> Ack:
-        return self._send("pause")
+    def pause(self, by: str = "the therapist") -> Ack:
+        ack = self._send("pause")
+        if ack.accepted:
+            self.hold(HoldCause.THERAPIST, f"paused by {by}")
+        return ack
 
-    def resume(self) -> Ack:
-        return self._send("start")
+    def resume(self, by: str = "the therapist", signal_back: bool = True) -> Ack:
+        """End a therapist's, watchdog or lost-device hold. `signal_back`: the device's
+        data flow again (a signal-loss hold resumes only then). A safe stop or an
+        emergency stop is cleared on the device, never resumed."""
+        hold = self.lifecycle.hold
+        if hold is not None and hold.cause.latching:
+            return Ack(False, self.tick, f"resume refused: the device holds after "
+                                         f"{hold.message}; clear it first")
+        if hold is not None and hold.cause.signal_loss and not signal_back:
+            return Ack(False, self.tick, "resume refused: no data from the device yet "
+                                         f"({hold.message})")
+        ack = self._send("start")
+        if ack.accepted:
+            self.release(by)
+        return ack
 
     # ------------------------------------------------------------ the end
 
-    def finish(self, status: str = "completed") -> store.Session:
-        """Stop the device, store the rest of the telemetry and the metrics."""
+    def finish(self, outcome: Outcome | None = None, stopped_by: str = "") -> store.Session:
+        """Stop the device, store the rest of the telemetry and the metrics, end the
+        record with its outcome (by default what the protocol reports). A failure on the
+        way ends it aborted, the error stored as an event: never left running."""
         if self.finished:
             return store.get_session(self.conn, self.session.id)
-        self._send("stop")
-        self.writer.close()
-        self._flush_commands()
+        outcome = outcome or protocol_outcome(self.protocol, stopped_by)
+        try:
+            self._send("stop")
+            self.writer.close()
+            self._flush_commands()
+            self.finished = True
+            telemetry = read_telemetry(self.conn, self.session.id)
+            events = store.list_events(self.conn, self.session.id)
+            metrics = session_metrics(self.info.kind, self.info.joints, telemetry.channels,
+                                      self.dt, events, self.info.model_parameters)
+            for repetition, name, value, bound in refuse_implausible(
+                    metrics, self.info.joints, self.body_mass_kg):
+                of = "the session" if repetition is None else f"repetition {repetition}"
+                self._record_event("implausible", f"{name} of {of} not stored: {value:.1f} "
+                                   f"N·m is beyond the {bound:.0f} N·m plausible for a "
+                                   f"{self.body_mass_kg:g} kg patient",
+                                   {"metric": name, "repetition": repetition,
+                                    "value": value, "bound": bound})
+            for repetition, values in metrics.items():
+                store.record_metrics(self.conn, self.session.id, values, repetition=repetition)
+            self._record_event("finished", f"session {outcome.status}: {outcome.reason}",
+                               {"status": outcome.status})
+            self.lifecycle.end(outcome)
+            return store.end_session(self.conn, self.session.id, outcome.status,
+                                     reason=outcome.reason)
+        except Exception as exc:
+            return self.fail("finishing the session", exc)
+
+    def fail(self, what: str, exc: BaseException) -> store.Session:
+        """End the session aborted because `what` failed, the error stored as an event."""
+        outcome = failure_outcome(what, exc)
         self.finished = True
-        telemetry = read_telemetry(self.conn, self.session.id)
-        events = store.list_events(self.conn, self.session.id)
-        metrics = session_metrics(self.info.kind, self.info.joints, telemetry.channels,
-                                  self.dt, events, self.info.model_parameters)
-        for repetition, values in metrics.items():
-            store.record_metrics(self.conn, self.session.id, values, repetition=repetition)
-        self._record_event("finished", f"session {status}")
-        return store.end_session(self.conn, self.session.id, status)
+        with contextlib.suppress(Exception):
+            self.writer.close()
+        self._record_event("error", outcome.reason, {"error": type(exc).__name__})
+        self.lifecycle.end(outcome)
+        session = store.get_session(self.conn, self.session.id)
+        if session.status != "running":
+            return session
+        return store.end_session(self.conn, self.session.id, outcome.status,
+                                 reason=outcome.reason)
+
+    def abort(self, why: str) -> store.Session:
+        """End the session aborted (the device left, refused to start)."""
+        outcome = Outcome("aborted", why)
+        self.finished = True
+        with contextlib.suppress(Exception):
+            self.writer.close()
+        self._record_event("aborted", why)
+        self.lifecycle.end(outcome)
+        return store.end_session(self.conn, self.session.id, outcome.status, reason=why)
 
 
 def model_parameters(parameters: Any) -> dict[str, float]:

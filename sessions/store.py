@@ -44,8 +44,8 @@ from sessions.process_identity import current_owner, owner_alive
 SEXES = ("male", "female")
 SIDES = ("left", "right", "none")
 DEVICE_KINDS = tuple(DEVICES)  # the registry's kinds
-STATUSES = ("running", "completed", "aborted", "stopped")
-END_STATUSES = ("completed", "aborted", "stopped")
+STATUSES = ("running", "completed", "incomplete", "aborted", "stopped")
+END_STATUSES = ("completed", "incomplete", "aborted", "stopped")
 MASS_RANGE_KG = (20.0, 300.0)
 HEIGHT_RANGE_M = (0.5, 2.5)
 # Channel names that would collide with the first two export columns.
@@ -97,6 +97,9 @@ class Session:
     control_rate_hz: float
     model: dict[str, Any]
     owner: str | None
+    # why the session ended as it did (sessions/lifecycle.py); "" while running
+    # and for sessions stored before schema version 5
+    outcome_reason: str = ""
 
 
 @dataclass(frozen=True)
@@ -719,7 +722,7 @@ def list_devices(conn: sqlite3.Connection) -> list[Device]:
 
 _SESSION_COLUMNS = (
     "id, patient_id, device_id, protocol, seed, status, started_at, ended_at,"
-    " control_rate_hz, model, owner"
+    " control_rate_hz, model, owner, outcome_reason"
 )
 
 
@@ -736,6 +739,7 @@ def _session_from_row(row: tuple[Any, ...]) -> Session:
         control_rate_hz=row[8],
         model=json.loads(row[9]),
         owner=row[10],
+        outcome_reason=row[11] or "",
     )
 
 
@@ -840,19 +844,23 @@ def end_session(
     session_id: int,
     status: str = "completed",
     *,
+    reason: str = "",
     ended_at: datetime | None = None,
 ) -> Session:
-    """Close a running session as completed, stopped or aborted.
+    """Close a running session as completed, incomplete, stopped or aborted, with the
+    reason (what happened and why, sessions/lifecycle.py).
 
     Close its TelemetryWriter first: samples still buffered there are not
     written by this call.
     """
     status = _choice(status, "status", END_STATUSES)
+    reason = _text(reason, "outcome reason", allow_empty=True)
     stamp = _ts(ended_at, "ended_at")
     with transaction(conn):
         session = running_session(conn, session_id, f"end it as {status!r}")
         conn.execute(
-            "UPDATE sessions SET status = ?, ended_at = ? WHERE id = ?", (status, stamp, session.id)
+            "UPDATE sessions SET status = ?, ended_at = ?, outcome_reason = ? WHERE id = ?",
+            (status, stamp, reason, session.id),
         )
         return get_session(conn, session.id)
 

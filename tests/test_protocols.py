@@ -205,7 +205,11 @@ def test_isotonic_gives_up_on_a_patient_who_cannot_lift(conn):
     assert "0 of 1 full sweeps after 2 cued sweeps" in timeout.message
     assert r.metrics["repetitions"] == 0 and not r.of("repetition_end")
     assert timeout.time_s == pytest.approx(r.of("phase")[1].time_s + 2 * 2.0, abs=0.011)
-    assert r.session.status == "completed"  # the protocol ended it, not a safe stop
+    # the protocol gave up short of its goal: incomplete, saying why, not a safe stop
+    assert r.session.status == "incomplete"
+    assert r.session.outcome_reason.startswith("0 of 1 full sweeps after 2 cued sweeps: the "
+                                               "elbow did not cover the range of motion")
+    assert "0 of 1 repetitions done" in r.session.outcome_reason
 
 
 def test_isotonic_counts_only_sweeps_that_reach_the_far_end():
@@ -341,6 +345,9 @@ def test_sit_to_stand_times_out_and_holds(conn):
     assert "legs did not reach its posture" in timeout.message
     assert "holding the present posture" in timeout.message
     assert r.metrics["success"] == 0 and "stand_up_duration" not in r.metrics
+    assert r.session.status == "incomplete" and r.metrics["repetitions"] == 0
+    assert r.session.outcome_reason.startswith("legs did not reach its posture")
+    assert "phase legs, repetition 1; 0 of 1 repetitions done" in r.session.outcome_reason
     # after the timeout the setpoint stays where the body was
     after = r.ch["ankle_setpoint"][timeout.tick + 1:]
     assert np.ptp(after) == 0.0

@@ -158,7 +158,9 @@ class TherapyProtocol:
         self.repetition = 0
         self.completed = 0  # repetitions finished
         self.done = False
-        self.aborted = False
+        self.goal_met = False  # done with every repetition and posture it asked for
+        self.aborted = False  # ended by a safe stop or an emergency stop
+        self.end_reason = ""  # why it ended short of its goal
         self.events: list[ProtocolEvent] = []
 
     # -- hooks ---------------------------------------------------------------
@@ -212,16 +214,26 @@ class TherapyProtocol:
             self.emit("phase", f"phase {phase}")
 
     def finish(self) -> None:
+        """The goal was met."""
         if not self.done:
-            self.done = True
+            self.done = self.goal_met = True
             self.enter("finished")
             self.emit("finished", f"{self.title}: {self.completed} repetitions done")
+
+    def give_up(self, reason: str) -> None:
+        """The goal cannot be met (a posture not reached, a load not lifted): no more
+        motion is asked; the session is incomplete, for `reason`."""
+        if not self.done:
+            self.done = True
+            self.end_reason = reason
+            self.emit("incomplete", f"{self.title} incomplete: {reason}")  # in its phase
 
     def abort(self, reason: str) -> None:
         """The device stopped for safety: no more motion is asked of it."""
         if not self.done:
             self.done = True
             self.aborted = True
+            self.end_reason = reason
             self.enter("stopped")
             self.emit("stopped", f"{self.title} stopped: {reason}")
 

@@ -105,8 +105,11 @@ class Isotonic(SingleJointExercise):
             self.attempt = int(attempt)
             self.ends = self._ends()
         reps = int(self.params["reps"])
-        if self.completed >= reps or self._gave_up():
+        if self.completed >= reps:
             self.finish()
+        elif (reason := self._gave_up()) is not None:
+            self.give_up(reason)
+        if self.done:
             instruction.mode, instruction.load_torque = ControlMode.TORQUE, np.zeros(n)
         start, far = self.ends
         angle, rate = start, 0.0
@@ -138,12 +141,14 @@ class Isotonic(SingleJointExercise):
                           f"before coming within {np.degrees(self.tolerance):.1f}° of "
                           f"{np.degrees(far):.1f}°; not counted")
 
-    def _gave_up(self) -> bool:
+    def _gave_up(self) -> str | None:
+        """Why the exercise stops short of its repetitions, or None while it goes on."""
         reps = int(self.params["reps"])
         limit = MAX_ATTEMPTS * reps
         if self.attempt < limit or (self.out and self.attempt < limit + 1):
-            return False
-        self.emit("timeout", f"{self.completed} of {reps} full sweeps after {limit} cued "
-                  f"sweeps: the {self.joint} did not cover the range of motion against "
-                  f"{abs(self.load):g} N·m; stopping")
-        return True
+            return None
+        reason = (f"{self.completed} of {reps} full sweeps after {limit} cued sweeps: the "
+                  f"{self.joint} did not cover the range of motion against "
+                  f"{abs(self.load):g} N·m")
+        self.emit("timeout", f"{reason}; stopping")
+        return reason

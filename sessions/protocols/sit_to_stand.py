@@ -175,13 +175,14 @@ class SitToStand(TherapyProtocol):
             tau = 0.0
         elif tau > self.state.timeout:
             worst = int(np.argmax(off))
-            self.emit("timeout", f"{self.state.name} did not reach its posture within "
+            reason = (f"{self.state.name} did not reach its posture within "
                       f"{self.state.timeout:.1f} s: the {self.joints[worst]} is at "
                       f"{math.degrees(sample.angle[worst]):.1f}°, "
                       f"{math.degrees(off[worst]):.1f}° from "
                       f"{math.degrees(self.state.goal[worst]):.1f}° (tolerance "
-                      f"{math.degrees(self.tolerance):.1f}°); holding the present posture")
-            self.finish()
+                      f"{math.degrees(self.tolerance):.1f}°)")
+            self.emit("timeout", f"{reason}; holding the present posture")
+            self.give_up(reason)
             return self._hold(sample.angle)
         target, rate = self.state.at(tau)
         return Instruction(target=target, velocity=rate, mode=mode, cue_target=target,
