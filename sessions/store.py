@@ -854,7 +854,7 @@ def end_session(
     written by this call.
     """
     status = _choice(status, "status", END_STATUSES)
-    reason = _text(reason, "outcome reason", allow_empty=True)
+    reason = check_text(reason, "outcome reason", allow_empty=True)
     stamp = _ts(ended_at, "ended_at")
     with transaction(conn):
         session = running_session(conn, session_id, f"end it as {status!r}")
