@@ -56,6 +56,9 @@ class SessionState(Enum):
 
     RUNNING = "running"
     PAUSED = "paused"
+    # held for want of data (the device's watchdog or a lost device): resumed only when
+    # the data flow again and by the therapist, or ended after SIGNAL_LOSS_LIMIT_S
+    NO_DATA = "held: no data"
     EMERGENCY_STOP = "emergency stop"
     SAFE_STOP = "safe stop"
     COMPLETED = "completed"

@@ -11,7 +11,7 @@ from typing import Any
 
 import numpy as np
 
-from server.backend import Notice, SessionError
+from server.backend import Notice
 from server.live_devices import RemoteLiveDevice
 from server.session_manager import SessionManager
 from sessions import store
@@ -143,16 +143,9 @@ class DirectoryBridge:
                                   ("count", rx.count)) if v}
             self.manager.connection_event(event.device_id, kind, event.message,
                                           None if rx is None else rx.first_seq, details)
-            if event.kind == "lost" and self.manager.has_session(event.device_id):
-                # Pause the session: the device holds by its own watchdog if it cannot
-                # hear us either. Off the Zenoh thread, since pausing waits for an ack.
-                threading.Thread(target=self._pause_lost, args=(event.device_id,),
-                                 name=f"lost-{event.device_id}", daemon=True).start()
-
-    def _pause_lost(self, device_id: str) -> None:
-        try:
-            ack = self.manager.pause(device_id, "connection watchdog")
-            if not ack.accepted:
-                log.warning("%s: lost; pause not confirmed: %s", device_id, ack.message)
-        except SessionError as exc:
-            log.warning("%s: lost; %s", device_id, exc)
+            # a lost device's session is held (the device holds by its own watchdog if
+            # it cannot hear us either) until the therapist resumes it (sessions/lifecycle)
+            if event.kind == "lost":
+                self.manager.device_lost(event.device_id, event.message)
+            elif event.kind == "resumed":
+                self.manager.device_back(event.device_id)

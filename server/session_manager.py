@@ -10,11 +10,11 @@
 
 One thread, the session thread, owns the SQLite connection and every SessionRunner (a
 sqlite3 connection belongs to its thread). It takes work from a priority queue: the
-therapist's actions first, then samples in arrival order, so a change of assist or range
-reaches the device within one setpoint period however busy recording is. Slider drags send
-many values: changes to the same setting coalesce and the device gets the latest one.
-The emergency stop does not wait for the queue: it goes to the device from the caller's
-thread at once, and the session thread records it afterwards with the device's ack.
+therapist's actions first, then samples in arrival order. A change of assist or range and
+the emergency stop do not wait for that thread at all (it may be inside a commit): they go
+to the device from the caller's thread at once, and the session thread records them
+afterwards with the device's ack. Slider drags send many values: while one is on its way,
+later changes to the same setting coalesce and the device gets the latest one.
 
 Reading the store for the console (patients, history, exports) opens a short-lived
 connection in the caller's thread (WAL lets readers run beside the writer), so a long
@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import contextlib
 import logging
+import math
 import secrets
 import sqlite3
 import threading
@@ -46,19 +47,19 @@ from server.backend import (
 from server.live_devices import LiveDevice
 from server.recent_telemetry import RECENT_S, RecentTelemetry
 from server.session_queue import (
-    ApplySetting,
     Call,
     DeviceEvent,
     Message,
     Quit,
     RecordEstop,
+    RecordSetting,
     Samples,
     SessionQueue,
 )
 from sessions import store
 from sessions.device_interface import Ack, RunState, SafetyFlag
 from sessions.headless import SETTLE_S
-from sessions.lifecycle import HoldCause
+from sessions.lifecycle import SIGNAL_LOSS_LIMIT_S, HoldCause, Outcome, signal_loss_outcome
 from sessions.protocols import protocol_class
 from sessions.protocols.base import ProtocolError, TherapyProtocol
 from sessions.replay import DEVICE_CLOCK_EVENT, TICK_OFFSET
@@ -203,6 +204,8 @@ class SessionManager:
         self._live: dict[str, _Live] = {}  # device id → running session (session thread writes)
         self._views: dict[str, SessionView] = {}  # device id → last view of its session
         self._outcomes: dict[str, str] = {}  # device id → its last session's outcome reason
+        self._lost: set[str] = set()  # devices whose state batches stopped coming
+        self.signal_loss_limit_s = SIGNAL_LOSS_LIMIT_S
         self._queue = SessionQueue()
         self._pending: dict[tuple[str, str, str], _Pending] = {}
         self._preparing: set[str] = set()
@@ -388,6 +391,7 @@ class SessionManager:
 
     def _flag_events(self, device_id: str, generation: int, first_seq: int,
                      previous: np.ndarray | None, rows: np.ndarray) -> None:
+        device = self._devices.get(device_id)
         """Safety events of a device that sends only its safety word: each flag that comes
         on (or the e-stop or fault going off) becomes an event at the sample it shows in."""
         flags = rows[:, 1].astype(np.int64)
@@ -398,8 +402,12 @@ class SessionManager:
                 if flag == SafetyFlag.WATCHDOG and flags[i] & SafetyFlag.ESTOP:
                     continue  # an e-stopped device is silent on purpose
                 if on & flag:
+                    joint = ""
+                    if flag == SafetyFlag.FAULT and device is not None:
+                        joint, text = fault_message(device.joints, device.channels,
+                                                    device.mechanical_range, rows[i])
                     self.device_event(device_id, generation, first_seq + int(i) - 1,
-                                      SafetyEvent(kind, text))
+                                      SafetyEvent(kind, text, joint))
             if off & (SafetyFlag.ESTOP | SafetyFlag.FAULT):
                 self.device_event(device_id, generation, first_seq + int(i) - 1,
                                   SafetyEvent("cleared", "emergency stop and faults cleared: "
@@ -582,19 +590,51 @@ class SessionManager:
 
     def _coalesced(self, device_id: str, setting: str, args: tuple[Any, ...],
                    changed_by: str) -> Ack:
+        """Send a therapist's change to the device from this thread, so it never waits
+        behind the session thread's store writes; that thread records it afterwards with
+        the device's ack. While one value of a setting is on its way, later ones coalesce:
+        the device gets the latest, and every caller meanwhile its ack."""
         future: Future[Ack] = Future()
         key = (device_id, setting, "")
         with self._lock:
             pending = self._pending.get(key)
-            if pending is None:
+            sender = pending is None
+            if sender:
                 pending = self._pending[key] = _Pending(args, changed_by)
-                self._queue.put(ApplySetting(key))
+            assert pending is not None
             pending.args, pending.changed_by = args, changed_by
             pending.futures.append(future)
+        if sender:
+            self._send_setting(key, pending)
         try:
             return future.result(ACTION_TIMEOUT_S)
         except TimeoutError:
-            raise SessionError("the session thread did not answer in time") from None
+            raise SessionError("the device did not answer in time") from None
+
+    def _send_setting(self, key: tuple[str, str, str], pending: _Pending) -> None:
+        device_id, setting, _ = key
+        while True:
+            with self._lock:
+                args, changed_by, futures = pending.args, pending.changed_by, pending.futures
+                pending.futures = []
+                if not futures:
+                    del self._pending[key]
+                    return
+            live = self._live.get(device_id)
+            try:
+                if live is None:
+                    ack = Ack(False, -1, f"{setting.split('.')[0].replace('_', ' ')} not "
+                                         f"changed: no session is running on {device_id}")
+                else:
+                    ack = live.runner.send_setting(setting, args)
+                    self._queue.put(RecordSetting(device_id, live.runner.session_id, setting,
+                                                  args, ack, changed_by))
+            except Exception as exc:  # the caller hears of it; later values still go
+                for f in futures:
+                    f.set_exception(exc)
+                continue
+            for f in futures:
+                f.set_result(ack)
 
     # ------------------------------------------------------------------ the session thread
 
@@ -624,8 +664,8 @@ class SessionManager:
                     future.set_result(fn(conn))
                 except BaseException as exc:
                     future.set_exception(exc)
-            case ApplySetting(key):
-                self._apply_setting(key)
+            case RecordSetting(device_id, session_id, setting, args, ack, changed_by):
+                self._record_setting(device_id, session_id, setting, args, ack, changed_by)
             case DeviceEvent(device_id, generation, tick, event):
                 live = self._live.get(device_id)
                 if live is None or live.generation != generation:
@@ -651,6 +691,9 @@ class SessionManager:
             runner.holding = True
             live.state = (SessionState.EMERGENCY_STOP if event.kind == "estop"
                           else SessionState.SAFE_STOP)
+        elif event.kind == "watchdog" and not runner.protocol.done:
+            if runner.hold(HoldCause.WATCHDOG, event.message):
+                self._hold_for_signal_loss(live)
         else:
             return
         self._update_view(live)
@@ -762,24 +805,15 @@ class SessionManager:
         self._changed()
         return self._views[device_id]
 
-    def _apply_setting(self, key: tuple[str, str, str]) -> None:
-        with self._lock:
-            pending = self._pending.pop(key)
-        device_id, setting, _ = key
+    def _record_setting(self, device_id: str, session_id: int, setting: str,
+                        args: tuple[Any, ...], ack: Ack, changed_by: str) -> None:
         live = self._live.get(device_id)
-        if live is None:
-            ack = Ack(False, -1, f"{setting.replace('_', ' ')} not changed: no session is "
-                                 f"running on {device_id}")
-        elif setting.startswith("assist_gain."):
-            ack = live.runner.change_assist_gain(*pending.args, changed_by=pending.changed_by)
-        else:
-            ack = live.runner.change_range_of_motion(*pending.args,
-                                                     changed_by=pending.changed_by)
-        if live is not None:
-            self._update_view(live)
-        for future in pending.futures:
-            future.set_result(ack)
-        if live is not None and ack.accepted:
+        if live is None or live.runner.session_id != session_id:
+            # ended meanwhile: the change reached the device, not a session to record in
+            return
+        live.runner.record_setting(setting, args, ack, changed_by)
+        self._update_view(live)
+        if ack.accepted:
             self._changed()
 
     def _run_state(self, conn: sqlite3.Connection, device_id: str, action: str,
@@ -825,18 +859,57 @@ class SessionManager:
         return ack
 
     def _data_flows(self, device_id: str) -> bool:
-        """The device's samples arrive again and it does not hold for want of commands."""
+        """The device's samples arrive (it is not lost, nor gone)."""
         with self._lock:
-            if device_id in self._offline:
-                return False
-        return device_state(self._recent[device_id].latest()) is not DeviceState.CONNECTING
+            return device_id not in self._offline and device_id not in self._lost
 
-    def _finish(self, live: _Live, stopped_by: str = "") -> SessionView:
+    def device_lost(self, device_id: str, message: str) -> None:
+        """No state batch from the device for the lost-device time (any thread): its
+        session, if any, is held (the protocol's clock stops) until the therapist resumes
+        it once the data flow again, or ends incomplete after signal_loss_limit_s."""
+        with self._lock:
+            self._lost.add(device_id)
+        if device_id in self._live:
+            self._queue.put(Call(lambda conn: self._lost_hold(device_id, message), Future()))
+
+    def device_back(self, device_id: str) -> None:
+        """The device's state batches arrive again: its session may be resumed."""
+        with self._lock:
+            self._lost.discard(device_id)
+        self._changed()
+
+    def _lost_hold(self, device_id: str, message: str) -> None:
+        live = self._live.get(device_id)
+        if live is None or live.runner.protocol.done:
+            return
+        if live.runner.hold(HoldCause.LOST_DEVICE, message):
+            self._hold_for_signal_loss(live)
+
+    def _hold_for_signal_loss(self, live: _Live) -> None:
+        """The session waits for data; a timer ends it if they do not come back in time."""
+        live.state = SessionState.NO_DATA
+        hold = live.runner.lifecycle.hold
+        timer = threading.Timer(self.signal_loss_limit_s, lambda: self._queue.put(Call(
+            lambda conn: self._signal_loss_expired(live, hold), Future())))
+        timer.daemon = True
+        timer.start()
+        self._update_view(live)
+        self._changed()
+
+    def _signal_loss_expired(self, live: _Live, hold: Any) -> None:
+        runner = live.runner
+        if self._live.get(live.device_id) is not live or runner.lifecycle.hold is not hold:
+            return  # resumed, or ended, meanwhile
+        outcome = signal_loss_outcome(hold, self.signal_loss_limit_s, runner.protocol)
+        self._finish(live, outcome=outcome)
+
+    def _finish(self, live: _Live, stopped_by: str = "", outcome: Outcome | None = None
+                ) -> SessionView:
         """End a session (in the session thread): stop the device, store metrics and the
         outcome (the runner's: a failure on the way ends it aborted, never running)."""
         runner = live.runner
         try:
-            session = runner.finish(stopped_by=stopped_by)
+            session = runner.finish(outcome, stopped_by=stopped_by)
             live.state = SessionState(session.status)
             self._outcomes[live.device_id] = session.outcome_reason
         finally:
@@ -901,6 +974,29 @@ _FLAG_EVENTS = (
     (SafetyFlag.WATCHDOG, "watchdog", "the device heard nothing from the session in time: "
                                       "it holds the joints where they are"),
 )
+
+
+def fault_message(joints: tuple[str, ...], channels: tuple[str, ...],
+                  mechanical_range: np.ndarray, row: np.ndarray) -> tuple[str, str]:
+    """(joint, message) of a safe stop from a device that sends only its safety word:
+    the joint outside its mechanical range at the sample the fault shows in, with its
+    angle and the range; else each joint's angle and speed then, for the therapist to
+    judge (the device did not say which rule it applied)."""
+    index = {c: k for k, c in enumerate(channels)}
+    found = []
+    for j, name in enumerate(joints):
+        if f"{name}_angle" not in index or f"{name}_velocity" not in index:
+            continue
+        angle = float(row[index[f"{name}_angle"]])
+        lo, hi = (float(v) for v in mechanical_range[j])
+        if not lo <= angle <= hi:
+            return name, (f"safe stop: the {name} at {math.degrees(angle):.1f}° is outside its "
+                          f"mechanical range [{math.degrees(lo):.1f}°, {math.degrees(hi):.1f}°]"
+                          "; the device holds")
+        found.append(f"{name} {math.degrees(angle):.1f}° at "
+                     f"{abs(float(row[index[f'{name}_velocity']])):.2f} rad/s")
+    return "", ("safe stop (the device sent no reason: range, speed or a sensor fault; at that "
+                f"sample {', '.join(found)}); the device holds")
 
 
 def device_state(latest: np.ndarray | None) -> DeviceState:

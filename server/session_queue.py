@@ -37,11 +37,17 @@ class Call:
 
 
 @dataclass(frozen=True)
-class ApplySetting:
-    """The latest pending value of one setting (coalesced while it waited)."""
+class RecordSetting:
+    """A therapist's change the caller already sent to the device (it does not wait for
+    the store): record it with the device's ack."""
 
     priority: ClassVar[Priority] = Priority.ACTION
-    key: tuple[str, str, str]  # device id, setting, ''
+    device_id: str
+    session_id: int  # the session it was sent in
+    setting: str  # 'assist_gain.JOINT' or 'range_of_motion.JOINT'
+    args: tuple[Any, ...]
+    ack: Ack
+    changed_by: str
 
 
 @dataclass(frozen=True)
@@ -81,7 +87,7 @@ class Quit:
     priority: ClassVar[Priority] = Priority.QUIT
 
 
-Message = Call | ApplySetting | RecordEstop | DeviceEvent | Samples | Quit
+Message = Call | RecordSetting | RecordEstop | DeviceEvent | Samples | Quit
 
 
 class SessionQueue:

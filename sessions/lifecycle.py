@@ -173,7 +173,7 @@ def protocol_outcome(protocol: Any, stopped_by: str = "") -> Outcome:
     """What a protocol's end means for the record. `stopped_by`: who or what ended a
     session whose protocol had not finished (the therapist, a shutdown, a time limit)."""
     count = repetitions_done(protocol)
-    where = f"phase {protocol.phase}, repetition {protocol.repetition}"
+    where = f"phase {protocol.ended_in or protocol.phase}, repetition {protocol.repetition}"
     if protocol.goal_met:
         return Outcome("completed", f"{protocol.title}: {count} done")
     if protocol.aborted:
@@ -183,12 +183,12 @@ def protocol_outcome(protocol: Any, stopped_by: str = "") -> Outcome:
     return Outcome("stopped", f"stopped by {stopped_by or 'request'} ({where}; {count} done)")
 
 
-def signal_loss_outcome(hold: Hold, lost_s: float, protocol: Any) -> Outcome:
-    """A watchdog or lost-device hold that outlasted SIGNAL_LOSS_LIMIT_S."""
+def signal_loss_outcome(hold: Hold, limit_s: float, protocol: Any) -> Outcome:
+    """A watchdog or lost-device hold that outlasted its limit (SIGNAL_LOSS_LIMIT_S unless
+    the server was told otherwise)."""
     count = repetitions_done(protocol)
-    return Outcome("incomplete", f"no data for {lost_s:.1f} s ({hold.message}); the session "
-                                 f"ended after the {SIGNAL_LOSS_LIMIT_S:.0f} s limit "
-                                 f"(phase {protocol.phase}; {count} done)")
+    return Outcome("incomplete", f"no data for {limit_s:g} s ({hold.message}); the session "
+                                 f"ended at that limit (phase {protocol.phase}; {count} done)")
 
 
 def failure_outcome(what: str, exc: BaseException) -> Outcome:

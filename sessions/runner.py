@@ -117,12 +117,15 @@ class SessionRunner:
 
     def _send(self, command: str, *args: Any) -> Ack:
         ack: Ack = getattr(self.link, command)(*args)
+        self._log(command, args, ack)
+        return ack
+
+    def _log(self, command: str, args: tuple[Any, ...], ack: Ack) -> None:
         if ack.accepted:
             self._commands.append(store.DeviceCommand(ack.tick, command,
                                                       [_plain(a) for a in args]))
         else:
             self._record_event("refused", ack.message, {"command": command})
-        return ack
 
     def _record_event(self, kind: str, message: str, details: dict[str, Any] | None = None,
                       notify: bool = True) -> None:
@@ -243,36 +246,60 @@ class SessionRunner:
     # ------------------------------------------------------------ the therapist
 
     def change_assist_gain(self, joint: str, gain: float, changed_by: str) -> Ack:
-        old = self.assist.get(joint)
-        if old is None:
-            ack = Ack(False, self.tick, f"assist gain refused: no joint {joint!r}")
-            self._record_event("refused", ack.message, {"by": changed_by})
-            return ack
-        ack = self._send("set_assist_gain", joint, float(gain))
-        if ack.accepted:
-            self.assist[joint] = float(gain)
-            store.record_parameter_change(self.conn, self.session.id, ack.tick, ack.tick * self.dt,
-                                          f"assist_gain.{joint}", old, float(gain), changed_by)
-        return ack
+        return self._change(f"assist_gain.{joint}", (joint, float(gain)), changed_by)
 
     def change_range_of_motion(self, joint: str, low: float, high: float, changed_by: str
                                ) -> Ack:
-        if joint not in self.info.joints:
-            ack = Ack(False, self.tick, f"range of motion refused: no joint {joint!r}")
-            self._record_event("refused", ack.message, {"by": changed_by})
-            return ack
-        j = self.info.joints.index(joint)
-        old = tuple(float(v) for v in self.range_of_motion[j])
-        ack = self._send("set_range_of_motion", j, float(low), float(high))
-        if ack.accepted:
-            self.range_of_motion[j] = (low, high)
-            self.protocol.range_changed(self.range_of_motion)
-            for end, before, after in (("low", old[0], low), ("high", old[1], high)):
-                if before != after:
-                    store.record_parameter_change(
-                        self.conn, self.session.id, ack.tick, ack.tick * self.dt,
-                        f"range_of_motion.{joint}.{end}", before, float(after), changed_by)
+        return self._change(f"range_of_motion.{joint}", (joint, float(low), float(high)),
+                            changed_by)
+
+    def _change(self, setting: str, args: tuple[Any, ...], changed_by: str) -> Ack:
+        ack = self.send_setting(setting, args)
+        self.record_setting(setting, args, ack, changed_by)
         return ack
+
+    def send_setting(self, setting: str, args: tuple[Any, ...]) -> Ack:
+        """Send a therapist's change ('assist_gain.JOINT' with (joint, gain), or
+        'range_of_motion.JOINT' with (joint, low, high)) to the device; refused for a
+        joint it does not have. Records nothing and reads nothing another thread writes,
+        so it may run in the caller's thread (record_setting follows in the runner's)."""
+        name, joint = setting.split(".", 1)
+        if joint not in self.info.joints:
+            return Ack(False, self.tick, f"{name.replace('_', ' ')} refused: no joint "
+                                         f"{joint!r}")
+        if name == "assist_gain":
+            return self.link.set_assist_gain(joint, args[1])
+        return self.link.set_range_of_motion(self.info.joints.index(joint), *args[1:])
+
+    def record_setting(self, setting: str, args: tuple[Any, ...], ack: Ack,
+                       changed_by: str) -> None:
+        """Record a therapist's change with the device's ack: the command at the tick it
+        took effect, the parameter-change log with who made it, or the refusal. The
+        device may have been sent it from another thread (the live console does, so a
+        change never waits for the store)."""
+        name, joint = setting.split(".", 1)
+        if not ack.accepted:
+            self._record_event("refused", ack.message, {"command": f"set_{name}",
+                                                        "by": changed_by})
+            return
+        if name == "assist_gain":
+            self._log("set_assist_gain", (joint, args[1]), ack)
+            old = self.assist[joint]
+            self.assist[joint] = float(args[1])
+            store.record_parameter_change(self.conn, self.session.id, ack.tick, ack.tick * self.dt,
+                                          setting, old, float(args[1]), changed_by)
+            return
+        j = self.info.joints.index(joint)
+        low, high = float(args[1]), float(args[2])
+        self._log("set_range_of_motion", (j, low, high), ack)
+        before = tuple(float(v) for v in self.range_of_motion[j])
+        self.range_of_motion[j] = (low, high)
+        self.protocol.range_changed(self.range_of_motion)
+        for end, old_value, new_value in (("low", before[0], low), ("high", before[1], high)):
+            if old_value != new_value:
+                store.record_parameter_change(
+                    self.conn, self.session.id, ack.tick, ack.tick * self.dt,
+                    f"{setting}.{end}", old_value, new_value, changed_by)
 
     def emergency_stop(self, source: str) -> Ack:
         ack = self._send("emergency_stop", source)

@@ -150,3 +150,35 @@ class ServeProcess:
                 self.proc.wait(10)
                 return None
         return self.proc.returncode
+
+
+class Therapist:
+    """Resumes every session the manager holds for want of data, as the therapist at the
+    console would once the data flow again: a stall of this loaded machine beyond the
+    device's watchdog time holds a live session (sessions/lifecycle.py), and a test about
+    something else must not wait for a click. The hold stays in the session's record."""
+
+    def __init__(self, manager: Any) -> None:
+        self.manager = manager
+        self.resumed = 0
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name="therapist", daemon=True)
+        self._thread.start()
+
+    def _run(self) -> None:
+        from server.backend import SessionError, SessionState
+
+        while not self._stop.wait(0.02):
+            for device in self.manager.devices():
+                view = self.manager.session(device.device_id)
+                if view is None or view.state is not SessionState.NO_DATA:
+                    continue
+                try:
+                    if self.manager.resume(device.device_id, "the test's therapist").accepted:
+                        self.resumed += 1
+                except SessionError:
+                    pass  # ended meanwhile
+
+    def close(self) -> None:
+        self._stop.set()
+        self._thread.join(10)

@@ -26,7 +26,7 @@ from sessions.history import patient_history
 from sessions.replay import replay_session
 from sessions.simulated.device import SimulatedDevice
 from sessions.telemetry import read_telemetry
-from tests.support import processes_naming, wait_until
+from tests.support import Therapist, processes_naming, wait_until
 
 DEG = math.pi / 180
 
@@ -37,7 +37,9 @@ def manager(tmp_path, built_fmus) -> Iterator[tuple[SessionManager, list[Notice]
     notices: list[Notice] = []
     m.on_notice(notices.append)
     m.add_patient("P-01", body_mass_kg=70.0, height_m=1.75, sex="male", affected_side="left")
+    therapist = Therapist(m)
     yield m, notices
+    therapist.close()
     m.close()
 
 
@@ -101,13 +103,24 @@ def test_live_session_changes_are_acked_within_a_setpoint_period_and_logged(mana
 
     time.sleep(2.0)
     before = recent.window(1.0)[:, share].mean()
-    requested_at = device.device.tick_count
-    gain = m.set_assist_gain("el-test", "elbow", 1.0, "therapist A")
-    assert gain.accepted, gain.message
-    # Within one 10 ms setpoint period when the session thread is free (0–10 ticks
-    # measured alone); in a full run the change can wait behind that thread's
-    # once-a-second SQLite commit (synchronous=FULL fsync), measured at 100 ticks.
-    assert 0 <= gain.tick - requested_at <= 250
+    # The change reaches the device without the session thread, here kept busy on
+    # purpose as a long SQLite commit would keep it: the ack comes while it is still
+    # busy, and the session records the change once it is free. (The latency itself is
+    # a timing number: exotwin bench.)
+    busy, free = threading.Event(), threading.Event()
+    blocker = threading.Thread(target=m.call, args=(lambda conn: (busy.set(), free.wait(30)),),
+                               kwargs={"timeout_s": 40})
+    blocker.start()
+    try:
+        assert busy.wait(10)
+        gain = m.set_assist_gain("el-test", "elbow", 1.0, "therapist A")
+        assert gain.accepted, gain.message
+        assert not free.is_set() and device.device.assist_gain[0] == 1.0
+    finally:
+        free.set()
+        blocker.join(40)
+    wait_until(lambda: m.session("el-test").assist == {"elbow": 1.0}, 6,
+               "the session to record the change")
     # the device carries all the static torque now: the patient's share falls
     wait_until(lambda: recent.window(1.0)[:, share].mean() < before - 0.1, 6,
                "the patient's effort share to fall")
@@ -116,7 +129,9 @@ def test_live_session_changes_are_acked_within_a_setpoint_period_and_logged(mana
     wait_until(lambda: angle_now(m) < 50 * DEG, 6, "the forearm low in its sweep")
     rom = m.set_range_of_motion("el-test", "elbow", 20 * DEG, 70 * DEG, "therapist B")
     assert rom.accepted, rom.message
-    assert m.session("el-test").range_of_motion["elbow"] == pytest.approx((20 * DEG, 70 * DEG))
+    # the ack comes from the device; the session's view follows once it is recorded
+    wait_until(lambda: m.session("el-test").range_of_motion["elbow"] == pytest.approx(
+        (20 * DEG, 70 * DEG)), 6, "the session to record the range")
     time.sleep(2.5)  # a full sweep up to the new limit and back
 
     wait_until(lambda: abs(float(m.recent("el-test").latest()[

@@ -68,7 +68,9 @@ NOTIFY = {
     "cleared": ("Cleared", "green"), "started": ("Session started", "blue"),
     "finished": ("Session ended", "green"), "paused": ("Paused", "blue"),
     "resumed": ("Resumed", "blue"), "device": ("Device", "gray"),
-    "stopped": ("Exercise stopped", "orange"),
+    "stopped": ("Exercise stopped", "orange"), "held": ("Session held", "orange"),
+    "incomplete": ("Exercise incomplete", "orange"), "error": ("Session failed", "red"),
+    "implausible": ("Value not stored", "yellow"),
 }
 
 
@@ -601,9 +603,18 @@ class Console:
                 ack = method(device.device_id, who)
                 if not ack.accepted:
                     self._tell(event, f"{action.capitalize()} refused", ack.message, "yellow")
+                elif action == "clear":
+                    self._after_clear(event, device.device_id)
         except SessionError as exc:
             self._tell(event, f"{action.capitalize()} not done", str(exc), "red")
         self._dirty.set()
+
+    def _after_clear(self, event: viser.GuiEvent, device_id: str) -> None:
+        """Say which devices the clear left held: each is released by its own action."""
+        others = latched_elsewhere(self.manager.devices(), device_id)
+        if others:
+            self._tell(event, f"{device_id} cleared", "still held: " + ", ".join(others)
+                       + "; select each device to clear it", "orange")
 
     def _on_estop(self, event: viser.GuiEvent) -> None:
         pressed = time.perf_counter()
@@ -786,7 +797,8 @@ class Console:
         self.start_button.visible = not running
         self.start_button.disabled = device is None or self.sel.protocol is None or device_held
         self.pause_button.visible = running and live.state is SessionState.RUNNING
-        self.resume_button.visible = running and live.state is SessionState.PAUSED
+        self.resume_button.visible = running and live.state in (SessionState.PAUSED,
+                                                                SessionState.NO_DATA)
         self.stop_button.visible = running
         self.clear_button.visible = held or device_held
 
@@ -810,7 +822,13 @@ class Console:
             if patient is not None:
                 parts.append(f"patient **{patient.code}**")
             if view is not None:
-                parts.append(f"last session {view.session_id}: {view.state.label}")
+                reason = f" — {view.outcome_reason}" if view.outcome_reason else ""
+                parts.append(f"last session {view.session_id}: **{view.state.label}**{reason}")
+        others = latched_elsewhere(self.manager.devices(), device.device_id)
+        if others:
+            # one press holds every device: none stays held without a word
+            parts.append("**also held:** " + ", ".join(others)
+                         + " — select each device to clear it")
         pose = self.scene.last_pose if self.scene is not None else None
         if pose is not None and pose.com is not None:  # a device that reports its CoM
             x, y = pose.com
@@ -906,3 +924,9 @@ def _failure_text(launch: DeviceLaunch) -> str:
 
 def start_console(server: viser.ViserServer, manager: ConsoleBackend) -> Console:
     return Console(server, manager).start()
+
+
+def latched_elsewhere(devices: list[DeviceView], selected: str) -> list[str]:
+    """'id (state)' of every device but the selected one that holds until cleared."""
+    return [f"{d.device_id} ({d.state.label})" for d in devices
+            if d.device_id != selected and d.state.held]

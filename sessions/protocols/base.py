@@ -161,6 +161,7 @@ class TherapyProtocol:
         self.goal_met = False  # done with every repetition and posture it asked for
         self.aborted = False  # ended by a safe stop or an emergency stop
         self.end_reason = ""  # why it ended short of its goal
+        self.ended_in = ""  # the phase it was in then
         self.events: list[ProtocolEvent] = []
 
     # -- hooks ---------------------------------------------------------------
@@ -225,7 +226,7 @@ class TherapyProtocol:
         motion is asked; the session is incomplete, for `reason`."""
         if not self.done:
             self.done = True
-            self.end_reason = reason
+            self.end_reason, self.ended_in = reason, self.phase
             self.emit("incomplete", f"{self.title} incomplete: {reason}")  # in its phase
 
     def abort(self, reason: str) -> None:
@@ -233,7 +234,7 @@ class TherapyProtocol:
         if not self.done:
             self.done = True
             self.aborted = True
-            self.end_reason = reason
+            self.end_reason, self.ended_in = reason, self.phase
             self.enter("stopped")
             self.emit("stopped", f"{self.title} stopped: {reason}")
 
