@@ -3,6 +3,7 @@ counting, held samples are not the patient's, outcomes say what happened and why
 
 from __future__ import annotations
 
+import dataclasses
 import re
 from types import SimpleNamespace
 
@@ -128,13 +129,14 @@ def test_a_stalled_sit_to_stand_is_incomplete_with_its_phase_joint_and_values(co
 
 def test_a_failure_while_finishing_ends_the_session_aborted_with_the_error(conn):
     def break_metrics(runner, _device):
-        runner.info.model_parameters = {"no_such_parameter": 1.0}
+        # metrics asked for a joint the telemetry does not have: finishing fails
+        runner.info = dataclasses.replace(runner.info, joints=(*runner.info.joints, "wrist"))
 
     runner = run_headless(conn, "elbow", "isometric", PATIENT, {"reps": 1},
                           on_runner=break_metrics)
     session = store.get_session(conn, runner.session_id)
     assert session.status == "aborted"
-    assert session.outcome_reason.startswith("finishing the session failed: TypeError")
+    assert session.outcome_reason == "finishing the session failed: KeyError: 'wrist_angle'"
     (error,) = store.list_events(conn, session.id, kind="error")
     assert error.message == session.outcome_reason
     assert np.all(np.diff(read_telemetry(conn, session.id).ticks) == 1)
