@@ -383,12 +383,13 @@ class SessionRunner:
                                  reason=outcome.reason)
 
     def abort(self, why: str) -> store.Session:
-        """End the session aborted (the device left, refused to start)."""
+        """End the session aborted (the device left, refused to start); not announced
+        through on_event: the caller says which session ended and why."""
         outcome = Outcome("aborted", why)
         self.finished = True
         with contextlib.suppress(Exception):
             self.writer.close()
-        self._record_event("aborted", why)
+        self._record_event("aborted", why, notify=False)  # the caller announces it
         self.lifecycle.end(outcome)
         return store.end_session(self.conn, self.session.id, outcome.status, reason=why)
 

@@ -104,7 +104,8 @@ def test_foreign_model_parameters_mean_defaults_with_a_notice_never_a_failed_end
     assert [(e.tick, e.message) for e in notices] == [(0, notice)]
     whole = {m.name: m.value for m in metrics if m.repetition is None}
     assert whole["repetitions"] == 1.0
-    assert (events[-1].kind, events[-1].message) == ("finished", "session completed")
+    assert (events[-1].kind, events[-1].message) == (
+        "finished", "session completed: Elbow assist: 1 of 1 repetitions done")
 
 
 def test_a_device_without_an_effort_share_channel_gets_the_servers(spawn, server):
@@ -122,8 +123,17 @@ def test_a_device_without_an_effort_share_channel_gets_the_servers(spawn, server
     assert np.isnan(telemetry.channels["elbow_effort_share"]).all()
     assert telemetry.channels["supply_voltage_v"].tolist() == [1.0] * len(telemetry.ticks)
     whole = {m.name: m.value for m in metrics if m.repetition is None}
-    # the twin's estimate gives the session's share from the recorded motion
-    assert whole["repetitions"] == 1.0 and 0.0 <= whole["effort_share_elbow"] <= 1.0
+    with server.manager.reading() as conn:
+        refused = store.list_events(conn, session_id, kind="implausible")
+    assert whole["repetitions"] == 1.0
+    # the twin's estimate gives the session's share from the recorded motion, unless its
+    # peak is implausible for the patient (the emulator's arm is not the twin's defaults:
+    # 397 N·m at the elbow), and then it is flagged, never stored
+    if any(e.details["metric"] == "peak_human_torque_elbow" and e.details["repetition"] is None
+           for e in refused):
+        assert "effort_share_elbow" not in whole and "peak_human_torque_elbow" not in whole
+    else:
+        assert 0.0 <= whole["effort_share_elbow"] <= 1.0
 
 
 def test_a_restart_with_other_sensors_re_creates_the_receiver(spawn, server):
