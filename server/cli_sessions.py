@@ -18,6 +18,8 @@ from pathlib import Path
 from typing import Any
 
 from fmus.devices import KINDS
+from server.backend import SessionState
+from server.cli_live import exit_code
 from server.config import add_db_argument, add_zenoh_arguments, db_path
 from server.errors import UsageError, user_input
 from sessions import export, store
@@ -149,7 +151,7 @@ def run_command(args: argparse.Namespace) -> int:
         print(f"  {session.outcome_reason}")
         for name, m in metrics.items():
             print(f"  {name:40s} {m['value']:12.4g} {m['unit']}")
-    return 0 if session.status == "completed" else 1
+    return exit_code(SessionState(session.status))  # as a live run's
 
 
 def _live_run(args: argparse.Namespace) -> int:
