@@ -639,8 +639,9 @@ class DeviceCheck:
         latency = estop.device_time - sent_device_t
         self.row("5.1", f"EMERGENCY_STOP takes effect within {ESTOP_WITHIN_S * 1e3:g} ms",
                  "PASS" if latency <= ESTOP_WITHIN_S else "FAIL",
-                 f"{latency * 1e3:.1f} ms after it was sent ({latency * self._rate:.0f} samples; "
-                 "device clock, estimated from the newest batch)", timing=True)
+                 f"{latency * 1e3:.1f} ms after it was sent, ± one batch ("
+                 f"{info.batch_size / self._rate * 1e3:g} ms): the device clock at sending is "
+                 "estimated from the newest batch's arrival", timing=True)
         self._halt_row("4.3", "e-stop", estop.device_time)
         blocked = self.send(CommandType.SETPOINT, ALL_JOINTS, [x for a in a0 for x in (a, 0.0)])
         self.expect("5.2", "while latched: motion → ESTOP_ACTIVE, malformed → MALFORMED", [

@@ -29,7 +29,8 @@ from server.transport import ZenohTransport, free_tcp_port, tcp_endpoint, zenoh_
 REPO = Path(__file__).resolve().parents[1]
 EMULATOR = REPO / "tests" / "external_device_emulator.py"
 BROKEN = REPO / "tests" / "broken_device_emulator.py"
-LIFETIME_S = "60"
+LIFETIME_S = "300"  # a loaded machine can take a minute to start a device process
+APPEAR_S = 120.0  # how long a check waits for its device (or the CLI for its checker)
 ENV = dict(os.environ, PYTHONPATH=str(REPO), PYTHONUNBUFFERED="1")
 
 
@@ -51,7 +52,7 @@ def check(device_argv: list[str], device_id: str) -> list[Row]:
     proc = subprocess.Popen([*device_argv, "--connect", endpoint], stdin=subprocess.DEVNULL,
                             stdout=subprocess.DEVNULL, env=ENV, cwd=REPO)
     try:
-        rows = checker.run(wait_s=30.0)
+        rows = checker.run(wait_s=APPEAR_S)
     finally:
         checker.close()
         transport.close()
@@ -130,20 +131,20 @@ def cli_check(device_argv: list[str], device_id: str) -> tuple[int, dict]:
     endpoint = tcp_endpoint(free_tcp_port())
     checker = subprocess.Popen(
         [sys.executable, "-m", "server.cli", "device-check", "--device-id", device_id,
-         "--zenoh-listen", endpoint, "--json"],
+         "--zenoh-listen", endpoint, "--json", "--wait", str(APPEAR_S)],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=ENV, cwd=REPO)
     progress: queue.Queue[str] = queue.Queue()
     assert checker.stderr is not None
     stderr = checker.stderr
     threading.Thread(target=lambda: [progress.put(line) for line in stderr],
                      daemon=True).start()
-    deadline = time.monotonic() + 30
+    deadline = time.monotonic() + APPEAR_S
     while "waiting up to" not in progress.get(timeout=max(0.1, deadline - time.monotonic())):
         pass
     device = subprocess.Popen([*device_argv, "--connect", endpoint],
                               stdout=subprocess.DEVNULL, env=ENV, cwd=REPO)
     try:
-        out, _ = checker.communicate(timeout=60)
+        out, _ = checker.communicate(timeout=APPEAR_S + 120)
     finally:
         device.kill()
         device.wait(timeout=10)
@@ -184,7 +185,7 @@ def test_a_device_already_up_is_checked_without_the_rules_only_its_start_shows()
         transport = ZenohTransport.open(zenoh_config(connect=[endpoint]))
         checker = DeviceCheck(transport, "chk-up")
         try:
-            rows = checker.run(wait_s=30.0)
+            rows = checker.run(wait_s=APPEAR_S)
         finally:
             checker.close()
             transport.close()
