@@ -141,8 +141,10 @@ class DirectoryBridge:
             details = {} if rx is None else {
                 k: v for k, v in (("first_seq", rx.first_seq), ("last_seq", rx.last_seq),
                                   ("count", rx.count)) if v}
-            self.manager.connection_event(event.device_id, kind, event.message,
-                                          None if rx is None else rx.first_seq, details)
+            # a restarted stream's seqs start afresh: they do not place it in the session
+            at_seq = None if rx is None or kind == "restart" else rx.first_seq
+            self.manager.connection_event(event.device_id, kind, event.message, at_seq,
+                                          details)
             # a lost device's session is held (the device holds by its own watchdog if
             # it cannot hear us either) until the therapist resumes it (sessions/lifecycle)
             if event.kind == "lost":
