@@ -19,6 +19,7 @@ from fmus.devices import KINDS
 from server.cli_sessions import add_parsers
 from server.config import add_db_argument, add_zenoh_arguments
 from server.errors import UsageError, user_input
+from server.zenoh_credentials import add_credentials_arguments
 from sessions.output_file import make_files_private
 
 EXIT_USAGE = 2
@@ -98,6 +99,12 @@ def _device(args: argparse.Namespace) -> int:
     from server.device_host import device_command
 
     return device_command(args)
+
+
+def _zenoh_credentials(args: argparse.Namespace) -> int:
+    from server.zenoh_credentials import credentials_command
+
+    return credentials_command(args)
 
 
 def _bench(args: argparse.Namespace) -> int:
@@ -232,6 +239,14 @@ def build_parser() -> argparse.ArgumentParser:
                     "(limits in §11 of the document). Run it with nobody wearing the device.")
     add_device_check_arguments(check)
     check.set_defaults(handler=_device_check)
+
+    creds = sub.add_parser(
+        "zenoh-credentials", help="Zenoh user/password files for the server and devices",
+        description="Write (or reuse) users.txt, server.json5 and device.json5, each 0600: "
+                    "the server listens with --zenoh-config server.json5 and lets in only "
+                    "peers that log in; a device connects with --zenoh-config device.json5.")
+    add_credentials_arguments(creds)
+    creds.set_defaults(handler=_zenoh_credentials)
 
     bench = sub.add_parser("bench", help="performance numbers (a table; no pass/fail)")
     bench.add_argument("--quick", action="store_true", help="shorter runs")

@@ -26,6 +26,7 @@ import sys
 import threading
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Literal
 
 import viser
@@ -49,6 +50,11 @@ from server.transport import (
     listen_endpoints,
     session_mode,
     tcp_endpoint,
+)
+from server.zenoh_credentials import (
+    credentials_folder_for,
+    ensure_credentials,
+    require_credentials,
 )
 from sessions.demo_patient import ensure_demo_patient
 from twin.console import Console
@@ -130,7 +136,8 @@ def serve(
         with user_input():  # an unknown kind fails before anything starts
             device(kind)
     db = str(db_path(db))
-    zenoh_conf = (zenoh_options or ZenohOptions()).config(allow_remote=allow_remote)
+    zenoh_options = zenoh_options or ZenohOptions()
+    zenoh_conf = zenoh_options.config(allow_remote=allow_remote)
     local_endpoint = _local_endpoint(zenoh_conf, needed=demo and devices == "process")
     listen = listen_endpoints(zenoh_conf)
     with user_input():
@@ -152,12 +159,18 @@ def serve(
         manager = SessionManager(db).start()
         if demo:
             manager.call(ensure_demo_patient)
+        device_config = None
+        if zenoh_options.config_file is None:  # ours: the default is authenticated
+            credentials = ensure_credentials(credentials_folder_for(Path(db)))
+            require_credentials(zenoh_conf, credentials)
+            device_config = credentials.device_config
         transport = ZenohTransport.open(zenoh_conf)
         device_ids: dict[str, str] = {}
         if demo and devices == "process":
             bridge = DirectoryBridge(manager)
             bridge.open(transport)
             simulators = SimulatorProcesses(str(local_endpoint), bridge,
+                                            zenoh_config_file=device_config,
                                             on_change=_reporter(manager, on_device))
             bridge.relaunch = simulators.relaunch
             for kind in demo_kinds:
