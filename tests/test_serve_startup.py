@@ -152,7 +152,8 @@ def test_a_device_that_never_streams_is_stopped_and_reported(tmp_path, built_fmu
         launch = simulators.wait("el-unheard")
         assert launch.state is LaunchState.FAILED
         assert launch.reason == "it sent no telemetry within 5 s"
-        assert reports == [launch]
+        # observers are told right after waiters wake: wait for the report, not race it
+        wait_until(lambda: reports == [launch], 30, "the failure reported to the console")
         assert processes_naming("el-unheard") == []  # stopped, not left running
     finally:
         simulators.close()
