@@ -7,14 +7,13 @@ same protocol:
     FMU where the kind has one: firmware and wearer in C, one fmi3DoStep per
     10-tick batch);
   - the device loop alone, replaying that session's command timeline: the
-    virtual-device FMU against the Python per-tick loop it replaced (kept
-    here only as the baseline), and the bare plant FMU integrating the same
-    simulated time in one fmi3DoStep (the floor: C integration, no control);
+    virtual-device FMU, and the bare plant FMU integrating the same simulated
+    time in one fmi3DoStep (the floor: C integration, no control);
+  - the Python per-tick loop the virtual-device FMUs replaced, measured from
+    the last commit that had it (sessions/bench_baseline.py);
   - the same plant and controller the way a researcher would write them
     without this project: SciPy `solve_ivp` on the model equations between
     control ticks, and a loop calling `fmpy.simulate_fmu` once per tick;
-  - where a control tick's time goes (fmpy calls, controller, supervisor,
-    patient, recording), from a profiled run;
   - the replay time of the recorded session.
 The baselines are slow, so they run for a shorter simulated time and are
 reported per simulated second.
@@ -22,9 +21,7 @@ reported per simulated second.
 
 from __future__ import annotations
 
-import cProfile
 import math
-import pstats
 import tempfile
 import time
 from collections.abc import Callable
@@ -38,11 +35,10 @@ from fmus import elbow as elbow_model
 from fmus.build import fmu_path
 from fmus.devices import DEVICES
 from sessions import store
+from sessions.bench_baseline import BASELINE_COMMIT, BaselineUnavailable, python_loop_factors
 from sessions.headless import run_headless
 from sessions.plant import Plant
 from sessions.replay import rebuild_device, replay_commands, replay_session
-from sessions.simulated.device import SimulatedDevice
-from sessions.simulated.virtual import DESIGNS
 from sessions.telemetry import read_telemetry
 
 
@@ -72,39 +68,11 @@ def headless_factor(kind: str, protocol: str, settings: dict, folder: Path
     return runner.tick / 1000.0, wall, cpu, runner.session_id
 
 
-def tick_profile(kind: str, protocol: str, settings: dict, folder: Path) -> dict[str, float]:
-    """µs per tick in each part of the loop (profiled, so inflated alike)."""
-    conn = store.open_store(folder / f"{kind}-profile.sqlite")
-    patient = _patient(conn)
-    profiler = cProfile.Profile()
-    profiler.enable()
-    runner = run_headless(conn, kind, protocol, patient, settings | {"reps": 1}, seed=1)
-    profiler.disable()
-    stats = pstats.Stats(profiler).stats  # type: ignore[attr-defined]
-    parts = {"fmpy calls": ("plant.py", ("write", "advance", "read")),
-             "device controller": ("physics", ("control", "hold")),
-             "supervisor": ("safety.py", ("check", "clamp_setpoint", "cap_command")),
-             "simulated patient": ("simulated_patient.py", ("torque",)),
-             "recording (SQLite)": ("store.py", ("append",)),
-             "protocol": ("runner.py", ("_apply",)),
-             "whole tick": ("device.py", ("tick",))}
-    out = {}
-    for label, (file_hint, names) in parts.items():
-        total = 0.0
-        for (filename, _, func), (_, _, _, cumulative, _) in stats.items():
-            if func in names and (file_hint in filename or
-                                  (file_hint == "physics" and "simulated/" in filename)):
-                total += cumulative
-        out[label] = total / runner.tick * 1e6
-    conn.close()
-    return out
-
-
 def device_loop_factors(kind: str, session_id: int, folder: Path
                         ) -> dict[str, tuple[float, float]]:
     """Real-time factors (wall, CPU) of the device loop alone, replaying a stored
-    session's command timeline: the kind's simulated device, the Python per-tick loop,
-    and the bare plant FMU's C integration of the same simulated time (one fmi3DoStep)."""
+    session's command timeline: the kind's simulated device and the bare plant FMU's C
+    integration of the same simulated time (one fmi3DoStep)."""
     conn = store.open_store(folder / f"{kind}.sqlite")
     session = store.get_session(conn, session_id)
     commands = store.list_device_commands(conn, session_id)
@@ -113,10 +81,6 @@ def device_loop_factors(kind: str, session_id: int, folder: Path
     model = session.model
     out = {}
     devices = {"device loop": rebuild_device(model)}
-    if kind in DESIGNS:
-        parameters = devices["device loop"].parameters
-        devices["Python per-tick loop (baseline)"] = SimulatedDevice(
-            kind, parameters, devices["device loop"].profile)
     seconds = n / 1000.0
 
     def factors(start: float, cpu: float) -> tuple[float, float]:
@@ -217,12 +181,22 @@ def run_bench(quick: bool = False) -> list[Row]:
             for label, (loop, per_cpu) in device_loop_factors(kind, session_id, folder).items():
                 rows.append(Row(f"{kind}: {label}, real-time factor", loop, "×",
                                 f"replaying the session's commands; {per_cpu:.0f}× per CPU s"))
-            if kind not in DESIGNS:  # a Python device loop: where its tick goes
-                for part, us in tick_profile(kind, protocol, settings, folder).items():
-                    rows.append(Row(f"{kind}: per tick, {part}", us, "µs", "profiled"))
             if kind in REFERENCE_LOOPS:
                 rows += REFERENCE_LOOPS[kind](wall / simulated, quick)
-    return rows
+    return rows + baseline_rows(quick)
+
+
+def baseline_rows(quick: bool) -> list[Row]:
+    """The Python per-tick loop of the last commit that had it, per kind; one row saying
+    why when it cannot be measured here."""
+    what = f"Python per-tick loop (baseline, commit {BASELINE_COMMIT[:10]})"
+    try:
+        measured = python_loop_factors(quick)
+    except BaselineUnavailable as e:
+        return [Row(what, math.nan, "×", str(e))]
+    return [Row(f"{kind}: {what}, real-time factor", wall, "×",
+                f"replaying that commit's headless session; {cpu:.0f}× per CPU s")
+            for kind, (wall, cpu) in measured.items()]
 
 
 def elbow_reference_loops(ours: float, quick: bool) -> list[Row]:
