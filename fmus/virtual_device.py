@@ -10,8 +10,9 @@ the layout of the protocol's state batch (docs/device-protocol.md §4.2) with ev
 field a float64: seq, t, safety flags, run state, then per joint angle, velocity,
 setpoint, device torque, human torque and motor command, then the S sensors.
 
-The wearer's gains and strength are design results (sessions/simulated_patient.py)
-given as parameters; the defaults describe a passive wearer (no torque, no noise).
+The wearer's gains, strength per direction, passive tissue and spasticity are design
+results (sessions/simulated_patient.py) given as parameters; the defaults describe a
+passive wearer (no torque, no tissue, no reflex, no noise).
 """
 
 from __future__ import annotations
@@ -73,8 +74,33 @@ def firmware_variables(n_joints: int, n_sensors: int, mechanical: tuple[tuple[fl
                0.0, 1e4, j),
         _param("wearer_ki", "1", "wearer's integral gain, N·m/(rad·s)", (0.0,) * n_joints,
                0.0, 1e6, j),
-        _param("wearer_capacity", "N.m", "wearer's peak torque per joint", (0.0,) * n_joints,
-               0.0, 1e4, j),
+        _param("wearer_capacity_positive", "N.m", "wearer's maximal voluntary torque per "
+               "joint in its + direction", (0.0,) * n_joints, 0.0, 1e4, j),
+        _param("wearer_capacity_negative", "N.m", "wearer's maximal voluntary torque per "
+               "joint in its − direction (a magnitude)", (0.0,) * n_joints, 0.0, 1e4, j),
+        _param("wearer_passive_stiffness", "N.m/rad", "wearer's passive tissue stiffness about "
+               "the neutral angle", (0.0,) * n_joints, 0.0, 1e4, j),
+        _param("wearer_passive_neutral", "rad", "angle where the passive tissue pulls not",
+               (0.0,) * n_joints, -10.0, 10.0, j),
+        _param("wearer_passive_damping", "N.m.s/rad", "wearer's passive tissue damping",
+               (0.0,) * n_joints, 0.0, 1e4, j),
+        _param("wearer_end_range_low", "rad", "low end of the passive range",
+               (-10.0,) * n_joints, -10.0, 10.0, j),
+        _param("wearer_end_range_high", "rad", "high end of the passive range",
+               (10.0,) * n_joints, -10.0, 10.0, j),
+        _param("wearer_end_range_torque", "N.m", "passive resistance at either end of the "
+               "passive range (rising exponentially)", (0.0,) * n_joints, 0.0, 1e4, j),
+        _param("wearer_end_range_width", "rad", "angle per e-fold rise of the end-range "
+               "resistance", 0.1, 1e-3, 10.0),
+        _param("wearer_stretch_sign", "1", "direction of motion (+1, −1) that stretches the "
+               "spastic muscle; 0: no spasticity", (0.0,) * n_joints, -1.0, 1.0, j),
+        _param("wearer_reflex_catch_angle", "rad", "angle past which a fast stretch catches",
+               (0.0,) * n_joints, -10.0, 10.0, j),
+        _param("wearer_reflex_threshold_velocity", "rad/s", "stretch speed above which the "
+               "stretch reflex resists", (0.0,) * n_joints, 0.0, 100.0, j),
+        _param("wearer_reflex_gain", "N.m.s/rad", "reflex torque per rad/s of stretch above "
+               "the threshold", (0.0,) * n_joints, 0.0, 1e4, j),
+        _param("wearer_reflex_delay", "s", "stretch to reflex torque", 0.03, 0.0, 1.0),
         _param("wearer_intrinsic_share", "1", "share of stiffness and damping without delay",
                0.6, 0.0, 1.0),
         _param("wearer_reaction_delay", "s", "sensing to muscle torque", 0.08, 0.0, 1.0),
@@ -103,8 +129,8 @@ def firmware_variables(n_joints: int, n_sensors: int, mechanical: tuple[tuple[fl
                1.0),
         _input("clear_count", "1", "+1 per clear of the e-stop and faults", 0.0),
         _input("heard_count", "1", "+1 per word from the session (watchdog)", 0.0),
-        _input("cue_active", "1", "1: the wearer follows the cue instead of the setpoint",
-               0.0, 0.0, 1.0),
+        _input("cue_active", "1", "1: the wearer follows the cue instead of the setpoint; "
+               "2: the wearer relaxes (no voluntary torque: a passive test)", 0.0, 0.0, 2.0),
         _input("cue_target", "rad", "what the wearer is asked to follow", initial_angle,
                -10.0, 10.0, j),
         _input("cue_velocity", "rad/s", "its rate", (0.0,) * n_joints, -100.0, 100.0, j),

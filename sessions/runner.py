@@ -193,8 +193,11 @@ class SessionRunner:
             self._last_target = np.array(instruction.target, dtype=float)
             self._send("set_setpoint", instruction.target, instruction.velocity)
         if self.simulated_patient and instruction.cue_target is not None:
+            # `relaxed` only when asked: the device protocol's cue has no such field yet,
+            # so only in-process simulated devices take it (sessions/assessments/)
+            relaxed = (True,) if instruction.cue_relaxed else ()
             self._send("set_patient_cue", instruction.cue_target, instruction.cue_velocity,
-                       instruction.cue_push, self.protocol.completed)
+                       instruction.cue_push, self.protocol.completed, *relaxed)
 
     # ------------------------------------------------------------ samples
 

@@ -45,6 +45,30 @@ class PatientProfile:
     noise_time_constant: float = 0.05  # s, the noise is low-pass (Ornstein–Uhlenbeck)
     fatigue_per_repetition: float = 0.01  # fraction of strength lost per repetition
     seed: int = 0
+    # What the assessments measure (the defaults add nothing: a wearer as before).
+    # Maximal voluntary torque by direction, as fractions of the joint's healthy peak
+    # (× strength, × affected_strength on the affected side).
+    flexion_strength: float = 1.0
+    extension_strength: float = 1.0
+    # Passive tissue of every joint, in the device's joint angles: elastic about the
+    # neutral angle, viscous, and rising exponentially (e-fold per end_range_width_deg)
+    # to end_range_torque at either end of the passive range.
+    passive_stiffness: float = 0.0  # N·m/rad
+    passive_neutral_deg: float = 0.0
+    passive_damping: float = 0.0  # N·m·s/rad
+    passive_low_deg: float = -360.0
+    passive_high_deg: float = 360.0
+    end_range_torque: float = 0.0  # N·m
+    end_range_width_deg: float = 5.0
+    # Spasticity of one joint's muscle (on the affected side if there is one): stretched
+    # by `spastic_stretch` faster than the threshold past the catch angle, it resists
+    # with reflex_gain per rad/s above the threshold, reflex_delay after the stretch.
+    spastic_joint: str = ""
+    spastic_stretch: Literal["flexion", "extension"] = "extension"
+    reflex_catch_deg: float = 0.0
+    reflex_threshold_dps: float = 0.0
+    reflex_gain: float = 0.0  # N·m·s/rad
+    reflex_delay: float = 0.03  # s
 
     def __post_init__(self) -> None:
         checks = {
@@ -54,6 +78,15 @@ class PatientProfile:
             "noise_torque": (self.noise_torque, 0.0, 50.0),
             "noise_time_constant": (self.noise_time_constant, 1e-4, 10.0),
             "fatigue_per_repetition": (self.fatigue_per_repetition, 0.0, 0.5),
+            "flexion_strength": (self.flexion_strength, 0.0, 2.0),
+            "extension_strength": (self.extension_strength, 0.0, 2.0),
+            "passive_stiffness": (self.passive_stiffness, 0.0, 1e4),
+            "passive_damping": (self.passive_damping, 0.0, 1e4),
+            "end_range_torque": (self.end_range_torque, 0.0, 1e4),
+            "end_range_width_deg": (self.end_range_width_deg, 0.1, 500.0),
+            "reflex_threshold_dps": (self.reflex_threshold_dps, 0.0, 5000.0),
+            "reflex_gain": (self.reflex_gain, 0.0, 1e4),
+            "reflex_delay": (self.reflex_delay, 0.0, 1.0),
         }
         for name, (value, lo, hi) in checks.items():
             if not lo <= value <= hi:
@@ -61,6 +94,12 @@ class PatientProfile:
         if self.affected_side not in ("left", "right", "none"):
             raise ValueError(f"affected_side must be left, right or none, "
                              f"not {self.affected_side!r}")
+        if not self.passive_low_deg < self.passive_high_deg:
+            raise ValueError(f"passive_low_deg = {self.passive_low_deg} must be below "
+                             f"passive_high_deg = {self.passive_high_deg}")
+        if self.spastic_stretch not in ("flexion", "extension"):
+            raise ValueError(f"spastic_stretch must be flexion or extension, "
+                             f"not {self.spastic_stretch!r}")
 
 
 def joint_capacity(profile: PatientProfile, joint: str, sides: tuple[str, ...]) -> float:
@@ -70,6 +109,47 @@ def joint_capacity(profile: PatientProfile, joint: str, sides: tuple[str, ...]) 
         share = profile.affected_strength if side == profile.affected_side else 1.0
         total += HEALTHY_MAX_TORQUE[joint] * profile.strength * share
     return total
+
+
+def maximal_voluntary_torque(profile: PatientProfile, joint: str, sides: tuple[str, ...],
+                             direction: str) -> float:
+    """The patient's maximal voluntary torque (N·m) at a joint spanning `sides`, in
+    'flexion' or 'extension'."""
+    share = profile.flexion_strength if direction == "flexion" else profile.extension_strength
+    return joint_capacity(profile, joint, sides) * share
+
+
+def tissue_parameters(profile: PatientProfile, joints: tuple[str, ...],
+                      sides: tuple[tuple[str, ...], ...], flexion_sign: float
+                      ) -> dict[str, list[float] | float]:
+    """The virtual device's wearer parameters for strength by direction, passive tissue
+    and spasticity (fmus/virtual_device.py), from the profile. `flexion_sign`: the sign
+    of a joint angle's change in flexion on the device."""
+    flexion = [maximal_voluntary_torque(profile, j, s, "flexion")
+               for j, s in zip(joints, sides, strict=True)]
+    extension = [maximal_voluntary_torque(profile, j, s, "extension")
+                 for j, s in zip(joints, sides, strict=True)]
+    n = len(joints)
+    stretch = flexion_sign if profile.spastic_stretch == "flexion" else -flexion_sign
+    spastic = [float(j == profile.spastic_joint and (profile.affected_side == "none"
+                                                     or profile.affected_side in s))
+               for j, s in zip(joints, sides, strict=True)]
+    return {
+        "wearer_capacity_positive": flexion if flexion_sign > 0 else extension,
+        "wearer_capacity_negative": extension if flexion_sign > 0 else flexion,
+        "wearer_passive_stiffness": [profile.passive_stiffness] * n,
+        "wearer_passive_neutral": [np.radians(profile.passive_neutral_deg)] * n,
+        "wearer_passive_damping": [profile.passive_damping] * n,
+        "wearer_end_range_low": [np.radians(profile.passive_low_deg)] * n,
+        "wearer_end_range_high": [np.radians(profile.passive_high_deg)] * n,
+        "wearer_end_range_torque": [profile.end_range_torque] * n,
+        "wearer_end_range_width": float(np.radians(profile.end_range_width_deg)),
+        "wearer_stretch_sign": [stretch * k for k in spastic],
+        "wearer_reflex_catch_angle": [np.radians(profile.reflex_catch_deg)] * n,
+        "wearer_reflex_threshold_velocity": [np.radians(profile.reflex_threshold_dps)] * n,
+        "wearer_reflex_gain": [profile.reflex_gain * k for k in spastic],
+        "wearer_reflex_delay": profile.reflex_delay,
+    }
 
 
 @dataclass

@@ -40,12 +40,25 @@ const char *device_initialize(ModelData *m) {
         .noise_time_constant = V(wearer_noise_time_constant),
         .delay_ticks = (int)(delay + 0.5),
         .dt = dt,
+        .end_range_width = V(wearer_end_range_width),
+        .reflex_delay_ticks = (int)(V(wearer_reflex_delay) / dt + 0.5),
     };
     for (int j = 0; j < n; j++) {
         wearer.kp[j] = A(wearer_kp)[j];
         wearer.kd[j] = A(wearer_kd)[j];
         wearer.ki[j] = A(wearer_ki)[j];
-        wearer.capacity[j] = A(wearer_capacity)[j];
+        wearer.capacity_positive[j] = A(wearer_capacity_positive)[j];
+        wearer.capacity_negative[j] = A(wearer_capacity_negative)[j];
+        wearer.passive_stiffness[j] = A(wearer_passive_stiffness)[j];
+        wearer.passive_neutral[j] = A(wearer_passive_neutral)[j];
+        wearer.passive_damping[j] = A(wearer_passive_damping)[j];
+        wearer.end_range_low[j] = A(wearer_end_range_low)[j];
+        wearer.end_range_high[j] = A(wearer_end_range_high)[j];
+        wearer.end_range_torque[j] = A(wearer_end_range_torque)[j];
+        wearer.stretch_sign[j] = A(wearer_stretch_sign)[j];
+        wearer.reflex_catch_angle[j] = A(wearer_reflex_catch_angle)[j];
+        wearer.reflex_threshold_velocity[j] = A(wearer_reflex_threshold_velocity)[j];
+        wearer.reflex_gain[j] = A(wearer_reflex_gain)[j];
     }
     problem = fw_device_init(&m->fw, n, device_sensors(), dt, &controller,
                              (const double(*)[2])mechanical, cap, A(speed_cap),

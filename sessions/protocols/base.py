@@ -87,6 +87,7 @@ class Instruction:
     cue_target: np.ndarray | None = None  # what the patient is asked to follow (rad)
     cue_velocity: np.ndarray | None = None  # rad/s
     cue_push: np.ndarray | None = None  # N·m of voluntary effort asked
+    cue_relaxed: bool = False  # the patient is asked to relax (a passive test)
 
 
 @dataclass(frozen=True)

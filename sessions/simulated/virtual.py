@@ -37,7 +37,7 @@ from sessions.simulated_patient import (
     INTRINSIC_SHARE,
     MuscleGains,
     PatientProfile,
-    joint_capacity,
+    tissue_parameters,
 )
 
 CONTROL_PERIOD = vd.CONTROL_PERIOD
@@ -118,13 +118,13 @@ def telemetry_channels(joints: tuple[str, ...], sensors: tuple[str, ...]) -> tup
 
 
 def wearer_parameters(profile: PatientProfile, joints: tuple[str, ...],
-                      sides: tuple[tuple[str, ...], ...], inertia: np.ndarray
-                      ) -> dict[str, Any]:
+                      sides: tuple[tuple[str, ...], ...], inertia: np.ndarray,
+                      flexion_sign: float) -> dict[str, Any]:
     """The simulated wearer's FMU parameters from their profile (the design side)."""
     gains = MuscleGains.for_limb(np.asarray(inertia, float), profile.reaction_delay)
-    capacity = [joint_capacity(profile, j, s) for j, s in zip(joints, sides, strict=True)]
-    return {"wearer_kp": gains.kp, "wearer_kd": gains.kd, "wearer_ki": gains.ki,
-            "wearer_capacity": capacity, "wearer_intrinsic_share": INTRINSIC_SHARE,
+    return tissue_parameters(profile, joints, sides, flexion_sign) | {
+            "wearer_kp": gains.kp, "wearer_kd": gains.kd, "wearer_ki": gains.ki,
+            "wearer_intrinsic_share": INTRINSIC_SHARE,
             "wearer_reaction_delay": profile.reaction_delay,
             "wearer_noise_torque": profile.noise_torque,
             "wearer_noise_time_constant": profile.noise_time_constant,
@@ -195,7 +195,8 @@ class VirtualDevice:
                                   dataclasses.asdict(self.parameters).items()
                                   if k in self._variables}
         values |= wearer_parameters(self.profile, self.joints, design.sides(self.options),
-                                    design.joint_inertia(self.parameters))
+                                    design.joint_inertia(self.parameters),
+                                    device_spec(self.kind).flexion_sign)
         values |= design.controller(self.parameters)
         # options naming firmware parameters override their defaults (e.g. speed_cap)
         values |= {k: v for k, v in self.options.items() if k in self._variables}
@@ -366,9 +367,11 @@ class VirtualDevice:
         return Ack(True, self.tick_count)
 
     def set_patient_cue(self, target: Any, velocity: Any = None, push: Any = None,
-                        completed: int | None = None) -> Ack:
+                        completed: int | None = None, relaxed: bool = False) -> Ack:
         """What the simulated wearer is asked to do: follow `target` (rad, rad/s) and push
-        with `push` (N·m); `completed` repetitions so far set their fatigue."""
+        with `push` (N·m); `completed` repetitions so far set their fatigue. `relaxed`:
+        they put no voluntary torque at all (a passive test); only their tissue and
+        reflexes resist."""
         if completed is not None:
             if completed < 0:
                 return self._refuse("cue refused: completed repetitions must be >= 0")
@@ -382,7 +385,7 @@ class VirtualDevice:
         self._write("cue_target", target_v)
         self._write("cue_velocity", velocity_v)
         self._write("cue_push", push_v)
-        self._write("cue_active", 1.0)
+        self._write("cue_active", 2.0 if relaxed else 1.0)
         return Ack(True, self.tick_count)
 
     def set_assist_gain(self, joint: int | str, gain: float) -> Ack:

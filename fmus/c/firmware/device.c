@@ -77,7 +77,10 @@ static void apply_commands(FwDevice *d, const FwCommands *c) {
         }
         d->setpoint_tick = d->tick;
     }
-    if (d->has_wearer) d->wearer.repetitions_done = c->repetitions_done;
+    if (d->has_wearer) {
+        d->wearer.repetitions_done = c->repetitions_done;
+        fw_wearer_relax(&d->wearer, c->cue_active >= 1.5); /* 2: relaxed (fmus/virtual_device.py) */
+    }
 }
 
 /* After the checks: a START that comes with the session's word ends a watchdog

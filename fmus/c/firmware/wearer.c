@@ -10,6 +10,15 @@ const char *fw_wearer_init(FwWearer *w, int n, const FwWearerParameters *p,
         return "wearer: the reaction delay must be 0 to 1000 control periods";
     if (!(p->noise_time_constant > 0) || !(p->dt > 0))
         return "wearer: noise time constant and control period must be positive";
+    if (p->reflex_delay_ticks < 0 || p->reflex_delay_ticks > FW_MAX_DELAY_TICKS)
+        return "wearer: the reflex delay must be 0 to 1000 control periods";
+    if (!(p->end_range_width > 0)) return "wearer: the end-range width must be positive";
+    for (int j = 0; j < n; j++) {
+        if (p->stretch_sign[j] != 0.0 && p->stretch_sign[j] != 1.0 && p->stretch_sign[j] != -1.0)
+            return "wearer: the stretch sign must be -1, 0 or 1";
+        if (!(p->end_range_low[j] < p->end_range_high[j]))
+            return "wearer: the passive range's low end must be below its high end";
+    }
     memset(w, 0, sizeof *w);
     w->p = *p;
     w->n = n;
@@ -24,11 +33,38 @@ double fw_wearer_fatigue(const FwWearer *w) {
     return left > 0.0 ? left : 0.0;
 }
 
+void fw_wearer_relax(FwWearer *w, int relaxed) {
+    if (relaxed && !w->relaxed)
+        for (int j = 0; j < w->n; j++) w->integral[j] = 0.0;
+    w->relaxed = relaxed;
+}
+
+/* e^x, its argument capped: far past a stop the tissue's torque stays finite */
+static double rise(double x) { return exp(x < 30.0 ? x : 30.0); }
+
+/* Tissue and reflex torque of joint j (N·m): `angle`, `velocity` now, the
+ * reflex on `sensed` (angle, velocity one reflex delay ago). */
+static double involuntary(const FwWearerParameters *p, int j, double angle, double velocity,
+                          const double *sensed) {
+    double w = p->end_range_width;
+    double tau = -p->passive_stiffness[j] * (angle - p->passive_neutral[j]) -
+                 p->passive_damping[j] * velocity -
+                 p->end_range_torque[j] * (rise((angle - p->end_range_high[j]) / w) -
+                                           rise((p->end_range_low[j] - angle) / w));
+    double sign = p->stretch_sign[j];
+    double stretch_speed = sign * sensed[1];
+    if (sign != 0.0 && stretch_speed > p->reflex_threshold_velocity[j] &&
+        sign * (sensed[0] - p->reflex_catch_angle[j]) >= 0.0)
+        tau -= sign * p->reflex_gain[j] * (stretch_speed - p->reflex_threshold_velocity[j]);
+    return tau;
+}
+
 void fw_wearer_torque(FwWearer *w, const double angle[], const double velocity[],
                       const double target[], const double target_velocity[],
                       const double static_torque[], const double push[], double out[]) {
     const FwWearerParameters *p = &w->p;
-    int len = p->delay_ticks + 1;
+    /* the ring holds the longer of the two delays */
+    int len = (p->delay_ticks > p->reflex_delay_ticks ? p->delay_ticks : p->reflex_delay_ticks) + 1;
     if (!w->filled) { /* before the first delay has passed, the past is now */
         for (int k = 0; k < len; k++)
             for (int j = 0; j < w->n; j++) {
@@ -46,17 +82,24 @@ void fw_wearer_torque(FwWearer *w, const double angle[], const double velocity[]
     w->pos = (w->pos + 1) % len;
     double fatigue = fw_wearer_fatigue(w);
     double now = p->intrinsic_share, late = 1.0 - p->intrinsic_share;
+    int seen_at = ((w->pos - 1 - p->delay_ticks) % len + len) % len;
+    int reflex_at = ((w->pos - 1 - p->reflex_delay_ticks) % len + len) % len;
     for (int j = 0; j < w->n; j++) {
-        const double *seen = w->ring[w->pos][j];
+        const double *seen = w->ring[seen_at][j];
         w->noise[j] = w->decay * w->noise[j] + w->kick * fw_rng_normal(&w->rng);
+        double passive = involuntary(p, j, angle[j], velocity[j], w->ring[reflex_at][j]);
+        if (w->relaxed) {
+            out[j] = passive + w->noise[j];
+            continue;
+        }
         double error = target[j] - seen[0];
         double raw = seen[2] + now * p->kp[j] * (target[j] - angle[j]) +
                      now * p->kd[j] * (target_velocity[j] - velocity[j]) +
                      late * p->kp[j] * error + late * p->kd[j] * (target_velocity[j] - seen[1]) +
                      p->ki[j] * w->integral[j] + push[j];
-        double limit = p->capacity[j] * fatigue;
-        double saturated = raw < -limit ? -limit : (raw > limit ? limit : raw);
+        double high = p->capacity_positive[j] * fatigue, low = -p->capacity_negative[j] * fatigue;
+        double saturated = raw < low ? low : (raw > high ? high : raw);
         if (saturated == raw || (error > 0) != (raw > 0)) w->integral[j] += error * p->dt;
-        out[j] = saturated + w->noise[j];
+        out[j] = saturated + passive + w->noise[j];
     }
 }

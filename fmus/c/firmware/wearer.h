@@ -11,6 +11,23 @@
  * how a person learns the share of the load the device carries: at rest it
  * settles the wearer's torque at (1 − k_g) g(θ) (seed 000 eq. 23–24).
  *
+ * What strength, range and spasticity tests measure is added on top of
+ * the voluntary torque, unlimited by strength and unfatigued (tissue and
+ * reflex are not willed):
+ *   - the maximal voluntary torque differs by direction (capacity_positive
+ *     in the joint's + direction, capacity_negative in its −);
+ *   - passive tissue: elastic about a neutral angle, viscous, and an
+ *     exponential rise towards each end of the passive range, which is
+ *     end_range_torque at end_range_low/high and grows e-fold every
+ *     end_range_width;
+ *   - a spastic stretch reflex: when the muscle stretched by motion in
+ *     stretch_sign's direction is stretched faster than the threshold
+ *     velocity past the catch angle (as sensed one reflex delay ago), it
+ *     resists with reflex_gain · (stretch speed − threshold) — the catch
+ *     of the Tardieu scale, absent in slow stretches.
+ * A relaxed wearer (fw_wearer_relax) puts no voluntary torque: only the
+ * tissue, the reflex and the motor noise remain (a passive test).
+ *
  * The gains and strengths come from the design side (Python:
  * sessions/simulated_patient.py); this file is only the per-tick law. */
 #ifndef FW_WEARER_H
@@ -23,7 +40,21 @@
 
 typedef struct {
     double kp[FW_MAX_JOINTS], kd[FW_MAX_JOINTS], ki[FW_MAX_JOINTS]; /* N·m/rad, N·m·s/rad, N·m/(rad·s) */
-    double capacity[FW_MAX_JOINTS];  /* N·m at full strength */
+    double capacity_positive[FW_MAX_JOINTS]; /* N·m at full strength, in the + direction */
+    double capacity_negative[FW_MAX_JOINTS]; /* N·m at full strength, in the − direction */
+    /* passive tissue */
+    double passive_stiffness[FW_MAX_JOINTS]; /* N·m/rad about passive_neutral */
+    double passive_neutral[FW_MAX_JOINTS];   /* rad */
+    double passive_damping[FW_MAX_JOINTS];   /* N·m·s/rad */
+    double end_range_low[FW_MAX_JOINTS], end_range_high[FW_MAX_JOINTS]; /* rad */
+    double end_range_torque[FW_MAX_JOINTS];  /* N·m at either end of the passive range */
+    double end_range_width;                  /* rad per e-fold rise */
+    /* spastic stretch reflex */
+    double stretch_sign[FW_MAX_JOINTS];      /* +1, −1: motion that stretches; 0: none */
+    double reflex_catch_angle[FW_MAX_JOINTS];         /* rad */
+    double reflex_threshold_velocity[FW_MAX_JOINTS];  /* rad/s of stretch */
+    double reflex_gain[FW_MAX_JOINTS];                /* N·m·s/rad above the threshold */
+    int reflex_delay_ticks;                  /* sensing to reflex torque */
     double intrinsic_share;          /* of kp and kd acting without delay */
     double fatigue_per_repetition;   /* fraction of strength per repetition */
     double noise_torque;             /* N·m, standard deviation */
@@ -43,12 +74,16 @@ typedef struct {
     double integral[FW_MAX_JOINTS];
     double noise[FW_MAX_JOINTS];
     double repetitions_done;
+    int relaxed;                     /* 1: no voluntary torque (a passive test) */
     FwRng rng;
 } FwWearer;
 
 /* Returns NULL, or what is wrong with the parameters. */
 const char *fw_wearer_init(FwWearer *w, int n, const FwWearerParameters *p, unsigned long long seed);
 double fw_wearer_fatigue(const FwWearer *w);
+/* 1: the wearer relaxes from this tick on (their learnt share is forgotten);
+ * 0: they take part again. */
+void fw_wearer_relax(FwWearer *w, int relaxed);
 /* The wearer's joint torques (N·m) for this tick. */
 void fw_wearer_torque(FwWearer *w, const double angle[], const double velocity[],
                       const double target[], const double target_velocity[],
