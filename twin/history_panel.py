@@ -1,0 +1,95 @@
+"""The History tab: the selected patient's sessions, a metric's trend and CSV exports."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import viser
+
+from sessions import export, store
+from sessions.history import patient_history
+from twin.notifications import tell
+from twin.page import Page
+from twin.plots import empty_figure, sessions_table, trend_figure, trend_summary
+
+
+class HistoryPanel:
+    def __init__(self, page: Page, tabs: viser.GuiTabGroupHandle) -> None:
+        self.page = page
+        gui = page.server.gui
+        self._sessions: dict[str, int] = {}
+        self._trends: dict[str, Any] = {}
+        with tabs.add_tab("History", viser.Icon.HISTORY):
+            self.table_md = gui.add_markdown("_Pick a patient._")
+            self.metric_dropdown = gui.add_dropdown("Metric", ("–",))
+            self.trend_md = gui.add_markdown("")
+            self.trend_plot = gui.add_plotly(empty_figure("No sessions yet"), aspect=1.6)
+            self.export_session = gui.add_dropdown("Session to export", ("–",))
+            self.export_telemetry = gui.add_button("Telemetry CSV", icon=viser.Icon.DOWNLOAD)
+            self.export_metrics = gui.add_button("Metrics CSV", icon=viser.Icon.DOWNLOAD)
+            self.export_history = gui.add_button("Patient history CSV", icon=viser.Icon.DOWNLOAD)
+        self.metric_dropdown.on_update(lambda e: self._show_trend())
+        self.export_telemetry.on_click(lambda e: self._export(e, "telemetry"))
+        self.export_metrics.on_click(lambda e: self._export(e, "metrics"))
+        self.export_history.on_click(lambda e: self._export(e, "history"))
+
+    def refresh(self) -> None:
+        """Reads the store: call it on the page's worker, not on a callback thread."""
+        page = self.page
+        patient_id = page.sel.patient_id
+        if patient_id is None:
+            return
+        with page.manager.reading() as conn:
+            history = patient_history(conn, patient_id)
+        with page.lock:
+            page.set_text(self.table_md, f"**Sessions of {history.patient.code}**\n\n"
+                                         + sessions_table(history))
+            self._trends = dict(history.trends)
+            metrics = tuple(history.trends) or ("–",)
+            if tuple(self.metric_dropdown.options) != metrics:
+                keep = self.metric_dropdown.value
+                self.metric_dropdown.options = metrics
+                preferred = next((m for m in metrics if m.startswith("effort_share")),
+                                 metrics[0])
+                self.metric_dropdown.value = keep if keep in metrics else preferred
+            sessions = {f"{s.session.id} · {s.session.started_at:%Y-%m-%d %H:%M} · "
+                        f"{s.session.protocol} · {s.session.status}": s.session.id
+                        for s in reversed(history.sessions)}
+            self._sessions = sessions
+            options = tuple(sessions) or ("–",)
+            if tuple(self.export_session.options) != options:
+                self.export_session.options = options
+                self.export_session.value = options[0]
+        self._show_trend()
+
+    def _show_trend(self) -> None:
+        trend = self._trends.get(self.metric_dropdown.value)
+        self.page.set_text(self.trend_md, "" if trend is None else trend_summary(trend))
+        self.trend_plot.figure = trend_figure(trend) if trend is not None else \
+            empty_figure("No sessions with metrics yet")
+
+    def _export(self, event: viser.GuiEvent, what: str) -> None:
+        client = event.client
+        patient = self.page.patient()
+        if client is None or patient is None:
+            return
+        session_id = self._sessions.get(self.export_session.value)
+        try:
+            with self.page.manager.reading() as conn:
+                if what == "history":
+                    text = export.patient_history_csv(conn, patient.id)
+                    name = f"{patient.code}_history.csv"
+                elif session_id is None:
+                    tell(event, "Nothing to export", "this patient has no session yet",
+                         "yellow")
+                    return
+                elif what == "telemetry":
+                    text = export.telemetry_csv(conn, session_id)
+                    name = f"{patient.code}_session{session_id}_telemetry.csv"
+                else:
+                    text = export.metrics_csv(conn, session_id)
+                    name = f"{patient.code}_session{session_id}_metrics.csv"
+        except store.StoreError as exc:
+            tell(event, "Export failed", str(exc), "red")
+            return
+        client.send_file_download(name, (text or "").encode("utf-8"), save_immediately=True)

@@ -1,0 +1,108 @@
+"""The Assist & range tab: k_g and the allowed range of each joint of the selected
+device, changed live during a session and shown as the device confirmed them."""
+
+from __future__ import annotations
+
+import math
+import time
+from typing import Any
+
+import viser
+
+from server.backend import DeviceView, SessionView
+from twin.labels import joint_label
+from twin.notifications import tell
+from twin.page import Page, who
+
+IDLE_NOTE = "_Start a session to adjust assist and range._"
+# a control the therapist moved less than this ago keeps their value, not the device's
+TYPING_GRACE_S = 1.0
+
+
+class LiveControls:
+    def __init__(self, page: Page, tabs: viser.GuiTabGroupHandle) -> None:
+        self.page = page
+        self.tab = tabs.add_tab("Assist & range", viser.Icon.ADJUSTMENTS)
+        with self.tab:
+            self.note = page.server.gui.add_markdown(IDLE_NOTE, order=0)
+        self._assist: dict[str, Any] = {}
+        self._range: dict[str, Any] = {}
+
+    def build(self, device: DeviceView, view: SessionView | None) -> None:
+        """k_g and range controls for the device's joints, set to the session's values."""
+        page = self.page
+        gui = page.server.gui
+        with page.lock:
+            for handle in (*self._assist.values(), *self._range.values()):
+                handle.remove()
+            self._assist, self._range = {}, {}
+            with self.tab:
+                for j, joint in enumerate(device.joints):
+                    label = joint_label(device.kind, joint)
+                    gain = 0.0 if view is None else view.assist.get(joint, 0.0)
+                    slider = gui.add_slider(f"k_g {label} (%)", 0, 100, 1, round(100 * gain),
+                                            disabled=view is None, order=10 + 2 * j,
+                                            hint="share of the static torque the device "
+                                                 "carries")
+                    lo, hi = (math.degrees(v) for v in device.mechanical_range[j])
+                    lo, hi = math.ceil(lo), math.floor(hi)
+                    rom = (lo, hi) if view is None else tuple(
+                        min(max(round(math.degrees(v)), lo), hi)
+                        for v in view.range_of_motion[joint])
+                    ranger = gui.add_multi_slider(
+                        f"Range {label} (°)", lo, hi, 1, rom, min_range=5,
+                        disabled=view is None, order=11 + 2 * j,
+                        hint=f"allowed range; the device's mechanical range is {lo}°–{hi}°")
+                    slider.on_update(lambda e, jt=joint: self._on_assist(e, jt))
+                    ranger.on_update(lambda e, jt=joint: self._on_range(e, jt))
+                    self._assist[joint], self._range[joint] = slider, ranger
+
+    def sync(self, view: SessionView | None) -> None:
+        """Show the device-confirmed values; enable the controls only while a session runs."""
+        live = view is not None and not view.state.ended
+        for joint, slider in self._assist.items():
+            slider.disabled = not live
+            if view is not None and live:
+                confirmed = round(100 * view.assist.get(joint, 0.0))
+                if slider.value != confirmed and \
+                        time.time() - slider.update_timestamp > TYPING_GRACE_S:
+                    slider.value = confirmed
+        for joint, ranger in self._range.items():
+            ranger.disabled = not live
+            if view is not None and live:
+                confirmed = tuple(round(math.degrees(v)) for v in view.range_of_motion[joint])
+                if tuple(ranger.value) != confirmed and \
+                        time.time() - ranger.update_timestamp > TYPING_GRACE_S:
+                    ranger.value = confirmed
+        if view is None or not live:
+            self.page.set_text(self.note, IDLE_NOTE)
+        else:
+            parts = [f"{joint_label(view.kind, j)}: k_g {100 * g:.0f} %, range "
+                     f"{math.degrees(view.range_of_motion[j][0]):.0f}°–"
+                     f"{math.degrees(view.range_of_motion[j][1]):.0f}°"
+                     for j, g in view.assist.items()]
+            self.page.set_text(self.note, "Confirmed by the device: " + "; ".join(parts))
+
+    def _on_assist(self, event: viser.GuiEvent, joint: str) -> None:
+        page = self.page
+        if event.client is None or page.sel.device_id is None:
+            return
+        value = float(self._assist[joint].value)
+        ack = page.manager.set_assist_gain(page.sel.device_id, joint, value / 100.0,
+                                           who(event))
+        if not ack.accepted:
+            tell(event, "Assist not changed", ack.message, "yellow")
+            page.dirty.set()
+
+    def _on_range(self, event: viser.GuiEvent, joint: str) -> None:
+        page = self.page
+        if event.client is None or page.sel.device_id is None:
+            return
+        low, high = (math.radians(v) for v in self._range[joint].value)
+        ack = page.manager.set_range_of_motion(page.sel.device_id, joint, low, high,
+                                               who(event))
+        if not ack.accepted:
+            tell(event, "Range not changed", ack.message, "yellow")
+            page.dirty.set()
+        elif ack.message:
+            tell(event, "Range changed", ack.message, "yellow")

@@ -1,0 +1,92 @@
+"""Starting, pausing, resuming and stopping the selected device's session. Only the
+buttons that apply now are shown, so the panel stays short."""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Callable
+from typing import Any
+
+import viser
+
+from server.backend import DeviceView, SessionError, SessionState, SessionView
+from sessions.protocols import PROTOCOLS
+from twin.notifications import tell
+from twin.page import Page, who
+
+log = logging.getLogger(__name__)
+
+
+class RunControls:
+    """`settings()` gives the protocol parameters as set on the page."""
+
+    def __init__(self, page: Page, settings: Callable[[], dict[str, Any]]) -> None:
+        self.page = page
+        self._settings = settings
+        gui = page.server.gui
+        self.folder = gui.add_folder("Run", order=2)
+        with self.folder:
+            self.start_button = gui.add_button("Start session", color="green",
+                                               icon=viser.Icon.PLAYER_PLAY)
+            self.pause_button = gui.add_button("Pause", icon=viser.Icon.PLAYER_PAUSE,
+                                               visible=False)
+            self.resume_button = gui.add_button("Resume", icon=viser.Icon.PLAYER_PLAY,
+                                                visible=False)
+            self.stop_button = gui.add_button("Stop session", icon=viser.Icon.PLAYER_STOP,
+                                              visible=False)
+        self.start_button.on_click(self._on_start)
+        self.pause_button.on_click(lambda e: self._run_action(e, "pause"))
+        self.resume_button.on_click(lambda e: self._run_action(e, "resume"))
+        self.stop_button.on_click(lambda e: self._run_action(e, "stop"))
+
+    def sync(self, device: DeviceView | None, live: SessionView | None) -> None:
+        running = live is not None
+        device_held = device is not None and device.state.held
+        self.start_button.visible = not running
+        self.start_button.disabled = (device is None or self.page.sel.protocol is None
+                                      or device_held)
+        self.pause_button.visible = running and live.state is SessionState.RUNNING
+        self.resume_button.visible = running and live.state in (SessionState.PAUSED,
+                                                                SessionState.NO_DATA)
+        self.stop_button.visible = running
+
+    def _on_start(self, event: viser.GuiEvent) -> None:
+        page = self.page
+        device, patient, protocol = page.device(), page.patient(), page.sel.protocol
+        if device is None or patient is None or protocol is None:
+            missing = "a device" if device is None else "a patient" if patient is None \
+                else "a protocol"
+            tell(event, "Session not started", f"Choose {missing} first.", "red")
+            return
+        self.start_button.disabled = True
+        tell(event, "Starting…", f"{PROTOCOLS[protocol].title} for "
+                                 f"{patient.code} on {device.device_id}", "blue")
+        try:
+            view = page.manager.start_session(device.device_id, patient.id, protocol,
+                                              self._settings(), started_by=who(event))
+        except SessionError as exc:
+            tell(event, "Session not started", str(exc), "red")
+            page.dirty.set()
+            return
+        log.info("session %s started on %s", view.session_id, view.device_id)
+        page.dirty.set()
+
+    def _run_action(self, event: viser.GuiEvent, action: str) -> None:
+        page = self.page
+        device = page.device()
+        if device is None:
+            return
+        changed_by = who(event)
+        try:
+            if action == "stop":
+                view = page.manager.stop(device.device_id, changed_by)
+                tell(event, "Session stopped", f"session {view.session_id} is saved "
+                                               "with its metrics", "green")
+            else:
+                method = page.manager.pause if action == "pause" else page.manager.resume
+                ack = method(device.device_id, changed_by)
+                if not ack.accepted:
+                    tell(event, f"{action.capitalize()} refused", ack.message, "yellow")
+        except SessionError as exc:
+            tell(event, f"{action.capitalize()} not done", str(exc), "red")
+        page.dirty.set()
