@@ -117,11 +117,11 @@ def test_the_page_shows_a_failed_device_with_its_stderr(tmp_path, built_fmus, mo
         assert s.simulators is not None
         assert s.simulators.wait(device_id).state is LaunchState.FAILED
         console = s.console
-        wait_until(lambda: "failed" in console.device_table.content, 30, "the device table")
-        table = console.device_table.content
+        wait_until(lambda: "failed" in console.devices.table.content, 30, "the device table")
+        table = console.devices.table.content
         assert device_id in table and "exited with code 2" in table and "is not built" in table
-        wait_until(lambda: "failed" in console.events_md.content, 30, "the events")
-        assert "is not built" in console.events_md.content
+        wait_until(lambda: "failed" in console.notifier.events_md.content, 30, "the events")
+        assert "is not built" in console.notifier.events_md.content
         wait_until(lambda: f"{device_id} (elbow assist): failed" in console.status.content, 30,
                    "the status line")
     finally:
