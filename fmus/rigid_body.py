@@ -35,6 +35,17 @@ class RigidBody:
             np.asarray(a, float),
         ).copy()
 
+    def inverse_dynamics_columns(self, q: np.ndarray, v: np.ndarray, a: np.ndarray
+                                 ) -> np.ndarray:
+        """`inverse_dynamics` of many motions in one call: q, v, a are joints × samples,
+        so are the torques (N·m), bit-identical to the sample-by-sample RNEA."""
+        # Pinocchio's batch RNEA wants one column per sample, in Fortran order (it misreads
+        # a C-ordered one-joint matrix); one thread, as the machine is shared.
+        q, v, a = (np.asfortranarray(x, dtype=float) for x in (q, v, a))
+        tau = np.zeros((self.model.nv, q.shape[1]), order="F")
+        pin.rneaInParallel(1, pin.ModelPool(self.model, 1), q, v, a, tau)
+        return tau
+
     def mass_matrix(self, q: np.ndarray) -> np.ndarray:
         m = pin.crba(self.model, self.data, np.asarray(q, float))
         return np.triu(m) + np.triu(m, 1).T

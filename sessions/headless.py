@@ -77,18 +77,19 @@ def run_headless(conn: sqlite3.Connection, kind: str, protocol_name: str, patien
         # batch computed beyond that are not recorded). The Python device loop, until
         # every kind has firmware, steps tick by tick.
         advance = getattr(dev, "step_batch", None) or (lambda: dev.tick()[None])
-        while runner.tick < max_ticks and settle > 0:
-            rows = advance()
-            settling = protocol.done  # a safety event of this batch may have ended it
-            rows = rows[:min(settle if settling else len(rows), max_ticks - runner.tick)]
-            before = runner.tick
-            runner.on_batch(rows)
-            if settling:
-                settle -= len(rows)
-            elif protocol.done:  # it ended at this batch's last sample
-                settle -= 1
-            if progress and runner.tick // 1000 > before // 1000:
-                progress(runner.tick * dev.dt, max_duration_s)
+        with store.commits_synced_at_exit(conn):  # finish's commits sync the run's
+            while runner.tick < max_ticks and settle > 0:
+                rows = advance()
+                settling = protocol.done  # a safety event of this batch may have ended it
+                rows = rows[:min(settle if settling else len(rows), max_ticks - runner.tick)]
+                before = runner.tick
+                runner.on_batch(rows)
+                if settling:
+                    settle -= len(rows)
+                elif protocol.done:  # it ended at this batch's last sample
+                    settle -= 1
+                if progress and runner.tick // 1000 > before // 1000:
+                    progress(runner.tick * dev.dt, max_duration_s)
         runner.finish(stopped_by=f"the {max_duration_s:g} s limit of a headless run")
     except BaseException as exc:
         if not runner.finished:

@@ -42,11 +42,11 @@ def estimate_human_torque(kind: str, parameters: Any, angle: np.ndarray, velocit
     angle, velocity = _midpoints(angle), _midpoints(velocity)
     spec = device(kind)
     rigid = spec.rigid_body(parameters)
-    out = np.empty_like(angle)
-    for k in range(angle.shape[0]):
-        q, v, a = spec.to_rigid(angle[k], velocity[k], accel[k])
-        out[k] = spec.from_rigid(rigid.inverse_dynamics(q, v, a)
-                                 + spec.viscous_torque(parameters, v))
+    # every sample at once, joints × samples (the joint conventions index joints first)
+    q, v, a = (np.asarray(x, dtype=float)
+               for x in spec.to_rigid(angle.T, velocity.T, accel.T))
+    tau = rigid.inverse_dynamics_columns(q, v, a) + spec.viscous_torque(parameters, v.T).T
+    out = np.ascontiguousarray(np.asarray(spec.from_rigid(tau)).T)
     device_torque = np.atleast_2d(device_torque)
     if not spec.torque_held:
         # the elbow's back-EMF and the knee–ankle's springs change the delivered

@@ -383,6 +383,22 @@ def transaction(conn: sqlite3.Connection) -> Iterator[sqlite3.Connection]:
             raise
 
 
+@contextlib.contextmanager
+def commits_synced_at_exit(conn: sqlite3.Connection) -> Iterator[sqlite3.Connection]:
+    """Commits inside skip their fsync (synchronous = NORMAL); the first commit after the
+    block syncs them all. For a headless run, which commits its telemetry every second of
+    device time, milliseconds of wall time apart: each commit still survives a killed
+    process (it is in the WAL once COMMIT returns, which the kill test checks), and only
+    power loss or an OS crash during the block may lose the block's last commits, whose
+    session the next open then records as interrupted. The session's end is committed
+    after the block, with its fsync."""
+    conn.execute("PRAGMA synchronous = NORMAL")
+    try:
+        yield conn
+    finally:
+        conn.execute("PRAGMA synchronous = FULL")
+
+
 def schema_version(conn: sqlite3.Connection) -> int:
     return int(conn.execute("PRAGMA user_version").fetchone()[0])
 
@@ -1116,13 +1132,17 @@ class DeviceCommand:
     arguments: list[Any]  # its positional arguments (JSON: numbers, lists, strings)
 
 
+# one encoder for every command: json.dumps with an option builds a new one per call
+_COMMAND_JSON = json.JSONEncoder(allow_nan=False).encode
+
+
 def record_device_commands(conn: sqlite3.Connection, session_id: int,
                            commands: Sequence[DeviceCommand]) -> None:
     """Append commands as applied by the device (tick from its ack)."""
     if not commands:
         return
     rows = [(session_id, check_integer(c.tick, "tick", minimum=0), check_text(c.command, "command"),
-             json.dumps(c.arguments, allow_nan=False)) for c in commands]
+             _COMMAND_JSON(c.arguments)) for c in commands]
     with transaction(conn):
         running_session(conn, session_id, "record device commands for")
         conn.executemany(

@@ -172,7 +172,9 @@ class TelemetryWriter:
             )
         n = block.shape[0]
         if isinstance(ticks, int | np.integer) and not isinstance(ticks, bool):
-            tick_array = np.arange(int(ticks), int(ticks) + n, dtype=np.int64)
+            # consecutive ticks, one run: the device's batches, the common case
+            first_tick = int(ticks)
+            runs: list[tuple[int, int, int]] = [(0, n, first_tick)] if n else []
         else:
             tick_array = np.asarray(ticks)
             if tick_array.shape != (n,) or (n and tick_array.dtype.kind not in "iu"):
@@ -181,29 +183,32 @@ class TelemetryWriter:
                     f"of shape {tick_array.shape}"
                 )
             tick_array = tick_array.astype(np.int64)
+            if np.any(np.diff(tick_array) <= 0):
+                raise StoreError(
+                    f"session {self.session_id}: ticks in a block must strictly increase")
+            # runs of consecutive ticks: (start, stop, the tick at start)
+            edges = [0, *(np.flatnonzero(np.diff(tick_array) != 1) + 1).tolist(), n]
+            runs = [(a, b, int(tick_array[a]))
+                    for a, b in zip(edges, edges[1:], strict=False) if b > a]
         if n == 0:
             return 0
-        if np.any(np.diff(tick_array) <= 0):
-            raise StoreError(f"session {self.session_id}: ticks in a block must strictly increase")
-        self._check_tick(int(tick_array[0]))
+        self._check_tick(runs[0][2])
         chunks = 0
         if self._count == self.chunk_samples:  # left full by a failed commit
             chunks += self.flush()
-        # Split at tick gaps, then copy runs into the buffer chunk by chunk.
-        breaks = np.flatnonzero(np.diff(tick_array) != 1) + 1
-        for run in np.split(np.arange(n), breaks):
-            start, stop = int(run[0]), int(run[-1]) + 1
-            first = int(tick_array[start])
+        # Copy each run into the buffer chunk by chunk.
+        for start, stop, first in runs:
             if self._count and first != self._first_tick + self._count:
                 chunks += self.flush()
+            offset = first - start  # tick of row i is offset + i
             while start < stop:
                 if not self._count:
-                    self._first_tick = int(tick_array[start])
+                    self._first_tick = offset + start
                 take = min(stop - start, self.chunk_samples - self._count)
                 self._buffer[:, self._count : self._count + take] = block[start : start + take].T
                 self._count += take
                 start += take
-                self.last_tick = int(tick_array[start - 1])
+                self.last_tick = offset + start - 1
                 if self._count == self.chunk_samples:
                     chunks += self.flush()
         return chunks

@@ -42,6 +42,24 @@ _SIGMA = Polynomial(SIGMA_COEFFICIENTS)
 # σ(μ) μ⁵ as one polynomial, so every derivative is exact (no finite differences).
 _STEP = _SIGMA * Polynomial([0.0, 0.0, 0.0, 0.0, 0.0, 1.0])
 _STEP_DERIVATIVES: tuple[Polynomial, ...] = tuple(_STEP.deriv(k) for k in range(11))
+# Their coefficients as floats, lowest power first, for `_horner`.
+_STEP_COEFFICIENTS: tuple[tuple[float, ...], ...] = tuple(
+    tuple(float(c) for c in p.coef) for p in _STEP_DERIVATIVES)
+
+
+def _horner(coefficients: tuple[float, ...], x: float | FloatArray) -> float | FloatArray:
+    """The polynomial at x in numpy's polyval order of operations, so that a float and an
+    array evaluate bit-identically: the protocols evaluate one time per step, 100 times a
+    second, where numpy's per-call overhead would dominate."""
+    value = coefficients[-1] + x * 0
+    for c in coefficients[-2::-1]:
+        value = c + value * x
+    return value
+
+
+# s(0) and s(1): a segment is held at one or the other outside its interval
+_STEP_AT_START = _horner(_STEP_COEFFICIENTS[0], 0.0)
+_STEP_AT_END = _horner(_STEP_COEFFICIENTS[0], 1.0)
 
 # Table VI.2: stand-up segments, degrees, columns (shank q1, thigh/knee q2, hip q3).
 TABLE_VI2_STAND_UP_DEG: tuple[tuple[float, float, tuple[tuple[float, float], ...]], ...] = (
@@ -74,15 +92,24 @@ def sigma(mu: ArrayLike) -> FloatArray:
 
 
 def smooth_step(mu: ArrayLike, order: int = 0) -> FloatArray:
-    """``order``-th derivative in μ of σ(μ) μ⁵, held at 0 for μ < 0 and at 1 for μ > 1."""
+    """``order``-th derivative in μ of σ(μ) μ⁵, held at 0 for μ < 0 and at 1 for μ > 1.
+    A float gives a float, bit-identical to the same value in an array."""
     order = nonnegative_int(order, "order")
+    if isinstance(mu, float):
+        if order == 0:
+            if mu <= 0.0:
+                return _STEP_AT_START  # type: ignore[return-value]
+            return _STEP_AT_END if mu >= 1.0 else _horner(_STEP_COEFFICIENTS[0], mu)  # type: ignore[return-value]
+        if order >= len(_STEP_COEFFICIENTS) or not 0.0 <= mu <= 1.0:
+            return 0.0  # type: ignore[return-value]
+        return _horner(_STEP_COEFFICIENTS[order], mu)  # type: ignore[return-value]
     mu = np.asarray(mu, dtype=float)
     if order == 0:
-        return np.asarray(_STEP(np.clip(mu, 0.0, 1.0)), dtype=float)
+        return np.asarray(_horner(_STEP_COEFFICIENTS[0], np.clip(mu, 0.0, 1.0)), dtype=float)
     if order >= len(_STEP_DERIVATIVES):
         return np.zeros_like(mu)
     inside = (mu >= 0.0) & (mu <= 1.0)
-    return np.where(inside, _STEP_DERIVATIVES[order](mu), 0.0)
+    return np.where(inside, _horner(_STEP_COEFFICIENTS[order], mu), 0.0)
 
 
 @dataclass(frozen=True)
@@ -108,8 +135,10 @@ class BezierSegment:
         return self.t_f - self.t_i
 
     def increment(self, t: ArrayLike, order: int = 0) -> FloatArray:
-        """``order``-th time derivative of ``q_d(t) − q_i`` (rad/sⁿ), vectorized over t."""
-        mu = (np.asarray(t, dtype=float) - self.t_i) / self.duration
+        """``order``-th time derivative of ``q_d(t) − q_i`` (rad/sⁿ), vectorized over t
+        (a float t gives a float)."""
+        mu = ((t if isinstance(t, float) else np.asarray(t, dtype=float)) - self.t_i
+              ) / self.duration
         return (self.q_f - self.q_i) * smooth_step(mu, order) / self.duration**order
 
     def evaluate(self, t: ArrayLike, order: int = 0) -> FloatArray:
@@ -180,7 +209,8 @@ class JointTrajectory:
         """``order``-th time derivative of the desired angle at ``t`` (rad/sⁿ)."""
         # Each segment is held outside its interval, so the trajectory is the first angle
         # plus the sum of the segment increments — no search for the active segment.
-        total = np.zeros(np.shape(t)) + (self.initial if order == 0 else 0.0)
+        zero = 0.0 if isinstance(t, float) else np.zeros(np.shape(t))
+        total = zero + (self.initial if order == 0 else 0.0)
         for seg in self.segments:
             total = total + seg.increment(t, order)
         return total
@@ -254,7 +284,8 @@ class MultiJointTrajectory:
 
     def evaluate(self, t: ArrayLike, order: int = 0) -> FloatArray:
         """``order``-th time derivative of the desired angles (rad/sⁿ), ``t.shape + (n,)``."""
-        return np.stack([j.evaluate(t, order) for j in self.joints], axis=-1)
+        values = [j.evaluate(t, order) for j in self.joints]
+        return np.array(values) if isinstance(t, float) else np.stack(values, axis=-1)
 
     def position(self, t: ArrayLike) -> FloatArray:
         """Desired angles (rad)."""

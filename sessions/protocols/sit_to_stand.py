@@ -35,6 +35,7 @@ does not follow while the device is still tracking.
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass
@@ -80,8 +81,9 @@ class State:
         rate = self.trajectory.velocity(clock) if t < self.duration else 0.0
         return self.trajectory.position(clock), np.zeros(3) + rate
 
-    @property
+    @functools.cached_property
     def goal(self) -> np.ndarray:
+        """The posture the state ends in (rad); asked every step, computed once."""
         return self.at(self.duration)[0]
 
     @property

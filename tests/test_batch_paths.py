@@ -1,0 +1,55 @@
+"""The per-batch and per-session fast paths compute exactly what the per-sample ones did:
+golden sessions replay bit for bit only if they do."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from fmus.devices import DEVICES
+from sessions import store
+from sessions.controllers.bezier import sit_down_trajectory, stand_up_trajectory
+
+
+@pytest.mark.parametrize("kind", list(DEVICES))
+def test_batch_inverse_dynamics_is_the_per_sample_rnea_bit_for_bit(kind):
+    spec = DEVICES[kind]
+    rigid = spec.rigid_body(spec.default_parameters())
+    n = rigid.model.nv
+    rng = np.random.default_rng(5)
+    q, v, a = (rng.uniform(-2.0, 2.0, (n, 300)) * s for s in (1.0, 3.0, 40.0))
+    batch = rigid.inverse_dynamics_columns(q, v, a)
+    one_by_one = np.column_stack([rigid.inverse_dynamics(q[:, k], v[:, k], a[:, k])
+                                  for k in range(q.shape[1])])
+    assert batch.shape == (n, 300)
+    assert batch.tobytes() == np.asfortranarray(one_by_one).tobytes()
+
+
+@pytest.mark.parametrize("make", [stand_up_trajectory, sit_down_trajectory])
+def test_a_trajectory_at_one_time_is_the_array_evaluation_bit_for_bit(make):
+    trajectory = make("slow")
+    rng = np.random.default_rng(9)
+    times = np.concatenate([rng.uniform(trajectory.start_time - 0.5,
+                                        trajectory.end_time + 0.5, 400),
+                            [trajectory.start_time, trajectory.end_time]])
+    for order in (0, 1, 2):
+        whole = trajectory.evaluate(times, order)
+        for k, t in enumerate(times.tolist()):
+            one = trajectory.evaluate(t, order)
+            assert isinstance(one, np.ndarray) and one.shape == (trajectory.n_joints,)
+            assert one.tobytes() == whole[k].tobytes(), (order, t)
+
+
+def test_commits_inside_the_block_skip_the_sync_and_full_sync_returns(tmp_path):
+    conn = store.open_store(tmp_path / "s.sqlite")
+    full = conn.execute("PRAGMA synchronous").fetchone()[0]
+    with store.commits_synced_at_exit(conn):
+        assert conn.execute("PRAGMA synchronous").fetchone()[0] < full
+        store.add_patient(conn, "P-1", body_mass_kg=70.0, height_m=1.75, sex="male")
+    assert conn.execute("PRAGMA synchronous").fetchone()[0] == full
+    with pytest.raises(RuntimeError), store.commits_synced_at_exit(conn):
+        raise RuntimeError("a failed run")
+    assert conn.execute("PRAGMA synchronous").fetchone()[0] == full
+    conn.close()
+    again = store.open_store(tmp_path / "s.sqlite")
+    assert store.get_patient(again, "P-1").body_mass_kg == 70.0
