@@ -28,14 +28,16 @@ def patient_profile(record: store.Patient, seed: int, strength: float = 1.0
 
 def simulated_device_for(conn: sqlite3.Connection, kind: str, patient: int | str, seed: int,
                          strength: float = 1.0, plant: Mapping[str, float] | None = None,
-                         options: Mapping[str, Any] | None = None) -> Any:
+                         options: Mapping[str, Any] | None = None,
+                         wearer: Mapping[str, Any] | None = None) -> Any:
     """A simulated device scaled to a stored patient, with that patient's
     affected side and a seeded simulated patient; `plant` overrides model
-    parameters the session sets (the chair height of a sit-to-stand)."""
+    parameters the session sets (the chair height of a sit-to-stand), `wearer`
+    fields of the simulated patient's profile (a known patient for an assessment)."""
     record = store.get_patient(conn, patient)
     body = Patient(body_mass=record.body_mass_kg, height=record.height_m,
                    sex=record.sex)  # type: ignore[arg-type]
-    profile = patient_profile(record, seed, strength)
+    profile = dataclasses.replace(patient_profile(record, seed, strength), **(wearer or {}))
     parameters = dataclasses.replace(device(kind).for_patient(body), **(plant or {}))
     return simulated_device(kind, parameters, profile, dict(options or {}))
 
@@ -44,19 +46,21 @@ def run_headless(conn: sqlite3.Connection, kind: str, protocol_name: str, patien
                  settings: Mapping[str, Any], seed: int = 0, max_duration_s: float = 600.0,
                  progress: Callable[[float, float], None] | None = None,
                  on_runner: Callable[[SessionRunner, Any], None] | None = None,
-                 strength: float = 1.0, device_options: Mapping[str, Any] | None = None
-                 ) -> SessionRunner:
+                 strength: float = 1.0, device_options: Mapping[str, Any] | None = None,
+                 wearer: Mapping[str, Any] | None = None) -> SessionRunner:
     """Validate everything first (nothing is written on a bad request), then run.
     `strength` scales the simulated patient's (fraction of a healthy person's);
     `device_options` go to the simulated device (a virtual device: values of its
-    firmware parameters, e.g. a lower speed cap)."""
+    firmware parameters, e.g. a lower speed cap); `wearer`: fields of the simulated
+    patient's profile (sessions/simulated_patient.py) beyond the stored patient's."""
     cls = protocol_class(protocol_name)
     if kind not in cls.kinds:
         raise ValueError(f"protocol {protocol_name} does not run on {kind}; it runs on "
                          f"{', '.join(cls.kinds)}")
     store.get_patient(conn, patient)
     dev = simulated_device_for(conn, kind, patient, seed, strength,
-                               plant=cls.plant_parameters(settings), options=device_options)
+                               plant=cls.plant_parameters(settings), options=device_options,
+                               wearer=wearer)
     protocol = cls(kind, dev.joints, settings, dev.range_of_motion)
     info = SessionInfo(kind=kind, joints=dev.joints, channels=dev.channels,
                        device_id=f"sim-{kind}", simulated=True,

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from sessions.assessments.passive_stiffness import PassiveStiffness
 from sessions.protocols.base import ProtocolError, TherapyProtocol
 from sessions.protocols.cyclic import ElbowAssist, KneeAnkleAssist
 from sessions.protocols.isokinetic import Isokinetic
@@ -11,7 +12,7 @@ from sessions.protocols.sit_to_stand import SitToStand
 
 PROTOCOLS: dict[str, type[TherapyProtocol]] = {
     p.name: p for p in (ElbowAssist, KneeAnkleAssist, Isometric, Isotonic, Isokinetic,
-                           SitToStand)
+                           SitToStand, PassiveStiffness)
 }
 
 

@@ -145,6 +145,9 @@ class TherapyProtocol:
     title: ClassVar[str]
     kinds: ClassVar[tuple[str, ...]]  # device kinds it runs on
     PARAMETERS: ClassVar[tuple[ParameterSpec, ...]]
+    # "training", or "assessment": a test with a fixed procedure whose results go into
+    # the patient's file (sessions/assessments/)
+    category: ClassVar[str] = "training"
 
     def __init__(self, kind: str, joints: tuple[str, ...], values: Mapping[str, Any],
                  range_of_motion: np.ndarray) -> None:
@@ -183,6 +186,12 @@ class TherapyProtocol:
 
     def step(self, t: float, sample: SampleView) -> Instruction:
         raise NotImplementedError
+
+    def results(self, channels: Mapping[str, np.ndarray], events: Sequence[Any], dt: float,
+                model_parameters: Mapping[str, float]) -> dict[str, tuple[float, str]]:
+        """An assessment's findings (name: (value, unit)) from its record, stored with
+        the session's metrics; a training protocol has none."""
+        return {}
 
     def range_changed(self, range_of_motion: np.ndarray) -> None:
         """The therapist changed the range; later targets stay inside it."""

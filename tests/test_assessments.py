@@ -1,0 +1,62 @@
+"""Assessments recover the simulated wearer's known parameters (issue 15), each within
+the tolerance stated here, from headless sessions on the virtual-device FMUs: the
+results come from the record with the twin's estimate of the patient's torque, never
+from the wearer's own torque channel."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from sessions import store
+from sessions.headless import run_headless
+
+# a patient with spastic elbow flexors: stretched by extension faster than 40°/s past
+# 100°, they resist with 0.8 N·m per rad/s above that, 30 ms late
+TISSUE = dict(passive_stiffness=1.5, passive_neutral_deg=90.0, passive_damping=0.2,
+              passive_low_deg=10.0, passive_high_deg=170.0, noise_torque=0.1)
+SPASTIC = dict(spastic_joint="elbow", spastic_stretch="extension", reflex_catch_deg=100.0,
+               reflex_threshold_dps=40.0, reflex_gain=0.8, reflex_delay=0.03)
+
+
+@pytest.fixture
+def conn(tmp_path):
+    conn = store.open_store(tmp_path / "clinic.sqlite")
+    store.add_patient(conn, "ASSESS-1", body_mass_kg=70.0, height_m=1.75, sex="male")
+    return conn
+
+
+def results(conn, session_id: int) -> dict[str, float]:
+    return {m.name: m.value for m in store.list_metrics(conn, session_id)
+            if m.repetition is None}
+
+
+def run(conn, protocol: str, settings: dict, wearer: dict) -> tuple[store.Session, dict]:
+    runner = run_headless(conn, "elbow", protocol, "ASSESS-1", settings, seed=3, wearer=wearer)
+    return store.get_session(conn, runner.session_id), results(conn, runner.session_id)
+
+
+def test_passive_stretches_recover_stiffness_damping_and_the_spastic_catch(conn):
+    session, r = run(conn, "passive_stiffness", {"stretches": 2}, TISSUE | SPASTIC)
+    assert session.status == "completed"
+    assert r["passive_stiffness_elbow"] == pytest.approx(1.5, rel=0.10)
+    assert r["passive_damping_elbow"] == pytest.approx(0.2, abs=0.05)
+    assert r["passive_neutral_angle_elbow"] == pytest.approx(90.0, abs=3.0)
+    assert r["reflex_detected_elbow"] == 1.0
+    assert r["catches_slow_elbow"] == 0.0  # 10°/s is below the threshold
+    assert r["reflex_gain_elbow"] == pytest.approx(0.8, rel=0.20)
+    assert r["reflex_threshold_velocity_elbow"] == pytest.approx(40.0, abs=10.0)
+    assert r["catch_angle_elbow"] == pytest.approx(100.0, abs=3.0)
+    # Tardieu's R1 at the fastest stretch: later by the reflex's delay at that speed
+    late = math.radians(r["stretch_speed_fast_elbow"]) * 0.03
+    assert r["catch_angle_fastest_elbow"] == pytest.approx(100.0 - math.degrees(late), abs=3.0)
+    assert r["reflex_latency_elbow"] == pytest.approx(0.03, abs=0.015)
+
+
+def test_a_patient_without_spasticity_shows_no_catch(conn):
+    session, r = run(conn, "passive_stiffness", {"stretches": 2}, TISSUE)
+    assert session.status == "completed"
+    assert r["passive_stiffness_elbow"] == pytest.approx(1.5, rel=0.10)
+    assert r["reflex_detected_elbow"] == 0.0
+    assert "catch_angle_elbow" not in r and "reflex_gain_elbow" not in r
