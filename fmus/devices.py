@@ -23,6 +23,7 @@ if TYPE_CHECKING:
     from fmus.rigid_body import RigidBody
 
 Vector3 = tuple[float, float, float]
+BOTH_SIDES = sit_to_stand.SIDES  # ("left", "right")
 
 
 def _same_coordinates(angle: np.ndarray, velocity: np.ndarray, accel: np.ndarray
@@ -93,6 +94,20 @@ class Device:
     shows_balance: bool = False
     demo: bool = True  # `exotwin serve` starts one simulated device of this kind
     bench_session: tuple[str, Mapping[str, Any]] | None = None  # protocol, settings
+    # The virtual device (plant, C firmware and simulated wearer in one FMU): its model
+    # identifier, the channels after the joints' in a sample, the motor command's unit
+    # ("N", "N.m" or "V") and what each joint moves (kg·m², the diagonal the wearer's
+    # neuromuscular gains and the firmware's J_e are designed on).
+    device_model_name: str
+    sensors: tuple[str, ...]
+    command_unit: str
+    joint_inertia: Callable[[Any], np.ndarray]
+    # The plant FMU's inputs in order: each joint's motor command (one per body side when
+    # `bilateral`, each side taking an equal share), the human torques, then the brake.
+    plant_inputs: tuple[str, ...]
+    # Each joint has a left and a right actuator and both of the wearer's sides act on it
+    # (else the device is on one side, the one it is worn on).
+    bilateral: bool = False
 
     def rigid_body(self, parameters: Any) -> RigidBody:
         """Pinocchio model of this device with these parameters."""
@@ -102,6 +117,20 @@ class Device:
 
     def joint_label(self, joint: str) -> str:
         return self.joint_labels.get(joint, joint)
+
+    def wearer_sides(self, side: str) -> tuple[tuple[str, ...], ...]:
+        """The wearer's body sides acting on each joint, the device worn on `side`."""
+        return ((BOTH_SIDES if self.bilateral else (side,)),) * len(self.joints)
+
+    def drive_inputs(self, command: np.ndarray, human_torque: np.ndarray, brake: float,
+                     out: np.ndarray) -> None:
+        """Fill the plant FMU's input vector (order of `plant_inputs`): motor commands
+        (N, N·m or V per joint), human torques (N·m) and the brakes' engagement (0–1)."""
+        sides = len(BOTH_SIDES) if self.bilateral else 1
+        n = len(self.joints) * sides
+        out[:n] = np.repeat(np.asarray(command, float) / sides, sides)
+        out[n:n + len(self.joints)] = human_torque
+        out[n + len(self.joints)] = brake
 
 
 DEVICES: dict[str, Device] = {d.kind: d for d in (
@@ -123,6 +152,9 @@ DEVICES: dict[str, Device] = {d.kind: d for d in (
         joint_labels={"ankle": "ankle (θ1, shank)", "knee": "knee (θ2, thigh)"},
         camera=((0.1, -1.8, 0.45), (0.05, 0.0, 0.4)), torque_reference_nm=40.0,
         bench_session=("knee_ankle_assist", {"reps": 7, "period_s": 8.0, "rest_s": 0.5}),
+        device_model_name=knee_ankle.DEVICE_MODEL_NAME, sensors=knee_ankle.SENSORS,
+        command_unit=knee_ankle.COMMAND_UNIT, joint_inertia=knee_ankle.joint_inertia,
+        plant_inputs=tuple(v.name for v in knee_ankle.INPUTS),
     ),
     Device(
         kind=sit_to_stand.KIND, label="sit-to-stand", model_name=sit_to_stand.MODEL_NAME,
@@ -139,6 +171,9 @@ DEVICES: dict[str, Device] = {d.kind: d for d in (
         shows_balance=True,
         camera=((0.2, -2.6, 0.7), (0.1, 0.0, 0.55)), torque_reference_nm=150.0,
         bench_session=("sit_to_stand", {"reps": 6}),
+        device_model_name=sit_to_stand.DEVICE_MODEL_NAME, sensors=sit_to_stand.SENSORS,
+        command_unit=sit_to_stand.COMMAND_UNIT, joint_inertia=sit_to_stand.joint_inertia,
+        plant_inputs=tuple(v.name for v in sit_to_stand.INPUTS), bilateral=True,
     ),
     Device(
         kind=elbow.KIND, label="elbow assist", model_name=elbow.MODEL_NAME,
@@ -152,6 +187,9 @@ DEVICES: dict[str, Device] = {d.kind: d for d in (
         exercise_joint="elbow",
         camera=((0.15, -1.1, 0.25), (0.15, 0.0, 0.15)), torque_reference_nm=6.0,
         bench_session=("elbow_assist", {"reps": 15, "period_s": 3.0, "rest_s": 1.0}),
+        device_model_name=elbow.DEVICE_MODEL_NAME, sensors=elbow.SENSORS,
+        command_unit=elbow.COMMAND_UNIT, joint_inertia=elbow.joint_inertia,
+        plant_inputs=tuple(v.name for v in elbow.INPUTS),
     ),
 )}
 KINDS: tuple[str, ...] = tuple(DEVICES)

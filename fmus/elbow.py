@@ -233,6 +233,11 @@ SENSORS = ("armature_current", "motor_speed", "applied_voltage")
 COMMAND_UNIT = "V"
 
 
+def joint_inertia(p: ElbowParameters) -> np.ndarray:
+    """What the elbow moves (kg·m²): the forearm with its load and the reflected rotor."""
+    return np.array([p.load_inertia + p.reflected_rotor_inertia])
+
+
 def _firmware_param(name: str, value: float, unit: str, description: str) -> Variable:
     return Variable(name, "parameter", "fixed", unit, description, start=value, min=0.0,
                     max=1e4)

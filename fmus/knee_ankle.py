@@ -319,6 +319,14 @@ SENSORS = ("ankle_spring_deflection", "knee_spring_deflection", "ankle_actuator_
 COMMAND_UNIT = "N"
 
 
+def joint_inertia(p: KneeAnkleParameters) -> np.ndarray:
+    """Each joint's own inertia (kg·m²), the mass matrix's diagonal at the start posture."""
+    from fmus.rigid_body import load  # Pinocchio only where a model is built
+
+    q = np.array(to_joint(p.ankle_angle_start, p.knee_angle_start))
+    return np.diag(load(urdf(p), p.gravity, armature(p)).mass_matrix(q)).copy()
+
+
 def device_definition(p: KneeAnkleParameters | None = None) -> FmuDefinition:
     """The knee–ankle's virtual device: this plant, its firmware and a simulated wearer."""
     p = p or default_parameters()

@@ -327,6 +327,14 @@ def fmu_definition(p: SitToStandParameters | None = None) -> FmuDefinition:
 SPEED_CAP = (4.0, 7.0, 7.0)  # rad/s: the thesis' rise peaks near 4 rad/s at hip and knee
 SENSORS = ("seat_reaction", "seated", "com_x", "com_y")
 COMMAND_UNIT = "N.m"
+
+
+def joint_inertia(p: SitToStandParameters) -> np.ndarray:
+    """J_e: each joint's own inertia (kg·m²) at the seated posture, where the thesis'
+    independent-joint laws are designed."""
+    from fmus.rigid_body import load  # Pinocchio only where a model is built
+
+    return np.diag(load(urdf(p), p.gravity, armature(p)).mass_matrix(SEATED)).copy()
 GPI_INTEGRATORS = 4  # FW_GPI_INTEGRATORS
 
 

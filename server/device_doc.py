@@ -27,7 +27,7 @@ from server.directory import DEFAULT_ACK_TIMEOUT_S, DEFAULT_INFO_TIMEOUT_S, INFO
 from server.receiver import LOST_TIMEOUT_S
 from sessions.runner import PROTOCOL_EVERY
 from sessions.safety import WATCHDOG_TIMEOUT_S
-from sessions.simulated.device import CONTROL_PERIOD
+from sessions.simulated.virtual import CONTROL_PERIOD
 
 DOC = Path(__file__).resolve().parents[1] / "docs" / "device-protocol.md"
 # A parenthesis that cites the source papers (an equation or table, "paper: …"): a device

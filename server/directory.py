@@ -4,7 +4,8 @@
 that were up before the server are found too), queries each new device's `info`, and then
 subscribes to its `state` (through a `StateReceiver`: gaps, duplicates, silence) and `ack`
 keys. Each present device gets a `RemoteDevice`, a proxy with the command methods of
-`SimulatedDevice`, so a session manager drives a remote device exactly like a local one.
+`VirtualDevice` (sessions/simulated/virtual.py), so a session manager drives a remote
+device exactly like a local one.
 
 Threads: Zenoh delivers liveliness, state and acks on its own threads; the directory's
 bookkeeping (opening and closing a device's subscriptions) runs on one worker thread, so
@@ -111,7 +112,7 @@ class _Waiter:
 
 
 class RemoteDevice:
-    """A protocol device seen from the server, with SimulatedDevice's command methods.
+    """A protocol device seen from the server, with VirtualDevice's command methods.
 
     Each method encodes one Command (seq increasing), publishes it on the device's
     `command` key and waits for the matching ack, returning a `sessions` Ack whose `tick`
@@ -198,7 +199,7 @@ class RemoteDevice:
         for waiter in waiters:
             waiter.event.set()
 
-    # ------------------------------------------------------------------ SimulatedDevice-like
+    # ------------------------------------------------------------------ VirtualDevice-like
 
     def command(self, ctype: CommandType, joint: int = ALL_JOINTS,
                 values: Sequence[float] = ()) -> Ack:

@@ -14,6 +14,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
+from fmus.devices import device as device_spec
 from server.derived_channels import missing_derived, with_derived
 from server.protocol import DeviceInfo, channel_names, samples_to_rows
 from server.recent_telemetry import RecentTelemetry
@@ -23,7 +24,7 @@ from sessions.headless import patient_profile, simulated_device_for
 from sessions.reported_parameters import check_model_parameters
 from sessions.runner import DeviceLink, model_parameters, profile_dict
 from sessions.safety import SafetyEvent
-from sessions.simulated.device import SimulatedDevice
+from sessions.simulated.virtual import VirtualDevice, simulated_device
 
 BATCH_TICKS = 10  # a paced local device delivers 10 ticks (10 ms) at a time, like device_host
 MAX_BACKLOG_S = 0.5  # a local device further behind than this re-anchors its clock
@@ -41,7 +42,7 @@ class DeviceSink(Protocol):
 
 
 class LiveDevice(Protocol):
-    """A device the manager can run sessions on: an in-process SimulatedDevice or a Zenoh
+    """A device the manager can run sessions on: an in-process VirtualDevice or a Zenoh
     device. It pushes samples into its sink's `feed(device_id, generation, first_seq, rows)`."""
 
     device_id: str
@@ -56,7 +57,7 @@ class LiveDevice(Protocol):
     reports_events: bool  # safety events with their reasons (else read from the flags)
     # Sample seq k is the sample that ends control period k (1-based), as the runner counts.
     # An ack's tick is the device's tick counter when it applied the command (the command
-    # acts on sample tick + 1) plus `ack_lead`: 0 for SimulatedDevice, 1 over the wire,
+    # acts on sample tick + 1) plus `ack_lead`: 0 for VirtualDevice, 1 over the wire,
     # whose acks name the first sample that reflects the command.
     ack_lead: int
 
@@ -73,14 +74,14 @@ class LiveDevice(Protocol):
 
 
 class LockedLink:
-    """SimulatedDevice's command methods, serialised with its control ticks. Nothing else
+    """VirtualDevice's command methods, serialised with its control ticks. Nothing else
     touches the device during a session, so its command timeline replays it exactly. The
     device is looked up under the lock: `prepare` may have swapped it for a fresh one."""
 
     def __init__(self, owner: LocalDevice) -> None:
         self._owner = owner
 
-    def _locked(self, command: Callable[[SimulatedDevice], Ack]) -> Ack:
+    def _locked(self, command: Callable[[VirtualDevice], Ack]) -> Ack:
         with self._owner.lock:
             return command(self._owner.device)
 
@@ -117,7 +118,7 @@ class LockedLink:
 
 
 class LocalDevice:
-    """A SimulatedDevice in this process, paced to real time by its own thread.
+    """A VirtualDevice in this process, paced to real time by its own thread.
 
     It ticks in batches of 10 control periods against absolute deadlines and hands each
     batch to the manager; commands take the device lock, so they land between two ticks
@@ -132,12 +133,12 @@ class LocalDevice:
     reports_events = True
     ack_lead = 0
 
-    def __init__(self, kind: str, device_id: str, device: SimulatedDevice | None = None
+    def __init__(self, kind: str, device_id: str, device: VirtualDevice | None = None
                  ) -> None:
         self.kind = kind
         self.device_id = device_id
         self.lock = threading.RLock()
-        self.device = device or SimulatedDevice.for_patient(kind)
+        self.device = device or simulated_device(kind, device_spec(kind).default_parameters())
         self.joints = self.device.joints
         self.channels = self.device.channels
         self.dt = self.device.dt
@@ -150,7 +151,7 @@ class LocalDevice:
         self._thread: threading.Thread | None = None
         self._wire(self.device)
 
-    def _wire(self, device: SimulatedDevice) -> None:
+    def _wire(self, device: VirtualDevice) -> None:
         device.on_event = lambda tick, event: self._on_event(tick, event)
 
     def _on_event(self, tick: int, event: SafetyEvent) -> None:

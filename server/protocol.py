@@ -369,12 +369,12 @@ def decode_state_batch(payload: bytes) -> StateBatch:
 # --------------------------------------------------------------------------- channel rows
 # A device's samples as the runner and the store see them: float64 rows of channels
 # t, safety, run_state, the joint fields joint by joint (JOINT_FIELDS), then the sensors,
-# which is SimulatedDevice.channels. rows_to_samples and samples_to_rows are one codec: a
+# which is VirtualDevice.channels. rows_to_samples and samples_to_rows are one codec: a
 # remote simulated device's rows are bit for bit those of the same device in process.
 
 
 def channel_names(joints: tuple[str, ...], sensors: tuple[str, ...]) -> tuple[str, ...]:
-    """The runner's channels of a device: the same order as SimulatedDevice.channels."""
+    """The runner's channels of a device: the same order as VirtualDevice.channels."""
     per_joint = tuple(f"{j}_{f}" for j in joints for f in JOINT_FIELDS)
     return ("t", "safety", "run_state") + per_joint + tuple(sensors)
 

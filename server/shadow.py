@@ -74,7 +74,6 @@ from server.transport import Transport
 from sessions.device_interface import RunState, SafetyFlag
 from sessions.plant import Plant
 from sessions.reported_parameters import parameter_set
-from sessions.simulated.device import make_physics
 from sessions.telemetry import read_telemetry
 
 log = logging.getLogger(__name__)
@@ -85,7 +84,7 @@ DEFAULT_FILTER_TIME_CONSTANT_S = 0.002
 # A window in which a joint comes this close to a mechanical stop is not judged: the stop's
 # impact is an impulse that no period-wise torque estimate can carry.
 STOP_MARGIN_RAD = math.radians(0.5)
-# Safety states in which a device holds with its brakes (sessions.safety.Supervisor.holding)
+# Safety states in which a device holds with its brakes (the firmware's fw_holding)
 _HOLDING_FLAGS = SafetyFlag.ESTOP | SafetyFlag.FAULT | SafetyFlag.WATCHDOG
 SHADOW_FORMAT = "exotwin-shadow/1"
 
@@ -203,9 +202,9 @@ class ShadowTwin:
         self._alpha = 1.0 if filter_time_constant_s <= 0 else dt / (filter_time_constant_s + dt)
         # a seat's reaction is measured (and inside τ_ext): the plant runs without the seat
         plant_params = spec.without_environment(parameters)
-        self._physics = make_physics(kind, plant_params)
-        self.plant = Plant(kind, plant_params, self._physics.plant_inputs,
-                           self._physics.plant_outputs, step=dt, name="shadow")
+        self._spec = spec
+        self.plant = Plant(kind, plant_params, spec.plant_inputs,
+                           tuple(f"{j}_angle" for j in self.joints), step=dt, name="shadow")
         self._sensor_index = {name: i for i, name in enumerate(sensors)}
         # The sit-to-stand's servo torque is held over a period and reaches the joint
         # rigidly: a sample's device torque is that period's. The elbow motor's torque and
@@ -357,8 +356,8 @@ class ShadowTwin:
             # accumulate and no filter lag enters the comparison.
             tau_ext = self._external_torque(prev_raw, raw, brake)[0]
             command = joints["motor_command"][i].astype(float)
-            self._physics.inputs(command, tau_ext, brake, self.plant.inputs)
-            predicted = self._physics.measure(self.plant.step()).angle
+            self._spec.drive_inputs(command, tau_ext, brake, self.plant.inputs)
+            predicted = self.plant.step()
             self._window_steps += 1
             q_now = self._kin.to_rigid(raw["angle"], raw["velocity"], raw["velocity"])[0]
             if np.any(q_now < self._stops[:, 0] + STOP_MARGIN_RAD) or np.any(

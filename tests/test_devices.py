@@ -93,11 +93,27 @@ def test_per_joint_facts_have_one_value_per_joint(kind: str) -> None:
     assert spec.flexion_sign in (-1.0, 1.0)
     q = np.array(spec.reference_postures[next(iter(spec.reference_postures))])
     assert len(spec.link_angles(q)) == n
+    assert spec.joint_inertia(p).shape == (n,) and np.all(spec.joint_inertia(p) > 0)
+    assert len(spec.wearer_sides("left")) == n
 
 
+@pytest.mark.parametrize("kind", KINDS)
+def test_drive_inputs_fill_the_plant_fmus_inputs(kind: str, built_fmus: dict[str, Path]) -> None:
+    """The plant's drive (what the shadow twin feeds its plant FMU) names the FMU's inputs,
+    and spreads each joint's command over its actuators without changing the total."""
+    spec = device(kind)
+    inputs = {v.name for v in read_model_description(str(built_fmus[kind])).modelVariables
+              if v.causality == "input"}
+    assert set(spec.plant_inputs) == inputs
+    n = len(spec.joints)
+    out = np.full(len(spec.plant_inputs), np.nan)
+    command, human = np.arange(1.0, n + 1), -np.arange(1.0, n + 1)
+    spec.drive_inputs(command, human, 0.5, out)
+    names = list(spec.plant_inputs)
+    assert out[names.index("brake")] == 0.5 and np.isfinite(out).all()
+    assert out.sum() == pytest.approx(command.sum() + human.sum() + 0.5)
 
-# Not yet on the registry: helpers replacing these files own them this round.
-COMPARISONS_ALLOWED_IN = ("sessions/simulated/", "sessions/controllers/")
+
 
 
 def _kind_comparisons(source: str, name: str) -> list[str]:
@@ -127,8 +143,7 @@ def test_no_code_compares_kind_names() -> None:
     found = []
     for path in sources:
         name = str(path.relative_to(REPO))
-        if not name.startswith(COMPARISONS_ALLOWED_IN):
-            found += _kind_comparisons(path.read_text(), name)
+        found += _kind_comparisons(path.read_text(), name)
     assert found == []
 
 

@@ -1,4 +1,5 @@
-"""Seed 000's device controller and the simulated patients."""
+"""Seed 000's device controller (design side) and the simulated wearers (in the C firmware
+of the virtual-device FMUs)."""
 
 from __future__ import annotations
 
@@ -9,6 +10,7 @@ import pytest
 
 from fmus import knee_ankle
 from fmus.anthropometry import Patient
+from fmus.devices import device as device_spec
 from sessions.controllers.knee_ankle import (
     KneeAnkleController,
     KneeAnkleGains,
@@ -16,7 +18,7 @@ from sessions.controllers.knee_ankle import (
     human_share_at_rest,
     knee_intent,
 )
-from sessions.simulated.device import SimulatedDevice
+from sessions.simulated.virtual import simulated_device
 from sessions.simulated_patient import HumanMSD, PatientProfile
 
 
@@ -93,12 +95,12 @@ def test_human_msd_keeps_the_exercise_range():
 
 
 def _share(kind: str, gain: float, seed: int = 0) -> float:
-    dev = SimulatedDevice.for_patient(kind, Patient(70, 1.75),
-                                      profile=PatientProfile(seed=seed, noise_torque=0.0))
+    dev = simulated_device(kind, device_spec(kind).for_patient(Patient(70, 1.75)),
+                           PatientProfile(seed=seed, noise_torque=0.0))
     dev.start()
     for j in range(len(dev.joints)):
         dev.set_assist_gain(j, gain)
-    target = dev.physics.initial_angle.copy()
+    target = dev.reference()[0].copy()  # the start posture
     if kind == "elbow":
         target = np.array([0.6])
     rows = []
@@ -122,7 +124,8 @@ def test_raising_the_assist_gain_lowers_the_patients_effort_share():
 
 def test_same_seed_same_trajectory_different_seed_different():
     def run(seed: int) -> np.ndarray:
-        dev = SimulatedDevice.for_patient("elbow", profile=PatientProfile(seed=seed))
+        dev = simulated_device("elbow", device_spec("elbow").default_parameters(),
+                               PatientProfile(seed=seed))
         dev.start()
         dev.set_assist_gain(0, 0.5)
         rows = []

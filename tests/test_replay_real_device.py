@@ -14,7 +14,7 @@ from sessions import store
 from sessions.controllers.bezier import stand_up_trajectory
 from sessions.protocols.base import Instruction, ParameterSpec, TherapyProtocol
 from sessions.runner import SessionInfo, SessionRunner, model_parameters
-from sessions.simulated.device import SimulatedDevice
+from sessions.simulated.virtual import VirtualDevice
 from tests.cli_support import exotwin
 
 
@@ -41,8 +41,8 @@ def _record(conn, device_id: str, backlash: float) -> int:
     """A 'real' device: a simulated one we record as if it were hardware (the
     store marks it not simulated); with backlash its transmission is worn."""
     p = dataclasses.replace(sit_to_stand.default_parameters(), backlash=backlash)
-    dev = SimulatedDevice("sit_to_stand", p)
-    protocol = _StandUp("sit_to_stand", dev.joints, {}, dev.supervisor.range_of_motion)
+    dev = VirtualDevice("sit_to_stand", p)
+    protocol = _StandUp("sit_to_stand", dev.joints, {}, dev.range_of_motion)
     info = SessionInfo("sit_to_stand", dev.joints, dev.channels, device_id, simulated=False,
                        control_rate_hz=1000.0,
                        model_parameters=model_parameters(sit_to_stand.default_parameters()))

@@ -1,5 +1,6 @@
-"""Every safety rule of the supervisor, triggered and observed on a simulated
-device (real FMUs), and the runner's log of refused and accepted changes."""
+"""Every safety rule of the firmware's supervisor, triggered and observed on the
+virtual-device FMUs (plant, C firmware and wearer), and the runner's log of refused and
+accepted changes."""
 
 from __future__ import annotations
 
@@ -10,22 +11,23 @@ import numpy as np
 import pytest
 
 from fmus.anthropometry import Patient
+from fmus.devices import device as device_spec
 from sessions import store
 from sessions.controllers.bezier import stand_up_trajectory
 from sessions.device_interface import ControlMode, RunState, SafetyFlag
 from sessions.headless import run_headless
-from sessions.simulated.device import SimulatedDevice
+from sessions.simulated.virtual import VirtualDevice, simulated_device
 from sessions.simulated_patient import PatientProfile
 
 D = math.radians
 BODY = Patient(body_mass=70.0, height=1.75, sex="male")
 
 
-def device(kind: str = "elbow") -> SimulatedDevice:
-    return SimulatedDevice.for_patient(kind, BODY, profile=PatientProfile(seed=5))
+def device(kind: str = "elbow") -> VirtualDevice:
+    return simulated_device(kind, device_spec(kind).for_patient(BODY), PatientProfile(seed=5))
 
 
-def ticks(dev: SimulatedDevice, n: int, command: Callable[[int], None] | None = None
+def ticks(dev: VirtualDevice, n: int, command: Callable[[int], None] | None = None
           ) -> np.ndarray:
     """n control periods (samples copied); `command(k)` every 10th, as a session would."""
     rows = []
@@ -36,7 +38,7 @@ def ticks(dev: SimulatedDevice, n: int, command: Callable[[int], None] | None = 
     return np.array(rows)
 
 
-def col(dev: SimulatedDevice, rows: np.ndarray, name: str) -> np.ndarray:
+def col(dev: VirtualDevice, rows: np.ndarray, name: str) -> np.ndarray:
     return rows[:, dev.channels.index(name)]
 
 
@@ -44,7 +46,7 @@ def flags(rows: np.ndarray) -> np.ndarray:
     return rows[:, 1].astype(int)
 
 
-def events(dev: SimulatedDevice, kind: str) -> list:
+def events(dev: VirtualDevice, kind: str) -> list:
     return [e for _, e in dev.events if e.kind == kind]
 
 
@@ -77,7 +79,7 @@ def test_therapist_range_is_clamped_into_the_mechanical_range(elbow):
     assert ack.accepted and "clamped to the mechanical range" in ack.message
     (clamp,) = events(elbow, "rom_clamp")
     assert clamp.joint == "elbow" and "[0.000, 2.618] rad" in clamp.message
-    np.testing.assert_array_equal(elbow.supervisor.range_of_motion, [[0.0, D(150)]])
+    np.testing.assert_array_equal(elbow.range_of_motion, [[0.0, D(150)]])
 
 
 @pytest.mark.parametrize(("low", "high", "why"), [
@@ -87,12 +89,12 @@ def test_a_bad_range_is_refused_and_the_old_one_kept(elbow, low, high, why):
     assert elbow.set_range_of_motion(0, D(10), D(100)).accepted
     ack = elbow.set_range_of_motion(0, low, high)
     assert not ack.accepted and why in ack.message and ack.tick == elbow.tick_count
-    np.testing.assert_array_equal(elbow.supervisor.range_of_motion, [[D(10), D(100)]])
+    np.testing.assert_array_equal(elbow.range_of_motion, [[D(10), D(100)]])
 
 
 def test_leaving_the_range_by_more_than_the_margin_latches_a_safe_stop(elbow):
     ticks(elbow, 5)
-    margin = elbow.supervisor.limits.margin  # 5°
+    margin = elbow.limits.margin  # 5°
     # the forearm is at 30°: a range starting 3° above it is within the margin
     assert elbow.set_range_of_motion(0, D(33), D(100)).accepted
     calm = ticks(elbow, 50, lambda k: elbow.set_setpoint(np.array([D(30)])))
@@ -120,7 +122,7 @@ def test_leaving_the_range_by_more_than_the_margin_latches_a_safe_stop(elbow):
 def test_motor_commands_are_capped(built_fmus):
     for kind, far in (("elbow", [D(150)]), ("knee_ankle", [D(40), D(40)])):
         dev = device(kind)
-        cap = np.array(dev.supervisor.limits.command_cap)  # 45 V; 45 N and 60 N
+        cap = np.array(dev.limits.command_cap)  # 45 V; 45 N and 60 N
         dev.start()
         dev.set_mode(ControlMode.POSITION)
         rows = ticks(dev, 200, lambda k, dev=dev, far=far: dev.set_setpoint(np.array(far)))
@@ -145,7 +147,7 @@ def test_over_speed_latches_a_safe_stop(elbow):
     assert not np.any(flags(rows[:first + 1]) & (SafetyFlag.FAULT | SafetyFlag.OVER_VELOCITY))
 
 
-def _sweep(dev: SimulatedDevice) -> Callable[[int], None]:
+def _sweep(dev: VirtualDevice) -> Callable[[int], None]:
     def command(k: int) -> None:
         t = dev.time
         angle = D(30) + D(40) * (1 - math.cos(math.pi * t)) / 2
@@ -168,7 +170,7 @@ def test_emergency_stop_is_acknowledged_with_its_tick_and_holds(elbow):
     assert np.ptp(held) == 0.0  # holds the posture it had, follows nothing
     assert held[0] == pytest.approx(col(elbow, before, "elbow_angle")[-1], abs=1e-12)
     assert np.abs(col(elbow, after, "elbow_velocity")[300:]).max() < 0.5 * speed
-    assert elbow.run_state == RunState.RUNNING and elbow.supervisor.holding
+    assert elbow.run_state == RunState.RUNNING and elbow.holding
     # while it is latched nothing restarts the motion
     start = elbow.start()
     assert not start.accepted and "emergency stop is active" in start.message
@@ -181,7 +183,7 @@ def test_emergency_stop_is_acknowledged_with_its_tick_and_holds(elbow):
     assert elbow.start().accepted
 
 
-def _stand_up(dev: SimulatedDevice) -> Callable[[int], None]:
+def _stand_up(dev: VirtualDevice) -> Callable[[int], None]:
     trajectory = stand_up_trajectory("slow")
 
     def command(k: int) -> None:
@@ -213,7 +215,7 @@ def test_emergency_stop_halts_motion_within_100_ms(built_fmus, kind):
 
 
 def test_watchdog_holds_a_silent_device_and_a_command_releases_it(elbow):
-    watchdog = elbow.supervisor.limits.watchdog  # 0.5 s
+    watchdog = elbow.limits.watchdog  # 0.5 s
     assert elbow.set_setpoint(np.array([D(60)]), np.array([0.0])).accepted
     rows = ticks(elbow, 700)  # the session falls silent
     late = flags(rows) & SafetyFlag.WATCHDOG

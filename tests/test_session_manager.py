@@ -1,4 +1,4 @@
-"""The session manager with real devices: an in-process SimulatedDevice paced in real time,
+"""The session manager with real devices: an in-process virtual-device FMU paced in real time,
 and a device host over Zenoh on loopback. Sessions run in real time, so the timings here
 are wall-clock seconds."""
 
@@ -12,6 +12,7 @@ from collections.abc import Iterator
 import numpy as np
 import pytest
 
+from fmus.devices import device as device_spec
 from server.backend import DeviceState, Notice, SessionError, SessionState
 from server.device_host import run_simulated_device
 from server.directory_bridge import DirectoryBridge
@@ -24,7 +25,7 @@ from sessions import store
 from sessions.device_interface import RunState, SafetyFlag
 from sessions.history import patient_history
 from sessions.replay import replay_session
-from sessions.simulated.device import SimulatedDevice
+from sessions.simulated.virtual import simulated_device
 from sessions.telemetry import read_telemetry
 from tests.support import Therapist, processes_naming, wait_until
 
@@ -59,7 +60,7 @@ def angle_now(m: SessionManager, device_id: str = "el-test") -> float:
 
 
 def test_samples_to_rows_inverts_the_wire_layout(built_fmus):
-    device = SimulatedDevice.for_patient("knee_ankle")
+    device = simulated_device("knee_ankle", device_spec("knee_ankle").default_parameters())
     device.start()
     rows = np.array([device.tick().copy() for _ in range(25)])
     device.close()

@@ -1,6 +1,6 @@
 """Shadow mode: a twin beside a device it does not simulate.
 
-The 'real' devices here are SimulatedDevices (with a defect where the test needs one),
+The 'real' devices here are virtual-device FMUs (with a defect where the test needs one),
 recorded into protocol samples; the shadow sees only those samples, as it would see
 hardware.
 """
@@ -28,13 +28,13 @@ from server.shadow import (
 )
 from server.transport import InMemoryTransport
 from sessions.controllers.bezier import stand_up_trajectory
-from sessions.simulated.device import SimulatedDevice
+from sessions.simulated.virtual import VirtualDevice
 from tests.support import wait_until
 
 DEG = math.pi / 180
 
 
-def record(device: SimulatedDevice, motion: str, seconds: float, gain: float = 1.0
+def record(device: VirtualDevice, motion: str, seconds: float, gain: float = 1.0
            ) -> np.ndarray:
     """Protocol samples of `device` running `motion` with setpoints at 100 Hz.
 
@@ -64,10 +64,10 @@ def record(device: SimulatedDevice, motion: str, seconds: float, gain: float = 1
     return rows_to_samples(np.array(rows), 1, n, len(sensor_names(device)))
 
 
-def sts_with_backlash(backlash: float) -> SimulatedDevice:
+def sts_with_backlash(backlash: float) -> VirtualDevice:
     params = dataclasses.replace(device_spec("sit_to_stand").default_parameters(),
                                  backlash=backlash)
-    return SimulatedDevice("sit_to_stand", params)
+    return VirtualDevice("sit_to_stand", params)
 
 
 @pytest.mark.parametrize("motion", ["sine", "stand"])

@@ -31,6 +31,7 @@ from fmpy.fmi3 import FMU3Slave, fmi3Float64, fmi3ValueReference
 from fmus import virtual_device as vd
 from fmus.build import fmu_path
 from fmus.devices import device as device_spec
+from sessions.controllers.firmware_parameters import designed_parameters
 from sessions.device_interface import JOINT_FIELDS, Ack, ControlMode, RunState, SafetyFlag
 from sessions.safety import SafetyEvent, SafetyLimits
 from sessions.simulated_patient import (
@@ -45,69 +46,6 @@ CONTROL_PERIOD = vd.CONTROL_PERIOD
 
 class DeviceError(RuntimeError):
     """The virtual-device FMU refused a call; the message carries its own log."""
-
-
-@dataclass(frozen=True)
-class Design:
-    """What the Python side knows of a kind to configure its virtual device."""
-
-    model_name: str
-    sensors: tuple[str, ...]
-    command_unit: str
-    joint_inertia: Callable[[Any], np.ndarray]  # kg·m², what each joint moves
-    sides: Callable[[dict[str, Any]], tuple[tuple[str, ...], ...]]  # body sides per joint
-    # the controller's designed gains, as FMU parameter values
-    controller: Callable[[Any], dict[str, Any]] = lambda _p: {}
-
-
-def _elbow_design() -> Design:
-    from fmus import elbow
-
-    return Design(elbow.DEVICE_MODEL_NAME, elbow.SENSORS, elbow.COMMAND_UNIT,
-                  lambda p: np.array([p.load_inertia + p.reflected_rotor_inertia]),
-                  lambda options: ((options.get("side", "right"),),))
-
-
-def _knee_ankle_design() -> Design:
-    from fmus import knee_ankle
-
-    def inertia(p: Any) -> np.ndarray:
-        q = np.array(knee_ankle.to_joint(p.ankle_angle_start, p.knee_angle_start))
-        return np.diag(device_spec(knee_ankle.KIND).rigid_body(p).mass_matrix(q)).copy()
-
-    def sides(options: dict[str, Any]) -> tuple[tuple[str, ...], ...]:
-        side = options.get("side", "right")  # one leg: the device's side
-        return ((side,), (side,))
-
-    return Design(knee_ankle.DEVICE_MODEL_NAME, knee_ankle.SENSORS, knee_ankle.COMMAND_UNIT,
-                  inertia, sides)
-
-
-def _sit_to_stand_design() -> Design:
-    from fmus import sit_to_stand
-    from sessions.controllers.gpi import THESIS_GPI_GAINS
-    from sessions.controllers.joint_pid import PD_REGULATION_GAINS, TRACKING_GAINS_NO_PATIENT
-
-    def inertia(p: Any) -> np.ndarray:
-        # J_e: each joint's own inertia at the seated posture (independent joints)
-        rigid = device_spec(sit_to_stand.KIND).rigid_body(p)
-        return np.diag(rigid.mass_matrix(sit_to_stand.SEATED)).copy()
-
-    def controller(p: Any) -> dict[str, Any]:
-        n = len(sit_to_stand.JOINTS)
-        track, hold = TRACKING_GAINS_NO_PATIENT, PD_REGULATION_GAINS
-        return {"gpi_gains": np.tile(THESIS_GPI_GAINS.k, n), "pid_kp": track.kp,
-                "pid_ki": track.ki, "pid_kd": track.kd, "hold_kp": hold.kp,
-                "hold_ki": hold.ki, "hold_kd": hold.kd, "effective_inertia": inertia(p)}
-
-    return Design(sit_to_stand.DEVICE_MODEL_NAME, sit_to_stand.SENSORS,
-                  sit_to_stand.COMMAND_UNIT, inertia,
-                  lambda _options: (sit_to_stand.SIDES,) * len(sit_to_stand.JOINTS), controller)
-
-
-DESIGNS: dict[str, Callable[[], Design]] = {"elbow": _elbow_design,
-                                            "knee_ankle": _knee_ankle_design,
-                                            "sit_to_stand": _sit_to_stand_design}
 
 
 def telemetry_channels(joints: tuple[str, ...], sensors: tuple[str, ...]) -> tuple[str, ...]:
@@ -151,15 +89,12 @@ class VirtualDevice:
     on_event: Callable[[int, SafetyEvent], None] | None = None
 
     def __post_init__(self) -> None:
-        if self.kind not in DESIGNS:
-            raise ValueError(f"no virtual device for kind {self.kind!r}")
         if self.dt != CONTROL_PERIOD:
             raise ValueError(f"the firmware's control period is {CONTROL_PERIOD} s")
-        design = DESIGNS[self.kind]()
-        self.design = design
-        self.joints = device_spec(self.kind).joints
-        self.command_unit = design.command_unit
-        self.channels = telemetry_channels(self.joints, design.sensors)
+        self.spec = device_spec(self.kind)
+        self.joints = self.spec.joints
+        self.command_unit = self.spec.command_unit
+        self.channels = telemetry_channels(self.joints, self.spec.sensors)
         self.events: list[tuple[int, SafetyEvent]] = []
         self.log: list[str] = []
         self.tick_count = 0
@@ -170,7 +105,8 @@ class VirtualDevice:
     # ------------------------------------------------------------ the FMU
 
     def _open(self) -> None:
-        path = fmu_path(self.design.model_name)
+        spec = self.spec
+        path = fmu_path(spec.device_model_name)
         md = read_model_description(str(path))
         self._unzipdir = extract(str(path))
         self._variables = {v.name: v for v in md.modelVariables}
@@ -190,19 +126,19 @@ class VirtualDevice:
         self._flags = [ctypes.c_bool() for _ in range(3)]
         self._last = fmi3Float64()
         self._fmu.enterInitializationMode(startTime=0.0)
-        design = self.design
         values: dict[str, Any] = {k: float(v) for k, v in
                                   dataclasses.asdict(self.parameters).items()
                                   if k in self._variables}
-        values |= wearer_parameters(self.profile, self.joints, design.sides(self.options),
-                                    design.joint_inertia(self.parameters),
-                                    device_spec(self.kind).flexion_sign)
-        values |= design.controller(self.parameters)
+        inertia = spec.joint_inertia(self.parameters)
+        values |= wearer_parameters(self.profile, self.joints,
+                                    spec.wearer_sides(self.options.get("side", "right")),
+                                    inertia, spec.flexion_sign)
+        values |= designed_parameters(self._variables, inertia)
         # options naming firmware parameters override their defaults (e.g. speed_cap)
         values |= {k: v for k, v in self.options.items() if k in self._variables}
         self.set(**values)
         self._fmu.exitInitializationMode()
-        width = vd.sample_width(len(self.joints), len(design.sensors))
+        width = vd.sample_width(len(self.joints), len(spec.sensors))
         self._width = width
         # the batch read: samples, sample_count, events, event_count, events_lost
         self._batch = self._reader("samples", "sample_count", "events", "event_count",
@@ -586,10 +522,6 @@ class VirtualDevice:
 
 
 def simulated_device(kind: str, parameters: Any, profile: PatientProfile | None = None,
-                     options: dict[str, Any] | None = None) -> Any:
-    """The simulated device of a kind: its virtual-device FMU where the kind has one,
-    else the Python device loop (sessions/simulated/device.py) until it is ported."""
-    from sessions.simulated.device import SimulatedDevice
-
-    cls = VirtualDevice if kind in DESIGNS else SimulatedDevice
-    return cls(kind, parameters, profile or PatientProfile(), options=dict(options or {}))
+                     options: dict[str, Any] | None = None) -> VirtualDevice:
+    """The simulated device of a kind: its virtual-device FMU."""
+    return VirtualDevice(kind, parameters, profile or PatientProfile(), options=dict(options or {}))
