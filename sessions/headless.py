@@ -59,7 +59,8 @@ def run_headless(conn: sqlite3.Connection, kind: str, protocol_name: str, patien
                          f"{', '.join(cls.kinds)}")
     store.get_patient(conn, patient)
     dev = simulated_device_for(conn, kind, patient, seed, strength,
-                               plant=cls.plant_parameters(settings), options=device_options,
+                               plant=cls.plant_parameters(settings),
+                               options=cls.simulated_options(settings) | dict(device_options or {}),
                                wearer=wearer)
     protocol = cls(kind, dev.joints, settings, dev.range_of_motion)
     info = SessionInfo(kind=kind, joints=dev.joints, channels=dev.channels,

@@ -354,7 +354,8 @@ class SessionRunner:
             metrics = session_metrics(self.info.kind, self.info.joints, telemetry.channels,
                                       self.dt, events, self.info.model_parameters)
             metrics[None] |= self.protocol.results(telemetry.channels, events, self.dt,
-                                                   self.info.model_parameters)
+                                                   self.info.model_parameters,
+                                                   self.body_mass_kg)
             for repetition, name, value, bound in refuse_implausible(
                     metrics, self.info.joints, self.body_mass_kg):
                 of = "the session" if repetition is None else f"repetition {repetition}"

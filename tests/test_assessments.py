@@ -10,6 +10,7 @@ import math
 import pytest
 
 from sessions import store
+from sessions.assessments.bilateral import bilateral_deficits
 from sessions.headless import run_headless
 
 # a patient with spastic elbow flexors: stretched by extension faster than 40°/s past
@@ -23,7 +24,8 @@ SPASTIC = dict(spastic_joint="elbow", spastic_stretch="extension", reflex_catch_
 @pytest.fixture
 def conn(tmp_path):
     conn = store.open_store(tmp_path / "clinic.sqlite")
-    store.add_patient(conn, "ASSESS-1", body_mass_kg=70.0, height_m=1.75, sex="male")
+    store.add_patient(conn, "ASSESS-1", body_mass_kg=70.0, height_m=1.75, sex="male",
+                      affected_side="left")
     return conn
 
 
@@ -38,7 +40,8 @@ def run(conn, protocol: str, settings: dict, wearer: dict) -> tuple[store.Sessio
 
 
 def test_passive_stretches_recover_stiffness_damping_and_the_spastic_catch(conn):
-    session, r = run(conn, "passive_stiffness", {"stretches": 2}, TISSUE | SPASTIC)
+    session, r = run(conn, "passive_stiffness", {"stretches": 2, "side": "left"},
+                     TISSUE | SPASTIC)
     assert session.status == "completed"
     assert r["passive_stiffness_elbow"] == pytest.approx(1.5, rel=0.10)
     assert r["passive_damping_elbow"] == pytest.approx(0.2, abs=0.05)
@@ -55,8 +58,58 @@ def test_passive_stretches_recover_stiffness_damping_and_the_spastic_catch(conn)
 
 
 def test_a_patient_without_spasticity_shows_no_catch(conn):
-    session, r = run(conn, "passive_stiffness", {"stretches": 2}, TISSUE)
+    session, r = run(conn, "passive_stiffness", {"stretches": 2, "side": "left"}, TISSUE)
     assert session.status == "completed"
     assert r["passive_stiffness_elbow"] == pytest.approx(1.5, rel=0.10)
     assert r["reflex_detected_elbow"] == 0.0
     assert "catch_angle_elbow" not in r and "reflex_gain_elbow" not in r
+
+
+# Weak enough for the elbow device to hold (its motor stalls at about 4.2 N·m, and it
+# carries the forearm's weight as well): 4 % of a healthy adult's 70 N·m, 2.8 N·m of
+# flexion on the right, extension 70 % of flexion, the affected left 40 % weaker.
+WEAK = dict(strength=0.04, extension_strength=0.7, affected_strength=0.6, noise_torque=0.1)
+STRENGTH = {"angles": 1, "angle_1_deg": 90.0, "rest_s": 2.0}
+
+
+def test_isometric_strength_recovers_the_maximal_voluntary_torques(conn):
+    session, r = run(conn, "isometric_strength", STRENGTH | {"side": "right"}, WEAK)
+    assert session.status == "completed"
+    assert r["trials_flexion_90_elbow"] == r["trials_extension_90_elbow"] == 3.0
+    assert r["trials_not_held_flexion_90_elbow"] == 0.0
+    # within 10 %: the best of three trials, fatigue 1 % per trial, 0.1 N·m motor noise
+    assert r["peak_torque_flexion_90_elbow"] == pytest.approx(2.8, rel=0.10)
+    assert r["peak_torque_extension_90_elbow"] == pytest.approx(2.8 * 0.7, rel=0.10)
+    assert r["peak_torque_per_kg_flexion_90_elbow"] == pytest.approx(
+        r["peak_torque_flexion_90_elbow"] / 70.0)
+    assert 0.0 < r["cv_peak_torque_flexion_90_elbow"] < 0.1
+    assert 0.0 < r["time_to_peak_flexion_90_elbow"] < 1.0
+
+
+@pytest.mark.parametrize(("strength", "status"), [(0.07, "completed"), (0.2, "stopped")])
+def test_a_patient_stronger_than_the_device_holds_gets_no_peak(conn, strength, status):
+    """4.9 N·m: the joint gives way slowly, the contraction ends there and the procedure
+    goes on. 14 N·m: it gives way so fast that the device's speed cap stops the session
+    first. Either way no peak is claimed."""
+    session, r = run(conn, "isometric_strength", STRENGTH | {"side": "right",
+                                                             "directions": "flexion"},
+                     WEAK | {"strength": strength})
+    assert session.status == status
+    assert "peak_torque_flexion_90_elbow" not in r
+    events = store.list_events(conn, session.id)
+    if status == "completed":
+        assert r["trials_not_held_flexion_90_elbow"] == r["trials_flexion_90_elbow"] == 3.0
+        assert sum("gave way" in e.message for e in events) == 3
+    else:
+        assert "above its cap" in session.outcome_reason and "safe stop" in session.outcome_reason
+        assert r["trials_not_held_flexion_90_elbow"] == 1.0
+
+
+def test_an_affected_side_40_percent_weaker_shows_a_40_percent_deficit(conn):
+    for side in ("left", "right"):
+        run(conn, "isometric_strength", STRENGTH | {"side": side}, WEAK)
+    deficits = {d.name: d for d in bilateral_deficits(conn, "ASSESS-1",
+                                                      "isometric_strength")}
+    assert set(deficits) >= {"peak_torque_flexion_90_elbow", "peak_torque_extension_90_elbow"}
+    for name in ("peak_torque_flexion_90_elbow", "peak_torque_extension_90_elbow"):
+        assert deficits[name].deficit == pytest.approx(0.40, abs=0.05), name

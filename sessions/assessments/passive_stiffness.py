@@ -38,6 +38,7 @@ from sessions.assessments.record import (
     not_held,
     phase_windows,
 )
+from sessions.assessments.side import SIDE_PARAMETER, TestedSide
 from sessions.device_interface import ControlMode
 from sessions.protocols.base import (
     JOINT_PARAMETER,
@@ -56,12 +57,13 @@ REFLEX_DETECTION = 0.15  # N·m at least, and 4 × the residual's RMS where no r
 NOISE_FACTOR = 4.0
 
 
-class PassiveStiffness(SingleJointExercise):
+class PassiveStiffness(TestedSide, SingleJointExercise):
     name = "passive_stiffness"
     title = "Passive stiffness and spasticity"
     category = "assessment"
     PARAMETERS: ClassVar[tuple[ParameterSpec, ...]] = (
         JOINT_PARAMETER,
+        SIDE_PARAMETER,
         ParameterSpec("start_deg", "deg", 130.0, "where each stretch starts (the muscle "
                       "short)", 0.0, 180.0),
         ParameterSpec("end_deg", "deg", 60.0, "where each stretch ends (the muscle long)",
@@ -134,7 +136,7 @@ class PassiveStiffness(SingleJointExercise):
         self.go(f"stretch {SPEEDS[level]}", t)
 
     def results(self, channels: Mapping[str, np.ndarray], events: Sequence[Any], dt: float,
-                model_parameters: Mapping[str, float]) -> Results:
+                model_parameters: Mapping[str, float], body_mass_kg: float) -> Results:
         return passive_stiffness_results(self.kind, self.joints, self.joint, channels, events,
                                          dt, model_parameters,
                                          math.copysign(1.0, self.end - self.start))

@@ -48,7 +48,8 @@ def not_held(events: Sequence[Any], n: int) -> np.ndarray:
 
 def moving_mean(x: np.ndarray, samples: int) -> np.ndarray:
     """Centred running mean over `samples` samples (shorter at the ends)."""
-    if samples <= 1 or x.size == 0:
+    samples = min(samples, x.size)  # np.convolve's "same" is as long as the longer input
+    if samples <= 1:
         return x.astype(float)
     kernel = np.ones(samples)
     return np.convolve(x, kernel, "same") / np.convolve(np.ones_like(x, dtype=float), kernel,

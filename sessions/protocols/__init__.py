@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from sessions.assessments.isometric_strength import IsometricStrength
 from sessions.assessments.passive_stiffness import PassiveStiffness
 from sessions.protocols.base import ProtocolError, TherapyProtocol
 from sessions.protocols.cyclic import ElbowAssist, KneeAnkleAssist
@@ -12,7 +13,7 @@ from sessions.protocols.sit_to_stand import SitToStand
 
 PROTOCOLS: dict[str, type[TherapyProtocol]] = {
     p.name: p for p in (ElbowAssist, KneeAnkleAssist, Isometric, Isotonic, Isokinetic,
-                           SitToStand, PassiveStiffness)
+                           SitToStand, PassiveStiffness, IsometricStrength)
 }
 
 

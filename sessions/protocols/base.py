@@ -187,8 +187,15 @@ class TherapyProtocol:
     def step(self, t: float, sample: SampleView) -> Instruction:
         raise NotImplementedError
 
+    @classmethod
+    def simulated_options(cls, values: Mapping[str, Any]) -> dict[str, Any]:
+        """Options a simulated device must be built with for this session (the side an
+        assessment tests), from the protocol's parameters."""
+        return {}
+
     def results(self, channels: Mapping[str, np.ndarray], events: Sequence[Any], dt: float,
-                model_parameters: Mapping[str, float]) -> dict[str, tuple[float, str]]:
+                model_parameters: Mapping[str, float], body_mass_kg: float
+                ) -> dict[str, tuple[float, str]]:
         """An assessment's findings (name: (value, unit)) from its record, stored with
         the session's metrics; a training protocol has none."""
         return {}
