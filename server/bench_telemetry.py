@@ -47,6 +47,7 @@ from typing import Any
 import numpy as np
 
 from fmus.devices import KINDS
+from server.protocol import state_key
 from server.transport import ZenohTransport, free_tcp_port, tcp_endpoint, zenoh_config
 from sessions.output_file import make_files_private
 
@@ -82,6 +83,7 @@ class LatencyResult:
     transport: Percentiles  # publish call → server callback
     sample_age: Percentiles  # due time of the newest sample's tick → server callback
     device: dict[str, Any]  # the device's HostStats
+    ack: Percentiles  # a therapist's change: command sent → the device's ack received
 
 
 @dataclass
@@ -123,7 +125,8 @@ class _TimedTransport:
 
     def __init__(self, inner: ZenohTransport) -> None:
         self.inner = inner
-        self.published: list[tuple[int, float]] = []  # (first seq of the batch, monotonic)
+        self.published: list[tuple[int, float]] = []  # (last seq of the batch, monotonic)
+        self.last_published: dict[str, int] = {}  # state key → last seq published
 
     def publish(self, key: str, payload: bytes) -> None:
         if key.endswith("/state"):
@@ -131,6 +134,9 @@ class _TimedTransport:
             stride = (len(payload) - 16) // n
             last_seq = _SEQ.unpack_from(payload, 16 + (n - 1) * stride)[0]
             self.published.append((last_seq, time.monotonic()))
+            self.inner.publish(key, payload)
+            self.last_published[key] = last_seq  # once the put returned
+            return
         self.inner.publish(key, payload)
 
     def __getattr__(self, name: str) -> Any:
@@ -163,7 +169,8 @@ def _role_devices(args: argparse.Namespace) -> int:
     for host in hosts:
         print(json.dumps({"event": "stopped", "device_id": host.device_id,
                           "t0_monotonic": host.t0_monotonic, "stats": host.stats.as_dict(),
-                          "last_seq": host.device.tick_count}), flush=True)
+                          "last_published_seq": timed.last_published.get(
+                              state_key(host.device_id), 0)}), flush=True)
     transport.close()
     return 0
 
@@ -238,6 +245,34 @@ class _Server:
         for device_id in device_ids:
             self.directory.wait_for(device_id, timeout_s)
 
+    def last_received(self, device_id: str) -> int:
+        arrivals = self.arrivals.get(device_id)
+        return arrivals[-1][1] if arrivals else 0
+
+    def await_tail(self, published: dict[str, int], timeout_s: float = 30.0) -> None:
+        """Until every device's last published sample arrived (what is still missing after
+        `timeout_s` is lost): a loaded machine delivers the last batches late, and a
+        sample still on its way is not a lost one."""
+        deadline = time.monotonic() + timeout_s
+        while any(self.last_received(d) < seq for d, seq in published.items()):
+            if time.monotonic() > deadline:
+                return
+            time.sleep(0.01)
+
+    def losses(self, device_id: str, last_published: int) -> dict[str, int]:
+        """Of the samples a device published from the server's first arrival on (earlier
+        ones went out before the server listened), how many never arrived: the seq gaps
+        at the receiver and a missing tail. Samples the device never published (it
+        stopped) were never due."""
+        arrivals = self.arrivals.get(device_id, [])
+        baseline = arrivals[0][0] if arrivals else 1
+        expected = max(0, last_published - baseline + 1)
+        received = self.received.get(device_id, 0)
+        return {"expected": expected, "received": received, "lost": expected - received,
+                "gaps": self.gaps.get(device_id, 0),
+                "missing_in_gaps": self.missing.get(device_id, 0),
+                "tail_missing": max(0, last_published - self.last_received(device_id))}
+
     def close(self) -> None:
         self.directory.close()
         self.transport.close()
@@ -266,14 +301,23 @@ def measure_latency(seconds: float = 60.0, kind: str = DEFAULT_KIND) -> LatencyR
     with tempfile.TemporaryDirectory() as tmp:
         stamps = str(Path(tmp) / "published.npy")
         child = _spawn(server.endpoint, "lat", 1, seconds, kind, stamps)
+        changes: list[float] = []
+        done = threading.Event()
         try:
             child.expect("ready", 30)
             server.wait_for(["lat-0"])
+            sender = threading.Thread(target=_therapist_changes,
+                                      args=(server.directory.wait_for("lat-0"),
+                                            seconds - 1.0, done, changes), daemon=True)
+            sender.start()
             stopped = child.expect("stopped", seconds + 60)
+            done.set()
+            sender.join(timeout=30)
             child.proc.wait(timeout=30)
-            time.sleep(0.2)
             published = np.load(stamps)
+            server.await_tail({"lat-0": int(published[-1, 0]) if len(published) else 0})
         finally:
+            done.set()
             child.kill()
             server.close()
     arrivals = np.array(server.arrivals.get("lat-0", []), dtype=float).reshape(-1, 3)
@@ -283,7 +327,24 @@ def measure_latency(seconds: float = 60.0, kind: str = DEFAULT_KIND) -> LatencyR
     # sample `seq` comes from tick seq − 1 of the run, due to start at t0 + (seq − 1)·dt
     age = arrivals[:, 2] - (t0 + (arrivals[:, 1] - 1) * dt)
     return LatencyResult(seconds, kind, Percentiles.of(np.array(transport)),
-                         Percentiles.of(age), stopped["stats"])
+                         Percentiles.of(age), stopped["stats"], Percentiles.of(np.array(changes)))
+
+
+CHANGE_EVERY_S = 0.05  # a therapist's assist-gain change every 50 ms during the latency run
+
+
+def _therapist_changes(remote: Any, seconds: float, done: threading.Event,
+                       latencies: list[float]) -> None:
+    """Assist-gain changes to joint 0, alternating 30 % and 60 %, for `seconds` (the
+    device's run ends after that): the time from sending each to receiving its ack."""
+    end = time.monotonic() + seconds
+    gain = 0.3
+    while not done.is_set() and time.monotonic() < end:
+        sent = time.monotonic()
+        if remote.set_assist_gain(0, gain).accepted:
+            latencies.append(time.monotonic() - sent)
+        gain = 0.9 - gain
+        done.wait(CHANGE_EVERY_S)
 
 
 def measure_loss(n_devices: int = 3, seconds: float = 600.0, kind: str = DEFAULT_KIND
@@ -297,17 +358,12 @@ def measure_loss(n_devices: int = 3, seconds: float = 600.0, kind: str = DEFAULT
             child.expect("ready", 30)
         server.wait_for(ids)
         final = [child.expect("stopped", seconds + 60) for child in children]
-        time.sleep(0.5)  # the last batches in flight
+        published = {d: doc["last_published_seq"] for d, doc in zip(ids, final, strict=True)}
+        server.await_tail(published)
         result = LossResult(seconds, n_devices)
         for device_id, doc in zip(ids, final, strict=True):
-            arrivals = server.arrivals.get(device_id, [])
-            baseline = arrivals[0][0] if arrivals else doc["last_seq"] + 1
-            expected = doc["last_seq"] - baseline + 1
-            received = server.received.get(device_id, 0)
             result.per_device.append({
-                "device_id": device_id, "expected": expected, "received": received,
-                "lost": expected - received, "gaps": server.gaps.get(device_id, 0),
-                "missing_in_gaps": server.missing.get(device_id, 0),
+                "device_id": device_id, **server.losses(device_id, published[device_id]),
                 "device_batches_dropped": doc["stats"]["batches_dropped"],
                 "device_missed_fraction": doc["stats"]["missed_fraction"],
             })
@@ -347,7 +403,8 @@ def measure_fleet(n_devices: int = 20, seconds: float = 600.0, kind: str = DEFAU
         server.wait_for(ids, 120.0)
         go.touch()
         final = [child.expect("stopped", seconds + 300) for child in children]
-        time.sleep(0.5)  # the last batches in flight
+        published = {d: doc["last_published_seq"] for d, doc in zip(ids, final, strict=True)}
+        server.await_tail(published)
     finally:
         for child in children:
             child.kill()
@@ -357,11 +414,10 @@ def measure_fleet(n_devices: int = 20, seconds: float = 600.0, kind: str = DEFAU
     lost = expected = 0
     ages = []
     for device_id, doc in zip(ids, final, strict=True):
+        counted = server.losses(device_id, published[device_id])
+        expected += counted["expected"]
+        lost += counted["lost"]
         arrivals = np.array(server.arrivals.get(device_id, []), dtype=float).reshape(-1, 3)
-        baseline = int(arrivals[0, 0]) if len(arrivals) else doc["last_seq"] + 1
-        n = doc["last_seq"] - baseline + 1
-        expected += n
-        lost += n - server.received.get(device_id, 0)
         # sample `seq` ends its period at t0 + seq·dt on the device's grid
         ages.append(arrivals[:, 2] - (doc["t0_monotonic"] + arrivals[:, 1] * 1e-3))
     stats = [doc["stats"] for doc in final]
@@ -442,6 +498,11 @@ def devices_held(points: Sequence[CapacityPoint], attribute: str = "missed_fract
 # --------------------------------------------------------------------------- report
 
 
+def load_average() -> str:
+    """The machine's 1-minute load average now: what every timing here depends on."""
+    return f"load {os.getloadavg()[0]:.1f}"
+
+
 def _fmt(p: Percentiles) -> str:
     return f"p50 {p.p50_ms:.3f} ms, p99 {p.p99_ms:.3f} ms, max {p.max_ms:.2f} ms (n={p.n})"
 
@@ -457,35 +518,43 @@ def run(latency_s: float, loss_s: float, n_devices: int, capacity_s: float,
     out: dict[str, Any] = {}
     floor = timer_floor(3.0)
     out["timer_floor"] = asdict(floor)
-    say(f"timer floor (bare sleep loop at 1 kHz, wake-up lateness): {_fmt(floor)}")
+    say(f"timer floor (bare sleep loop at 1 kHz, wake-up lateness): {_fmt(floor)} "
+        f"[{load_average()}]")
 
     lat = measure_latency(latency_s, kind)
     out["latency"] = asdict(lat)
-    say(f"latency, 1 {kind} device at 1 kHz for {latency_s:g} s:")
+    say(f"latency, 1 {kind} device at 1 kHz for {latency_s:g} s [{load_average()}]:")
     say(f"  transport (publish → server callback): {_fmt(lat.transport)}")
     say(f"  sample age (newest sample's tick due → server): {_fmt(lat.sample_age)}")
     say(f"  device: {lat.device['ticks']} ticks, missed deadlines "
-        f"{100 * lat.device['missed_fraction']:.2f} %")
+        f"{100 * lat.device['missed_fraction']:.2f} %; CPU {100 * lat.device['cpu_share']:.2f} %"
+        " of one core for the whole device process (target ≤ 3 %)")
+    say(f"  a therapist's change (assist gain; command sent → device ack received): "
+        f"{_fmt(lat.ack)}")
 
     loss = measure_loss(n_devices, loss_s, kind)
     out["loss"] = {"seconds": loss_s, "n_devices": n_devices, "lost": loss.lost,
                    "expected": loss.expected, "per_device": loss.per_device}
     say(f"loss, {n_devices} devices for {loss_s:g} s: {loss.lost} of {loss.expected} "
-        "samples lost")
+        f"published samples never arrived [{load_average()}]")
     for d in loss.per_device:
-        say(f"  {d['device_id']}: {d['received']}/{d['expected']} received, {d['gaps']} gaps, "
-            f"device missed {100 * d['device_missed_fraction']:.2f} %")
+        say(f"  {d['device_id']}: {d['received']}/{d['expected']} received, {d['gaps']} gaps "
+            f"({d['missing_in_gaps']} samples), tail missing {d['tail_missing']}, device "
+            f"missed {100 * d['device_missed_fraction']:.2f} %")
 
     fleet_result = measure_fleet(fleet[0], fleet[1], kind)
     out["fleet"] = asdict(fleet_result)
-    for line in report_fleet(fleet_result, kind):
+    lines = report_fleet(fleet_result, kind)
+    lines[0] += f" [{load_average()}]"
+    for line in lines:
         say(line)
 
     for mode in ("processes", "threads"):
         points = measure_capacity(counts, capacity_s, mode, kind)
         out[f"capacity_{mode}"] = [asdict(p) for p in points]
         say(f"capacity, {kind} devices as {mode}, {capacity_s:g} s each "
-            "(worst device: missed / >1 ms late / >10 ms late, max overrun):")
+            f"(worst device: missed / >1 ms late / >10 ms late, max overrun) "
+            f"[{load_average()}]:")
         for p in points:
             say(f"  {p.n_devices:2d}: {100 * p.missed_fraction:6.2f} % / "
                 f"{100 * p.later_than_1ms_fraction:6.2f} % / "
@@ -505,13 +574,14 @@ def _print_now(line: str) -> None:
     sys.stdout.flush()
 
 
-def run_quick_telemetry_bench(seconds: float = 10.0, kind: str = DEFAULT_KIND) -> str:
-    """For `exotwin bench`: latency and loss (3 devices) for `seconds` each, the fleet of
-    20 devices for `seconds`, capacity for 1, 2 and 4 devices at 5 s each; returns the
-    report as text."""
-    lines: list[str] = []
-    run(seconds, seconds, 3, 5.0, (1, 2, 4), kind, emit=lines.append, fleet=(20, seconds))
-    return "\n".join(lines)
+def run_quick_telemetry_bench(seconds: float = 10.0, kind: str = DEFAULT_KIND,
+                              fleet_s: float = 30.0, fleet_devices: int = 20,
+                              emit: Callable[[str], None] | None = None) -> None:
+    """For `exotwin bench`: latency (with a device process's CPU share and the ack of a
+    therapist's change) and loss (3 devices) for `seconds` each, the fleet of
+    `fleet_devices` for `fleet_s`, capacity for 1, 2 and 4 devices at 5 s each; each line
+    to `emit` as it is measured."""
+    run(seconds, seconds, 3, 5.0, (1, 2, 4), kind, emit=emit, fleet=(fleet_devices, fleet_s))
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -525,8 +595,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--capacity-seconds", type=float, default=None)
     parser.add_argument("--max-devices", type=int, default=8)
     parser.add_argument("--fleet", type=int, default=20, help="devices in the fleet run")
-    parser.add_argument("--fleet-seconds", type=float, default=None,
-                        help="duration of the fleet run (default 600 s, --quick 10 s)")
+    parser.add_argument("--fleet-minutes", type=float, default=None,
+                        help="duration of the fleet run (default 10 min, --quick 10 s)")
     parser.add_argument("--kind", default=DEFAULT_KIND,
                         choices=KINDS)
     parser.add_argument("--json", metavar="PATH", help="also write the numbers here")
@@ -549,7 +619,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         loss_s = args.seconds or 600.0
         capacity_s = args.capacity_seconds or 20.0
         counts = [n for n in (1, 2, 3, 4, 6, 8, 10, 12, 16) if n <= args.max_devices]
-    fleet_s = args.fleet_seconds or (10.0 if args.quick else 600.0)
+    fleet_s = 60.0 * args.fleet_minutes if args.fleet_minutes else (
+        10.0 if args.quick else 600.0)
     out = run(latency_s, loss_s, args.devices, capacity_s, counts, args.kind,
               fleet=(args.fleet, fleet_s))
     if args.json:

@@ -116,7 +116,9 @@ def _bench(args: argparse.Namespace) -> int:
     if not args.no_telemetry:
         from server.bench_telemetry import run_quick_telemetry_bench
 
-        print(run_quick_telemetry_bench(seconds=args.telemetry_seconds))
+        run_quick_telemetry_bench(seconds=args.telemetry_seconds,
+                                  fleet_s=60.0 * args.fleet_minutes,
+                                  fleet_devices=args.fleet_devices)
     return 0
 
 
@@ -251,7 +253,12 @@ def build_parser() -> argparse.ArgumentParser:
     bench = sub.add_parser("bench", help="performance numbers (a table; no pass/fail)")
     bench.add_argument("--quick", action="store_true", help="shorter runs")
     bench.add_argument("--no-telemetry", action="store_true", help="skip the Zenoh numbers")
-    bench.add_argument("--telemetry-seconds", type=float, default=60.0)
+    bench.add_argument("--telemetry-seconds", type=float, default=60.0,
+                       help="duration of the latency and loss runs (s)")
+    bench.add_argument("--fleet-minutes", type=float, default=0.5,
+                       help="duration of the fleet run (min; the target is stated for 10)")
+    bench.add_argument("--fleet-devices", type=int, default=20,
+                       help="device processes in the fleet run")
     bench.set_defaults(handler=_bench)
 
     add_parsers(sub)

@@ -1,27 +1,27 @@
 """Headless performance, measured side by side (`exotwin bench`).
 
-Prints numbers; asserts nothing. For each device, on the same FMU and the
-same protocol:
-  - our headless session: real-time factor with controller, supervisor,
-    simulated patient and SQLite recording in the loop (the virtual-device
-    FMU where the kind has one: firmware and wearer in C, one fmi3DoStep per
-    10-tick batch);
-  - the device loop alone, replaying that session's command timeline: the
-    virtual-device FMU, and the bare plant FMU integrating the same simulated
-    time in one fmi3DoStep (the floor: C integration, no control);
-  - the Python per-tick loop the virtual-device FMUs replaced, measured from
-    the last commit that had it (sessions/bench_baseline.py);
-  - the same plant and controller the way a researcher would write them
-    without this project: SciPy `solve_ivp` on the model equations between
-    control ticks, and a loop calling `fmpy.simulate_fmu` once per tick;
-  - the replay time of the recorded session.
-The baselines are slow, so they run for a shorter simulated time and are
-reported per simulated second.
+Prints numbers; asserts nothing. Every number is a real-time factor per CPU second of
+this process and per wall second, with the load average when it was measured. For each
+device, on the same FMU and the same protocol:
+  - our headless session: the virtual-device FMU (firmware and wearer in C, one
+    fmi3DoStep per 10-tick batch) with the protocol and SQLite recording in the loop;
+  - the device loop alone, replaying that session's command timeline;
+  - the Python per-tick loop the virtual-device FMUs replaced, measured from the last
+    commit that had it (sessions/bench_baseline.py);
+  - the same plant and controller the way a researcher would write them without this
+    project, where the kind has them: a loop calling `fmpy.simulate_fmu` once per tick,
+    and SciPy `solve_ivp` on the model equations between control ticks (slow, so they
+    run a shorter simulated time);
+  - the bare plant FMU integrating the session's time in one fmi3DoStep (the floor: C
+    integration, no control);
+  - the replay of the recorded session.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
+import os
 import tempfile
 import time
 from collections.abc import Callable
@@ -44,10 +44,30 @@ from sessions.telemetry import read_telemetry
 
 @dataclass
 class Row:
+    """One measurement: a real-time factor (× real time) per CPU second of this process
+    and per wall second, with the machine's 1-minute load average when it was taken
+    (on a shared machine the CPU figure is the steadier one)."""
+
     what: str
-    value: float
-    unit: str
+    per_cpu: float
+    per_wall: float
     note: str = ""
+    load: float = dataclasses.field(default_factory=lambda: os.getloadavg()[0])
+
+
+def factor_row(what: str, simulated_s: float, wall_s: float, cpu_s: float, note: str = ""
+               ) -> Row:
+    return Row(what, simulated_s / cpu_s, simulated_s / wall_s, note)
+
+
+class Clock:
+    """Wall and CPU time of this process since it was made (s)."""
+
+    def __init__(self) -> None:
+        self.wall, self.cpu = time.perf_counter(), time.process_time()
+
+    def spent(self) -> tuple[float, float]:
+        return time.perf_counter() - self.wall, time.process_time() - self.cpu
 
 
 def _patient(conn: object) -> str:
@@ -68,6 +88,10 @@ def headless_factor(kind: str, protocol: str, settings: dict, folder: Path
     return runner.tick / 1000.0, wall, cpu, runner.session_id
 
 
+FLOOR = "bare plant FMU, C integration (floor)"
+DEVICE_LOOP = "virtual-device FMU alone (firmware and wearer in C)"
+
+
 def device_loop_factors(kind: str, session_id: int, folder: Path
                         ) -> dict[str, tuple[float, float]]:
     """Real-time factors (wall, CPU) of the device loop alone, replaying a stored
@@ -80,7 +104,7 @@ def device_loop_factors(kind: str, session_id: int, folder: Path
     conn.close()
     model = session.model
     out = {}
-    devices = {"device loop": rebuild_device(model)}
+    devices = {DEVICE_LOOP: rebuild_device(model)}
     seconds = n / 1000.0
 
     def factors(start: float, cpu: float) -> tuple[float, float]:
@@ -91,10 +115,10 @@ def device_loop_factors(kind: str, session_id: int, folder: Path
         replay_commands(dev, commands, n, lambda _tick, _row: True)
         out[label] = factors(start, cpu)
         dev.close()
-    plant = Plant(kind, devices["device loop"].parameters, (), (), step=seconds)
+    plant = Plant(kind, devices[DEVICE_LOOP].parameters, (), (), step=seconds)
     start, cpu = time.perf_counter(), time.process_time()
     plant.advance()
-    out["bare plant FMU, C integration (floor)"] = factors(start, cpu)
+    out[FLOOR] = factors(start, cpu)
     plant.close()
     return out
 
@@ -113,8 +137,8 @@ def _elbow_law(theta: float, omega: float, target: float, rate: float, p: object
     return max(-45.0, min(45.0, volts)), human
 
 
-def scipy_elbow(seconds: float) -> float:
-    """Wall seconds per simulated second: solve_ivp between 1 kHz ticks."""
+def scipy_elbow(seconds: float) -> tuple[float, float]:
+    """(wall s, CPU s) of `seconds` simulated: solve_ivp between 1 kHz ticks."""
     p = elbow_model.default_parameters()
     inertia = p.load_inertia + p.reflected_rotor_inertia
     n = p.gear_ratio
@@ -125,25 +149,25 @@ def scipy_elbow(seconds: float) -> float:
         return [x[1], torque / inertia]
 
     x = np.array([p.angle_start, 0.0])
-    start = time.perf_counter()
+    clock = Clock()
     for k in range(int(seconds * 1000)):
         t = k * 1e-3
         target = 1.0 + 0.5 * math.sin(2 * math.pi * t / 3)
         volts, human = _elbow_law(x[0], x[1], target, 0.0, p, 0.5)
         sol = solve_ivp(rhs, (t, t + 1e-3), x, args=(volts, human), rtol=1e-8, atol=1e-10)
         x = sol.y[:, -1]
-    return (time.perf_counter() - start) / seconds
+    return clock.spent()
 
 
-def simulate_fmu_elbow(seconds: float) -> float:
-    """Wall seconds per simulated second: one simulate_fmu call per tick,
-    the state carried over through the start values."""
+def simulate_fmu_elbow(seconds: float) -> tuple[float, float]:
+    """(wall s, CPU s) of `seconds` simulated: one simulate_fmu call per tick, the state
+    carried over through the start values."""
     from fmpy import simulate_fmu
 
     p = elbow_model.default_parameters()
     path = str(fmu_path(elbow_model.MODEL_NAME))
     theta, omega = p.angle_start, 0.0
-    start = time.perf_counter()
+    clock = Clock()
     for k in range(int(seconds * 1000)):
         t = k * 1e-3
         target = 1.0 + 0.5 * math.sin(2 * math.pi * t / 3)
@@ -153,11 +177,15 @@ def simulate_fmu_elbow(seconds: float) -> float:
                                             "armature_voltage": volts, "human_torque": human},
                               output=["elbow_angle", "elbow_velocity"])
         theta, omega = float(result["elbow_angle"][-1]), float(result["elbow_velocity"][-1])
-    return (time.perf_counter() - start) / seconds
+    return clock.spent()
 
 
 def run_bench(quick: bool = False) -> list[Row]:
+    """Per device kind, side by side: its headless session, the device loop alone, the
+    Python per-tick loop it replaced, the general-purpose simulators where the kind has
+    them, the bare plant (the floor) and the session's replay."""
     rows: list[Row] = []
+    baseline = baseline_factors(quick)
     with tempfile.TemporaryDirectory() as tmp:
         folder = Path(tmp)
         for kind, spec in DEVICES.items():
@@ -168,53 +196,70 @@ def run_bench(quick: bool = False) -> list[Row]:
                 settings["reps"] = 1
             simulated, wall, cpu, session_id = headless_factor(kind, protocol, settings,
                                                                folder)
-            factor = simulated / wall
-            rows.append(Row(f"{kind}: headless real-time factor ({simulated:.0f} s session)",
-                            factor, "×", f"target ≥ 100×; {simulated / cpu:.0f}× per CPU second"))
-            conn = store.open_store(folder / f"{kind}.sqlite")
-            start = time.perf_counter()
-            report = replay_session(conn, session_id)
-            replay_wall = time.perf_counter() - start
-            conn.close()
-            rows.append(Row(f"{kind}: replay of that session", replay_wall, "s",
-                            "identical" if report.identical else "DIFFERS"))
-            for label, (loop, per_cpu) in device_loop_factors(kind, session_id, folder).items():
-                rows.append(Row(f"{kind}: {label}, real-time factor", loop, "×",
-                                f"replaying the session's commands; {per_cpu:.0f}× per CPU s"))
+            rows.append(factor_row(f"{kind}: headless session ({simulated:.0f} s): virtual-"
+                                   "device FMU, protocol, SQLite", simulated, wall, cpu,
+                                   "target ≥ 100×, aim 500×"))
+            loops = device_loop_factors(kind, session_id, folder)
+            floor = loops.pop(FLOOR)
+            for label, (per_wall, per_cpu) in loops.items():
+                rows.append(Row(f"{kind}: {label}", per_cpu, per_wall,
+                                "replaying the session's commands, no protocol or store"))
+            rows.append(baseline_row(kind, baseline))
             if kind in REFERENCE_LOOPS:
-                rows += REFERENCE_LOOPS[kind](wall / simulated, quick)
-    return rows + baseline_rows(quick)
+                rows += REFERENCE_LOOPS[kind](quick)
+            rows.append(Row(f"{kind}: {FLOOR}", floor[1], floor[0],
+                            "one fmi3DoStep over the session's time"))
+            conn = store.open_store(folder / f"{kind}.sqlite")
+            clock = Clock()
+            report = replay_session(conn, session_id)
+            rows.append(factor_row(f"{kind}: replay of that session", simulated,
+                                   *clock.spent(),
+                                   "identical" if report.identical else "DIFFERS"))
+            conn.close()
+    return rows
 
 
-def baseline_rows(quick: bool) -> list[Row]:
-    """The Python per-tick loop of the last commit that had it, per kind; one row saying
-    why when it cannot be measured here."""
-    what = f"Python per-tick loop (baseline, commit {BASELINE_COMMIT[:10]})"
+def baseline_factors(quick: bool) -> dict[str, tuple[float, float]] | str:
+    """The Python per-tick loop of the last commit that had it: (wall, CPU) factors per
+    kind, or why it cannot be measured here."""
     try:
-        measured = python_loop_factors(quick)
+        return python_loop_factors(quick)
     except BaselineUnavailable as e:
-        return [Row(what, math.nan, "×", str(e))]
-    return [Row(f"{kind}: {what}, real-time factor", wall, "×",
-                f"replaying that commit's headless session; {cpu:.0f}× per CPU s")
-            for kind, (wall, cpu) in measured.items()]
+        return str(e)
 
 
-def elbow_reference_loops(ours: float, quick: bool) -> list[Row]:
-    """The elbow simulated by SciPy's solve_ivp and by fmpy's simulate_fmu, against our
-    headless loop's `ours` (wall s per simulated s)."""
-    scipy_cost = scipy_elbow(0.2 if quick else 1.0)
-    fmu_cost = simulate_fmu_elbow(0.05 if quick else 0.2)
-    return [Row("elbow: SciPy solve_ivp loop, wall per simulated s", scipy_cost, "s",
-                f"ours is {scipy_cost / ours:.1f}× faster"),
-            Row("elbow: simulate_fmu loop, wall per simulated s", fmu_cost, "s",
-                f"ours is {fmu_cost / ours:.1f}× faster")]
+def baseline_row(kind: str, baseline: dict[str, tuple[float, float]] | str) -> Row:
+    what = f"{kind}: Python per-tick loop (baseline, commit {BASELINE_COMMIT[:10]})"
+    if isinstance(baseline, str) or kind not in baseline:
+        return Row(what, math.nan, math.nan, baseline if isinstance(baseline, str)
+                   else "not measured for this kind")
+    wall, cpu = baseline[kind]
+    return Row(what, cpu, wall, "replaying that commit's headless session")
 
 
-# device kind → rows comparing its headless loop with general-purpose simulators
-REFERENCE_LOOPS: dict[str, Callable[[float, bool], list[Row]]] = {
+def elbow_reference_loops(quick: bool) -> list[Row]:
+    """The elbow simulated by fmpy's simulate_fmu and by SciPy's solve_ivp, the way a
+    researcher would without this project."""
+    fmu_s, scipy_s = (0.05, 0.2) if quick else (0.2, 1.0)
+    return [factor_row("elbow: simulate_fmu loop (one call per tick)", fmu_s,
+                       *simulate_fmu_elbow(fmu_s), f"{fmu_s:g} s simulated"),
+            factor_row("elbow: SciPy solve_ivp loop (model equations between ticks)", scipy_s,
+                       *scipy_elbow(scipy_s), f"{scipy_s:g} s simulated")]
+
+
+# device kind → rows of general-purpose simulators running its plant and controller
+REFERENCE_LOOPS: dict[str, Callable[[bool], list[Row]]] = {
     elbow_model.KIND: elbow_reference_loops}
 
 
 def format_rows(rows: list[Row]) -> str:
+    """The table: real-time factors per CPU second and per wall second, the load."""
     width = max(len(r.what) for r in rows)
-    return "\n".join(f"{r.what:<{width}}  {r.value:12.3f} {r.unit:3s}  {r.note}" for r in rows)
+    title = "real-time factor (× real time)"
+    head = f"{title:<{width}}  {'per CPU s':>10} {'per wall s':>10}  load"
+    return "\n".join([head] + [f"{r.what:<{width}}  {_factor(r.per_cpu)} {_factor(r.per_wall)}  "
+                                f"{r.load:4.1f}  {r.note}" for r in rows])
+
+
+def _factor(x: float) -> str:
+    return f"{x:9.1f}×" if x >= 10 else f"{x:9.3g}×"
