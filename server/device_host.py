@@ -436,9 +436,6 @@ class DeviceHost:
                 texts.append(outcome.text)
             return _Outcome(True, text="; ".join(t for t in texts if t))
         if ctype == CommandType.START:
-            # This command is itself the session speaking: it ends a watchdog hold, or a
-            # START after a silence would be refused for the silence.
-            dev.session_speaks()
             return self._from_ack(dev.start(), ctype)
         if ctype == CommandType.PAUSE:
             if dev.run_state != RunState.RUNNING:

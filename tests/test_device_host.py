@@ -500,3 +500,30 @@ def test_a_device_process_with_a_fault_refuses_motion_until_cleared(spawn_device
     finally:
         directory.close()
         transport.close()
+
+
+def test_a_device_process_holding_for_silence_accepts_start(spawn_device):
+    """§5.3: an idle device that nobody talks to holds (WATCHDOG); START is the session
+    speaking, so the device process accepts it, and its firmware clears WATCHDOG and runs
+    from the tick the ack names."""
+    endpoint = tcp_endpoint(free_tcp_port())
+    rec = Recorder()
+    transport, directory = open_directory(zenoh_config(listen=[endpoint]), rec)
+    try:
+        proc = spawn_device("--sim", "elbow", "--id", "el-w", "--connect", endpoint)
+        proc.expect_event("ready")
+        remote = directory.wait_for("el-w", timeout_s=10)
+        wait_until(lambda: rec.count("el-w") and rec.samples("el-w")["safety"][-1]
+                   & SafetyFlag.WATCHDOG, 10, "the watchdog hold of an idle device")
+        start = remote.start()
+        assert start.accepted and remote.last_ack.reason == RefusalReason.NONE, start.message
+        wait_until(lambda: rec.samples("el-w")["seq"][-1] >= start.tick, 5, "the START tick")
+        s = rec.samples("el-w")
+        at = s[s["seq"] == start.tick][0]
+        before = s[s["seq"] == start.tick - 1][0]
+        assert before["safety"] & SafetyFlag.WATCHDOG and before["run_state"] != RunState.RUNNING
+        assert not at["safety"] & SafetyFlag.WATCHDOG and at["run_state"] == RunState.RUNNING
+        stop_device(proc)
+    finally:
+        directory.close()
+        transport.close()

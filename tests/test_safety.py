@@ -282,3 +282,22 @@ def test_the_runner_logs_a_refused_gain_as_an_event_and_an_accepted_one_as_a_cha
                 if c.command == "set_assist_gain"]
     assert [(c.tick, c.arguments) for c in commands][-1] == (1000, ["elbow", 0.8])
     assert all(c.arguments[1] != 1.5 for c in commands)
+
+
+def test_start_after_a_silence_ends_the_watchdog_hold_and_runs(built_fmus):
+    """§5.3: START is the session speaking. An idle device that holds for want of commands
+    (WATCHDOG) accepts it and runs from the tick it takes effect; an e-stop still refuses."""
+    dev = device("elbow")
+    idle = ticks(dev, 700)  # nobody talks to the device
+    assert flags(idle)[-1] & SafetyFlag.WATCHDOG and dev.holding
+    ack = dev.start()
+    assert ack.accepted, ack.message
+    rows = ticks(dev, 200, lambda k: dev.set_setpoint(np.array([D(40)])))
+    assert not np.any(flags(rows) & SafetyFlag.WATCHDOG)
+    assert np.all(col(dev, rows, "run_state") == RunState.RUNNING)
+    assert [e.kind for _, e in dev.events][-1] == "cleared"
+    dev.emergency_stop("test")
+    ticks(dev, 700)
+    refused = dev.start()
+    assert not refused.accepted and "emergency stop is active" in refused.message
+    dev.close()

@@ -248,13 +248,6 @@ class VirtualDevice:
     def keep_alive(self) -> None:
         self._count("heard_count")
 
-    def session_speaks(self) -> None:
-        """A command is the session speaking: a watchdog hold ends at the next tick,
-        before that tick's run-state command is applied (a START after a silence is
-        not refused for the silence)."""
-        self.keep_alive()
-        self._last_flags &= ~_FLAG_WATCHDOG
-
     def set_setpoint(self, target: Any, velocity: Any = None) -> Ack:
         """New reference (rad, rad/s) for every joint, from this tick on."""
         self.keep_alive()
@@ -398,10 +391,12 @@ class VirtualDevice:
         self._run_state = state
 
     def start(self) -> Ack:
+        """Run. Refused while an e-stop or a fault is latched (the firmware would not run);
+        a watchdog hold is no reason: START is the session speaking, so it ends the hold
+        at the tick it takes effect (docs/device-protocol.md §5.3)."""
         self.keep_alive()
-        if self.holding:
-            reason = "emergency stop is active" if self._estop else \
-                self.fault or "the session is silent"
+        if self._estop or self.fault is not None:
+            reason = "emergency stop is active" if self._estop else self.fault
             return self._refuse(f"start refused: {reason}; clear it first")
         self._run(RunState.RUNNING)
         return Ack(True, self.tick_count)

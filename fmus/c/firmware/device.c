@@ -55,9 +55,20 @@ static int changed(FwDevice *d, int which, double counter) {
     return 1;
 }
 
+/* Any command is the session speaking (docs/device-protocol.md §5.3), whether or not
+ * its host also counted it as heard: a START after a silence ends the watchdog hold
+ * at this tick's check, before the run command is applied, so it is not ignored for
+ * the silence it ends. */
+static int session_spoke(const FwDevice *d, const FwCommands *c) {
+    return c->heard_count != d->seen[SEEN_HEARD] || c->setpoint_count != d->seen[SEEN_SETPOINT] ||
+           c->range_count != d->seen[SEEN_RANGE] || c->run_count != d->seen[SEEN_RUN] ||
+           c->clear_count != d->seen[SEEN_CLEAR];
+}
+
 static void apply_commands(FwDevice *d, const FwCommands *c) {
     int n = d->n_joints;
-    if (changed(d, SEEN_HEARD, c->heard_count)) fw_heard_from_session(&d->sup);
+    if (session_spoke(d, c)) fw_heard_from_session(&d->sup);
+    d->seen[SEEN_HEARD] = c->heard_count;
     if (c->estop >= 0.5) fw_emergency_stop(&d->sup);
     if (changed(d, SEEN_CLEAR, c->clear_count) && c->estop < 0.5) fw_clear(&d->sup);
     if (changed(d, SEEN_RANGE, c->range_count))
