@@ -9,6 +9,7 @@ entry; it does not compare kind names. docs/architecture.md lists what a new kin
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
@@ -41,6 +42,20 @@ def _same_angles(angles: np.ndarray) -> np.ndarray:
 
 def _unchanged(parameters: Any) -> Any:
     return parameters
+
+
+@dataclass(frozen=True)
+class Figure:
+    """The patient's body around the device, as the 3D twin draws it: the de Leva segments
+    (fmus.anthropometry) laid along each moving URDF link from its joint, proximal first,
+    and those fixed at the base joint with their world angle (rad, from +x towards +z).
+    A foot at the base stands on the floor; `chair` seats the patient on the device's
+    chair (its parameters' chair_height, placed under the hip of its "seated" reference
+    posture)."""
+
+    links: Mapping[str, tuple[str, ...]]
+    base: tuple[tuple[str, float], ...] = ()
+    chair: bool = False
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -90,6 +105,7 @@ class Device:
     # torque drawn as a full-length arrow (about the limb's largest static torque).
     camera: tuple[Vector3, Vector3]
     torque_reference_nm: float
+    figure: Figure
     # The console draws the feet's support and the centre of mass (sensors com_x, com_y).
     shows_balance: bool = False
     demo: bool = True  # `exotwin serve` starts one simulated device of this kind
@@ -150,7 +166,8 @@ DEVICES: dict[str, Device] = {d.kind: d for d in (
         state_sensors=("ankle_spring_deflection", "knee_spring_deflection"),
         exercise_joint="knee",
         joint_labels={"ankle": "ankle (θ1, shank)", "knee": "knee (θ2, thigh)"},
-        camera=((0.1, -1.8, 0.45), (0.05, 0.0, 0.4)), torque_reference_nm=40.0,
+        camera=((0.05, -1.5, 0.55), (0.0, 0.0, 0.3)), torque_reference_nm=40.0,
+        figure=Figure({"shank": ("shank",), "thigh": ("thigh",)}, base=(("foot", 0.0),)),
         bench_session=("knee_ankle_assist", {"reps": 7, "period_s": 8.0, "rest_s": 0.5}),
         device_model_name=knee_ankle.DEVICE_MODEL_NAME, sensors=knee_ankle.SENSORS,
         command_unit=knee_ankle.COMMAND_UNIT, joint_inertia=knee_ankle.joint_inertia,
@@ -169,7 +186,9 @@ DEVICES: dict[str, Device] = {d.kind: d for d in (
         continuous_state=sit_to_stand.continuous_state,
         torque_held=True, seat_joint="hip", without_environment=sit_to_stand.without_chair,
         shows_balance=True,
-        camera=((0.2, -2.6, 0.7), (0.1, 0.0, 0.55)), torque_reference_nm=150.0,
+        camera=((0.15, -2.2, 0.8), (0.0, 0.0, 0.45)), torque_reference_nm=150.0,
+        figure=Figure({"shank": ("shank",), "thigh": ("thigh",), "hat": ("trunk", "head")},
+                      base=(("foot", 0.0),), chair=True),
         bench_session=("sit_to_stand", {"reps": 6}),
         device_model_name=sit_to_stand.DEVICE_MODEL_NAME, sensors=sit_to_stand.SENSORS,
         command_unit=sit_to_stand.COMMAND_UNIT, joint_inertia=sit_to_stand.joint_inertia,
@@ -185,7 +204,9 @@ DEVICES: dict[str, Device] = {d.kind: d for d in (
         viscous_torque=elbow.viscous_torque, torque_capacity=elbow.torque_capacity,
         continuous_state=elbow.continuous_state,
         exercise_joint="elbow",
-        camera=((0.15, -1.1, 0.25), (0.15, 0.0, 0.15)), torque_reference_nm=6.0,
+        camera=((0.12, -0.9, 0.3), (0.1, 0.0, 0.12)), torque_reference_nm=6.0,
+        # seated, the upper arm hanging from the shoulder to the elbow on the device's rest
+        figure=Figure({"forearm": ("forearm", "hand")}, base=(("upper_arm", math.pi / 2),)),
         bench_session=("elbow_assist", {"reps": 15, "period_s": 3.0, "rest_s": 1.0}),
         device_model_name=elbow.DEVICE_MODEL_NAME, sensors=elbow.SENSORS,
         command_unit=elbow.COMMAND_UNIT, joint_inertia=elbow.joint_inertia,
