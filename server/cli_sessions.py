@@ -24,7 +24,7 @@ from server.config import add_db_argument, add_zenoh_arguments, db_path
 from server.errors import UsageError, user_input
 from sessions import export, store
 from sessions.demo_patient import ensure_demo_patient
-from sessions.history import patient_history
+from sessions.history import PatientHistory, patient_history
 from sessions.output_file import check_target, store_files
 from sessions.protocols import protocol_class
 
@@ -212,33 +212,48 @@ def history_command(args: argparse.Namespace) -> int:
     if patient is None:
         raise UsageError("say which patient: a code, #ID or --patient-id ID")
     conn = store.open_for_reading(db_path(args.db))
-    history = patient_history(conn, patient)
+    # training and assessments apart: each its own sessions and trends
+    parts = {category: patient_history(conn, patient, category=category)
+             for category in store.CATEGORIES}
     if args.json:
-        print(json.dumps({
-            "patient": _patient_json(history.patient),
-            "sessions": [{"id": s.session.id, "protocol": s.session.protocol,
-                          "status": s.session.status,
-                          "reason": s.session.outcome_reason,
-                          "started_at": s.session.started_at.isoformat(),
-                          "metrics": {k: m.value for k, m in s.metrics.items()}}
-                         for s in history.sessions],
-            "trends": {k: {"unit": t.unit, "baseline": t.baseline, "latest": t.latest,
-                           "change": t.change, "change_pct": t.change_pct,
-                           "slope_per_day": t.slope_per_day,
-                           "slope_per_session": t.slope_per_session}
-                       for k, t in history.trends.items()},
-        }, indent=2))
+        training, assessments = parts["training"], parts["assessment"]
+        print(json.dumps({"patient": _patient_json(training.patient)}
+                         | _history_json(training)
+                         | {"assessments": _history_json(assessments)}, indent=2))
         return 0
-    print(f"patient {store.printable(history.patient.code)}: {len(history.sessions)} sessions")
-    for s in history.sessions:
-        print(f"  {s.session.id:4d} {s.session.started_at:%Y-%m-%d %H:%M} "
-              f"{s.session.protocol:18s} {s.session.status}"
-              + (f": {s.session.outcome_reason}" if s.session.outcome_reason else ""))
-    for name, t in sorted(history.trends.items()):
-        pct = f"{t.change_pct:+.1f} %" if t.change_pct is not None else "—"
-        print(f"  {name:40s} baseline {t.baseline:10.4g}  latest {t.latest:10.4g} {t.unit:5s}"
-              f" change {pct}")
+    for category, history in parts.items():
+        if category != "training":
+            print()
+        print(f"patient {store.printable(history.patient.code)}: {len(history.sessions)} "
+              f"{_PLURAL[category]}")
+        for s in history.sessions:
+            print(f"  {s.session.id:4d} {s.session.started_at:%Y-%m-%d %H:%M} "
+                  f"{s.session.protocol:18s} {s.session.status}"
+                  + (f": {s.session.outcome_reason}" if s.session.outcome_reason else ""))
+        for name, t in sorted(history.trends.items()):
+            pct = f"{t.change_pct:+.1f} %" if t.change_pct is not None else "—"
+            print(f"  {name:40s} baseline {t.baseline:10.4g}  latest {t.latest:10.4g} "
+                  f"{t.unit:5s} change {pct}")
     return 0
+
+
+_PLURAL = {"training": "sessions", "assessment": "assessments"}
+
+
+def _history_json(history: PatientHistory) -> dict[str, Any]:
+    return {
+        "sessions": [{"id": s.session.id, "protocol": s.session.protocol,
+                      "status": s.session.status,
+                      "reason": s.session.outcome_reason,
+                      "started_at": s.session.started_at.isoformat(),
+                      "metrics": {k: m.value for k, m in s.metrics.items()}}
+                     for s in history.sessions],
+        "trends": {k: {"unit": t.unit, "baseline": t.baseline, "latest": t.latest,
+                       "change": t.change, "change_pct": t.change_pct,
+                       "slope_per_day": t.slope_per_day,
+                       "slope_per_session": t.slope_per_session}
+                   for k, t in history.trends.items()},
+    }
 
 
 @_on_store

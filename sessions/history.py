@@ -65,17 +65,19 @@ def patient_history(
     *,
     statuses: Collection[str] | None = None,
     protocol: str | None = None,
+    category: str | None = None,
 ) -> PatientHistory:
     """Every session of a patient with its whole-session metrics, and a trend per metric.
 
-    `statuses`/`protocol` restrict the sessions considered (default: all);
+    `statuses`/`protocol`/`category` (training or assessment) restrict the sessions
+    considered (default: all);
     pass statuses=("completed", "stopped") to keep aborted sessions' partial
     metrics out of the trends. A metric's trend uses the sessions that have it.
     """
     who = get_patient(conn, patient)
     sessions = [
         s
-        for s in list_sessions(conn, patient=who.id, statuses=statuses)
+        for s in list_sessions(conn, patient=who.id, statuses=statuses, category=category)
         if protocol is None or s.protocol == protocol
     ]
     summaries = []

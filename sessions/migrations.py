@@ -225,6 +225,14 @@ def _v6(conn: sqlite3.Connection) -> None:
         raise sqlite3.DatabaseError("sessions table: status CHECK not found")
 
 
+# Version 7: assessments are their own kind of session (issue 15), stored and shown apart
+# from training; every session before them was training.
+_V7 = _statements(
+    "ALTER TABLE sessions ADD COLUMN category TEXT NOT NULL DEFAULT 'training'"
+    " CHECK (category IN ('training', 'assessment'))",
+)
+
+
 MIGRATIONS: tuple[Migration, ...] = (
     Migration(1, "initial schema", _V1),
     Migration(2, "session owner; indexes on parameter changes and events", _V2),
@@ -232,6 +240,7 @@ MIGRATIONS: tuple[Migration, ...] = (
     Migration(4, "device command timeline", _V4),
     Migration(5, "patient codes unique without regard to case", _v5),
     Migration(6, "incomplete sessions and the outcome's reason", _v6),
+    Migration(7, "session category: training or assessment", _V7),
 )
 
 LATEST_VERSION = MIGRATIONS[-1].version

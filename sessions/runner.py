@@ -102,7 +102,8 @@ class SessionRunner:
         params = {s.name: (protocol.params[s.name], s.unit) for s in protocol.PARAMETERS}
         self.session = store.start_session(conn, patient, info.device_id, protocol.name,
                                            seed=seed, control_rate_hz=info.control_rate_hz,
-                                           model=model, parameters=params)
+                                           model=model, parameters=params,
+                                           category=protocol.category)
         self.writer = TelemetryWriter(conn, self.session.id, info.channels)
         self.body_mass_kg = store.get_patient(conn, patient).body_mass_kg
         self.lifecycle = Lifecycle()

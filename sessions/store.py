@@ -46,6 +46,7 @@ SIDES = ("left", "right", "none")
 DEVICE_KINDS = tuple(DEVICES)  # the registry's kinds
 STATUSES = ("running", "completed", "incomplete", "aborted", "stopped")
 END_STATUSES = ("completed", "incomplete", "aborted", "stopped")
+CATEGORIES = ("training", "assessment")
 MASS_RANGE_KG = (20.0, 300.0)
 HEIGHT_RANGE_M = (0.5, 2.5)
 # Channel names that would collide with the first two export columns.
@@ -100,6 +101,7 @@ class Session:
     # why the session ended as it did (sessions/lifecycle.py); "" while running
     # and for sessions stored before schema version 5
     outcome_reason: str = ""
+    category: str = "training"  # or "assessment" (sessions/assessments/)
 
 
 @dataclass(frozen=True)
@@ -738,7 +740,7 @@ def list_devices(conn: sqlite3.Connection) -> list[Device]:
 
 _SESSION_COLUMNS = (
     "id, patient_id, device_id, protocol, seed, status, started_at, ended_at,"
-    " control_rate_hz, model, owner, outcome_reason"
+    " control_rate_hz, model, owner, outcome_reason, category"
 )
 
 
@@ -756,6 +758,7 @@ def _session_from_row(row: tuple[Any, ...]) -> Session:
         model=json.loads(row[9]),
         owner=row[10],
         outcome_reason=row[11] or "",
+        category=row[12],
     )
 
 
@@ -787,8 +790,10 @@ def start_session(
     model: Mapping[str, Any] | None = None,
     parameters: Mapping[str, ParamValue | tuple[ParamValue, str]] | None = None,
     started_at: datetime | None = None,
+    category: str = "training",
 ) -> Session:
-    """Create a 'running' session owned by this process, with its protocol parameters.
+    """Create a 'running' session owned by this process, with its protocol parameters;
+    `category`: training, or an assessment.
 
     `parameters` maps name -> value or (value, unit); `model` is the JSON
     description of the model (FMU name and version, start values...).
@@ -799,6 +804,7 @@ def start_session(
     if not (rate > 0 and math.isfinite(rate)):
         raise StoreError(f"control_rate_hz must be positive and finite, got {rate:g}")
     model_text = _json(model, "model")
+    category = _choice(category, "category", CATEGORIES)
     items = _parameter_items(parameters)
     stamp = _ts(started_at, "started_at")
     with transaction(conn):
@@ -806,8 +812,10 @@ def start_session(
         get_device(conn, device_id)
         cur = conn.execute(
             "INSERT INTO sessions (patient_id, device_id, protocol, seed, status, started_at,"
-            " control_rate_hz, model, owner) VALUES (?, ?, ?, ?, 'running', ?, ?, ?, ?)",
-            (owner.id, device_id, protocol, seed, stamp, rate, model_text, current_owner()),
+            " control_rate_hz, model, owner, category)"
+            " VALUES (?, ?, ?, ?, 'running', ?, ?, ?, ?, ?)",
+            (owner.id, device_id, protocol, seed, stamp, rate, model_text, current_owner(),
+             category),
         )
         session_id = int(cur.lastrowid)
         conn.executemany(
@@ -830,8 +838,10 @@ def list_sessions(
     *,
     patient: int | str | None = None,
     statuses: Collection[str] | None = None,
+    category: str | None = None,
 ) -> list[Session]:
-    """Sessions in start-time order, optionally of one patient and/or some statuses."""
+    """Sessions in start-time order, optionally of one patient, some statuses and/or one
+    category (training or assessment)."""
     where, args = [], []
     if patient is not None:
         where.append("patient_id = ?")
@@ -841,6 +851,9 @@ def list_sessions(
             _choice(status, "status", STATUSES)
         where.append(f"status IN ({', '.join('?' * len(statuses))})")
         args.extend(statuses)
+    if category is not None:
+        where.append("category = ?")
+        args.append(_choice(category, "category", CATEGORIES))
     clause = f" WHERE {' AND '.join(where)}" if where else ""
     rows = conn.execute(
         f"SELECT {_SESSION_COLUMNS} FROM sessions{clause} ORDER BY started_at, id", args

@@ -5,6 +5,7 @@ from the wearer's own torque channel."""
 
 from __future__ import annotations
 
+import json
 import math
 
 import pytest
@@ -12,6 +13,7 @@ import pytest
 from sessions import store
 from sessions.assessments.bilateral import bilateral_deficits
 from sessions.headless import run_headless
+from tests.cli_support import exotwin
 
 # a patient with spastic elbow flexors: stretched by extension faster than 40°/s past
 # 100°, they resist with 0.8 N·m per rad/s above that, 30 ms late
@@ -113,3 +115,29 @@ def test_an_affected_side_40_percent_weaker_shows_a_40_percent_deficit(conn):
     assert set(deficits) >= {"peak_torque_flexion_90_elbow", "peak_torque_extension_90_elbow"}
     for name in ("peak_torque_flexion_90_elbow", "peak_torque_extension_90_elbow"):
         assert deficits[name].deficit == pytest.approx(0.40, abs=0.05), name
+
+
+def test_assessments_are_stored_and_shown_apart_from_training(tmp_path):
+    db = tmp_path / "clinic.sqlite"
+    assert exotwin("patients", "add", "P-9", "--mass", "70", "--height", "1.75", "--sex",
+                   "male", db=db).returncode == 0
+    for protocol, settings in (("elbow_assist", ("reps=1", "period_s=2")),
+                               ("passive_stiffness", ("stretches=1",))):
+        sets = [x for s in settings for x in ("--set", s)]
+        out = exotwin("run", protocol, "--device", "elbow", "--patient", "P-9", *sets,
+                      "--headless", db=db)
+        assert out.returncode == 0, out.stderr
+    conn = store.open_store(db)
+    assert [s.protocol for s in store.list_sessions(conn, category="assessment")] == [
+        "passive_stiffness"]
+    assert [s.protocol for s in store.list_sessions(conn, category="training")] == [
+        "elbow_assist"]
+    history = json.loads(exotwin("history", "P-9", "--json", db=db).stdout)
+    assert [s["protocol"] for s in history["sessions"]] == ["elbow_assist"]
+    assert [s["protocol"] for s in history["assessments"]["sessions"]] == ["passive_stiffness"]
+    assert "passive_stiffness_elbow" in history["assessments"]["trends"]
+    assert "passive_stiffness_elbow" not in history["trends"]
+    text = exotwin("history", "P-9", db=db).stdout
+    training, assessments = text.split("\n\n")
+    assert "elbow_assist" in training and "passive_stiffness" not in training
+    assert "1 assessments" in assessments and "passive_stiffness_elbow" in assessments
