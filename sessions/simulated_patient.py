@@ -1,4 +1,5 @@
-"""Simulated patients: the human half of a simulated session.
+"""Simulated patients: the human half of a simulated session, designed here and run
+in C (the wearer of fmus/c/firmware/wearer.c, inside each virtual-device FMU).
 
 A patient tries to follow the exercise the therapist set (the protocol's
 target) with their own muscles: an internal model of their limb's weight
@@ -7,7 +8,9 @@ reaction delay ago, limited by their strength, with seeded motor noise and
 fatigue that grows with each repetition. The integral term stands for the
 adaptation by which a person learns how much of the load the device takes;
 it is what makes their torque settle at the share the device does not
-carry, (1 − k_g) g(θ), as in seed 000 eq. 23–24.
+carry, (1 − k_g) g(θ), as in seed 000 eq. 23–24. Here: the profile, the strength
+norms and the neuromuscular gains, which reach the FMU as parameters
+(sessions/simulated/virtual.py).
 
 Also here: the seed-000 mass–spring–damper human model (eq. 33), used as in
 the paper to turn the desired flexion–extension into the reference the
@@ -16,7 +19,7 @@ exoskeleton follows.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Literal
 
 import numpy as np
@@ -170,90 +173,6 @@ class MuscleGains:
         omega = 1.0 / (2.0 * max(reaction_delay, 0.02))
         kp = inertia * omega**2
         return cls(kp=kp, kd=1.4 * inertia * omega, ki=0.3 * kp * omega)
-
-
-@dataclass
-class SimulatedPatient:
-    """Human joint torques for one device, one control step at a time."""
-
-    profile: PatientProfile
-    joints: tuple[str, ...]
-    sides: tuple[tuple[str, ...], ...]  # per joint, the body sides that drive it
-    inertia: np.ndarray  # kg·m², what each joint moves (limb, load and device)
-    dt: float = 1e-3
-    repetitions_done: int = 0
-    _integral: list[float] = field(init=False, repr=False)
-    _noise: list[float] = field(init=False, repr=False)
-
-    def __post_init__(self) -> None:
-        n = len(self.joints)
-        self.capacity = np.array([joint_capacity(self.profile, j, s)
-                                  for j, s in zip(self.joints, self.sides, strict=True)])
-        self.gains = MuscleGains.for_limb(np.asarray(self.inertia, float),
-                                          self.profile.reaction_delay)
-        g = self.gains
-        self._kp_now = (INTRINSIC_SHARE * g.kp).tolist()
-        self._kd_now = (INTRINSIC_SHARE * g.kd).tolist()
-        self._kp_late = ((1.0 - INTRINSIC_SHARE) * g.kp).tolist()
-        self._kd_late = ((1.0 - INTRINSIC_SHARE) * g.kd).tolist()
-        self._ki = g.ki.tolist()
-        self._capacity = self.capacity.tolist()
-        self._rng = np.random.default_rng(self.profile.seed)
-        # what the patient sensed, one reaction delay back (a ring buffer)
-        self._delay = max(0, round(self.profile.reaction_delay / self.dt))
-        self._ring: list[tuple[list[float], list[float], list[float]]] = [
-            ([], [], [])] * (self._delay + 1)
-        self._filled = False
-        self._pos = 0
-        self._integral = [0.0] * n
-        self._noise = [0.0] * n
-        self._decay = float(np.exp(-self.dt / self.profile.noise_time_constant))
-        self._kick = float(self.profile.noise_torque * np.sqrt(1.0 - self._decay**2))
-
-    def fatigue(self) -> float:
-        """Strength left after the repetitions so far (fraction)."""
-        return max(0.0, 1.0 - self.profile.fatigue_per_repetition * self.repetitions_done)
-
-    def torque(self, angle: np.ndarray, velocity: np.ndarray, target: np.ndarray,
-               target_velocity: np.ndarray, static_torque: np.ndarray,
-               push: np.ndarray | None = None) -> np.ndarray:
-        """The patient's joint torques (N·m) for this step. `static_torque` is
-        the person's internal model of what holds their limb and load still
-        (gravity at the delayed posture); the integral unlearns the part the
-        device carries. `push` (N·m) is a voluntary effort asked by the
-        therapist, e.g. against an isometric hold."""
-        # A few joints at 1 kHz: plain floats beat numpy's per-call overhead.
-        n = len(self.joints)
-        a, v, st = angle.tolist(), velocity.tolist(), static_torque.tolist()
-        ring = self._ring
-        if not self._filled:  # before the first delay has passed, the past is now
-            ring[:] = [(a, v, st)] * len(ring)
-            self._filled = True
-        ring[self._pos] = (a, v, st)
-        self._pos = (self._pos + 1) % len(ring)
-        seen_a, seen_v, seen_st = ring[self._pos]
-        fatigue = self.fatigue()
-        noise = self._noise
-        kicks = self._rng.standard_normal(n).tolist()
-        tgt, rate = target.tolist(), target_velocity.tolist()
-        extra = push.tolist() if push is not None else [0.0] * n
-        out = np.empty(n)
-        for j in range(n):
-            noise[j] = self._decay * noise[j] + self._kick * kicks[j]
-            # Muscles resist stretch at once (intrinsic visco-elasticity); the
-            # rest of the feedback goes through the nervous system, late.
-            error = tgt[j] - seen_a[j]
-            raw = (seen_st[j] + self._kp_now[j] * (tgt[j] - a[j])
-                   + self._kd_now[j] * (rate[j] - v[j]) + self._kp_late[j] * error
-                   + self._kd_late[j] * (rate[j] - seen_v[j]) + self._ki[j] * self._integral[j]
-                   + extra[j])  # push: a voluntary effort on top of following the target
-            limit = self._capacity[j] * fatigue
-            saturated = min(max(raw, -limit), limit)
-            # conditional integration: no wind-up while the muscles are at their limit
-            if saturated == raw or (error > 0) != (raw > 0):
-                self._integral[j] += error * self.dt
-            out[j] = saturated + noise[j]
-        return out
 
 
 # ---------------------------------------------------------------- seed 000, eq. 33

@@ -17,8 +17,8 @@ What is reproduced, and how:
     share (1 − k_g) g(θ) *plus whatever the saturated actuator cannot deliver* (an
     idealised person who makes up the shortfall). The run is made twice: with an
     unsaturated actuator (limits 10 kN, the paper's simulation) and with the real one.
-(b) **The human's rest torque** (1 − k_g) g(θ): a simulated patient
-    (:class:`~sessions.simulated_patient.SimulatedPatient`, noise off) holds a shallow
+(b) **The human's rest torque** (1 − k_g) g(θ): on the knee–ankle's virtual-device FMU
+    (plant, C firmware, simulated wearer with its noise off) the wearer holds a shallow
     squat (θ1 = θ2 = 1.4 rad) against the device; it finds its own share through its
     integral action, and we compare that share with eq. 23–24.
 (c) **Effort against k_g** from 0 to 0.9 at the same posture: it falls as (1 − k_g) g
@@ -39,12 +39,13 @@ from pathlib import Path
 
 import numpy as np
 
-from fmus.devices import DEVICES
-from fmus.knee_ankle import KIND, KneeAnkleParameters, default_parameters, to_joint
+from fmus.knee_ankle import KIND, KneeAnkleParameters, default_parameters, gravity_closed_form
+from fmus.virtual_device import BATCH
 from sessions.controllers.knee_ankle import KneeAnkleController, KneeAnkleGains
 from sessions.plant import Plant
 from sessions.reproduce.report import Row, make_row, new_figure, save_figure
-from sessions.simulated_patient import HumanMSD, PatientProfile, SimulatedPatient
+from sessions.simulated.virtual import VirtualDevice
+from sessions.simulated_patient import HumanMSD, PatientProfile
 
 DEVICE = KIND
 DT = 1e-3  # s, control and communication step
@@ -245,34 +246,31 @@ class RestResult:
 
 def hold_at_rest(assist_gain: float, posture: tuple[float, float] = REST_POSTURE,
                  quasi_steady: bool = False, duration: float = REST_DURATION) -> RestResult:
-    """The device holds ``posture`` with PD + k_g g(θ); a noiseless simulated patient
-    (seed-0 profile, healthy strength) holds it too and learns its share."""
+    """The knee–ankle's virtual device (its C firmware's PD + k_g g(θ), its simulated
+    wearer) holds ``posture``; the wearer (seed-0 profile, healthy strength, noise off)
+    holds it too and learns its share."""
     p = replace(default_parameters(), ankle_angle_start=posture[0],
                 knee_angle_start=posture[1], sea_quasi_steady=1.0 if quasi_steady else 0.0)
     target = np.array(posture, float)
-    inertia = np.diag(DEVICES[DEVICE].rigid_body(p).mass_matrix(np.array(to_joint(*target))))
-    patient = SimulatedPatient(PatientProfile(noise_torque=0.0), JOINTS,
-                               (("right",), ("right",)), inertia.copy(), dt=DT)
-    controller = KneeAnkleController(p, KneeAnkleGains(), gravity="paper")
-    plant = Plant(DEVICE, p, _INPUTS, _OUTPUTS, step=DT)
-    gain = np.full(2, assist_gain)
-    n, window = int(round(duration / DT)), int(round(REST_WINDOW / DT))
-    human_sum, device_sum = np.zeros(2), np.zeros(2)
+    dev = VirtualDevice(DEVICE, p, PatientProfile(noise_torque=0.0))
+    human_at = [dev.channels.index(f"{j}_human_torque") for j in JOINTS]
+    device_at = [dev.channels.index(f"{j}_device_torque") for j in JOINTS]
+    angle_at = [dev.channels.index(f"{j}_angle") for j in JOINTS]
     try:
-        out = plant.read().copy()
-        for k in range(n):
-            theta, theta_rate = out[0:2], out[2:4]
-            force = controller(theta, theta_rate, target, gain)
-            human = patient.torque(theta, theta_rate, target, np.zeros(2),
-                                   controller.gravity(theta))
-            out = plant.step(np.concatenate([force, human])).copy()
-            if k >= n - window:
-                human_sum += human
-                device_sum += out[10:12]
+        for j in range(len(JOINTS)):
+            dev.set_assist_gain(j, assist_gain)
+        dev.set_patient_cue(target, np.zeros(2), np.zeros(2), 0)
+        dev.start()
+        rows = []
+        for _ in range(round(duration / (BATCH * DT))):
+            dev.set_setpoint(target, np.zeros(2))  # the session speaking, every batch
+            rows.append(dev.step_batch())
     finally:
-        plant.close()
-    return RestResult(assist_gain, controller.gravity(target), human_sum / window,
-                      device_sum / window, target - out[0:2], torque_capacity(p))
+        dev.close()
+    last = np.concatenate(rows)[-round(REST_WINDOW / DT):]
+    return RestResult(assist_gain, gravity_closed_form(p, *posture),
+                      last[:, human_at].mean(axis=0), last[:, device_at].mean(axis=0),
+                      target - last[-1, angle_at], torque_capacity(p))
 
 
 # ---------------------------------------------------------------- rows and figures
