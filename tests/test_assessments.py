@@ -9,7 +9,9 @@ import json
 import math
 
 import pytest
+from scipy.optimize import brentq
 
+from fmus import elbow
 from sessions import store
 from sessions.assessments.bilateral import bilateral_deficits
 from sessions.headless import run_headless
@@ -115,6 +117,43 @@ def test_an_affected_side_40_percent_weaker_shows_a_40_percent_deficit(conn):
     assert set(deficits) >= {"peak_torque_flexion_90_elbow", "peak_torque_extension_90_elbow"}
     for name in ("peak_torque_flexion_90_elbow", "peak_torque_extension_90_elbow"):
         assert deficits[name].deficit == pytest.approx(0.40, abs=0.05), name
+
+
+
+def test_range_of_motion_recovers_the_passive_and_the_active_ends(conn):
+    """The ends, worked out from the wearer's definition: passive where the tissue resists
+    with 1 N·m; active where the patient's maximal torque, with the tissue, just holds
+    the forearm's weight (the elbow's angle is its elevation: weight M g L cos θ)."""
+    wearer = dict(strength=0.03, noise_torque=0.1, passive_stiffness=0.5,
+                  passive_neutral_deg=90.0, passive_low_deg=30.0, passive_high_deg=110.0,
+                  end_range_torque=0.8, end_range_width_deg=5.0)
+    runner = run_headless(conn, "elbow", "range_of_motion", "ASSESS-1",
+                          {"start_deg": 90.0, "side": "right"}, seed=3, wearer=wearer)
+    session, r = store.get_session(conn, runner.session_id), results(conn, runner.session_id)
+    assert session.status == "completed"
+    weight = elbow.ElbowParameters(**runner.info.model_parameters).static_moment
+
+    def tissue(th: float) -> float:
+        w = math.radians(5.0)
+        return (-0.5 * (th - math.pi / 2)
+                - 0.8 * (math.exp((th - math.radians(110)) / w)
+                         - math.exp((math.radians(30) - th) / w)))
+
+    mvt = 70 * 0.03
+    expected = {
+        "passive_flexion_end": brentq(lambda th: tissue(th) + 1.0, math.pi / 2, 2.6),
+        "passive_extension_end": brentq(lambda th: tissue(th) - 1.0, 0.01, math.pi / 2),
+        "active_flexion_end": brentq(lambda th: mvt + tissue(th) - weight * math.cos(th),
+                                     math.pi / 2, 2.6),
+        "active_extension_end": brentq(lambda th: -mvt + tissue(th) - weight * math.cos(th),
+                                       0.01, math.pi / 2),
+    }
+    for name, angle in expected.items():
+        tolerance = 2.0 if name.startswith("passive") else 3.0  # deg
+        assert r[f"{name}_elbow"] == pytest.approx(math.degrees(angle), abs=tolerance), name
+    assert r["passive_rom_elbow"] == pytest.approx(
+        r["passive_flexion_end_elbow"] - r["passive_extension_end_elbow"])
+    assert r["active_rom_elbow"] > r["passive_rom_elbow"]  # gravity helps past the vertical
 
 
 def test_assessments_are_stored_and_shown_apart_from_training(tmp_path):
