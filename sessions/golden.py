@@ -22,7 +22,7 @@ import argparse
 import hashlib
 import json
 import tempfile
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -49,6 +49,9 @@ class GoldenCase:
     protocol: str
     settings: dict[str, Any]
     seed: int = 7
+    # profile fields of the simulated patient beyond the golden patient's (an assessment's
+    # known patient)
+    wearer: dict[str, Any] = field(default_factory=dict)
 
 
 CASES = (
@@ -65,6 +68,22 @@ CASES = (
                                                      "high_deg": 90.0, "rest_s": 0.5}),
     GoldenCase("sit_to_stand", "sit_to_stand", "sit_to_stand", {"reps": 1, "speed": "normal",
                                                                 "erect_s": 0.5, "rest_s": 0.5}),
+    # the assessments, on known patients (tests/test_assessments.py's, shortened)
+    GoldenCase("passive_stiffness", "elbow", "passive_stiffness",
+               {"start_deg": 120.0, "end_deg": 70.0, "slow_dps": 30.0, "stretches": 1,
+                "rest_s": 0.5},
+               wearer={"passive_stiffness": 1.5, "passive_neutral_deg": 90.0,
+                       "passive_damping": 0.2, "spastic_joint": "elbow",
+                       "reflex_catch_deg": 100.0, "reflex_threshold_dps": 40.0,
+                       "reflex_gain": 0.8}),
+    GoldenCase("isometric_strength", "elbow", "isometric_strength",
+               {"trials": 1, "contraction_s": 2.0, "rest_s": 0.5},
+               wearer={"strength": 0.04, "extension_strength": 0.7}),
+    GoldenCase("range_of_motion", "elbow", "range_of_motion",
+               {"passive_dps": 30.0, "active_dps": 60.0, "hold_s": 0.5},
+               wearer={"strength": 0.03, "passive_stiffness": 0.5, "passive_neutral_deg": 90.0,
+                       "passive_low_deg": 30.0, "passive_high_deg": 110.0,
+                       "end_range_torque": 0.8}),
 )
 
 
@@ -82,7 +101,7 @@ def _record(case: GoldenCase, folder: Path) -> dict[str, Any]:
     conn = store.open_store(folder / f"{case.name}.sqlite")
     store.add_patient(conn, PATIENT["code"], **{k: v for k, v in PATIENT.items() if k != "code"})
     runner = run_headless(conn, case.kind, case.protocol, PATIENT["code"], case.settings,
-                          seed=case.seed)
+                          seed=case.seed, wearer=case.wearer)
     session = store.get_session(conn, runner.session_id)
     telemetry = read_telemetry(conn, session.id)
     channels = list(session.model["channels"])
@@ -93,7 +112,8 @@ def _record(case: GoldenCase, folder: Path) -> dict[str, Any]:
     return {
         "format": 1,
         "case": {"name": case.name, "kind": case.kind, "protocol": case.protocol,
-                 "settings": case.settings, "seed": case.seed, "patient": PATIENT},
+                 "settings": case.settings, "seed": case.seed, "patient": PATIENT}
+        | ({"wearer": case.wearer} if case.wearer else {}),
         "model": session.model,
         "samples": len(telemetry.ticks),
         "commands": [[c.tick, c.command, c.arguments] for c in commands],

@@ -3,9 +3,12 @@
 from __future__ import annotations
 
 import dataclasses
+import json
 import sqlite3
 from collections.abc import Callable, Mapping
 from typing import Any
+
+import numpy as np
 
 from fmus.anthropometry import Patient
 from fmus.devices import device
@@ -24,6 +27,11 @@ def patient_profile(record: store.Patient, seed: int, strength: float = 1.0
     device process)."""
     return PatientProfile(strength=strength, affected_side=record.affected_side,  # type: ignore[arg-type]
                           seed=seed)
+
+
+def _plain(options: Mapping[str, Any]) -> dict[str, Any]:
+    """Device options as JSON values (a speed cap may be an array)."""
+    return json.loads(json.dumps(dict(options), default=lambda v: np.asarray(v).tolist()))
 
 
 def simulated_device_for(conn: sqlite3.Connection, kind: str, patient: int | str, seed: int,
@@ -67,7 +75,8 @@ def run_headless(conn: sqlite3.Connection, kind: str, protocol_name: str, patien
                        device_id=f"sim-{kind}", simulated=True,
                        control_rate_hz=1.0 / dev.dt,
                        model_parameters=model_parameters(dev.parameters),
-                       patient_profile=profile_dict(dev.profile))
+                       patient_profile=profile_dict(dev.profile),
+                       device_options=_plain(dev.options) or None)
     runner = SessionRunner(conn, dev, info, protocol, patient, seed, simulated_patient=True)
     dev.on_event = runner.device_event
     if on_runner:

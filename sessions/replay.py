@@ -91,13 +91,15 @@ class ReplayReport:
 
 def rebuild_device(model: Mapping[str, Any], device_options: Mapping[str, Any] | None = None,
                    parameter_overrides: Mapping[str, float] | None = None) -> Any:
-    """The simulated device of a stored session (optionally altered, to ask
-    'what if'; an altered replay is expected to diverge)."""
+    """The simulated device of a stored session, built with the options it was built
+    with (optionally altered, to ask 'what if'; an altered replay is expected to
+    diverge)."""
     kind = model["kind"]
     parameters = dataclasses.replace(device_spec(kind).default_parameters(),
                                      **model["parameters"], **(parameter_overrides or {}))
     profile = PatientProfile(**model["patient_profile"])
-    return simulated_device(kind, parameters, profile, dict(device_options or {}))
+    options = dict(model.get("device_options") or {}) | dict(device_options or {})
+    return simulated_device(kind, parameters, profile, options)
 
 
 def replay_commands(dev: Any, commands: list[store.DeviceCommand], n: int,

@@ -78,6 +78,9 @@ class SessionInfo:
     # What the session should know of its device from the start (e.g. that the twin uses
     # default model parameters): each becomes a 'notice' event at tick 0.
     notices: tuple[str, ...] = ()
+    # options the simulated device was built with (the side it is worn on, a lower speed
+    # cap): a replay rebuilds it with them
+    device_options: dict[str, Any] | None = None
 
 
 class SessionRunner:
@@ -98,6 +101,7 @@ class SessionRunner:
                               description={"joints": list(info.joints)})
         model = {"kind": info.kind, "joints": list(info.joints), "channels": list(info.channels),
                  "parameters": info.model_parameters, "patient_profile": info.patient_profile,
+                 **({"device_options": info.device_options} if info.device_options else {}),
                  "protocol_every": PROTOCOL_EVERY}
         params = {s.name: (protocol.params[s.name], s.unit) for s in protocol.PARAMETERS}
         self.session = store.start_session(conn, patient, info.device_id, protocol.name,
