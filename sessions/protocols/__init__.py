@@ -6,6 +6,7 @@ from sessions.assessments.isometric_strength import IsometricStrength
 from sessions.assessments.passive_stiffness import PassiveStiffness
 from sessions.assessments.range_of_motion import RangeOfMotion
 from sessions.protocols.base import ProtocolError, TherapyProtocol
+from sessions.protocols.cpm import ContinuousPassiveMotion
 from sessions.protocols.cyclic import ElbowAssist, KneeAnkleAssist
 from sessions.protocols.isokinetic import Isokinetic
 from sessions.protocols.isometric import Isometric
@@ -14,7 +15,8 @@ from sessions.protocols.sit_to_stand import SitToStand
 
 PROTOCOLS: dict[str, type[TherapyProtocol]] = {
     p.name: p for p in (ElbowAssist, KneeAnkleAssist, Isometric, Isotonic, Isokinetic,
-                           SitToStand, PassiveStiffness, IsometricStrength, RangeOfMotion)
+                           SitToStand, ContinuousPassiveMotion, PassiveStiffness, IsometricStrength,
+                           RangeOfMotion)
 }
 
 
