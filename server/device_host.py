@@ -59,7 +59,7 @@ from server.protocol import (
     JointInfo,
     ProtocolError,
     RefusalReason,
-    StateBatch,
+    StateEncoder,
     ack_key,
     alive_key,
     command_key,
@@ -67,9 +67,7 @@ from server.protocol import (
     decode_command_header,
     encode_ack,
     encode_info,
-    encode_state_batch,
     info_key,
-    rows_to_samples,
     state_key,
     validate_id,
 )
@@ -265,13 +263,16 @@ class DeviceHost:
         self.n_joints = len(device.joints)
         self.sensors = sensor_names(device)
         self.info = device_info(device, device_id, batch_size)
+        self._encoder = StateEncoder(self.kind, self.n_joints, len(self.sensors))
         self.stats = HostStats()
         self._stats_lock = threading.Lock()
         self.t0_monotonic: float | None = None
         self._owns_transport = owns_transport
         self._commands: queue.SimpleQueue[_PendingCommand] = queue.SimpleQueue()
-        self._state_q: queue.Queue[tuple[int, np.ndarray, int] | None] = queue.Queue(
-            STATE_QUEUE_BATCHES)
+        # SimpleQueue (C, no condition variable): the control loop puts 100 batches a
+        # second; only it puts, so its qsize() bounds the queue exactly enough
+        self._state_q: queue.SimpleQueue[tuple[int, np.ndarray, int] | None] = \
+            queue.SimpleQueue()
         self._ack_q: queue.SimpleQueue[AckMessage | None] = queue.SimpleQueue()
         self._ticks_started = 0
         self._first_batch = True
@@ -311,8 +312,7 @@ class DeviceHost:
                 return
             first_seq, rows, flags = item
             try:
-                samples = rows_to_samples(rows, first_seq, self.n_joints, len(self.sensors))
-                payload = encode_state_batch(StateBatch(self.kind, samples, flags))
+                payload = self._encoder.encode(rows, first_seq, flags)
             except ProtocolError as exc:
                 self.stats.encode_errors += 1
                 log.error("%s: batch at seq %d not sent: %s", self.device_id, first_seq, exc)
@@ -361,6 +361,8 @@ class DeviceHost:
     # ------------------------------------------------------------------ control side
 
     def _drain_commands(self) -> None:
+        if self._commands.empty():  # most batches: no exception raised for nothing
+            return
         dev = self.device
         while True:
             try:
@@ -497,14 +499,16 @@ class DeviceHost:
             reason = RefusalReason.OUT_OF_RANGE
         return _refused(reason, ack.message)
 
-    def _emit_batch(self, rows: np.ndarray, first_seq: int) -> None:
+    def _emit_batch(self, rows: np.ndarray, first_seq: int, owned: bool = False) -> None:
+        """Hand a batch to the publisher thread; `owned`: the rows are not reused (a
+        virtual device's batch), so they need no copy."""
         flags = BatchFlag.STREAM_START if self._first_batch else 0
         self._first_batch = False
-        try:
-            self._state_q.put_nowait((first_seq, rows.copy(), int(flags)))
-            self.stats.batches_queued += 1
-        except queue.Full:
+        if self._state_q.qsize() >= STATE_QUEUE_BATCHES:
             self.stats.batches_dropped += 1
+            return
+        self._state_q.put((first_seq, rows if owned else rows.copy(), int(flags)))
+        self.stats.batches_queued += 1
 
     def run(self, duration_s: float | None = None, stop_event: threading.Event | None = None,
             *, realtime: bool = True) -> HostStats:
@@ -559,7 +563,7 @@ class DeviceHost:
                 self._drain_commands()
                 self._ticks_started += ticks_per_step - 1
                 if batched:
-                    self._emit_batch(dev.step_batch(ticks_per_step), first_seq)
+                    self._emit_batch(dev.step_batch(ticks_per_step), first_seq, owned=True)
                     first_seq += ticks_per_step
                 else:
                     rows[filled] = dev.tick()

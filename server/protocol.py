@@ -8,6 +8,7 @@ PROTOCOL_VERSION and the document.
 
 from __future__ import annotations
 
+import functools
 import json
 import math
 import re
@@ -414,6 +415,57 @@ def rows_to_samples(rows: np.ndarray, first_seq: int, n_joints: int,
     out["run_state"] = rows[:, 2].astype(np.uint32)
     out["floats"] = rows[:, 3:3 + n_floats]
     return out.view(dtype)
+
+
+class StateEncoder:
+    """`encode_state_batch(StateBatch(kind, rows_to_samples(rows, ...), flags))` for one
+    device's channel rows, made once per device: a device process encodes 100 batches a
+    second, and the general path's per-batch dtypes and per-field checks cost more than
+    its control. The checks are the same, made on the rows in bulk; a batch that fails
+    one goes through the general path, which raises its precise error."""
+
+    def __init__(self, kind: DeviceKind | int | str, n_joints: int, n_sensors: int) -> None:
+        self.kind = DeviceKind.parse(kind)
+        if n_joints != len(self.kind.joints):
+            raise ProtocolError(f"{self.kind.label} has {len(self.kind.joints)} joints, "
+                                f"not {n_joints}")
+        self.n_joints, self.n_sensors = n_joints, n_sensors
+        dtype = sample_dtype(n_joints, n_sensors)
+        n_floats = len(JOINT_FIELDS) * n_joints + n_sensors
+        self._flat = np.dtype({
+            "names": ["seq", "t", "safety", "run_state", "floats"],
+            "formats": ["<u8", "<f8", "<u4", "<u4", ("<f8", (n_floats,))],
+            "itemsize": dtype.itemsize,
+        })
+        # the row columns that must be finite (t and the joint fields but the human
+        # torque) and those that may be NaN but not infinite
+        fields = [(j, f) for j in range(n_joints) for f in JOINT_FIELDS]
+        self._finite = np.array([0] + [3 + i for i, (_, f) in enumerate(fields)
+                                       if f not in _NAN_ALLOWED_JOINT_FIELDS])
+        self._not_inf = np.array([3 + i for i, (_, f) in enumerate(fields)
+                                  if f in _NAN_ALLOWED_JOINT_FIELDS]
+                                 + list(range(3 + len(fields), 3 + n_floats)))
+        self._n_floats = n_floats
+        self._header = functools.partial(_STATE_HEADER.pack, MAGIC, PROTOCOL_VERSION,
+                                         MessageType.STATE_BATCH, self.kind, n_joints,
+                                         n_sensors)
+
+    def encode(self, rows: np.ndarray, first_seq: int, flags: int = 0) -> bytes:
+        """The state batch of `rows` (channel rows, as rows_to_samples takes them)."""
+        n = len(rows)
+        if not (1 <= n <= MAX_SAMPLES_PER_BATCH and self.n_sensors <= MAX_SENSORS
+                and np.isfinite(rows[:, self._finite]).all()
+                and not np.isinf(rows[:, self._not_inf]).any()
+                and ((rows[:, 2] >= 0) & (rows[:, 2] <= max(RunState))).all()):
+            return encode_state_batch(StateBatch(self.kind, rows_to_samples(
+                rows, first_seq, self.n_joints, self.n_sensors), flags))
+        out = np.zeros(n, dtype=self._flat)
+        out["seq"] = np.arange(first_seq, first_seq + n, dtype=np.uint64)
+        out["t"] = rows[:, 0]
+        out["safety"] = rows[:, 1].astype(np.uint32)
+        out["run_state"] = rows[:, 2].astype(np.uint32)
+        out["floats"] = rows[:, 3:3 + self._n_floats]
+        return self._header(n, int(flags)) + out.tobytes()
 
 
 # --------------------------------------------------------------------------- commands

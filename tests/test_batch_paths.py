@@ -53,3 +53,44 @@ def test_commits_inside_the_block_skip_the_sync_and_full_sync_returns(tmp_path):
     conn.close()
     again = store.open_store(tmp_path / "s.sqlite")
     assert store.get_patient(again, "P-1").body_mass_kg == 70.0
+
+
+def _rows(n_joints: int, n_sensors: int, n: int = 10) -> np.ndarray:
+    rng = np.random.default_rng(11)
+    rows = rng.normal(size=(n, 3 + 6 * n_joints + n_sensors))
+    rows[:, 0] = np.arange(1, n + 1) * 1e-3
+    rows[:, 1] = 4.0  # safety flags
+    rows[:, 2] = 1.0  # running
+    return rows
+
+
+@pytest.mark.parametrize("kind", list(DEVICES))
+def test_a_device_encoder_sends_the_general_encoders_bytes_and_refuses_the_same(kind):
+    from server.protocol import (
+        ProtocolError,
+        StateBatch,
+        StateEncoder,
+        encode_state_batch,
+        rows_to_samples,
+    )
+
+    n_joints, n_sensors = len(DEVICES[kind].joints), 3
+
+    def general(rows: np.ndarray) -> bytes:
+        return encode_state_batch(StateBatch(kind, rows_to_samples(rows, 41, n_joints,
+                                                                   n_sensors), 1))
+
+    encoder = StateEncoder(kind, n_joints, n_sensors)
+    rows = _rows(n_joints, n_sensors)
+    rows[3, 3 + 4] = np.nan  # a human torque not measured: allowed
+    rows[5, -1] = np.nan  # a sensor not read: allowed
+    assert encoder.encode(rows, 41, 1) == general(rows)
+    for column, value in ((0, np.nan), (3, np.inf), (3 + 4, np.inf), (2, 7.0), (2, -1.0),
+                          (len(rows[0]) - 1, -np.inf)):
+        bad = rows.copy()
+        bad[6, column] = value
+        with pytest.raises(ProtocolError) as fast:
+            encoder.encode(bad, 41, 1)
+        with pytest.raises(ProtocolError) as slow:
+            general(bad)
+        assert str(fast.value) == str(slow.value)
