@@ -78,6 +78,9 @@ def firmware_variables(n_joints: int, n_sensors: int, mechanical: tuple[tuple[fl
                "joint in its + direction", (0.0,) * n_joints, 0.0, 1e4, j),
         _param("wearer_capacity_negative", "N.m", "wearer's maximal voluntary torque per "
                "joint in its − direction (a magnitude)", (0.0,) * n_joints, 0.0, 1e4, j),
+        _param("wearer_max_shortening_velocity", "rad/s", "Hill's v_max of the wearer's "
+               "muscles; 0: their maximal torque does not fall with speed", 0.0, 0.0, 100.0),
+        _param("wearer_hill_curvature", "1", "Hill's k = a / F_max", 0.25, 0.01, 10.0),
         _param("wearer_passive_stiffness", "N.m/rad", "wearer's passive tissue stiffness about "
                "the neutral angle", (0.0,) * n_joints, 0.0, 1e4, j),
         _param("wearer_passive_neutral", "rad", "angle where the passive tissue pulls not",

@@ -53,6 +53,9 @@ class PatientProfile:
     # (× strength, × affected_strength on the affected side).
     flexion_strength: float = 1.0
     extension_strength: float = 1.0
+    # and falling with the speed of shortening by Hill's hyperbola (0: it does not)
+    max_shortening_velocity_dps: float = 0.0
+    hill_curvature: float = 0.25
     # Passive tissue of every joint, in the device's joint angles: elastic about the
     # neutral angle, viscous, and rising exponentially (e-fold per end_range_width_deg)
     # to end_range_torque at either end of the passive range.
@@ -83,6 +86,8 @@ class PatientProfile:
             "fatigue_per_repetition": (self.fatigue_per_repetition, 0.0, 0.5),
             "flexion_strength": (self.flexion_strength, 0.0, 2.0),
             "extension_strength": (self.extension_strength, 0.0, 2.0),
+            "max_shortening_velocity_dps": (self.max_shortening_velocity_dps, 0.0, 5000.0),
+            "hill_curvature": (self.hill_curvature, 0.01, 10.0),
             "passive_stiffness": (self.passive_stiffness, 0.0, 1e4),
             "passive_damping": (self.passive_damping, 0.0, 1e4),
             "end_range_torque": (self.end_range_torque, 0.0, 1e4),
@@ -147,6 +152,8 @@ def tissue_parameters(profile: PatientProfile, joints: tuple[str, ...],
         "wearer_end_range_high": [np.radians(profile.passive_high_deg)] * n,
         "wearer_end_range_torque": [profile.end_range_torque] * n,
         "wearer_end_range_width": float(np.radians(profile.end_range_width_deg)),
+        "wearer_max_shortening_velocity": float(np.radians(profile.max_shortening_velocity_dps)),
+        "wearer_hill_curvature": profile.hill_curvature,
         "wearer_stretch_sign": [stretch * k for k in spastic],
         "wearer_reflex_catch_angle": [np.radians(profile.reflex_catch_deg)] * n,
         "wearer_reflex_threshold_velocity": [np.radians(profile.reflex_threshold_dps)] * n,

@@ -113,3 +113,33 @@ def test_voluntary_torque_is_limited_by_the_direction_s_maximum(push, expected):
             assert np.abs(human[1:]).max() < 1e-9  # no tissue, no reflex: nothing
         else:
             assert human[1:] == pytest.approx(expected, abs=1e-12)
+
+
+def test_the_maximal_torque_falls_with_the_speed_of_shortening():
+    """Hill: (1 − v/v_max) / (1 + v/(k v_max)) of the maximum while shortening (pushing the
+    way the joint moves), all of it while lengthening."""
+    profile = PatientProfile(noise_torque=0.0, strength=0.05, max_shortening_velocity_dps=600.0,
+                             hill_curvature=0.3)
+    vmax = math.radians(600.0)
+    for push in (50.0, -50.0):  # with the flexion the device drives, then against it
+        dev = VirtualDevice("elbow", replace(elbow.default_parameters(), angle_start=0.6),
+                            profile)
+        dev.set_mode(ControlMode.POSITION)
+        dev.start()
+        rows = []
+        for k in range(60):
+            angle = 0.6 + 1.0 * k * 0.01
+            dev.set_setpoint([angle], [1.0])
+            dev.set_patient_cue([angle], [1.0], [push], 0)
+            rows.append(dev.step_batch().copy())
+        dev.close()
+        velocity, human = channels(dev, np.concatenate(rows), "velocity", "human_torque")
+        v = velocity[:-1]
+        if push > 0:
+            share = np.where(v > 0, (1 - v / vmax) / (1 + v / (0.3 * vmax)), 1.0)
+            expected = 3.5 * share
+        else:
+            expected = np.full_like(v, -3.5)  # eccentric: the maximum
+            expected[v < 0] = -3.5 * ((1 + v / vmax) / (1 - v / (0.3 * vmax)))[v < 0]
+        assert human[1:][-300:] == pytest.approx(expected[-300:], abs=1e-9)
+        assert np.abs(v[-300:]).min() > 0.5  # the test ran at speed

@@ -41,6 +41,8 @@ const char *device_initialize(ModelData *m) {
         .delay_ticks = (int)(delay + 0.5),
         .dt = dt,
         .end_range_width = V(wearer_end_range_width),
+        .max_shortening_velocity = V(wearer_max_shortening_velocity),
+        .hill_curvature = V(wearer_hill_curvature),
         .reflex_delay_ticks = (int)(V(wearer_reflex_delay) / dt + 0.5),
     };
     for (int j = 0; j < n; j++) {

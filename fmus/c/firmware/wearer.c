@@ -13,6 +13,8 @@ const char *fw_wearer_init(FwWearer *w, int n, const FwWearerParameters *p,
     if (p->reflex_delay_ticks < 0 || p->reflex_delay_ticks > FW_MAX_DELAY_TICKS)
         return "wearer: the reflex delay must be 0 to 1000 control periods";
     if (!(p->end_range_width > 0)) return "wearer: the end-range width must be positive";
+    if (!(p->max_shortening_velocity >= 0) || !(p->hill_curvature > 0))
+        return "wearer: v_max must be >= 0 and Hill's curvature positive";
     for (int j = 0; j < n; j++) {
         if (p->stretch_sign[j] != 0.0 && p->stretch_sign[j] != 1.0 && p->stretch_sign[j] != -1.0)
             return "wearer: the stretch sign must be -1, 0 or 1";
@@ -37,6 +39,16 @@ void fw_wearer_relax(FwWearer *w, int relaxed) {
     if (relaxed && !w->relaxed)
         for (int j = 0; j < w->n; j++) w->integral[j] = 0.0;
     w->relaxed = relaxed;
+}
+
+/* Share of the maximal torque left at `speed` (rad/s) in the torque's own
+ * direction: Hill's hyperbola while shortening, all of it while lengthening
+ * or without a v_max. */
+static double force_velocity(const FwWearerParameters *p, double speed) {
+    double vmax = p->max_shortening_velocity;
+    if (!(vmax > 0) || speed <= 0) return 1.0;
+    if (speed >= vmax) return 0.0;
+    return (1.0 - speed / vmax) / (1.0 + speed / (p->hill_curvature * vmax));
 }
 
 /* e^x, its argument capped: far past a stop the tissue's torque stays finite */
@@ -97,7 +109,8 @@ void fw_wearer_torque(FwWearer *w, const double angle[], const double velocity[]
                      now * p->kd[j] * (target_velocity[j] - velocity[j]) +
                      late * p->kp[j] * error + late * p->kd[j] * (target_velocity[j] - seen[1]) +
                      p->ki[j] * w->integral[j] + push[j];
-        double high = p->capacity_positive[j] * fatigue, low = -p->capacity_negative[j] * fatigue;
+        double high = p->capacity_positive[j] * fatigue * force_velocity(p, velocity[j]);
+        double low = -p->capacity_negative[j] * fatigue * force_velocity(p, -velocity[j]);
         double saturated = raw < low ? low : (raw > high ? high : raw);
         if (saturated == raw || (error > 0) != (raw > 0)) w->integral[j] += error * p->dt;
         out[j] = saturated + passive + w->noise[j];

@@ -15,7 +15,9 @@
  * the voluntary torque, unlimited by strength and unfatigued (tissue and
  * reflex are not willed):
  *   - the maximal voluntary torque differs by direction (capacity_positive
- *     in the joint's + direction, capacity_negative in its −);
+ *     in the joint's + direction, capacity_negative in its −), and falls with
+ *     the speed of shortening by Hill's hyperbola (1 − v/v_max) / (1 + v /
+ *     (k v_max)) when max_shortening_velocity is set (eccentric: unchanged);
  *   - passive tissue: elastic about a neutral angle, viscous, and an
  *     exponential rise towards each end of the passive range, which is
  *     end_range_torque at end_range_low/high and grows e-fold every
@@ -42,6 +44,8 @@ typedef struct {
     double kp[FW_MAX_JOINTS], kd[FW_MAX_JOINTS], ki[FW_MAX_JOINTS]; /* N·m/rad, N·m·s/rad, N·m/(rad·s) */
     double capacity_positive[FW_MAX_JOINTS]; /* N·m at full strength, in the + direction */
     double capacity_negative[FW_MAX_JOINTS]; /* N·m at full strength, in the − direction */
+    double max_shortening_velocity;          /* rad/s, Hill's v_max; 0: no force–velocity */
+    double hill_curvature;                   /* Hill's k = a / F_max */
     /* passive tissue */
     double passive_stiffness[FW_MAX_JOINTS]; /* N·m/rad about passive_neutral */
     double passive_neutral[FW_MAX_JOINTS];   /* rad */
