@@ -253,7 +253,6 @@ def device_definition(p: ElbowParameters | None = None) -> FmuDefinition:
         _firmware_param("hold_damping", 3.0, "N.m.s/rad", "position loop damping"),
     )
     device = controller + firmware_variables(
-        1, len(SENSORS), ((p.angle_min, p.angle_max),), (p.angle_start,), (SPEED_CAP,),
-        load_limit=500.0)
+        1, len(SENSORS), ((p.angle_min, p.angle_max),), (p.angle_start,), (SPEED_CAP,))
     return virtual_device_definition(fmu_definition(p), DEVICE_MODEL_NAME, "elbow",
                                      tuple(v.name for v in INPUTS), device)

@@ -342,6 +342,6 @@ def device_definition(p: KneeAnkleParameters | None = None) -> FmuDefinition:
     )
     device = controller + firmware_variables(
         2, len(SENSORS), ((p.ankle_min, p.ankle_max), KNEE_ANGLE_RANGE),
-        (p.ankle_angle_start, p.knee_angle_start), SPEED_CAP, load_limit=1e3)
+        (p.ankle_angle_start, p.knee_angle_start), SPEED_CAP)
     return virtual_device_definition(fmu_definition(p), DEVICE_MODEL_NAME, "knee_ankle",
                                      tuple(v.name for v in INPUTS), device)

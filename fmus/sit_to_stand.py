@@ -364,7 +364,6 @@ def device_definition(p: SitToStandParameters | None = None) -> FmuDefinition:
     )
     device = controller + firmware_variables(
         len(JOINTS), len(SENSORS), tuple(map(tuple, p.joint_limits())),
-        (p.ankle_angle_start, p.knee_angle_start, p.hip_angle_start), SPEED_CAP,
-        load_limit=1e4)
+        (p.ankle_angle_start, p.knee_angle_start, p.hip_angle_start), SPEED_CAP)
     return virtual_device_definition(fmu_definition(p), DEVICE_MODEL_NAME, "sit_to_stand",
                                      tuple(v.name for v in INPUTS), device)

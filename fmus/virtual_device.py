@@ -28,6 +28,8 @@ WATCHDOG = 0.5  # s without any command from the session
 # event codes of the firmware's log (FwEventCode in firmware/supervisor.h)
 EVENT_WATCHDOG, EVENT_WATCHDOG_CLEARED, EVENT_OUT_OF_RANGE, EVENT_OVER_VELOCITY, \
     EVENT_SENSOR_FAULT = 1, 2, 3, 4, 5
+# why the firmware refuses a motion request (FwRequest in firmware/device.h)
+REQUEST_OK, REQUEST_FAULT, REQUEST_TOO_FAST, REQUEST_TOO_STRONG = 0, 1, 2, 3
 
 
 def sample_width(n_joints: int, n_sensors: int) -> int:
@@ -53,8 +55,8 @@ def _output(name: str, unit: str, description: str, shape: tuple[int, ...] = ())
 
 
 def firmware_variables(n_joints: int, n_sensors: int, mechanical: tuple[tuple[float, float], ...],
-                       initial_angle: tuple[float, ...], speed_cap: tuple[float, ...],
-                       load_limit: float) -> tuple[Variable, ...]:
+                       initial_angle: tuple[float, ...], speed_cap: tuple[float, ...]
+                       ) -> tuple[Variable, ...]:
     """The firmware's and the wearer's parameters, the protocol's inputs and the batch
     outputs, for a device of `n_joints` joints and `n_sensors` extra channels."""
     j = (n_joints,)
@@ -114,12 +116,14 @@ def firmware_variables(n_joints: int, n_sensors: int, mechanical: tuple[tuple[fl
         _param("wearer_seed", "1", "seed of the wearer's noise (firmware/rng.h)", 0.0, 0.0,
                2.0**53),
         _input("setpoint", "rad", "reference per joint", initial_angle, -10.0, 10.0, j),
+        # no declared range on the rates and the load: the firmware refuses them beyond
+        # each joint's own speed cap and torque capacity, naming the joint (*_request)
         _input("setpoint_velocity", "rad/s", "reference rate per joint", (0.0,) * n_joints,
-               -100.0, 100.0, j),
+               shape=j),
         _input("setpoint_count", "1", "+1 per setpoint", 0.0),
         _input("mode", "1", "0 ASSIST, 1 POSITION, 2 TORQUE", 0.0, 0.0, 2.0),
         _input("load_torque", "N.m", "TORQUE mode load per joint", (0.0,) * n_joints,
-               -load_limit, load_limit, j),
+               shape=j),
         _input("assist_gain", "1", "k_g per joint", (0.0,) * n_joints, 0.0, 1.0, j),
         _input("range_low", "rad", "requested range of motion, low end", lows, -1e3, 1e3, j),
         _input("range_high", "rad", "requested range of motion, high end", highs, -1e3, 1e3,
@@ -136,7 +140,7 @@ def firmware_variables(n_joints: int, n_sensors: int, mechanical: tuple[tuple[fl
                "2: the wearer relaxes (no voluntary torque: a passive test)", 0.0, 0.0, 2.0),
         _input("cue_target", "rad", "what the wearer is asked to follow", initial_angle,
                -10.0, 10.0, j),
-        _input("cue_velocity", "rad/s", "its rate", (0.0,) * n_joints, -100.0, 100.0, j),
+        _input("cue_velocity", "rad/s", "its rate", (0.0,) * n_joints, shape=j),
         _input("cue_push", "N.m", "voluntary push asked of the wearer", (0.0,) * n_joints,
                -1e4, 1e4, j),
         _input("repetitions_done", "1", "repetitions so far (the wearer's fatigue)", 0.0, 0.0,
@@ -159,6 +163,12 @@ def firmware_variables(n_joints: int, n_sensors: int, mechanical: tuple[tuple[fl
                 "mechanical range", (n_joints, 2)),
         _output("range_request_status", "1", "per joint: 0 as asked, 1 clamped, -1 refused",
                 j),
+        _output("setpoint_request", "1", "what the firmware says of setpoint_velocity: "
+                "status (0 accepted, 1 a safe stop is latched, 2 beyond the speed cap), joint",
+                (2,)),
+        _output("mode_request", "1", "of load_torque: status (0, 1, or 3 beyond the torque "
+                "capacity), joint", (2,)),
+        _output("cue_request", "1", "of cue_velocity: status (0, 1 or 2), joint", (2,)),
         _output("mechanical_range", "rad", "mechanical range per joint: low, high",
                 (n_joints, 2)),
         _output("command_cap", "1", "motor command cap per joint, the command's unit", j),

@@ -72,7 +72,7 @@ from server.protocol import (
     validate_id,
 )
 from server.transport import Transport, ZenohTransport
-from sessions.device_interface import JOINT_FIELDS, ControlMode, RunState
+from sessions.device_interface import JOINT_FIELDS, RunState
 from sessions.simulated.virtual import simulated_device
 from sessions.simulated_patient import PatientProfile
 
@@ -393,11 +393,8 @@ class DeviceHost:
         if dev.estop and ctype != CommandType.STOP:  # stopping is always allowed
             return _refused(RefusalReason.ESTOP_ACTIVE,
                             f"{ctype.name} refused: the emergency stop is latched; clear it first")
-        if dev.fault is not None and ctype in MOTION_COMMANDS:
-            return _refused(RefusalReason.FAULT,
-                            f"{ctype.name} refused: {dev.fault}; clear the fault first")
         joints = range(self.n_joints) if cmd.joint == ALL_JOINTS else (cmd.joint,)
-        beyond = self._beyond_bounds(cmd, joints)
+        beyond = self._beyond_bounds(cmd)
         if beyond:
             return _refused(RefusalReason.OUT_OF_RANGE, beyond)
         if ctype == CommandType.SETPOINT:
@@ -457,34 +454,19 @@ class DeviceHost:
                                                       int(cmd.values[-1])), ctype)
         return _refused(RefusalReason.UNKNOWN_COMMAND, f"command {ctype.name} not supported")
 
-    def _beyond_bounds(self, cmd: Command, joints: range | tuple[int, ...]) -> str:
-        """Why a value is beyond the device's physical bounds ('' if none): a velocity above
-        a joint's speed limit (it would latch OVER_VELOCITY), a load or a push above what its
-        actuators deliver (the joint would be driven off its range). Refused, so that an
-        absurd but finite number never reaches the controller."""
-        # the bounds the info document states (§6), so that what is refused is what is told
-        speed = [j.max_velocity_rad_s for j in self.info.joints]
-        torque = [j.max_torque_nm for j in self.info.joints]
-        names = self.device.joints
-        values = cmd.values
-        if cmd.type == CommandType.SETPOINT:
-            checks = [(j, "velocity", values[k + 1], speed[j], "rad/s", "speed limit")
-                      for j, k in zip(joints, range(0, len(values), 2), strict=True)]
-        elif cmd.type == CommandType.SET_MODE:
-            if int(values[0]) not in ControlMode._value2member_map_:
-                return f"mode {int(values[0])} is not 0 (ASSIST), 1 (POSITION) or 2 (TORQUE)"
-            checks = [(j, "load", values[1 + j], torque[j], "N·m", "actuator capacity")
-                      for j in range(self.n_joints)]
-        elif cmd.type == CommandType.PATIENT_CUE:
-            checks = [check for j in range(self.n_joints) for check in (
-                (j, "cue velocity", values[3 * j + 1], speed[j], "rad/s", "speed limit"),
-                (j, "push", values[3 * j + 2], torque[j], "N·m", "actuator capacity"))]
-        else:
+    def _beyond_bounds(self, cmd: Command) -> str:
+        """Why a wearer's push is beyond what the device's actuators deliver ('' if not):
+        refused on the wire, so that an absurd but finite number never reaches the simulated
+        wearer. Setpoint velocities and loads are the firmware's to refuse (the device's
+        own speed caps and torque capacity, which the info document states, §6)."""
+        if cmd.type != CommandType.PATIENT_CUE:
             return ""
-        for j, what, value, bound, unit, name in checks:
-            if abs(value) > bound:
-                return (f"{what} {value:.4g} {unit} at the {names[j]} is beyond its {name} "
-                        f"({float(bound):.4g} {unit})")
+        torque = [j.max_torque_nm for j in self.info.joints]
+        for j in range(self.n_joints):
+            push = cmd.values[3 * j + 2]
+            if abs(push) > torque[j]:
+                return (f"push {push:.4g} N·m at the {self.device.joints[j]} is beyond its "
+                        f"actuator capacity ({float(torque[j]):.4g} N·m)")
         return ""
 
     def _from_ack(self, ack: Any, ctype: CommandType) -> _Outcome:
@@ -492,7 +474,9 @@ class DeviceHost:
             return _Outcome(True, text=ack.message)
         state_commands = (CommandType.START, CommandType.PAUSE, CommandType.STOP,
                           CommandType.CLEAR_EMERGENCY_STOP)
-        if ctype in state_commands:
+        if self.device.fault is not None and ctype in MOTION_COMMANDS:
+            reason = RefusalReason.FAULT  # the firmware refuses motion after a safe stop
+        elif ctype in state_commands:
             reason = (RefusalReason.FAULT if self.device.fault is not None
                       else RefusalReason.INVALID_STATE)
         else:

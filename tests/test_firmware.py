@@ -368,3 +368,39 @@ def test_silence_from_the_session_holds_until_it_is_heard_again():
     assert not col(dev, rows, "safety").astype(int)[-1] & SafetyFlag.WATCHDOG
     assert [e.kind for _, e in dev.events] == ["watchdog", "cleared"]
     dev.close()
+
+
+def test_the_firmware_refuses_motion_beyond_the_caps_or_after_a_safe_stop():
+    """The refusals are the firmware's: the host reads them from the FMU before it counts
+    a command, and inputs written behind the host's back are not applied either."""
+    dev = device()
+    dev.start()
+    run(dev, 0.05, hold_at(0.6))
+    too_fast = dev.set_setpoint([0.6], [50.0])
+    assert not too_fast.accepted and "velocity 50 rad/s at the elbow" in too_fast.message
+    assert "speed limit (4 rad/s)" in too_fast.message
+    capacity = float(dev.torque_capacity[0])
+    too_strong = dev.set_mode(ControlMode.TORQUE, [2 * capacity])
+    assert not too_strong.accepted and "actuator capacity" in too_strong.message
+    # written straight into the FMU: the firmware does not follow them
+    count = dev.get("setpoint_count")[0]
+    dev.set(setpoint=[0.6], setpoint_velocity=[50.0], setpoint_count=count + 1, mode=2.0,
+            load_torque=[2 * capacity])
+    assert dev.get("setpoint_request") == [2.0, 0.0] and dev.get("mode_request") == [3.0, 0.0]
+    rows = run(dev, 0.05, lambda d: d.keep_alive())
+    assert np.ptp(col(dev, rows, "elbow_setpoint")) < 1e-9  # not extrapolating at 50 rad/s
+    assert not np.any(col(dev, rows, "safety").astype(int) & SafetyFlag.OVER_VELOCITY)
+    assert np.abs(col(dev, rows, "elbow_motor_command")).max() < dev.limits.command_cap[0]
+    # a safe stop: motion is refused, naming it, until it is cleared
+    dev.set(mode=0.0, load_torque=[0.0], setpoint_velocity=[0.0])
+    dev.set_range_of_motion(0, 1.2, 1.5)
+    run(dev, 0.05, lambda d: d.keep_alive())
+    assert dev.fault is not None
+    for ack in (dev.set_setpoint([1.3], [0.0]), dev.set_mode(ControlMode.POSITION),
+                dev.set_patient_cue([1.3], [0.0], [0.0], 0), dev.start()):
+        assert not ack.accepted and "outside the allowed range" in ack.message
+    dev.set_range_of_motion(0, 0.1, 1.5)  # the forearm inside it again, then cleared
+    dev.clear_emergency_stop("test")
+    run(dev, 0.01, lambda d: d.keep_alive())
+    assert dev.set_setpoint([0.6], [0.0]).accepted and dev.set_mode(ControlMode.POSITION).accepted
+    dev.close()

@@ -73,6 +73,7 @@ const char *device_initialize(ModelData *m) {
         A(command_cap)[j] = cap[j];
     }
     device_capacity(m, A(torque_capacity));
+    memcpy(m->fw.torque_capacity, A(torque_capacity), (size_t)n * sizeof(double));
     device_sense(m, &m->fw.measured);
     /* the reference starts where the joints are */
     memcpy(m->fw.target, m->fw.measured.angle, sizeof m->fw.target);
@@ -146,6 +147,14 @@ void device_outputs(ModelData *m) {
     V(fault_joint) = d->sup.fault_joint;
     V(fault_value) = d->sup.fault_value;
     V(ticks) = (double)d->tick;
+    /* what the firmware would say of the requests now in the inputs */
+    int joint;
+    A(setpoint_request)[0] = fw_motion_request(d, A(setpoint_velocity), NULL, &joint);
+    A(setpoint_request)[1] = joint;
+    A(mode_request)[0] = fw_motion_request(d, NULL, A(load_torque), &joint);
+    A(mode_request)[1] = joint;
+    A(cue_request)[0] = fw_motion_request(d, A(cue_velocity), NULL, &joint);
+    A(cue_request)[1] = joint;
     for (int j = 0; j < n; j++) {
         double r[2];
         A(range_request_status)[j] =

@@ -256,11 +256,37 @@ class VirtualDevice:
         for v in (target_v, velocity_v):
             if isinstance(v, str):
                 return self._refuse(v)
-        self._write("setpoint", target_v)
-        self._write("setpoint_velocity", velocity_v)
+        refused = self._requested("setpoint", {"setpoint": target_v,
+                                               "setpoint_velocity": velocity_v})
+        if refused:
+            return self._refuse(refused)
         self._count("setpoint_count")
         self._setpoint_tick = self.tick_count
         return Ack(True, self.tick_count)
+
+    def _requested(self, what: str, values: dict[str, np.ndarray]) -> str | None:
+        """Hand `values` to the firmware's inputs and ask it (its `<what>_request` output)
+        whether it accepts them; None if it does, else why not, the inputs put back."""
+        before = {name: self._input(name).copy() for name in values}
+        for name, value in values.items():
+            self._write(name, value)
+        self._flush()
+        status, joint = (int(x) for x in self.get(f"{what}_request"))
+        if status == vd.REQUEST_OK:
+            return None
+        for name, value in before.items():
+            self._write(name, value)
+        if status == vd.REQUEST_FAULT:
+            reason = self.fault or "a safe stop is latched"
+            return f"{what} refused: {reason}; clear the fault first"
+        name = self.joints[joint]
+        if status == vd.REQUEST_TOO_FAST:
+            asked, bound = values[f"{what}_velocity"][joint], self._speed_cap[joint]
+            return (f"{what} refused: velocity {asked:.4g} rad/s at the {name} is beyond its "
+                    f"speed limit ({bound:.4g} rad/s)")
+        asked, bound = values["load_torque"][joint], self.torque_capacity[joint]
+        return (f"{what} refused: load {asked:.4g} N·m at the {name} is beyond its actuator "
+                f"capacity ({bound:.4g} N·m)")
 
     def reference(self) -> tuple[np.ndarray, np.ndarray]:
         """The reference as the firmware extrapolates it now (rad) and its rate (rad/s)."""
@@ -286,13 +312,9 @@ class VirtualDevice:
         load = self._vector(load_torque, "load torque")
         if isinstance(load, str):
             return self._refuse(load)
-        capacity = self.torque_capacity
-        if np.any(np.abs(load) > capacity):
-            j = int(np.argmax(np.abs(load) - capacity))
-            return self._refuse(f"load torque refused: {load[j]:.2f} N·m at the {self.joints[j]} "
-                                f"is more than the actuator delivers ({capacity[j]:.2f} N·m)")
-        self._write("mode", float(mode))
-        self._write("load_torque", load)
+        refused = self._requested("mode", {"mode": np.array([float(mode)]), "load_torque": load})
+        if refused:
+            return self._refuse(refused)
         return Ack(True, self.tick_count)
 
     def set_patient_cue(self, target: Any, velocity: Any = None, push: Any = None,
@@ -311,8 +333,10 @@ class VirtualDevice:
         for v in (target_v, velocity_v, push_v):
             if isinstance(v, str):
                 return self._refuse(v)
+        refused = self._requested("cue", {"cue_velocity": velocity_v})
+        if refused:
+            return self._refuse(refused)
         self._write("cue_target", target_v)
-        self._write("cue_velocity", velocity_v)
         self._write("cue_push", push_v)
         self._write("cue_active", 2.0 if relaxed else 1.0)
         return Ack(True, self.tick_count)

@@ -1,5 +1,6 @@
 #include "device.h"
 
+#include <math.h>
 #include <string.h>
 
 enum { SEEN_SETPOINT, SEEN_RANGE, SEEN_RUN, SEEN_CLEAR, SEEN_HEARD };
@@ -30,6 +31,20 @@ const char *fw_device_init(FwDevice *d, int n_joints, int n_sensors, double dt,
 }
 
 int fw_sample_width(const FwDevice *d) { return 4 + 6 * d->n_joints + d->n_sensors; }
+
+FwRequest fw_motion_request(const FwDevice *d, const double velocity[], const double torque[],
+                            int *joint) {
+    *joint = -1;
+    if (d->sup.fault != FW_EVENT_NONE) return FW_REQUEST_FAULT;
+    for (int j = 0; j < d->n_joints; j++) {
+        *joint = j;
+        /* written so that a NaN is refused too */
+        if (velocity && !(fabs(velocity[j]) <= d->sup.speed_cap[j])) return FW_REQUEST_TOO_FAST;
+        if (torque && !(fabs(torque[j]) <= d->torque_capacity[j])) return FW_REQUEST_TOO_STRONG;
+    }
+    *joint = -1;
+    return FW_REQUEST_OK;
+}
 
 void fw_begin_batch(FwDevice *d) {
     d->n_samples = 0;
@@ -73,12 +88,14 @@ static void apply_commands(FwDevice *d, const FwCommands *c) {
     if (changed(d, SEEN_CLEAR, c->clear_count) && c->estop < 0.5) fw_clear(&d->sup);
     if (changed(d, SEEN_RANGE, c->range_count))
         for (int j = 0; j < n; j++) fw_set_range(&d->sup, j, c->range_low[j], c->range_high[j]);
-    d->mode = (FwMode)(int)c->mode;
-    for (int j = 0; j < n; j++) {
-        d->load_torque[j] = c->load_torque[j];
-        d->assist_gain[j] = c->assist_gain[j];
+    int joint;
+    if (fw_motion_request(d, NULL, c->load_torque, &joint) == FW_REQUEST_OK) {
+        d->mode = (FwMode)(int)c->mode;
+        for (int j = 0; j < n; j++) d->load_torque[j] = c->load_torque[j];
     }
-    if (changed(d, SEEN_SETPOINT, c->setpoint_count)) {
+    for (int j = 0; j < n; j++) d->assist_gain[j] = c->assist_gain[j];
+    if (changed(d, SEEN_SETPOINT, c->setpoint_count) &&
+        fw_motion_request(d, c->setpoint_velocity, NULL, &joint) == FW_REQUEST_OK) {
         double elapsed = (double)(d->tick - d->setpoint_tick) * d->dt;
         for (int j = 0; j < n; j++) {
             d->target_acceleration[j] =

@@ -99,6 +99,7 @@ typedef struct {
     int holding_angle_valid;
     double hold_angle[FW_MAX_JOINTS];
     double seen[5];                      /* counters of FwCommands last acted on */
+    double torque_capacity[FW_MAX_JOINTS]; /* N·m, the most each joint's actuators deliver */
     FwMeasured measured;                 /* at the end of the last tick */
     /* this tick, for its sample */
     double setpoint[FW_MAX_JOINTS];
@@ -123,6 +124,21 @@ void fw_begin_tick(FwDevice *d, const FwCommands *c, const FwMeasured *m);
 /* The second half: the measured state after the plant moved; one sample. */
 void fw_end_tick(FwDevice *d, const FwMeasured *m);
 int fw_sample_width(const FwDevice *d);
+
+/* Why the firmware refuses a motion request: a latched safe stop forbids motion; no
+ * joint is asked to move faster than its speed cap (that would latch a safe stop) or to
+ * bear more torque than its actuators deliver.  A refused setpoint, mode or load is not
+ * applied; a host reads the status first to tell its sender why. */
+typedef enum {
+    FW_REQUEST_OK = 0,
+    FW_REQUEST_FAULT = 1,      /* a safe stop is latched: clear it first */
+    FW_REQUEST_TOO_FAST = 2,   /* a velocity beyond the joint's speed cap */
+    FW_REQUEST_TOO_STRONG = 3  /* a torque beyond the joint's torque capacity */
+} FwRequest;
+/* velocity (rad/s) or torque (N·m) per joint may be NULL; *joint gets the joint at fault
+ * (-1 for the whole device or none). */
+FwRequest fw_motion_request(const FwDevice *d, const double velocity[], const double torque[],
+                            int *joint);
 
 /* ---- implemented once per device (elbow.c, knee_ankle.c, sit_to_stand.c) ---- */
 /* Motor commands for this tick. */
