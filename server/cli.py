@@ -243,10 +243,11 @@ def build_parser() -> argparse.ArgumentParser:
     check.set_defaults(handler=_device_check)
 
     creds = sub.add_parser(
-        "zenoh-credentials", help="Zenoh user/password files for the server and devices",
-        description="Write (or reuse) users.txt, server.json5 and device.json5, each 0600: "
-                    "the server listens with --zenoh-config server.json5 and lets in only "
-                    "peers that log in; a device connects with --zenoh-config device.json5.")
+        "zenoh-credentials", help="Zenoh logins and access rules for the server and devices",
+        description="Write (or extend) users.txt, server.json5, router.json5 and "
+                    "devices/<id>.json5, each 0600: the server listens with --zenoh-config "
+                    "server.json5 and lets in only peers that log in, each device only to its "
+                    "own keys; device ID connects with --zenoh-config devices/ID.json5.")
     add_credentials_arguments(creds)
     creds.set_defaults(handler=_zenoh_credentials)
 

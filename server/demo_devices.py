@@ -61,9 +61,9 @@ class SimulatorProcesses:
     def __init__(self, endpoint: str, bridge: DirectoryBridge, *,
                  start_timeout_s: float = START_TIMEOUT_S,
                  on_change: Callable[[DeviceLaunch], None] | None = None,
-                 zenoh_config_file: Path | None = None) -> None:
+                 zenoh_config_for: Callable[[str], Path] | None = None) -> None:
         self.endpoint = endpoint
-        self.zenoh_config_file = zenoh_config_file  # the devices' credentials, if any
+        self.zenoh_config_for = zenoh_config_for  # a device id's own credentials, if any
         self.bridge = bridge
         self.start_timeout_s = start_timeout_s
         self.on_change = on_change
@@ -80,8 +80,8 @@ class SimulatorProcesses:
         """Start the device process and return at once; its state says how it went."""
         args = [sys.executable, "-m", "server.cli", "device", "--sim", kind, "--id", device_id,
                 "--connect", self.endpoint, "--seed", str(seed), "--stop-on-stdin-eof"]
-        if self.zenoh_config_file is not None:
-            args += ["--zenoh-config", str(self.zenoh_config_file)]
+        if self.zenoh_config_for is not None:
+            args += ["--zenoh-config", str(self.zenoh_config_for(device_id))]
         if patient is not None:
             profile = patient_profile(patient, seed)
             args += ["--patient-mass", str(patient.body_mass_kg),

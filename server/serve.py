@@ -159,32 +159,29 @@ def serve(
         manager = SessionManager(db).start()
         if demo:
             manager.call(ensure_demo_patient)
+        # the ids first: each demo device gets its own login and access rules
+        device_ids = {new_opaque_id(device(kind).id_prefix): kind
+                      for kind in (demo_kinds if demo else ())}
         device_config = None
         if zenoh_options.config_file is None:  # ours: the default is authenticated
-            credentials = ensure_credentials(credentials_folder_for(Path(db)))
+            credentials = ensure_credentials(
+                credentials_folder_for(Path(db)),
+                demo=device_ids if devices == "process" else ())
             require_credentials(zenoh_conf, credentials)
             device_config = credentials.device_config
         transport = ZenohTransport.open(zenoh_conf)
-        device_ids: dict[str, str] = {}
+        bridge = DirectoryBridge(manager)
+        bridge.open(transport)
         if demo and devices == "process":
-            bridge = DirectoryBridge(manager)
-            bridge.open(transport)
             simulators = SimulatorProcesses(str(local_endpoint), bridge,
-                                            zenoh_config_file=device_config,
+                                            zenoh_config_for=device_config,
                                             on_change=_reporter(manager, on_device))
             bridge.relaunch = simulators.relaunch
-            for kind in demo_kinds:
-                device_id = new_opaque_id(device(kind).id_prefix)
+            for device_id, kind in device_ids.items():
                 simulators.launch(kind, device_id)
-                device_ids[device_id] = kind
         else:
-            bridge = DirectoryBridge(manager)
-            bridge.open(transport)
-            if demo:
-                for kind in demo_kinds:
-                    device_id = new_opaque_id(device(kind).id_prefix)
-                    manager.add_device(LocalDevice(kind, device_id))
-                    device_ids[device_id] = kind
+            for device_id, kind in device_ids.items():
+                manager.add_device(LocalDevice(kind, device_id))
         viser_server = start_gated_viser(listener, policy, "exotwin console")
         real_port = viser_server.get_port()
         if not is_loopback(host):
