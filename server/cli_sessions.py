@@ -283,6 +283,26 @@ def export_command(args: argparse.Namespace) -> int:
 
 
 @_on_store
+def report_command(args: argparse.Namespace) -> int:
+    from sessions.report import write_patient_report, write_session_report
+
+    patient = chosen_patient(args)
+    if (args.session is None) == (patient is None):
+        raise UsageError("say what to report: a session id, or --patient CODE for a "
+                         "patient's progress")
+    conn = store.open_for_reading(db_path(args.db))
+    protect = store_files(conn)
+    if args.session is not None:
+        out = write_session_report(conn, args.session, args.out, replace=args.force,
+                                   protect=protect)
+    else:
+        out = write_patient_report(conn, patient, args.out, replace=args.force,
+                                   protect=protect)
+    print(out)
+    return 0
+
+
+@_on_store
 def replay_command(args: argparse.Namespace) -> int:
     from sessions.replay import replay_session
 
@@ -370,6 +390,17 @@ def add_parsers(sub: Any) -> None:
                      help="replace an existing --out file (never the store's own files)")
     add_db_argument(exp)
     exp.set_defaults(handler=export_command)
+
+    report = sub.add_parser("report", help="a printable PDF report of a session or "
+                            "assessment, or of a patient's progress")
+    report.add_argument("session", type=int, nargs="?", help="session id")
+    add_patient_arguments(report.add_mutually_exclusive_group())
+    report.add_argument("--out", required=True, help="the PDF to write; an existing file is "
+                        "kept")
+    report.add_argument("--force", action="store_true",
+                        help="replace an existing --out file (never the store's own files)")
+    add_db_argument(report)
+    report.set_defaults(handler=report_command)
 
     replay = sub.add_parser("replay", help="re-run a stored session and compare")
     replay.add_argument("session", type=int, help="session id")

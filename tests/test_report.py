@@ -1,0 +1,84 @@
+"""Printable reports: PDFs written by `exotwin report`, their text read back with pypdf
+and checked field by field against the store."""
+
+from __future__ import annotations
+
+import pytest
+from pypdf import PdfReader
+
+from sessions import store
+from sessions.assessments.bilateral import bilateral_deficits
+from sessions.headless import run_headless
+from tests.cli_support import exotwin
+
+WEAK = dict(strength=0.04, extension_strength=0.7, affected_strength=0.6, noise_torque=0.1)
+STRENGTH = {"angles": 1, "angle_1_deg": 90.0, "rest_s": 2.0, "trials": 2}
+
+
+@pytest.fixture(scope="module")
+def clinic(tmp_path_factory):
+    db = tmp_path_factory.mktemp("report") / "clinic.sqlite"
+    conn = store.open_store(db)
+    store.add_patient(conn, "REP-1", body_mass_kg=70.0, height_m=1.75, sex="female",
+                      affected_side="left")
+    sessions = {side: run_headless(conn, "elbow", "isometric_strength", "REP-1",
+                                   STRENGTH | {"side": side}, seed=5, wearer=WEAK).session_id
+                for side in ("left", "right")}
+    sessions["training"] = run_headless(conn, "elbow", "elbow_assist", "REP-1",
+                                        {"reps": 1, "period_s": 2.0}, seed=5).session_id
+    conn.close()
+    return db, sessions
+
+
+def text(path) -> str:
+    return " ".join(" ".join(page.extract_text().split()) for page in PdfReader(path).pages)
+
+
+def test_an_assessment_s_report_has_every_field(clinic, tmp_path):
+    db, sessions = clinic
+    out = tmp_path / "left.pdf"
+    result = exotwin("report", str(sessions["left"]), "--out", str(out), db=db)
+    assert result.returncode == 0, result.stderr
+    assert out.stat().st_mode & 0o777 == 0o600
+    pdf = text(out)
+    conn = store.open_for_reading(db)
+    session = store.get_session(conn, sessions["left"])
+    for field in ("Isometric strength (assessment)", "Patient REP-1", "female", "70 kg",
+                  "affected side left", f"Session {session.id}",
+                  f"{session.started_at:%Y-%m-%d %H:%M}", "Device sim-elbow (elbow, simulated)",
+                  f"Outcome: {session.status}", "side = left", "trials = 2",
+                  "angle_1_deg = 90 deg", "no norm covers these results"):
+        assert field in pdf, field
+    for m in store.list_metrics(conn, session.id, whole_session_only=True):
+        assert f"{m.name}: {m.value:.4g}" in pdf, m.name
+    (flexion,) = [d for d in bilateral_deficits(conn, "REP-1", "isometric_strength")
+                  if d.name == "peak_torque_flexion_90_elbow"]
+    assert f"peak_torque_flexion_90_elbow: affected {flexion.affected:.4g} N.m" in pdf
+    assert f"{100 * flexion.deficit:.1f} %" in pdf
+    assert "Trends" in pdf
+
+
+def test_a_patient_s_progress_report_lists_training_and_assessments_apart(clinic, tmp_path):
+    db, sessions = clinic
+    out = tmp_path / "progress.pdf"
+    assert exotwin("report", "--patient", "REP-1", "--out", str(out), db=db).returncode == 0
+    pdf = text(out)
+    training, assessments = pdf.split("Training sessions: 1")[1].split("Assessments: 2")
+    assert "Elbow" in training and "Isometric strength" not in training
+    assert assessments.count("Isometric strength: completed") == 2
+    assert "peak_torque_flexion_90_elbow" in assessments and "Trends" in pdf
+
+
+def test_report_refuses_bad_requests_in_one_line(clinic, tmp_path):
+    db, sessions = clinic
+    out = tmp_path / "kept.pdf"
+    out.write_text("the clinic's file")
+    cases = [(["report", "--out", str(tmp_path / "x.pdf")], "say what to report"),
+             (["report", str(sessions["left"]), "--out", str(out)], "exists"),
+             (["report", "999", "--out", str(tmp_path / "y.pdf")], "999")]
+    for args, expected in cases:
+        result = exotwin(*args, db=db)
+        assert result.returncode != 0 and expected in result.stderr, (args, result.stderr)
+        assert len(result.stderr.strip().splitlines()) == 1
+    assert out.read_text() == "the clinic's file"
+    assert not (tmp_path / "x.pdf").exists() and not (tmp_path / "y.pdf").exists()
