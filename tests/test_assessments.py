@@ -156,6 +156,36 @@ def test_range_of_motion_recovers_the_passive_and_the_active_ends(conn):
     assert r["active_rom_elbow"] > r["passive_rom_elbow"]  # gravity helps past the vertical
 
 
+
+def test_isokinetic_test_recovers_the_torque_at_each_speed(conn):
+    """The wearer's maximal torque falls with the speed of shortening (Hill, v_max 600°/s,
+    k 0.3). At 60 and 90°/s (faster, the elbow's position loop lets a pushing patient
+    overshoot its 229°/s speed cap), concentric, the average torque over the load range
+    is within 10 % of it and the peak within 15 % (a peak rides on the motor noise and on
+    the speed's dips within ±10 % of the set speed)."""
+    wearer = dict(strength=0.015, extension_strength=0.7, noise_torque=0.03,
+                  max_shortening_velocity_dps=600.0, hill_curvature=0.3)
+    session, r = run(conn, "isokinetic_test", {"side": "right", "speed_2_dps": 90.0,
+                                               "low_deg": 60.0, "high_deg": 130.0,
+                                               "rest_s": 2.0}, wearer)
+    assert session.status == "completed"
+    vmax = math.radians(600.0)
+    for speed in (60, 90):
+        v = math.radians(speed)
+        hill = (1 - v / vmax) / (1 + v / (0.3 * vmax))
+        for direction, mvt in (("flexion", 70 * 0.015), ("extension", 70 * 0.015 * 0.7)):
+            key = f"{direction}_{speed}_elbow"
+            assert r[f"repetitions_{key}"] == 3.0
+            assert r[f"average_torque_{key}"] == pytest.approx(mvt * hill, rel=0.10), key
+            assert r[f"peak_torque_{key}"] == pytest.approx(mvt * hill, rel=0.15), key
+            assert r[f"mean_power_{key}"] == pytest.approx(r[f"average_torque_{key}"] * v,
+                                                           rel=0.05), key
+            assert 60.0 <= r[f"angle_of_peak_{key}"] <= 130.0
+        assert r[f"flexion_extension_ratio_{speed}_elbow"] == pytest.approx(
+            r[f"peak_torque_flexion_{speed}_elbow"] / r[f"peak_torque_extension_{speed}_elbow"])
+    assert r["average_torque_flexion_90_elbow"] < r["average_torque_flexion_60_elbow"]
+
+
 def test_assessments_are_stored_and_shown_apart_from_training(tmp_path):
     db = tmp_path / "clinic.sqlite"
     assert exotwin("patients", "add", "P-9", "--mass", "70", "--height", "1.75", "--sex",

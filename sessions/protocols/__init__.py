@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from sessions.assessments.isokinetic_test import IsokineticTest
 from sessions.assessments.isometric_strength import IsometricStrength
 from sessions.assessments.passive_stiffness import PassiveStiffness
 from sessions.assessments.range_of_motion import RangeOfMotion
@@ -16,7 +17,7 @@ from sessions.protocols.sit_to_stand import SitToStand
 PROTOCOLS: dict[str, type[TherapyProtocol]] = {
     p.name: p for p in (ElbowAssist, KneeAnkleAssist, Isometric, Isotonic, Isokinetic,
                            SitToStand, ContinuousPassiveMotion, PassiveStiffness, IsometricStrength,
-                           RangeOfMotion)
+                           RangeOfMotion, IsokineticTest)
 }
 
 

@@ -1,0 +1,206 @@
+"""Isokinetic test: maximal reciprocal flexion and extension at set speeds (in the manner
+of a dynamometer's isokinetic test).
+
+The device (ControlMode.POSITION) moves the joint between `low_deg` and `high_deg` at
+each speed in turn, `cycles` flexion-and-extension cycles per speed, with `rest_s` between
+the speeds. The patient pushes as hard as they can: with the motion (concentric), or
+against it (eccentric; the device must overpower the patient, so only where its actuator
+can):
+
+    move ─▶ flexion 60 ─▶ extension 60 ─▶ … ─▶ rest ─▶ flexion 180 ─▶ … ─▶ finished
+
+Speeds by joint, from the literature: knee 60 and 180 °/s; elbow 60 and 180 °/s;
+ankle 30 and 120 °/s (docs/assessments.md cites the sources). A device's speed cap
+bounds them: the knee–ankle device's is 115 °/s, so there the defaults are 60 and 90 °/s
+(knee) and 30 and 90 °/s (ankle). The elbow's position loop lets a pushing patient
+overshoot: faster than about 90 °/s it may reach the speed cap and stop safely.
+
+Results per speed and direction, from the record with the twin's estimate of the
+patient's torque (gravity-corrected), over the load range only (the samples within
+LOAD_RANGE of the set speed, in the stroke's direction: ramping up to speed, and an
+overshoot, are not isokinetic): peak torque (20 ms mean) and the angle of the peak (best
+repetition), the average torque, the work (∫τ dθ of the torque in the pushed direction)
+and the mean power (work per second in the load range), averaged over the repetitions,
+the coefficient of variation of their peaks, and per speed the agonist/antagonist ratio
+(flexion peak / extension peak).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from typing import Any, ClassVar
+
+import numpy as np
+
+from sessions.assessments.record import (
+    Results,
+    coefficient_of_variation,
+    human_torque,
+    moving_mean,
+    not_held,
+    phase_windows,
+)
+from sessions.assessments.side import SIDE_PARAMETER, TestedSide
+from sessions.device_interface import ControlMode
+from sessions.protocols.base import (
+    JOINT_PARAMETER,
+    Instruction,
+    ParameterSpec,
+    SampleView,
+    SingleJointExercise,
+)
+from sessions.protocols.isokinetic import stroke
+from sessions.simulated_patient import HEALTHY_MAX_TORQUE
+
+DIRECTIONS = ("flexion", "extension")
+LOAD_RANGE = 0.1  # within this share of the set speed: the isokinetic part of a stroke
+PEAK_MEAN_S = 0.02  # s
+EFFORT_SHARE = 2.0  # of a healthy adult's maximum: "as hard as you can"
+
+
+class IsokineticTest(TestedSide, SingleJointExercise):
+    name = "isokinetic_test"
+    title = "Isokinetic test"
+    category = "assessment"
+    PARAMETERS: ClassVar[tuple[ParameterSpec, ...]] = (
+        JOINT_PARAMETER,
+        SIDE_PARAMETER,
+        ParameterSpec("speed_1_dps", "deg/s", 60.0, "first test speed (knee, elbow: 60; "
+                      "ankle: 30)", 5.0, 300.0),
+        ParameterSpec("speed_2_dps", "deg/s", 180.0, "second test speed (knee, elbow: 180; "
+                      "ankle: 120), within the device's speed cap", 5.0, 300.0),
+        ParameterSpec("contraction", "", "concentric", "the patient pushes with the motion "
+                      "(concentric) or against it (eccentric)",
+                      choices=("concentric", "eccentric")),
+        ParameterSpec("cycles", "1", 3, "flexion-and-extension cycles per speed", 1, 10,
+                      integer=True),
+        ParameterSpec("low_deg", "deg", 40.0, "the stroke's extended end", 0.0, 180.0),
+        ParameterSpec("high_deg", "deg", 120.0, "the stroke's flexed end", 0.0, 180.0),
+        ParameterSpec("rest_s", "s", 30.0, "rest between the speeds", 0.0, 180.0),
+    )
+    MODE = ControlMode.POSITION
+    KIND_DEFAULTS: ClassVar[dict[str, dict[str, float | str]]] = {
+        "knee_ankle": {"speed_1_dps": 60.0, "speed_2_dps": 90.0, "low_deg": 60.0,
+                       "high_deg": 88.0},
+        "knee_ankle.ankle": {"speed_1_dps": 30.0, "speed_2_dps": 90.0},
+    }
+
+    def __init__(self, kind: str, joints: tuple[str, ...], values: Mapping[str, Any],
+                 range_of_motion: np.ndarray) -> None:
+        super().__init__(kind, joints, values, range_of_motion)
+        self.low, self.high = self.check_range()
+        self.speeds = [math.radians(float(self.params[f"speed_{i}_dps"])) for i in (1, 2)]
+        self.reps = int(self.params["cycles"])
+        self.concentric = self.params["contraction"] == "concentric"
+        self.effort = EFFORT_SHARE * HEALTHY_MAX_TORQUE.get(self.joint, 100.0)
+        # the flexed and the extended end
+        self.flexed, self.extended = ((self.high, self.low) if self.flexion > 0
+                                      else (self.low, self.high))
+        self.level = 0  # index in self.speeds
+        self.direction = DIRECTIONS[0]
+
+    def step(self, t: float, sample: SampleView) -> Instruction:
+        n = len(self.joints)
+        if self.completed == 0 and self.phase in ("ready", "move"):
+            moving = self.move_to(t, sample, self.extended)
+            if moving is not None:
+                return moving
+            self._stroke("flexion", t)
+        if self.phase == "rest":
+            if self.elapsed(t) < float(self.params["rest_s"]):
+                target = self.posture(self.extended)
+                return Instruction(target=target, velocity=np.zeros(n), cue_target=target,
+                                   cue_velocity=np.zeros(n), cue_push=np.zeros(n))
+            self._stroke("flexion", t)
+        begin, end = ((self.extended, self.flexed) if self.direction == "flexion"
+                      else (self.flexed, self.extended))
+        travel, speed, duration = stroke(self.elapsed(t), abs(end - begin),
+                                         self.speeds[self.level])
+        if self.elapsed(t) >= duration:
+            self._next(t)
+            return self.step(t, sample) if not self.done else Instruction(
+                target=self.posture(end), velocity=np.zeros(n), cue_target=self.posture(end),
+                cue_velocity=np.zeros(n), cue_push=np.zeros(n))
+        sign = math.copysign(1.0, end - begin)
+        target, rate = self.posture(begin + sign * travel), self.along(sign * speed)
+        # the effort follows the stroke's speed: eased at its ends, as the device slows
+        push = sign * self.effort * (1.0 if self.concentric else -1.0) * speed \
+            / self.speeds[self.level]
+        return Instruction(target=target, velocity=rate, cue_target=target, cue_velocity=rate,
+                           cue_push=self.along(push))
+
+    def _stroke(self, direction: str, t: float) -> None:
+        if direction == "flexion":
+            self.start_repetition(self.reps * len(self.speeds))
+        self.direction = direction
+        self.go(f"{direction} {math.degrees(self.speeds[self.level]):g}", t)
+
+    def _next(self, t: float) -> None:
+        if self.direction == "flexion":
+            self._stroke("extension", t)
+            return
+        self.end_repetition()
+        if self.completed >= self.reps * len(self.speeds):
+            self.finish()
+        elif self.completed % self.reps == 0:
+            self.level += 1
+            self.go("rest", t)
+        else:
+            self._stroke("flexion", t)
+
+    def results(self, channels: Mapping[str, np.ndarray], events: Sequence[Any], dt: float,
+                model_parameters: Mapping[str, float], body_mass_kg: float) -> Results:
+        return isokinetic_results(self.kind, self.joints, self.joint, self.flexion,
+                                  self.concentric, channels, events, dt, model_parameters)
+
+
+def isokinetic_results(kind: str, joints: Sequence[str], joint: str, flexion_sign: float,
+                       concentric: bool, channels: Mapping[str, np.ndarray],
+                       events: Sequence[Any], dt: float,
+                       model_parameters: Mapping[str, float]) -> Results:
+    """The assessment's findings (see the module's docstring), per stroke phase
+    'DIRECTION SPEED' of the record."""
+    n = len(channels["t"])
+    j = list(joints).index(joint)
+    tau = human_torque(kind, joints, channels, dt, model_parameters)[:, j]
+    angle, velocity = channels[f"{joint}_angle"], channels[f"{joint}_velocity"]
+    keep = not_held(events, n)
+    smooth = max(1, round(PEAK_MEAN_S / dt))
+    # per stroke: peak, its angle, work, mean power, average torque
+    strokes: dict[str, list[tuple[float, float, float, float, float]]] = {}
+    for phase, _, sl in phase_windows(events, n):
+        direction, _, speed = phase.partition(" ")
+        if direction not in DIRECTIONS or not keep[sl].all():
+            continue
+        motion = flexion_sign if direction == "flexion" else -flexion_sign
+        pushed = motion if concentric else -motion
+        set_speed = math.radians(float(speed))
+        load = np.abs(motion * velocity[sl] - set_speed) <= LOAD_RANGE * set_speed
+        if load.sum() < smooth:
+            continue  # the device never reached the speed: no isokinetic part
+        effort = moving_mean(pushed * tau[sl], smooth)[load]
+        k = int(np.argmax(effort))
+        work = float(np.sum(pushed * tau[sl][load] * motion * velocity[sl][load]) * dt)
+        strokes.setdefault(f"{direction}_{speed}", []).append(
+            (float(effort[k]), float(angle[sl][load][k]), work, work / (load.sum() * dt),
+             float(np.mean(pushed * tau[sl][load]))))
+    out: Results = {}
+    for key, done in strokes.items():
+        peaks = [p for p, *_ in done]
+        best = int(np.argmax(peaks))
+        out[f"peak_torque_{key}_{joint}"] = (peaks[best], "N.m")
+        out[f"angle_of_peak_{key}_{joint}"] = (math.degrees(done[best][1]), "deg")
+        out[f"average_torque_{key}_{joint}"] = (float(np.mean([d[4] for d in done])), "N.m")
+        out[f"work_{key}_{joint}"] = (float(np.mean([d[2] for d in done])), "J")
+        out[f"mean_power_{key}_{joint}"] = (float(np.mean([d[3] for d in done])), "W")
+        out[f"repetitions_{key}_{joint}"] = (float(len(done)), "1")
+        if len(done) > 1:
+            out[f"cv_peak_torque_{key}_{joint}"] = (coefficient_of_variation(peaks), "1")
+    for key in [k for k in strokes if k.startswith("flexion_")]:
+        speed = key.removeprefix("flexion_")
+        extension = out.get(f"peak_torque_extension_{speed}_{joint}")
+        if extension and extension[0] > 0:
+            out[f"flexion_extension_ratio_{speed}_{joint}"] = (
+                out[f"peak_torque_{key}_{joint}"][0] / extension[0], "1")
+    return out
