@@ -9,6 +9,7 @@ from sessions.assessments.range_of_motion import RangeOfMotion
 from sessions.protocols.base import ProtocolError, TherapyProtocol
 from sessions.protocols.cpm import ContinuousPassiveMotion
 from sessions.protocols.cyclic import ElbowAssist, KneeAnkleAssist
+from sessions.protocols.eccentric import ReactiveEccentric
 from sessions.protocols.isokinetic import Isokinetic
 from sessions.protocols.isometric import Isometric
 from sessions.protocols.isotonic import Isotonic
@@ -17,7 +18,7 @@ from sessions.protocols.sit_to_stand import SitToStand
 PROTOCOLS: dict[str, type[TherapyProtocol]] = {
     p.name: p for p in (ElbowAssist, KneeAnkleAssist, Isometric, Isotonic, Isokinetic,
                            SitToStand, ContinuousPassiveMotion, PassiveStiffness, IsometricStrength,
-                           RangeOfMotion, IsokineticTest)
+                           RangeOfMotion, IsokineticTest, ReactiveEccentric)
 }
 
 

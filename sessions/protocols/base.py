@@ -196,8 +196,9 @@ class TherapyProtocol:
     def results(self, channels: Mapping[str, np.ndarray], events: Sequence[Any], dt: float,
                 model_parameters: Mapping[str, float], body_mass_kg: float
                 ) -> dict[str, tuple[float, str]]:
-        """An assessment's findings (name: (value, unit)) from its record, stored with
-        the session's metrics; a training protocol has none."""
+        """Findings beyond the common metrics (name: (value, unit)) from the record,
+        stored with the session's metrics: an assessment's results, a training mode's
+        own measures; most protocols have none."""
         return {}
 
     def range_changed(self, range_of_motion: np.ndarray) -> None:
