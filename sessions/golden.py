@@ -68,6 +68,14 @@ CASES = (
                                                      "high_deg": 90.0, "rest_s": 0.5}),
     GoldenCase("sit_to_stand", "sit_to_stand", "sit_to_stand", {"reps": 1, "speed": "normal",
                                                                 "erect_s": 0.5, "rest_s": 0.5}),
+    # the training modes of issue 15: CPM on a spastic patient (it reverses once, then
+    # the second spasm in the cycle ends it incomplete), eccentric on a quiet one
+    GoldenCase("cpm", "elbow", "cpm", {"low_deg": 40.0, "high_deg": 120.0, "speed_dps": 30.0,
+                                        "cycles": 1, "resistance_nm": 0.5, "spasm_limit": 2},
+               wearer={"spastic_joint": "elbow", "reflex_catch_deg": 80.0,
+                       "reflex_threshold_dps": 10.0, "reflex_gain": 2.0, "noise_torque": 0.1}),
+    GoldenCase("eccentric", "elbow", "eccentric", {"reps": 1, "push_nm": 1.0, "low_deg": 30.0,
+                                                   "high_deg": 90.0, "speed_dps": 30.0}),
     # the assessments, on known patients (tests/test_assessments.py's, shortened)
     GoldenCase("passive_stiffness", "elbow", "passive_stiffness",
                {"start_deg": 120.0, "end_deg": 70.0, "slow_dps": 30.0, "stretches": 1,
