@@ -132,6 +132,12 @@ def run_command(args: argparse.Namespace) -> int:
     else:
         conn = store.open_store(path)
         patient = ensure_demo_patient(conn)
+    plan = store.get_plan(conn, patient, args.device, args.protocol)
+    if plan is not None:  # the patient's plan, with this run's --set on top
+        settings = plan.settings | settings
+        parse_parameters(cls.PARAMETERS, settings)
+        print(f"settings from the patient's plan of {plan.saved_at:%Y-%m-%d %H:%M}",
+              file=sys.stderr)
     progress = _Progress(f"{args.protocol} on {args.device}")
     try:
         runner = run_headless(conn, args.device, args.protocol, patient, settings,
@@ -283,6 +289,40 @@ def export_command(args: argparse.Namespace) -> int:
 
 
 @_on_store
+def plan_command(args: argparse.Namespace) -> int:
+    from sessions.protocols.base import parse_parameters
+
+    patient = chosen_patient(args)
+    if patient is None:
+        raise UsageError("say which patient: a code, #ID or --patient-id ID")
+    if args.action == "save":
+        if args.protocol is None or args.device is None:
+            raise UsageError("plan save needs the protocol and --device KIND")
+        cls = protocol_class(args.protocol)
+        if args.device not in cls.kinds:
+            raise UsageError(f"protocol {args.protocol} does not run on {args.device}; "
+                             f"it runs on {', '.join(cls.kinds)}")
+        settings = parse_settings(args.set or [])
+        parsed = parse_parameters(cls.PARAMETERS, settings)  # checked, nothing saved if bad
+        conn = store.open_store(db_path(args.db), create=False)
+        plan = store.save_plan(conn, patient, args.device, args.protocol,
+                               {k: parsed[k] for k in settings})
+        print(f"plan saved: {plan.protocol} on {plan.kind}, "
+              + (", ".join(f"{k}={v}" for k, v in plan.settings.items()) or "its defaults"))
+        return 0
+    conn = store.open_for_reading(db_path(args.db))
+    plans = store.list_plans(conn, patient)
+    if args.json:
+        print(json.dumps([{"kind": p.kind, "protocol": p.protocol, "settings": p.settings,
+                           "saved_at": p.saved_at.isoformat()} for p in plans], indent=2))
+        return 0
+    for p in plans:
+        print(f"{p.protocol} on {p.kind} (saved {p.saved_at:%Y-%m-%d %H:%M}): "
+              + (", ".join(f"{k}={v}" for k, v in p.settings.items()) or "its defaults"))
+    return 0
+
+
+@_on_store
 def report_command(args: argparse.Namespace) -> int:
     from sessions.report import write_patient_report, write_session_report
 
@@ -390,6 +430,18 @@ def add_parsers(sub: Any) -> None:
                      help="replace an existing --out file (never the store's own files)")
     add_db_argument(exp)
     exp.set_defaults(handler=export_command)
+
+    plan = sub.add_parser("plan", help="a patient's protocol plans: the settings their next "
+                          "session of a protocol starts from (exotwin run uses them)")
+    plan.add_argument("action", choices=("save", "show"))
+    add_patient_arguments(plan.add_mutually_exclusive_group(), positional=True)
+    plan.add_argument("protocol", nargs="?", help="save: the protocol")
+    plan.add_argument("--device", help="save: the device kind")
+    plan.add_argument("--set", action="append", metavar="NAME=VALUE",
+                      help="save: a setting (repeat)")
+    plan.add_argument("--json", action="store_true")
+    add_db_argument(plan)
+    plan.set_defaults(handler=plan_command)
 
     report = sub.add_parser("report", help="a printable PDF report of a session or "
                             "assessment, or of a patient's progress")

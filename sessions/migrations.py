@@ -233,6 +233,22 @@ _V7 = _statements(
 )
 
 
+# Version 8: a patient's protocol plans (issue 15): the settings of a protocol on a kind of
+# device that the patient's next session of it starts from.
+_V8 = _statements(
+    """
+    CREATE TABLE plans (
+        patient_id INTEGER NOT NULL REFERENCES patients(id),
+        kind       TEXT NOT NULL,
+        protocol   TEXT NOT NULL CHECK (length(protocol) > 0),
+        settings   TEXT NOT NULL DEFAULT '{}',
+        saved_at   TEXT NOT NULL,
+        PRIMARY KEY (patient_id, kind, protocol)
+    )
+    """,
+)
+
+
 MIGRATIONS: tuple[Migration, ...] = (
     Migration(1, "initial schema", _V1),
     Migration(2, "session owner; indexes on parameter changes and events", _V2),
@@ -241,6 +257,7 @@ MIGRATIONS: tuple[Migration, ...] = (
     Migration(5, "patient codes unique without regard to case", _v5),
     Migration(6, "incomplete sessions and the outcome's reason", _v6),
     Migration(7, "session category: training or assessment", _V7),
+    Migration(8, "protocol plans per patient", _V8),
 )
 
 LATEST_VERSION = MIGRATIONS[-1].version

@@ -105,6 +105,18 @@ class Session:
 
 
 @dataclass(frozen=True)
+class Plan:
+    """A protocol configured for a patient on a kind of device: their next session of it
+    starts from these settings."""
+
+    patient_id: int
+    kind: str
+    protocol: str
+    settings: dict[str, Any]
+    saved_at: datetime
+
+
+@dataclass(frozen=True)
 class ProtocolParameter:
     name: str
     value: ParamValue
@@ -903,6 +915,53 @@ def get_protocol_parameters(
         (session.id,),
     ).fetchall()
     return {name: ProtocolParameter(name, value, unit) for name, value, unit in rows}
+
+
+# ---------------------------------------------------------------- plans
+
+
+def save_plan(conn: sqlite3.Connection, patient: int | str, kind: str, protocol: str,
+              settings: Mapping[str, ParamValue], *, saved_at: datetime | None = None) -> Plan:
+    """Save (or replace) the patient's plan for `protocol` on `kind`. The caller checks
+    the settings against the protocol; here they must be plain values."""
+    protocol = check_text(protocol, "protocol")
+    kind = _choice(kind, "kind", DEVICE_KINDS)
+    text = _json(dict(settings), "settings")
+    stamp = _ts(saved_at, "saved_at")
+    with transaction(conn):
+        owner = get_patient(conn, patient)
+        conn.execute(
+            "INSERT INTO plans (patient_id, kind, protocol, settings, saved_at)"
+            " VALUES (?, ?, ?, ?, ?) ON CONFLICT (patient_id, kind, protocol)"
+            " DO UPDATE SET settings = excluded.settings, saved_at = excluded.saved_at",
+            (owner.id, kind, protocol, text, stamp))
+    plan = get_plan(conn, owner.id, kind, protocol)
+    assert plan is not None
+    return plan
+
+
+def get_plan(conn: sqlite3.Connection, patient: int | str, kind: str, protocol: str
+             ) -> Plan | None:
+    owner = get_patient(conn, patient)
+    row = conn.execute(
+        "SELECT patient_id, kind, protocol, settings, saved_at FROM plans"
+        " WHERE patient_id = ? AND kind = ? AND protocol = ?", (owner.id, kind, protocol)
+    ).fetchone()
+    return None if row is None else _plan_from_row(row)
+
+
+def list_plans(conn: sqlite3.Connection, patient: int | str) -> list[Plan]:
+    owner = get_patient(conn, patient)
+    rows = conn.execute(
+        "SELECT patient_id, kind, protocol, settings, saved_at FROM plans"
+        " WHERE patient_id = ? ORDER BY kind, protocol", (owner.id,)).fetchall()
+    return [_plan_from_row(row) for row in rows]
+
+
+def _plan_from_row(row: tuple[Any, ...]) -> Plan:
+    saved_at = _parse_ts(row[4])
+    assert saved_at is not None
+    return Plan(row[0], row[1], row[2], json.loads(row[3]), saved_at)
 
 
 # ------------------------------------------------- owners and crash recovery

@@ -1,0 +1,45 @@
+"""A patient's protocol plans: saved settings that their next session starts from."""
+
+from __future__ import annotations
+
+import json
+
+from sessions import store
+from tests.cli_support import exotwin
+
+
+def test_the_next_session_starts_from_the_patient_s_plan(tmp_path):
+    db = tmp_path / "clinic.sqlite"
+    assert exotwin("patients", "add", "PLAN-1", "--mass", "70", "--height", "1.7", "--sex",
+                   "female", db=db).returncode == 0
+    saved = exotwin("plan", "save", "PLAN-1", "elbow_assist", "--device", "elbow", "--set",
+                    "reps=1", "--set", "period_s=2.5", db=db)
+    assert saved.returncode == 0, saved.stderr
+    assert "elbow_assist on elbow, period_s=2.5, reps=1" in saved.stdout
+    plans = json.loads(exotwin("plan", "show", "PLAN-1", "--json", db=db).stdout)
+    assert [(p["protocol"], p["kind"], p["settings"]) for p in plans] == [
+        ("elbow_assist", "elbow", {"reps": 1, "period_s": 2.5})]
+    # --set on top of the plan
+    run = exotwin("run", "elbow_assist", "--device", "elbow", "--patient", "PLAN-1", "--set",
+                  "rest_s=0.5", "--headless", db=db)
+    assert run.returncode == 0, run.stderr
+    assert "settings from the patient's plan" in run.stderr
+    conn = store.open_for_reading(db)
+    (session,) = store.list_sessions(conn)
+    recorded = {n: p.value for n, p in store.get_protocol_parameters(conn, session.id).items()}
+    assert (recorded["reps"], recorded["period_s"], recorded["rest_s"]) == (1, 2.5, 0.5)
+
+
+def test_a_bad_plan_is_refused_in_one_line_and_nothing_is_saved(tmp_path):
+    db = tmp_path / "clinic.sqlite"
+    exotwin("patients", "add", "PLAN-2", "--mass", "70", "--height", "1.7", "--sex", "male",
+            db=db)
+    for args, expected in (
+            (["elbow_assist", "--device", "elbow", "--set", "reps=0"], "reps"),
+            (["elbow_assist", "--device", "elbow", "--set", "speed=9"], "unknown parameter"),
+            (["sit_to_stand", "--device", "elbow"], "does not run on elbow"),
+            (["no_such_protocol", "--device", "elbow"], "unknown protocol")):
+        result = exotwin("plan", "save", "PLAN-2", *args, db=db)
+        assert result.returncode != 0 and expected in result.stderr, (args, result.stderr)
+        assert len(result.stderr.strip().splitlines()) == 1
+    assert exotwin("plan", "show", "PLAN-2", db=db).stdout == ""
