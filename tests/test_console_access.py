@@ -270,14 +270,6 @@ def wire_client(server: Server) -> WireClient:
     return client
 
 
-def value_sent(client: WireClient, uuid: str) -> object:
-    """The last value the server set on element `uuid` for this client."""
-    updates = [m["updates"]["value"] for m in client.messages
-               if m.get("type") == "GuiUpdateMessage" and m.get("uuid") == uuid
-               and "value" in m.get("updates", {})]
-    return updates[-1] if updates else None
-
-
 def options_sent(client: WireClient) -> list[str]:
     """Every dropdown option the server sent this client."""
     return [o for m in client.messages for o in
@@ -308,9 +300,8 @@ def test_a_second_browser_never_receives_a_name(server):
                                  "the create button")
         a.set_value(typed_name, "Typed Secret")
         a.set_value(code, "P-MARK")
-        # the shared code reaching the second browser shows that the server has taken
-        # both values (one connection's messages are handled in order)
-        b.receive_until(lambda: value_sent(b, code) == "P-MARK", 15, "the code on the second")
+        # one connection's messages are handled in order: the click comes after both
+        # values; the form is the first browser's own, so the second never sees them
         a.set_value(create, True)
         a.receive_until(lambda: "Typed Secret" in a.text(), 15,
                         "the new patient's name among the first browser's names")
@@ -319,10 +310,12 @@ def test_a_second_browser_never_receives_a_name(server):
         with store.open_store(server.db) as conn:
             assert store.get_patient(conn, "P-MARK").display_name == "Typed Secret"
 
-        c = wire_client(server)  # a late browser gets the whole persistent state
+        c = wire_client(server)  # a late browser gets its own page, with every patient
         try:
-            c.receive_until(c.replay_done, 30, "the late browser's backlog")
-            assert "P-MARK" in options_sent(c)
+            c.receive_until(lambda: "P-MARK" in options_sent(c), 30,
+                            "the new patient in the late browser's list")
+            c.receive_until(lambda: c.element("GuiButtonMessage", "Create patient"), 30,
+                            "the late browser's whole patient tab")
             for other in (b, c):
                 assert NAME not in other.text() and NOTES not in other.text()
                 assert "Typed Secret" not in other.text()

@@ -23,6 +23,7 @@ from websockets.sync.client import connect
 
 from server.device_launch import LaunchState
 from tests.support import ServeProcess, processes_naming, wait_until
+from tests.viser_wire import WireClient, open_socket
 
 KINDS = ("elbow", "knee_ankle", "sit_to_stand")
 
@@ -116,14 +117,22 @@ def test_the_page_shows_a_failed_device_with_its_stderr(tmp_path, built_fmus, mo
         (device_id,) = s.device_ids
         assert s.simulators is not None
         assert s.simulators.wait(device_id).state is LaunchState.FAILED
-        console = s.console
-        wait_until(lambda: "failed" in console.devices.table.content, 30, "the device table")
-        table = console.devices.table.content
-        assert device_id in table and "exited with code 2" in table and "is not built" in table
-        wait_until(lambda: "failed" in console.notifier.events_md.content, 30, "the events")
-        assert "is not built" in console.notifier.events_md.content
-        wait_until(lambda: f"{device_id} (elbow assist): failed" in console.status.content, 30,
-                   "the status line")
+        # what a browser receives: the page is each browser's own since per-browser state
+        browser = WireClient(open_socket(s.port, path=f"/?token={s.token}",
+                                         headers={"Origin": f"http://127.0.0.1:{s.port}"}))
+        try:
+            browser.report_camera()
+            browser.receive_until(lambda: "exited with code 2" in browser.text(), 60,
+                                  "the failure in the device table")
+            table = next(c for c in browser.contents() if "exited with code 2" in c)
+            assert device_id in table and "is not built" in table
+            browser.receive_until(
+                lambda: f"{device_id} (elbow assist): failed" in browser.text(), 30,
+                "the status line")
+            # the events name the failure too (the Events tab lists them)
+            assert browser.text().count("is not built") >= 2
+        finally:
+            browser.close()
     finally:
         stop.set()
         thread.join(60)

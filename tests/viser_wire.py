@@ -94,6 +94,16 @@ class WireClient:
         """Every received message, as text, to search for what must (not) be there."""
         return repr(self.messages)
 
+    def contents(self) -> list[str]:
+        """Every markdown content received, first to last (as built or as updated)."""
+        found = []
+        for m in self.messages:
+            for part in (m.get("props") or {}, m.get("updates") or {}):
+                content = part.get("_markdown") if isinstance(part, dict) else None
+                if isinstance(content, str):
+                    found.append(content)
+        return found
+
     def element(self, type_name: str, label: str) -> str | None:
         """The uuid of a received GUI element of this message type and label."""
         for m in self.messages:

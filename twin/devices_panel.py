@@ -26,7 +26,7 @@ class DevicesPanel:
                  on_chosen: Callable[[], None]) -> None:
         self.page = page
         self._on_chosen = on_chosen
-        gui = page.server.gui
+        gui = page.gui
         with tabs.add_tab("Device", viser.Icon.DEVICE_DESKTOP):
             self.dropdown = gui.add_dropdown("Device", ("–",))
             self.table = gui.add_markdown("")

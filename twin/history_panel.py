@@ -16,7 +16,7 @@ from twin.plots import empty_figure, sessions_table, trend_figure, trend_summary
 class HistoryPanel:
     def __init__(self, page: Page, tabs: viser.GuiTabGroupHandle) -> None:
         self.page = page
-        gui = page.server.gui
+        gui = page.gui
         self._sessions: dict[str, int] = {}
         self._trends: dict[str, Any] = {}
         with tabs.add_tab("History", viser.Icon.HISTORY):

@@ -24,14 +24,14 @@ class LiveControls:
         self.page = page
         self.tab = tabs.add_tab("Assist & range", viser.Icon.ADJUSTMENTS)
         with self.tab:
-            self.note = page.server.gui.add_markdown(IDLE_NOTE, order=0)
+            self.note = page.gui.add_markdown(IDLE_NOTE, order=0)
         self._assist: dict[str, Any] = {}
         self._range: dict[str, Any] = {}
 
     def build(self, device: DeviceView, view: SessionView | None) -> None:
         """k_g and range controls for the device's joints, set to the session's values."""
         page = self.page
-        gui = page.server.gui
+        gui = page.gui
         with page.lock:
             for handle in (*self._assist.values(), *self._range.values()):
                 handle.remove()

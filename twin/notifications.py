@@ -12,7 +12,7 @@ from collections.abc import Callable
 
 import viser
 
-from server.backend import CONNECTION_EVENTS, Notice
+from server.backend import CONNECTION_EVENTS, ConsoleBackend, Notice
 from twin.page import Page
 
 EVENTS_SHOWN = 40
@@ -40,20 +40,31 @@ def tell(event: viser.GuiEvent | None, title: str, body: str, colour: str = "blu
 
 
 class Notifier:
-    """The Events tab and the notifications every browser gets."""
+    """The notifications every browser gets, and the events every browser's Events tab
+    lists (the same events: they are the devices' and sessions', not a browser's)."""
 
-    def __init__(self, page: Page, on_session_change: Callable[[], None]) -> None:
-        self.page = page
+    def __init__(self, server: viser.ViserServer, manager: ConsoleBackend,
+                 submit: Callable[[Callable[[], object]], None],
+                 on_session_change: Callable[[], None]) -> None:
+        """`submit(job)` runs a job off the view thread (the history's store reads)."""
+        self.server, self.manager, self.submit = server, manager, submit
         self._on_session_change = on_session_change
         self._events: list[str] = []
-        self.events_md: viser.GuiMarkdownHandle | None = None
+        self._tabs: dict[int, tuple[Page, viser.GuiMarkdownHandle]] = {}  # client id →
 
-    def add_events_tab(self, tabs: viser.GuiTabGroupHandle) -> None:
+    def add_events_tab(self, page: Page, tabs: viser.GuiTabGroupHandle) -> None:
         with tabs.add_tab("Events", viser.Icon.BELL):
-            self.events_md = self.page.server.gui.add_markdown("_No events yet._")
+            events_md = page.gui.add_markdown(self.events_text())
+        self._tabs[page.client.client_id] = (page, events_md)
+
+    def forget(self, client_id: int) -> None:
+        self._tabs.pop(client_id, None)
+
+    def events_text(self) -> str:
+        return "  \n".join(self._events) if self._events else "_No events yet._"
 
     def tell_all(self, title: str, body: str, colour: str) -> None:
-        for client in list(self.page.server.get_clients().values()):
+        for client in list(self.server.get_clients().values()):
             with contextlib.suppress(Exception):
                 client.add_notification(title, body, color=colour,
                                         auto_close_seconds=None if colour == "red" else 8.0)
@@ -64,14 +75,13 @@ class Notifier:
         at = "" if notice.time_s is None else f" (t = {notice.time_s:.2f} s)"
         line = f"`{stamp}` {where}: {notice.message}{at}"
         self._events = ([line] + self._events)[:EVENTS_SHOWN]
-        if self.events_md is not None:
-            self.page.set_text(self.events_md, "  \n".join(self._events))
-        manager = self.page.manager
-        in_session = notice.device_id is not None and manager.has_session(notice.device_id)
+        for page, events_md in list(self._tabs.values()):
+            page.set_text(events_md, self.events_text())
+        in_session = notice.device_id is not None and self.manager.has_session(notice.device_id)
         connection = notice.kind == "connection" or notice.kind in CONNECTION_EVENTS
         if notice.kind in NOTIFY or (connection and in_session):
             title, colour = NOTIFY.get(notice.kind, ("Connection", "yellow"))
             session = "" if notice.session_id is None else f"session {notice.session_id}, "
             self.tell_all(title, f"{session}{where}: {notice.message}{at}", colour)
         if notice.kind in SESSION_CHANGES:
-            self.page.work.submit(self._on_session_change)
+            self.submit(self._on_session_change)

@@ -1,8 +1,9 @@
-"""What every panel of the console shares: the viser server, the backend, the selection
-and the few helpers that read the backend for it.
+"""What the panels of one browser's console share: that browser (its viser client, its own
+selection and language) and what every browser shares (the viser server, the backend, the
+lock, the state-changed flag, the store-reading worker).
 
 Panels are built and called from viser's callback threads, the view thread and the
-console's one worker thread; `lock` guards the selection and the element handles."""
+console's one worker thread; `lock` guards the selections and the element handles."""
 
 from __future__ import annotations
 
@@ -17,22 +18,71 @@ import viser
 from server.backend import ConsoleBackend, DeviceView, SessionView
 from server.device_launch import DeviceLaunch
 from sessions import store
+from twin import i18n
 from twin.client_state import Selection
 
 
 @dataclass
-class Page:
+class Shared:
+    """What every browser's console uses."""
+
     server: viser.ViserServer
     manager: ConsoleBackend
     launches: Callable[[], Sequence[DeviceLaunch]]
-    sel: Selection = field(default_factory=Selection)
     lock: threading.RLock = field(default_factory=threading.RLock)
-    # set when the manager's state changed: the view thread refreshes the controls
+    # set when the manager's state changed: the view thread refreshes every browser
     dirty: threading.Event = field(default_factory=threading.Event)
     # store reads off the callback threads (history), one at a time
     work: ThreadPoolExecutor = field(
         default_factory=lambda: ThreadPoolExecutor(1, thread_name_prefix="console-work"))
-    _last_text: dict[int, str] = field(default_factory=dict)
+    closed: threading.Event = field(default_factory=threading.Event)
+
+    def submit(self, job: Callable[[], object]) -> None:
+        """`job` on the worker; nothing once the console closes (a browser that connects
+        or acts while the server stops gets no more reads)."""
+        with self.lock:
+            if not self.closed.is_set():
+                self.work.submit(job)
+
+    def close(self) -> None:
+        with self.lock:
+            self.closed.set()
+            self.work.shutdown(wait=False, cancel_futures=True)
+
+
+class Page:
+    """One browser: its client (whose GUI only it receives), its selection, its language."""
+
+    def __init__(self, shared: Shared, client: viser.ClientHandle,
+                 sel: Selection | None = None) -> None:
+        self.shared = shared
+        self.client = client
+        self.gui: viser.GuiApi = client.gui
+        self.sel = sel if sel is not None else Selection()
+        self._last_text: dict[int, str] = {}
+
+    @property
+    def manager(self) -> ConsoleBackend:
+        return self.shared.manager
+
+    @property
+    def launches(self) -> Callable[[], Sequence[DeviceLaunch]]:
+        return self.shared.launches
+
+    @property
+    def lock(self) -> threading.RLock:
+        return self.shared.lock
+
+    @property
+    def dirty(self) -> threading.Event:
+        return self.shared.dirty
+
+    def submit(self, job: Callable[[], object]) -> None:
+        self.shared.submit(job)
+
+    def t(self, key: str, **fields: object) -> str:
+        """The message `key` in this browser's language."""
+        return i18n.text(self.sel.language, key, **fields)
 
     def set_text(self, handle: Any, text: str) -> None:
         """Markdown content, sent only when it changed."""

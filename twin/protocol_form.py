@@ -16,7 +16,7 @@ from twin.page import Page
 class ProtocolForm:
     def __init__(self, page: Page, tabs: viser.GuiTabGroupHandle) -> None:
         self.page = page
-        gui = page.server.gui
+        gui = page.gui
         self.tab = tabs.add_tab("Protocol", viser.Icon.LIST_CHECK)
         with self.tab:
             self.dropdown = gui.add_dropdown("Protocol", ("–",))
@@ -62,13 +62,13 @@ class ProtocolForm:
                 return
             cls = PROTOCOLS[page.sel.protocol]
             with self.tab:
-                self._folder = page.server.gui.add_folder("Parameters")
+                self._folder = page.gui.add_folder("Parameters")
                 with self._folder:
                     for spec in cls.PARAMETERS:
                         self._handles[spec.name] = self._control(spec)
 
     def _control(self, spec: ParameterSpec) -> Any:
-        gui = self.page.server.gui
+        gui = self.page.gui
         label, hint = parameter_label(spec), spec.description
         if spec.choices is not None:
             return gui.add_dropdown(label, spec.choices, initial_value=str(spec.default),

@@ -23,7 +23,7 @@ class RunControls:
     def __init__(self, page: Page, settings: Callable[[], dict[str, Any]]) -> None:
         self.page = page
         self._settings = settings
-        gui = page.server.gui
+        gui = page.gui
         self.folder = gui.add_folder("Run", order=2)
         with self.folder:
             self.start_button = gui.add_button("Start session", color="green",

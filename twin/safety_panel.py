@@ -27,7 +27,7 @@ class SafetyPanel:
     def __init__(self, page: Page, notifier: Notifier) -> None:
         self.page = page
         self.notifier = notifier
-        self.estop = page.server.gui.add_button(
+        self.estop = page.gui.add_button(
             "EMERGENCY STOP", color="red", icon=viser.Icon.HAND_STOP,
             hint="Holds every device at once", order=0)
         self.estop.on_click(self._on_estop)
@@ -35,7 +35,7 @@ class SafetyPanel:
 
     def add_clear(self, run_folder: viser.GuiFolderHandle) -> None:
         with run_folder:
-            self.clear_button = self.page.server.gui.add_button(
+            self.clear_button = self.page.gui.add_button(
                 "Clear emergency stop", color="orange", visible=False)
         self.clear_button.on_click(self._on_clear)
 

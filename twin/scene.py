@@ -219,11 +219,12 @@ def body_segments(names: Sequence[str], patient: Patient, start: float = 0.0
 
 
 class TwinScene:
-    """The 3D view of one device and its patient (all browsers see the same scene).
-    `frame` only computes; `apply` and the constructor send scene messages, so they run
-    where viser's messages are queued safely (twin/pose_stream.py)."""
+    """The 3D view of one device and its patient, in one browser (a client) or in every
+    one (the server). `frame` only computes; `apply` and the constructor send scene
+    messages, so they run where viser's messages are queued safely (twin/pose_stream.py)."""
 
-    def __init__(self, server: viser.ViserServer, kind: str, joints: Sequence[str],
+    def __init__(self, server: viser.ViserServer | viser.ClientHandle, kind: str,
+                 joints: Sequence[str],
                  patient: Patient | None = None, root: str = "/twin") -> None:
         self.server, self.kind, self.joints, self.root = server, kind, tuple(joints), root
         self.patient = patient or Patient()

@@ -1,0 +1,158 @@
+"""One browser's console: its own panels, selection, 3D twin and live plots.
+
+Each browser gets the whole page as its own GUI (viser's client scope): what it selects
+(patient, device, protocol, tab), whether it shows names and its language are its own and
+never reach another browser. Shared by all is what the backend holds: the live sessions,
+their controls' values as the device confirmed them, and the safety state.
+"""
+
+from __future__ import annotations
+
+import contextlib
+from collections.abc import Callable
+
+import numpy as np
+import viser
+
+from fmus.anthropometry import Patient as Body
+from server.backend import DeviceView, SessionView
+from server.recent_telemetry import RecentTelemetry
+from sessions import store
+from twin.client_state import Selection
+from twin.devices_panel import DevicesPanel
+from twin.history_panel import HistoryPanel
+from twin.live_controls import LiveControls
+from twin.notifications import Notifier
+from twin.page import Page, Shared
+from twin.patients_panel import PatientsPanel
+from twin.plots import LivePlots
+from twin.protocol_form import ProtocolForm
+from twin.run_controls import RunControls
+from twin.safety_panel import SafetyPanel
+from twin.scene import TwinScene, camera_view, pose_from_row
+from twin.status_line import status_text
+
+PLOT_EVERY = 3  # frames per live-plot update (10 Hz at 30 frames/s)
+PLOT_SECONDS = 10.0
+PLOT_BLOCK = 20  # samples averaged per plotted point (50 points/s at 1 kHz)
+DEFAULT_VIEW_KIND = "elbow"  # whose camera a page opens with before there is a device
+
+
+class BrowserConsole:
+    """`on_patients_changed`: this browser created a patient (every browser's list changes)."""
+
+    def __init__(self, shared: Shared, notifier: Notifier, client: viser.ClientHandle,
+                 on_patients_changed: Callable[[], None],
+                 sel: Selection | None = None) -> None:
+        self.page = Page(shared, client, sel)
+        self.notifier = notifier
+        self._on_patients_changed = on_patients_changed
+        self.scene: TwinScene | None = None
+        self.plots: LivePlots | None = None
+
+    def build(self) -> BrowserConsole:
+        page, gui = self.page, self.page.gui
+        self.safety = SafetyPanel(page, self.notifier)
+        self.status = gui.add_markdown("Starting…", order=1)
+        self.run = RunControls(page, lambda: self.protocol.settings())
+        self.safety.add_clear(self.run.folder)
+        tabs = gui.add_tab_group(order=3)
+        self.patients = PatientsPanel(page, tabs, self.refresh_history,
+                                      self._on_patients_changed)
+        self.devices = DevicesPanel(page, tabs, self._on_device_chosen)
+        self.protocol = ProtocolForm(page, tabs)
+        self.live = LiveControls(page, tabs)
+        # Live plots in a panel of their own, beside the 3D twin, so that the therapist
+        # sees them while moving the assist and range controls.
+        self.plot_panel = gui.add_panel()
+        self.plots_tab = self.plot_panel.add_tab("Live plots", viser.Icon.CHART_LINE)
+        self.plot_panel.dock_left()
+        self.plot_panel.set_width(440)
+        self.notifier.add_events_tab(page, tabs)
+        self.history = HistoryPanel(page, tabs)
+        self.patients.refresh()
+        self.refresh_devices(select_default=True)
+        self._point_camera()
+        return self
+
+    def close(self) -> None:
+        self.notifier.forget(self.page.client.client_id)
+
+    def refresh_history(self) -> None:
+        self.history.refresh()
+
+    def refresh_patients(self) -> None:
+        self.patients.refresh()
+
+    def refresh_devices(self, select_default: bool = False) -> None:
+        self.devices.refresh()
+        if select_default or self.page.sel.protocol is None:
+            self.protocol.refresh()
+
+    def _point_camera(self) -> None:
+        device = self.page.device()
+        position, look_at = camera_view(device.kind if device else DEFAULT_VIEW_KIND)
+        camera = self.page.client.camera
+        camera.position, camera.look_at = position, look_at
+        camera.up_direction = (0.0, 0.0, 1.0)
+
+    def _on_device_chosen(self) -> None:
+        self.protocol.refresh()
+        self._point_camera()
+        self.page.dirty.set()
+
+    def refresh_state(self, fps: float) -> None:
+        """Controls, scene and status from the backend's state for this browser's device."""
+        page = self.page
+        self.refresh_devices()
+        device = page.device()
+        view = page.session()
+        live = page.live_session()
+        patient_id = live.patient_id if live is not None else page.sel.patient_id
+        if device is not None:
+            key = (device.device_id, device.kind, patient_id,
+                   None if live is None else live.session_id)
+            if key != page.sel.scene_key:
+                self._rebuild_view(device, patient_id, live)
+                page.sel.scene_key = key
+            self.live.sync(live or view)
+            if self.scene is not None:
+                rom = (np.array([live.range_of_motion[j] for j in device.joints])
+                       if live is not None else np.array(device.mechanical_range))
+                self.scene.set_range(rom)
+        self.run.sync(device, live)
+        self.safety.sync(device, live)
+        pose = self.scene.last_pose if self.scene is not None else None
+        also_held = None if device is None else self.safety.also_held(device)
+        page.set_text(self.status, status_text(page, device, view, live, also_held, pose, fps))
+
+    def show_frame(self, frame: int, recent_of: Callable[[str], RecentTelemetry]) -> None:
+        """The twin (and every PLOT_EVERY frames the plots) at the latest telemetry."""
+        device = self.page.device()
+        if device is None or self.scene is None:
+            return
+        recent = recent_of(device.device_id)
+        latest = recent.latest()
+        if latest is None:
+            return
+        self.scene.show(pose_from_row(device.kind, device.joints, recent.index, latest))
+        self.scene.set_ghost(self.page.manager.predicted_pose(device.device_id))
+        if self.plots is not None and frame % PLOT_EVERY == 0:
+            self.plots.update(recent.window(PLOT_SECONDS, PLOT_BLOCK, average=True),
+                              recent.index)
+
+    def _rebuild_view(self, device: DeviceView, patient_id: int | None,
+                      live: SessionView | None) -> None:
+        patient = None
+        if patient_id is not None:
+            with contextlib.suppress(store.StoreError), self.page.manager.reading() as conn:
+                record = store.get_patient(conn, patient_id)
+                patient = Body(record.body_mass_kg, record.height_m, record.sex)  # type: ignore[arg-type]
+        if self.scene is not None:
+            self.scene.remove()
+        self.scene = TwinScene(self.page.client, device.kind, device.joints, patient)
+        if self.plots is not None:
+            self.plots.remove()
+        with self.plots_tab:
+            self.plots = LivePlots(self.page.gui, device.joints)
+        self.live.build(device, live)
