@@ -48,7 +48,9 @@ class BrowserConsole:
         self.notifier = notifier
         self._on_patients_changed = on_patients_changed
         self.scene: TwinScene | None = None
-        self.plots: LivePlots | None = None
+        self.plots: LivePlots | None = None  # the selected device's
+        self._plots: dict[str, LivePlots] = {}  # device id → (hidden, never removed)
+        self._shown: DeviceView | None = None
 
     def build(self) -> BrowserConsole:
         page, gui = self.page, self.page.gui
@@ -120,6 +122,7 @@ class BrowserConsole:
                 rom = (np.array([live.range_of_motion[j] for j in device.joints])
                        if live is not None else np.array(device.mechanical_range))
                 self.scene.set_range(rom)
+        self.protocol.lock(live is not None)
         self.run.sync(device, live)
         self.safety.sync(device, live)
         pose = self.scene.last_pose if self.scene is not None else None
@@ -128,8 +131,8 @@ class BrowserConsole:
 
     def show_frame(self, frame: int, recent_of: Callable[[str], RecentTelemetry]) -> None:
         """The twin (and every PLOT_EVERY frames the plots) at the latest telemetry."""
-        device = self.page.device()
-        if device is None or self.scene is None:
+        device = self._shown  # the device the twin and plots were built for, until the
+        if device is None or self.scene is None:  # next refresh builds the newly chosen one
             return
         recent = recent_of(device.device_id)
         latest = recent.latest()
@@ -143,6 +146,7 @@ class BrowserConsole:
 
     def _rebuild_view(self, device: DeviceView, patient_id: int | None,
                       live: SessionView | None) -> None:
+        """The twin scaled to the patient; the device's plots and controls shown."""
         patient = None
         if patient_id is not None:
             with contextlib.suppress(store.StoreError), self.page.manager.reading() as conn:
@@ -151,8 +155,11 @@ class BrowserConsole:
         if self.scene is not None:
             self.scene.remove()
         self.scene = TwinScene(self.page.client, device.kind, device.joints, patient)
-        if self.plots is not None:
-            self.plots.remove()
-        with self.plots_tab:
-            self.plots = LivePlots(self.page.gui, device.joints)
-        self.live.build(device, live)
+        if device.device_id not in self._plots:
+            with self.plots_tab:
+                self._plots[device.device_id] = LivePlots(self.page.gui, device.joints)
+        for device_id, plots in self._plots.items():
+            plots.show(device_id == device.device_id)
+        self.plots = self._plots[device.device_id]
+        self.live.show(device, live)
+        self._shown = device

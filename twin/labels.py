@@ -3,8 +3,13 @@ device registry and the protocols' parameter definitions, never restated here)."
 
 from __future__ import annotations
 
+import re
+
 from fmus.devices import DEVICES
 from sessions.protocols.base import ParameterSpec
+
+# the protocols' units as the therapist reads them
+UNIT_SYMBOLS = {"deg": "°", "deg/s": "°/s", "N.m": "N·m"}
 
 
 def kind_label(kind: str) -> str:
@@ -16,16 +21,30 @@ def joint_label(kind: str, joint: str) -> str:
     return DEVICES[kind].joint_label(joint) if kind in DEVICES else joint
 
 
-def parameter_label(spec: ParameterSpec) -> str:
-    """A short label with the unit; the description becomes the hint."""
-    words = spec.description.split(",")[0]
-    name = spec.name
-    for suffix in ("_deg", "_dps", "_nm", "_m", "_s"):  # the unit is shown after the label
-        name = name.removesuffix(suffix)
-    text = words if len(words) <= 32 else name.replace("_", " ")
+def parameter_label(spec: ParameterSpec, detailed: bool = False) -> str:
+    """A short label with its unit; the description becomes the hint. `detailed`: up to
+    the second comma of the description (to tell two alike labels apart)."""
+    words = re.sub(r"\s*\([^)]*\)", "", spec.description)  # device notes go in the hint
+    parts = [p.strip() for p in words.split(",")]
+    text = ", ".join(parts[:2]) if detailed else parts[0]
+    if len(text) > 40:
+        name = spec.name
+        for suffix in ("_deg", "_dps", "_nm", "_m", "_s"):  # the unit is shown after it
+            name = name.removesuffix(suffix)
+        text = name.replace("_", " ")
+    return text + unit_text(spec, brackets=True)
+
+
+def unit_text(spec: ParameterSpec, brackets: bool = False) -> str:
+    """' (°)', ' (%)', ' (s)' … after a label (`brackets`) or ' °', ' %' after a number;
+    nothing for a count or a choice."""
     if is_share(spec):
-        return f"{text} (%)"
-    return text if spec.unit in ("", "1") else f"{text} ({spec.unit})"
+        unit = "%"
+    elif spec.unit in ("", "1"):
+        return ""
+    else:
+        unit = UNIT_SYMBOLS.get(spec.unit, spec.unit)
+    return f" ({unit})" if brackets else ("" if unit == "°" else " ") + unit
 
 
 def is_share(spec: ParameterSpec) -> bool:

@@ -20,55 +20,70 @@ TYPING_GRACE_S = 1.0
 
 
 class LiveControls:
+    """One group of controls per device this browser looked at; the selected device's is
+    shown. Groups are hidden, never removed (see LivePlots.show)."""
+
     def __init__(self, page: Page, tabs: viser.GuiTabGroupHandle) -> None:
         self.page = page
         self.tab = tabs.add_tab("Assist & range", viser.Icon.ADJUSTMENTS)
         with self.tab:
             self.note = page.gui.add_markdown(IDLE_NOTE, order=0)
-        self._assist: dict[str, Any] = {}
+        self._groups: dict[str, tuple[dict[str, Any], dict[str, Any]]] = {}  # device id →
+        self._assist: dict[str, Any] = {}  # the shown group's: joint → slider
         self._range: dict[str, Any] = {}
 
-    def build(self, device: DeviceView, view: SessionView | None) -> None:
-        """k_g and range controls for the device's joints, set to the session's values."""
-        page = self.page
-        gui = page.gui
-        with page.lock:
-            for handle in (*self._assist.values(), *self._range.values()):
-                handle.remove()
-            self._assist, self._range = {}, {}
-            with self.tab:
-                for j, joint in enumerate(device.joints):
-                    label = joint_label(device.kind, joint)
-                    gain = 0.0 if view is None else view.assist.get(joint, 0.0)
-                    slider = gui.add_slider(f"k_g {label} (%)", 0, 100, 1, round(100 * gain),
-                                            disabled=view is None, order=10 + 2 * j,
-                                            hint="share of the static torque the device "
-                                                 "carries")
-                    lo, hi = (math.degrees(v) for v in device.mechanical_range[j])
-                    lo, hi = math.ceil(lo), math.floor(hi)
-                    rom = (lo, hi) if view is None else tuple(
-                        min(max(round(math.degrees(v)), lo), hi)
-                        for v in view.range_of_motion[joint])
-                    ranger = gui.add_multi_slider(
-                        f"Range {label} (°)", lo, hi, 1, rom, min_range=5,
-                        disabled=view is None, order=11 + 2 * j,
-                        hint=f"allowed range; the device's mechanical range is {lo}°–{hi}°")
-                    slider.on_update(lambda e, jt=joint: self._on_assist(e, jt))
-                    ranger.on_update(lambda e, jt=joint: self._on_range(e, jt))
-                    self._assist[joint], self._range[joint] = slider, ranger
+    def show(self, device: DeviceView, view: SessionView | None) -> None:
+        """The k_g and range controls of `device`, built the first time."""
+        with self.page.lock:
+            if device.device_id not in self._groups:
+                self._groups[device.device_id] = self._build(device, view)
+            for device_id, (assist, ranges) in self._groups.items():
+                for handle in (*assist.values(), *ranges.values()):
+                    visible = device_id == device.device_id
+                    if handle.visible != visible:
+                        handle.visible = visible
+            self._assist, self._range = self._groups[device.device_id]
+
+    def _build(self, device: DeviceView, view: SessionView | None
+               ) -> tuple[dict[str, Any], dict[str, Any]]:
+        gui = self.page.gui
+        assist: dict[str, Any] = {}
+        ranges: dict[str, Any] = {}
+        with self.tab:
+            for j, joint in enumerate(device.joints):
+                label = joint_label(device.kind, joint)
+                gain = 0.0 if view is None else view.assist.get(joint, 0.0)
+                slider = gui.add_slider(f"k_g {label} (%)", 0, 100, 1, round(100 * gain),
+                                        disabled=view is None, order=10 + 2 * j,
+                                        hint="share of the static torque the device carries")
+                lo, hi = (math.degrees(v) for v in device.mechanical_range[j])
+                lo, hi = math.ceil(lo), math.floor(hi)
+                rom = (lo, hi) if view is None else tuple(
+                    min(max(round(math.degrees(v)), lo), hi)
+                    for v in view.range_of_motion[joint])
+                ranger = gui.add_multi_slider(
+                    f"Range {label} (°)", lo, hi, 1, rom, min_range=5,
+                    disabled=view is None, order=11 + 2 * j,
+                    hint=f"allowed range; the device's mechanical range is {lo}°–{hi}°")
+                slider.on_update(lambda e, jt=joint: self._on_assist(e, jt))
+                ranger.on_update(lambda e, jt=joint: self._on_range(e, jt))
+                assist[joint], ranges[joint] = slider, ranger
+        return assist, ranges
 
     def sync(self, view: SessionView | None) -> None:
         """Show the device-confirmed values; enable the controls only while a session runs."""
         live = view is not None and not view.state.ended
         for joint, slider in self._assist.items():
-            slider.disabled = not live
+            if slider.disabled != (not live):
+                slider.disabled = not live
             if view is not None and live:
                 confirmed = round(100 * view.assist.get(joint, 0.0))
                 if slider.value != confirmed and \
                         time.time() - slider.update_timestamp > TYPING_GRACE_S:
                     slider.value = confirmed
         for joint, ranger in self._range.items():
-            ranger.disabled = not live
+            if ranger.disabled != (not live):
+                ranger.disabled = not live
             if view is not None and live:
                 confirmed = tuple(round(math.degrees(v)) for v in view.range_of_motion[joint])
                 if tuple(ranger.value) != confirmed and \

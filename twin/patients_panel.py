@@ -31,6 +31,32 @@ def names_text(patients: list[store.Patient], selected: int | None) -> str:
     return "\n".join(rows) + (f"\n\nNotes: {notes}" if notes else "")
 
 
+def body_problems(mass_kg: float, height_m: float) -> list[str]:
+    """What is wrong with typed body measures, in the clinic's words (the store's ranges);
+    a height typed in centimetres is recognised as such, never converted silently."""
+    problems = []
+    lo, hi = store.MASS_RANGE_KG
+    if not lo <= mass_kg <= hi:
+        problems.append(f"Body mass (kg): {mass_kg:g} kg is not possible; enter the body "
+                        f"mass in kilograms, between {lo:g} and {hi:g}")
+    lo, hi = store.HEIGHT_RANGE_M
+    if not lo <= height_m <= hi:
+        hint = f" (for {height_m:g} cm type {height_m / 100:.2f})" \
+            if lo <= height_m / 100 <= hi else ""
+        problems.append(f"Height (m): {height_m:g} m is not possible; enter the height in "
+                        f"metres, between {lo:.2f} and {hi:.2f}{hint}")
+    return problems
+
+
+def name_taken(patients: list[store.Patient], name: str | None) -> store.Patient | None:
+    """The patient who already has this display name (ignoring case and spaces)."""
+    if not name:
+        return None
+    wanted = " ".join(name.split()).casefold()
+    return next((p for p in patients if p.display_name
+                 and " ".join(p.display_name.split()).casefold() == wanted), None)
+
+
 def new_code() -> str:
     """A fresh pseudonym to offer for a new patient."""
     return f"P-{secrets.token_hex(3).upper()}"
@@ -58,10 +84,14 @@ class PatientsPanel:
             with gui.add_folder("New patient", expand_by_default=False):
                 self.new_code = gui.add_text("Code (pseudonym)", new_code())
                 self.new_name = gui.add_text("Display name (optional)", "")
+                # no viser bounds: the browser would clamp 168 to 2.5 without a word;
+                # the measures are checked on Create, with a message
                 lo, hi = store.MASS_RANGE_KG
-                self.new_mass = gui.add_number("Body mass (kg)", 70.0, min=lo, max=hi, step=0.5)
+                self.new_mass = gui.add_number("Body mass (kg)", 70.0, step=0.5,
+                                               hint=f"kilograms, {lo:g}–{hi:g}")
                 lo, hi = store.HEIGHT_RANGE_M
-                self.new_height = gui.add_number("Height (m)", 1.70, min=lo, max=hi, step=0.01)
+                self.new_height = gui.add_number("Height (m)", 1.70, step=0.01,
+                                                 hint=f"metres, {lo:.2f}–{hi:.2f}")
                 self.new_sex = gui.add_dropdown("Sex", store.SEXES)
                 self.new_side = gui.add_dropdown("Affected side", store.SIDES,
                                                  initial_value="none")
@@ -127,13 +157,21 @@ class PatientsPanel:
         self.page.set_text(self.names, text)
 
     def _on_create(self, event: viser.GuiEvent) -> None:
+        mass, height = float(self.new_mass.value), float(self.new_height.value)
+        name = self.new_name.value.strip() or None
+        problems = body_problems(mass, height)
+        twin = name_taken(self.page.manager.patients(), name)
+        if twin is not None:
+            problems.append(f"Display name: patient {twin.code} already has this name; "
+                            "add something that tells them apart")
+        if problems:
+            tell(event, "Patient not created", "; ".join(problems), "red")
+            return
         try:
             patient = self.page.manager.add_patient(
-                self.new_code.value.strip(), body_mass_kg=float(self.new_mass.value),
-                height_m=float(self.new_height.value), sex=self.new_sex.value,
-                affected_side=self.new_side.value,
-                display_name=self.new_name.value.strip() or None,
-                notes=self.new_notes.value.strip())
+                self.new_code.value.strip(), body_mass_kg=mass, height_m=height,
+                sex=self.new_sex.value, affected_side=self.new_side.value,
+                display_name=name, notes=self.new_notes.value.strip())
         except (SessionError, ValueError) as exc:
             tell(event, "Patient not created", str(exc), "red")
             return

@@ -4,8 +4,9 @@
         angle and setpoint per joint (°) · human and device torque (N·m) · human effort share (%)
     PatientHistory ─▶ sessions_table (markdown) · trend_figure (Plotly) · trend_summary
 
-Live plots are shared by every browser (server.gui); the console updates them about ten
-times a second from its scene thread, never from the control path.
+Each browser has its own live plots (its client GUI), one set per device it looked at;
+the console updates them about ten times a second from its view thread, never from the
+control path.
 """
 
 from __future__ import annotations
@@ -81,9 +82,13 @@ class LivePlots:
         self.torque.data = tuple(torque)
         self.share.data = tuple(share)
 
-    def remove(self) -> None:
+    def show(self, visible: bool) -> None:
+        """Shown or hidden, never removed: viser's client applies a batch's element
+        updates after its removals, so an update still on its way to a removed plot is
+        an error in the browser ("Tried to update non-existent component")."""
         for handle in (self.angle, self.torque, self.share):
-            handle.remove()
+            if handle.visible != visible:
+                handle.visible = visible
 
 
 # --------------------------------------------------------------------------- history

@@ -1,16 +1,122 @@
-"""The Protocol tab: the protocols that run on the selected device and one control per
-parameter, each allowing only the parameter's valid values, with its unit."""
+"""The Protocol tab: the protocols that run on the selected device and one field per
+parameter, with the defaults, bounds and labels of that device kind.
+
+    protocol class + device ─▶ form_fields ─▶ one field each (label with its unit,
+        the kind's default, the bounds the device and the protocol accept)
+    typed values ─▶ checked_settings ─▶ the settings a session starts with, or FormError
+        with every problem in the therapist's words (nothing is changed silently)
+
+The fields are locked while the device runs a session: they cannot change it then.
+"""
 
 from __future__ import annotations
 
+import math
+from dataclasses import dataclass
 from typing import Any
 
 import viser
 
+from server.backend import DeviceView
 from sessions.protocols import PROTOCOLS, protocols_for
-from sessions.protocols.base import ParameterSpec
-from twin.labels import is_share, kind_label, parameter_label
+from sessions.protocols.base import (
+    JOINT_ANGLE_PARAMETERS,
+    RANGE_PARAMETERS,
+    ParameterSpec,
+    TherapyProtocol,
+)
+from twin.labels import is_share, kind_label, parameter_label, unit_text
 from twin.page import Page
+
+
+class FormError(ValueError):
+    """Values a session cannot start with; the message says each problem."""
+
+
+@dataclass(frozen=True)
+class FormField:
+    """One parameter as the form shows it (bounds in the parameter's own unit)."""
+
+    spec: ParameterSpec
+    label: str
+    default: float | str
+    minimum: float | None
+    maximum: float | None
+    choices: tuple[str, ...] | None
+
+    @property
+    def share(self) -> bool:
+        """Shown as a percentage (0–100) for a 0–1 parameter."""
+        return is_share(self.spec)
+
+    def shown(self, value: float | str) -> float | str:
+        """A parameter value as the field shows it."""
+        if self.choices is not None:
+            return str(value)
+        number = float(value)
+        return round(100 * number) if self.share else \
+            int(number) if self.spec.integer else number
+
+
+def form_fields(cls: type[TherapyProtocol], device: DeviceView) -> list[FormField]:
+    """The fields of protocol `cls` on `device`: its kind's defaults, its joints as the
+    choices of a joint, angles inside the device's mechanical range."""
+    defaults = cls.defaults_for(device.kind)
+    labels = [parameter_label(spec) for spec in cls.PARAMETERS]
+    fields = []
+    for spec, label in zip(cls.PARAMETERS, labels, strict=True):
+        if labels.count(label) > 1:  # two "range of motion (deg)": say which end
+            label = parameter_label(spec, detailed=True)
+        lo, hi = spec.minimum, spec.maximum
+        choices = spec.choices
+        if spec.name == "joint" and choices is not None:
+            choices = tuple(c for c in choices if c in device.joints)
+        if spec.name in JOINT_ANGLE_PARAMETERS:
+            # every joint the angle applies to must reach it (cyclic: all; else the one)
+            joint = defaults.get("joint")
+            ranges = [r for j, r in zip(device.joints, device.mechanical_range, strict=True)
+                      if joint is None or j == joint]
+            lo = max([math.ceil(math.degrees(r[0])) for r in ranges]
+                     + ([lo] if lo is not None else []))
+            hi = min([math.floor(math.degrees(r[1])) for r in ranges]
+                     + ([hi] if hi is not None else []))
+        fields.append(FormField(spec, label, defaults[spec.name], lo, hi, choices))
+    return fields
+
+
+def checked_settings(fields: list[FormField], shown: dict[str, Any]) -> dict[str, Any]:
+    """The settings from the values the fields show, in the protocol's units; FormError
+    listing every value the session would refuse."""
+    settings: dict[str, Any] = {}
+    problems = []
+    for f in fields:
+        value = shown[f.spec.name]
+        if f.choices is not None:
+            if str(value) not in f.choices:
+                problems.append(f"{f.label}: choose one of {', '.join(f.choices)}")
+            settings[f.spec.name] = str(value)
+            continue
+        number = float(value)
+        if f.share:
+            number /= 100.0
+        if f.spec.integer and number != int(number):
+            problems.append(f"{f.label}: a whole number, please (not {value:g})")
+        low = f.minimum if f.minimum is not None else -math.inf
+        high = f.maximum if f.maximum is not None else math.inf
+        if not low <= number <= high:
+            scale = 100.0 if f.share else 1.0
+            problems.append(f"{f.label}: {scale * number:g} is outside what this device "
+                            f"accepts, {scale * low:g} to {scale * high:g}"
+                            f"{unit_text(f.spec)}")
+        settings[f.spec.name] = int(number) if f.spec.integer else number
+    low_name, high_name = RANGE_PARAMETERS
+    if low_name in settings and high_name in settings \
+            and settings[low_name] >= settings[high_name]:
+        labels = {f.spec.name: f.label for f in fields}
+        problems.append(f"{labels[low_name]} must be smaller than {labels[high_name]}")
+    if problems:
+        raise FormError("; ".join(problems))
+    return settings
 
 
 class ProtocolForm:
@@ -22,8 +128,11 @@ class ProtocolForm:
             self.dropdown = gui.add_dropdown("Protocol", ("–",))
             self.note = gui.add_markdown("")
         self.dropdown.on_update(self._on_protocol)
-        self._folder: Any = None
+        # (device id, protocol) → its folder, fields and their controls
+        self._forms: dict[tuple[str, str], tuple[Any, list[FormField], dict[str, Any]]] = {}
+        self._fields: list[FormField] = []
         self._handles: dict[str, Any] = {}
+        self._locked = False
 
     def refresh(self) -> None:
         """The selected device's protocols, the first one chosen, with its defaults."""
@@ -40,7 +149,18 @@ class ProtocolForm:
                                      f"{kind_label(device.kind)} device yet._")
         else:
             page.set_text(self.note, "")
-        self._build_parameters()
+        self._build_fields(device)
+
+    def lock(self, running: bool) -> None:
+        """Locked while a session runs: the session has its settings; say so."""
+        if running == self._locked:
+            return
+        self._locked = running
+        self.dropdown.disabled = running
+        for handle in self._handles.values():
+            handle.disabled = running
+        self.page.set_text(self.note, "_Locked while the session runs: these are the "
+                                      "settings of the next session._" if running else "")
 
     def _on_protocol(self, event: viser.GuiEvent) -> None:
         if event.client is None:
@@ -49,51 +169,54 @@ class ProtocolForm:
         name = next((n for n, cls in PROTOCOLS.items() if cls.title == title), None)
         if name is not None and name != self.page.sel.protocol:
             self.page.sel.protocol = name
-            self._build_parameters()
+            self._build_fields(self.page.device())
 
-    def _build_parameters(self) -> None:
+    def _build_fields(self, device: DeviceView | None) -> None:
+        """The fields of the chosen protocol on `device`, built the first time; the
+        others are hidden, never removed (see twin.plots.LivePlots.show)."""
         page = self.page
         with page.lock:
-            if self._folder is not None:
-                self._folder.remove()
-            self._handles = {}
-            self._folder = None
-            if page.sel.protocol is None:
-                return
-            cls = PROTOCOLS[page.sel.protocol]
-            with self.tab:
-                self._folder = page.gui.add_folder("Parameters")
-                with self._folder:
-                    for spec in cls.PARAMETERS:
-                        self._handles[spec.name] = self._control(spec)
+            key = None if page.sel.protocol is None or device is None else \
+                (device.device_id, page.sel.protocol)
+            if key is not None and key not in self._forms:
+                assert device is not None and page.sel.protocol is not None
+                fields = form_fields(PROTOCOLS[page.sel.protocol], device)
+                with self.tab:
+                    folder = page.gui.add_folder("Parameters")
+                    with folder:
+                        handles = {f.spec.name: self._control(f) for f in fields}
+                self._forms[key] = (folder, fields, handles)
+            for other, (folder, _fields, _handles) in self._forms.items():
+                if folder.visible != (other == key):
+                    folder.visible = other == key
+            _folder, self._fields, self._handles = self._forms[key] if key is not None \
+                else (None, [], {})
+            for handle in self._handles.values():
+                if handle.disabled != self._locked:
+                    handle.disabled = self._locked
 
-    def _control(self, spec: ParameterSpec) -> Any:
+    def _control(self, f: FormField) -> Any:
+        """A field without viser's own bounds: the browser would clamp a typed value to
+        them silently; the bounds are in the hint and checked when the session starts."""
         gui = self.page.gui
-        label, hint = parameter_label(spec), spec.description
-        if spec.choices is not None:
-            return gui.add_dropdown(label, spec.choices, initial_value=str(spec.default),
-                                    hint=hint)
-        if is_share(spec):
-            return gui.add_slider(label, 0, 100, 1, round(100 * float(spec.default)), hint=hint)
-        lo = spec.minimum if spec.minimum is not None else -1e9
-        hi = spec.maximum if spec.maximum is not None else 1e9
-        if spec.integer:
-            return gui.add_number(label, int(spec.default), min=int(lo), max=int(hi), step=1,
-                                  hint=hint)
-        step = 0.5 if hi - lo > 20 else 0.1
-        return gui.add_number(label, float(spec.default), min=float(lo), max=float(hi),
-                              step=step, hint=hint)
+        shown = f.shown(f.default)
+        if f.choices is not None:
+            return gui.add_dropdown(f.label, f.choices, initial_value=str(shown),
+                                    hint=f.spec.description)
+        scale = 100.0 if f.share else 1.0
+        hint = f.spec.description
+        if f.minimum is not None and f.maximum is not None:
+            hint += (f"; this device accepts {scale * f.minimum:g} to {scale * f.maximum:g}"
+                     f"{unit_text(f.spec)}")
+        if f.share:
+            return gui.add_slider(f.label, 0, 100, 1, int(shown), hint=hint)
+        if f.spec.integer:
+            return gui.add_number(f.label, int(shown), step=1, hint=hint)
+        span = (f.maximum or 0.0) - (f.minimum or 0.0)
+        return gui.add_number(f.label, float(shown), step=0.5 if span > 20 else 0.1, hint=hint)
 
     def settings(self) -> dict[str, Any]:
-        """The protocol parameters as set on the page, in the protocol's units."""
-        protocol = self.page.sel.protocol
-        if protocol is None:
-            return {}
-        settings: dict[str, Any] = {}
-        for spec in PROTOCOLS[protocol].PARAMETERS:
-            handle = self._handles.get(spec.name)
-            if handle is None:
-                continue
-            value = handle.value
-            settings[spec.name] = value / 100.0 if is_share(spec) else value
-        return settings
+        """The protocol parameters as set on the page, in the protocol's units; FormError
+        if the device or the protocol would refuse one."""
+        return checked_settings(self._fields, {name: handle.value
+                                               for name, handle in self._handles.items()})

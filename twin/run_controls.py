@@ -13,12 +13,14 @@ from server.backend import DeviceView, SessionError, SessionState, SessionView
 from sessions.protocols import PROTOCOLS
 from twin.notifications import tell
 from twin.page import Page, who
+from twin.protocol_form import FormError
 
 log = logging.getLogger(__name__)
 
 
 class RunControls:
-    """`settings()` gives the protocol parameters as set on the page."""
+    """`settings()` gives the protocol parameters as set on the page (FormError: the
+    values the session would refuse, in words)."""
 
     def __init__(self, page: Page, settings: Callable[[], dict[str, Any]]) -> None:
         self.page = page
@@ -58,12 +60,17 @@ class RunControls:
                 else "a protocol"
             tell(event, "Session not started", f"Choose {missing} first.", "red")
             return
+        try:
+            settings = self._settings()
+        except FormError as exc:
+            tell(event, "Session not started", f"Please correct: {exc}", "red")
+            return
         self.start_button.disabled = True
         tell(event, "Starting…", f"{PROTOCOLS[protocol].title} for "
                                  f"{patient.code} on {device.device_id}", "blue")
         try:
             view = page.manager.start_session(device.device_id, patient.id, protocol,
-                                              self._settings(), started_by=who(event))
+                                              settings, started_by=who(event))
         except SessionError as exc:
             tell(event, "Session not started", str(exc), "red")
             page.dirty.set()

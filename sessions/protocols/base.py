@@ -138,6 +138,12 @@ class SampleView:
         return float(self.row[self._index[channel]])
 
 
+# Parameters that are angles of the exercised joint(s) (deg): the device's range of motion
+# bounds them; a range's low end must be below its high end.
+JOINT_ANGLE_PARAMETERS = ("low_deg", "high_deg", "angle_deg")
+RANGE_PARAMETERS = ("low_deg", "high_deg")
+
+
 class TherapyProtocol:
     """Base of the protocols; subclasses set the class attributes and `step`."""
 
@@ -169,6 +175,13 @@ class TherapyProtocol:
         self.events: list[ProtocolEvent] = []
 
     # -- hooks ---------------------------------------------------------------
+
+    @classmethod
+    def defaults_for(cls, kind: str, values: Mapping[str, Any] | None = None
+                     ) -> dict[str, float | str]:
+        """Every parameter's default on a device kind, given the values already chosen
+        (a form shows these; the session fills in the same for what it is not given)."""
+        return {spec.name: spec.default for spec in cls.PARAMETERS}
 
     @classmethod
     def plant_parameters(cls, values: Mapping[str, Any]) -> dict[str, float]:
@@ -335,11 +348,7 @@ class SingleJointExercise(TherapyProtocol):
 
     def __init__(self, kind: str, joints: tuple[str, ...], values: Mapping[str, Any],
                  range_of_motion: np.ndarray) -> None:
-        spec = DEVICES.get(kind)  # another kind is refused below, by TherapyProtocol
-        joint = str(values.get("joint", spec.exercise_joint if spec else None) or "")
-        defaults: dict[str, Any] = {"joint": joint}
-        defaults |= self.KIND_DEFAULTS.get(kind, {})
-        defaults |= self.KIND_DEFAULTS.get(f"{kind}.{joint}", {})
+        defaults = self._kind_defaults(kind, values)  # another kind is refused below
         super().__init__(kind, joints, {**defaults, **values}, range_of_motion)
         self.j = self.joint_index(str(self.params["joint"]))
         self.joint = self.joints[self.j]
@@ -350,6 +359,22 @@ class SingleJointExercise(TherapyProtocol):
         self.goal: np.ndarray | None = None  # the exercise's start posture (rad)
         self.move_s = 0.0  # s, the move from the one to the other
         self.phase_started = 0.0  # s
+
+    @classmethod
+    def _kind_defaults(cls, kind: str, values: Mapping[str, Any]) -> dict[str, Any]:
+        """The defaults that depend on the device: its exercised joint (unless `values`
+        names one) and KIND_DEFAULTS for the kind and for that joint."""
+        spec = DEVICES.get(kind)
+        joint = str(values.get("joint", spec.exercise_joint if spec else None) or "")
+        defaults: dict[str, Any] = {"joint": joint}
+        defaults |= cls.KIND_DEFAULTS.get(kind, {})
+        defaults |= cls.KIND_DEFAULTS.get(f"{kind}.{joint}", {})
+        return defaults
+
+    @classmethod
+    def defaults_for(cls, kind: str, values: Mapping[str, Any] | None = None
+                     ) -> dict[str, float | str]:
+        return super().defaults_for(kind) | cls._kind_defaults(kind, values or {})
 
     # -- checks for subclasses -----------------------------------------------
 

@@ -1,0 +1,131 @@
+"""Real browsers against the real console: headless Debian Chromium (Playwright, the
+system's /usr/bin/chromium) on `python -m server.cli serve` on a loopback port.
+
+`served_console(kinds)` runs the server with those demo devices and a browser; each
+`open_page()` is a browser context of its own (its own cookies, its own viser client, as
+another computer would be). Every page's console messages are collected, and the server's
+output is checked for tracebacks when it stops.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import functools
+import tempfile
+from collections.abc import Callable, Iterator, Sequence
+from pathlib import Path
+from typing import Any
+
+from sessions import store
+from tests import support
+from tests.viser_wire import decode_frame
+
+CHROMIUM = "/usr/bin/chromium"
+LAUNCH_FLAGS = ["--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
+                "--disable-background-networking", "--disable-component-update",
+                "--disable-sync"]
+VIEWPORT = {"width": 1600, "height": 1000}
+# Only bounds a page that never comes: on a loaded 2-core machine the software-GL page
+# takes 10–40 s to show.
+PAGE_LOAD_MS = 120_000
+# what viser's client logs when the server updates an element it does not have
+MISSING_COMPONENT = "non-existent component"
+
+# Page and store reads are heavy: poll them at 20 Hz.
+wait_until = functools.partial(support.wait_until, poll_s=0.05)
+
+
+class Served:
+    """The server, its store, the browser and every page opened on it."""
+
+    def __init__(self, serve: support.ServeProcess, url: str, browser: Any) -> None:
+        self.serve, self.url, self.browser = serve, url, browser
+        self.db = serve.db
+        self.console_messages: list[str] = []  # "type: text" of every page
+        self.frames: dict[int, list[bytes]] = {}  # id(page) → websocket frames received
+
+    def open_page(self, record_frames: bool = False) -> Any:
+        """A page in a new browser context, loaded up to its e-stop button."""
+        context = self.browser.new_context(viewport=VIEWPORT)
+        context.set_default_timeout(PAGE_LOAD_MS)
+        page = context.new_page()
+        page.on("console", lambda m: self.console_messages.append(f"{m.type}: {m.text}"))
+        if record_frames:
+            frames = self.frames.setdefault(id(page), [])
+            page.on("websocket", lambda ws: ws.on(
+                "framereceived", lambda payload: frames.append(payload)
+                if isinstance(payload, bytes) else None))
+        page.goto(self.url)
+        page.get_by_role("button", name="EMERGENCY STOP").wait_for(timeout=PAGE_LOAD_MS)
+        return page
+
+    def received_text(self, page: Any) -> str:
+        """Everything the server sent this page (recorded with record_frames), as text."""
+        return repr([m for frame in self.frames[id(page)] for m in decode_frame(frame)])
+
+    def read(self, fn: Callable[[Any], Any]) -> Any:
+        conn = store.open_store(self.db, recover=False)
+        try:
+            return fn(conn)
+        finally:
+            conn.close()
+
+    def device_id(self, kind: str) -> str:
+        ids = [d for d, k in self.serve.events("ready")[0]["devices"].items() if k == kind]
+        assert len(ids) == 1, ids
+        return ids[0]
+
+
+@contextlib.contextmanager
+def served_console(kinds: Sequence[str],
+                   prepare: Callable[[Any], None] | None = None) -> Iterator[Served]:
+    """The server with these demo devices (all streaming) and a headless Chromium.
+    `prepare(conn)` writes to the store before the server opens it."""
+    from playwright import sync_api
+
+    tmp = Path(tempfile.mkdtemp(prefix="exotwin-panels-"))
+    if prepare is not None:
+        conn = store.open_store(tmp / "exotwin.sqlite")
+        try:
+            prepare(conn)
+        finally:
+            conn.close()
+    serve = support.ServeProcess(tmp, list(kinds))
+    try:
+        def ready() -> str | None:
+            url, devices = serve.url(), serve.device_states()
+            assert set(devices.values()) <= {"ready"}, serve.events("device")
+            return url if len(devices) == len(kinds) else None
+
+        url = wait_until(ready, 300, "the server and its devices to be ready")
+        with sync_api.sync_playwright() as pw:
+            browser = pw.chromium.launch(executable_path=CHROMIUM, headless=True,
+                                         args=LAUNCH_FLAGS)
+            served = Served(serve, url, browser)
+            try:
+                yield served
+            finally:
+                browser.close()
+        missing = [m for m in served.console_messages if MISSING_COMPONENT in m]
+        assert not missing, missing[:5]
+    finally:
+        code = serve.stop()
+    log = serve.log.read_text()
+    assert code == 0, log[-3000:]  # a clean shutdown ...
+    assert "Traceback" not in log, log[-3000:]  # ... without errors
+
+
+def row(page: Any, label: str) -> Any:
+    """The control next to a label (viser puts the label and its input side by side)."""
+    return page.locator(f'label:text("{label}")').locator(
+        "xpath=../../following-sibling::div[1]")
+
+
+def choose(page: Any, combobox: str, option: str) -> None:
+    """Pick `option` (its visible text, or the start of it) in a viser dropdown."""
+    page.get_by_role("combobox", name=combobox, exact=True).click()
+    page.get_by_role("option", name=option).click()
+
+
+def status_text(page: Any) -> str:
+    return page.locator("text=/view \\d+ fps/").first.inner_text()

@@ -1,0 +1,110 @@
+"""The console's panels in real browsers (headless Chromium): what each browser has of its
+own, what every browser shares. One server with an elbow and a knee–ankle device; each
+page is a browser context of its own, as another computer would be."""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Iterator
+
+import pytest
+
+from sessions import store
+from tests.browser_support import (
+    CHROMIUM,
+    Served,
+    choose,
+    row,
+    served_console,
+    status_text,
+    wait_until,
+)
+
+pytestmark = pytest.mark.skipif(not os.path.exists(CHROMIUM), reason="needs Debian chromium")
+pytest.importorskip("playwright.sync_api")
+
+NAMED = "P-NAMED"
+NAME, NOTES = "Secret Person", "lives by the river"
+
+
+def _named_patient(conn: object) -> None:
+    store.add_patient(conn, NAMED, body_mass_kg=64.0, height_m=1.62,  # type: ignore[arg-type]
+                      sex="female", display_name=NAME, notes=NOTES)
+
+
+@pytest.fixture(scope="module")
+def served(built_fmus) -> Iterator[Served]:
+    with served_console(["elbow", "knee_ankle"], prepare=_named_patient) as s:
+        yield s
+
+
+def test_each_browser_has_its_own_selection_and_only_the_one_that_asks_gets_names(served):
+    first = served.open_page()
+    second = served.open_page(record_frames=True)
+    knee, elbow = served.device_id("knee_ankle"), served.device_id("elbow")
+    for page in (first, second):  # both open on the first device, the demo patient
+        wait_until(lambda p=page: elbow in status_text(p), 60, "the elbow device")
+
+    # the first browser chooses the knee device and the named patient, on its own tabs
+    first.get_by_role("tab", name="Device").click()
+    choose(first, "Device", knee)
+    wait_until(lambda: knee in status_text(first), 30, "the first browser on the knee")
+    first.get_by_role("tab", name="Patient").click()
+    choose(first, "Patient", NAMED)
+    wait_until(lambda: f"**{NAMED}**" in first.content() or NAMED in status_text(first), 30,
+               "the first browser's patient")
+    first.get_by_text("Show names").click()
+    wait_until(lambda: NAME in first.content() and NOTES in first.content(), 30,
+               "the names, once asked for")
+    first.get_by_role("tab", name="Device").click()
+    assert first.get_by_role("combobox", name="Device", exact=True).input_value() \
+        .startswith(knee)
+    # the knee's protocol form: the knee protocol's own defaults, labels that tell the
+    # two ends apart, each with its unit
+    first.get_by_role("tab", name="Protocol").click()
+    assert first.get_by_role("combobox", name="Protocol", exact=True).input_value() \
+        == "Knee–ankle assist"
+    assert row(first, "flexed end (°)").locator("input").input_value() == "45"
+    assert row(first, "upright end (°)").locator("input").input_value() == "88"
+    assert first.get_by_role("textbox", name="repetitions", exact=True).input_value() == "3"
+
+    # the second browser still shows what it chose: the elbow, the demo patient, its tab
+    second.get_by_role("tab", name="Patient").click()
+    wait_until(lambda: elbow in status_text(second), 10, "the second browser's device")
+    assert knee not in status_text(second)
+    assert second.get_by_role("combobox", name="Patient", exact=True).input_value() \
+        == "DEMO-01"
+    assert second.get_by_role("tab", name="Patient").get_attribute("aria-selected") == "true"
+    second.get_by_role("tab", name="Device").click()
+    assert second.get_by_role("combobox", name="Device", exact=True).input_value() \
+        .startswith(elbow)
+    # ... and never received a name: not in its page, not in any websocket frame
+    assert NAME not in second.content() and NOTES not in second.content()
+    received = served.received_text(second)
+    assert NAMED in received  # it does know the patient, by code
+    assert NAME not in received and NOTES not in received
+    for page in (first, second):
+        page.context.close()
+
+
+def test_a_height_in_centimetres_is_refused_with_a_message_and_nothing_is_saved(served):
+    page = served.open_page()
+    page.get_by_role("tab", name="Patient").click()
+    page.get_by_text("New patient").click()
+    row(page, "Code (pseudonym)").locator("input").fill("P-TALL")
+    row(page, "Height (m)").locator("input").fill("168")
+    page.get_by_role("button", name="Create patient").click()
+    refusal = page.get_by_text("168 m is not possible")
+    refusal.wait_for(timeout=30_000)
+    assert "for 168 cm type 1.68" in refusal.inner_text()
+    codes = served.read(lambda c: [p.code for p in store.list_patients(c)])
+    assert "P-TALL" not in codes
+    # the value typed stays as typed, to be corrected; nothing was changed silently
+    assert row(page, "Height (m)").locator("input").input_value() == "168"
+    # a display name another patient has is refused too (the message names the code)
+    row(page, "Height (m)").locator("input").fill("1.68")
+    row(page, "Display name (optional)").locator("input").fill(NAME.upper())
+    page.get_by_role("button", name="Create patient").click()
+    page.get_by_text(f"patient {NAMED} already has this name").wait_for(timeout=30_000)
+    assert "P-TALL" not in served.read(lambda c: [p.code for p in store.list_patients(c)])
+    page.context.close()
