@@ -122,9 +122,9 @@ def test_the_page_shows_a_failed_device_with_its_stderr(tmp_path, built_fmus, mo
                                          headers={"Origin": f"http://127.0.0.1:{s.port}"}))
         try:
             browser.report_camera()
-            browser.receive_until(lambda: "exited with code 2" in browser.text(), 60,
-                                  "the failure in the device table")
-            table = next(c for c in browser.contents() if "exited with code 2" in c)
+            table = browser.receive_until(
+                lambda: next((c for c in browser.contents() if "exited with code 2" in c),
+                             None), 60, "the failure in the device table")
             assert device_id in table and "is not built" in table
             browser.receive_until(
                 lambda: f"{device_id} (elbow assist): failed" in browser.text(), 30,
