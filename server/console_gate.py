@@ -7,20 +7,30 @@ written; viser never gets to move to the next port) and, while viser starts, han
 viser's websockets server with our gate placed in front of viser's own request handler.
 Every HTTP request and every websocket upgrade passes the gate (server/console_access.py) before
 viser sees it; a refused one gets a 403 and the connection is closed, so it never receives
-a single GUI message.
+a single GUI message. On an admitted connection the gate also reads the type of every
+message the browser sends and drops viser's share-tunnel messages: viser answers
+`ShareUrlRequest` by opening a tunnel from the console to its public relay
+(share.viser.studio), which would put the console on the internet. The console hides the
+button, but any client may send the message; viser never sees it.
 
 Whose API is whose:
 - viser (upstream, pinned in pyproject.toml): `viser.ViserServer(host, port, label,
   verbose)`, `.get_port()`, `.stop()`. Internally viser calls
   `websockets.asyncio.server.serve(handler, host, port, process_request=..., ...)`.
+- viser's wire format (upstream): a browser's message is a msgpack map whose "type" is
+  the name of a class in viser's `_messages` module (`ShareUrlRequest`,
+  `ShareUrlDisconnect`); msgspec (viser's own decoder, pinned) reads that one field.
 - websockets (upstream, pinned): `websockets.asyncio.server.serve(..., sock=...,
-  process_request=...)`, `ServerConnection.respond()`, `http11.Request` — documented API.
-- ours: `bind_listener`, `start_gated_viser`, `gate_request`, and the policy in
-  server/console_access.py. The one coupling to viser's internals is that it opens its server
-  through `websockets.asyncio.server.serve`; we substitute that documented function for
-  the duration of `viser.ViserServer(...)` only, and check afterwards that viser really
-  listened through it on our socket. If a viser upgrade changes that, the console refuses
-  to start (fail closed) instead of serving ungated.
+  process_request=...)`, `ServerConnection.respond()`, `ServerConnection.recv()`,
+  `http11.Request` — documented API.
+- ours: `bind_listener`, `start_gated_viser`, `gate_request`, `drop_refused_messages`
+  (which wraps viser's per-connection handler and reads each connection through a `recv`
+  of ours), and the policy in server/console_access.py. The one coupling to viser's
+  internals is that it opens its server through `websockets.asyncio.server.serve`; we
+  substitute that documented function for the duration of `viser.ViserServer(...)` only,
+  and check afterwards that viser really listened through it on our socket. If a viser
+  upgrade changes that, the console refuses to start (fail closed) instead of serving
+  ungated.
 """
 
 from __future__ import annotations
@@ -33,6 +43,7 @@ import threading
 from collections.abc import Awaitable, Callable
 from typing import Any
 
+import msgspec
 import viser
 import websockets.asyncio.server
 from websockets.asyncio.server import ServerConnection
@@ -44,7 +55,18 @@ log = logging.getLogger(__name__)
 
 ProcessRequest = Callable[[ServerConnection, Request],
                           Awaitable[Response | None] | Response | None]
+Handler = Callable[[ServerConnection], Awaitable[None]]
 _SUBSTITUTION = threading.Lock()  # one viser start at a time may borrow `serve`
+
+# viser's messages that open or close its share tunnel to the public relay
+REFUSED_MESSAGES = frozenset({"ShareUrlRequest", "ShareUrlDisconnect"})
+
+
+class _MessageType(msgspec.Struct):
+    type: str = ""
+
+
+_message_type = msgspec.msgpack.Decoder(_MessageType)  # reads "type", skips the rest
 
 
 class ConsoleStartError(ValueError):
@@ -102,6 +124,40 @@ def gate_request(policy: AccessPolicy, inner: ProcessRequest | None) -> ProcessR
     return process_request
 
 
+def refused_message(frame: str | bytes) -> str | None:
+    """The type of `frame` if it is a message the console refuses, else None. A frame
+    that is not a viser message is left for viser, which rejects it itself."""
+    if not isinstance(frame, bytes):
+        return None
+    try:
+        kind = _message_type.decode(frame).type
+    except msgspec.DecodeError:
+        return None
+    return kind if kind in REFUSED_MESSAGES else None
+
+
+def drop_refused_messages(handler: Handler) -> Handler:
+    """viser's per-connection `handler`, reading its connection through a `recv` that
+    drops (and logs) the refused messages; every other message passes unchanged."""
+
+    async def handle(connection: ServerConnection) -> None:
+        receive = connection.recv
+
+        async def recv_allowed(*args: Any, **kwargs: Any) -> Any:
+            while True:
+                frame = await receive(*args, **kwargs)
+                refused = refused_message(frame)
+                if refused is None:
+                    return frame
+                log.warning("console: dropped viser's %s from %s: the console opens no "
+                            "share tunnel", refused, connection.remote_address)
+
+        connection.recv = recv_allowed  # type: ignore[method-assign]
+        await handler(connection)
+
+    return handle
+
+
 def start_gated_viser(listener: socket.socket, policy: AccessPolicy,
                       label: str) -> viser.ViserServer:
     """viser's server, listening on `listener` behind `policy`'s gate. Raises
@@ -115,7 +171,7 @@ def start_gated_viser(listener: socket.socket, policy: AccessPolicy,
                            **options: Any) -> Any:
         calls.append(port)
         options.pop("sock", None)
-        return original(handler, sock=listener,
+        return original(drop_refused_messages(handler), sock=listener,
                         process_request=gate_request(policy, process_request), **options)
 
     with _SUBSTITUTION:

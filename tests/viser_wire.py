@@ -51,10 +51,11 @@ class WireClient:
         self.messages: list[dict[str, Any]] = []
         self.raw = bytearray()
 
-    def report_camera(self) -> None:
-        """What the browser sends first; viser counts a client as connected after it."""
+    def report_camera(self, position: tuple[float, float, float] = (1.0, 1.0, 1.0)) -> None:
+        """What the browser sends first (viser counts a client as connected after it), and
+        whenever its camera moves."""
         self.send(_messages.ViewerCameraMessage(
-            wxyz=(1.0, 0.0, 0.0, 0.0), position=(1.0, 1.0, 1.0), fov=1.0, near=0.01,
+            wxyz=(1.0, 0.0, 0.0, 0.0), position=position, fov=1.0, near=0.01,
             far=100.0, image_height=600, image_width=800, look_at=(0.0, 0.0, 0.0),
             up_direction=(0.0, 0.0, 1.0)))
 
