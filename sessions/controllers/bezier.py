@@ -96,13 +96,7 @@ def smooth_step(mu: ArrayLike, order: int = 0) -> FloatArray:
     A float gives a float, bit-identical to the same value in an array."""
     order = nonnegative_int(order, "order")
     if isinstance(mu, float):
-        if order == 0:
-            if mu <= 0.0:
-                return _STEP_AT_START  # type: ignore[return-value]
-            return _STEP_AT_END if mu >= 1.0 else _horner(_STEP_COEFFICIENTS[0], mu)  # type: ignore[return-value]
-        if order >= len(_STEP_COEFFICIENTS) or not 0.0 <= mu <= 1.0:
-            return 0.0  # type: ignore[return-value]
-        return _horner(_STEP_COEFFICIENTS[order], mu)  # type: ignore[return-value]
+        return _step_at(mu, order)  # type: ignore[return-value]
     mu = np.asarray(mu, dtype=float)
     if order == 0:
         return np.asarray(_horner(_STEP_COEFFICIENTS[0], np.clip(mu, 0.0, 1.0)), dtype=float)
@@ -110,6 +104,17 @@ def smooth_step(mu: ArrayLike, order: int = 0) -> FloatArray:
         return np.zeros_like(mu)
     inside = (mu >= 0.0) & (mu <= 1.0)
     return np.where(inside, _horner(_STEP_COEFFICIENTS[order], mu), 0.0)
+
+
+def _step_at(mu: float, order: int) -> float:
+    """`smooth_step` at one μ, order checked by the caller."""
+    if order == 0:
+        if mu <= 0.0:
+            return _STEP_AT_START  # type: ignore[return-value]
+        return _STEP_AT_END if mu >= 1.0 else _horner(_STEP_COEFFICIENTS[0], mu)  # type: ignore[return-value]
+    if order >= len(_STEP_COEFFICIENTS) or not 0.0 <= mu <= 1.0:
+        return 0.0
+    return _horner(_STEP_COEFFICIENTS[order], mu)  # type: ignore[return-value]
 
 
 @dataclass(frozen=True)
@@ -128,6 +133,9 @@ class BezierSegment:
             raise ValueError(f"t_f: must be > t_i = {t_i}, got {t_f}")
         finite_scalar(self.q_i, "q_i")
         finite_scalar(self.q_f, "q_f")
+        # for the one-time path: the same floats `increment` computes each call
+        object.__setattr__(self, "_rise", self.q_f - self.q_i)
+        object.__setattr__(self, "_span", self.t_f - self.t_i)
 
     @property
     def duration(self) -> float:
@@ -137,8 +145,10 @@ class BezierSegment:
     def increment(self, t: ArrayLike, order: int = 0) -> FloatArray:
         """``order``-th time derivative of ``q_d(t) − q_i`` (rad/sⁿ), vectorized over t
         (a float t gives a float)."""
-        mu = ((t if isinstance(t, float) else np.asarray(t, dtype=float)) - self.t_i
-              ) / self.duration
+        if isinstance(t, float) and type(order) is int and order >= 0:
+            span = self._span  # type: ignore[attr-defined]
+            return self._rise * _step_at((t - self.t_i) / span, order) / span**order  # type: ignore[attr-defined]
+        mu = (np.asarray(t, dtype=float) - self.t_i) / self.duration
         return (self.q_f - self.q_i) * smooth_step(mu, order) / self.duration**order
 
     def evaluate(self, t: ArrayLike, order: int = 0) -> FloatArray:
