@@ -47,6 +47,7 @@ from typing import Any
 import numpy as np
 
 from fmus.devices import KINDS
+from server.precise_sleep import sleep_until, tighten_timer_slack
 from server.protocol import state_key
 from server.transport import ZenohTransport, free_tcp_port, tcp_endpoint, zenoh_config
 from sessions.output_file import make_files_private
@@ -282,15 +283,15 @@ class _Server:
 
 
 def timer_floor(seconds: float = 3.0, dt: float = 1e-3) -> Percentiles:
-    """How late a bare `time.sleep` loop on absolute 1 kHz deadlines wakes on this host."""
+    """How late a bare sleep loop on absolute 1 kHz deadlines wakes on this host (the
+    device's own sleep, server/precise_sleep.py)."""
     n = round(seconds / dt)
     late = np.empty(n)
+    tighten_timer_slack()
     t0 = time.monotonic()
     for k in range(n):
         deadline = t0 + k * dt
-        now = time.monotonic()
-        if now < deadline:
-            time.sleep(deadline - now)
+        sleep_until(deadline)
         late[k] = time.monotonic() - deadline
     return Percentiles.of(late)
 

@@ -46,6 +46,7 @@ from fmus.devices import device as device_spec
 from fmus.virtual_device import BATCH
 from server.config import ZenohOptions
 from server.errors import UsageError, user_input
+from server.precise_sleep import sleep_until, tighten_timer_slack
 from server.protocol import (
     ALL_JOINTS,
     COMMAND_HEADER_SIZE,
@@ -516,7 +517,8 @@ class DeviceHost:
         rows = np.empty((self.batch_size, len(dev.channels)))
         filled = 0
         first_seq = dev.tick_count + 1
-        clock, sleep = time.monotonic, time.sleep
+        clock = time.monotonic
+        tighten_timer_slack()
         t0 = clock()
         cpu0 = time.process_time()
         self.t0_monotonic = t0
@@ -530,7 +532,7 @@ class DeviceHost:
                     deadline = t0 + (k + lag) * period
                     now = clock()
                     if now < deadline:
-                        sleep(deadline - now)
+                        sleep_until(deadline)
                         now = clock()
                     late = now - deadline
                     if late > MAX_BACKLOG_S:

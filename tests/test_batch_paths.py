@@ -94,3 +94,28 @@ def test_a_device_encoder_sends_the_general_encoders_bytes_and_refuses_the_same(
         with pytest.raises(ProtocolError) as slow:
             general(bad)
         assert str(fast.value) == str(slow.value)
+
+
+def test_sleep_until_never_returns_before_its_deadline_even_when_a_signal_interrupts():
+    import signal
+    import time
+
+    from server.precise_sleep import sleep_until, tighten_timer_slack
+
+    tighten_timer_slack()
+    start = time.monotonic()
+    for k in range(1, 21):
+        deadline = start + k * 0.002
+        sleep_until(deadline)
+        assert time.monotonic() >= deadline
+    handled = []
+    previous = signal.signal(signal.SIGALRM, lambda *_: handled.append(True))
+    try:
+        deadline = time.monotonic() + 0.2
+        signal.setitimer(signal.ITIMER_REAL, 0.05)  # lands in the middle of the sleep
+        sleep_until(deadline)
+        assert time.monotonic() >= deadline and handled == [True]
+    finally:
+        signal.setitimer(signal.ITIMER_REAL, 0)
+        signal.signal(signal.SIGALRM, previous)
+    sleep_until(time.monotonic() - 1.0)  # a deadline already past: returns
