@@ -39,11 +39,20 @@ def _patient_of_session(db: Path, session_id: int) -> store.Patient:
 def test_patient_1_is_the_patient_coded_1_not_id_1(clinic):
     """The issue's case: after `patients add 1`, `run --patient 1` records the session for
     the patient coded "1", not for DEMO-01 (id 1)."""
+    demo_sessions = _sessions_of(clinic, 1)
     out = exotwin("run", "isometric", "--device", "elbow", "--patient", "1", "--headless",
                   "--json", db=clinic)
     assert out.returncode == 0, out.stderr
     patient = _patient_of_session(clinic, json.loads(out.stdout)["session"])
     assert (patient.code, patient.id) == ("1", 2)
+    assert _sessions_of(clinic, 1) == demo_sessions  # nothing recorded against DEMO-01
+    assert store_state(clinic).integrity == "ok"
+
+
+def _sessions_of(db: Path, patient_id: int) -> list[int]:
+    with sqlite3.connect(f"file:{db}?mode=ro", uri=True) as conn:
+        return [r[0] for r in conn.execute(
+            "SELECT id FROM sessions WHERE patient_id = ? ORDER BY id", (patient_id,))]
 
 
 @pytest.mark.parametrize("who", [["--patient", "#1"], ["--patient-id", "1"],

@@ -28,6 +28,7 @@ from server.console_access import (
     read_token_file,
 )
 from sessions import store
+from tests.cli_support import store_state
 from tests.support import ServeProcess, wait_until
 from tests.viser_wire import WireClient, open_socket
 
@@ -212,6 +213,16 @@ def test_a_refused_page_request_gets_no_page(server, case):
     assert response.status == 403
     assert b"<html" not in response.body.lower() and len(response.body) < 200
     assert response.getheader("Set-Cookie") is None
+
+
+def test_refused_connections_leave_the_store_unchanged(server):
+    """The issue's attack started a session from a foreign page: every refused case, by
+    websocket and by page request, and the store's rows and integrity are as before."""
+    before = store_state(server.db)
+    for case in REFUSED:
+        test_a_refused_websocket_gets_nothing(server, case)
+        test_a_refused_page_request_gets_no_page(server, case)
+    assert store_state(server.db) == before and before.integrity == "ok"
 
 
 def test_the_token_in_the_url_opens_the_console(server):

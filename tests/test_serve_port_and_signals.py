@@ -14,7 +14,7 @@ from pathlib import Path
 
 import pytest
 
-from tests.cli_support import exotwin
+from tests.cli_support import assert_refused, exotwin, make_clinic, store_state
 from tests.support import ServeProcess, wait_until
 
 
@@ -40,6 +40,17 @@ def test_a_taken_port_is_refused_not_moved(tmp_path):
         message = refused(tmp_path, "--port", str(port))
     assert f"port {port} on 127.0.0.1 is already in use" in message
     assert "--port 0" in message  # says how to get any free port
+
+
+def test_a_refused_serve_leaves_an_existing_store_unchanged(tmp_path):
+    db = make_clinic(tmp_path / "clinic.sqlite")
+    before, files = store_state(db), sorted(p.name for p in tmp_path.iterdir())
+    with socket.create_server(("127.0.0.1", 0)) as taken:
+        port = taken.getsockname()[1]
+        done = exotwin("serve", "--port", str(port), db=db)
+    assert_refused(done, f"port {port} on 127.0.0.1 is already in use")
+    assert store_state(db) == before and before.integrity == "ok"
+    assert sorted(p.name for p in tmp_path.iterdir()) == files  # no credentials folder either
 
 
 @pytest.mark.parametrize("args, says", [

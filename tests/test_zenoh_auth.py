@@ -45,6 +45,7 @@ from server.zenoh_credentials import (
     ensure_credentials,
 )
 from sessions.safety import SafetyFlag
+from tests.cli_support import store_state
 from tests.support import ServeProcess, wait_until
 
 DEVICE_A = "el-acl-a"  # the attacker holds A's files
@@ -261,9 +262,13 @@ def test_serve_and_its_demo_device_log_in_and_shut_out_rogues(tmp_path, built_fm
         assert _mode(creds.folder) == 0o700
         assert all(_mode(p) == 0o600 for p in creds.folder.iterdir() if p.is_file())
 
+        before = store_state(serve.db)
         seen: dict[str, int] = {}
         for name, rogue in _rogues(endpoint, creds, transports).items():
             seen[name] = 0
+            rogue.publish(command_key(device_id),
+                          encode_command(Command(ROGUE_SEQ, CommandType.START)))
+            # after its own put, which its own session would hand back to it
             rogue.subscribe("exotwin/**", lambda _k, _p, n=name: seen.__setitem__(n, seen[n] + 1))
             assert list(rogue.session.info.peers_zid()) == [], f"{name}: got a session"
         member = transports(zenoh_config(connect=[endpoint],
@@ -271,5 +276,6 @@ def test_serve_and_its_demo_device_log_in_and_shut_out_rogues(tmp_path, built_fm
         wait_until(lambda: list(member.session.info.peers_zid()), 60,
                    "a session for the device's own login")
         assert seen == dict.fromkeys(seen, 0)
+        assert store_state(serve.db) == before and before.integrity == "ok"
     finally:
         assert serve.stop() == 0
