@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
+import inspect
 import json
 import sqlite3
 from collections.abc import Callable
@@ -91,6 +92,10 @@ class SessionRunner:
         self.conn, self.link, self.info, self.protocol = conn, link, info, protocol
         self.on_event = on_event
         self.simulated_patient = simulated_patient
+        # whether the device can tell its simulated patient to relax (in-process devices;
+        # the device protocol's patient cue has no such field yet)
+        cue = getattr(link, "set_patient_cue", None)
+        self._can_relax = cue is not None and "relaxed" in inspect.signature(cue).parameters
         self.dt = 1.0 / info.control_rate_hz
         self.tick = 0  # samples recorded so far
         self.assist = {j: 0.0 for j in info.joints}
@@ -198,8 +203,14 @@ class SessionRunner:
             self._last_target = np.array(instruction.target, dtype=float)
             self._send("set_setpoint", instruction.target, instruction.velocity)
         if self.simulated_patient and instruction.cue_target is not None:
-            # `relaxed` only when asked: the device protocol's cue has no such field yet,
-            # so only in-process simulated devices take it (sessions/assessments/)
+            if instruction.cue_relaxed and not self._can_relax:
+                # a passive test whose simulated patient keeps pushing would record
+                # their effort as their tissue: it ends here, incomplete, saying why
+                self.protocol.give_up("this device cannot tell its simulated patient to "
+                                      "relax (the device protocol's patient cue has no such "
+                                      "field yet), so a passive motion would not be passive")
+                self._record_protocol_events()
+                return
             relaxed = (True,) if instruction.cue_relaxed else ()
             self._send("set_patient_cue", instruction.cue_target, instruction.cue_velocity,
                        instruction.cue_push, self.protocol.completed, *relaxed)

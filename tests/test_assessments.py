@@ -210,3 +210,42 @@ def test_assessments_are_stored_and_shown_apart_from_training(tmp_path):
     training, assessments = text.split("\n\n")
     assert "elbow_assist" in training and "passive_stiffness" not in training
     assert "1 assessments" in assessments and "passive_stiffness_elbow" in assessments
+
+
+class _CueWithoutRelax:
+    """A device whose patient cue has no relax field (as over the device protocol today)."""
+
+    def __init__(self, device):
+        self._device = device
+
+    def __getattr__(self, name):
+        return getattr(self._device, name)
+
+    def set_patient_cue(self, target, velocity=None, push=None, completed=None):
+        return self._device.set_patient_cue(target, velocity, push, completed)
+
+
+def test_a_passive_test_on_a_device_that_cannot_relax_its_patient_ends_incomplete(conn):
+    """Its patient would keep following the motion with their own muscles: no result is
+    claimed for their tissue, and the record says why."""
+    from sessions.headless import simulated_device_for
+    from sessions.protocols import protocol_class
+    from sessions.runner import SessionInfo, SessionRunner, model_parameters, profile_dict
+
+    dev = simulated_device_for(conn, "elbow", "ASSESS-1", 3, wearer=TISSUE)
+    link = _CueWithoutRelax(dev)
+    protocol = protocol_class("passive_stiffness")("elbow", dev.joints, {"stretches": 1},
+                                                   dev.range_of_motion)
+    info = SessionInfo(kind="elbow", joints=dev.joints, channels=dev.channels,
+                       device_id="sim-elbow", simulated=True, control_rate_hz=1000.0,
+                       model_parameters=model_parameters(dev.parameters),
+                       patient_profile=profile_dict(dev.profile))
+    runner = SessionRunner(conn, link, info, protocol, "ASSESS-1", 3, simulated_patient=True)
+    runner.begin()
+    while not protocol.done and runner.tick < 20000:
+        runner.on_batch(dev.step_batch())
+    session = runner.finish()
+    dev.close()
+    assert session.status == "incomplete"
+    assert "cannot tell its simulated patient to relax" in session.outcome_reason
+    assert "passive_stiffness_elbow" not in results(conn, session.id)
