@@ -47,10 +47,10 @@ def timing_block() -> str:
          "`device-check` fails a device whose watchdog fires sooner)"),
         ("lost device", f"{LOST_TIMEOUT_S * 1000:g} ms",
          "the server declares a device lost when no state batch arrived for this long "
-         "while its token stays alive (§1)"),
+         "while its token stays alive and the server itself was running (§1, §5.3)"),
         ("command interval", f"{interval_ms:g} ms",
          f"during a session the server sends a SETPOINT for every {PROTOCOL_EVERY} samples "
-         "it receives (at 1 kHz; §5.3)"),
+         "it receives (at 1 kHz), or one for several batches while it catches up (§5.3)"),
         ("ack timeout", f"{DEFAULT_ACK_TIMEOUT_S * 1000:g} ms",
          "a command without an ack after this long is reported to the operator (§5.2)"),
         ("info query", f"{INFO_ATTEMPTS} × {DEFAULT_INFO_TIMEOUT_S * 1000:g} ms",

@@ -43,7 +43,13 @@ from server.protocol import (
     parse_alive_key,
     state_key,
 )
-from server.receiver import LOST_TIMEOUT_S, ReceiverEvent, ReceiverStats, StateReceiver
+from server.receiver import (
+    LOST_TIMEOUT_S,
+    ReceiverEvent,
+    ReceiverStats,
+    ServerStalls,
+    StateReceiver,
+)
 from server.transport import Handle, Transport, fetch_device_info
 from sessions.device_interface import Ack, RunState
 
@@ -345,6 +351,8 @@ class DeviceDirectory:
         self._worker = threading.Thread(target=self._run_worker, name="directory", daemon=True)
         self._worker.start()
         self._timer: threading.Thread | None = None
+        # without the timer, whoever calls check() answers for its own lateness
+        self._stalls = None if check_period_s is None else ServerStalls(check_period_s)
         if check_period_s is not None:
             self._timer = threading.Thread(target=self._run_timer, args=(check_period_s,),
                                            name="directory-check", daemon=True)
@@ -457,9 +465,10 @@ class DeviceDirectory:
                 log.exception("directory: handling %s failed", item[:2])
 
     def _run_timer(self, period_s: float) -> None:
+        assert self._stalls is not None
         while not self._closed.wait(period_s):
             try:
-                self.check()
+                self.check(self._stalls.woke())
             except Exception:
                 log.exception("directory: check failed")
 
@@ -490,7 +499,8 @@ class DeviceDirectory:
         entry = _Entry(info, remote, None)  # type: ignore[arg-type]
         entry.receiver = StateReceiver(
             device_id, lambda batch: self._on_batch(device_id, entry, batch),
-            on_event=self._on_receiver_event, timeout_s=self.timeout_s)
+            on_event=self._on_receiver_event, timeout_s=self.timeout_s,
+            stalled=self._stalled)
         def on_state(_key: str, payload: bytes) -> None:
             entry.last_rx = now = time.monotonic()
             entry.receiver.feed_payload(payload, now)
@@ -541,6 +551,9 @@ class DeviceDirectory:
                 entry = self._entries.get(ev.device_id)
             if entry is not None:
                 self._changed(ev.device_id, entry, lost=ev.kind == "lost")
+
+    def _stalled(self) -> float:
+        return 0.0 if self._stalls is None else self._stalls.total()
 
     def _ack_timeout(self, device_id: str, cmd: Command) -> None:
         self._emit(DirectoryEvent(

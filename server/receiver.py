@@ -74,6 +74,11 @@ class StateReceiver:
 
     Thread-safe: Zenoh delivers on its own thread while `check` runs on a timer thread.
     `sink` and `on_event` are called with the receiver's lock held, in stream order.
+
+    `stalled()`: seconds this server is known not to have run so far (its checks woke
+    late; ServerStalls). Silence is counted only while the server ran: what a device sent
+    while this process waited for the CPU is still on its way, and a late server must not
+    take a device for lost.
     """
 
     def __init__(
@@ -85,6 +90,7 @@ class StateReceiver:
         timeout_s: float = LOST_TIMEOUT_S,
         now: float | None = None,
         clock: Callable[[], float] = time.monotonic,
+        stalled: Callable[[], float] = lambda: 0.0,
     ) -> None:
         if timeout_s <= 0:
             raise ValueError("timeout_s must be positive")
@@ -94,12 +100,14 @@ class StateReceiver:
         self._sink = sink
         self._on_event = on_event
         self._clock = clock
+        self._stalled = stalled
         self._lock = threading.Lock()
         self._next_seq: int | None = None
         self._gaps: deque[tuple[int, int]] = deque(maxlen=_GAP_MEMORY)
         self._incident: _Incident | None = None
         # A device that never sends anything is as silent as one that stopped.
         self._last_rx = clock() if now is None else now
+        self._stalled_at_rx = stalled()
         self._lost = False
 
     @property
@@ -130,6 +138,7 @@ class StateReceiver:
             events: list[ReceiverEvent] = []
             self.stats.batches += 1
             self._last_rx = now
+            self._stalled_at_rx = self._stalled()
             if self._lost:
                 self._lost = False
                 events.append(
@@ -234,15 +243,17 @@ class StateReceiver:
         """Returns a 'lost' event once when no state arrived for `timeout_s`; else None."""
         now = self._clock() if now is None else now
         with self._lock:
-            silent = now - self._last_rx
+            stalled = self._stalled() - self._stalled_at_rx
+            silent = now - self._last_rx - stalled
             if self._lost or silent < self.timeout_s:
                 return None
             self._lost = True
             self.stats.lost += 1
+            own = f"; this server itself stalled {stalled * 1000:.0f} ms more" if stalled else ""
             event = ReceiverEvent(
                 "lost", self.device_id,
-                f"no state for {silent * 1000:.0f} ms (timeout {self.timeout_s * 1000:.0f} ms)",
-                now, self._next_seq, None, 0,
+                f"no state for {silent * 1000:.0f} ms (timeout {self.timeout_s * 1000:.0f} ms"
+                f"{own})", now, self._next_seq, None, 0,
             )
             self._emit(event)
             return event
@@ -254,3 +265,29 @@ class StateReceiver:
             log.info("%s: %s", event.device_id, event.message)
         if self._on_event is not None:
             self._on_event(event)
+
+
+class ServerStalls:
+    """How long this server did not run, from the lateness of a periodic wake-up: a
+    check due every `period_s` that comes later than that was kept waiting (a loaded
+    machine), and so was the reception of state meanwhile."""
+
+    def __init__(self, period_s: float, clock: Callable[[], float] = time.monotonic) -> None:
+        self.period_s = period_s
+        self._clock = clock
+        self._last = clock()
+        self._stalled_s = 0.0
+        self._lock = threading.Lock()
+
+    def woke(self) -> float:
+        """Called at each periodic wake-up; the time now on `clock`."""
+        now = self._clock()
+        with self._lock:
+            self._stalled_s += max(0.0, now - self._last - self.period_s)
+            self._last = now
+        return now
+
+    def total(self) -> float:
+        """Seconds of stall so far."""
+        with self._lock:
+            return self._stalled_s

@@ -54,6 +54,7 @@ from server.session_queue import (
     RecordEstop,
     RecordSetting,
     Samples,
+    SamplesWaiting,
     SessionQueue,
 )
 from sessions import store
@@ -71,6 +72,9 @@ log = logging.getLogger(__name__)
 ACTION_TIMEOUT_S = 5.0
 START_TIMEOUT_S = 30.0  # preparing a simulated device may restart its process
 MOTION_COMMANDS = ("set_setpoint", "set_patient_cue", "set_mode")
+# Superseded by the next protocol step's: when the session thread takes several batches at
+# once, only the last step's are sent (the command log records what was sent).
+LATEST_ONLY = ("set_setpoint", "set_patient_cue")
 
 
 class SessionLink:
@@ -143,17 +147,46 @@ class SessionLink:
 
 
 class LiveRunner(SessionRunner):
-    """SessionRunner that sends no motion commands (setpoints, cues, modes) from the moment
-    the console sends its emergency stop: the runner stops the protocol only when the
-    device reports the stop, a batch later over the wire, and a held device refuses motion
-    commands meanwhile. Checked at each command, so at most one can be on its way."""
+    """SessionRunner for a device across the network.
+
+    - It sends no motion commands (setpoints, cues, modes) from the moment the console
+      sends its emergency stop: the runner stops the protocol only when the device reports
+      the stop, a batch later over the wire, and a held device refuses motion commands
+      meanwhile. Checked at each command, so at most one can be on its way.
+    - While `deferring` (the session thread records several batches that waited for it),
+      setpoints and cues wait for `flush_deferred`, and only the latest of each goes out.
+      Each command waits for its ack, so one per batch would keep a thread that fell
+      behind (a loaded machine, a slow commit) behind for good, and the device's watchdog
+      would hold for want of commands that are on their way; catching up this way, the
+      command interval stretches for a while instead.
+    """
 
     holding = False
+    deferring = False
+
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        super().__init__(*args, **kwargs)
+        self._deferred: dict[str, tuple[Any, ...]] = {}
 
     def _send(self, command: str, *args: Any) -> Ack:
+        if self.deferring and command in LATEST_ONLY and not self.holding:
+            self._deferred[command] = args
+            return Ack(True, self.tick, f"{command} waits for the latest protocol step")
+        self.flush_deferred()  # whatever waited goes first, in the order it was asked
+        return self._send_now(command, args)
+
+    def _send_now(self, command: str, args: tuple[Any, ...]) -> Ack:
         if self.holding and command in MOTION_COMMANDS:
             return Ack(False, self.tick, f"{command} not sent: the device holds")
         return super()._send(command, *args)
+
+    def flush_deferred(self) -> None:
+        """Send the latest deferred setpoint and cue (setpoint first, as asked)."""
+        deferred, self._deferred = self._deferred, {}
+        if self.finished:
+            return
+        for command, args in deferred.items():
+            self._send_now(command, args)
 
 
 @dataclass
@@ -205,6 +238,9 @@ class SessionManager:
         self._views: dict[str, SessionView] = {}  # device id → last view of its session
         self._outcomes: dict[str, str] = {}  # device id → its last session's outcome reason
         self._lost: set[str] = set()  # devices whose state batches stopped coming
+        # device id → its Samples not yet taken by the session thread (one SamplesWaiting
+        # in the queue while it is not empty)
+        self._inbox: dict[str, list[Samples]] = {}
         self.signal_loss_limit_s = SIGNAL_LOSS_LIMIT_S
         self._queue = SessionQueue()
         self._pending: dict[tuple[str, str, str], _Pending] = {}
@@ -387,7 +423,12 @@ class SessionManager:
         if device_id in self._live:
             if seqs is None:
                 seqs = np.arange(first_seq, first_seq + len(rows), dtype=np.int64)
-            self._queue.put(Samples(device_id, generation, seqs, rows.copy()))
+            with self._lock:
+                inbox = self._inbox.setdefault(device_id, [])
+                inbox.append(Samples(device_id, generation, seqs, rows.copy()))
+                first = len(inbox) == 1
+            if first:
+                self._queue.put(SamplesWaiting(device_id))
 
     def _flag_events(self, device_id: str, generation: int, first_seq: int,
                      previous: np.ndarray | None, rows: np.ndarray) -> None:
@@ -657,8 +698,10 @@ class SessionManager:
 
     def _handle(self, conn: sqlite3.Connection, message: Message) -> None:
         match message:
-            case Samples(device_id, generation, seqs, rows):
-                self._feed_runner(device_id, generation, seqs, rows)
+            case SamplesWaiting(device_id):
+                with self._lock:
+                    batches = self._inbox.pop(device_id, [])
+                self._feed_batches(device_id, batches)
             case Call(fn, future):
                 try:
                     future.set_result(fn(conn))
@@ -706,6 +749,21 @@ class SessionManager:
             live.events = [e for e in live.events if e[0] > runner.tick]
             for tick, event in due:
                 runner.device_event(tick, event)
+
+    def _feed_batches(self, device_id: str, batches: list[Samples]) -> None:
+        """Every batch that waited, in order; commands for the last protocol step only."""
+        live = self._live.get(device_id)
+        if live is None:
+            return
+        live.runner.deferring = True
+        try:
+            for batch in batches:
+                self._feed_runner(device_id, batch.generation, batch.seqs, batch.rows)
+                if self._live.get(device_id) is not live:
+                    return  # it ended
+        finally:
+            live.runner.deferring = False
+            live.runner.flush_deferred()
 
     def _feed_runner(self, device_id: str, generation: int, seqs: np.ndarray,
                      rows: np.ndarray) -> None:

@@ -75,7 +75,6 @@ class DeviceEvent:
 class Samples:
     """Channel rows of a device for its session's runner, with their sample seqs."""
 
-    priority: ClassVar[Priority] = Priority.SAMPLES
     device_id: str
     generation: int
     seqs: np.ndarray
@@ -83,11 +82,20 @@ class Samples:
 
 
 @dataclass(frozen=True)
+class SamplesWaiting:
+    """A device's inbox of Samples has something in it: the session thread takes all of
+    it at once (one token per inbox, however many batches arrive meanwhile)."""
+
+    priority: ClassVar[Priority] = Priority.SAMPLES
+    device_id: str
+
+
+@dataclass(frozen=True)
 class Quit:
     priority: ClassVar[Priority] = Priority.QUIT
 
 
-Message = Call | RecordSetting | RecordEstop | DeviceEvent | Samples | Quit
+Message = Call | RecordSetting | RecordEstop | DeviceEvent | SamplesWaiting | Quit
 
 
 class SessionQueue:

@@ -70,7 +70,8 @@ def test_ctrl_c_stops_the_live_session_and_the_exit_code_says_so(spawn, tmp_path
         wait_until(lambda: any("phase sweep" in line for line in lines), 30,
                    "the first repetition")
         proc.send_signal(signal.SIGINT)
-        stdout, _ = proc.communicate(timeout=30)
+        proc.wait(timeout=30)  # stderr is the reader's alone (communicate would race it)
+        stdout = proc.stdout.read()  # type: ignore[union-attr]
     finally:
         if proc.poll() is None:
             proc.kill()

@@ -8,6 +8,10 @@ over Zenoh (the real path). The tests run in file order on one server and one se
     → a second page shows the same state; the e-stop halts the joint within 100 ms
     → the history lists the session, with its trend; names only when asked; CSV export
 
+A stall of the loaded machine beyond the device's watchdog time holds the session for real
+("held: no data" on the page); the tests resume it there as a therapist would
+(`resume_holds`) and leave held samples out of what they measure.
+
 Timings are measured on the device's clock from the stored telemetry (1 kHz), not on the
 test's wall clock. Needs /usr/bin/chromium (apt-get install chromium).
 """
@@ -29,6 +33,7 @@ import pytest
 
 from sessions import store
 from sessions.device_interface import SafetyFlag
+from sessions.lifecycle import held_mask
 from sessions.telemetry import Telemetry, read_telemetry
 from tests import support
 
@@ -64,6 +69,7 @@ class Console:
                  context: object) -> None:
         self.proc, self.url, self.db, self.page, self.context = proc, url, db, page, context
         self.session_id: int | None = None
+        self.resumed_at = 0.0  # when the test last pressed Resume (monotonic s)
 
     def read(self, fn: Callable[..., object]) -> object:
         conn = store.open_store(self.db, recover=False)
@@ -156,20 +162,51 @@ def drag_range_thumb(page: object, label: str, thumb: int, value: float, lo: flo
     page.mouse.up()  # type: ignore[attr-defined]
 
 
-def window_mean(telemetry: Telemetry, channel: str, start: int, stop: int) -> float:
-    keep = (telemetry.ticks > start) & (telemetry.ticks <= stop)
+def resume_holds(console: Console) -> None:
+    """What a therapist does when the page announces a hold for want of data ('held: no
+    data', with a Resume button): a stall of this loaded machine beyond the device's
+    watchdog time makes the device hold for real. Resume, at most once a second (the
+    server refuses it until the data flow again, and says so). The hold, its release
+    and who released it stay in the session's record."""
+    page = console.page
+    if "held: no data" not in status_text(page):
+        return
+    button = page.get_by_role("button", name="Resume")
+    if button.is_visible() and time.monotonic() - console.resumed_at > 1.0:
+        console.resumed_at = time.monotonic()
+        button.click()
+        MEASURED["holds_resumed_on_the_page"] = MEASURED.get("holds_resumed_on_the_page",
+                                                             0) + 1
+
+
+def progressing(console: Console, condition: Callable[[], object]) -> Callable[[], object]:
+    """`condition`, for waiting on the session's progress: holds are resumed meanwhile."""
+    def check() -> object:
+        resume_holds(console)
+        return condition()
+    return check
+
+
+def unheld(console: Console, telemetry: Telemetry) -> np.ndarray:
+    """Which samples were recorded while the session was not held (from its events)."""
+    events = console.read(lambda c: store.list_events(c, console.session_id))
+    return ~held_mask(events, int(telemetry.ticks[-1]) + 1)[telemetry.ticks]  # type: ignore
+
+
+def window_mean(telemetry: Telemetry, active: np.ndarray, channel: str, start: int,
+                stop: int) -> float:
+    """The mean over the samples in (start, stop] the session was not held for."""
+    keep = (telemetry.ticks > start) & (telemetry.ticks <= stop) & active
     return float(telemetry.channels[channel][keep].mean())
 
 
+def active_ticks_after(console: Console, tick: int) -> int:
+    """Samples recorded after `tick` while the session was not held."""
+    telemetry = console.telemetry()
+    return int((unheld(console, telemetry) & (telemetry.ticks > tick)).sum())
+
+
 # --------------------------------------------------------------------------- the tests
-
-
-SESSION_PROGRESS_UNRELIABLE = pytest.mark.xfail(
-    strict=False,
-    reason="known defect, not a pass: since the one-lifecycle change the shared console session "
-    "sometimes stops progressing in these browser tests (a sweep or rest never comes; seen at "
-    "load 1.5-10, not on every run). They still run and report XPASS when they pass; see the "
-    "closing note of the round and issue 11.")
 
 
 def test_page_loads_and_the_twin_is_drawn(console):
@@ -221,14 +258,14 @@ def test_create_patient_and_start_a_session_records_it(console):
     assert parameters["reps"].value == 30 and parameters["period_s"].unit == "s"
     # the device is opaque, never the patient: no patient data in its id (the Zenoh keys)
     assert CODE not in sessions[0].device_id and sessions[0].device_id.startswith("el-")
-    wait_until(lambda: len(console.telemetry()) >= 2000, 15, "2 s of stored telemetry")
+    wait_until(progressing(console, lambda: active_ticks_after(console, 0) >= 2000), 15,
+               "2 s of stored telemetry")
     telemetry = console.telemetry()
     assert np.all(np.diff(telemetry.ticks) == 1)
-    angle = telemetry.channels["elbow_angle"]
+    angle = telemetry.channels["elbow_angle"][unheld(console, telemetry)]
     assert np.ptp(angle) > 10 * DEG  # the forearm moves
 
 
-@SESSION_PROGRESS_UNRELIABLE
 def test_moving_the_assist_slider_changes_the_effort_share(console):
     page = console.page
     page.get_by_role("tab", name="Assist & range").click()
@@ -243,20 +280,23 @@ def test_moving_the_assist_slider_changes_the_effort_share(console):
                         "the change in the log")
     assert (change.old_value, change.new_value) == (0.5, 1.0)
     assert change.changed_by.startswith("console browser")
-    wait_until(lambda: console.telemetry().ticks[-1] > change.tick + 2500, 15,
-               "2.5 s of telemetry after the change")
+    wait_until(progressing(console, lambda: active_ticks_after(console, change.tick + 500)
+                           >= 2000), 15, "2.5 s of telemetry after the change")
     telemetry = console.telemetry()
-    before = window_mean(telemetry, "elbow_effort_share", change.tick - 1500, change.tick)
-    after = window_mean(telemetry, "elbow_effort_share", change.tick + 500, change.tick + 2500)
+    active = unheld(console, telemetry)
+    before = window_mean(telemetry, active, "elbow_effort_share", change.tick - 1500,
+                         change.tick)
+    after = window_mean(telemetry, active, "elbow_effort_share", change.tick + 500,
+                        int(telemetry.ticks[-1]))
     MEASURED["effort_share_at_kg_50"] = before
     MEASURED["effort_share_at_kg_100"] = after
     assert after < before - 0.1, (before, after)
 
 
-@SESSION_PROGRESS_UNRELIABLE
 def test_narrowing_the_range_stops_the_joint_at_the_new_limit(console):
     page = console.page
-    wait_until(lambda: "phase rest" in status_text(page), 12, "the rest between sweeps")
+    wait_until(progressing(console, lambda: "phase rest" in status_text(page)), 12,
+               "the rest between sweeps")
     drag_range_thumb(page, "Range elbow (°)", thumb=1, value=70, lo=0, hi=150)
     # a drag sends the values it passes through; each is applied and logged, the last stays
     def last_change() -> store.ParameterChange | None:
@@ -268,12 +308,12 @@ def test_narrowing_the_range_stops_the_joint_at_the_new_limit(console):
     MEASURED["range_changes_logged_for_one_drag"] = len(
         [c for c in console.changes() if c.name == "range_of_motion.elbow.high"])
     assert 60 * DEG < new_high < 80 * DEG, math.degrees(new_high)
-    wait_until(lambda: console.telemetry().ticks[-1] > change.tick + 5000, 15,
-               "a whole sweep at the new range")
+    wait_until(progressing(console, lambda: active_ticks_after(console, change.tick + 300)
+                           >= 5000), 15, "a whole sweep at the new range")
     telemetry = console.telemetry()
     ticks, angle = telemetry.ticks, telemetry.channels["elbow_angle"]
     earlier = angle[ticks <= change.tick].max()
-    later = angle[(ticks > change.tick + 300) & (ticks <= change.tick + 5000)].max()
+    later = angle[(ticks > change.tick + 300) & unheld(console, telemetry)].max()
     MEASURED["range_high_deg"] = math.degrees(new_high)
     MEASURED["max_angle_before_deg"] = math.degrees(earlier)
     MEASURED["max_angle_after_deg"] = math.degrees(later)
@@ -284,7 +324,6 @@ def test_narrowing_the_range_stops_the_joint_at_the_new_limit(console):
     assert "safe_stop" not in events
 
 
-@SESSION_PROGRESS_UNRELIABLE
 def test_two_pages_agree_and_the_emergency_stop_halts_within_100_ms(console):
     page = console.page
     other = console.context.new_page()
@@ -310,7 +349,8 @@ def test_two_pages_agree_and_the_emergency_stop_halts_within_100_ms(console):
                                                             kind="repetition_start")))
 
     seen = repetitions()
-    wait_until(lambda: repetitions() > seen, 8, "the next repetition to start")
+    wait_until(progressing(console, lambda: repetitions() > seen), 8,
+               "the next repetition to start")
     time.sleep(0.9)
     # when the browser dispatches the click (Playwright first waits for the button to be
     # stable, which on a loaded software-rendered page takes frames)
@@ -364,12 +404,23 @@ def test_two_pages_agree_and_the_emergency_stop_halts_within_100_ms(console):
     other.get_by_role("button", name="Clear emergency stop").click()
     wait_until(lambda: "emergency stop" not in status_text(page).split("\n")[0], 10,
                "the first page to show the device released")
-    events = console.read(lambda c: [e.kind for e in store.list_events(c, console.session_id)])
-    assert {"estop", "stopped", "finished"} <= set(events)
+    events = console.read(lambda c: store.list_events(c, console.session_id))
+    assert {"estop", "stopped", "finished"} <= {e.kind for e in events}
+    # nothing held unannounced: every hold for want of data was shown on the page and
+    # resumed there (resume_holds), and the record says so
+    in_force = None  # the hold in force when the e-stop came
+    for e in events:
+        if e.kind == "held" and e.details["cause"] == "estop":
+            break
+        in_force = e.details["cause"] if e.kind == "held" else (
+            None if e.kind == "released" else in_force)
+    assert in_force is None, [(e.kind, e.tick, e.message) for e in events]
+    released = [e for e in events if e.kind == "released"]
+    MEASURED["holds_released"] = len(released)
+    assert all(e.details["by"].startswith("console browser") for e in released)
     other.close()
 
 
-@SESSION_PROGRESS_UNRELIABLE
 def test_history_shows_the_session_with_its_trend_and_exports_csv(console):
     page = console.page
     assert "Test Person" not in page.content()  # names stay hidden ...
