@@ -72,8 +72,8 @@ log = logging.getLogger(__name__)
 ACTION_TIMEOUT_S = 5.0
 START_TIMEOUT_S = 30.0  # preparing a simulated device may restart its process
 MOTION_COMMANDS = ("set_setpoint", "set_patient_cue", "set_mode")
-# Superseded by the next protocol step's: when the session thread takes several batches at
-# once, only the last step's are sent (the command log records what was sent).
+# Superseded by the next protocol step's: while one is on its way, only the latest of a
+# kind follows it (the command log records what was sent and when the device applied it).
 LATEST_ONLY = ("set_setpoint", "set_patient_cue")
 
 
@@ -146,6 +146,68 @@ class SessionLink:
         return self._session_tick(ack)
 
 
+class _Sender:
+    """Sends a session's setpoints and cues on a thread of its own, the latest of each:
+    a device applies a command at the start of its next state batch and only then acks
+    it, so waiting for each ack in the session thread (a setpoint and a cue per 10 ms
+    protocol step) kept it recording half as fast as the device sent, further behind each
+    second, and an ack that did not come held it for the whole ack timeout, the device's
+    watchdog time. While one command waits for its ack, newer ones replace older ones of
+    the same kind. The acks come back through `results()`, for the session thread to log."""
+
+    def __init__(self, link: DeviceLink, holding: Callable[[], bool], name: str) -> None:
+        self._link = link
+        self._holding = holding
+        self._cond = threading.Condition()
+        self._latest: dict[str, tuple[Any, ...]] = {}
+        # what was sent and its ack; None: not sent, the device holds (no refusal of its)
+        self._done: list[tuple[str, tuple[Any, ...], Ack | None]] = []
+        self._busy = False
+        self._closed = False
+        threading.Thread(target=self._run, name=name, daemon=True).start()
+
+    def put(self, command: str, args: tuple[Any, ...]) -> None:
+        with self._cond:
+            self._latest[command] = args
+            self._cond.notify_all()
+
+    def idle(self) -> None:
+        """Wait until what was put has been sent and answered (each send is bounded by
+        the link's ack timeout): a command sent next comes after it, in order."""
+        with self._cond:
+            self._cond.wait_for(lambda: self._closed or not (self._latest or self._busy))
+
+    def results(self) -> list[tuple[str, tuple[Any, ...], Ack | None]]:
+        with self._cond:
+            done, self._done = self._done, []
+        return done
+
+    def close(self) -> None:
+        with self._cond:
+            self._closed = True
+            self._cond.notify_all()
+
+    def _run(self) -> None:
+        while True:
+            with self._cond:
+                self._cond.wait_for(lambda: self._closed or self._latest)
+                if self._closed:
+                    return
+                command = next(iter(self._latest))
+                args = self._latest.pop(command)
+                self._busy = True
+            ack: Ack | None = None
+            if not self._holding():
+                try:
+                    ack = getattr(self._link, command)(*args)
+                except Exception as exc:  # the session thread records it as a refusal
+                    ack = Ack(False, -1, f"{command} not sent: {exc}")
+            with self._cond:
+                self._done.append((command, args, ack))
+                self._busy = False
+                self._cond.notify_all()
+
+
 class LiveRunner(SessionRunner):
     """SessionRunner for a device across the network.
 
@@ -153,40 +215,43 @@ class LiveRunner(SessionRunner):
       sends its emergency stop: the runner stops the protocol only when the device reports
       the stop, a batch later over the wire, and a held device refuses motion commands
       meanwhile. Checked at each command, so at most one can be on its way.
-    - While `deferring` (the session thread records several batches that waited for it),
-      setpoints and cues wait for `flush_deferred`, and only the latest of each goes out.
-      Each command waits for its ack, so one per batch would keep a thread that fell
-      behind (a loaded machine, a slow commit) behind for good, and the device's watchdog
-      would hold for want of commands that are on their way; catching up this way, the
-      command interval stretches for a while instead.
+    - Setpoints and cues go out through a _Sender, without waiting; every other command
+      waits until they are answered, so the device gets them in the order they were asked.
     """
 
     holding = False
-    deferring = False
 
     def __init__(self, *args: Any, **kwargs: Any) -> None:
         super().__init__(*args, **kwargs)
-        self._deferred: dict[str, tuple[Any, ...]] = {}
+        self._sender = _Sender(self.link, lambda: self.holding,
+                               f"setpoints-{self.info.device_id}")
 
     def _send(self, command: str, *args: Any) -> Ack:
-        if self.deferring and command in LATEST_ONLY and not self.holding:
-            self._deferred[command] = args
-            return Ack(True, self.tick, f"{command} waits for the latest protocol step")
-        self.flush_deferred()  # whatever waited goes first, in the order it was asked
-        return self._send_now(command, args)
-
-    def _send_now(self, command: str, args: tuple[Any, ...]) -> Ack:
+        if command in LATEST_ONLY and not self.holding:
+            self._sender.put(command, args)
+            self._log_sent()
+            return Ack(True, self.tick, f"{command} on its way")
+        self._sender.idle()
+        self._log_sent()
         if self.holding and command in MOTION_COMMANDS:
             return Ack(False, self.tick, f"{command} not sent: the device holds")
         return super()._send(command, *args)
 
-    def flush_deferred(self) -> None:
-        """Send the latest deferred setpoint and cue (setpoint first, as asked)."""
-        deferred, self._deferred = self._deferred, {}
-        if self.finished:
-            return
-        for command, args in deferred.items():
-            self._send_now(command, args)
+    def _log_sent(self) -> None:
+        """Log the setpoints and cues the device answered since the last call."""
+        for command, args, ack in self._sender.results():
+            if ack is not None:
+                self._log(command, args, ack)
+
+    def finish(self, outcome: Outcome | None = None, stopped_by: str = "") -> store.Session:
+        try:
+            return super().finish(outcome, stopped_by)
+        finally:
+            self._sender.close()
+
+    def abort(self, why: str) -> store.Session:
+        self._sender.close()
+        return super().abort(why)
 
 
 @dataclass
@@ -203,7 +268,8 @@ class _Live:
     settle: int = 0  # samples still to record once the protocol is done
     # Device events waiting for the sample they belong to: the runner records an event at
     # its own tick, so it must hear of it when it has recorded just the samples before it.
-    events: list[tuple[int, SafetyEvent]] = field(default_factory=list)
+    # (tick, event, whether the console's e-stop was on its way when the event came)
+    events: list[tuple[int, SafetyEvent, bool]] = field(default_factory=list)
 
 
 @dataclass
@@ -721,49 +787,52 @@ class SessionManager:
                 self._record_estop(device_id, ack, source)
 
     def _on_device_event(self, live: _Live, tick: int, event: SafetyEvent) -> None:
-        """Record a safety event (at its tick). After a safe stop or an e-stop the runner
-        stops the protocol and the session ends as stopped once its last motion is recorded;
-        the device stays held until the therapist clears it."""
+        """A safety event, recorded at its tick (once the samples before it are): the
+        session is held from there. After a safe stop or an e-stop the runner stops the
+        protocol and the session ends as stopped once its last motion is recorded; the
+        device stays held until the therapist clears it."""
         runner = live.runner
-        live.events.append((tick, event))
-        self._record_due_events(live)
+        # a holding device refuses motion: none is sent from now on
+        sent_by_console = runner.holding
         if event.kind in ("estop", "safe_stop"):
-            runner.hold(HoldCause(event.kind), event.message)
-            if not runner.holding and event.kind == "safe_stop":
-                runner.pause("the safe stop")  # a weaker hold: the safe stop's stays
             runner.holding = True
+        live.events.append((tick, event, sent_by_console))
+        self._record_due_events(live)
+
+    def _record_due_events(self, live: _Live) -> None:
+        runner = live.runner
+        due = [e for e in live.events if e[0] <= runner.tick]
+        if not due:
+            return
+        live.events = [e for e in live.events if e[0] > runner.tick]
+        for tick, event, sent_by_console in due:
+            runner.device_event(tick, event)  # records it and holds the session
+            self._react(live, event, sent_by_console)
+
+    def _react(self, live: _Live, event: SafetyEvent, sent_by_console: bool) -> None:
+        runner = live.runner
+        if event.kind in ("estop", "safe_stop"):
+            if not sent_by_console and event.kind == "safe_stop":
+                runner.pause("the safe stop")  # a weaker hold: the safe stop's stays
             live.state = (SessionState.EMERGENCY_STOP if event.kind == "estop"
                           else SessionState.SAFE_STOP)
-        elif event.kind == "watchdog" and not runner.protocol.done:
-            if runner.hold(HoldCause.WATCHDOG, event.message):
-                self._hold_for_signal_loss(live)
+        elif event.kind == "watchdog" and live.state is not SessionState.NO_DATA:
+            hold = runner.lifecycle.hold
+            if hold is None or hold.cause is not HoldCause.WATCHDOG:
+                return  # the protocol is over, or a stronger hold is in force
+            self._hold_for_signal_loss(live)
         else:
             return
         self._update_view(live)
         self._changed()
 
-    def _record_due_events(self, live: _Live) -> None:
-        runner = live.runner
-        due = [e for e in live.events if e[0] <= runner.tick]
-        if due:
-            live.events = [e for e in live.events if e[0] > runner.tick]
-            for tick, event in due:
-                runner.device_event(tick, event)
-
     def _feed_batches(self, device_id: str, batches: list[Samples]) -> None:
-        """Every batch that waited, in order; commands for the last protocol step only."""
+        """Every batch that waited, in order."""
         live = self._live.get(device_id)
-        if live is None:
-            return
-        live.runner.deferring = True
-        try:
-            for batch in batches:
-                self._feed_runner(device_id, batch.generation, batch.seqs, batch.rows)
-                if self._live.get(device_id) is not live:
-                    return  # it ended
-        finally:
-            live.runner.deferring = False
-            live.runner.flush_deferred()
+        for batch in batches:
+            if live is None or self._live.get(device_id) is not live:
+                return  # it ended
+            self._feed_runner(device_id, batch.generation, batch.seqs, batch.rows)
 
     def _feed_runner(self, device_id: str, generation: int, seqs: np.ndarray,
                      rows: np.ndarray) -> None:

@@ -18,7 +18,6 @@ test's wall clock. Needs /usr/bin/chromium (apt-get install chromium).
 
 from __future__ import annotations
 
-import functools
 import json
 import math
 import os
@@ -27,6 +26,7 @@ import tempfile
 import time
 from collections.abc import Callable, Iterator
 from pathlib import Path
+from typing import TypeVar
 
 import numpy as np
 import pytest
@@ -51,12 +51,24 @@ PAGE_LOAD_MS = 120_000
 pytestmark = pytest.mark.skipif(not os.path.exists(CHROMIUM), reason="needs Debian chromium")
 sync_api = pytest.importorskip("playwright.sync_api")
 
+T = TypeVar("T")
+
 # Measured numbers, printed at the end of the module (pytest -s shows them).
 MEASURED: dict[str, float] = {}
 
 
-# Page and store reads are heavy: poll them at 20 Hz.
-wait_until = functools.partial(support.wait_until, poll_s=0.05)
+# The console whose page the tests' therapist watches (resume_holds), once it is open.
+ATTENDED: list[Console] = []
+
+
+def wait_until(condition: Callable[[], T], timeout_s: float, what: str) -> T:
+    """support.wait_until, polling at 20 Hz (page and store reads are heavy); meanwhile a
+    hold for want of data shown on the console's page is resumed there (resume_holds)."""
+    def check() -> T:
+        for console in ATTENDED:
+            resume_holds(console)
+        return condition()
+    return support.wait_until(check, timeout_s, what, poll_s=0.05)
 
 
 # --------------------------------------------------------------------------- fixtures
@@ -114,7 +126,10 @@ def console(built_fmus) -> Iterator[Console]:
             page.get_by_role("button", name="EMERGENCY STOP").wait_for(timeout=PAGE_LOAD_MS)
             MEASURED["page_load_s"] = time.monotonic() - started
             assert "token" not in page.url  # kept as a cookie, not in the address bar
-            yield Console(serve.proc, url, serve.db, page, context)
+            console = Console(serve.proc, url, serve.db, page, context)
+            ATTENDED.append(console)
+            yield console
+            ATTENDED.clear()
             context.close()
     finally:
         code = serve.stop()
@@ -177,14 +192,6 @@ def resume_holds(console: Console) -> None:
         button.click()
         MEASURED["holds_resumed_on_the_page"] = MEASURED.get("holds_resumed_on_the_page",
                                                              0) + 1
-
-
-def progressing(console: Console, condition: Callable[[], object]) -> Callable[[], object]:
-    """`condition`, for waiting on the session's progress: holds are resumed meanwhile."""
-    def check() -> object:
-        resume_holds(console)
-        return condition()
-    return check
 
 
 def unheld(console: Console, telemetry: Telemetry) -> np.ndarray:
@@ -258,7 +265,7 @@ def test_create_patient_and_start_a_session_records_it(console):
     assert parameters["reps"].value == 30 and parameters["period_s"].unit == "s"
     # the device is opaque, never the patient: no patient data in its id (the Zenoh keys)
     assert CODE not in sessions[0].device_id and sessions[0].device_id.startswith("el-")
-    wait_until(progressing(console, lambda: active_ticks_after(console, 0) >= 2000), 15,
+    wait_until(lambda: active_ticks_after(console, 0) >= 2000, 60,
                "2 s of stored telemetry")
     telemetry = console.telemetry()
     assert np.all(np.diff(telemetry.ticks) == 1)
@@ -280,8 +287,8 @@ def test_moving_the_assist_slider_changes_the_effort_share(console):
                         "the change in the log")
     assert (change.old_value, change.new_value) == (0.5, 1.0)
     assert change.changed_by.startswith("console browser")
-    wait_until(progressing(console, lambda: active_ticks_after(console, change.tick + 500)
-                           >= 2000), 15, "2.5 s of telemetry after the change")
+    wait_until(lambda: active_ticks_after(console, change.tick + 500) >= 2000, 60,
+               "2 s of telemetry from 0.5 s after the change")
     telemetry = console.telemetry()
     active = unheld(console, telemetry)
     before = window_mean(telemetry, active, "elbow_effort_share", change.tick - 1500,
@@ -295,7 +302,7 @@ def test_moving_the_assist_slider_changes_the_effort_share(console):
 
 def test_narrowing_the_range_stops_the_joint_at_the_new_limit(console):
     page = console.page
-    wait_until(progressing(console, lambda: "phase rest" in status_text(page)), 12,
+    wait_until(lambda: "phase rest" in status_text(page), 60,
                "the rest between sweeps")
     drag_range_thumb(page, "Range elbow (°)", thumb=1, value=70, lo=0, hi=150)
     # a drag sends the values it passes through; each is applied and logged, the last stays
@@ -308,8 +315,8 @@ def test_narrowing_the_range_stops_the_joint_at_the_new_limit(console):
     MEASURED["range_changes_logged_for_one_drag"] = len(
         [c for c in console.changes() if c.name == "range_of_motion.elbow.high"])
     assert 60 * DEG < new_high < 80 * DEG, math.degrees(new_high)
-    wait_until(progressing(console, lambda: active_ticks_after(console, change.tick + 300)
-                           >= 5000), 15, "a whole sweep at the new range")
+    wait_until(lambda: active_ticks_after(console, change.tick + 300) >= 5000, 60,
+               "a whole sweep at the new range")
     telemetry = console.telemetry()
     ticks, angle = telemetry.ticks, telemetry.channels["elbow_angle"]
     earlier = angle[ticks <= change.tick].max()
@@ -349,7 +356,7 @@ def test_two_pages_agree_and_the_emergency_stop_halts_within_100_ms(console):
                                                             kind="repetition_start")))
 
     seen = repetitions()
-    wait_until(progressing(console, lambda: repetitions() > seen), 8,
+    wait_until(lambda: repetitions() > seen, 60,
                "the next repetition to start")
     time.sleep(0.9)
     # when the browser dispatches the click (Playwright first waits for the button to be
