@@ -247,12 +247,13 @@ def test_create_patient_and_start_a_session_records_it(console):
     wait_until(lambda: page.get_by_role("combobox", name="Patient").input_value() == CODE, 5,
                "the new patient to be selected")
 
-    # the protocol's parameters on the page: enough repetitions to outlast these tests
+    # the protocol's parameters on the page: enough repetitions (5 s each) to outlast these
+    # tests on a loaded machine, whose page may take minutes over them
     page.get_by_role("tab", name="Protocol").click()
     assert page.get_by_role("combobox", name="Protocol").input_value() == "Elbow assist"
     reps = page.get_by_role("textbox", name="repetitions", exact=True)
-    reps.fill("30")
-    wait_until(lambda: reps.input_value() == "30", 5, "the repetitions to be set")
+    reps.fill("60")
+    wait_until(lambda: reps.input_value() == "60", 5, "the repetitions to be set")
     time.sleep(0.5)
     page.get_by_role("button", name="Start session").click()
     wait_until(lambda: "running" in status_text(page) and CODE in status_text(page), 30,
@@ -262,7 +263,7 @@ def test_create_patient_and_start_a_session_records_it(console):
     assert sessions[0].status == "running"
     console.session_id = sessions[0].id
     parameters = console.read(lambda c: store.get_protocol_parameters(c, console.session_id))
-    assert parameters["reps"].value == 30 and parameters["period_s"].unit == "s"
+    assert parameters["reps"].value == 60 and parameters["period_s"].unit == "s"
     # the device is opaque, never the patient: no patient data in its id (the Zenoh keys)
     assert CODE not in sessions[0].device_id and sessions[0].device_id.startswith("el-")
     wait_until(lambda: active_ticks_after(console, 0) >= 2000, 60,
@@ -367,7 +368,7 @@ def test_two_pages_agree_and_the_emergency_stop_halts_within_100_ms(console):
     page.get_by_role("button", name="EMERGENCY STOP").click()
     pressed_at = page.evaluate("window.exotwinPressedAt") / 1000.0
     notice = other.get_by_text("confirmed in").first
-    notice.wait_for(timeout=5_000)
+    notice.wait_for(timeout=30_000)  # a bound: the loaded page may take seconds
     MEASURED["estop_click_to_other_page_notice_s"] = time.monotonic() - clicked
     # the server's own measure: button callback to every device's ack
     server_ms = float(notice.inner_text().split("confirmed in ")[1].split(" ms")[0])

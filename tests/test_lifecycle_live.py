@@ -1,10 +1,12 @@
 """The session lifecycle on real Zenoh device processes (`exotwin device --sim KIND`):
 silence mid-session (the process stopped with SIGSTOP), resumed by the therapist or
-ended after the stated time; one e-stop for three devices, each cleared on its own."""
+ended after the stated time; a sit-to-stand its patient cannot do; one e-stop for three
+devices, each cleared on its own."""
 
 from __future__ import annotations
 
 import os
+import re
 import signal
 from collections.abc import Callable, Iterator
 
@@ -16,6 +18,7 @@ from server.session_manager import SessionManager
 from server.transport import ZenohTransport, free_tcp_port, tcp_endpoint, zenoh_config
 from sessions import store
 from sessions.lifecycle import held_mask
+from sessions.metrics import plausible_human_torque_nm
 from sessions.telemetry import read_telemetry
 from tests.support import Child, wait_until
 
@@ -33,10 +36,10 @@ def live(tmp_path, built_fmus, spawn) -> Iterator[tuple[SessionManager, Callable
     bridge = DirectoryBridge(manager)
     bridge.open(transport)
 
-    def device(kind: str, device_id: str) -> Child:
+    def device(kind: str, device_id: str, *options: str) -> Child:
         child = spawn("-m", "server.cli", "device", "--sim", kind, "--id", device_id,
                       "--zenoh-connect", endpoint, "--duration", "300",
-                      "--stop-on-stdin-eof")
+                      "--stop-on-stdin-eof", *options)
         wait_until(lambda: any(d.device_id == device_id for d in manager.devices()), 60,
                    f"{device_id} to be discovered")
         wait_until(lambda: manager.recent(device_id).written > 500, 30,
@@ -172,3 +175,38 @@ def test_one_estop_holds_three_devices_and_each_is_cleared_on_its_own(live):
     with m.reading() as conn:
         session = store.get_session(conn, view.session_id)
     assert (session.status, session.outcome_reason) == ("stopped", final.outcome_reason)
+
+
+def test_a_stalled_sit_to_stand_on_a_device_process_is_incomplete_with_its_values(live):
+    """A patient without the strength to rise (the device process's simulated patient,
+    --strength 0): the session ends incomplete, saying where it stalled, with no negative
+    duration and no implausible torque among its results."""
+    m, device = live
+    device("sit_to_stand", "st-weak", "--strength", "0.0")
+    view = m.start_session("st-weak", "P-01", "sit_to_stand", {"reps": 2, "rest_s": 0.5},
+                           started_by="T")
+    final = _resume_until_ended(m, "st-weak")
+    assert final.state is SessionState.INCOMPLETE, final.outcome_reason
+    reason = final.outcome_reason
+    # the phase that stalled, the joint furthest off, its angle, the goal, the limit
+    assert re.fullmatch(r"(legs|hip|up) did not reach its posture within \d+\.\d s: the "
+                        r"(ankle|knee|hip) is at -?\d+\.\d°, \d+\.\d° from -?\d+\.\d° "
+                        r"\(tolerance 5\.0°\) \(phase \1, repetition 1; 0 of 2 "
+                        r"repetitions done\)", reason), reason
+    assert final.completed == 0
+    events = _events(m, view.session_id)
+    with m.reading() as conn:
+        session = store.get_session(conn, view.session_id)
+        metrics = {x.name: x.value for x in store.list_metrics(conn, view.session_id)
+                   if x.repetition is None}
+    assert (session.status, session.outcome_reason) == ("incomplete", reason)
+    assert metrics["repetitions"] == 0 and "stand_up_duration" not in metrics
+    assert all(v >= 0 for k, v in metrics.items() if k.endswith("_duration"))
+    for joint in ("hip", "knee", "ankle"):
+        peak = metrics.get(f"peak_human_torque_{joint}")
+        assert peak is None or peak <= plausible_human_torque_nm(joint, 70.0)
+    for e in events:
+        if e.kind == "implausible":
+            assert e.details["metric"] not in metrics  # flagged, never stored
+    assert not [e for e in events if e.kind == "repetition_end"]
+    assert (events[-1].kind, events[-1].message) == ("finished", f"session incomplete: {reason}")
