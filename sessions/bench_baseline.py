@@ -19,7 +19,8 @@ import tempfile
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
-# the parent of the commit that removed sessions/simulated/device.py (SimulatedDevice)
+# The last commit whose bench ran the Python loop; its loop (sessions/simulated/device.py,
+# the supervisor and the patient of sessions/) is the one removed in 10614dc, unchanged.
 BASELINE_COMMIT = "96d2a83e2f52d1578fc99aa781a88abc29fd2548"
 BASELINE_LABEL = "Python per-tick loop (baseline)"  # its row in that commit's bench
 
