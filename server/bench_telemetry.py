@@ -56,6 +56,7 @@ REPO = Path(__file__).resolve().parents[1]
 DEFAULT_KIND = "elbow"
 REAL_TIME_CRITERION = 1e-3  # < 0.1 % missed deadlines
 _SEQ = struct.Struct("<Q")
+TAIL_WAIT_S = 30.0  # after the devices stop, how long the last published samples may take
 
 
 # --------------------------------------------------------------------------- results
@@ -250,29 +251,32 @@ class _Server:
         arrivals = self.arrivals.get(device_id)
         return arrivals[-1][1] if arrivals else 0
 
-    def await_tail(self, published: dict[str, int], timeout_s: float = 30.0) -> None:
+    def await_tail(self, published: dict[str, int], timeout_s: float | None = None) -> None:
         """Until every device's last published sample arrived (what is still missing after
         `timeout_s` is lost): a loaded machine delivers the last batches late, and a
         sample still on its way is not a lost one."""
-        deadline = time.monotonic() + timeout_s
+        deadline = time.monotonic() + (TAIL_WAIT_S if timeout_s is None else timeout_s)
         while any(self.last_received(d) < seq for d, seq in published.items()):
             if time.monotonic() > deadline:
                 return
             time.sleep(0.01)
 
     def losses(self, device_id: str, last_published: int) -> dict[str, int]:
-        """Of the samples a device published from the server's first arrival on (earlier
-        ones went out before the server listened), how many never arrived: the seq gaps
-        at the receiver and a missing tail. Samples the device never published (it
-        stopped) were never due."""
+        """The samples a device published from the server's first arrival on (`expected`;
+        earlier ones went out before the server listened, and samples it never published
+        were never due); `lost`: the seq gaps at the receiver, samples missing between
+        ones that arrived; `tail_missing`: published after the last one that arrived and
+        not there when the wait for the tail ended (late behind a backlog, or lost: the
+        server cannot tell which)."""
         arrivals = self.arrivals.get(device_id, [])
         baseline = arrivals[0][0] if arrivals else 1
-        expected = max(0, last_published - baseline + 1)
+        last = self.last_received(device_id)
         received = self.received.get(device_id, 0)
-        return {"expected": expected, "received": received, "lost": expected - received,
+        return {"expected": max(0, last_published - baseline + 1), "received": received,
+                "lost": max(0, last - baseline + 1) - received if arrivals else 0,
                 "gaps": self.gaps.get(device_id, 0),
                 "missing_in_gaps": self.missing.get(device_id, 0),
-                "tail_missing": max(0, last_published - self.last_received(device_id))}
+                "tail_missing": max(0, last_published - last)}
 
     def close(self) -> None:
         self.directory.close()
@@ -380,12 +384,13 @@ class FleetResult:
     seconds: float
     n_devices: int
     missed_fraction: float  # worst device's share of late batches
-    lost: int
+    lost: int  # seq gaps at the receiver
     expected: int
     batch_age: Percentiles  # all devices' batches
     cpu_share_mean: float  # of one core, per device process
     cpu_share_max: float
     resyncs: int
+    tail_missing: int = 0  # published, not arrived when the wait for the tail ended
 
 
 def measure_fleet(n_devices: int = 20, seconds: float = 600.0, kind: str = DEFAULT_KIND
@@ -412,12 +417,13 @@ def measure_fleet(n_devices: int = 20, seconds: float = 600.0, kind: str = DEFAU
         server.close()
         go.unlink(missing_ok=True)
         os.rmdir(folder)
-    lost = expected = 0
+    lost = expected = tail = 0
     ages = []
     for device_id, doc in zip(ids, final, strict=True):
         counted = server.losses(device_id, published[device_id])
         expected += counted["expected"]
         lost += counted["lost"]
+        tail += counted["tail_missing"]
         arrivals = np.array(server.arrivals.get(device_id, []), dtype=float).reshape(-1, 3)
         # sample `seq` ends its period at t0 + seq·dt on the device's grid
         ages.append(arrivals[:, 2] - (doc["t0_monotonic"] + arrivals[:, 1] * 1e-3))
@@ -425,14 +431,17 @@ def measure_fleet(n_devices: int = 20, seconds: float = 600.0, kind: str = DEFAU
     shares = [d["cpu_share"] for d in stats]
     return FleetResult(seconds, n_devices, max(d["missed_fraction"] for d in stats), lost,
                        expected, Percentiles.of(np.concatenate(ages)),
-                       float(np.mean(shares)), max(shares), sum(d["resyncs"] for d in stats))
+                       float(np.mean(shares)), max(shares), sum(d["resyncs"] for d in stats),
+                       tail)
 
 
 def report_fleet(fleet: FleetResult, kind: str) -> list[str]:
     return [
         f"fleet, {fleet.n_devices} {kind} device processes for {fleet.seconds:g} s: worst "
         f"device missed {100 * fleet.missed_fraction:.3f} % of batch deadlines (target "
-        f"< 0.1 %), {fleet.lost} of {fleet.expected} samples lost, {fleet.resyncs} resyncs",
+        f"< 0.1 %), {fleet.lost} of {fleet.expected} published samples lost (seq gaps at "
+        f"the receiver), {fleet.tail_missing} not arrived {TAIL_WAIT_S:g} s after the end "
+        f"(the tail behind the server's backlog), {fleet.resyncs} resyncs",
         f"  batch age at the server (newest sample's period end → callback): "
         f"{_fmt(fleet.batch_age)} (target p99 < 5 ms)",
         f"  CPU per device process: mean {100 * fleet.cpu_share_mean:.1f} %, max "
@@ -537,7 +546,7 @@ def run(latency_s: float, loss_s: float, n_devices: int, capacity_s: float,
     out["loss"] = {"seconds": loss_s, "n_devices": n_devices, "lost": loss.lost,
                    "expected": loss.expected, "per_device": loss.per_device}
     say(f"loss, {n_devices} devices for {loss_s:g} s: {loss.lost} of {loss.expected} "
-        f"published samples never arrived [{load_average()}]")
+        f"published samples lost (seq gaps at the receiver) [{load_average()}]")
     for d in loss.per_device:
         say(f"  {d['device_id']}: {d['received']}/{d['expected']} received, {d['gaps']} gaps "
             f"({d['missing_in_gaps']} samples), tail missing {d['tail_missing']}, device "
