@@ -25,7 +25,9 @@ Whose API is whose:
   `http11.Request` — documented API.
 - ours: `bind_listener`, `start_gated_viser`, `gate_request`, `drop_refused_messages`
   (which wraps viser's per-connection handler and reads each connection through a `recv`
-  of ours), and the policy in server/console_access.py. The one coupling to viser's
+  of ours), `Routes` (the console's own pages and websocket feeds beside viser's, the
+  patient screen: they pass the same gate, then are answered by us), and the policy in
+  server/console_access.py. The one coupling to viser's
   internals is that it opens its server through `websockets.asyncio.server.serve`; we
   substitute that documented function for the duration of `viser.ViserServer(...)` only,
   and check afterwards that viser really listened through it on our socket. If a viser
@@ -41,12 +43,15 @@ import logging
 import socket
 import threading
 from collections.abc import Awaitable, Callable
+from dataclasses import dataclass, field
 from typing import Any
+from urllib.parse import parse_qsl, urlsplit
 
 import msgspec
 import viser
 import websockets.asyncio.server
 from websockets.asyncio.server import ServerConnection
+from websockets.datastructures import Headers
 from websockets.http11 import Request, Response
 
 from server.console_access import AccessPolicy
@@ -99,9 +104,44 @@ def bind_listener(host: str, port: int) -> socket.socket:
                                 f"{exc.strerror or exc}") from exc
 
 
-def gate_request(policy: AccessPolicy, inner: ProcessRequest | None) -> ProcessRequest:
+Feed = Callable[[ServerConnection], Awaitable[None]]
+
+
+@dataclass
+class Routes:
+    """The console's own answers beside viser's, after the gate: a page for a path with a
+    query `view=<name>` (`pages[name]`: HTML), and websocket feeds by path. Filled in after
+    viser started (the console registers them); read on viser's event loop."""
+
+    pages: dict[str, bytes] = field(default_factory=dict)
+    feeds: dict[str, Feed] = field(default_factory=dict)
+
+    def page(self, connection: ServerConnection, request: Request) -> Response | None:
+        split = urlsplit(request.path)
+        view = dict(parse_qsl(split.query)).get("view")
+        body = self.pages.get(view or "") if split.path in ("", "/") else None
+        if body is None or request.headers.get("Upgrade"):
+            return None
+        return Response(http.HTTPStatus.OK, "OK", Headers([
+            ("Content-Type", "text/html; charset=utf-8"), ("Content-Length", str(len(body))),
+            ("Cache-Control", "no-store"), ("Connection", "close")]), body)
+
+    def handler(self, inner: Callable[[ServerConnection], Awaitable[None]]) -> Feed:
+        """A websockets connection handler: our feed for its path, else viser's `inner`."""
+
+        async def route(connection: ServerConnection) -> None:
+            path = urlsplit(connection.request.path).path if connection.request else ""
+            feed = self.feeds.get(path)
+            await (feed(connection) if feed is not None else inner(connection))
+
+        return route
+
+
+def gate_request(policy: AccessPolicy, inner: ProcessRequest | None,
+                 routes: Routes | None = None) -> ProcessRequest:
     """A websockets `process_request` that applies `policy` and then hands what passes to
-    `inner` (viser's own: its page and client bundle; None lets an upgrade through)."""
+    our `routes` and then to `inner` (viser's own: its page and client bundle; None lets an
+    upgrade through)."""
 
     def process_request(connection: ServerConnection, request: Request) -> Any:
         try:
@@ -119,6 +159,10 @@ def gate_request(policy: AccessPolicy, inner: ProcessRequest | None) -> ProcessR
             response.headers["Location"] = decision.redirect
             response.headers["Set-Cookie"] = policy.set_cookie_header()
             return response
+        if routes is not None:
+            ours = routes.page(connection, request)
+            if ours is not None:
+                return ours
         return None if inner is None else inner(connection, request)
 
     return process_request
@@ -158,11 +202,11 @@ def drop_refused_messages(handler: Handler) -> Handler:
     return handle
 
 
-def start_gated_viser(listener: socket.socket, policy: AccessPolicy,
-                      label: str) -> viser.ViserServer:
-    """viser's server, listening on `listener` behind `policy`'s gate. Raises
-    ConsoleStartError (and leaves nothing running) if viser did not open its server
-    through the gate."""
+def start_gated_viser(listener: socket.socket, policy: AccessPolicy, label: str,
+                      routes: Routes | None = None) -> viser.ViserServer:
+    """viser's server, listening on `listener` behind `policy`'s gate, with our `routes`
+    beside it. Raises ConsoleStartError (and leaves nothing running) if viser did not open
+    its server through the gate."""
     original = websockets.asyncio.server.serve
     host, port = listener.getsockname()[:2]
     calls: list[int] = []
@@ -171,8 +215,12 @@ def start_gated_viser(listener: socket.socket, policy: AccessPolicy,
                            **options: Any) -> Any:
         calls.append(port)
         options.pop("sock", None)
-        return original(drop_refused_messages(handler), sock=listener,
-                        process_request=gate_request(policy, process_request), **options)
+        handler = drop_refused_messages(handler)
+        if routes is not None:
+            handler = routes.handler(handler)
+        return original(handler, sock=listener,
+                        process_request=gate_request(policy, process_request, routes),
+                        **options)
 
     with _SUBSTITUTION:
         websockets.asyncio.server.serve = serve_through_gate  # type: ignore[misc,assignment]

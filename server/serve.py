@@ -35,7 +35,7 @@ import zenoh
 from fmus.devices import DEVICES, device
 from server.config import ZenohOptions, db_path
 from server.console_access import AccessPolicy, checked_token, new_token, read_token_file
-from server.console_gate import bind_listener, start_gated_viser
+from server.console_gate import Routes, bind_listener, start_gated_viser
 from server.demo_devices import SimulatorProcesses
 from server.device_launch import DeviceLaunch, LaunchState
 from server.directory_bridge import DirectoryBridge
@@ -182,12 +182,14 @@ def serve(
         else:
             for device_id, kind in device_ids.items():
                 manager.add_device(LocalDevice(kind, device_id))
-        viser_server = start_gated_viser(listener, policy, "exotwin console")
+        routes = Routes()  # the console's own pages beside viser's (the patient screen)
+        viser_server = start_gated_viser(listener, policy, "exotwin console", routes)
         real_port = viser_server.get_port()
         if not is_loopback(host):
             print(REMOTE_WARNING.format(host=host), file=sys.stderr, flush=True)
         console = Console(viser_server, manager,
-                          launches=simulators.launches if simulators else None).start()
+                          launches=simulators.launches if simulators else None,
+                          routes=routes).start()
         where = "127.0.0.1" if host in ("0.0.0.0", "::") else host
         url = f"http://{where}:{real_port}/?token={policy.token}"
         print(f"exotwin console: {url}  (devices: {len(device_ids)}, store: {db})", flush=True)

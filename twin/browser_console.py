@@ -26,10 +26,11 @@ from twin.notifications import Notifier
 from twin.page import Page, Shared
 from twin.patients_panel import PatientsPanel
 from twin.plots import LivePlots
+from twin.pose_stream import Shown
 from twin.protocol_form import ProtocolForm
 from twin.run_controls import RunControls
 from twin.safety_panel import SafetyPanel
-from twin.scene import TwinScene, camera_view, pose_from_row
+from twin.scene import LEGEND, camera_presets, camera_view
 from twin.status_line import status_text
 
 PLOT_EVERY = 3  # frames per live-plot update (10 Hz at 30 frames/s)
@@ -47,7 +48,7 @@ class BrowserConsole:
         self.page = Page(shared, client, sel)
         self.notifier = notifier
         self._on_patients_changed = on_patients_changed
-        self.scene: TwinScene | None = None
+        self.poses = shared.poses
         self.plots: LivePlots | None = None  # the selected device's
         self._plots: dict[str, LivePlots] = {}  # device id → (hidden, never removed)
         self._shown: DeviceView | None = None
@@ -56,6 +57,10 @@ class BrowserConsole:
         page, gui = self.page, self.page.gui
         self.safety = SafetyPanel(page, self.notifier)
         self.status = gui.add_markdown("Starting…", order=1)
+        gui.add_markdown(LEGEND, order=1.4)
+        self.camera_buttons = gui.add_button_group(
+            "Camera", tuple(camera_presets(DEFAULT_VIEW_KIND)), order=1.5)
+        self.camera_buttons.on_click(lambda _e: self._point_camera(self.camera_buttons.value))
         self.run = RunControls(page, lambda: self.protocol.settings())
         self.safety.add_clear(self.run.folder)
         tabs = gui.add_tab_group(order=3)
@@ -79,6 +84,7 @@ class BrowserConsole:
 
     def close(self) -> None:
         self.notifier.forget(self.page.client.client_id)
+        self.poses.forget(self.page.client.client_id)
 
     def refresh_history(self) -> None:
         self.history.refresh()
@@ -91,9 +97,11 @@ class BrowserConsole:
         if select_default or self.page.sel.protocol is None:
             self.protocol.refresh()
 
-    def _point_camera(self) -> None:
+    def _point_camera(self, preset: str | None = None) -> None:
+        """The device's own camera (the side), or one of its presets."""
         device = self.page.device()
-        position, look_at = camera_view(device.kind if device else DEFAULT_VIEW_KIND)
+        kind = device.kind if device else DEFAULT_VIEW_KIND
+        position, look_at = camera_view(kind) if preset is None else camera_presets(kind)[preset]
         camera = self.page.client.camera
         camera.position, camera.look_at = position, look_at
         camera.up_direction = (0.0, 0.0, 1.0)
@@ -103,7 +111,7 @@ class BrowserConsole:
         self._point_camera()
         self.page.dirty.set()
 
-    def refresh_state(self, fps: float) -> None:
+    def refresh_state(self) -> None:
         """Controls, scene and status from the backend's state for this browser's device."""
         page = self.page
         self.refresh_devices()
@@ -115,34 +123,28 @@ class BrowserConsole:
             key = (device.device_id, device.kind, patient_id,
                    None if live is None else live.session_id)
             if key != page.sel.scene_key:
-                self._rebuild_view(device, patient_id, live)
                 page.sel.scene_key = key
+                self._rebuild_view(device, patient_id, live)
             self.live.sync(live or view)
-            if self.scene is not None:
-                rom = (np.array([live.range_of_motion[j] for j in device.joints])
-                       if live is not None else np.array(device.mechanical_range))
-                self.scene.set_range(rom)
+            rom = (np.array([live.range_of_motion[j] for j in device.joints])
+                   if live is not None else np.array(device.mechanical_range))
+            self.poses.set_range(page.client.client_id, rom)
         self.protocol.lock(live is not None)
         self.run.sync(device, live)
         self.safety.sync(device, live)
-        pose = self.scene.last_pose if self.scene is not None else None
+        pose = self.poses.last_pose(page.client.client_id)
         also_held = None if device is None else self.safety.also_held(device)
-        page.set_text(self.status, status_text(page, device, view, live, also_held, pose, fps))
+        page.set_text(self.status, status_text(page, device, view, live, also_held, pose,
+                                               self.poses.rate(page.client.client_id)))
 
     def show_frame(self, frame: int, recent_of: Callable[[str], RecentTelemetry]) -> None:
-        """The twin (and every PLOT_EVERY frames the plots) at the latest telemetry."""
-        device = self._shown  # the device the twin and plots were built for, until the
-        if device is None or self.scene is None:  # next refresh builds the newly chosen one
+        """Every PLOT_EVERY frames the plots at the latest telemetry (the twin moves on the
+        pose stream's thread)."""
+        device = self._shown  # the device the plots were built for, until the next
+        if device is None or self.plots is None or frame % PLOT_EVERY != 0:  # refresh
             return
         recent = recent_of(device.device_id)
-        latest = recent.latest()
-        if latest is None:
-            return
-        self.scene.show(pose_from_row(device.kind, device.joints, recent.index, latest))
-        self.scene.set_ghost(self.page.manager.predicted_pose(device.device_id))
-        if self.plots is not None and frame % PLOT_EVERY == 0:
-            self.plots.update(recent.window(PLOT_SECONDS, PLOT_BLOCK, average=True),
-                              recent.index)
+        self.plots.update(recent.window(PLOT_SECONDS, PLOT_BLOCK, average=True), recent.index)
 
     def _rebuild_view(self, device: DeviceView, patient_id: int | None,
                       live: SessionView | None) -> None:
@@ -152,9 +154,9 @@ class BrowserConsole:
             with contextlib.suppress(store.StoreError), self.page.manager.reading() as conn:
                 record = store.get_patient(conn, patient_id)
                 patient = Body(record.body_mass_kg, record.height_m, record.sex)  # type: ignore[arg-type]
-        if self.scene is not None:
-            self.scene.remove()
-        self.scene = TwinScene(self.page.client, device.kind, device.joints, patient)
+        client = self.page.client
+        self.poses.show(client.client_id, client, Shown(
+            device.device_id, device.kind, device.joints, patient, self.page.sel.scene_key or ()))
         if device.device_id not in self._plots:
             with self.plots_tab:
                 self._plots[device.device_id] = LivePlots(self.page.gui, device.joints)

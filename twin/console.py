@@ -4,12 +4,13 @@ go to every browser.
 
     therapist ─ click/slider ─▶ panel callback (viser thread pool) ─▶ backend ─▶ device ─▶ Ack
     backend ─ notices, state changes ─▶ queue ─▶ view thread ─▶ notifications, controls
-    RecentTelemetry ─▶ view thread (30 Hz) ─▶ each browser's TwinScene · LivePlots (10 Hz)
-                                             · status (2 Hz)
+    RecentTelemetry ─▶ pose thread (twin/pose_stream.py, 50 Hz) ─▶ each browser's TwinScene
+    RecentTelemetry ─▶ view thread (30 Hz) ─▶ each browser's LivePlots (10 Hz) · status (2 Hz)
+    /?view=patient ─▶ the patient screen (twin/patient_screen.py, its own feed)
     store (own connection per read) ─▶ History tab: sessions table, Plotly trends, CSV exports
 
-The view thread is the only writer of the scenes and the live plots, throttled to its
-frame rate; the control path (device → session thread) never waits for it.
+The view thread is the only writer of the live plots, the pose stream of the scenes, each
+throttled to its rate; the control path (device → session thread) never waits for them.
 """
 
 from __future__ import annotations
@@ -24,25 +25,27 @@ from functools import cache
 import viser
 
 from server.backend import ConsoleBackend, Notice
+from server.console_gate import Routes
 from server.device_launch import DeviceLaunch
+from twin import patient_screen
 from twin.browser_console import BrowserConsole
 from twin.notifications import Notifier
 from twin.page import Shared
 
 log = logging.getLogger(__name__)
 
-FRAME_HZ = 30.0  # 3D twin
+FRAME_HZ = 30.0  # controls and live plots (the 3D twin has its own: twin/pose_stream.py)
 STATUS_EVERY = 15  # frames per status refresh (2 Hz)
-FPS_WINDOW_S = 2.0  # the measured frame rate is over this long
 
 
 class Console:
     """The viser app. `start()` builds the page and the view thread; `close()` stops them."""
 
     def __init__(self, server: viser.ViserServer, manager: ConsoleBackend, *,
-                 launches: Callable[[], Sequence[DeviceLaunch]] | None = None) -> None:
+                 launches: Callable[[], Sequence[DeviceLaunch]] | None = None,
+                 routes: Routes | None = None) -> None:
         """`launches`: the demo device processes this server started (shown as starting
-        or failed until they stream)."""
+        or failed until they stream); `routes`: where the patient screen is served."""
         self.server = server
         self.manager = manager
         self.shared = Shared(server, manager, launches or (lambda: ()))
@@ -51,7 +54,11 @@ class Console:
         self._notices: queue.SimpleQueue[Notice] = queue.SimpleQueue()
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
-        self.fps = 0.0
+        self.patient_feed: patient_screen.PatientFeed | None = None
+        if routes is not None:
+            routes.pages[patient_screen.VIEW] = patient_screen.page_html()
+            self.patient_feed = patient_screen.PatientFeed(manager, server.get_event_loop())
+            routes.feeds[patient_screen.FEED_PATH] = self.patient_feed.serve
 
     def start(self) -> Console:
         gui = self.server.gui
@@ -65,10 +72,15 @@ class Console:
         self._thread = threading.Thread(target=self._view_loop, name="console-view",
                                         daemon=True)
         self._thread.start()
+        self.shared.poses.start()
+        if self.patient_feed is not None:
+            self.patient_feed.start()
         return self
 
     def close(self) -> None:
         self._stop.set()
+        if self.patient_feed is not None:
+            self.patient_feed.close()
         if self._thread is not None:
             self._thread.join(3.0)
         self.shared.close()
@@ -108,18 +120,12 @@ class Console:
         period = 1.0 / FRAME_HZ
         next_frame = time.monotonic()
         frame = 0
-        window_start, window_frames = time.monotonic(), 0
         while not self._stop.is_set():
             try:
                 self._view_step(frame)
             except Exception:
                 log.exception("console view update failed")
             frame += 1
-            window_frames += 1
-            now = time.monotonic()
-            if now - window_start >= FPS_WINDOW_S:
-                self.fps = window_frames / (now - window_start)
-                window_start, window_frames = now, 0
             next_frame += period
             wait = next_frame - time.monotonic()
             if wait > 0:
@@ -137,7 +143,7 @@ class Console:
         if self.shared.dirty.is_set() or frame % STATUS_EVERY == 0:
             self.shared.dirty.clear()
             for browser in browsers:
-                browser.refresh_state(self.fps)
+                browser.refresh_state()
         recent_of = cache(self.manager.recent)  # one read per device and frame
         for browser in browsers:
             browser.show_frame(frame, recent_of)

@@ -8,6 +8,7 @@ import viser
 
 from sessions import export, store
 from sessions.history import patient_history
+from twin.history_view import HistoryView
 from twin.notifications import tell
 from twin.page import Page
 from twin.plots import empty_figure, sessions_table, trend_figure, trend_summary
@@ -19,7 +20,11 @@ class HistoryPanel:
         gui = page.gui
         self._sessions: dict[str, int] = {}
         self._trends: dict[str, Any] = {}
+        self.full = HistoryView(page.client, page.manager)
         with tabs.add_tab("History", viser.Icon.HISTORY):
+            self.open_full = gui.add_button(
+                "Open the full history", icon=viser.Icon.HISTORY,
+                hint="Sessions, trends and two sessions compared, full width (this browser)")
             self.table_md = gui.add_markdown("_Pick a patient._")
             self.metric_dropdown = gui.add_dropdown("Metric", ("–",))
             self.trend_md = gui.add_markdown("")
@@ -28,10 +33,15 @@ class HistoryPanel:
             self.export_telemetry = gui.add_button("Telemetry CSV", icon=viser.Icon.DOWNLOAD)
             self.export_metrics = gui.add_button("Metrics CSV", icon=viser.Icon.DOWNLOAD)
             self.export_history = gui.add_button("Patient history CSV", icon=viser.Icon.DOWNLOAD)
+        self.open_full.on_click(lambda _e: self.page.submit(self._open_full))
         self.metric_dropdown.on_update(lambda e: self._show_trend())
         self.export_telemetry.on_click(lambda e: self._export(e, "telemetry"))
         self.export_metrics.on_click(lambda e: self._export(e, "metrics"))
         self.export_history.on_click(lambda e: self._export(e, "history"))
+
+    def _open_full(self) -> None:
+        if self.page.sel.patient_id is not None:
+            self.full.open(self.page.sel.patient_id)
 
     def refresh(self) -> None:
         """Reads the store: call it on the page's worker, not on a callback thread."""
@@ -39,6 +49,8 @@ class HistoryPanel:
         patient_id = page.sel.patient_id
         if patient_id is None:
             return
+        if self.full.is_open:  # the full view follows the patient and the sessions ended
+            self.full.open(patient_id)
         with page.manager.reading() as conn:
             history = patient_history(conn, patient_id)
         with page.lock:

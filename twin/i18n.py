@@ -33,6 +33,7 @@ CATALOGUE: dict[str, dict[str, str]] = {
     "screen.rest": {"en": "Rest", "es": "Descansa"},
     "screen.waiting": {"en": "Waiting for the session to start",
                        "es": "Esperando que empiece la sesión"},
+    "screen.done": {"en": "Well done! The session is over", "es": "¡Muy bien! Terminó la sesión"},
 }
 
 

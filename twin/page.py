@@ -20,6 +20,7 @@ from server.device_launch import DeviceLaunch
 from sessions import store
 from twin import i18n
 from twin.client_state import Selection
+from twin.pose_stream import PoseStream
 
 
 @dataclass
@@ -36,6 +37,11 @@ class Shared:
     work: ThreadPoolExecutor = field(
         default_factory=lambda: ThreadPoolExecutor(1, thread_name_prefix="console-work"))
     closed: threading.Event = field(default_factory=threading.Event)
+    # every browser's 3D twin, moved on its own thread (started by the console)
+    poses: PoseStream = field(init=False)
+
+    def __post_init__(self) -> None:
+        self.poses = PoseStream(self.server, self.manager)
 
     def submit(self, job: Callable[[], object]) -> None:
         """`job` on the worker; nothing once the console closes (a browser that connects
@@ -45,6 +51,7 @@ class Shared:
                 self.work.submit(job)
 
     def close(self) -> None:
+        self.poses.close()
         with self.lock:
             self.closed.set()
             self.work.shutdown(wait=False, cancel_futures=True)

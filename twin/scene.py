@@ -30,6 +30,7 @@ import io
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import viser
@@ -61,6 +62,10 @@ CUFF_WIDTH_M = 0.04
 CUFF_AT = (0.3, 0.75)  # along each segment, of its length
 ACTUATOR_RADIUS_M = 0.045
 GAP_M = 0.012  # between the skin and what the exoskeleton puts beside it
+# Browsers often draw without a GPU (software WebGL): no shadows and coarse cylinders keep
+# a page responsive while the twin moves at the pose rate.
+LIGHT_MESH: dict[str, Any] = {"radial_segments": 16, "cast_shadow": False, "receive_shadow": False}
+LIGHT_BOX: dict[str, Any] = {"cast_shadow": False, "receive_shadow": False}
 
 LEGEND = ("_Twin:_ skin = the patient; steel bars, **blue cuffs**, navy motors = the "
           "exoskeleton. Arcs at the joints: **orange** the patient's torque, **blue** the "
@@ -286,11 +291,15 @@ class TwinScene:
             f"{self.root}/{name}", np.zeros((n, 2, 3)), rgb, thickness=pixels,
             thickness_units="screen")
 
+    def _box(self, name: str, **props: Any) -> None:
+        self.server.scene.add_box(name, **props, **LIGHT_BOX)
+
     def _cylinder_x(self, name: str, start: float, length: float, radius: float,
                     rgb: tuple[int, int, int], y: float = 0.0) -> None:
         """A cylinder along its carrier's +x from `start`."""
         self.server.scene.add_cylinder(name, radius=radius, height=length, color=rgb,
-                                       wxyz=ALONG_X, position=(start + length / 2, y, 0.0))
+                                       wxyz=ALONG_X, position=(start + length / 2, y, 0.0),
+                                       **LIGHT_MESH)
 
     def _add_segment(self, carrier: str, seg: BodySegment, exo_length: float) -> None:
         """A body segment, the exoskeleton's bar beside it over `exo_length` and its cuffs
@@ -300,7 +309,7 @@ class TwinScene:
         if exo_length <= 0:
             return
         bar_y = -(seg.radius + GAP_M + 0.012)
-        self.server.scene.add_box(f"{carrier}/exo_frame_{seg.name}", color=FRAME_RGB,
+        self._box(f"{carrier}/exo_frame_{seg.name}", color=FRAME_RGB,
                                   dimensions=(exo_length, 0.018, 0.03),
                                   position=(max(seg.start, 0.0) + exo_length / 2, bar_y, 0.0))
         for k, at in enumerate(CUFF_AT):
@@ -315,12 +324,13 @@ class TwinScene:
             self._add_segment(carrier, seg, min(length, 0.9 * seg.length) if k == 0 else 0.0)
         radius = segs[0].radius if segs else 0.04
         if not segs:  # a link without a body segment: the device's own bar
-            self.server.scene.add_box(f"{carrier}/exo_frame", color=FRAME_RGB,
+            self._box(f"{carrier}/exo_frame", color=FRAME_RGB,
                                       dimensions=(length, 0.03, 0.03),
                                       position=(length / 2, 0.0, 0.0))
         self.server.scene.add_cylinder(
             f"{carrier}/exo_actuator", radius=ACTUATOR_RADIUS_M, height=0.06,
-            color=ACTUATOR_RGB, wxyz=ALONG_Y, position=(0.0, -(radius + GAP_M + 0.05), 0.0))
+            color=ACTUATOR_RGB, wxyz=ALONG_Y, position=(0.0, -(radius + GAP_M + 0.05), 0.0),
+            **LIGHT_MESH)
 
     def _add_base_parts(self) -> None:
         for seg, angle in self.base_segments:
@@ -341,14 +351,14 @@ class TwinScene:
         hip = self.joint_positions(np.array(DEVICES[self.kind].reference_postures["seated"]))[-1]
         depth, width, top = 0.42, 0.44, self._floor + seat
         centre_x = hip[0] + 0.12  # the seat reaches from behind the hip towards the knee
-        self.server.scene.add_box(f"{self.root}/chair/seat", color=CHAIR_RGB,
+        self._box(f"{self.root}/chair/seat", color=CHAIR_RGB,
                                   dimensions=(depth, width, 0.04),
                                   position=(centre_x, 0.0, top - 0.02))
-        self.server.scene.add_box(f"{self.root}/chair/back", color=CHAIR_RGB,
+        self._box(f"{self.root}/chair/back", color=CHAIR_RGB,
                                   dimensions=(0.04, width, 0.45),
                                   position=(centre_x - depth / 2 - 0.02, 0.0, top + 0.22))
         for i, (dx, dy) in enumerate(((-1, -1), (-1, 1), (1, -1), (1, 1))):
-            self.server.scene.add_box(
+            self._box(
                 f"{self.root}/chair/leg{i}", color=CHAIR_RGB, dimensions=(0.03, 0.03, seat),
                 position=(centre_x + dx * (depth / 2 - 0.02), dy * (width / 2 - 0.02),
                           self._floor + seat / 2))

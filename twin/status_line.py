@@ -11,6 +11,7 @@ from twin.scene import TwinPose
 def status_text(page: Page, device: DeviceView | None, view: SessionView | None,
                 live: SessionView | None, also_held: str | None, pose: TwinPose | None,
                 fps: float) -> str:
+    """`fps`: the twin's poses this browser was sent per second (twin/pose_stream.py)."""
     if device is None:
         starting = [f"{launch.device_id} ({kind_label(launch.kind)}): "
                     f"{launch.state.value}" for launch in page.launches()]
@@ -36,6 +37,5 @@ def status_text(page: Page, device: DeviceView | None, view: SessionView | None,
     if pose is not None and pose.com is not None:  # a device that reports its CoM
         x, y = pose.com
         parts.append(f"CoM {100 * x:+.0f} cm forward of the ankle, {100 * y:.0f} cm up")
-    parts.append(f"view {fps:.0f} fps · green arc: allowed range · arrows: "
-                 "patient's torque (orange), device's (blue)")
+    parts.append(f"view {fps:.0f} fps (poses sent to this browser per second, measured)")
     return "  \n".join(parts)

@@ -1,0 +1,48 @@
+"""Metrics by their clinical names and display units, for the history view's chooser.
+
+A stored metric is `<base>_<joint>` or `<base>` in the store's unit (sessions/metrics.py);
+the therapist picks "Range of motion, elbow (°)". Only the metrics named here are offered:
+the others stay in the CSV exports.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from fmus.devices import DEVICES
+
+
+@dataclass(frozen=True)
+class MetricName:
+    label: str
+    unit: str  # as shown
+    scale: float = 1.0  # stored value × scale = shown value
+
+
+# base name → how it is shown (stored units: deg, N.m, J, s, 1)
+NAMES: dict[str, MetricName] = {
+    "effort_share": MetricName("Patient's share of the effort", "%", 100.0),
+    "rom": MetricName("Range of motion", "°"),
+    "peak_human_torque": MetricName("Peak patient torque", "N·m"),
+    "mean_human_torque": MetricName("Mean patient torque", "N·m"),
+    "human_work": MetricName("Patient's work", "J"),
+    "angle_at_peak_human_torque": MetricName("Angle at peak patient torque", "°"),
+    "tracking_error_rms": MetricName("Tracking error (RMS)", "°"),
+    "cov_rom": MetricName("Variability of the range between repetitions", "%", 100.0),
+    "peak_device_torque": MetricName("Peak device torque", "N·m"),
+    "repetitions": MetricName("Repetitions done", ""),
+    "duration": MetricName("Duration", "s"),
+}
+
+
+def metric_label(metric: str, kind: str | None = None) -> tuple[str, MetricName] | None:
+    """'Range of motion, elbow (°)' and its display rule, or None for a metric not offered."""
+    for base, name in NAMES.items():
+        joint = metric.removeprefix(f"{base}_") if metric.startswith(f"{base}_") else None
+        if metric == base or (joint and "_" not in joint):
+            where = ""
+            if joint:
+                where = ", " + (DEVICES[kind].joint_label(joint) if kind in DEVICES else joint)
+            unit = f" ({name.unit})" if name.unit else ""
+            return f"{name.label}{where}{unit}", name
+    return None
