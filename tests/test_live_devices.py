@@ -156,6 +156,7 @@ def test_a_restart_with_other_sensors_re_creates_the_receiver(spawn, server):
         sessions = {s: store.get_session(conn, s) for s in (before, after)}
         telemetry = read_telemetry(conn, after)
         metrics = store.list_metrics(conn, after)
+        events = store.list_events(conn, after)
     assert [sessions[s].status for s in (before, after)] == ["completed", "completed"]
     assert "cuff_pressure_kpa" not in sessions[before].model["channels"]
     assert "cuff_pressure_kpa" in sessions[after].model["channels"]
@@ -163,6 +164,10 @@ def test_a_restart_with_other_sensors_re_creates_the_receiver(spawn, server):
     assert np.all(np.diff(telemetry.ticks) == 1)
     whole = {m.name: m.value for m in metrics if m.repetition is None}
     assert whole["repetitions"] == 1.0
+    # the session on the restarted device ran as any other: nothing refused or failed
+    assert not [e for e in events if e.kind in ("refused", "error", "aborted", "gap")]
+    assert (events[-1].kind, events[-1].message) == (
+        "finished", "session completed: Elbow assist: 1 of 1 repetitions done")
 
 
 def test_gaps_and_duplicates_are_session_events_stored_and_published(spawn, server):
