@@ -1,10 +1,10 @@
 """Real browsers against the real console: headless Debian Chromium (Playwright, the
 system's /usr/bin/chromium) on `python -m server.cli serve` on a loopback port.
 
-`served_console(kinds)` runs the server with those demo devices and a browser; each
-`open_page()` is a browser context of its own (its own cookies, its own viser client, as
-another computer would be). Every page's console messages are collected, and the server's
-output is checked for tracebacks when it stops.
+`served_console(kinds, watch)` runs the server with those demo devices and a browser;
+each `open_page()` is a browser context of its own (its own cookies, its own viser client,
+as another computer would be). `BrowserWatch` collects every page's console messages and
+every server's log for the suite's check at its end (tests/conftest.py, browser_watch).
 """
 
 from __future__ import annotations
@@ -35,28 +35,55 @@ MISSING_COMPONENT = "non-existent component"
 wait_until = functools.partial(support.wait_until, poll_s=0.05)
 
 
+class BrowserWatch:
+    """What every browser test's pages logged and every console server wrote, for the
+    suite's one check at its end (the `browser_watch` fixture): no "non-existent
+    component" error in any browser, no traceback from any server."""
+
+    def __init__(self) -> None:
+        self.console_messages: list[str] = []  # "type: text"
+        self.server_logs: list[Path] = []
+
+    def watch_context(self, context: Any) -> None:
+        """Collect the console messages of every page of this browser context."""
+        context.on("console", lambda m: self.console_messages.append(f"{m.type}: {m.text}"))
+
+    def watch_server(self, log: Path) -> None:
+        self.server_logs.append(log)
+
+    def problems(self) -> list[str]:
+        found = [m for m in self.console_messages if MISSING_COMPONENT in m]
+        for log in self.server_logs:
+            text = log.read_text() if log.exists() else ""
+            if "Traceback" in text:
+                at = text.index("Traceback")
+                found.append(f"{log}: {text[max(0, at - 500):at + 2500]}")
+        return found
+
+
 class Served:
     """The server, its store, the browser and every page opened on it."""
 
-    def __init__(self, serve: support.ServeProcess, url: str, browser: Any) -> None:
-        self.serve, self.url, self.browser = serve, url, browser
+    def __init__(self, serve: support.ServeProcess, url: str, browser: Any,
+                 watch: BrowserWatch) -> None:
+        self.serve, self.url, self.browser, self.watch = serve, url, browser, watch
         self.db = serve.db
-        self.console_messages: list[str] = []  # "type: text" of every page
         self.frames: dict[int, list[bytes]] = {}  # id(page) → websocket frames received
 
     def open_page(self, record_frames: bool = False) -> Any:
         """A page in a new browser context, loaded up to its e-stop button."""
         context = self.browser.new_context(viewport=VIEWPORT)
         context.set_default_timeout(PAGE_LOAD_MS)
+        self.watch.watch_context(context)
         page = context.new_page()
-        page.on("console", lambda m: self.console_messages.append(f"{m.type}: {m.text}"))
         if record_frames:
             frames = self.frames.setdefault(id(page), [])
             page.on("websocket", lambda ws: ws.on(
                 "framereceived", lambda payload: frames.append(payload)
                 if isinstance(payload, bytes) else None))
         page.goto(self.url)
-        page.get_by_role("button", name="EMERGENCY STOP").wait_for(timeout=PAGE_LOAD_MS)
+        page.get_by_role("button", name="EMERGENCY STOP", exact=True).wait_for(
+            timeout=PAGE_LOAD_MS)
         return page
 
     def received_text(self, page: Any) -> str:
@@ -77,10 +104,10 @@ class Served:
 
 
 @contextlib.contextmanager
-def served_console(kinds: Sequence[str],
+def served_console(kinds: Sequence[str], watch: BrowserWatch,
                    prepare: Callable[[Any], None] | None = None) -> Iterator[Served]:
-    """The server with these demo devices (all streaming) and a headless Chromium.
-    `prepare(conn)` writes to the store before the server opens it."""
+    """The server with these demo devices (all streaming) and a headless Chromium, both
+    watched by `watch`. `prepare(conn)` writes to the store before the server opens it."""
     from playwright import sync_api
 
     tmp = Path(tempfile.mkdtemp(prefix="exotwin-panels-"))
@@ -91,6 +118,7 @@ def served_console(kinds: Sequence[str],
         finally:
             conn.close()
     serve = support.ServeProcess(tmp, list(kinds))
+    watch.watch_server(serve.log)
     try:
         def ready() -> str | None:
             url, devices = serve.url(), serve.device_states()
@@ -101,13 +129,10 @@ def served_console(kinds: Sequence[str],
         with sync_api.sync_playwright() as pw:
             browser = pw.chromium.launch(executable_path=CHROMIUM, headless=True,
                                          args=LAUNCH_FLAGS)
-            served = Served(serve, url, browser)
             try:
-                yield served
+                yield Served(serve, url, browser, watch)
             finally:
                 browser.close()
-        missing = [m for m in served.console_messages if MISSING_COMPONENT in m]
-        assert not missing, missing[:5]
     finally:
         code = serve.stop()
     log = serve.log.read_text()

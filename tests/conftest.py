@@ -13,6 +13,7 @@ import zenoh
 from fmus.build import build_all, fmu_dir
 from fmus.devices import DEVICES
 from server.transport import ZenohTransport
+from tests.browser_support import BrowserWatch
 from tests.support import Child
 
 
@@ -54,3 +55,15 @@ def transports() -> Iterator[Callable[[zenoh.Config], ZenohTransport]]:
     yield open_
     for transport in reversed(opened):
         transport.close()
+
+
+@pytest.fixture(scope="session")
+def browser_watch() -> Iterator[BrowserWatch]:
+    """Collects, over the whole test session, the console messages of every browser page
+    and the log of every console server of the browser tests; at the end: not one
+    "Tried to update non-existent component" error and not one server traceback."""
+    watch = BrowserWatch()
+    yield watch
+    problems = watch.problems()
+    assert not problems, f"{len(problems)} browser errors or server tracebacks: " \
+        + "\n".join(problems[:5])

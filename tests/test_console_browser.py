@@ -98,9 +98,10 @@ class Console:
 
 
 @pytest.fixture(scope="module")
-def console(built_fmus) -> Iterator[Console]:
+def console(built_fmus, browser_watch) -> Iterator[Console]:
     tmp = Path(tempfile.mkdtemp(prefix="exotwin-browser-"))
     serve = support.ServeProcess(tmp, ["elbow"])
+    browser_watch.watch_server(serve.log)
     try:
         def ready() -> str | None:
             """The console's URL once the console and its elbow device are up (the
@@ -118,6 +119,7 @@ def console(built_fmus) -> Iterator[Console]:
                 str(tmp / "chromium-profile"), executable_path=CHROMIUM, headless=True,
                 args=LAUNCH_FLAGS, viewport=VIEWPORT)
             context.set_default_timeout(PAGE_LOAD_MS)  # screenshots and clicks too
+            browser_watch.watch_context(context)
             page = context.new_page()
             refused = page.goto(bare)  # without the token: no console
             assert refused.status == 403 and "EMERGENCY STOP" not in page.content()

@@ -12,6 +12,7 @@ import pytest
 from sessions import store
 from tests.browser_support import (
     CHROMIUM,
+    PAGE_LOAD_MS,
     Served,
     choose,
     row,
@@ -33,8 +34,8 @@ def _named_patient(conn: object) -> None:
 
 
 @pytest.fixture(scope="module")
-def served(built_fmus) -> Iterator[Served]:
-    with served_console(["elbow", "knee_ankle"], prepare=_named_patient) as s:
+def served(built_fmus, browser_watch) -> Iterator[Served]:
+    with served_console(["elbow", "knee_ankle"], browser_watch, prepare=_named_patient) as s:
         yield s
 
 
@@ -108,3 +109,92 @@ def test_a_height_in_centimetres_is_refused_with_a_message_and_nothing_is_saved(
     page.get_by_text(f"patient {NAMED} already has this name").wait_for(timeout=30_000)
     assert "P-TALL" not in served.read(lambda c: [p.code for p in store.list_patients(c)])
     page.context.close()
+
+
+def _buttons(page: object) -> list[tuple[str, float, float]]:
+    """(name, width, height) of every visible button on the page."""
+    return page.evaluate("""() => [...document.querySelectorAll('button')]
+        .filter(b => b.offsetParent !== null)
+        .map(b => { const r = b.getBoundingClientRect();
+                    return [b.innerText.trim(), r.width, r.height]; })""")  # type: ignore
+
+
+def banner_text(page: object) -> str:
+    """The safety banner's text ('' when there is none)."""
+    heading = page.get_by_text("Devices held")  # type: ignore[attr-defined]
+    return heading.locator("xpath=..").inner_text() if heading.count() else ""
+
+
+def test_the_estop_is_the_largest_control_and_one_banner_holds_until_cleared(served):
+    page = served.open_page()
+    elbow, knee = served.device_id("elbow"), served.device_id("knee_ankle")
+    wait_until(lambda: elbow in status_text(page), 60, "the elbow device")
+
+    def largest() -> tuple[tuple[str, float, float], list[tuple[str, float, float]]] | None:
+        """(e-stop, other buttons) once the e-stop is drawn the largest (its style rule
+        comes in the page's own element, possibly a frame after the button)."""
+        buttons = _buttons(page)
+        (estop,) = [b for b in buttons if b[0] == "EMERGENCY STOP"]
+        others = [b for b in buttons if b[0] != "EMERGENCY STOP" and b[1] * b[2] > 0]
+        assert others
+        tallest = all(estop[2] >= 3 * b[2] for b in others)  # three times any other
+        return (estop, others) if tallest else None
+
+    estop, others = wait_until(largest, 30, "the e-stop to be drawn the largest control")
+    biggest = max(others, key=lambda b: b[1] * b[2])
+    print(f"e-stop {estop[1]:.0f}x{estop[2]:.0f} px; largest other button {biggest}")
+    assert all(estop[1] * estop[2] > 2 * b[1] * b[2] for b in others)
+
+    # the keyboard shortcut: Escape (outside a text field) holds every device
+    page.evaluate("document.activeElement && document.activeElement.blur()")
+    page.keyboard.press("Escape")
+    # (bounded generously: on a loaded machine the devices' acks and the page's refresh
+    # take long; the banner's presence is what is tested)
+    page.get_by_text("Devices held").wait_for(timeout=PAGE_LOAD_MS)
+    wait_until(lambda: knee in banner_text(page) and elbow in banner_text(page), 10,
+               "both devices held")
+    # pressed twice more: still one banner, and one message counting the presses (the
+    # shortcut's may have closed meanwhile), not a pile
+    for _ in range(2):
+        page.get_by_role("button", name="EMERGENCY STOP", exact=True).click()
+    wait_until(lambda: "(×2)" in page.content() or "(×3)" in page.content(), 60,
+               "the grouped message")
+    assert page.get_by_text("EMERGENCY STOP pressed").count() == 1
+    assert page.get_by_text("Devices held").count() == 1
+    # nothing over the twin: no pop-up of ours (viser's own warning about this machine's
+    # software WebGL is the only one there may be)
+    popups = page.locator(".mantine-Notification-root").filter(has_not_text="WebGL")
+    assert popups.count() == 0, popups.all_inner_texts()
+    # the message closes by itself; the banner stays until every device is cleared
+    wait_until(lambda: "EMERGENCY STOP pressed" not in page.content(), 60,
+               "the message to close by itself")
+    assert page.get_by_text("Devices held").count() == 1
+    for device_id in (elbow, knee):
+        page.get_by_role("tab", name="Device").click()
+        choose(page, "Device", device_id)
+        clear = page.get_by_role("button", name="Clear emergency stop")
+        clear.wait_for(timeout=30_000)
+        clear.click()
+        wait_until(lambda d=device_id: d not in banner_text(page), 30, f"{device_id} released")
+    wait_until(lambda: page.get_by_text("Devices held").count() == 0, 30, "the banner to go")
+    page.context.close()
+
+
+def test_a_browser_that_chooses_spanish_gets_the_console_in_spanish(served):
+    spanish, english = served.open_page(), served.open_page()
+    choose(spanish, "Language / Idioma", "Español")
+    spanish.get_by_role("button", name="PARO DE EMERGENCIA").wait_for(timeout=60_000)
+    for tab in ("Paciente", "Dispositivo", "Protocolo", "Asistencia y rango", "Eventos",
+                "Historial", "Gráficas en vivo"):
+        assert spanish.get_by_role("tab", name=tab).count() == 1, tab
+    assert spanish.get_by_role("button", name="Iniciar sesión").is_visible()
+    spanish.get_by_role("tab", name="Paciente").click()
+    spanish.get_by_text("Nuevo paciente").click()
+    assert spanish.get_by_text("Estatura (m)").count() == 1
+    assert spanish.get_by_role("button", name="EMERGENCY STOP", exact=True).count() == 0
+    # the choice is that browser's: the other stays in English
+    assert english.get_by_role("button", name="EMERGENCY STOP", exact=True).count() == 1
+    assert english.get_by_role("tab", name="Patient").count() == 1
+    assert english.get_by_role("tab", name="Paciente").count() == 0
+    for page in (spanish, english):
+        page.context.close()

@@ -21,8 +21,9 @@ from sessions import store
 from twin.client_state import Selection
 from twin.devices_panel import DevicesPanel
 from twin.history_panel import HistoryPanel
+from twin.i18n import DEFAULT_LANGUAGE, LANGUAGES
 from twin.live_controls import LiveControls
-from twin.notifications import Notifier
+from twin.notifications import MessageArea, Notifier
 from twin.page import Page, Shared
 from twin.patients_panel import PatientsPanel
 from twin.plots import LivePlots
@@ -40,15 +41,18 @@ DEFAULT_VIEW_KIND = "elbow"  # whose camera a page opens with before there is a 
 
 
 class BrowserConsole:
-    """`on_patients_changed`: this browser created a patient (every browser's list changes)."""
+    """`on_patients_changed`: this browser created a patient (every browser's list changes);
+    `on_language`: this browser chose another language (its page is built anew in it)."""
 
     def __init__(self, shared: Shared, notifier: Notifier, client: viser.ClientHandle,
                  on_patients_changed: Callable[[], None],
+                 on_language: Callable[[BrowserConsole], None],
                  sel: Selection | None = None) -> None:
         self.page = Page(shared, client, sel)
         self.notifier = notifier
         self._on_patients_changed = on_patients_changed
         self.poses = shared.poses
+        self._on_language_chosen = on_language
         self.plots: LivePlots | None = None  # the selected device's
         self._plots: dict[str, LivePlots] = {}  # device id → (hidden, never removed)
         self._shown: DeviceView | None = None
@@ -56,13 +60,17 @@ class BrowserConsole:
     def build(self) -> BrowserConsole:
         page, gui = self.page, self.page.gui
         self.safety = SafetyPanel(page, self.notifier)
-        self.status = gui.add_markdown("Starting…", order=1)
+        self.language = gui.add_dropdown(page.t("language"), tuple(LANGUAGES.values()),
+                                         initial_value=LANGUAGES[page.sel.language],
+                                         order=0.5)
+        self.language.on_update(self._on_language)
+        self.status = gui.add_markdown(page.t("starting"), order=1)
+        self.messages = MessageArea(page, order=1.3)
         gui.add_markdown(LEGEND, order=1.4)
         self.camera_buttons = gui.add_button_group(
             "Camera", tuple(camera_presets(DEFAULT_VIEW_KIND)), order=1.5)
         self.camera_buttons.on_click(lambda _e: self._point_camera(self.camera_buttons.value))
         self.run = RunControls(page, lambda: self.protocol.settings())
-        self.safety.add_clear(self.run.folder)
         tabs = gui.add_tab_group(order=3)
         self.patients = PatientsPanel(page, tabs, self.refresh_history,
                                       self._on_patients_changed)
@@ -72,10 +80,10 @@ class BrowserConsole:
         # Live plots in a panel of their own, beside the 3D twin, so that the therapist
         # sees them while moving the assist and range controls.
         self.plot_panel = gui.add_panel()
-        self.plots_tab = self.plot_panel.add_tab("Live plots", viser.Icon.CHART_LINE)
+        self.plots_tab = self.plot_panel.add_tab(page.t("tab.plots"), viser.Icon.CHART_LINE)
         self.plot_panel.dock_left()
         self.plot_panel.set_width(440)
-        self.notifier.add_events_tab(page, tabs)
+        self.notifier.add_browser(page, tabs, self.messages)
         self.history = HistoryPanel(page, tabs)
         self.patients.refresh()
         self.refresh_devices(select_default=True)
@@ -85,6 +93,19 @@ class BrowserConsole:
     def close(self) -> None:
         self.notifier.forget(self.page.client.client_id)
         self.poses.forget(self.page.client.client_id)
+
+    def tear_down(self) -> None:
+        """Everything this browser was sent goes, to be built anew (its selection stays)."""
+        self.close()
+        self.page.gui.reset()
+        self.page.sel.scene_key = None
+
+    def _on_language(self, _event: viser.GuiEvent) -> None:
+        code = next((c for c, name in LANGUAGES.items() if name == self.language.value),
+                    DEFAULT_LANGUAGE)
+        if code != self.page.sel.language:
+            self.page.sel.language = code
+            self._on_language_chosen(self)
 
     def refresh_history(self) -> None:
         self.history.refresh()

@@ -36,6 +36,10 @@ log = logging.getLogger(__name__)
 
 FRAME_HZ = 30.0  # controls and live plots (the 3D twin has its own: twin/pose_stream.py)
 STATUS_EVERY = 15  # frames per status refresh (2 Hz)
+# frames a browser gets nothing before its page is built anew: viser's client applies a
+# batch's element updates after its removals, so an update on its way to a removed
+# element would be an error in the browser
+REBUILD_QUIET_FRAMES = 10
 
 
 class Console:
@@ -49,8 +53,10 @@ class Console:
         self.server = server
         self.manager = manager
         self.shared = Shared(server, manager, launches or (lambda: ()))
-        self.notifier = Notifier(server, manager, self.shared.submit, self._refresh_histories)
+        self.notifier = Notifier(manager, self.shared.submit, self._refresh_histories)
+        self.shared.tell = self.notifier.tell
         self.browsers: dict[int, BrowserConsole] = {}  # viser client id →
+        self._rebuilds: dict[int, int] = {}  # client id → quiet frames left
         self._notices: queue.SimpleQueue[Notice] = queue.SimpleQueue()
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
@@ -89,7 +95,7 @@ class Console:
         if self.shared.closed.is_set():
             return
         browser = BrowserConsole(self.shared, self.notifier, client,
-                                 self._refresh_patient_lists).build()
+                                 self._refresh_patient_lists, self._rebuild_later).build()
         with self.shared.lock:
             if client.client_id not in self.server.get_clients():  # already gone again
                 browser.close()
@@ -99,12 +105,38 @@ class Console:
     def _on_disconnect(self, client: viser.ClientHandle) -> None:
         with self.shared.lock:
             browser = self.browsers.pop(client.client_id, None)
+            self._rebuilds.pop(client.client_id, None)
         if browser is not None:
             browser.close()
 
     def _each_browser(self) -> list[BrowserConsole]:
+        """The browsers to update now (not those about to be built anew)."""
         with self.shared.lock:
-            return list(self.browsers.values())
+            return [b for cid, b in self.browsers.items() if cid not in self._rebuilds]
+
+    def _rebuild_later(self, browser: BrowserConsole) -> None:
+        with self.shared.lock:
+            self._rebuilds[browser.page.client.client_id] = REBUILD_QUIET_FRAMES
+
+    def _rebuild_due(self) -> None:
+        """Build anew the pages that have been quiet long enough (on the view thread)."""
+        with self.shared.lock:
+            due = [cid for cid, left in self._rebuilds.items() if left <= 0]
+            for cid in self._rebuilds:
+                self._rebuilds[cid] -= 1
+        for cid in due:
+            with self.shared.lock:
+                old = self.browsers.get(cid)
+                del self._rebuilds[cid]
+            if old is None:  # gone meanwhile
+                continue
+            old.tear_down()
+            new = BrowserConsole(self.shared, self.notifier, old.page.client,
+                                 self._refresh_patient_lists, self._rebuild_later,
+                                 sel=old.page.sel).build()
+            with self.shared.lock:
+                if cid in self.browsers:
+                    self.browsers[cid] = new
 
     def _refresh_patient_lists(self) -> None:
         for browser in self._each_browser():
@@ -134,6 +166,7 @@ class Console:
                 next_frame = time.monotonic()  # late: skip, never catch up in a burst
 
     def _view_step(self, frame: int) -> None:
+        self._rebuild_due()
         while True:
             try:
                 self.notifier.show_notice(self._notices.get_nowait())
@@ -142,6 +175,7 @@ class Console:
         browsers = self._each_browser()
         if self.shared.dirty.is_set() or frame % STATUS_EVERY == 0:
             self.shared.dirty.clear()
+            self.notifier.expire()
             for browser in browsers:
                 browser.refresh_state()
         recent_of = cache(self.manager.recent)  # one read per device and frame

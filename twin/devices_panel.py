@@ -27,8 +27,8 @@ class DevicesPanel:
         self.page = page
         self._on_chosen = on_chosen
         gui = page.gui
-        with tabs.add_tab("Device", viser.Icon.DEVICE_DESKTOP):
-            self.dropdown = gui.add_dropdown("Device", ("–",))
+        with tabs.add_tab(page.t("tab.device"), viser.Icon.DEVICE_DESKTOP):
+            self.dropdown = gui.add_dropdown(page.t("device"), ("–",))
             self.table = gui.add_markdown("")
         self.dropdown.on_update(self._on_device)
 

@@ -9,7 +9,6 @@ import viser
 from sessions import export, store
 from sessions.history import patient_history
 from twin.history_view import HistoryView
-from twin.notifications import tell
 from twin.page import Page
 from twin.plots import empty_figure, sessions_table, trend_figure, trend_summary
 
@@ -21,18 +20,21 @@ class HistoryPanel:
         self._sessions: dict[str, int] = {}
         self._trends: dict[str, Any] = {}
         self.full = HistoryView(page.client, page.manager)
-        with tabs.add_tab("History", viser.Icon.HISTORY):
+        with tabs.add_tab(page.t("tab.history"), viser.Icon.HISTORY):
             self.open_full = gui.add_button(
                 "Open the full history", icon=viser.Icon.HISTORY,
                 hint="Sessions, trends and two sessions compared, full width (this browser)")
-            self.table_md = gui.add_markdown("_Pick a patient._")
-            self.metric_dropdown = gui.add_dropdown("Metric", ("–",))
+            self.table_md = gui.add_markdown(page.t("history.pick"))
+            self.metric_dropdown = gui.add_dropdown(page.t("history.metric"), ("–",))
             self.trend_md = gui.add_markdown("")
             self.trend_plot = gui.add_plotly(empty_figure("No sessions yet"), aspect=1.6)
-            self.export_session = gui.add_dropdown("Session to export", ("–",))
-            self.export_telemetry = gui.add_button("Telemetry CSV", icon=viser.Icon.DOWNLOAD)
-            self.export_metrics = gui.add_button("Metrics CSV", icon=viser.Icon.DOWNLOAD)
-            self.export_history = gui.add_button("Patient history CSV", icon=viser.Icon.DOWNLOAD)
+            self.export_session = gui.add_dropdown(page.t("history.export_session"), ("–",))
+            self.export_telemetry = gui.add_button(page.t("history.telemetry_csv"),
+                                                   icon=viser.Icon.DOWNLOAD)
+            self.export_metrics = gui.add_button(page.t("history.metrics_csv"),
+                                                 icon=viser.Icon.DOWNLOAD)
+            self.export_history = gui.add_button(page.t("history.patient_csv"),
+                                                 icon=viser.Icon.DOWNLOAD)
         self.open_full.on_click(lambda _e: self.page.submit(self._open_full))
         self.metric_dropdown.on_update(lambda e: self._show_trend())
         self.export_telemetry.on_click(lambda e: self._export(e, "telemetry"))
@@ -92,7 +94,7 @@ class HistoryPanel:
                     text = export.patient_history_csv(conn, patient.id)
                     name = f"{patient.code}_history.csv"
                 elif session_id is None:
-                    tell(event, "Nothing to export", "this patient has no session yet",
+                    self.page.tell(event, "Nothing to export", "this patient has no session yet",
                          "yellow")
                     return
                 elif what == "telemetry":
@@ -102,6 +104,6 @@ class HistoryPanel:
                     text = export.metrics_csv(conn, session_id)
                     name = f"{patient.code}_session{session_id}_metrics.csv"
         except store.StoreError as exc:
-            tell(event, "Export failed", str(exc), "red")
+            self.page.tell(event, "Export failed", str(exc), "red")
             return
         client.send_file_download(name, (text or "").encode("utf-8"), save_immediately=True)

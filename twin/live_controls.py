@@ -11,10 +11,8 @@ import viser
 
 from server.backend import DeviceView, SessionView
 from twin.labels import joint_label
-from twin.notifications import tell
 from twin.page import Page, who
 
-IDLE_NOTE = "_Start a session to adjust assist and range._"
 # a control the therapist moved less than this ago keeps their value, not the device's
 TYPING_GRACE_S = 1.0
 
@@ -25,9 +23,9 @@ class LiveControls:
 
     def __init__(self, page: Page, tabs: viser.GuiTabGroupHandle) -> None:
         self.page = page
-        self.tab = tabs.add_tab("Assist & range", viser.Icon.ADJUSTMENTS)
+        self.tab = tabs.add_tab(page.t("tab.assist"), viser.Icon.ADJUSTMENTS)
         with self.tab:
-            self.note = page.gui.add_markdown(IDLE_NOTE, order=0)
+            self.note = page.gui.add_markdown(page.t("assist.idle"), order=0)
         self._groups: dict[str, tuple[dict[str, Any], dict[str, Any]]] = {}  # device id →
         self._assist: dict[str, Any] = {}  # the shown group's: joint → slider
         self._range: dict[str, Any] = {}
@@ -90,7 +88,7 @@ class LiveControls:
                         time.time() - ranger.update_timestamp > TYPING_GRACE_S:
                     ranger.value = confirmed
         if view is None or not live:
-            self.page.set_text(self.note, IDLE_NOTE)
+            self.page.set_text(self.note, self.page.t("assist.idle"))
         else:
             parts = [f"{joint_label(view.kind, j)}: k_g {100 * g:.0f} %, range "
                      f"{math.degrees(view.range_of_motion[j][0]):.0f}°–"
@@ -106,7 +104,7 @@ class LiveControls:
         ack = page.manager.set_assist_gain(page.sel.device_id, joint, value / 100.0,
                                            who(event))
         if not ack.accepted:
-            tell(event, "Assist not changed", ack.message, "yellow")
+            self.page.tell(event, "Assist not changed", ack.message, "yellow")
             page.dirty.set()
 
     def _on_range(self, event: viser.GuiEvent, joint: str) -> None:
@@ -117,7 +115,7 @@ class LiveControls:
         ack = page.manager.set_range_of_motion(page.sel.device_id, joint, low, high,
                                                who(event))
         if not ack.accepted:
-            tell(event, "Range not changed", ack.message, "yellow")
+            self.page.tell(event, "Range not changed", ack.message, "yellow")
             page.dirty.set()
         elif ack.message:
-            tell(event, "Range changed", ack.message, "yellow")
+            self.page.tell(event, "Range changed", ack.message, "yellow")

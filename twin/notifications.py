@@ -1,14 +1,19 @@
-"""What the console tells the therapist: pop-up notifications and the Events tab.
+"""What the console tells the therapist, beside the twin and never over it.
 
-    backend notice ─▶ Notifier.show_notice (view thread) ─▶ Events tab · notifications
-    a callback's answer ─▶ tell(event, …) ─▶ the browser that acted
+    backend notice ─▶ Notifier.show_notice (view thread) ─▶ Events tab · each browser's
+        messages (grouped: a repeated message counts up, it does not pile up)
+    a callback's answer ─▶ Page.tell(event, …) ─▶ the messages of the browser that acted
+    view thread ─▶ Notifier.expire ─▶ a message closes by itself after its time
+
+A safety state is not a message: it stays as one banner, with its resolve action, until
+it is resolved (twin/safety_panel.py).
 """
 
 from __future__ import annotations
 
-import contextlib
 import time
 from collections.abc import Callable
+from dataclasses import dataclass
 
 import viser
 
@@ -16,9 +21,9 @@ from server.backend import CONNECTION_EVENTS, ConsoleBackend, Notice
 from twin.page import Page
 
 EVENTS_SHOWN = 40
-# kind → (title, colour); kinds not listed are logged but do not pop up.
+# kind → (title, colour); kinds not listed are logged but not shown as a message. The
+# e-stop and the safe stop are the safety banner's.
 NOTIFY = {
-    "estop": ("EMERGENCY STOP", "red"), "safe_stop": ("Safe stop", "red"),
     "aborted": ("Session aborted", "red"), "refused": ("Refused", "yellow"),
     "watchdog": ("Watchdog hold", "yellow"), "rom_clamp": ("Range clamped", "yellow"),
     "cleared": ("Cleared", "green"), "started": ("Session started", "blue"),
@@ -28,46 +33,98 @@ NOTIFY = {
     "incomplete": ("Exercise incomplete", "orange"), "error": ("Session failed", "red"),
     "implausible": ("Value not stored", "yellow"),
 }
+# how long a message stays (s): long enough to read; a warning longer
+SHOWN_S = {"red": 20.0, "orange": 12.0, "yellow": 12.0}
+SHOWN_DEFAULT_S = 6.0
+MARK = {"red": "⛔", "orange": "⚠️", "yellow": "⚠️", "green": "✅"}
 # notices after which the patient's history has a session more (or a changed one)
 SESSION_CHANGES = ("finished", "aborted", "started")
 
 
-def tell(event: viser.GuiEvent | None, title: str, body: str, colour: str = "blue") -> None:
-    """A notification to the browser that acted (its answer)."""
-    client = None if event is None else event.client
-    if client is not None:
-        client.add_notification(title, body, color=colour, auto_close_seconds=6.0)
+@dataclass
+class _Message:
+    title: str
+    body: str
+    colour: str
+    until: float  # time.monotonic() it closes at
+    count: int = 1
+
+
+class MessageArea:
+    """One browser's messages, in its panel under the status line."""
+
+    def __init__(self, page: Page, order: float) -> None:
+        self.page = page
+        self.markdown = page.gui.add_markdown("", order=order)
+        self._messages: dict[str, _Message] = {}  # title → the group's latest
+
+    def add(self, title: str, body: str, colour: str) -> None:
+        now = time.monotonic()
+        until = now + SHOWN_S.get(colour, SHOWN_DEFAULT_S)
+        grouped = self._messages.get(title)
+        if grouped is not None:
+            grouped.body, grouped.colour, grouped.until = body, colour, until
+            grouped.count += 1
+        else:
+            self._messages[title] = _Message(title, body, colour, until)
+        self._show()
+
+    def expire(self, now: float) -> None:
+        gone = [title for title, m in self._messages.items() if m.until <= now]
+        for title in gone:
+            del self._messages[title]
+        if gone:
+            self._show()
+
+    def _show(self) -> None:
+        lines = [f"{MARK.get(m.colour, 'ℹ️')} **{m.title}**"
+                 + (f" (×{m.count})" if m.count > 1 else "") + f": {m.body}"
+                 for m in reversed(list(self._messages.values()))]
+        self.page.set_text(self.markdown, "  \n".join(lines))
 
 
 class Notifier:
-    """The notifications every browser gets, and the events every browser's Events tab
-    lists (the same events: they are the devices' and sessions', not a browser's)."""
+    """The messages every browser gets, and the events every browser's Events tab lists
+    (the same events: they are the devices' and sessions', not a browser's)."""
 
-    def __init__(self, server: viser.ViserServer, manager: ConsoleBackend,
-                 submit: Callable[[Callable[[], object]], None],
+    def __init__(self, manager: ConsoleBackend, submit: Callable[[Callable[[], object]], None],
                  on_session_change: Callable[[], None]) -> None:
         """`submit(job)` runs a job off the view thread (the history's store reads)."""
-        self.server, self.manager, self.submit = server, manager, submit
+        self.manager, self.submit = manager, submit
         self._on_session_change = on_session_change
         self._events: list[str] = []
         self._tabs: dict[int, tuple[Page, viser.GuiMarkdownHandle]] = {}  # client id →
+        self._areas: dict[int, MessageArea] = {}  # client id →
 
-    def add_events_tab(self, page: Page, tabs: viser.GuiTabGroupHandle) -> None:
-        with tabs.add_tab("Events", viser.Icon.BELL):
-            events_md = page.gui.add_markdown(self.events_text())
+    def add_browser(self, page: Page, tabs: viser.GuiTabGroupHandle, area: MessageArea
+                    ) -> None:
+        with tabs.add_tab(page.t("tab.events"), viser.Icon.BELL):
+            events_md = page.gui.add_markdown(self.events_text(page))
         self._tabs[page.client.client_id] = (page, events_md)
+        self._areas[page.client.client_id] = area
 
     def forget(self, client_id: int) -> None:
         self._tabs.pop(client_id, None)
+        self._areas.pop(client_id, None)
 
-    def events_text(self) -> str:
-        return "  \n".join(self._events) if self._events else "_No events yet._"
+    def events_text(self, page: Page) -> str:
+        return "  \n".join(self._events) if self._events else page.t("events.none")
+
+    def tell(self, client_id: int | None, title: str, body: str, colour: str = "blue"
+             ) -> None:
+        """A message to one browser (the answer to what it did)."""
+        area = None if client_id is None else self._areas.get(client_id)
+        if area is not None:
+            area.add(title, body, colour)
 
     def tell_all(self, title: str, body: str, colour: str) -> None:
-        for client in list(self.server.get_clients().values()):
-            with contextlib.suppress(Exception):
-                client.add_notification(title, body, color=colour,
-                                        auto_close_seconds=None if colour == "red" else 8.0)
+        for area in list(self._areas.values()):
+            area.add(title, body, colour)
+
+    def expire(self) -> None:
+        now = time.monotonic()
+        for area in list(self._areas.values()):
+            area.expire(now)
 
     def show_notice(self, notice: Notice) -> None:
         stamp = time.strftime("%H:%M:%S")
@@ -76,7 +133,7 @@ class Notifier:
         line = f"`{stamp}` {where}: {notice.message}{at}"
         self._events = ([line] + self._events)[:EVENTS_SHOWN]
         for page, events_md in list(self._tabs.values()):
-            page.set_text(events_md, self.events_text())
+            page.set_text(events_md, self.events_text(page))
         in_session = notice.device_id is not None and self.manager.has_session(notice.device_id)
         connection = notice.kind == "connection" or notice.kind in CONNECTION_EVENTS
         if notice.kind in NOTIFY or (connection and in_session):

@@ -42,6 +42,8 @@ class Shared:
 
     def __post_init__(self) -> None:
         self.poses = PoseStream(self.server, self.manager)
+    # a message to one browser (client id, title, body, colour): the console's Notifier
+    tell: Callable[[int | None, str, str, str], None] = lambda *_: None
 
     def submit(self, job: Callable[[], object]) -> None:
         """`job` on the worker; nothing once the console closes (a browser that connects
@@ -87,6 +89,11 @@ class Page:
     def submit(self, job: Callable[[], object]) -> None:
         self.shared.submit(job)
 
+    def tell(self, event: viser.GuiEvent | None, title: str, body: str,
+             colour: str = "blue") -> None:
+        """A message to the browser that acted (its answer)."""
+        self.shared.tell(None if event is None else event.client_id, title, body, colour)
+
     def t(self, key: str, **fields: object) -> str:
         """The message `key` in this browser's language."""
         return i18n.text(self.sel.language, key, **fields)
@@ -121,7 +128,7 @@ class Page:
         return None
 
 
-def who(event: viser.GuiEvent) -> str:
+def who(event: viser.GuiEvent | viser.CommandEvent) -> str:
     """Who made a change, for the parameter log. viser has no login: the browser's
     connection is what is known (an authenticating proxy can be put in front)."""
     return f"console browser {event.client_id}" if event.client_id is not None \

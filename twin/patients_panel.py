@@ -15,7 +15,6 @@ import viser
 from server.backend import SessionError
 from sessions import store
 from sessions.demo_patient import DEMO_PATIENT
-from twin.notifications import tell
 from twin.page import Page
 
 
@@ -73,30 +72,31 @@ class PatientsPanel:
         self._on_created = on_created
         self._patients: dict[str, int] = {}  # dropdown label → patient id
         gui = page.gui
-        self.tab = tabs.add_tab("Patient", viser.Icon.USER)
+        self.tab = tabs.add_tab(page.t("tab.patient"), viser.Icon.USER)
         with self.tab:
-            self.dropdown = gui.add_dropdown("Patient", ("–",))
-            self.show_names = gui.add_checkbox(
-                "Show names", page.sel.show_names,
-                hint="Names are shown only while ticked, and only in this browser")
+            self.dropdown = gui.add_dropdown(page.t("patient"), ("–",))
+            self.show_names = gui.add_checkbox(page.t("patient.show_names"),
+                                               page.sel.show_names,
+                                               hint=page.t("patient.show_names.hint"))
             self.names = gui.add_markdown("")
             self.info = gui.add_markdown("")
-            with gui.add_folder("New patient", expand_by_default=False):
-                self.new_code = gui.add_text("Code (pseudonym)", new_code())
-                self.new_name = gui.add_text("Display name (optional)", "")
+            with gui.add_folder(page.t("patient.new"), expand_by_default=False):
+                self.new_code = gui.add_text(page.t("patient.code"), new_code())
+                self.new_name = gui.add_text(page.t("patient.name"), "")
                 # no viser bounds: the browser would clamp 168 to 2.5 without a word;
                 # the measures are checked on Create, with a message
                 lo, hi = store.MASS_RANGE_KG
-                self.new_mass = gui.add_number("Body mass (kg)", 70.0, step=0.5,
+                self.new_mass = gui.add_number(page.t("patient.mass"), 70.0, step=0.5,
                                                hint=f"kilograms, {lo:g}–{hi:g}")
                 lo, hi = store.HEIGHT_RANGE_M
-                self.new_height = gui.add_number("Height (m)", 1.70, step=0.01,
+                self.new_height = gui.add_number(page.t("patient.height"), 1.70, step=0.01,
                                                  hint=f"metres, {lo:.2f}–{hi:.2f}")
-                self.new_sex = gui.add_dropdown("Sex", store.SEXES)
-                self.new_side = gui.add_dropdown("Affected side", store.SIDES,
+                self.new_sex = gui.add_dropdown(page.t("patient.sex"), store.SEXES)
+                self.new_side = gui.add_dropdown(page.t("patient.side"), store.SIDES,
                                                  initial_value="none")
-                self.new_notes = gui.add_text("Notes", "")
-                self.create = gui.add_button("Create patient", icon=viser.Icon.USER_PLUS)
+                self.new_notes = gui.add_text(page.t("patient.notes"), "")
+                self.create = gui.add_button(page.t("patient.create"),
+                                             icon=viser.Icon.USER_PLUS)
         self.dropdown.on_update(self._on_patient)
         self.show_names.on_update(self._on_show_names)
         self.create.on_click(self._on_create)
@@ -126,7 +126,7 @@ class PatientsPanel:
         patient = self.page.patient(patients)
         self._show_names(patients)
         if patient is None:
-            self.page.set_text(self.info, "_No patient yet: create one below._")
+            self.page.set_text(self.info, self.page.t("patient.none"))
             return
         self.page.set_text(self.info,
                            f"**{patient.code}**: {patient.body_mass_kg:g} kg, "
@@ -165,7 +165,7 @@ class PatientsPanel:
             problems.append(f"Display name: patient {twin.code} already has this name; "
                             "add something that tells them apart")
         if problems:
-            tell(event, "Patient not created", "; ".join(problems), "red")
+            self.page.tell(event, "Patient not created", "; ".join(problems), "red")
             return
         try:
             patient = self.page.manager.add_patient(
@@ -173,9 +173,10 @@ class PatientsPanel:
                 sex=self.new_sex.value, affected_side=self.new_side.value,
                 display_name=name, notes=self.new_notes.value.strip())
         except (SessionError, ValueError) as exc:
-            tell(event, "Patient not created", str(exc), "red")
+            self.page.tell(event, "Patient not created", str(exc), "red")
             return
-        tell(event, "Patient created", f"{patient.code} is now the selected patient", "green")
+        self.page.tell(event, "Patient created", f"{patient.code} is now the selected patient",
+                       "green")
         self.new_code.value = new_code()
         self.new_name.value = ""
         self.new_notes.value = ""

@@ -123,9 +123,9 @@ class ProtocolForm:
     def __init__(self, page: Page, tabs: viser.GuiTabGroupHandle) -> None:
         self.page = page
         gui = page.gui
-        self.tab = tabs.add_tab("Protocol", viser.Icon.LIST_CHECK)
+        self.tab = tabs.add_tab(page.t("tab.protocol"), viser.Icon.LIST_CHECK)
         with self.tab:
-            self.dropdown = gui.add_dropdown("Protocol", ("–",))
+            self.dropdown = gui.add_dropdown(page.t("protocol"), ("–",))
             self.note = gui.add_markdown("")
         self.dropdown.on_update(self._on_protocol)
         # (device id, protocol) → its folder, fields and their controls
@@ -159,8 +159,7 @@ class ProtocolForm:
         self.dropdown.disabled = running
         for handle in self._handles.values():
             handle.disabled = running
-        self.page.set_text(self.note, "_Locked while the session runs: these are the "
-                                      "settings of the next session._" if running else "")
+        self.page.set_text(self.note, self.page.t("protocol.locked") if running else "")
 
     def _on_protocol(self, event: viser.GuiEvent) -> None:
         if event.client is None:
@@ -182,7 +181,7 @@ class ProtocolForm:
                 assert device is not None and page.sel.protocol is not None
                 fields = form_fields(PROTOCOLS[page.sel.protocol], device)
                 with self.tab:
-                    folder = page.gui.add_folder("Parameters")
+                    folder = page.gui.add_folder(page.t("protocol.parameters"))
                     with folder:
                         handles = {f.spec.name: self._control(f) for f in fields}
                 self._forms[key] = (folder, fields, handles)

@@ -11,7 +11,6 @@ import viser
 
 from server.backend import DeviceView, SessionError, SessionState, SessionView
 from sessions.protocols import PROTOCOLS
-from twin.notifications import tell
 from twin.page import Page, who
 from twin.protocol_form import FormError
 
@@ -26,16 +25,16 @@ class RunControls:
         self.page = page
         self._settings = settings
         gui = page.gui
-        self.folder = gui.add_folder("Run", order=2)
+        self.folder = gui.add_folder(page.t("run"), order=2)
         with self.folder:
-            self.start_button = gui.add_button("Start session", color="green",
+            self.start_button = gui.add_button(page.t("run.start"), color="green",
                                                icon=viser.Icon.PLAYER_PLAY)
-            self.pause_button = gui.add_button("Pause", icon=viser.Icon.PLAYER_PAUSE,
-                                               visible=False)
-            self.resume_button = gui.add_button("Resume", icon=viser.Icon.PLAYER_PLAY,
-                                                visible=False)
-            self.stop_button = gui.add_button("Stop session", icon=viser.Icon.PLAYER_STOP,
-                                              visible=False)
+            self.pause_button = gui.add_button(page.t("run.pause"),
+                                               icon=viser.Icon.PLAYER_PAUSE, visible=False)
+            self.resume_button = gui.add_button(page.t("run.resume"),
+                                                icon=viser.Icon.PLAYER_PLAY, visible=False)
+            self.stop_button = gui.add_button(page.t("run.stop"),
+                                              icon=viser.Icon.PLAYER_STOP, visible=False)
         self.start_button.on_click(self._on_start)
         self.pause_button.on_click(lambda e: self._run_action(e, "pause"))
         self.resume_button.on_click(lambda e: self._run_action(e, "resume"))
@@ -58,21 +57,21 @@ class RunControls:
         if device is None or patient is None or protocol is None:
             missing = "a device" if device is None else "a patient" if patient is None \
                 else "a protocol"
-            tell(event, "Session not started", f"Choose {missing} first.", "red")
+            self.page.tell(event, "Session not started", f"Choose {missing} first.", "red")
             return
         try:
             settings = self._settings()
         except FormError as exc:
-            tell(event, "Session not started", f"Please correct: {exc}", "red")
+            self.page.tell(event, "Session not started", f"Please correct: {exc}", "red")
             return
         self.start_button.disabled = True
-        tell(event, "Starting…", f"{PROTOCOLS[protocol].title} for "
+        self.page.tell(event, "Starting…", f"{PROTOCOLS[protocol].title} for "
                                  f"{patient.code} on {device.device_id}", "blue")
         try:
             view = page.manager.start_session(device.device_id, patient.id, protocol,
                                               settings, started_by=who(event))
         except SessionError as exc:
-            tell(event, "Session not started", str(exc), "red")
+            self.page.tell(event, "Session not started", str(exc), "red")
             page.dirty.set()
             return
         log.info("session %s started on %s", view.session_id, view.device_id)
@@ -87,13 +86,13 @@ class RunControls:
         try:
             if action == "stop":
                 view = page.manager.stop(device.device_id, changed_by)
-                tell(event, "Session stopped", f"session {view.session_id} is saved "
+                self.page.tell(event, "Session stopped", f"session {view.session_id} is saved "
                                                "with its metrics", "green")
             else:
                 method = page.manager.pause if action == "pause" else page.manager.resume
                 ack = method(device.device_id, changed_by)
                 if not ack.accepted:
-                    tell(event, f"{action.capitalize()} refused", ack.message, "yellow")
+                    self.page.tell(event, f"{action.capitalize()} refused", ack.message, "yellow")
         except SessionError as exc:
-            tell(event, f"{action.capitalize()} not done", str(exc), "red")
+            self.page.tell(event, f"{action.capitalize()} not done", str(exc), "red")
         page.dirty.set()

@@ -1,7 +1,10 @@
-"""The emergency stop and its clearing.
+"""The emergency stop, the safety banner and clearing.
 
-One press holds every device at once; each held device is then cleared by its own action
-(the Clear button of the selected device), and the console says which ones stay held.
+The e-stop is the largest control on the page, in a panel of its own above the main
+panel (never scrolled away), and has a keyboard shortcut (Escape, outside text fields).
+One press holds every device at once. While any device is held, one banner says which,
+with the resolve action below it: each held device is cleared by its own action (the
+Clear button of the selected device), and the console says which ones stay held.
 """
 
 from __future__ import annotations
@@ -11,8 +14,15 @@ import time
 import viser
 
 from server.backend import DeviceView, SessionError, SessionView
-from twin.notifications import Notifier, tell
+from twin.notifications import Notifier
 from twin.page import Page, who
+
+ESTOP_HOTKEY = "escape"
+# viser draws every button alike; its button element carries the handle's uuid as its
+# DOM id, which a style rule can make the largest control on the page (an attribute
+# selector: a uuid may start with a digit, which an #id selector does not allow)
+ESTOP_STYLE = ('<style>[id="{uuid}"] {{ height: 96px !important; font-size: 30px '
+               "!important; font-weight: 800; }}</style>")
 
 
 def latched_elsewhere(devices: list[DeviceView], selected: str) -> list[str]:
@@ -21,29 +31,42 @@ def latched_elsewhere(devices: list[DeviceView], selected: str) -> list[str]:
             if d.device_id != selected and d.state.held]
 
 
-class SafetyPanel:
-    """The e-stop button at the top of the panel; the Clear button goes in `run_folder`."""
+def banner_text(page: Page, devices: list[DeviceView]) -> str:
+    """The one safety banner: every held device, and how to release it ('' if none)."""
+    held = [f"**{d.device_id}** ({d.state.label})" for d in devices if d.state.held]
+    if not held:
+        return ""
+    return f"### ⛔ {page.t('banner.title')}\n" + ", ".join(held) + ".  \n" \
+        + page.t("banner.how")
 
+
+class SafetyPanel:
     def __init__(self, page: Page, notifier: Notifier) -> None:
         self.page = page
         self.notifier = notifier
-        self.estop = page.gui.add_button(
-            "EMERGENCY STOP", color="red", icon=viser.Icon.HAND_STOP,
-            hint="Holds every device at once", order=0)
+        gui = page.gui
+        self.panel = gui.add_panel()
+        with self.panel.add_tab(page.t("tab.safety"), viser.Icon.HAND_STOP):
+            self.estop = gui.add_button(page.t("estop"), color="red",
+                                        icon=viser.Icon.HAND_STOP, hint=page.t("estop.hint"))
+            gui.add_html(ESTOP_STYLE.format(uuid=self.estop._impl.uuid))
+            self.banner = gui.add_markdown("")
+            self.clear_button = gui.add_button(page.t("clear"), color="orange", visible=False)
+        self.panel.dock_above(page.shared.server.gui.main_panel)
+        self.panel.set_height(300)
         self.estop.on_click(self._on_estop)
-        self.clear_button: viser.GuiButtonHandle | None = None
-
-    def add_clear(self, run_folder: viser.GuiFolderHandle) -> None:
-        with run_folder:
-            self.clear_button = self.page.gui.add_button(
-                "Clear emergency stop", color="orange", visible=False)
         self.clear_button.on_click(self._on_clear)
+        self.hotkey = gui.add_command(page.t("estop.command"), hotkey=ESTOP_HOTKEY,
+                                      description=page.t("estop.hint"),
+                                      icon=viser.Icon.HAND_STOP)
+        self.hotkey.on_trigger(self._on_estop)
 
     def sync(self, device: DeviceView | None, live: SessionView | None) -> None:
-        """Clear is offered while the selected device or its session is held."""
+        """The banner from every device's state; Clear while the selected one is held."""
+        self.page.set_text(self.banner, banner_text(self.page, self.page.manager.devices()))
         held = live is not None and live.state.held
         device_held = device is not None and device.state.held
-        if self.clear_button is not None:
+        if self.clear_button.visible != (held or device_held):
             self.clear_button.visible = held or device_held
 
     def also_held(self, device: DeviceView) -> str | None:
@@ -53,7 +76,8 @@ class SafetyPanel:
             return None
         return "**also held:** " + ", ".join(others) + " — select each device to clear it"
 
-    def _on_estop(self, event: viser.GuiEvent) -> None:
+    def _on_estop(self, event: viser.GuiEvent | viser.CommandEvent) -> None:
+        """The button and the shortcut alike."""
         pressed = time.perf_counter()
         acks = self.page.manager.emergency_stop(f"the console ({who(event)})")
         took_ms = 1e3 * (time.perf_counter() - pressed)
@@ -73,16 +97,16 @@ class SafetyPanel:
         try:
             ack = self.page.manager.clear_emergency_stop(device.device_id, who(event))
             if not ack.accepted:
-                tell(event, "Clear refused", ack.message, "yellow")
+                self.page.tell(event, "Clear refused", ack.message, "yellow")
             else:
                 self._after_clear(event, device.device_id)
         except SessionError as exc:
-            tell(event, "Clear not done", str(exc), "red")
+            self.page.tell(event, "Clear not done", str(exc), "red")
         self.page.dirty.set()
 
     def _after_clear(self, event: viser.GuiEvent, device_id: str) -> None:
         """Say which devices the clear left held: each is released by its own action."""
         others = latched_elsewhere(self.page.manager.devices(), device_id)
         if others:
-            tell(event, f"{device_id} cleared", "still held: " + ", ".join(others)
-                 + "; select each device to clear it", "orange")
+            self.page.tell(event, f"{device_id} cleared", "still held: " + ", ".join(others)
+                           + "; select each device to clear it", "orange")
