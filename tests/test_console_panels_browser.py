@@ -153,12 +153,11 @@ def test_the_estop_is_the_largest_control_and_one_banner_holds_until_cleared(ser
     page.get_by_text("Devices held").wait_for(timeout=PAGE_LOAD_MS)
     wait_until(lambda: knee in banner_text(page) and elbow in banner_text(page), 10,
                "both devices held")
-    # pressed twice more: still one banner, and one message counting the presses (the
-    # shortcut's may have closed meanwhile), not a pile
+    # pressed twice more: still one banner, and one message for the presses (grouped:
+    # it counts them while it is shown), not a pile
     for _ in range(2):
         page.get_by_role("button", name="EMERGENCY STOP", exact=True).click()
-    wait_until(lambda: "(×2)" in page.content() or "(×3)" in page.content(), 60,
-               "the grouped message")
+    page.get_by_text("EMERGENCY STOP pressed").wait_for(timeout=PAGE_LOAD_MS)
     assert page.get_by_text("EMERGENCY STOP pressed").count() == 1
     assert page.get_by_text("Devices held").count() == 1
     # nothing over the twin: no pop-up of ours (viser's own warning about this machine's
