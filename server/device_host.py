@@ -642,6 +642,18 @@ def run_simulated_device(
 # --------------------------------------------------------------------------- command line
 
 
+def unchecked_listener(config: zenoh.Config) -> list[str]:
+    """The endpoints a Zenoh config listens on without checking who connects: a device's
+    file from `exotwin zenoh-credentials` holds no dictionary (it would carry the server's
+    password), so only a device that connects out is protected by the logins."""
+    listen = json.loads(config.get_json("listen/endpoints") or "[]")
+    endpoints = [ep for eps in listen.values() for ep in eps] if isinstance(listen, dict) \
+        else list(listen)
+    checked = (json.loads(config.get_json("transport/auth/usrpwd/dictionary_file") or "null")
+               or json.loads(config.get_json("transport/link/tls/enable_mtls") or "false"))
+    return [] if checked else endpoints
+
+
 def device_command(args: argparse.Namespace) -> int:
     """`exotwin device --sim KIND --id ID ...`: prints one JSON line when ready and one
     with the statistics when it stops (SIGINT/SIGTERM, --duration or stdin EOF)."""
@@ -657,6 +669,12 @@ def device_command(args: argparse.Namespace) -> int:
         profile = PatientProfile(strength=args.strength, affected_side=args.affected_side,
                                  seed=args.seed)
     config = ZenohOptions.from_args(args).config(allow_remote=args.allow_remote)
+    open_listener = unchecked_listener(config)
+    if open_listener:
+        print(f"warning: this device listens on {', '.join(open_listener)} and checks no "
+              "login (no user/password dictionary, no mutual TLS in its Zenoh config): any "
+              "peer that reaches it can command it; connect out to the server instead, or "
+              "see docs/zenoh-routers.md", file=sys.stderr, flush=True)
     stop = threading.Event()
 
     def on_signal(_signum: int, _frame: object) -> None:

@@ -279,3 +279,21 @@ def test_serve_and_its_demo_device_log_in_and_shut_out_rogues(tmp_path, built_fm
         assert store_state(serve.db) == before and before.integrity == "ok"
     finally:
         assert serve.stop() == 0
+
+
+def test_a_listening_device_without_a_login_check_is_named(tmp_path: Path) -> None:
+    # A device's own file carries no dictionary, so a device that listens checks nobody:
+    # `exotwin device` warns about exactly that case and not about the protected ones.
+    from server.config import ZenohOptions
+    from server.device_host import unchecked_listener
+
+    creds = ensure_credentials(tmp_path / "zenoh", devices=["el-1"])
+    endpoint = tcp_endpoint(free_tcp_port())
+    device_file = str(creds.device_config("el-1"))
+    assert unchecked_listener(ZenohOptions(listen=(endpoint,)).config()) == [endpoint]
+    assert unchecked_listener(
+        ZenohOptions(config_file=device_file, listen=(endpoint,)).config()) == [endpoint]
+    assert unchecked_listener(
+        ZenohOptions(config_file=device_file, connect=(endpoint,)).config()) == []
+    assert unchecked_listener(ZenohOptions(config_file=str(creds.server_config),
+                                           listen=(endpoint,)).config()) == []
