@@ -198,6 +198,8 @@ def resume_holds(console: Console) -> None:
 
 def unheld(console: Console, telemetry: Telemetry) -> np.ndarray:
     """Which samples were recorded while the session was not held (from its events)."""
+    if telemetry.ticks.size == 0:  # nothing stored yet: the session has only just started
+        return np.zeros(0, dtype=bool)
     events = console.read(lambda c: store.list_events(c, console.session_id))
     return ~held_mask(events, int(telemetry.ticks[-1]) + 1)[telemetry.ticks]  # type: ignore
 
