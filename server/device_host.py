@@ -642,16 +642,13 @@ def run_simulated_device(
 # --------------------------------------------------------------------------- command line
 
 
-def unchecked_listener(config: zenoh.Config) -> list[str]:
-    """The endpoints a Zenoh config listens on without checking who connects: a device's
-    file from `exotwin zenoh-credentials` holds no dictionary (it would carry the server's
-    password), so only a device that connects out is protected by the logins."""
-    listen = json.loads(config.get_json("listen/endpoints") or "[]")
-    endpoints = [ep for eps in listen.values() for ep in eps] if isinstance(listen, dict) \
-        else list(listen)
+def unchecked_listener(config: zenoh.Config, listen: list[str]) -> list[str]:
+    """The endpoints of `--zenoh-listen` that accept peers without checking who connects:
+    a device's file from `exotwin zenoh-credentials` holds no dictionary (it would carry
+    the server's password), so only a device that connects out is protected by logins."""
     checked = (json.loads(config.get_json("transport/auth/usrpwd/dictionary_file") or "null")
                or json.loads(config.get_json("transport/link/tls/enable_mtls") or "false"))
-    return [] if checked else endpoints
+    return [] if checked else list(listen)
 
 
 def device_command(args: argparse.Namespace) -> int:
@@ -669,7 +666,7 @@ def device_command(args: argparse.Namespace) -> int:
         profile = PatientProfile(strength=args.strength, affected_side=args.affected_side,
                                  seed=args.seed)
     config = ZenohOptions.from_args(args).config(allow_remote=args.allow_remote)
-    open_listener = unchecked_listener(config)
+    open_listener = unchecked_listener(config, args.zenoh_listen)
     if open_listener:
         print(f"warning: this device listens on {', '.join(open_listener)} and checks no "
               "login (no user/password dictionary, no mutual TLS in its Zenoh config): any "

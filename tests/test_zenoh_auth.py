@@ -290,10 +290,11 @@ def test_a_listening_device_without_a_login_check_is_named(tmp_path: Path) -> No
     creds = ensure_credentials(tmp_path / "zenoh", devices=["el-1"])
     endpoint = tcp_endpoint(free_tcp_port())
     device_file = str(creds.device_config("el-1"))
-    assert unchecked_listener(ZenohOptions(listen=(endpoint,)).config()) == [endpoint]
-    assert unchecked_listener(
-        ZenohOptions(config_file=device_file, listen=(endpoint,)).config()) == [endpoint]
-    assert unchecked_listener(
-        ZenohOptions(config_file=device_file, connect=(endpoint,)).config()) == []
+    assert unchecked_listener(ZenohOptions(listen=(endpoint,)).config(), [endpoint]) \
+        == [endpoint]
+    assert unchecked_listener(ZenohOptions(config_file=device_file, listen=(endpoint,))
+                              .config(), [endpoint]) == [endpoint]
+    assert unchecked_listener(ZenohOptions(config_file=device_file, connect=(endpoint,))
+                              .config(), []) == []
     assert unchecked_listener(ZenohOptions(config_file=str(creds.server_config),
-                                           listen=(endpoint,)).config()) == []
+                                           listen=(endpoint,)).config(), [endpoint]) == []
