@@ -15,7 +15,7 @@ from typing import Any, Protocol
 import numpy as np
 
 from fmus.devices import device as device_spec
-from server.derived_channels import missing_derived, with_derived
+from server.derived_channels import DerivedChannels
 from server.protocol import DeviceInfo, channel_names, samples_to_rows
 from server.recent_telemetry import RecentTelemetry
 from sessions import store
@@ -265,14 +265,15 @@ class RemoteLiveDevice:
         self.info = info
         self.kind = info.kind.label
         self.joints = tuple(j.name for j in info.joints)
-        self._derived = missing_derived(self.joints, info.sensors)
-        self.channels = channel_names(self.joints, tuple(info.sensors)) + self._derived
         self.simulated = info.simulated
         # PATIENT_CUE reaches a simulated device's patient; a real patient hears the therapist
         self.has_patient_cue = info.simulated
         self.dt = 1.0 / info.control_rate_hz
         self.mechanical_range = np.array([(j.min_rad, j.max_rad) for j in info.joints])
         self.parameter_report = check_model_parameters(self.kind, info.model_parameters)
+        self._derived = DerivedChannels(self.kind, self.parameter_report.parameters(),
+                                        self.joints, info.sensors, self.dt)
+        self.channels = channel_names(self.joints, tuple(info.sensors)) + self._derived.names
 
     def attach(self, sink: DeviceSink) -> None:
         self._sink = sink
@@ -326,8 +327,9 @@ class RemoteLiveDevice:
             return
         if self._sink.recent(self.device_id).channels != self.channels:
             return  # a restart's new info is adopted, the manager's buffers not yet
-        rows = with_derived(samples_to_rows(samples), self.joints, self._derived)
-        self._sink.feed(self.device_id, self.generation, int(samples["seq"][0]), rows,
+        first_seq = int(samples["seq"][0])
+        rows = self._derived.append(samples_to_rows(samples), first_seq)
+        self._sink.feed(self.device_id, self.generation, first_seq, rows,
                         seqs=samples["seq"].astype(np.int64))
 
     def close(self) -> None:

@@ -71,7 +71,8 @@ import pinocchio as pin
 from fmus.devices import device as device_spec
 from server.protocol import ROOT, DeviceInfo, ProtocolError, validate_id
 from server.transport import Transport
-from sessions.device_interface import RunState, SafetyFlag
+from sessions.device_interface import HOLDING_FLAGS, RunState
+from sessions.human_torque import effort_share
 from sessions.plant import Plant
 from sessions.reported_parameters import parameter_set
 from sessions.telemetry import read_telemetry
@@ -84,8 +85,6 @@ DEFAULT_FILTER_TIME_CONSTANT_S = 0.002
 # A window in which a joint comes this close to a mechanical stop is not judged: the stop's
 # impact is an impulse that no period-wise torque estimate can carry.
 STOP_MARGIN_RAD = math.radians(0.5)
-# Safety states in which a device holds with its brakes (the firmware's fw_holding)
-_HOLDING_FLAGS = SafetyFlag.ESTOP | SafetyFlag.FAULT | SafetyFlag.WATCHDOG
 SHADOW_FORMAT = "exotwin-shadow/1"
 
 
@@ -335,7 +334,7 @@ class ShadowTwin:
             # A device that holds (not running, e-stop, fault, watchdog) has its joint
             # brakes on, as the simulated devices do; the model's brake torque is taken out.
             holding = (int(samples["run_state"][i]) != RunState.RUNNING
-                       or int(samples["safety"][i]) & _HOLDING_FLAGS)
+                       or int(samples["safety"][i]) & HOLDING_FLAGS)
             brake = 1.0 if holding else 0.0
             if holding:
                 self._window_unjudged = True
@@ -348,8 +347,7 @@ class ShadowTwin:
                     tau_h = tau_h - self._seat_torque(q, v, normal)
             human[i] = tau_h
             tau_dev = raw["tau_dev"]
-            total = np.abs(tau_h) + np.abs(tau_dev)
-            share[i] = np.divide(np.abs(tau_h), total, out=np.zeros(nj), where=total > 0)
+            share[i] = effort_share(tau_h, tau_dev)
 
             # Raw period estimate, for the prediction: summed over a horizon the velocity
             # differences telescope to the measured change, so encoder noise does not

@@ -9,12 +9,16 @@ from enum import IntEnum
 
 from sessions.safety import SafetyFlag
 
-__all__ = ["JOINT_FIELDS", "Ack", "ControlMode", "RunState", "SafetyFlag"]
+__all__ = ["HOLDING_FLAGS", "JOINT_FIELDS", "Ack", "ControlMode", "RunState", "SafetyFlag"]
 
 # Per joint, in this order, in every sample (SI units: rad, rad/s, rad, N·m,
 # N·m, and the motor command in the device's own unit: N, N·m or V).
 JOINT_FIELDS = ("angle", "velocity", "setpoint", "device_torque", "human_torque",
                 "motor_command")
+
+# Safety states in which a device holds the joints with its brakes: the torque that then
+# acts is the brakes', not the wearer's.
+HOLDING_FLAGS = SafetyFlag.ESTOP | SafetyFlag.FAULT | SafetyFlag.WATCHDOG
 
 
 class ControlMode(IntEnum):

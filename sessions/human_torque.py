@@ -32,24 +32,49 @@ def _midpoints(x: np.ndarray) -> np.ndarray:
     return mid
 
 
+def effort_share(human: np.ndarray, device: np.ndarray) -> np.ndarray:
+    """|τ_h| / (|τ_h| + |τ_device|), 0 where both are 0, NaN where either is unknown."""
+    human, device = np.abs(human), np.abs(device)
+    total = human + device
+    share = np.divide(human, total, out=np.zeros(np.shape(total)), where=total > 0)
+    share[~np.isfinite(total)] = np.nan
+    return share
+
+
+class HumanTorqueModel:
+    """The twin's inverse dynamics of one device with one parameter set, built once
+    (a Pinocchio model takes milliseconds to build: a live stream estimates per batch)."""
+
+    def __init__(self, kind: str, parameters: Any) -> None:
+        self.parameters = parameters
+        self.spec = device(kind)
+        self.rigid = self.spec.rigid_body(parameters)
+
+    def estimate(self, angle: np.ndarray, velocity: np.ndarray, device_torque: np.ndarray,
+                 dt: float) -> np.ndarray:
+        """Per sample and joint (N·m), in the device's own joint convention:
+        rows are samples (consecutive control periods of dt s), columns joints."""
+        spec = self.spec
+        angle, velocity = np.atleast_2d(angle), np.atleast_2d(velocity)
+        accel = np.zeros_like(velocity)
+        accel[1:] = np.diff(velocity, axis=0) / dt
+        angle, velocity = _midpoints(angle), _midpoints(velocity)
+        # every sample at once, joints × samples (the joint conventions index joints first)
+        q, v, a = (np.asarray(x, dtype=float)
+                   for x in spec.to_rigid(angle.T, velocity.T, accel.T))
+        tau = (self.rigid.inverse_dynamics_columns(q, v, a)
+               + spec.viscous_torque(self.parameters, v.T).T)
+        out = np.ascontiguousarray(np.asarray(spec.from_rigid(tau)).T)
+        device_torque = np.atleast_2d(device_torque)
+        if not spec.torque_held:
+            # the elbow's back-EMF and the knee–ankle's springs change the delivered
+            # torque within a period; the sit-to-stand's rigid drives hold it constant
+            device_torque = _midpoints(device_torque)
+        return out - device_torque
+
+
 def estimate_human_torque(kind: str, parameters: Any, angle: np.ndarray, velocity: np.ndarray,
                           device_torque: np.ndarray, dt: float) -> np.ndarray:
     """Per sample and joint (N·m), in the device's own joint convention:
     rows are samples, columns joints, as in the telemetry."""
-    angle, velocity = np.atleast_2d(angle), np.atleast_2d(velocity)
-    accel = np.zeros_like(velocity)
-    accel[1:] = np.diff(velocity, axis=0) / dt
-    angle, velocity = _midpoints(angle), _midpoints(velocity)
-    spec = device(kind)
-    rigid = spec.rigid_body(parameters)
-    # every sample at once, joints × samples (the joint conventions index joints first)
-    q, v, a = (np.asarray(x, dtype=float)
-               for x in spec.to_rigid(angle.T, velocity.T, accel.T))
-    tau = rigid.inverse_dynamics_columns(q, v, a) + spec.viscous_torque(parameters, v.T).T
-    out = np.ascontiguousarray(np.asarray(spec.from_rigid(tau)).T)
-    device_torque = np.atleast_2d(device_torque)
-    if not spec.torque_held:
-        # the elbow's back-EMF and the knee–ankle's springs change the delivered
-        # torque within a period; the sit-to-stand's rigid drives hold it constant
-        device_torque = _midpoints(device_torque)
-    return out - device_torque
+    return HumanTorqueModel(kind, parameters).estimate(angle, velocity, device_torque, dt)

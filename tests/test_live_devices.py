@@ -19,7 +19,9 @@ from server.directory_bridge import DirectoryBridge
 from server.session_manager import SessionManager
 from server.transport import ZenohTransport, free_tcp_port, tcp_endpoint, zenoh_config
 from sessions import store
-from sessions.reported_parameters import check_model_parameters, parameter_names
+from sessions.device_interface import RunState
+from sessions.human_torque import effort_share, estimate_human_torque
+from sessions.reported_parameters import check_model_parameters, parameter_names, parameter_set
 from sessions.telemetry import read_telemetry
 from tests.support import Child, wait_until
 
@@ -108,27 +110,41 @@ def test_foreign_model_parameters_mean_defaults_with_a_notice_never_a_failed_end
         "finished", "session completed: Elbow assist: 1 of 1 repetitions done")
 
 
-def test_a_device_without_an_effort_share_channel_gets_the_servers(spawn, server):
+def test_a_device_without_an_effort_share_channel_gets_the_twins(spawn, server):
     start_emulator(spawn, server, "el-noshare", "--sensors", "supply_voltage_v")
     recent = server.manager.recent("el-noshare")
     assert "elbow_effort_share" in recent.index  # the console's channel, derived here
-    # the emulator measures no human torque: the share is "not measured", not invented
+    # idle, the device holds: the torque acting then is not the wearer's
     assert math.isnan(recent.latest()[recent.index["elbow_effort_share"]])
 
     session_id = run_to_end(server, "el-noshare", ONE_REP)
     assert server.manager.session("el-noshare").state is SessionState.COMPLETED
     with server.manager.reading() as conn:
+        session = store.get_session(conn, session_id)
         telemetry = read_telemetry(conn, session_id)
         metrics = store.list_metrics(conn, session_id)
-    assert np.isnan(telemetry.channels["elbow_effort_share"]).all()
-    assert telemetry.channels["supply_voltage_v"].tolist() == [1.0] * len(telemetry.ticks)
-    whole = {m.name: m.value for m in metrics if m.repetition is None}
-    with server.manager.reading() as conn:
         refused = store.list_events(conn, session_id, kind="implausible")
+    ch = telemetry.channels
+    assert np.isnan(ch["elbow_human_torque"]).all()  # the emulator measures none
+    assert ch["supply_voltage_v"].tolist() == [1.0] * len(telemetry.ticks)
+    # While it runs, the share is the twin's estimate: the same inverse dynamics as the
+    # session's metrics, recomputed here from the recorded motion (the record's first
+    # sample has no predecessor to differentiate from, so it is left out).
+    share = ch["elbow_effort_share"]
+    running = ch["run_state"] == RunState.RUNNING
+    assert running.sum() > 2000 and np.isfinite(share[running]).all()
+    assert np.isnan(share[~running]).all()
+    human = estimate_human_torque("elbow", parameter_set("elbow", session.model["parameters"]),
+                                  *(ch[f"elbow_{f}"][:, None] for f in
+                                    ("angle", "velocity", "device_torque")),
+                                  1e-3)[:, 0]  # the emulator runs at 1 kHz
+    expected = effort_share(human, ch["elbow_device_torque"])
+    assert np.allclose(share[1:][running[1:]], expected[1:][running[1:]], rtol=0, atol=1e-12)
+    assert 0.0 < np.median(share[running]) < 1.0  # both push: neither all nor nothing
+    whole = {m.name: m.value for m in metrics if m.repetition is None}
     assert whole["repetitions"] == 1.0
-    # the twin's estimate gives the session's share from the recorded motion, unless its
-    # peak is implausible for the patient (the emulator's arm is not the twin's defaults:
-    # 397 N·m at the elbow), and then it is flagged, never stored
+    # the session's share, from the same estimate, unless its peak is implausible for the
+    # patient (the emulator's arm is not the twin's defaults), and then flagged, not stored
     if any(e.details["metric"] == "peak_human_torque_elbow" and e.details["repetition"] is None
            for e in refused):
         assert "effort_share_elbow" not in whole and "peak_human_torque_elbow" not in whole
