@@ -774,12 +774,21 @@ class DeviceCheck:
                  "PASS" if abs(ratio - 1) <= RATE_TOLERANCE else "FAIL",
                  f"{ratio:.3f} over {span_wall:.1f} s", timing=True)
         flagged = [i for i, b in enumerate(good) if b.batch.flags & BatchFlag.STREAM_START]
-        if self.already_up:
-            ok, detail = flagged == [], "first batch not observed (device already up)"
+        later = [i for i in flagged if i > 0]
+        if later:
+            status, detail = "FAIL", (f"set on {len(later)} later batch(es), first the "
+                                      f"{later[0] + 1}th: mid-stream it reads as a restart")
+        elif flagged:
+            status, detail = "PASS", ""
+        elif self.already_up:
+            status, detail = "PASS", "first batch not observed (device already up)"
         else:
-            ok, detail = flagged == [0], f"flagged batches: {flagged[:5]}"
-        self.row("4.1", "STREAM_START on the first batch only", "PASS" if ok else "FAIL",
-                 detail if not ok or self.already_up else "")
+            # §1: a device publishes whether or not anyone listens, so the batches it sent
+            # before this check's subscription reached it are lost; that is no fault of its
+            status, detail = "SKIP", ("the first batch did not reach the check (sent before "
+                                      "its subscription reached the device); no later batch "
+                                      "is flagged")
+        self.row("4.1", "STREAM_START on the first batch only", status, detail)
 
     def _ack_rows(self) -> None:
         time.sleep(DEFAULT_ACK_TIMEOUT_S)  # the last command's ack may be on its way

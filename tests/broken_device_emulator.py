@@ -4,7 +4,8 @@ for tests that `exotwin device-check` names the rule. Never a model for a device
 usage: broken_device_emulator.py BREAK [the emulator's options]
 BREAK: wrong-reason (BAD_JOINT answered as MALFORMED), skip-ack (PAUSE never answered),
 token-first (token declared 1 s before the queryable and the command subscriber),
-seq-jump (seq skips 3 after 2 s), no-watchdog (never holds for want of commands).
+seq-jump (seq skips 3 after 2 s), no-watchdog (never holds for want of commands),
+restart-flag (STREAM_START on every 100th batch, not only the first).
 """
 
 import sys
@@ -45,8 +46,19 @@ class NoWatchdog(emulator.Device):
         return super().tick()
 
 
+class RestartFlag(emulator.Device):
+    def __init__(self, *args):
+        super().__init__(*args)
+        self.batches = 0
+
+    def batch(self):
+        self.batches += 1
+        self.first = self.first or self.batches % 100 == 0
+        return super().batch()
+
+
 DEVICES = {"wrong-reason": WrongReason, "skip-ack": SkipAck, "seq-jump": SeqJump,
-           "no-watchdog": NoWatchdog}
+           "no-watchdog": NoWatchdog, "restart-flag": RestartFlag}
 
 
 if __name__ == "__main__":

@@ -92,9 +92,11 @@ def test_our_simulated_devices_conform(kind):
     rows = check(simulated(kind, f"chk-{kind}"), f"chk-{kind}")
     assert_checked(rows)
     assert failing(rows) == set()
-    # The only rule not exercised is the one the check must not provoke: a safe stop.
-    assert {r.rule for r in rows if r.status != "PASS" and not r.timing} == {
-        "5. motion command while FAULT → FAULT"}
+    # The only rule not exercised is the one the check must not provoke, a safe stop, and
+    # the first batch's flag when that batch went out before the check's subscription
+    # reached the device (§1: no fault of the device's; a later flag would still fail).
+    assert {r.rule for r in rows if r.status != "PASS" and not r.timing} - {
+        "STREAM_START on the first batch only"} == {"5. motion command while FAULT → FAULT"}
 
 
 def test_the_external_emulator_conforms_with_foreign_parameters_as_a_warning():
@@ -118,6 +120,7 @@ def test_the_external_emulator_conforms_with_foreign_parameters_as_a_warning():
     ("seq-jump", {"seq +1 per tick, within and across batches",
                   "t advances 1 / control_rate_hz per sample"}),
     ("no-watchdog", {"WATCHDOG set after the watchdog time without commands"}),
+    ("restart-flag", {"STREAM_START on the first batch only"}),
 ])
 def test_a_device_breaking_one_rule_fails_on_that_rule(broken, expected):
     device_id = f"chk-{broken}"
