@@ -75,6 +75,11 @@ MOTION_COMMANDS = ("set_setpoint", "set_patient_cue", "set_mode")
 # Superseded by the next protocol step's: while one is on its way, only the latest of a
 # kind follows it (the command log records what was sent and when the device applied it).
 LATEST_ONLY = ("set_setpoint", "set_patient_cue")
+# A slider drag is one change in the parameter-change log: it is over once this long of
+# the session's (device's) time passed without a new value of that setting. Longer than
+# the gaps between a drag's values that a loaded browser and server leave (the issue saw
+# stalls of up to 1.6 s), short enough that the log catches up while the therapist looks.
+DRAG_QUIET_S = 2.0
 
 
 class SessionLink:
@@ -270,6 +275,17 @@ class _Live:
     # its own tick, so it must hear of it when it has recorded just the samples before it.
     # (tick, event, whether the console's e-stop was on its way when the event came)
     events: list[tuple[int, SafetyEvent, bool]] = field(default_factory=list)
+    drags: dict[str, _Drag] = field(default_factory=dict)  # setting → the drag under way
+
+
+@dataclass
+class _Drag:
+    """A slider drag under way: who, the value before it, the latest and its ack tick."""
+
+    changed_by: str
+    before: tuple[float, ...]
+    latest: tuple[float, ...]
+    tick: int
 
 
 @dataclass
@@ -278,6 +294,7 @@ class _Pending:
 
     args: tuple[Any, ...]
     changed_by: str
+    dragging: bool = False
     futures: list[Future[Ack]] = field(default_factory=list)
 
 
@@ -608,16 +625,22 @@ class SessionManager:
                 self._preparing.discard(device_id)
             self._changed()
 
-    def set_assist_gain(self, device_id: str, joint: str, gain: float, changed_by: str) -> Ack:
-        """k_g of one joint (0–1) in the running session; the device's ack."""
+    def set_assist_gain(self, device_id: str, joint: str, gain: float, changed_by: str,
+                        *, dragging: bool = False) -> Ack:
+        """k_g of one joint (0–1) in the running session; the device's ack. `dragging`:
+        one value of a slider drag, sent at once (the therapist feels it) and logged with
+        the drag's others as one change, first value to last, once the drag is over
+        (DRAG_QUIET_S without a new value, another's change, a committed value, the
+        e-stop or the session's end)."""
         return self._coalesced(device_id, f"assist_gain.{joint}", (joint, float(gain)),
-                               changed_by)
+                               changed_by, dragging)
 
     def set_range_of_motion(self, device_id: str, joint: str, low: float, high: float,
-                            changed_by: str) -> Ack:
-        """The allowed range (rad) of one joint in the running session; the device's ack."""
+                            changed_by: str, *, dragging: bool = False) -> Ack:
+        """The allowed range (rad) of one joint in the running session; the device's ack.
+        `dragging` as for set_assist_gain."""
         return self._coalesced(device_id, f"range_of_motion.{joint}",
-                               (joint, float(low), float(high)), changed_by)
+                               (joint, float(low), float(high)), changed_by, dragging)
 
     def pause(self, device_id: str, changed_by: str) -> Ack:
         return self._blocking(lambda conn: self._run_state(conn, device_id, "pause",
@@ -696,7 +719,7 @@ class SessionManager:
             raise SessionError("the session thread did not answer in time") from None
 
     def _coalesced(self, device_id: str, setting: str, args: tuple[Any, ...],
-                   changed_by: str) -> Ack:
+                   changed_by: str, dragging: bool) -> Ack:
         """Send a therapist's change to the device from this thread, so it never waits
         behind the session thread's store writes; that thread records it afterwards with
         the device's ack. While one value of a setting is on its way, later ones coalesce:
@@ -709,7 +732,7 @@ class SessionManager:
             if sender:
                 pending = self._pending[key] = _Pending(args, changed_by)
             assert pending is not None
-            pending.args, pending.changed_by = args, changed_by
+            pending.args, pending.changed_by, pending.dragging = args, changed_by, dragging
             pending.futures.append(future)
         if sender:
             self._send_setting(key, pending)
@@ -723,6 +746,7 @@ class SessionManager:
         while True:
             with self._lock:
                 args, changed_by, futures = pending.args, pending.changed_by, pending.futures
+                dragging = pending.dragging
                 pending.futures = []
                 if not futures:
                     del self._pending[key]
@@ -735,7 +759,7 @@ class SessionManager:
                 else:
                     ack = live.runner.send_setting(setting, args)
                     self._queue.put(RecordSetting(device_id, live.runner.session_id, setting,
-                                                  args, ack, changed_by))
+                                                  args, ack, changed_by, dragging))
             except Exception as exc:  # the caller hears of it; later values still go
                 for f in futures:
                     f.set_exception(exc)
@@ -773,8 +797,10 @@ class SessionManager:
                     future.set_result(fn(conn))
                 except BaseException as exc:
                     future.set_exception(exc)
-            case RecordSetting(device_id, session_id, setting, args, ack, changed_by):
-                self._record_setting(device_id, session_id, setting, args, ack, changed_by)
+            case RecordSetting(device_id, session_id, setting, args, ack, changed_by,
+                               dragging):
+                self._record_setting(device_id, session_id, setting, args, ack, changed_by,
+                                     dragging)
             case DeviceEvent(device_id, generation, tick, event):
                 live = self._live.get(device_id)
                 if live is None or live.generation != generation:
@@ -847,6 +873,8 @@ class SessionManager:
             # ticks are the device's seqs: samples lost on the way stay missing ticks
             runner.tick = int(seq) - live.link.base - 1
             runner.on_sample(row)
+        if live.drags:
+            self._end_quiet_drags(live)
         if runner.protocol.done:
             # done, given up, or stopped by a safe stop or an e-stop: record the last
             # motion, end with the protocol's outcome
@@ -933,15 +961,48 @@ class SessionManager:
         return self._views[device_id]
 
     def _record_setting(self, device_id: str, session_id: int, setting: str,
-                        args: tuple[Any, ...], ack: Ack, changed_by: str) -> None:
+                        args: tuple[Any, ...], ack: Ack, changed_by: str,
+                        dragging: bool) -> None:
         live = self._live.get(device_id)
         if live is None or live.runner.session_id != session_id:
             # ended meanwhile: the change reached the device, not a session to record in
             return
-        live.runner.record_setting(setting, args, ack, changed_by)
+        runner = live.runner
+        drag = live.drags.get(setting)
+        if drag is not None and (drag.changed_by != changed_by or not ack.accepted):
+            self._end_drag(live, setting)  # another's change, or a refusal, ends it
+            drag = None
+        if not ack.accepted or (drag is None and not dragging):
+            runner.record_setting(setting, args, ack, changed_by)
+        else:
+            before = runner.setting_value(setting)
+            runner.record_setting(setting, args, ack, changed_by, log_change=False)
+            if drag is None:
+                drag = live.drags[setting] = _Drag(changed_by, before, before, ack.tick)
+            drag.latest, drag.tick = runner.setting_value(setting), ack.tick
+            if not dragging:  # a committed value ends the drag it follows
+                self._end_drag(live, setting)
         self._update_view(live)
         if ack.accepted:
             self._changed()
+
+    def _end_drag(self, live: _Live, setting: str) -> None:
+        """The drag's one entry in the parameter-change log: from the value before it to
+        the last, in force from the last one's tick (each value sent is in the device
+        command log). Nothing when it ended where it began."""
+        drag = live.drags.pop(setting)
+        if drag.latest != drag.before:
+            live.runner.log_change(setting, drag.before, drag.latest, drag.tick,
+                                   drag.changed_by)
+
+    def _end_quiet_drags(self, live: _Live, every: bool = False) -> None:
+        """End the drags with no new value for DRAG_QUIET_S of session time (`every`: all,
+        before an e-stop or the session's end is recorded)."""
+        runner = live.runner
+        quiet = round(DRAG_QUIET_S / runner.dt)
+        for setting in [s for s, d in live.drags.items()
+                        if every or runner.tick - d.tick >= quiet]:
+            self._end_drag(live, setting)
 
     def _run_state(self, conn: sqlite3.Connection, device_id: str, action: str,
                    changed_by: str) -> Ack:
@@ -969,6 +1030,7 @@ class SessionManager:
         if live is None:
             return
         live.link.pending_estop = ack
+        self._end_quiet_drags(live, every=True)
         live.runner.emergency_stop(source)
         live.runner.holding = ack.accepted  # not confirmed: the exercise may go on
         if ack.accepted:
@@ -1036,6 +1098,7 @@ class SessionManager:
         outcome (the runner's: a failure on the way ends it aborted, never running)."""
         runner = live.runner
         try:
+            self._end_quiet_drags(live, every=True)
             session = runner.finish(outcome, stopped_by=stopped_by)
             live.state = SessionState(session.status)
             self._outcomes[live.device_id] = session.outcome_reason
@@ -1052,6 +1115,8 @@ class SessionManager:
             return
         runner = live.runner
         try:
+            with contextlib.suppress(Exception):  # the abort is recorded whatever this does
+                self._end_quiet_drags(live, every=True)
             runner.abort(why)
             self._outcomes[device_id] = why
             self._notify(Notice("aborted", f"session {runner.session_id} aborted: {why}",

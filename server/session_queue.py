@@ -48,6 +48,7 @@ class RecordSetting:
     args: tuple[Any, ...]
     ack: Ack
     changed_by: str
+    dragging: bool = False  # one value of a slider drag (logged once for the drag)
 
 
 @dataclass(frozen=True)

@@ -291,33 +291,53 @@ class SessionRunner:
         return self.link.set_range_of_motion(self.info.joints.index(joint), *args[1:])
 
     def record_setting(self, setting: str, args: tuple[Any, ...], ack: Ack,
-                       changed_by: str) -> None:
+                       changed_by: str, *, log_change: bool = True) -> None:
         """Record a therapist's change with the device's ack: the command at the tick it
         took effect, the parameter-change log with who made it, or the refusal. The
         device may have been sent it from another thread (the live console does, so a
-        change never waits for the store)."""
+        change never waits for the store). `log_change` False: the value is one of a
+        slider drag's, whose one entry in the parameter-change log (first value to last)
+        the caller writes with `log_change` once the drag is over."""
         name, joint = setting.split(".", 1)
         if not ack.accepted:
             self._record_event("refused", ack.message, {"command": f"set_{name}",
                                                         "by": changed_by})
             return
+        before = self.setting_value(setting)
         if name == "assist_gain":
             self._log("set_assist_gain", (joint, args[1]), ack)
-            old = self.assist[joint]
             self.assist[joint] = float(args[1])
-            store.record_parameter_change(self.conn, self.session.id, ack.tick, ack.tick * self.dt,
-                                          setting, old, float(args[1]), changed_by)
+        else:
+            j = self.info.joints.index(joint)
+            low, high = float(args[1]), float(args[2])
+            self._log("set_range_of_motion", (j, low, high), ack)
+            self.range_of_motion[j] = (low, high)
+            self.protocol.range_changed(self.range_of_motion)
+        if log_change:
+            self.log_change(setting, before, self.setting_value(setting), ack.tick,
+                            changed_by)
+
+    def setting_value(self, setting: str) -> tuple[float, ...]:
+        """The value in force of 'assist_gain.JOINT' (gain,) or 'range_of_motion.JOINT'
+        (low, high) rad."""
+        name, joint = setting.split(".", 1)
+        if name == "assist_gain":
+            return (float(self.assist[joint]),)
+        return tuple(float(v) for v in self.range_of_motion[self.info.joints.index(joint)])
+
+    def log_change(self, setting: str, old: tuple[float, ...], new: tuple[float, ...],
+                   tick: int, changed_by: str) -> None:
+        """The parameter-change log's entry for a setting that went from `old` to `new`
+        (setting_value's), in force from `tick`; a range's ends are logged apart, each
+        only if it moved."""
+        if setting.startswith("assist_gain."):
+            store.record_parameter_change(self.conn, self.session.id, tick, tick * self.dt,
+                                          setting, old[0], new[0], changed_by)
             return
-        j = self.info.joints.index(joint)
-        low, high = float(args[1]), float(args[2])
-        self._log("set_range_of_motion", (j, low, high), ack)
-        before = tuple(float(v) for v in self.range_of_motion[j])
-        self.range_of_motion[j] = (low, high)
-        self.protocol.range_changed(self.range_of_motion)
-        for end, old_value, new_value in (("low", before[0], low), ("high", before[1], high)):
+        for end, old_value, new_value in zip(("low", "high"), old, new, strict=True):
             if old_value != new_value:
                 store.record_parameter_change(
-                    self.conn, self.session.id, ack.tick, ack.tick * self.dt,
+                    self.conn, self.session.id, tick, tick * self.dt,
                     f"{setting}.{end}", old_value, new_value, changed_by)
 
     def emergency_stop(self, source: str) -> Ack:

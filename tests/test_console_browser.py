@@ -287,8 +287,9 @@ def test_moving_the_assist_slider_changes_the_effort_share(console):
     time.sleep(1.5)  # a stretch at 50 % to compare with
     slider.focus()
     slider.press("End")  # → 100 %: the device carries all the static torque
+    # a key press is a slider change like a drag's: logged once the control is quiet
     change = wait_until(lambda: next((c for c in console.changes()
-                                      if c.name == "assist_gain.elbow"), None), 5,
+                                      if c.name == "assist_gain.elbow"), None), 20,
                         "the change in the log")
     assert (change.old_value, change.new_value) == (0.5, 1.0)
     assert change.changed_by.startswith("console browser")
@@ -305,20 +306,72 @@ def test_moving_the_assist_slider_changes_the_effort_share(console):
     assert after < before - 0.1, (before, after)
 
 
+def assist_commands(console: Console) -> list[float]:
+    """The k_g values sent to the device, in order (the device command log)."""
+    commands = console.read(lambda c: store.list_device_commands(c, console.session_id))
+    return [float(c.arguments[1]) for c in commands if c.command == "set_assist_gain"]  # type: ignore
+
+
+def test_a_k_g_drag_is_one_logged_change_and_a_typed_k_g_is_sent_once(console):
+    page = console.page
+    slider = row(page, "k_g elbow (%)")
+    # the slider's own number box (which would send every keystroke) is not shown
+    assert slider.locator(".mantine-NumberInput-input").is_hidden()
+    logged = len([c for c in console.changes() if c.name == "assist_gain.elbow"])
+    sent = len(assist_commands(console))
+    # drag the real slider with the mouse from 100 % down to about 60 %
+    track = slider.locator(".mantine-Slider-track").bounding_box()
+    thumb = slider.locator("[role=slider]").bounding_box()
+    y = thumb["y"] + thumb["height"] / 2
+    page.mouse.move(thumb["x"] + thumb["width"] / 2, y)
+    page.mouse.down()
+    page.mouse.move(track["x"] + 0.6 * track["width"], y, steps=12)
+    page.mouse.up()
+    dropped = wait_until(lambda: [c for c in console.changes()
+                                  if c.name == "assist_gain.elbow"][logged:], 20,
+                         "the drag in the log")
+    values = wait_until(lambda: (v := assist_commands(console)[sent:]) and
+                        v[-1] == dropped[0].new_value and v, 10, "the drag's commands stored")
+    MEASURED["kg_values_sent_for_one_drag"] = len(values)
+    assert len(dropped) == 1, [(c.old_value, c.new_value) for c in dropped]
+    assert dropped[0].old_value == 1.0 and 0.5 < float(dropped[0].new_value) < 0.7
+    assert len(values) >= 2  # the drag's values were sent for feel, not only its end
+    # typing "70" sends nothing until it is committed, then 70 % once (never 7 %)
+    box = row(page, "k_g elbow, typed (%)").locator("input")
+    box.fill("")
+    box.press_sequentially("70")
+    wait_until(lambda: box.input_value() == "70", 5, "the typed value")
+    time.sleep(0.5)  # let the keystrokes reach the server before the click
+    assert assist_commands(console)[sent + len(values):] == []
+    page.get_by_role("button", name="Set typed k_g").click()
+    typed = wait_until(lambda: [c for c in console.changes()
+                                if c.name == "assist_gain.elbow"][logged + 1:], 10,
+                       "the typed k_g in the log")
+    assert [(c.old_value, c.new_value) for c in typed] == [(dropped[0].new_value, 0.7)]
+    assert wait_until(lambda: assist_commands(console)[sent + len(values):], 10,
+                      "the typed k_g's command stored") == [0.7]
+    # back to 100 % for the tests that follow
+    box.fill("100")
+    wait_until(lambda: box.input_value() == "100", 5, "the typed value")
+    time.sleep(0.5)
+    page.get_by_role("button", name="Set typed k_g").click()
+    wait_until(lambda: row(page, "k_g elbow (%)").locator("[role=slider]").get_attribute(
+        "aria-valuenow") == "100", 10, "the slider at the confirmed 100 %")
+
+
 def test_narrowing_the_range_stops_the_joint_at_the_new_limit(console):
     page = console.page
     wait_until(lambda: "phase rest" in status_text(page), 60,
                "the rest between sweeps")
     drag_range_thumb(page, "Range elbow (°)", thumb=1, value=70, lo=0, hi=150)
-    # a drag sends the values it passes through; each is applied and logged, the last stays
-    def last_change() -> store.ParameterChange | None:
-        changes = [c for c in console.changes() if c.name == "range_of_motion.elbow.high"]
-        return changes[-1] if changes and float(changes[-1].new_value) < 80 * DEG else None
+    # a drag sends the values it passes through, each applied at once; the log has one
+    # change for it, from the range before to the last value
+    def highs() -> list[store.ParameterChange]:
+        return [c for c in console.changes() if c.name == "range_of_motion.elbow.high"]
 
-    change = wait_until(last_change, 5, "the range change in the log")
+    change = wait_until(lambda: highs() and highs()[-1], 20, "the range change in the log")
     new_high = float(change.new_value)
-    MEASURED["range_changes_logged_for_one_drag"] = len(
-        [c for c in console.changes() if c.name == "range_of_motion.elbow.high"])
+    assert len(highs()) == 1, [(c.old_value, c.new_value) for c in highs()]
     assert 60 * DEG < new_high < 80 * DEG, math.degrees(new_high)
     wait_until(lambda: active_ticks_after(console, change.tick + 300) >= 5000, 60,
                "a whole sweep at the new range")

@@ -222,6 +222,48 @@ def test_session_completes_by_itself_and_frees_the_device(manager):
     assert stops and "shut down" in stops[0].message
 
 
+def test_a_slider_drag_is_one_logged_change_from_its_first_value_to_its_last(manager):
+    m, _ = manager
+    elbow(m)
+    view = m.start_session("el-test", "P-01", "elbow_assist", {"reps": 20},
+                           started_by="therapist A")
+
+    def changes() -> list[store.ParameterChange]:
+        with m.reading() as conn:
+            return store.list_parameter_changes(conn, view.session_id)
+
+    drag = [m.set_assist_gain("el-test", "elbow", g, "therapist A", dragging=True)
+            for g in (0.45, 0.4, 0.3, 0.25, 0.2)]
+    assert all(a.accepted for a in drag), [a.message for a in drag]
+    # every value reached the device at once (the therapist feels the drag) ...
+    wait_until(lambda: m.session("el-test").assist == {"elbow": 0.2}, 6,
+               "the session to record the drag's values")
+    # ... and the log gets one change once the drag has been quiet for DRAG_QUIET_S
+    logged = wait_until(changes, 15, "the drag in the parameter-change log")
+    assert [(c.name, c.old_value, c.new_value, c.changed_by, c.tick) for c in logged] == [
+        ("assist_gain.elbow", 0.5, 0.2, "therapist A", drag[-1].tick)]
+    # a committed value is logged at once, from where the drag left it
+    typed = m.set_assist_gain("el-test", "elbow", 0.7, "therapist A")
+    wait_until(lambda: len(changes()) == 2, 6, "the typed value in the log")
+    assert (changes()[1].old_value, changes()[1].new_value, changes()[1].tick) == (
+        0.2, 0.7, typed.tick)
+    # a range drag still under way when the session stops is logged before it ends
+    for high in (100, 90, 80):
+        assert m.set_range_of_motion("el-test", "elbow", 20 * DEG, high * DEG,
+                                     "therapist B", dragging=True).accepted
+    m.stop("el-test", "therapist B")
+    with m.reading() as conn:
+        ranges = [(c.name, c.new_value, c.changed_by) for c in changes()
+                  if c.name.startswith("range_of_motion")]
+        commands = [c for c in store.list_device_commands(conn, view.session_id)
+                    if c.command == "set_assist_gain"]
+        report = replay_session(conn, view.session_id)
+    assert ranges[-1] == ("range_of_motion.elbow.high", pytest.approx(80 * DEG), "therapist B")
+    assert [n for n, _, _ in ranges].count("range_of_motion.elbow.high") == 1
+    assert len(commands) == 1 + len(drag) + 1  # the start's, every dragged one, the typed
+    assert report.identical, report.summary()
+
+
 def test_bad_requests_are_refused_and_write_nothing(manager):
     m, _ = manager
     elbow(m)

@@ -71,6 +71,31 @@ CATALOGUE: dict[str, dict[str, str]] = {
                               "próxima sesión._"},
     "assist.idle": {"en": "_Start a session to adjust assist and range._",
                     "es": "_Inicie una sesión para ajustar la asistencia y el rango._"},
+    "assist.kg.hint": {"en": "share of the static torque the device carries; a drag is "
+                             "felt at once and logged as one change",
+                       "es": "parte del par estático que carga el dispositivo; un arrastre "
+                             "se siente al momento y se registra como un solo cambio"},
+    "assist.kg.typed": {"en": "k_g {joint}, typed (%)", "es": "k_g {joint}, escrito (%)"},
+    "assist.kg.typed.hint": {"en": "0–100 %; sent once, when you press Set typed k_g",
+                             "es": "0–100 %; se envía una vez, al pulsar Aplicar k_g "
+                                   "escrito"},
+    "assist.kg.commit": {"en": "Set typed k_g", "es": "Aplicar k_g escrito"},
+    "assist.kg.bounds": {"en": "k_g {value} % is not possible: type a share between 0 and "
+                               "100 %",
+                         "es": "k_g {value} % no es posible: escriba un porcentaje entre 0 "
+                               "y 100 %"},
+    "assist.range": {"en": "Range {joint} (°)", "es": "Rango {joint} (°)"},
+    "assist.range.hint": {"en": "allowed range; the device's mechanical range is "
+                                "{low}°–{high}°",
+                          "es": "rango permitido; el rango mecánico del dispositivo es "
+                                "{low}°–{high}°"},
+    "assist.confirmed": {"en": "Confirmed by the device:", "es": "Confirmado por el "
+                                                                "dispositivo:"},
+    "assist.confirmed.joint": {"en": "{joint}: k_g {gain} %, range {low}°–{high}°",
+                               "es": "{joint}: k_g {gain} %, rango {low}°–{high}°"},
+    "assist.not_changed": {"en": "Assist not changed", "es": "Asistencia sin cambio"},
+    "range.not_changed": {"en": "Range not changed", "es": "Rango sin cambio"},
+    "range.changed": {"en": "Range changed", "es": "Rango cambiado"},
     "history.pick": {"en": "_Pick a patient._", "es": "_Elija un paciente._"},
     "history.metric": {"en": "Metric", "es": "Métrica"},
     "history.export_session": {"en": "Session to export", "es": "Sesión a exportar"},
