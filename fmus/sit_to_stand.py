@@ -357,10 +357,15 @@ def device_definition(p: SitToStandParameters | None = None) -> FmuDefinition:
         _gain("pid_kp", "1", "PID tracking k_p (1/s²)", j),
         _gain("pid_ki", "1", "PID tracking k_i (1/s³)", j),
         _gain("pid_kd", "1", "PID tracking k_d (1/s)", j),
+        _gain("pid_inertia", "kg.m2", "J_e of the PID tracking per joint; 1: its gains act "
+              "as N·m/rad", j, start=1.0, hi=1e3),
         _gain("hold_kp", "N.m/rad", "holding PD stiffness", j),
         _gain("hold_ki", "1", "holding integral gain, N·m/(rad·s)", j),
         _gain("hold_kd", "N.m.s/rad", "holding PD damping", j),
         _gain("effective_inertia", "kg.m2", "J_e per joint, seated", j, start=1.0, hi=1e3),
+        Variable("inertia_coupling", "parameter", "fixed", "1", "J_e of the tracking laws: "
+                 "0 each joint's own (effective_inertia, pid_inertia), 1 M(q), the chain's "
+                 "mass matrix at the measured posture", start=0.0, min=0.0, max=1.0),
     )
     device = controller + firmware_variables(
         len(JOINTS), len(SENSORS), tuple(map(tuple, p.joint_limits())),

@@ -209,7 +209,10 @@ def test_thesis_limits_and_1ms_sampling_findings(rows):
         assert abs(find(rows, STS, quantity).ours - find(rows, STS, quantity).paper) > 10.0
     assert find(rows, STS, "largest eig(M(q)⁻¹ J_e) along Table VI.2 (input-gain factor)"
                 ).ours > 20.0
-    assert find(rows, STS, "independent-joint GPI at 1 ms: largest |q − q_d|").ours > 10.0
+    # the independent-joint loop diverges at 1 ms until the firmware's supervisor stops it
+    assert find(rows, STS, "independent-joint GPI at 1 ms: largest |q − q_d|").ours > 5.0
+    stop = find(rows, STS, "independent-joint GPI at 1 ms: the supervisor's safe stop at")
+    assert stop.ours < sit_to_stand.DURATION and "above its cap" in stop.note
     expect(find(rows, STS, "GPI with J_e = M(q) at 1 ms: largest |q − q_d|"), 1.0, "max")
 
 

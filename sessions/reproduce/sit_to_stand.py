@@ -1,15 +1,18 @@
 """Seed 001 (sit-to-stand exoskeleton): the stand-up of Table VI.2 and its torques.
 
-The plant is the SitToStand FMU with the thesis' 70 kg patient (seed defaults), the
-chair included (seat contact under the hip), starting seated at (90°, 90°, 90°) and
-passive: the exoskeleton lifts the patient, as in the thesis' simulations. The plant
-lumps both legs, so a joint's torque is the sum of its left and right actuators; the
-controllers compute that total and each actuator gets half. **All torques reported
-are per actuator** (total / 2), which is what the thesis' figures show (the right
-leg's joints, Fig. 38, 44–46) and what its 60/120/70 N·m specification is for.
+The runs are the sit-to-stand's virtual device: the SitToStand plant with the thesis'
+70 kg patient (seed defaults), the chair included (seat contact under the hip),
+starting seated at (90°, 90°, 90°), with the device's C firmware (fmus/c/firmware/
+sit_to_stand.c) in POSITION and a passive wearer: the exoskeleton lifts the patient,
+as in the thesis' simulations. The plant lumps both legs, so a joint's torque is the
+sum of its left and right actuators; the firmware computes that total and each
+actuator gets half. **All torques reported are per actuator** (total / 2), which is
+what the thesis' figures show (the right leg's joints, Fig. 38, 44–46) and what its
+60/120/70 N·m specification is for.
 
 Controllers, as the thesis has them, one joint at a time with the coupling left to
-the feedback (independent joint control):
+the feedback (independent joint control), their gains designed in Python
+(sessions/controllers) and given to the firmware as parameters:
 
 - GPI (eq. 6.12, gains 6.18) with J_e = the diagonal of M(q) at the seated posture
   (eq. 6.8's "equivalent inertia" of each joint; the thesis does not print it);
@@ -17,13 +20,14 @@ the feedback (independent joint control):
   read as N·m per rad with J_e = 1 kg·m² per actuator: the thesis retuned them when it
   added the patient's weight, which only makes sense for gains at the torque level;
 - PD regulation (Table 4, 400/50) as a step from seated to standing (90°, 0°, 0°),
-  without a trajectory, J_e as for the GPI.
+  without a trajectory, J_e as for the GPI (the firmware's PID law with k_i = 0).
 
 **Sampling.** The GPI is stable sampled up to 7.4 ms on its nominal plant q̈ = u. On the
 coupled chain each joint's input gain is not 1 but an eigenvalue of M(q)⁻¹ J_e, which
 reaches ≈ 87 near standing (the straight leg's knee-buckling mode has little inertia),
-and at 1 ms the loop diverges there. The thesis-literal loops therefore run at
-0.1 ms; at the device's 1 ms we show the divergence, and the GPI with J_e = M(q)
+and at 1 ms the loop diverges there. The thesis-literal loops therefore run at a
+0.1 ms control period; at the device's 1 ms we show the divergence (which the
+firmware's supervisor stops), and the GPI with the firmware's J_e = M(q)
 (inertia-decoupled: q̈ = u + P holds per joint), which keeps the thesis' gains and
 works at 1 ms. Torque limits are generous (5000 N·m per actuator, so the demand is
 visible) unless stated; the real 60/120/70 N·m case is run too.
@@ -35,7 +39,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import Literal
+from typing import Any, Literal
 
 import numpy as np
 
@@ -43,18 +47,20 @@ from fmus.devices import DEVICES
 from fmus.sit_to_stand import JOINTS, KIND, SEATED, SIDES, STANDING, SitToStandParameters
 from fmus.sit_to_stand import default_parameters as seed_parameters
 from sessions.controllers.bezier import TABLE_VI2_STAND_UP_DEG, stand_up_trajectory
-from sessions.controllers.gpi import GPIController
-from sessions.controllers.joint_pid import (
-    PD_REGULATION_GAINS,
-    TRACKING_GAINS_WITH_PATIENT,
-    JointPID,
-)
-from sessions.plant import Plant
+from sessions.controllers.joint_pid import PD_REGULATION_GAINS, TRACKING_GAINS_WITH_PATIENT
+from sessions.device_interface import ControlMode
 from sessions.reproduce.report import Row, make_row, new_figure, save_figure
+from sessions.simulated.virtual import VirtualDevice
 
 DEVICE = KIND
 DT_FINE = 1e-4  # s, control step of the independent-joint loops (see the module doc)
 DT_DEVICE = 1e-3  # s, the device's control period
+# s: the reference's period. The thesis' loops read q_d at every sample; a session's
+# ~100 Hz would leave the firmware's linear extrapolation 10 ms to drift from the
+# Bézier curve, a sawtooth the GPI's fast poles answer with torque the thesis'
+# loops do not have. At 1 ms the sawtooth is small (see the peak-torque rows).
+SETPOINT_PERIOD = 1e-3
+UNCAPPED_SPEED = 100.0  # rad/s, the firmware's largest speed cap
 DURATION = 3.0  # s: Table VI.2's 2.3 s, then standing
 GENEROUS_LIMIT = 5000.0  # N·m per actuator: high enough never to bind here
 THESIS_SPEC = (60.0, 120.0, 70.0)  # N·m per actuator, ankle, knee, hip (thesis §6.4)
@@ -67,11 +73,6 @@ TABLE_VI2_FINAL = np.array([seg[1] for seg in TABLE_VI2_STAND_UP_DEG[-1][2]])  #
 Controller = Literal["gpi", "pid", "pd"]
 Inertia = Literal["diagonal", "matrix"]
 
-_INPUTS = tuple(f"{j}_torque_{s}" for j in JOINTS for s in SIDES)
-_OUTPUTS = (tuple(f"{j}_angle" for j in JOINTS) + tuple(f"{j}_velocity" for j in JOINTS)
-            + tuple(f"{j}_torque_applied_left" for j in JOINTS) + ("seated", "seat_reaction"))
-
-
 def parameters(limits: tuple[float, float, float], dt: float) -> SitToStandParameters:
     """Seed defaults with these per-actuator limits; the FMU's RK4 step no longer than dt."""
     p = seed_parameters()
@@ -81,10 +82,14 @@ def parameters(limits: tuple[float, float, float], dt: float) -> SitToStandParam
 
 @dataclass(frozen=True)
 class StandUpRun:
-    """One closed-loop run; rows are control steps (t = k·dt), columns ankle, knee, hip.
+    """One closed-loop run on the virtual device; rows are control ticks, the state
+    at their end (t = (k + 1)·dt), columns ankle, knee, hip.
 
-    ``angle`` is measured at t_k; ``torque`` (per actuator, after saturation),
-    ``seated`` and ``seat_reaction`` are the FMU's over [t_k, t_k+1)."""
+    ``desired`` is Table VI.2 (or standing) at t; ``torque`` is per actuator, the
+    firmware's capped command over the tick that ends at t; ``seated`` and
+    ``seat_reaction`` are the plant's at t; ``safe_stop`` is the firmware's reason if
+    its supervisor stopped the run (then the brakes hold the joints), at ``stop_time``
+    (s; inf if it did not)."""
 
     controller: Controller
     inertia: Inertia
@@ -96,6 +101,8 @@ class StandUpRun:
     torque: np.ndarray
     seated: np.ndarray
     seat_reaction: np.ndarray
+    safe_stop: str | None
+    stop_time: float
 
     @property
     def final_deg(self) -> np.ndarray:
@@ -116,58 +123,66 @@ class StandUpRun:
         return float(self.t[off[0]]) if off.size else math.inf
 
 
-def _controller(kind: Controller, inertia: Inertia, p: SitToStandParameters,
-                limit: np.ndarray) -> GPIController | JointPID:
-    if inertia == "matrix":
-        if kind != "gpi":
-            raise ValueError("the inertia-decoupled variant is the GPI's only")
-        # J_e = M(q) is applied outside; the controller works in accelerations
-        return GPIController(effective_inertia=1.0, torque_limit=np.inf)
-    diagonal = np.diag(DEVICES[DEVICE].rigid_body(p).mass_matrix(SEATED)).copy()
+def firmware_options(kind: Controller, inertia: Inertia, p: SitToStandParameters
+                     ) -> dict[str, Any]:
+    """The firmware's parameters for one of the thesis' controllers (the GPI's gains and
+    J_e = diag M(seated) are the designed defaults, sessions/controllers)."""
+    if inertia == "matrix" and kind != "gpi":
+        raise ValueError("the inertia-decoupled variant is the GPI's only")
     if kind == "gpi":
-        return GPIController(effective_inertia=diagonal, torque_limit=limit)
+        return {"tracking": 0.0, "inertia_coupling": 1.0 if inertia == "matrix" else 0.0}
     if kind == "pid":
-        return JointPID(TRACKING_GAINS_WITH_PATIENT,
-                        effective_inertia=2 * PID_INERTIA_PER_ACTUATOR, torque_limit=limit)
-    if kind == "pd":
-        return JointPID(PD_REGULATION_GAINS, effective_inertia=diagonal, torque_limit=limit)
-    raise ValueError(f"unknown controller {kind!r}")
+        gains, j_e = TRACKING_GAINS_WITH_PATIENT, np.full(3, 2 * PID_INERTIA_PER_ACTUATOR)
+    elif kind == "pd":
+        gains, j_e = PD_REGULATION_GAINS, DEVICES[DEVICE].joint_inertia(p)
+    else:
+        raise ValueError(f"unknown controller {kind!r}")
+    return {"tracking": 1.0, "pid_kp": gains.kp, "pid_ki": gains.ki, "pid_kd": gains.kd,
+            "pid_inertia": j_e}
 
 
 def stand_up(kind: Controller, *, limits: tuple[float, float, float] = (GENEROUS_LIMIT,) * 3,
-             inertia: Inertia = "diagonal", dt: float = DT_FINE,
-             duration: float = DURATION) -> StandUpRun:
-    """Seated → standing: Table VI.2 tracked (GPI, PID) or a step to (90°, 0°, 0°) (PD)."""
+             inertia: Inertia = "diagonal", dt: float = DT_FINE, duration: float = DURATION,
+             speed_capped: bool = True) -> StandUpRun:
+    """Seated → standing on the virtual device (plant, C firmware, a passive wearer):
+    Table VI.2 tracked (GPI, PID) or a step to (90°, 0°, 0°) (PD), in POSITION. The
+    reference (q_d, q̇_d; q̈_d is the firmware's difference of q̇_d) reaches the firmware
+    every SETPOINT_PERIOD, which it extrapolates linearly in between. Unless
+    ``speed_capped`` (the device's caps, as for tracking), the joints' speed caps are
+    raised to UNCAPPED_SPEED: the thesis simulated its 90° PD step without a supervisor."""
     p = parameters(limits, dt)
-    total_limit = 2 * np.asarray(limits, float)
-    controller = _controller(kind, inertia, p, total_limit)
-    rigid = DEVICES[DEVICE].rigid_body(p)
-    n = int(round(duration / dt))
-    t = np.arange(n) * dt
+    options = firmware_options(kind, inertia, p)
+    if not speed_capped:
+        options["speed_cap"] = np.full(3, UNCAPPED_SPEED)
+    dev = VirtualDevice(DEVICE, p, None, dt=dt, options=options)
+    per_setpoint = max(1, int(round(SETPOINT_PERIOD / dt)))
+    n = int(round(duration / (per_setpoint * dt)))
     if kind == "pd":
-        desired = np.tile(STANDING, (n, 1))
-        rate = accel = np.zeros((n, 3))
+        reference, rate = np.tile(STANDING, (n, 1)), np.zeros((n, 3))
     else:
         trajectory = stand_up_trajectory()
-        desired = trajectory.position(t)
-        rate, accel = trajectory.velocity(t), trajectory.acceleration(t)
-    angle, torque = np.zeros((n, 3)), np.zeros((n, 3))
-    seated, reaction = np.zeros(n), np.zeros(n)
-    plant = Plant(DEVICE, p, _INPUTS, _OUTPUTS, step=dt)
+        sent = np.arange(n) * per_setpoint * dt
+        reference, rate = trajectory.position(sent), trajectory.velocity(sent)
+    batches = []
     try:
-        out = plant.read().copy()
+        dev.set_mode(ControlMode.POSITION)
+        dev.start()
         for k in range(n):
-            q, qd = out[0:3], out[3:6]
-            command = controller.step(q, qd, desired[k], rate[k], accel[k], dt)
-            if inertia == "matrix":
-                command = np.clip(rigid.mass_matrix(q) @ command, -total_limit, total_limit)
-            angle[k] = q
-            out = plant.step(np.repeat(command / 2, 2)).copy()
-            torque[k], seated[k], reaction[k] = out[6:9], out[9], out[10]
+            dev.set_setpoint(reference[k], rate[k])
+            batches.append(dev.step_batch(per_setpoint))
     finally:
-        plant.close()
+        dev.close()
+    rows = np.concatenate(batches)
+    t = rows[:, dev.channels.index("t")]
+    angle = np.column_stack([rows[:, dev.channels.index(f"{j}_angle")] for j in JOINTS])
+    command = np.column_stack([rows[:, dev.channels.index(f"{j}_motor_command")]
+                               for j in JOINTS])
+    desired = np.tile(STANDING, (t.size, 1)) if kind == "pd" else trajectory.position(t)
     return StandUpRun(kind, inertia, dt, tuple(float(x) for x in limits), t, desired, angle,
-                      torque, seated, reaction)
+                      command / len(SIDES), rows[:, dev.channels.index("seated")],
+                      rows[:, dev.channels.index("seat_reaction")], dev.fault,
+                      next((tick * dt for tick, e in dev.events if e.kind == "safe_stop"),
+                           math.inf))
 
 
 def required_torques(dt: float = 1e-3) -> tuple[np.ndarray, np.ndarray]:
@@ -225,6 +240,9 @@ def _peak_rows(run: StandUpRun, label: str, need: np.ndarray, hold: np.ndarray,
                extra: str = "") -> list[Row]:
     """Per-actuator peaks against the thesis' spec, each with why it differs."""
     when = run.t[np.argmax(np.abs(run.torque), axis=0)]
+    if run.dt < SETPOINT_PERIOD:
+        extra += (f"with the sawtooth of the firmware's linear extrapolation over the "
+                  f"{round(SETPOINT_PERIOD / run.dt)} ticks between setpoints; ")
     return [make_row(DEVICE, f"{label}: peak {joint} torque per actuator", THESIS_SPEC[i],
                      run.peak_torque[i], "N.m",
                      note=f"{extra}per actuator (the lumped joint's total / 2, as the thesis' "
@@ -261,7 +279,8 @@ def _rows(gpi: StandUpRun, pid: StandUpRun, pd: StandUpRun, gpi_limited: StandUp
     rows.append(make_row(DEVICE, "PD step (no trajectory): largest final joint error", 0.0,
                          float(np.abs(pd.final_deg - STANDING * DEG).max()), "deg",
                          tolerance=POSTURE_TOLERANCE, check="abs",
-                         note="Table 4 gains, J_e = diag M(seated)"))
+                         note="Table 4 gains, J_e = diag M(seated); the speed caps lifted (the "
+                              "step moves the knee faster than its 7 rad/s cap)"))
     j_knee = THESIS_PD_KNEE / (PD_REGULATION_GAINS.kp[1] * math.pi / 2)
     rows.append(make_row(
         DEVICE, "PD step (no trajectory): peak knee torque per actuator", THESIS_PD_KNEE,
@@ -293,7 +312,13 @@ def _rows(gpi: StandUpRun, pid: StandUpRun, pd: StandUpRun, gpi_limited: StandUp
         DEVICE, "independent-joint GPI at 1 ms: largest |q − q_d|", None,
         gpi_1ms.max_tracking_error_deg, "deg",
         note="diverges near standing (the sampled loop tolerates a factor of only ≈ 15 at "
-             "1 ms); at 0.1 ms (rows above) it tracks within a degree"))
+             "1 ms) until the device's supervisor stops it (next row); at 0.1 ms (rows "
+             "above) it tracks within a degree"))
+    rows.append(make_row(
+        DEVICE, "independent-joint GPI at 1 ms: the supervisor's safe stop at", None,
+        gpi_1ms.stop_time, "s",
+        note=f"{gpi_1ms.safe_stop}: the firmware stops the diverging loop and brakes; no "
+             "other tracking run reaches a speed cap"))
     rows += _posture_rows(gpi_decoupled, "GPI with J_e = M(q) at 1 ms", TABLE_VI2_FINAL)
     rows.append(make_row(
         DEVICE, "GPI with J_e = M(q) at 1 ms: largest |q − q_d|", None,
@@ -358,9 +383,9 @@ def reproduce(out_dir: Path) -> list[Row]:
     """Every seed-001 reproduction; figures go to ``out_dir``."""
     gpi = stand_up("gpi")
     pid = stand_up("pid")
-    pd = stand_up("pd")
+    pd = stand_up("pd", speed_capped=False)
     gpi_limited = stand_up("gpi", limits=THESIS_SPEC)
-    pd_limited = stand_up("pd", limits=THESIS_SPEC)
+    pd_limited = stand_up("pd", limits=THESIS_SPEC, speed_capped=False)
     gpi_1ms = stand_up("gpi", dt=DT_DEVICE)
     gpi_decoupled = stand_up("gpi", inertia="matrix", dt=DT_DEVICE)
     required, static = required_torques()

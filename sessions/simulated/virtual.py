@@ -81,16 +81,19 @@ _FLAG_WATCHDOG = int(SafetyFlag.WATCHDOG)
 
 @dataclass
 class VirtualDevice:
+    """`profile` None: a passive wearer, who puts no torque of their own (the FMU's
+    defaults; the papers' simulations lift or move a limp limb). `dt` (s) is the
+    firmware's control period, the devices' 1 ms unless a law is run at its
+    document's own period."""
+
     kind: str
     parameters: Any
-    profile: PatientProfile = field(default_factory=PatientProfile)
+    profile: PatientProfile | None = field(default_factory=PatientProfile)
     dt: float = CONTROL_PERIOD
     options: dict[str, Any] = field(default_factory=dict)
     on_event: Callable[[int, SafetyEvent], None] | None = None
 
     def __post_init__(self) -> None:
-        if self.dt != CONTROL_PERIOD:
-            raise ValueError(f"the firmware's control period is {CONTROL_PERIOD} s")
         self.spec = device_spec(self.kind)
         self.joints = self.spec.joints
         self.command_unit = self.spec.command_unit
@@ -130,10 +133,12 @@ class VirtualDevice:
                                   dataclasses.asdict(self.parameters).items()
                                   if k in self._variables}
         inertia = spec.joint_inertia(self.parameters)
-        values |= wearer_parameters(self.profile, self.joints,
-                                    spec.wearer_sides(self.options.get("side", "right")),
-                                    inertia, spec.flexion_sign)
+        if self.profile is not None:
+            values |= wearer_parameters(self.profile, self.joints,
+                                        spec.wearer_sides(self.options.get("side", "right")),
+                                        inertia, spec.flexion_sign)
         values |= designed_parameters(self._variables, inertia)
+        values["control_period"] = self.dt
         # options naming firmware parameters override their defaults (e.g. speed_cap)
         values |= {k: v for k, v in self.options.items() if k in self._variables}
         self.set(**values)

@@ -14,6 +14,7 @@ const char *device_configure(ModelData *m, FwControllerParameters *p, double mec
                              double cap[]) {
     p->body = sit_to_stand_body(m);
     p->tracking = V(tracking) > 0.5;
+    p->coupled = V(inertia_coupling) > 0.5;
     for (int j = 0; j < 3; j++) {
         for (int k = 0; k < FW_GPI_INTEGRATORS + 2; k++)
             p->gpi_k[j][k] = A(gpi_gains)[j * (FW_GPI_INTEGRATORS + 2) + k];
@@ -24,9 +25,12 @@ const char *device_configure(ModelData *m, FwControllerParameters *p, double mec
         p->hold_ki[j] = A(hold_ki)[j];
         p->hold_kd[j] = A(hold_kd)[j];
         p->inertia[j] = A(effective_inertia)[j];
+        p->pid_inertia[j] = A(pid_inertia)[j];
     }
     if (!(p->inertia[0] > 0 && p->inertia[1] > 0 && p->inertia[2] > 0))
         return "effective_inertia must be positive";
+    if (!(p->pid_inertia[0] > 0 && p->pid_inertia[1] > 0 && p->pid_inertia[2] > 0))
+        return "pid_inertia must be positive";
     double per_side[3] = {V(ankle_torque_limit), V(knee_torque_limit), V(hip_torque_limit)};
     mechanical[0][0] = V(ankle_min);
     mechanical[0][1] = V(ankle_max);
