@@ -82,7 +82,9 @@ class ElbowParameters:
     gravity: float = param(9.81, "m/s2", "gravitational acceleration", min=0.0, max=20.0)
     angle_start: float = param(30 * DEG, "rad", "initial θ", min=-10.0, max=10.0)
     velocity_start: float = param(0.0, "rad/s", "initial dθ/dt", min=-100.0, max=100.0)
-    internal_step: float = param(1e-4, "s", "fixed RK4 step", min=1e-7, max=0.01)
+    internal_step: float = param(1e-3, "s", "longest integration step (error-controlled "
+                                 "Dormand–Prince 5(4) shortens it where needed)",
+                                 min=1e-7, max=0.01)
 
     @property
     def load_inertia(self) -> float:

@@ -118,7 +118,8 @@ class KneeAnkleParameters:
                                     min=-10.0, max=10.0)
     ankle_velocity_start: float = param(0.0, "rad/s", "initial dθ1/dt", min=-100.0, max=100.0)
     knee_velocity_start: float = param(0.0, "rad/s", "initial dθ2/dt", min=-100.0, max=100.0)
-    internal_step: float = param(1e-4, "s", "fixed RK4 step; resolves the SEA mode (≈ 370 rad/s)",
+    internal_step: float = param(1e-3, "s", "longest integration step; the error control "
+                                 "shortens it to resolve the SEA mode (≈ 370 rad/s)",
                                  min=1e-7, max=0.01)
 
     @property

@@ -159,7 +159,8 @@ class SitToStandParameters:
     ankle_velocity_start: float = param(0.0, "rad/s", "initial dq1/dt", min=-100.0, max=100.0)
     knee_velocity_start: float = param(0.0, "rad/s", "initial dq2/dt", min=-100.0, max=100.0)
     hip_velocity_start: float = param(0.0, "rad/s", "initial dq3/dt", min=-100.0, max=100.0)
-    internal_step: float = param(1e-4, "s", "fixed RK4 step; resolves seat and couplings",
+    internal_step: float = param(1e-3, "s", "longest integration step; the error control "
+                                 "shortens it to resolve seat, brakes and couplings",
                                  min=1e-7, max=0.01)
 
     def torque_limits(self) -> np.ndarray:

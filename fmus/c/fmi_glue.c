@@ -2,10 +2,10 @@
  *
  * All variables are Float64 and live in one array indexed by value
  * reference (model_variables.h, generated).  doStep integrates the model's
- * continuous states with classic RK4 at a fixed internal step no longer than
- * the `internal_step` parameter, inputs held constant over the communication
- * step (zero-order hold), and calls the model's event handler after every
- * internal step.  Inputs and parameters are checked on every set: NaN,
+ * continuous states with an error-controlled Dormand-Prince 5(4) in segments
+ * no longer than the `internal_step` parameter, inputs held constant over the
+ * communication step (zero-order hold), and calls the model's event handler
+ * after every accepted step.  Inputs and parameters are checked on every set: NaN,
  * infinities and values outside the declared [min, max] are refused with
  * fmi3Error and a logged message, never integrated.
  *
@@ -379,16 +379,84 @@ fmi3Status fmi3SetFloat64(fmi3Instance instance, const fmi3ValueReference vr[], 
 
 /* ---------------------------------------------------------------- stepping */
 
-static void rk4_step(ModelData *m, double h) {
-    double k1[NX], k2[NX], k3[NX], k4[NX], tmp[NX];
-    model_derivatives(m, m->x, k1);
-    for (int i = 0; i < NX; i++) tmp[i] = m->x[i] + 0.5 * h * k1[i];
-    model_derivatives(m, tmp, k2);
-    for (int i = 0; i < NX; i++) tmp[i] = m->x[i] + 0.5 * h * k2[i];
-    model_derivatives(m, tmp, k3);
-    for (int i = 0; i < NX; i++) tmp[i] = m->x[i] + h * k3[i];
-    model_derivatives(m, tmp, k4);
-    for (int i = 0; i < NX; i++) m->x[i] += h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]);
+/* Dormand-Prince 5(4): a fifth-order step with a fourth-order error estimate,
+ * so that each step is as long as the dynamics allow.  A smooth stretch takes
+ * one step per control period, where classic RK4 needed ten fixed ones to
+ * resolve the stiff moments (a brake's or the seat's regularised friction,
+ * the SEA spring, a contact); those now get short steps only while they act. */
+static const double DP_A[7][6] = {
+    {0},
+    {1.0 / 5},
+    {3.0 / 40, 9.0 / 40},
+    {44.0 / 45, -56.0 / 15, 32.0 / 9},
+    {19372.0 / 6561, -25360.0 / 2187, 64448.0 / 6561, -212.0 / 729},
+    {9017.0 / 3168, -355.0 / 33, 46732.0 / 5247, 49.0 / 176, -5103.0 / 18656},
+    {35.0 / 384, 0.0, 500.0 / 1113, 125.0 / 192, -2187.0 / 6784, 11.0 / 84}};
+/* fifth-order weights minus the embedded fourth-order ones: the error estimate */
+static const double DP_E[7] = {71.0 / 57600, 0.0, -71.0 / 16695, 71.0 / 1920,
+                               -17253.0 / 339200, 22.0 / 525, -1.0 / 40};
+
+/* Local error allowed per state, relative to its size plus an absolute floor (the
+ * states are rad, rad/s and the SEA sliders' m): well below what a sensor resolves,
+ * so that the telemetry is the model's and not the integrator's. */
+#define STEP_RELATIVE_TOLERANCE 1e-6
+#define STEP_ABSOLUTE_TOLERANCE 1e-6
+/* A segment is halved at most this often (1 ms down to 7.8 us); the shortest step
+ * is taken whatever its error, so that a step always ends. */
+#define STEP_MAX_HALVINGS 7
+
+/* One step of h from m->x, whose derivative is k[0]; the new state in x1, its
+ * derivative in k[6]; returns the error estimate over the tolerance (<= 1 fits). */
+static double dp_step(ModelData *m, double h, double k[7][NX], double *x1) {
+    double tmp[NX];
+    for (int s = 1; s < 7; s++) {
+        for (int i = 0; i < NX; i++) {
+            double acc = 0.0;
+            for (int r = 0; r < s; r++) acc += DP_A[s][r] * k[r][i];
+            tmp[i] = m->x[i] + h * acc;
+        }
+        model_derivatives(m, tmp, k[s]);
+    }
+    /* the last stage is evaluated at the fifth-order solution itself (FSAL) */
+    memcpy(x1, tmp, sizeof tmp);
+    double worst = 0.0;
+    for (int i = 0; i < NX; i++) {
+        double e = 0.0;
+        for (int s = 0; s < 7; s++) e += DP_E[s] * k[s][i];
+        double scale = STEP_ABSOLUTE_TOLERANCE +
+                       STEP_RELATIVE_TOLERANCE * fmax(fabs(m->x[i]), fabs(x1[i]));
+        double ratio = fabs(h * e) / scale;
+        if (!(ratio <= worst)) worst = ratio; /* NaN counts as too large */
+    }
+    return worst;
+}
+
+/* Integrate m->x over `span` s with the inputs held: steps of span / 2^k, halved
+ * while the error is too large and doubled again once it is small, applying the
+ * model's events after each accepted step.  The step starts whole in every
+ * segment and depends on nothing else, so a batch stepped whole or tick by tick
+ * is bit-identical and the FMU state needs no integrator memory. */
+static void integrate(ModelData *m, double span) {
+    const unsigned long whole = 1UL << STEP_MAX_HALVINGS;
+    unsigned long done = 0, size = whole;
+    double k[7][NX], x1[NX];
+    model_derivatives(m, m->x, k[0]);
+    while (done < whole) {
+        while (done % size != 0 || done + size > whole) size >>= 1;
+        double error = dp_step(m, span * (double)size / (double)whole, k, x1);
+        if (error > 1.0 && size > 1) {
+            size >>= 1;
+            continue;
+        }
+        memcpy(m->x, x1, sizeof x1);
+        model_events(m);
+        done += size;
+        if (done == whole) break;
+        if (memcmp(m->x, x1, sizeof x1) == 0) memcpy(k[0], k[6], sizeof k[0]);
+        else model_derivatives(m, m->x, k[0]); /* an event moved the state */
+        /* an error under 1/32 leaves room for twice the step at fifth order */
+        if (error < 1.0 / 32 && size < whole) size <<= 1;
+    }
 }
 
 fmi3Status fmi3DoStep(fmi3Instance instance, fmi3Float64 currentCommunicationPoint,
@@ -408,30 +476,25 @@ fmi3Status fmi3DoStep(fmi3Instance instance, fmi3Float64 currentCommunicationPoi
         return fmi3Error;
     }
 #ifdef VIRTUAL_DEVICE
-    unsigned long n;
+    unsigned long ticks, segments;
     double h;
-    const char *problem = device_begin_step(m, communicationStepSize, &n, &h);
+    const char *problem = device_begin_step(m, communicationStepSize, &ticks, &segments, &h);
     if (problem) {
         log_error(inst, "doStep: %s", problem);
         return fmi3Error;
+    }
+    for (unsigned long t = 0; t < ticks; t++) {
+        device_begin_tick(m);
+        for (unsigned long s = 0; s < segments; s++) integrate(m, h);
+        device_end_tick(m);
     }
 #else
     double h_max = INTERNAL_STEP(m);
     unsigned long n = (unsigned long)ceil(communicationStepSize / h_max - 1e-9);
     if (n == 0) n = 1;
     double h = communicationStepSize / (double)n;
+    for (unsigned long s = 0; s < n; s++) integrate(m, h);
 #endif
-    for (unsigned long k = 0; k < n; k++) {
-#ifdef VIRTUAL_DEVICE
-        device_before_internal_step(m);
-#endif
-        rk4_step(m, h);
-        model_events(m);
-#ifdef VIRTUAL_DEVICE
-        device_after_internal_step(m);
-#endif
-        m->steps++;
-    }
     for (int i = 0; i < NX; i++) {
         if (!isfinite(m->x[i])) {
             log_error(inst, "doStep: state %d became non-finite at t = %g", i,

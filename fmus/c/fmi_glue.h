@@ -54,7 +54,6 @@ typedef struct {
 typedef struct {
     double v[NSLOTS]; /* every variable's elements, a variable at its offset (AT_name) */
     double x[NX]; /* continuous states */
-    unsigned long long steps; /* internal steps taken since initialization */
 #ifdef VIRTUAL_DEVICE
     FwDevice fw; /* the device firmware and its simulated wearer */
 #endif
@@ -67,7 +66,7 @@ typedef struct {
  * model_initialize: set the continuous states from the parameters; return
  *   NULL, or a message saying which parameter combination is invalid.
  * model_derivatives: dx = f(x) with inputs and parameters read from m->v.
- * model_events: after each internal step, apply discrete changes (stops,
+ * model_events: after each accepted integration step, apply discrete changes (stops,
  *   contacts) to m->x.
  * model_outputs: compute the outputs in m->v from m->x and the inputs. */
 const char *model_initialize(ModelData *m);
@@ -78,19 +77,21 @@ void model_outputs(ModelData *m);
 #ifdef VIRTUAL_DEVICE
 /* A virtual device (plant + firmware + simulated wearer, virtual_device.c):
  * the firmware runs once per control period of `control_period` s, at the
- * start of it, and each period is integrated in a fixed number of internal
- * steps, so that a batch stepped whole or tick by tick is bit-identical.
- * fmi3DoStep must cover 1 to FW_BATCH whole control periods. */
+ * start of it, and each period is integrated in the same segments of at most
+ * `internal_step`, so that a batch stepped whole or tick by tick is
+ * bit-identical.  fmi3DoStep must cover 1 to FW_BATCH whole control periods:
+ * device_begin_step says how many (`ticks`), in how many `segments` of `h` s. */
 const char *device_initialize(ModelData *m);
-const char *device_begin_step(ModelData *m, double step, unsigned long *n_internal,
-                              double *h_internal);
-void device_before_internal_step(ModelData *m);
-void device_after_internal_step(ModelData *m);
+const char *device_begin_step(ModelData *m, double step, unsigned long *ticks,
+                              unsigned long *segments, double *h);
+void device_begin_tick(ModelData *m);
+void device_end_tick(ModelData *m);
 void device_outputs(ModelData *m);
 #endif
 
-/* The internal integration step (s) the model asks for; read from a
- * parameter named `internal_step` that every model declares. */
+/* The longest integration step (s) the model allows; read from a parameter
+ * named `internal_step` that every model declares (the error control shortens it
+ * where the dynamics need). */
 #define INTERNAL_STEP(m) ((m)->v[AT_internal_step])
 
 static inline double clamp(double value, double lo, double hi) {
@@ -99,7 +100,7 @@ static inline double clamp(double value, double lo, double hi) {
 
 /* Torque of a joint brake engaged to `engaged` (0..1) of its holding torque:
  * Coulomb friction regularised over `slip` rad/s so that it stops the joint
- * without chattering (RK4 resolves the steep part at the internal step). */
+ * without chattering (the error control resolves the steep part with short steps). */
 static inline double brake_torque(double engaged, double holding, double slip, double rate) {
     return -engaged * holding * tanh(rate / slip);
 }

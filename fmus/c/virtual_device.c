@@ -80,16 +80,16 @@ const char *device_initialize(ModelData *m) {
     return NULL;
 }
 
-const char *device_begin_step(ModelData *m, double step, unsigned long *n_internal,
-                              double *h_internal) {
+const char *device_begin_step(ModelData *m, double step, unsigned long *ticks,
+                              unsigned long *segments, double *h) {
     double dt = V(control_period);
-    double ticks = step / dt;
-    unsigned long k = (unsigned long)(ticks + 0.5);
-    if (k < 1 || k > FW_BATCH || fabs(ticks - (double)k) > 1e-6)
+    double periods = step / dt;
+    unsigned long k = (unsigned long)(periods + 0.5);
+    if (k < 1 || k > FW_BATCH || fabs(periods - (double)k) > 1e-6)
         return "a virtual device steps 1 to 10 whole control periods at a time";
-    unsigned long per_tick = ticks_internal(m);
-    *n_internal = k * per_tick;
-    *h_internal = dt / (double)per_tick;
+    *ticks = k;
+    *segments = ticks_internal(m);
+    *h = dt / (double)*segments;
     fw_begin_batch(&m->fw);
     return NULL;
 }
@@ -117,16 +117,14 @@ static void read_commands(const ModelData *m, int n, FwCommands *c) {
     c->repetitions_done = V(repetitions_done);
 }
 
-void device_before_internal_step(ModelData *m) {
-    if (m->steps % ticks_internal(m) != 0) return;
+void device_begin_tick(ModelData *m) {
     FwCommands c;
     read_commands(m, m->fw.n_joints, &c);
     fw_begin_tick(&m->fw, &c, &m->fw.measured);
     device_actuate(m, &m->fw.act);
 }
 
-void device_after_internal_step(ModelData *m) {
-    if ((m->steps + 1) % ticks_internal(m) != 0) return;
+void device_end_tick(ModelData *m) {
     device_sense(m, &m->fw.measured);
     fw_end_tick(&m->fw, &m->fw.measured);
 }
