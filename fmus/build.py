@@ -92,4 +92,32 @@ def build_all(out_dir: Path | None = None) -> list[Path]:
     plants = [d.fmu_definition(d.default_parameters()) for d in DEVICES.values()]
     virtual_devices = [elbow.device_definition(), knee_ankle.device_definition(),
                        sit_to_stand.device_definition()]
-    return [build_fmu(definition, out_dir) for definition in plants + virtual_devices]
+    return ([build_fmu(definition, out_dir) for definition in plants + virtual_devices]
+            + [build_library(name, out_dir) for name in LIBRARIES])
+
+
+# Shared libraries of firmware C the Python side runs directly (not FMUs): name → sources
+# under fmus/c/. The wearer replay runs the simulated wearer's law open loop on a recorded
+# session (sessions/identification/).
+LIBRARIES = {"wearer_replay": ("identification/wearer_replay.c", "firmware/wearer.c")}
+
+
+def library_path(name: str) -> Path:
+    path = fmu_dir() / "lib" / f"{name}.so"
+    if not path.exists():
+        raise FmuNotBuilt(f"{path} is not built; run `exotwin fmus build`")
+    return path
+
+
+def build_library(name: str, out_dir: Path | None = None) -> Path:
+    """Compile one of LIBRARIES with the system C compiler; returns its path."""
+    import subprocess
+
+    target = (out_dir or fmu_dir()) / "lib" / f"{name}.so"
+    target.parent.mkdir(parents=True, exist_ok=True)
+    part = target.with_suffix(".so.part")
+    subprocess.run([os.environ.get("CC", "cc"), "-O2", "-shared", "-fPIC", "-Wall", "-Wextra",
+                    "-o", str(part), *(str(C_DIR / s) for s in LIBRARIES[name]), "-lm"],
+                   check=True)
+    part.replace(target)  # never leave a half-written library where importers look
+    return target

@@ -249,6 +249,24 @@ _V8 = _statements(
 )
 
 
+# Version 9: fitted models (issue 16): a patient's model on a kind of device, identified from
+# their sessions, numbered per patient and kind, with the sessions it came from.
+_V9 = _statements(
+    """
+    CREATE TABLE fitted_models (
+        id          INTEGER PRIMARY KEY,
+        patient_id  INTEGER NOT NULL REFERENCES patients(id),
+        kind        TEXT NOT NULL CHECK (length(kind) > 0),
+        version     INTEGER NOT NULL CHECK (version >= 1),
+        fitted_at   TEXT NOT NULL,
+        sessions    TEXT NOT NULL CHECK (json_valid(sessions)),
+        model       TEXT NOT NULL CHECK (json_valid(model)),
+        UNIQUE (patient_id, kind, version)
+    )
+    """,
+)
+
+
 MIGRATIONS: tuple[Migration, ...] = (
     Migration(1, "initial schema", _V1),
     Migration(2, "session owner; indexes on parameter changes and events", _V2),
@@ -258,6 +276,7 @@ MIGRATIONS: tuple[Migration, ...] = (
     Migration(6, "incomplete sessions and the outcome's reason", _v6),
     Migration(7, "session category: training or assessment", _V7),
     Migration(8, "protocol plans per patient", _V8),
+    Migration(9, "fitted patient and device models", _V9),
 )
 
 LATEST_VERSION = MIGRATIONS[-1].version

@@ -1,0 +1,1 @@
+"""Identifying a patient's model and their device's from stored sessions."""

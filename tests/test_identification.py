@@ -1,0 +1,99 @@
+"""Identification of the patient's model from stored sessions (sessions/identification/):
+real headless sessions of a simulated patient with known parameters into a real SQLite
+file, fitted back by the wearer's own C law."""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from fmus.build import FmuNotBuilt, build_library, library_path
+from sessions import store
+from sessions.headless import run_headless
+from sessions.identification.models import latest_model, list_models, save_model
+from sessions.identification.recording import load_recording
+from sessions.identification.wearer_model import WearerModel, wearer_torque
+from sessions.simulated.virtual import wearer_parameters
+from sessions.simulated_patient import PatientProfile
+
+# A weak right-hemiparetic patient: their elbow flexors reach their strength in the
+# sweeps of an assisted session, so their maximal torque and fatigue show.
+WEARER = {"strength": 0.125, "affected_strength": 0.5, "flexion_strength": 0.8,
+          "extension_strength": 0.6, "passive_stiffness": 2.0, "passive_damping": 0.4,
+          "spastic_joint": "elbow", "spastic_stretch": "extension",
+          "reflex_threshold_dps": 30.0, "reflex_gain": 0.8, "reflex_catch_deg": 150.0,
+          "fatigue_per_repetition": 0.01, "reaction_delay": 0.1}
+# two ordinary elbow sessions of about a minute: slower with more assistance, faster with less
+SESSIONS = (({"reps": 9, "period_s": 6.0, "rest_s": 1.0, "assist_gain": 0.5}, 1),
+            ({"reps": 15, "period_s": 3.0, "rest_s": 1.0, "assist_gain": 0.3}, 2))
+
+
+@pytest.fixture(scope="module")
+def recorded(tmp_path_factory: pytest.TempPathFactory, built_fmus: dict[str, Path]
+             ) -> tuple[object, list[int]]:
+    try:
+        library_path("wearer_replay")
+    except FmuNotBuilt:
+        build_library("wearer_replay")
+    conn = store.open_store(tmp_path_factory.mktemp("identify") / "store.db")
+    store.add_patient(conn, "ID-1", body_mass_kg=75, height_m=1.75, sex="male",
+                      affected_side="right")
+    ids = [run_headless(conn, "elbow", "elbow_assist", "ID-1", settings, seed=seed,
+                        wearer=WEARER).session_id for settings, seed in SESSIONS]
+    return conn, ids
+
+
+def _true_model(conn: object, session_id: int) -> WearerModel:
+    """The simulated wearer of a stored session, as the FMU got it."""
+    session = store.get_session(conn, session_id)  # type: ignore[arg-type]
+    profile = PatientProfile(**session.model["patient_profile"])
+    rec = load_recording(conn, session_id)  # type: ignore[arg-type]
+    p = wearer_parameters(profile, rec.joints, (("right",),), rec.inertia, 1.0)
+    return WearerModel(
+        capacity_positive=np.asarray(p["wearer_capacity_positive"]),
+        capacity_negative=np.asarray(p["wearer_capacity_negative"]),
+        passive_stiffness=np.asarray(p["wearer_passive_stiffness"]),
+        passive_damping=np.asarray(p["wearer_passive_damping"]),
+        stretch_sign=np.asarray(p["wearer_stretch_sign"]),
+        reflex_threshold_velocity=np.asarray(p["wearer_reflex_threshold_velocity"]),
+        reflex_gain=np.asarray(p["wearer_reflex_gain"]),
+        reflex_catch_angle=np.asarray(p["wearer_reflex_catch_angle"]),
+        reaction_delay=profile.reaction_delay,
+        fatigue_per_repetition=profile.fatigue_per_repetition)
+
+
+def test_the_replayed_wearer_leaves_only_the_motor_noise(recorded: tuple[object, list[int]]
+                                                         ) -> None:
+    """Driven by what the session recorded, the wearer's law with the patient's true
+    parameters gives the recorded torque but for the motor noise (0.3 N·m standard
+    deviation, low-pass): the recording's inputs are rebuilt right."""
+    conn, ids = recorded
+    for sid in ids:
+        rec = load_recording(conn, sid)  # type: ignore[arg-type]
+        truth = _true_model(conn, sid)
+        residual = wearer_torque(truth, rec) - rec.human_torque
+        noise = PatientProfile().noise_torque
+        assert 0.5 * noise < residual.std() < 1.1 * noise
+        assert abs(residual.mean()) < 0.1 * noise
+        # and a wrong strength leaves much more
+        weaker = dataclasses.replace(truth, capacity_positive=0.8 * truth.capacity_positive)
+        wrong = wearer_torque(weaker, rec) - rec.human_torque
+        assert np.sqrt(np.mean(wrong**2)) > 1.5 * np.sqrt(np.mean(residual**2))
+
+
+def test_fitted_models_are_versioned_per_patient_and_kind(recorded: tuple[object, list[int]]
+                                                          ) -> None:
+    conn, ids = recorded
+    first = save_model(conn, "ID-1", "elbow", tuple(ids[:1]), {"a": 1})  # type: ignore[arg-type]
+    second = save_model(conn, "ID-1", "elbow", tuple(ids), {"a": 2})  # type: ignore[arg-type]
+    assert (first.version, second.version) == (1, 2)
+    assert latest_model(conn, "ID-1", "elbow") == second  # type: ignore[arg-type]
+    assert [m.model for m in list_models(conn, "ID-1", "elbow")] == [{"a": 1}, {"a": 2}]  # type: ignore[arg-type]
+    assert latest_model(conn, "ID-1", "knee_ankle") is None  # type: ignore[arg-type]
+    store.add_patient(conn, "ID-2", body_mass_kg=60, height_m=1.6, sex="female")  # type: ignore[arg-type]
+    with pytest.raises(store.StoreError, match="not patient ID-2's"):
+        save_model(conn, "ID-2", "elbow", tuple(ids), {})  # type: ignore[arg-type]
+    assert latest_model(conn, "ID-2", "elbow") is None  # type: ignore[arg-type]
