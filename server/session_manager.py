@@ -2,7 +2,7 @@
 
     device ─ samples ─▶ SessionManager.feed ─▶ RecentTelemetry (ring buffer the console reads)
       │  (LocalDevice: an in-process          └─▶ session queue ─▶ session thread:
-      │   SimulatedDevice paced in a thread;                        LiveRunner.on_sample → SQLite
+      │   virtual device paced in a thread;                         LiveRunner.on_sample → SQLite
       │   RemoteLiveDevice: a Zenoh device
       │   through the DeviceDirectory)
       ◀─── commands ── SessionLink ◀── LiveRunner ◀── session queue ◀── console actions
