@@ -245,6 +245,32 @@ def _firmware_param(name: str, value: float, unit: str, description: str) -> Var
                     max=1e4)
 
 
+def _deadbeat_design(name: str, description: str, shape: tuple[int, ...]) -> Variable:
+    return Variable(name, "parameter", "fixed", "1", description, start=(0.0,) * math.prod(shape),
+                    min=-1e6, max=1e6, shape=shape)
+
+
+# The paper's dead-beat regulator (fmus/c/firmware/deadbeat.c), the ASSIST law when
+# `deadbeat` is 1; its design (sessions/controllers/elbow.py) arrives as these numbers.
+DEADBEAT = (
+    Variable("deadbeat", "parameter", "fixed", "1", "ASSIST by 0: the gravity model's k_g "
+             "share, 1: the paper's dead-beat regulator (k_g of the observed disturbance)",
+             start=0.0, min=0.0, max=1.0),
+    Variable("deadbeat_order", "parameter", "fixed", "1", "observer order: 2 [τ, x₂], 3 with "
+             "the input disturbance v", start=3.0, min=2.0, max=3.0),
+    Variable("deadbeat_sample_time", "parameter", "fixed", "s", "the period the design is "
+             "dead-beat at; control_period must equal it", start=IDENTIFICATION_STEP,
+             min=1e-5, max=0.1),
+    _deadbeat_design("deadbeat_phi", "observer state matrix Φ (Φ_a), row-major", (3, 3)),
+    _deadbeat_design("deadbeat_gamma", "observer input vector Γ, per volt", (3,)),
+    _deadbeat_design("deadbeat_c", "output row of the measured motor speed", (3,)),
+    _deadbeat_design("deadbeat_l", "state feedback L (u = −L x̂)", (2,)),
+    _deadbeat_design("deadbeat_k", "observer gain K", (3,)),
+    Variable("deadbeat_estimate", "output", "discrete", "1", "the observer's x̂(k+1|k): "
+             "τ̂ (N·m), x̂₂ (V), v̂ (V)", shape=(3,)),
+)
+
+
 def device_definition(p: ElbowParameters | None = None) -> FmuDefinition:
     """The elbow's virtual device: this plant, its firmware and a simulated wearer."""
     p = p or default_parameters()
@@ -253,7 +279,7 @@ def device_definition(p: ElbowParameters | None = None) -> FmuDefinition:
         _firmware_param("wall_damping", 2.0, "N.m.s/rad", "virtual wall damping"),
         _firmware_param("hold_stiffness", 30.0, "N.m/rad", "position loop stiffness"),
         _firmware_param("hold_damping", 3.0, "N.m.s/rad", "position loop damping"),
-    )
+    ) + DEADBEAT
     device = controller + firmware_variables(
         1, len(SENSORS), ((p.angle_min, p.angle_max),), (p.angle_start,), (SPEED_CAP,))
     return virtual_device_definition(fmu_definition(p), DEVICE_MODEL_NAME, "elbow",

@@ -257,7 +257,7 @@ class FmuDefinition:
         if self.firmware is None:
             return plant
         return plant + ("virtual_device.c", "device_io.c", "firmware/device.c",
-                        "firmware/supervisor.c", "firmware/wearer.c",
+                        "firmware/supervisor.c", "firmware/wearer.c", "firmware/deadbeat.c",
                         f"firmware/{self.firmware}.c")
 
     def build_description(self) -> str:

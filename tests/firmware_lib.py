@@ -32,8 +32,7 @@ class Deadbeat(ctypes.Structure):
     _fields_ = [("n", ctypes.c_int), ("phi", (ctypes.c_double * 3) * 3),
                 ("gamma", ctypes.c_double * 3), ("c", ctypes.c_double * 3),
                 ("l", ctypes.c_double * 2), ("k", ctypes.c_double * 3),
-                ("share", ctypes.c_double), ("limit", ctypes.c_double),
-                ("x", ctypes.c_double * 3)]
+                ("limit", ctypes.c_double)]
 
 
 def build(folder: Path) -> ctypes.CDLL:
@@ -44,7 +43,8 @@ def build(folder: Path) -> ctypes.CDLL:
                     "-o", str(out), *sources, "-lm"], check=True)
     lib = ctypes.CDLL(str(out))
     lib.fw_deadbeat_step.restype = ctypes.c_double
-    lib.fw_deadbeat_step.argtypes = [ctypes.POINTER(Deadbeat), ctypes.c_double, ctypes.c_double]
+    lib.fw_deadbeat_step.argtypes = [ctypes.POINTER(Deadbeat), ctypes.POINTER(ctypes.c_double),
+                                     ctypes.c_double, ctypes.c_double, ctypes.c_double]
     lib.fw_check.argtypes = [ctypes.POINTER(Supervisor), ctypes.POINTER(ctypes.c_double),
                              ctypes.POINTER(ctypes.c_double), ctypes.c_double,
                              ctypes.POINTER(Event)]

@@ -13,18 +13,18 @@ from sessions.controllers.elbow import (
     ELBOW_R,
     ELBOW_SAMPLE_TIME,
     ArxModel,
-    ElbowRegulator,
     ElbowTorqueModel,
     ackermann,
     arx_regressors,
-    assist_voltage,
     characteristic_polynomial,
     deadbeat_observer_gain,
     deadbeat_state_feedback,
+    disturbance_gain,
     disturbance_observer_gain,
     identify_arx,
     place_poles_siso,
     prbs,
+    regulator_closed_loop,
     torque_gain,
     validate_arx,
 )
@@ -107,40 +107,25 @@ def test_state_feedback_is_dead_beat_in_two_samples():
     np.testing.assert_allclose(torques[2:], 0.0, atol=1e-12)
 
 
-def run_loop(regulator: ElbowRegulator, x0, v: float, steps: int, model=ELBOW_MODEL):
-    """Plant ``x⁺ = Φ x + Γ (u + v)`` under the regulator; rows (τ, u, v̂, x₁, x₂)."""
-    x = np.array(x0, dtype=float)
-    c = model.output_row(regulator.measurement)
-    log = []
-    for _ in range(steps):
-        u = regulator.step(c @ x)
-        log.append((model.c_torque @ x, u, regulator.disturbance_estimate, *x))
-        x = model.phi @ x + model.gamma * (u + v)
-    return np.array(log)
+def test_the_regulators_closed_loop_is_dead_beat_but_for_the_constant_disturbance():
+    """Every mode of plant + observer under the designed law sits at z = 0, except the
+    disturbance's own z = 1 (v is constant): the design the firmware is tested against
+    (tests/test_firmware_deadbeat.py)."""
+    for measurement, estimate in (("speed", True), ("torque", False), ("speed", False)):
+        loop = regulator_closed_loop(ELBOW_MODEL, measurement=measurement,
+                                     estimate_disturbance=estimate)
+        without_v = np.delete(np.delete(loop, 2, axis=0), 2, axis=1)
+        power = np.linalg.matrix_power(without_v, without_v.shape[0])
+        np.testing.assert_allclose(power, 0.0, atol=1e-9)
+        assert loop[2, 2] == 1.0 and np.count_nonzero(loop[2]) == 1
 
 
-def test_paper_observer_with_state_feedback_settles_in_four_samples():
-    reg = ElbowRegulator(measurement="torque", estimate_disturbance=False)
-    np.testing.assert_allclose(reg.observer_gain, [-ELBOW_A, 0.0], atol=1e-12)
-    log = run_loop(reg, [0.3, -2.0], v=0.0, steps=10)
-    assert np.abs(log[:4, 3:]).max() > 0.1
-    np.testing.assert_allclose(log[4:, 3:], 0.0, atol=1e-12)  # 2 (observer) + 2 (control)
-
-
-def test_disturbance_observer_from_speed_cancels_constant_disturbance():
+def test_disturbance_observer_from_speed_is_dead_beat():
     m = ELBOW_MODEL
     gain = disturbance_observer_gain()
     phi_a, _, c_a = m.augmented("speed")
     error_map = phi_a - np.outer(gain, c_a)
     np.testing.assert_allclose(np.linalg.matrix_power(error_map, 3), 0.0, atol=1e-12)
-
-    v = 7.5  # V: the voltage equivalent of the gravity torque
-    reg = ElbowRegulator()
-    log = run_loop(reg, [0.3, -2.0], v=v, steps=12)
-    np.testing.assert_allclose(log[3:, 2], v, atol=1e-9)  # v̂ → v within three samples
-    np.testing.assert_allclose(log[5:, 0], 0.0, atol=1e-9)  # accelerating torque regulated
-    np.testing.assert_allclose(log[5:, 1], -v, atol=1e-9)  # L_v = 1 cancels the disturbance
-    np.testing.assert_allclose(log[5:, 3:], 0.0, atol=1e-9)
 
 
 def test_disturbance_is_unobservable_from_the_torque():
@@ -153,85 +138,21 @@ def test_disturbance_is_unobservable_from_the_torque():
 
 
 @pytest.mark.parametrize("share", [0.0, 0.25, 1.0])
-def test_disturbance_share_sets_the_steady_voltage(share):
-    v = 6.0
-    reg = ElbowRegulator(disturbance_share=share)
-    log = run_loop(reg, [0.3, -2.0], v=v, steps=12)
-    np.testing.assert_allclose(log[3:, 2], v, atol=1e-9)  # always fully estimated
-    np.testing.assert_allclose(log[5:, 1], -share * v, atol=1e-9)  # actuator's share
-    np.testing.assert_allclose(log[5:, 0], 0.0, atol=1e-9)  # still dead-beat
+def test_disturbance_gain_for_a_share(share):
     L2 = deadbeat_state_feedback()[1]
-    assert reg.disturbance_gain == pytest.approx(share * (1 + L2) - L2)
-    if share == 1.0:
-        assert reg.disturbance_gain == pytest.approx(1.0)  # the paper's L_v
+    assert disturbance_gain(deadbeat_state_feedback(), share) == pytest.approx(
+        share * (1 + L2) - L2)
+    with pytest.raises(ValueError, match="^share"):
+        disturbance_gain(deadbeat_state_feedback(), 1.5)
 
 
-def test_feedforward_is_held_not_fought():
-    reg = ElbowRegulator(measurement="torque", estimate_disturbance=False)
-    x = np.array([0.0, 0.0])
-    for _ in range(8):
-        u = reg.step(ELBOW_MODEL.c_torque @ x, feedforward=12.0)
-        x = ELBOW_MODEL.phi @ x + ELBOW_MODEL.gamma * u
-    assert u == pytest.approx(12.0)
-    assert ELBOW_MODEL.c_torque @ x == pytest.approx(0.0, abs=1e-9)
-
-
-def test_voltage_saturation_is_respected_and_observer_stays_consistent():
-    v = 60.0  # more than the motor can cancel
-    reg = ElbowRegulator()
-    log = run_loop(reg, [5.0, -80.0], v=v, steps=80)
-    assert np.all(np.abs(log[:, 1]) <= 45.0)
-    assert np.any(np.abs(log[:, 1]) == 45.0)
-    # The observer is advanced with the applied voltage, so the estimate is still right.
-    np.testing.assert_allclose(log[-5:, 2], v, atol=1e-6)
-    np.testing.assert_allclose(log[-5:, 1], -45.0)
-    # A constant net input (u + v = 15 V) gives no accelerating torque at steady state.
-    np.testing.assert_allclose(log[-5:, 0], 0.0, atol=1e-6)
-
-
-def test_regulator_reset_and_parameter_errors():
-    reg = ElbowRegulator()
-    run_loop(reg, [0.3, -2.0], v=3.0, steps=5)
-    reg.reset()
-    assert reg.disturbance_estimate == 0.0
-    np.testing.assert_array_equal(reg.state_estimate, 0.0)
-    with pytest.raises(ValueError, match="^disturbance_share"):
-        ElbowRegulator(disturbance_share=1.5)
-    with pytest.raises(ValueError, match="^measurement"):
-        ElbowRegulator(measurement="force")  # type: ignore[arg-type]
-    with pytest.raises(ValueError, match="^measurement"):
-        ElbowRegulator(measurement="torque", estimate_disturbance=True)
-    with pytest.raises(ValueError, match="^voltage_limit"):
-        ElbowRegulator(voltage_limit=0.0)
+def test_model_parameter_errors():
     with pytest.raises(ValueError, match="^a:"):
         ElbowTorqueModel(a=-1.0)
     with pytest.raises(ValueError, match="^R:"):
         ElbowTorqueModel(R=-0.05)
-    with pytest.raises(ValueError, match="^y:"):
-        reg.step(float("nan"))
-
-
-# --------------------------------------------------------------------------- assist
-
-
-def test_assist_voltage_share():
-    # 2 kg at 0.3 m: M L g = 5.886 N·m; motor 0.1 N·m per volt at the load.
-    kwargs = dict(mass=2.0, length=0.3, torque_per_volt=0.1)
-    assert assist_voltage(0.0, 0.5, **kwargs) == pytest.approx(0.5 * 58.86)
-    assert assist_voltage(np.pi / 2, 0.5, **kwargs) == pytest.approx(0.0, abs=1e-12)
-    np.testing.assert_allclose(
-        assist_voltage(np.deg2rad([0.0, 60.0, 150.0]), 0.5, **kwargs),
-        0.5 * 58.86 * np.cos(np.deg2rad([0.0, 60.0, 150.0])),
-    )
-    assert assist_voltage(0.0, 1.0, **kwargs) == 45.0  # 58.86 V saturated
-    assert assist_voltage(0.0, 0.0, **kwargs) == 0.0
-    for bad in (-0.1, 1.2):
-        with pytest.raises(ValueError, match="^k_g"):
-            assist_voltage(0.0, bad, **kwargs)
-    with pytest.raises(ValueError, match="^torque_per_volt"):
-        assist_voltage(0.0, 0.5, mass=2.0, length=0.3, torque_per_volt=0.0)
-    with pytest.raises(ValueError, match="^mass"):
-        assist_voltage(0.0, 0.5, mass=-2.0, length=0.3, torque_per_volt=0.1)
+    with pytest.raises(ValueError, match="^measurement"):
+        ELBOW_MODEL.output_row("force")  # type: ignore[arg-type]
 
 
 # --------------------------------------------------------------------------- ARX

@@ -15,13 +15,6 @@ from fmpy.validation import validate_fmu
 from fmus import elbow, knee_ankle, sit_to_stand
 from fmus.build import fmu_path
 from sessions.controllers.bezier import TABLE_VI2_STAND_UP_DEG, stand_up_trajectory
-from sessions.controllers.elbow import (
-    ELBOW_MODEL,
-    ElbowRegulator,
-    deadbeat_observer_gain,
-    deadbeat_state_feedback,
-    disturbance_observer_gain,
-)
 from sessions.controllers.knee_ankle import KneeAnkleController
 from sessions.device_interface import ControlMode, SafetyFlag
 from sessions.simulated.virtual import DeviceError, VirtualDevice
@@ -36,62 +29,7 @@ def lib(tmp_path_factory: pytest.TempPathFactory) -> ctypes.CDLL:
     return firmware_lib.build(tmp_path_factory.mktemp("firmware"))
 
 
-def deadbeat(phi: np.ndarray, gamma: np.ndarray, c: np.ndarray, gain: np.ndarray,
-             share: float = 1.0) -> firmware_lib.Deadbeat:
-    r = firmware_lib.Deadbeat()
-    n = phi.shape[0]
-    r.n = n
-    for i in range(n):
-        r.gamma[i], r.c[i], r.k[i] = gamma[i], c[i], gain[i]
-        for j in range(n):
-            r.phi[i][j] = phi[i, j]
-    r.l[0], r.l[1] = deadbeat_state_feedback(ELBOW_MODEL)
-    r.share, r.limit = share, 1e9
-    return r
-
-
 # ------------------------------------------------------------------ C level
-
-
-def test_deadbeat_accelerating_torque_is_zero_at_the_second_sample(lib):
-    """Seed 002, P(z) = z²: with the state known, τ(2) = 0 from any start; with the
-    paper's observer starting from nothing, the observer converges in two samples more."""
-    m = ELBOW_MODEL
-    k = deadbeat_observer_gain(m, "torque")
-    for known in (True, False):
-        r = deadbeat(m.phi, m.gamma, m.c_torque, k)
-        x = np.array([0.5, 2.0])
-        if known:
-            r.x[0], r.x[1] = x
-        torque = []
-        for _ in range(6):
-            torque.append(x[0])
-            u = lib.fw_deadbeat_step(ctypes.byref(r), float(m.c_torque @ x), 0.0)
-            x = m.phi @ x + m.gamma * u
-        first_zero = 2 if known else 4
-        assert abs(torque[first_zero - 1]) > 1e-3
-        assert np.all(np.abs(torque[first_zero:]) < 1e-12), torque
-
-
-def test_deadbeat_disturbance_observer_cancels_the_gravity_voltage(lib):
-    """The [x; v] observer from the speed finds a constant input disturbance and the
-    law cancels it: the accelerating torque is zero after the dead-beat transient, the
-    estimate equals v, and the C law gives the design code's voltages."""
-    m = ELBOW_MODEL
-    phi_a, gamma_a, c_a = m.augmented("speed")
-    r = deadbeat(phi_a, gamma_a, c_a, disturbance_observer_gain(m, "speed"))
-    reference = ElbowRegulator(m, measurement="speed", voltage_limit=1e9)
-    v = 3.0  # V
-    x = np.array([0.0, 0.0])
-    torque = []
-    for _ in range(10):
-        y = float(m.c_speed @ x)
-        u = lib.fw_deadbeat_step(ctypes.byref(r), y, 0.0)
-        assert u == pytest.approx(reference.step(y), abs=1e-9)
-        torque.append(x[0])
-        x = m.phi @ x + m.gamma * (u + v)
-    assert r.x[2] == pytest.approx(v, abs=1e-9)
-    assert np.all(np.abs(torque[6:]) < 1e-9), torque
 
 
 def test_supervisor_latches_a_sensor_fault_on_a_non_finite_measurement(lib):

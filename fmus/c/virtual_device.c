@@ -18,6 +18,7 @@ const char *device_configure(ModelData *m, FwControllerParameters *p, double mec
 void device_capacity(const ModelData *m, double capacity[]);
 void device_sense(ModelData *m, FwMeasured *out);
 void device_actuate(ModelData *m, const FwActuation *a);
+void device_report(ModelData *m); /* the controller's own outputs, if it has any */
 
 static unsigned long ticks_internal(const ModelData *m) {
     double ratio = V(control_period) / INTERNAL_STEP(m);
@@ -162,4 +163,5 @@ void device_outputs(ModelData *m) {
         A(range_of_motion)[2 * j] = d->sup.rom[j][0];
         A(range_of_motion)[2 * j + 1] = d->sup.rom[j][1];
     }
+    device_report(m);
 }

@@ -1,4 +1,6 @@
-"""Elbow assist exoskeleton (seed 002): ARX identification and dead-beat torque regulation.
+"""Elbow assist exoskeleton (seed 002): ARX identification and the dead-beat torque
+regulator's design; the law itself runs in the firmware (fmus/c/firmware/deadbeat.c),
+which gets these gains as parameters (controllers/firmware_parameters.py).
 
 Units: voltage in V, motor speed in rad/s, torque in N·m, sample time ``h`` in s.
 
@@ -34,8 +36,8 @@ dead-beat, so all observer poles still sit at 0 — see :func:`place_poles_siso`
 
 **Assist share.** ``L_v = 1`` makes the actuator carry the whole disturbance. For a
 share ``k`` of it, ``L_v = k (1 + L₂) − L₂``, not ``k``, because ``L₂`` also feeds back
-``x₂``, which contains ``v`` (:class:`ElbowRegulator`). :func:`assist_voltage` gives the
-feedforward for ``k_g · M L g cos θ`` when a gravity model is used instead.
+``x₂``, which contains ``v`` (:func:`disturbance_gain`). :func:`regulator_closed_loop` is
+the design's prediction of the whole loop, against which the firmware is tested.
 """
 
 from __future__ import annotations
@@ -48,7 +50,6 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from fmus import elbow as _elbow_device
-from sessions.controllers.joint_pid import saturate
 from sessions.controllers.validation import (
     FloatArray,
     finite_scalar,
@@ -67,8 +68,6 @@ ELBOW_SAMPLE_TIME = _elbow_device.IDENTIFICATION_STEP  # s
 # figures; its L₁ = −26.3269 needs R = 0.056302..., which is exactly b/(750 h). The
 # rounded R = 0.0563 would give L₁ = −26.3281. 1/750 kg·m² reproduces both printed values.
 ELBOW_INERTIA_GEAR = 1.0 / 750.0
-ELBOW_VOLTAGE_LIMIT = _elbow_device.ElbowParameters().voltage_limit  # V, motor rating
-GRAVITY = 9.81  # m/s²
 
 Measurement = Literal["torque", "speed"]
 
@@ -489,124 +488,37 @@ def disturbance_observer_gain(
         ) from exc
 
 
-class ElbowRegulator:
-    """Dead-beat regulation of the accelerating torque with a dead-beat observer.
+def disturbance_gain(feedback_gain: ArrayLike, share: float) -> float:
+    """``L_v`` of ``u = −L x̂ − L_v v̂`` for an actuator that cancels ``share`` of the
+    disturbance: ``share (1 + L₂) − L₂`` (1 for share 1, the paper's ``L_v``).
 
-    ``step(y)`` takes the measurement (torque in N·m or speed in rad/s, per
-    ``measurement``) at sample k and returns the armature voltage ``u(k)`` (V).
-
-    The law regulates the deviation from the equilibrium with steady voltage
-    ``u_ss = u_ff − share · v̂`` (``τ = 0``, ``x₂ = u_ss + v``)::
-
-        u = sat(u_ss − L (x̂ − [0, u_ss + v̂]), ±voltage_limit)
-          = sat(−L x̂ − L_v v̂ + (1 + L₂) u_ff),   L_v = share (1 + L₂) − L₂,
-
-    so the deviation is dead-beat whatever the share. ``share = 1`` gives the paper's
-    ``u = −L x̂ − L_v v̂`` with ``L_v = 1``, cancelling ``v`` completely. A fractional share
-    needs that ``L_v``, not ``L_v = share``: ``L₂`` also acts on ``x₂``, which carries ``v``.
-    With ``estimate_disturbance`` the observer carries ``v`` (needs the speed); otherwise
-    it is the paper's 2-state observer and ``v̂ = 0``. The observer is advanced with the
-    *saturated* voltage, which is what the motor received.
-    """
-
-    def __init__(
-        self,
-        model: ElbowTorqueModel = ELBOW_MODEL,
-        *,
-        measurement: Measurement = "speed",
-        estimate_disturbance: bool = True,
-        disturbance_share: float = 1.0,
-        voltage_limit: float = ELBOW_VOLTAGE_LIMIT,
-    ) -> None:
-        self.model = model
-        self.measurement = measurement
-        self.estimate_disturbance = bool(estimate_disturbance)
-        self.disturbance_share = fraction(disturbance_share, "disturbance_share")
-        self.voltage_limit = positive_scalar(voltage_limit, "voltage_limit", allow_inf=True)
-        self.feedback_gain = deadbeat_state_feedback(model)
-        if self.estimate_disturbance:
-            self._phi, self._gamma, self._c = model.augmented(measurement)
-            self.observer_gain = disturbance_observer_gain(model, measurement)
-        else:
-            self._phi, self._gamma = model.phi, model.gamma
-            self._c = model.output_row(measurement)
-            self.observer_gain = deadbeat_observer_gain(model, measurement)
-        self._estimate = np.zeros(self._phi.shape[0])
-
-    @property
-    def disturbance_gain(self) -> float:
-        """``L_v`` of ``u = −L x̂ − L_v v̂`` equivalent to the chosen share (1 for share 1)."""
-        l2 = float(self.feedback_gain[1])
-        return self.disturbance_share * (1.0 + l2) - l2
-
-    @property
-    def state_estimate(self) -> FloatArray:
-        """``x̂(k|k−1)`` (``[τ̂, x̂₂]``), a copy."""
-        return self._estimate[:2].copy()
-
-    @property
-    def disturbance_estimate(self) -> float:
-        """``v̂(k|k−1)`` (V); 0 without disturbance estimation."""
-        return float(self._estimate[2]) if self.estimate_disturbance else 0.0
-
-    def reset(self) -> None:
-        """Clear the observer."""
-        self._estimate[:] = 0.0
-
-    def step(self, y: float, feedforward: float = 0.0) -> float:
-        """Voltage ``u(k)`` (V) for measurement ``y(k)``.
-
-        ``feedforward`` (V) is a steady voltage the regulator holds rather than fights,
-        e.g. :func:`assist_voltage` when the disturbance is not estimated.
-        """
-        y = finite_scalar(y, "y")
-        feedforward = finite_scalar(feedforward, "feedforward")
-        v_hat = self.disturbance_estimate
-        u_ss = feedforward - self.disturbance_share * v_hat
-        equilibrium = np.array([0.0, u_ss + v_hat])
-        u = u_ss - self.feedback_gain @ (self._estimate[:2] - equilibrium)
-        u = float(saturate(u, self.voltage_limit))
-        innovation = y - self._c @ self._estimate
-        self._estimate = (
-            self._phi @ self._estimate + self._gamma * u + self.observer_gain * innovation
-        )
-        return u
+    The firmware's law (fmus/c/firmware/deadbeat.c) regulates the deviation from the
+    equilibrium with steady voltage ``u_ss = −share · v̂`` (``τ = 0``, ``x₂ = u_ss + v``),
+    ``u = u_ss − L (x̂ − [0, u_ss + v̂])``, which is this gain: not ``share`` itself,
+    because ``L₂`` also acts on ``x₂``, which carries ``v``."""
+    share = fraction(share, "share")
+    l2 = float(np.asarray(feedback_gain, float)[1])
+    return share * (1.0 + l2) - l2
 
 
-# ---------------------------------------------------------------------------------------
-# Assist share
-# ---------------------------------------------------------------------------------------
-
-
-def gravity_torque(
-    theta: ArrayLike, mass: float, length: float, *, g: float = GRAVITY
-) -> FloatArray:
-    """Static torque ``M L g cos θ`` (N·m) of a point load ``M`` (kg) at ``L`` (m), θ in rad."""
-    mass = positive_scalar(mass, "mass")
-    length = positive_scalar(length, "length")
-    g = positive_scalar(g, "g")
-    return mass * length * g * np.cos(np.asarray(theta, dtype=float))
-
-
-def assist_voltage(
-    theta: ArrayLike,
-    k_g: float,
-    mass: float,
-    length: float,
-    torque_per_volt: float,
-    *,
-    g: float = GRAVITY,
-    voltage_limit: float = ELBOW_VOLTAGE_LIMIT,
-) -> FloatArray:
-    """Voltage (V) making the actuator carry ``k_g · M L g cos θ``; the human the rest.
-
-    ``torque_per_volt`` (N·m/V at the load) is the motor's static torque per armature
-    volt, which the speed identification cannot give (it is not in ``G(z)``: a constant
-    voltage produces no accelerating torque), so it is a parameter. Saturated at
-    ``±voltage_limit``; ``k_g`` in [0, 1].
-    """
-    k_g = fraction(k_g, "k_g")
-    torque_per_volt = positive_scalar(torque_per_volt, "torque_per_volt")
-    voltage_limit = positive_scalar(voltage_limit, "voltage_limit", allow_inf=True)
-    share = k_g * gravity_torque(theta, mass, length, g=g)
-    return saturate(share / torque_per_volt, voltage_limit)
+def regulator_closed_loop(model: ElbowTorqueModel = ELBOW_MODEL, *,
+                          measurement: Measurement = "speed",
+                          estimate_disturbance: bool = True,
+                          share: float = 1.0) -> FloatArray:
+    """Transition matrix ``A`` of the dead-beat regulator's loop on the discrete model,
+    ``z(k+1) = A z(k)``, ``z = [τ, x₂, v, x̂]`` (x̂ of 3 states with ``estimate_disturbance``,
+    else the paper's 2), without saturation or feedforward: what the design predicts the
+    firmware's law does (the plant ``x⁺ = Φ x + Γ (u + v)`` with a constant ``v``, the
+    observer ``x̂⁺ = Φ x̂ + Γ u + K (y − C x̂)``, ``u = −[L, L_v] x̂``)."""
+    phi_a, gamma_a, c_a = model.augmented(measurement)
+    feedback = deadbeat_state_feedback(model)
+    if estimate_disturbance:
+        phi_o, gamma_o, c_o = phi_a, gamma_a, c_a
+        gain = disturbance_observer_gain(model, measurement)
+        f = np.append(feedback, disturbance_gain(feedback, share))
+    else:
+        phi_o, gamma_o, c_o = model.phi, model.gamma, model.output_row(measurement)
+        gain = deadbeat_observer_gain(model, measurement)
+        f = feedback
+    return np.block([[phi_a, -np.outer(gamma_a, f)],
+                     [np.outer(gain, c_a), phi_o - np.outer(gamma_o, f) - np.outer(gain, c_o)]])

@@ -13,13 +13,15 @@
   model and from the paper's a, b, R. J·N1/N2 = 1/750 kg·m², not printed, is the value
   our FMU and controllers use because it reproduces the printed L to four decimals.
 - **Dead-beat regulation** of the accelerating torque on the discrete model (exact
-  state, then the paper's torque-measured observer), and on the FMU without gravity.
+  state, then the paper's torque-measured observer: the design's closed loop), and by
+  the firmware on the virtual device without gravity.
 - **Disturbance estimate.** The paper's observer of [x; v] from the torque cannot
   exist (v is unobservable from τ: G(z) has a zero at z = 1), so the speed is
-  measured, as in :class:`~sessions.controllers.elbow.ElbowRegulator`. Two runs: the
-  discrete model with a constant v (dead-beat, exact), and the FMU at 62.5 ms with
-  gravity on, released at 45°: the regulator holds the forearm where it stops and v̂
-  must equal the gravity voltage −M L g cos θ·R_a/(n K_t) there.
+  measured, as the firmware's regulator does. Two runs: the discrete model with a
+  constant v (dead-beat, exact: the design's closed loop), and the elbow's virtual
+  device with the firmware's dead-beat regulator at a 62.5 ms control period, gravity
+  on, released at 45°: it holds the forearm where it stops and v̂ must equal the
+  gravity voltage −M L g cos θ·R_a/(n K_t) there.
 Voltages in V, motor speeds in rad/s, torques in N·m, angles in rad, time in s.
 """
 
@@ -44,17 +46,18 @@ from sessions.controllers.elbow import (
     ELBOW_INERTIA_GEAR,
     ArxModel,
     ArxValidation,
-    ElbowRegulator,
     ElbowTorqueModel,
     deadbeat_observer_gain,
     deadbeat_state_feedback,
     identify_arx,
     prbs,
+    regulator_closed_loop,
     torque_gain,
     validate_arx,
 )
 from sessions.plant import Plant
 from sessions.reproduce.report import Row, make_row, new_figure, save_figure
+from sessions.simulated.virtual import VirtualDevice
 
 DEVICE = KIND
 H = IDENTIFICATION_STEP  # s
@@ -137,31 +140,34 @@ def deadbeat_state_feedback_run(model: ElbowTorqueModel, x0: tuple[float, float]
     return tau
 
 
+def _closed_loop_run(loop: np.ndarray, z0: np.ndarray, samples: int) -> np.ndarray:
+    """z(k), k = 0 … samples − 1, of z(k+1) = A z(k)."""
+    z = np.zeros((samples, z0.size))
+    z[0] = z0
+    for k in range(1, samples):
+        z[k] = loop @ z[k - 1]
+    return z
+
+
 def deadbeat_observer_run(model: ElbowTorqueModel, x0: tuple[float, float] = (1.0, 0.0),
                           samples: int = 8) -> np.ndarray:
-    """τ(k) with the paper's dead-beat observer on the measured torque (no disturbance)."""
-    regulator = ElbowRegulator(model, measurement="torque", estimate_disturbance=False,
-                               voltage_limit=np.inf)
-    x, tau = np.array(x0, float), np.zeros(samples)
-    for k in range(samples):
-        tau[k] = x[0]
-        u = regulator.step(float(x[0]))
-        x = model.phi @ x + model.gamma * u
-    return tau
+    """τ(k) with the paper's dead-beat observer on the measured torque (no disturbance),
+    from the design's closed loop (the firmware's law is tested against it)."""
+    loop = regulator_closed_loop(model, measurement="torque", estimate_disturbance=False)
+    z0 = np.zeros(loop.shape[0])
+    z0[:2] = x0
+    return _closed_loop_run(loop, z0, samples)[:, 0]
 
 
 def disturbance_model_run(model: ElbowTorqueModel, v: float, samples: int = 8
                           ) -> tuple[np.ndarray, np.ndarray]:
     """v̂(k|k−1) and τ(k) on the discrete model with a constant input disturbance v,
     speed measured, regulator u = −L x̂ − v̂; starts at rest, released at k = 0."""
-    regulator = ElbowRegulator(model, measurement="speed", voltage_limit=np.inf)
-    x, estimate, tau = np.zeros(2), np.zeros(samples), np.zeros(samples)
-    for k in range(samples):
-        tau[k] = x[0]
-        estimate[k] = regulator.disturbance_estimate
-        u = regulator.step(float(model.c_speed @ x))
-        x = model.phi @ x + model.gamma * (u + v)
-    return estimate, tau
+    loop = regulator_closed_loop(model, measurement="speed")
+    z0 = np.zeros(loop.shape[0])
+    z0[2] = v
+    z = _closed_loop_run(loop, z0, samples)
+    return z[:, 5], z[:, 0]
 
 
 @dataclass(frozen=True)
@@ -186,23 +192,28 @@ def gravity_voltage(p: ElbowParameters, theta: np.ndarray | float) -> np.ndarray
 
 def regulation_run(gravity: bool, velocity_start: float = 0.0,
                    samples: int = REGULATION_SAMPLES) -> RegulationRun:
-    """ElbowRegulator (speed measured, disturbance estimated) on the FMU at 62.5 ms."""
+    """The elbow's virtual device with the firmware's dead-beat regulator (speed
+    measured, the disturbance estimated and cancelled whole: k_g = 1) at 62.5 ms, one
+    tick per sample, a passive wearer."""
     base = default_parameters()
     p = replace(base, gravity=base.gravity if gravity else 0.0, angle_start=RELEASE_ANGLE,
                 velocity_start=velocity_start)
-    regulator = ElbowRegulator(torque_model(IDENTIFIED_A, IDENTIFIED_B), measurement="speed",
-                               voltage_limit=p.voltage_limit)
+    dev = VirtualDevice(DEVICE, p, None, dt=H, options={"deadbeat": 1.0})
     rec = {k: np.zeros(samples) for k in ("speed", "voltage", "estimate", "angle")}
-    plant = Plant(DEVICE, p, ("armature_voltage",), ("motor_speed", "elbow_angle"), step=H)
+    speed_at = dev.channels.index("motor_speed")
     try:
-        out = plant.read()
+        dev.set_assist_gain(0, 1.0)
+        dev.start()
+        speed, angle = dev.get("motor_speed", "elbow_angle")
         for k in range(samples):
-            rec["speed"][k], rec["angle"][k] = out[0], out[1]
-            rec["estimate"][k] = regulator.disturbance_estimate
-            rec["voltage"][k] = regulator.step(float(out[0]))
-            out = plant.step((rec["voltage"][k],))
+            rec["speed"][k], rec["angle"][k] = speed, angle
+            rec["estimate"][k] = dev.get("deadbeat_estimate")[2]
+            dev.keep_alive()
+            row = dev.tick()
+            rec["voltage"][k] = row[dev.channels.index("elbow_motor_command")]
+            speed, angle = row[speed_at], row[dev.channels.index("elbow_angle")]
     finally:
-        plant.close()
+        dev.close()
     inertia_gear = p.load_inertia / p.gear_ratio
     torque = np.concatenate([[np.nan], inertia_gear * np.diff(rec["speed"]) / H])
     return RegulationRun(rec["speed"], torque, rec["voltage"], rec["estimate"], rec["angle"],

@@ -26,6 +26,7 @@ from typing import Any
 
 import numpy as np
 from fmpy import extract, read_model_description
+from fmpy.fmi1 import FMICallException
 from fmpy.fmi3 import FMU3Slave, fmi3Float64, fmi3ValueReference
 
 from fmus import virtual_device as vd
@@ -142,7 +143,13 @@ class VirtualDevice:
         # options naming firmware parameters override their defaults (e.g. speed_cap)
         values |= {k: v for k, v in self.options.items() if k in self._variables}
         self.set(**values)
-        self._fmu.exitInitializationMode()
+        try:
+            self._fmu.exitInitializationMode()
+        except FMICallException:
+            # the firmware's own words for a parameter combination it cannot run
+            self._fmu.freeInstance()
+            detail = self.log[-1] if self.log else "no message"
+            raise DeviceError(f"{self.kind} virtual device: {detail}") from None
         width = vd.sample_width(len(self.joints), len(spec.sensors))
         self._width = width
         # the batch read: samples, sample_count, events, event_count, events_lost

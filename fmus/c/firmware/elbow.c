@@ -10,8 +10,11 @@
  *
  * The paper's dead-beat regulator (deadbeat.c) regulates the accelerating
  * torque with an observer that estimates the gravity voltage as an input
- * disturbance; it cannot tell the patient's torque from gravity, so inside a
- * session the gravity share comes from the model. */
+ * disturbance from the measured motor speed, and cancels the k_g share of
+ * it.  It cannot tell the patient's torque from gravity, so inside a session
+ * the gravity share comes from the model; the regulator is the ASSIST law
+ * only when `deadbeat` is set (the paper's reproductions), at the control
+ * period its design is for (one tick per sample, the voltage held between). */
 #include <math.h>
 
 #include "device.h"
@@ -33,8 +36,12 @@ static double position_loop(const FwControllerParameters *p, double theta, doubl
 
 void fw_control(const FwControllerParameters *p, FwControllerState *s, const FwMeasured *m,
                 const FwControlInput *c, double command[]) {
-    (void)s;
     double theta = m->angle[0], omega = m->velocity[0];
+    if (c->mode == FW_ASSIST && p->deadbeat) {
+        command[0] = fw_deadbeat_step(&p->regulator, s->observer, c->assist_gain[0],
+                                      p->motor_per_joint * omega, 0.0);
+        return;
+    }
     if (c->mode == FW_POSITION) {
         command[0] = position_loop(p, theta, omega, c->target[0], c->target_velocity[0]);
         return;
@@ -59,4 +66,6 @@ void fw_static_torque(const FwControllerParameters *p, const double angle[], dou
     out[0] = gravity_torque(p, angle[0]);
 }
 
-void fw_controller_reset(FwControllerState *s) { s->unused = 0; }
+void fw_controller_reset(FwControllerState *s) {
+    for (int i = 0; i < 3; i++) s->observer[i] = 0.0;
+}

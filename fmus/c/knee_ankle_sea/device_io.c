@@ -55,3 +55,5 @@ void device_actuate(ModelData *m, const FwActuation *a) {
     V(human_knee_torque) = a->human_torque[1];
     V(brake) = a->brake;
 }
+
+void device_report(ModelData *m) { (void)m; }

@@ -75,3 +75,5 @@ void device_actuate(ModelData *m, const FwActuation *a) {
     V(human_hip_torque) = a->human_torque[2];
     V(brake) = a->brake;
 }
+
+void device_report(ModelData *m) { (void)m; }
