@@ -127,8 +127,9 @@ class VirtualDevice:
         self._get_fn = self._fmu._functions["fmi3GetFloat64"]
         self._step_fn = self._fmu._functions["fmi3DoStep"]
         self._instance = self._fmu.component
-        self._flags = [ctypes.c_bool() for _ in range(3)]
-        self._last = fmi3Float64()
+        # doStep's out-arguments, made once: the loop passes the same pointers each batch
+        self._step_out = tuple(ctypes.pointer(ctypes.c_bool()) for _ in range(3)) + (
+            ctypes.pointer(fmi3Float64()),)
         self._fmu.enterInitializationMode(startTime=0.0)
         values: dict[str, Any] = {k: float(v) for k, v in
                                   dataclasses.asdict(self.parameters).items()
@@ -155,6 +156,9 @@ class VirtualDevice:
         # the batch read: samples, sample_count, events, event_count, events_lost
         self._batch = self._reader("samples", "sample_count", "events", "event_count",
                                    "events_lost")
+        # the firmware's answer to each kind of request: (status, joint)
+        self._requests = {what: self._reader(f"{what}_request")[:2]
+                          for what in ("setpoint", "mode", "cue")}
         # Every command input in one buffer, sent whole by one fmi3SetFloat64
         # before the next step when a command changed it.
         self._in_vrs, in_buffer, _, self._in = self._reader(*INPUTS)
@@ -168,6 +172,8 @@ class VirtualDevice:
                     "reading the inputs")
         self._dirty = False
         n = len(self.joints)
+        self._zeros = np.zeros(n)  # an omitted vector; shared, so read-only
+        self._zeros.flags.writeable = False
         self._mechanical = np.array(self.get("mechanical_range")).reshape(n, 2)
         self._command_cap = np.array(self.get("command_cap"))
         self.torque_capacity = np.array(self.get("torque_capacity"))
@@ -221,14 +227,15 @@ class VirtualDevice:
         self._dirty = True
 
     def _count(self, name: str) -> None:
-        self._in[self._slices[name]] += 1.0
+        self._in_buffer[self._slices[name].start] += 1.0  # a scalar: no numpy slice
         self._dirty = True
 
     def _flush(self) -> None:
         if self._dirty:
-            n = len(self._in)
-            self._check(self._set_fn(self._instance, self._in_vrs, len(INPUTS), self._in_buffer,
-                                     n), "setting the commands")
+            status = self._set_fn(self._instance, self._in_vrs, len(INPUTS), self._in_buffer,
+                                  len(self._in))
+            if status != _OK:
+                self._check(status, "setting the commands")
             self._dirty = False
 
     # ------------------------------------------------------------ commands
@@ -250,7 +257,7 @@ class VirtualDevice:
 
     def _vector(self, values: Any, what: str) -> np.ndarray | str:
         n = len(self.joints)
-        v = np.zeros(n) if values is None else np.asarray(values, float)
+        v = self._zeros if values is None else np.asarray(values, float)
         if v.shape != (n,):
             return f"{what} refused: expected {n} values, got {v.size}"
         if not all(map(math.isfinite, v.tolist())):
@@ -279,15 +286,21 @@ class VirtualDevice:
     def _requested(self, what: str, values: dict[str, np.ndarray]) -> str | None:
         """Hand `values` to the firmware's inputs and ask it (its `<what>_request` output)
         whether it accepts them; None if it does, else why not, the inputs put back."""
-        before = {name: self._input(name).copy() for name in values}
+        slices, inputs = self._slices, self._in
+        before = [(slices[name], inputs[slices[name]].copy()) for name in values]
         for name, value in values.items():
-            self._write(name, value)
+            inputs[slices[name]] = value
+        self._dirty = True
         self._flush()
-        status, joint = (int(x) for x in self.get(f"{what}_request"))
+        vrs, answer = self._requests[what]
+        status = self._get_fn(self._instance, vrs, 1, answer, 2)
+        if status != _OK:
+            self._check(status, f"reading the {what} request")
+        status, joint = int(answer[0]), int(answer[1])
         if status == vd.REQUEST_OK:
             return None
-        for name, value in before.items():
-            self._write(name, value)
+        for where, value in before:
+            inputs[where] = value
         if status == vd.REQUEST_FAULT:
             reason = self.fault or "a safe stop is latched"
             return f"{what} refused: {reason}; clear the fault first"
@@ -483,14 +496,14 @@ class VirtualDevice:
 
     def _advance(self, ticks: int) -> np.ndarray:
         self._flush()
-        f = self._flags
         t = self.tick_count * self.dt
-        status = self._step_fn(self._instance, fmi3Float64(t), fmi3Float64(ticks * self.dt),
-                               ctypes.c_bool(True), ctypes.byref(f[0]), ctypes.byref(f[1]),
-                               ctypes.byref(f[2]), ctypes.byref(self._last))
-        self._check(status, f"doStep at t = {t:.6f} s")
+        status = self._step_fn(self._instance, t, ticks * self.dt, True, *self._step_out)
+        if status != _OK:
+            self._check(status, f"doStep at t = {t:.6f} s")
         vrs, buffer, total, values = self._batch
-        self._check(self._get_fn(self._instance, vrs, 5, buffer, total), "reading the batch")
+        status = self._get_fn(self._instance, vrs, 5, buffer, total)
+        if status != _OK:
+            self._check(status, "reading the batch")
         n_samples = vd.BATCH * self._width
         samples = values[:n_samples].reshape(vd.BATCH, self._width)[:ticks]
         events = values[n_samples + 1:n_samples + 1 + 4 * vd.MAX_EVENTS].reshape(-1, 4)
