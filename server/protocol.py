@@ -417,6 +417,9 @@ def rows_to_samples(rows: np.ndarray, first_seq: int, n_joints: int,
     return out.view(dtype)
 
 
+_MAX_RUN_STATE = max(RunState)
+
+
 class StateEncoder:
     """`encode_state_batch(StateBatch(kind, rows_to_samples(rows, ...), flags))` for one
     device's channel rows, made once per device: a device process encodes 100 batches a
@@ -453,17 +456,23 @@ class StateEncoder:
     def encode(self, rows: np.ndarray, first_seq: int, flags: int = 0) -> bytes:
         """The state batch of `rows` (channel rows, as rows_to_samples takes them)."""
         n = len(rows)
+        used = rows[:, :3 + self._n_floats]
+        # A finite sum (one C call) means every value is finite, which passes both
+        # checks; only otherwise (a NaN human torque, a fault) are the columns checked
+        # one kind at a time. A device process encodes 100 batches a second.
+        states = rows[:, 2]
         if not (1 <= n <= MAX_SAMPLES_PER_BATCH and self.n_sensors <= MAX_SENSORS
-                and np.isfinite(rows[:, self._finite]).all()
-                and not np.isinf(rows[:, self._not_inf]).any()
-                and ((rows[:, 2] >= 0) & (rows[:, 2] <= max(RunState))).all()):
+                and (math.isfinite(used.sum())
+                     or (np.isfinite(rows[:, self._finite]).all()
+                         and not np.isinf(rows[:, self._not_inf]).any()))
+                and states.min() >= 0 and states.max() <= _MAX_RUN_STATE):
             return encode_state_batch(StateBatch(self.kind, rows_to_samples(
                 rows, first_seq, self.n_joints, self.n_sensors), flags))
         out = np.zeros(n, dtype=self._flat)
         out["seq"] = np.arange(first_seq, first_seq + n, dtype=np.uint64)
         out["t"] = rows[:, 0]
-        out["safety"] = rows[:, 1].astype(np.uint32)
-        out["run_state"] = rows[:, 2].astype(np.uint32)
+        out["safety"] = rows[:, 1]
+        out["run_state"] = states
         out["floats"] = rows[:, 3:3 + self._n_floats]
         return self._header(n, int(flags)) + out.tobytes()
 

@@ -81,19 +81,22 @@ def test_a_device_encoder_sends_the_general_encoders_bytes_and_refuses_the_same(
                                                                    n_sensors), 1))
 
     encoder = StateEncoder(kind, n_joints, n_sensors)
-    rows = _rows(n_joints, n_sensors)
+    finite = _rows(n_joints, n_sensors)  # every value finite: the encoder's quick check
+    assert encoder.encode(finite, 41, 1) == general(finite)
+    rows = finite.copy()
     rows[3, 3 + 4] = np.nan  # a human torque not measured: allowed
     rows[5, -1] = np.nan  # a sensor not read: allowed
     assert encoder.encode(rows, 41, 1) == general(rows)
-    for column, value in ((0, np.nan), (3, np.inf), (3 + 4, np.inf), (2, 7.0), (2, -1.0),
-                          (len(rows[0]) - 1, -np.inf)):
-        bad = rows.copy()
-        bad[6, column] = value
-        with pytest.raises(ProtocolError) as fast:
-            encoder.encode(bad, 41, 1)
-        with pytest.raises(ProtocolError) as slow:
-            general(bad)
-        assert str(fast.value) == str(slow.value)
+    for base in (finite, rows):
+        for column, value in ((0, np.nan), (3, np.inf), (3 + 4, np.inf), (2, 7.0), (2, -1.0),
+                              (len(rows[0]) - 1, -np.inf)):
+            bad = base.copy()
+            bad[6, column] = value
+            with pytest.raises(ProtocolError) as fast:
+                encoder.encode(bad, 41, 1)
+            with pytest.raises(ProtocolError) as slow:
+                general(bad)
+            assert str(fast.value) == str(slow.value)
 
 
 def test_sleep_until_never_returns_before_its_deadline_even_when_a_signal_interrupts():
