@@ -15,7 +15,6 @@ from fmpy.validation import validate_fmu
 from fmus import elbow, knee_ankle, sit_to_stand
 from fmus.build import fmu_path
 from sessions.controllers.bezier import TABLE_VI2_STAND_UP_DEG, stand_up_trajectory
-from sessions.controllers.knee_ankle import KneeAnkleController
 from sessions.device_interface import ControlMode, SafetyFlag
 from sessions.simulated.virtual import DeviceError, VirtualDevice
 from sessions.simulated_patient import PatientProfile
@@ -142,7 +141,8 @@ def test_wearer_at_rest_carries_one_minus_k_g_of_gravity():
 
 def test_knee_ankle_wearer_at_rest_carries_one_minus_k_g_of_gravity():
     """The same on the knee–ankle's firmware, whose gravity model is the leg's rigid
-    body in C: it agrees with the design side's Pinocchio model."""
+    body in C: it agrees with the paper's closed form (itself Pinocchio's,
+    tests/test_knee_ankle_controller.py)."""
     p = knee_ankle.default_parameters()
     # shares within what the actuators deliver (the ankle's SEA gives at most 1.7 N·m)
     posture, k_g = np.array([1.35, 1.45]), np.array([0.1, 0.6])
@@ -158,7 +158,7 @@ def test_knee_ankle_wearer_at_rest_carries_one_minus_k_g_of_gravity():
     rows = run(dev, 10.0, hold)[-1000:]
     theta = np.column_stack([col(dev, rows, "ankle_angle"), col(dev, rows, "knee_angle")])
     assert np.abs(theta - posture).max() < 0.01
-    g = np.array([KneeAnkleController(p).gravity(t) for t in theta[::100]])
+    g = np.array([knee_ankle.gravity_closed_form(p, *t) for t in theta[::100]])
     human = np.column_stack([col(dev, rows, "ankle_human_torque"),
                              col(dev, rows, "knee_human_torque")])[::100]
     device_torque = np.column_stack([col(dev, rows, "ankle_device_torque"),

@@ -1,5 +1,6 @@
-"""Seed 000's device controller (design side) and the simulated wearers (in the C firmware
-of the virtual-device FMUs)."""
+"""Seed 000's device (its gravity model, its firmware's gains and refusals, the human
+intent formulas) and the simulated wearers (in the C firmware of the virtual-device
+FMUs)."""
 
 from __future__ import annotations
 
@@ -11,57 +12,38 @@ import pytest
 from fmus import knee_ankle
 from fmus.anthropometry import Patient
 from fmus.devices import device as device_spec
-from sessions.controllers.knee_ankle import (
-    KneeAnkleController,
-    KneeAnkleGains,
-    ankle_intent,
-    human_share_at_rest,
-    knee_intent,
-)
-from sessions.simulated.virtual import simulated_device
+from sessions.controllers.knee_ankle import ankle_intent, knee_intent
+from sessions.simulated.virtual import DeviceError, VirtualDevice, simulated_device
 from sessions.simulated_patient import HumanMSD, PatientProfile
 
 
 def test_gravity_from_pinocchio_equals_the_papers_closed_form():
+    """The leg's rigid body (what the firmware's C chain is tested against) agrees with
+    the paper's eq. 19–20 with the model's CoM distances."""
     p = knee_ankle.default_parameters()
-    pin, paper = KneeAnkleController(p), KneeAnkleController(p, gravity="paper")
+    rigid = device_spec(knee_ankle.KIND).rigid_body(p)
     for th in np.random.default_rng(0).uniform(0.785, 1.57, (30, 2)):
-        assert pin.gravity(th) == pytest.approx(paper.gravity(th), rel=1e-10, abs=1e-9)
+        g = rigid.gravity_torques(np.array(knee_ankle.to_joint(th[0], th[1])))
+        pin = np.array([g[0], -g[1]])  # flexion coordinate → extension torque
+        assert pin == pytest.approx(knee_ankle.gravity_closed_form(p, *th), rel=1e-10,
+                                    abs=1e-9)
 
 
-def test_at_rest_the_motors_hold_kg_of_gravity_and_the_patient_the_rest():
+def test_the_firmware_gets_the_papers_pd_gains_and_refuses_negative_ones():
     p = knee_ankle.default_parameters()
-    ctl = KneeAnkleController(p)
-    theta = np.array([1.2, 1.3])
-    gain = np.array([0.3, 0.6])
-    torque = ctl.joint_torque(theta, np.zeros(2), theta, gain)
-    g = ctl.gravity(theta)
-    assert torque == pytest.approx(gain * g)
-    assert human_share_at_rest(g, gain) + torque == pytest.approx(g)
-    # through the SEA's quasi-steady ratio the actuator delivers exactly τ
-    forces = ctl.motor_forces(torque)
-    ratio = np.array([p.ankle_load_mass / (p.ankle_load_mass + p.ankle_motor_mass),
-                      p.knee_load_mass / (p.knee_load_mass + p.knee_motor_mass)])
-    levers = np.array([p.ankle_lever, p.knee_lever])
-    assert forces * ratio * levers == pytest.approx(torque)
-
-
-def test_pd_gains_are_the_papers_by_default():
-    g = KneeAnkleGains()
-    assert (g.kp, g.kd) == ((502.0, 495.0), (41.0, 38.0))
-
-
-@pytest.mark.parametrize("bad", [dict(kp=(-1.0, 495.0)), dict(kd=(41.0, -0.5))])
-def test_negative_gains_are_refused_naming_the_gain(bad):
-    with pytest.raises(ValueError, match=r"k[pd]\[[01]\]"):
-        KneeAnkleGains(**bad)
+    dev = VirtualDevice(knee_ankle.KIND, p, None)
+    assert dev.get("kp", "kd") == [502.0, 495.0, 41.0, 38.0]
+    dev.close()
+    with pytest.raises(DeviceError, match=r"kp = -1 refused"):
+        VirtualDevice(knee_ankle.KIND, p, None, options={"kp": [-1.0, 495.0]})
 
 
 @pytest.mark.parametrize("gain", [-0.1, 1.2, float("nan")])
 def test_assist_gain_outside_unit_interval_is_refused(gain):
-    ctl = KneeAnkleController(knee_ankle.default_parameters())
-    with pytest.raises(ValueError, match="assist_gain"):
-        ctl.joint_torque(np.ones(2), np.zeros(2), np.ones(2), np.array([gain, 0.5]))
+    dev = VirtualDevice(knee_ankle.KIND, knee_ankle.default_parameters(), None)
+    ack = dev.set_assist_gain(0, gain)
+    dev.close()
+    assert not ack.accepted and "assist gain for ankle refused" in ack.message
 
 
 def test_intent_formulas_invert_their_geometry():

@@ -159,9 +159,11 @@ def test_knee_ankle_actuators_saturate_at_45_and_60_newton(rows, built_fmus):
            0.01)
     expect(find(rows, KA, "Fig. 9 knee actuator force at saturation (spring f_a, full SEA)"),
            0.01)
-    run = knee_ankle.flexion_extension(saturated=True, quasi_steady=True)
+    run = knee_ankle.flexion_extension(saturated=True, quasi_steady=True, wearer=True)
     np.testing.assert_array_equal(np.abs(run.motor_force).max(axis=0), [45.0, 60.0])
-    assert np.all(np.abs(run.demanded_force).max(axis=0) > [100.0, 150.0])
+    # what the firmware asks of an actuator that can deliver it
+    asked = knee_ankle.flexion_extension(saturated=False, wearer=True)
+    assert np.all(np.abs(asked.motor_force).max(axis=0) > [100.0, 150.0])
     # the saturated device leaves most of the deep squat's load to the person
     gravity_peak = np.abs(run.gravity).max(axis=0)
     assert np.all(np.abs(run.human_torque).max(axis=0) > 0.75 * gravity_peak)
@@ -269,8 +271,8 @@ def assert_identical(a: object, b: object) -> None:
 
 
 def test_knee_ankle_exercise_is_bit_identical_twice(built_fmus):
-    assert_identical(knee_ankle.flexion_extension(saturated=True),
-                     knee_ankle.flexion_extension(saturated=True))
+    assert_identical(knee_ankle.flexion_extension(saturated=True, wearer=True),
+                     knee_ankle.flexion_extension(saturated=True, wearer=True))
 
 
 def test_stand_up_is_bit_identical_twice(built_fmus):

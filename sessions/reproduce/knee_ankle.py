@@ -6,17 +6,21 @@ What is reproduced, and how:
     1.57 rad, in phase (a squat), starting standing. As in the paper the desired
     sinusoid passes through the human mass–spring–damper model (eq. 33,
     :class:`~sessions.simulated_patient.HumanMSD`) and its output is the
-    exoskeleton's reference; the device runs PD + k_g gravity compensation with the
-    paper's gains (502/495, 41/38). The frequency is not printed: ω = 0.30/0.3925 rad/s
-    makes the shank's peak rate the paper's 0.30 rad/s.
-    The plant is the full rigid-body FMU; the paper's own reduced model (eq. 16–17
-    with law 35) is run on the same reference for comparison.
+    exoskeleton's reference. The frequency is not printed: ω = 0.30/0.3925 rad/s
+    makes the shank's peak rate the paper's 0.30 rad/s. The runs are the knee–ankle's
+    virtual device (the full rigid-body plant, its C firmware with the paper's gains
+    502/495, 41/38), the reference sent once per state batch; the paper's own reduced
+    model (eq. 16–17 with law 35) is run on the same reference for comparison.
+    *Tracking* is law 35 itself, PD + g(θ), however the person and the device share g:
+    the firmware's POSITION with a passive wearer and an unsaturated actuator (limits
+    10 kN, the paper's simulation).
     *Saturation, honestly.* The actuators saturate at 45 N (ankle, lever 0.0384 m:
     1.73 N·m) and 60 N (knee, lever l2/2: 11.7 N·m), far below the leg's gravity torque
-    at a deep squat (≈ 9.5 and 79 N·m). The human input is therefore eq. 23–24's
-    share (1 − k_g) g(θ) *plus whatever the saturated actuator cannot deliver* (an
-    idealised person who makes up the shortfall). The run is made twice: with an
-    unsaturated actuator (limits 10 kN, the paper's simulation) and with the real one.
+    at a deep squat (≈ 9.5 and 79 N·m). With the real actuator the device runs ASSIST,
+    PD + k_g g(θ) (k_g = 0.5), and the simulated wearer (healthy, noise off) follows
+    the reference: besides eq. 23–24's share (1 − k_g) g(θ) they carry whatever the
+    saturated actuator cannot deliver, with their own delayed feedback. The same run
+    with an unsaturated actuator gives the forces the exercise asks for.
 (b) **The human's rest torque** (1 − k_g) g(θ): on the knee–ankle's virtual-device FMU
     (plant, C firmware, simulated wearer with its noise off) the wearer holds a shallow
     squat (θ1 = θ2 = 1.4 rad) against the device; it finds its own share through its
@@ -39,10 +43,15 @@ from pathlib import Path
 
 import numpy as np
 
-from fmus.knee_ankle import KIND, KneeAnkleParameters, default_parameters, gravity_closed_form
+from fmus.knee_ankle import (
+    KIND,
+    PD_GAINS,
+    KneeAnkleParameters,
+    default_parameters,
+    gravity_closed_form,
+)
 from fmus.virtual_device import BATCH
-from sessions.controllers.knee_ankle import KneeAnkleController, KneeAnkleGains
-from sessions.plant import Plant
+from sessions.device_interface import ControlMode
 from sessions.reproduce.report import Row, make_row, new_figure, save_figure
 from sessions.simulated.virtual import VirtualDevice
 from sessions.simulated_patient import HumanMSD, PatientProfile
@@ -62,15 +71,10 @@ REST_POSTURE = (1.4, 1.4)  # rad; a shallow squat where the knee saturates only 
 SWEEP_GAINS = tuple(round(0.1 * i, 1) for i in range(10))
 REST_DURATION = 12.0  # s; the patient's integral settles with τ ≈ 2 s
 REST_WINDOW = 0.5  # s, averaged at the end
+SEA_LOADING = 0.1  # s from the start left out of the peak accelerations
 REST_TOLERANCE = 0.02  # relative, human rest torque against eq. 23–24
 TRACKING_TOLERANCE = 0.10  # relative, our RMS error against the paper's reduced model
 JOINTS = ("ankle", "knee")
-
-_INPUTS = ("ankle_motor_force", "knee_motor_force", "human_ankle_torque", "human_knee_torque")
-_OUTPUTS = ("ankle_angle", "knee_angle", "ankle_velocity", "knee_velocity", "ankle_acceleration",
-            "knee_flexion_acceleration", "ankle_motor_force_applied", "knee_motor_force_applied",
-            "ankle_actuator_force", "knee_actuator_force", "ankle_device_torque",
-            "knee_device_torque")
 
 
 def desired_motion(t: np.ndarray | float) -> tuple[np.ndarray, np.ndarray]:
@@ -92,12 +96,6 @@ def exercise_parameters(saturated: bool, quasi_steady: bool) -> KneeAnkleParamet
                    ankle_angle_start=RANGE[1], knee_angle_start=RANGE[1])
 
 
-def sea_ratio(p: KneeAnkleParameters) -> np.ndarray:
-    """(m_m + m_l)/m_l per actuator: f_m per unit of quasi-steady spring force (eq. 30)."""
-    return np.array([(p.ankle_motor_mass + p.ankle_load_mass) / p.ankle_load_mass,
-                     (p.knee_motor_mass + p.knee_load_mass) / p.knee_load_mass])
-
-
 def levers(p: KneeAnkleParameters) -> np.ndarray:
     return np.array([p.ankle_lever, p.knee_lever])
 
@@ -113,11 +111,14 @@ def torque_capacity(p: KneeAnkleParameters) -> np.ndarray:
 
 @dataclass(frozen=True)
 class ExerciseRun:
-    """One flexion–extension; rows are control steps k (t = k·DT), columns ankle, knee.
+    """One flexion–extension on the virtual device; rows are control ticks, the state at
+    their end (t = (k + 1)·DT), columns ankle, knee.
 
-    ``angle``/``rate`` are measured at t_k (``rate`` and ``acceleration`` are the
-    ankle's and the knee *flexion*'s, the paper's q̇1, q̇2); commands and human torques
-    are held over [t_k, t_k+1); forces are the FMU's at the end of that step."""
+    ``rate`` and ``acceleration`` are the ankle's and the knee *flexion*'s (the paper's
+    q̇1, q̇2; the acceleration by differences of the rate); ``motor_force`` is the
+    firmware's command after its cap (N), held over the tick; ``actuator_force`` the
+    spring's, ``device_torque`` the SEA's on the joint; ``human_torque`` the simulated
+    wearer's (zero when passive)."""
 
     t: np.ndarray
     desired: np.ndarray
@@ -127,7 +128,6 @@ class ExerciseRun:
     acceleration: np.ndarray
     gravity: np.ndarray
     human_torque: np.ndarray
-    demanded_force: np.ndarray
     motor_force: np.ndarray
     actuator_force: np.ndarray
     device_torque: np.ndarray
@@ -140,47 +140,57 @@ class ExerciseRun:
         return np.sqrt(np.mean(self.tracking_error**2, axis=0))
 
 
-def flexion_extension(saturated: bool, quasi_steady: bool = False,
+def human_reference(n: int) -> tuple[np.ndarray, np.ndarray]:
+    """θ_d: the desired sinusoid through the paper's human model (eq. 33), at t = k·DT,
+    and its rate (rad, rad/s)."""
+    human_model = HumanMSD(dt=DT)
+    human_model.reset(np.array([RANGE[1], RANGE[1]]))
+    desired, desired_rate = desired_motion(np.arange(n) * DT)
+    reference = np.array([human_model.step(desired[k], desired_rate[k]) for k in range(n)])
+    return reference, np.gradient(reference, DT, axis=0)
+
+
+def flexion_extension(saturated: bool, quasi_steady: bool = False, *, wearer: bool = False,
                       assist_gain: float = EXERCISE_GAIN, periods: float = 1.0) -> ExerciseRun:
-    """Closed loop of Fig. 8: sinusoid → HumanMSD → PD + k_g g(θ) → SEA FMU."""
+    """Fig. 8 on the virtual device (plant, C firmware), the reference θ_d sent once per
+    state batch. Without ``wearer``: law 35 itself, the firmware's PD + g(θ) (POSITION),
+    a passive wearer; this is the paper's closed loop, whatever share of g the person
+    takes. With ``wearer``: ASSIST, PD + k_g g(θ), and the simulated wearer (healthy,
+    noise off) following θ_d, who carries the rest of g and what a saturated actuator
+    cannot deliver."""
     p = exercise_parameters(saturated, quasi_steady)
-    plant = Plant(DEVICE, p, _INPUTS, _OUTPUTS, step=DT)
+    n = int(round(periods * PERIOD / DT)) // BATCH * BATCH
+    reference, reference_rate = human_reference(n + 1)
+    profile = PatientProfile(noise_torque=0.0) if wearer else None
+    dev = VirtualDevice(DEVICE, p, profile)
+    at = {name: dev.channels.index(name) for name in dev.channels}
     try:
-        controller = KneeAnkleController(p, KneeAnkleGains(), gravity="paper")
-        human_model = HumanMSD(dt=DT)
-        human_model.reset(np.array([RANGE[1], RANGE[1]]))
-        n = int(round(periods * PERIOD / DT))
-        t = np.arange(n) * DT
-        desired, desired_rate = desired_motion(t)
-        gain = np.full(2, assist_gain)
-        lever, ratio, limit = levers(p), sea_ratio(p), force_limits(p)
-        rec = {k: np.zeros((n, 2)) for k in ("reference", "angle", "rate", "acceleration",
-                                              "gravity", "human", "demand", "motor", "spring",
-                                              "device")}
-        out = plant.read().copy()
-        acceleration = np.zeros(2)
-        for k in range(n):
-            theta, theta_rate = out[0:2], out[2:4]
-            reference = human_model.step(desired[k], desired_rate[k])
-            torque = controller.joint_torque(theta, theta_rate, reference, gain)
-            force = controller.motor_forces(torque)
-            deliverable = lever * np.clip(force, -limit, limit) / ratio
-            g = controller.gravity(theta)
-            # eq. 23–24: the person carries (1 − k_g) g, and here also what the
-            # saturated actuator cannot deliver
-            human = (1.0 - gain) * g + (torque - deliverable)
-            rec["reference"][k], rec["angle"][k] = reference, theta
-            rec["rate"][k] = (theta_rate[0], -theta_rate[0] - theta_rate[1])
-            rec["acceleration"][k] = acceleration
-            rec["gravity"][k], rec["human"][k], rec["demand"][k] = g, human, force
-            out = plant.step(np.concatenate([force, human])).copy()
-            acceleration = out[4:6]
-            rec["motor"][k], rec["spring"][k], rec["device"][k] = out[6:8], out[8:10], out[10:12]
+        if wearer:
+            for j in range(len(JOINTS)):
+                dev.set_assist_gain(j, assist_gain)
+        else:
+            dev.set_mode(ControlMode.POSITION)
+        dev.start()
+        batches = []
+        for k in range(0, n, BATCH):
+            dev.set_setpoint(reference[k], reference_rate[k])
+            dev.set_patient_cue(reference[k], reference_rate[k], np.zeros(2), 0)
+            batches.append(dev.step_batch())
     finally:
-        plant.close()
-    return ExerciseRun(t, desired, rec["reference"], rec["angle"], rec["rate"],
-                       rec["acceleration"], rec["gravity"], rec["human"], rec["demand"],
-                       rec["motor"], rec["spring"], rec["device"])
+        dev.close()
+    rows = np.concatenate(batches)
+
+    def field(name: str) -> np.ndarray:
+        return np.column_stack([rows[:, at[f"{j}_{name}"]] for j in JOINTS])
+
+    angle, velocity = field("angle"), field("velocity")
+    rate = np.column_stack([velocity[:, 0], -velocity[:, 0] - velocity[:, 1]])
+    t = rows[:, at["t"]]
+    gravity = np.array([gravity_closed_form(p, *theta) for theta in angle])
+    actuator = np.column_stack([rows[:, at[f"{j}_actuator_force"]] for j in JOINTS])
+    return ExerciseRun(t, desired_motion(t)[0], reference[1:], angle, rate,
+                       np.gradient(rate, DT, axis=0), gravity, field("human_torque"),
+                       field("motor_command"), actuator, field("device_torque"))
 
 
 def paper_inertia(p: KneeAnkleParameters, theta1: float, theta2: float) -> tuple[float, float]:
@@ -197,7 +207,7 @@ def paper_reduced_model(reference: np.ndarray, p: KneeAnkleParameters | None = N
     τ = kp(θ_d − θ) − kd θ̇ + g(θ): gravity cancels and J θ̈ = kp e − kd θ̇ remains.
     RK4 with the reference held over each step; starts at rest on the reference."""
     p = p or default_parameters()
-    kp, kd = KneeAnkleGains().kp, KneeAnkleGains().kd
+    kp, kd = PD_GAINS
     n = reference.shape[0]
     angle = np.zeros((n, 2))
     x = [float(reference[0, 0]), float(reference[0, 1]), 0.0, 0.0]
@@ -280,7 +290,7 @@ def _tracking_rows(full: ExerciseRun, quasi: ExerciseRun, paper_angle: np.ndarra
     rows = []
     paper_rms = np.sqrt(np.mean((full.reference - paper_angle) ** 2, axis=0))
     ours, ours_quasi = full.rms_error(), quasi.rms_error()
-    lag = KneeAnkleGains().kd[0] / KneeAnkleGains().kp[0]
+    lag = PD_GAINS[1][0] / PD_GAINS[0][0]
     for i, name in enumerate(("θ1 (ankle)", "θ2 (thigh)")):
         rows.append(make_row(
             DEVICE, f"Fig. 8 RMS tracking error {name}, unsaturated", paper_rms[i], ours[i],
@@ -300,7 +310,8 @@ def _tracking_rows(full: ExerciseRun, quasi: ExerciseRun, paper_angle: np.ndarra
 
 
 def _peak_rows(run: ExerciseRun) -> list[Row]:
-    rate, accel = np.abs(run.rate).max(axis=0), np.abs(run.acceleration).max(axis=0)
+    rate = np.abs(run.rate).max(axis=0)
+    accel = np.abs(run.acceleration[run.t > SEA_LOADING]).max(axis=0)
     which = ("q̇1 (ankle)", "q̇2 (knee flexion)")
     return [
         make_row(DEVICE, f"peak {which[0]}", PAPER_PEAK_RATE[0], rate[0], "rad/s",
@@ -310,8 +321,10 @@ def _peak_rows(run: ExerciseRun) -> list[Row]:
                  tolerance=0.05,
                  note="follows from θ1, θ2 moving in phase: q2 = π − θ1 − θ2 moves twice as far"),
         make_row(DEVICE, "peak q̈1 (ankle)", PAPER_PEAK_ACCELERATION[0], accel[0], "rad/s2",
-                 note="a sinusoid over 0.785-1.57 rad with a 0.30 rad/s peak rate has a 0.23 "
-                      "rad/s² peak; the printed q̈/q̇ = 1 s⁻¹ means ω ≈ 1 rad/s, and all four "
+                 note=f"after the first {SEA_LOADING} s, while the SEA springs, unloaded at "
+                      "the start, take the leg's weight (a ring of ≈ 0.35 rad/s²); a sinusoid "
+                      "over 0.785-1.57 rad with a 0.30 rad/s peak rate has a 0.23 rad/s² peak; "
+                      "the printed q̈/q̇ = 1 s⁻¹ means ω ≈ 1 rad/s, and all four "
                       "printed peaks fit A = 0.30 rad, ω = 1 rad/s, a sinusoid over only "
                       "0.97-1.57 rad (0.785-1.57 is the range of motion, perhaps not the "
                       "sinusoid's)"),
@@ -320,11 +333,11 @@ def _peak_rows(run: ExerciseRun) -> list[Row]:
     ]
 
 
-def _saturation_rows(real: ExerciseRun, free: ExerciseRun, real_quasi: ExerciseRun,
+def _saturation_rows(real: ExerciseRun, assisted: ExerciseRun, real_quasi: ExerciseRun,
                      p: KneeAnkleParameters) -> list[Row]:
     rows = []
     limits, capacity = force_limits(p), torque_capacity(p)
-    demand = np.abs(free.demanded_force).max(axis=0)
+    demand = np.abs(assisted.motor_force).max(axis=0)
     for i, joint in enumerate(JOINTS):
         spring = np.abs(real.actuator_force[:, i]).max()
         quasi = np.abs(real_quasi.actuator_force[:, i]).max()
@@ -344,13 +357,17 @@ def _saturation_rows(real: ExerciseRun, free: ExerciseRun, real_quasi: ExerciseR
             note=f"'paper' = eq. 23-24's (1 − k_g)·max g(θ), true without saturation; the "
                  f"{limits[i]:.0f} N actuator holds at most {capacity[i]:.2f} N·m, so the "
                  "person carries the rest of g(θ) (and of the PD torque) at the deep squat"))
+    saturated = np.abs(real.motor_force) >= limits
     for i, joint in enumerate(JOINTS):
         share = real.device_torque[:, i].sum() / real.gravity[:, i].sum()
+        pushing = 100 * np.mean(real.motor_force[:, i] > 0)
         rows.append(make_row(
             DEVICE, f"{joint}: share of g(θ) the real device carries over the cycle",
             EXERCISE_GAIN, share, "1",
-            note="'paper' = k_g; the actuator is saturated for most of the cycle, so it "
-                 "carries l·F_max / g(θ) instead"))
+            note=f"'paper' = k_g; the actuator is saturated {100 * saturated[:, i].mean():.0f} "
+                 f"% of the cycle, so it carries at most l·F_max / g(θ), and its PD term "
+                 f"opposes the wearer whenever their own feedback on the same reference "
+                 f"leads it: it pushes with g only {pushing:.0f} % of the time"))
     return rows
 
 
@@ -407,7 +424,7 @@ def _figure_saturation(real: ExerciseRun, free: ExerciseRun, p: KneeAnkleParamet
     limits = force_limits(p)
     for i, joint in enumerate(JOINTS):
         ax = axes[i]
-        ax.plot(free.t, free.demanded_force[:, i], ":", label="f_m demanded")
+        ax.plot(free.t, free.motor_force[:, i], ":", label="f_m demanded")
         ax.plot(real.t, real.actuator_force[:, i], label="f_a, real actuator")
         ax.axhline(limits[i], color="r", lw=0.8, label=f"limit {limits[i]:.0f} N")
         ax.set(title=joint, ylabel="N")
@@ -442,9 +459,10 @@ def _figure_effort(sweep: list[RestResult], out_dir: Path) -> Path:
 def reproduce(out_dir: Path) -> list[Row]:
     """Every seed-000 reproduction; figures go to ``out_dir``."""
     free = flexion_extension(saturated=False)
+    assisted = flexion_extension(saturated=False, wearer=True)
     free_quasi = flexion_extension(saturated=False, quasi_steady=True)
-    real = flexion_extension(saturated=True)
-    real_quasi = flexion_extension(saturated=True, quasi_steady=True)
+    real = flexion_extension(saturated=True, wearer=True)
+    real_quasi = flexion_extension(saturated=True, quasi_steady=True, wearer=True)
     paper_angle = paper_reduced_model(free.reference)
     sweep = [hold_at_rest(k) for k in SWEEP_GAINS]
     compare_gain = 0.3
@@ -452,9 +470,9 @@ def reproduce(out_dir: Path) -> list[Row]:
     quasi_rest = hold_at_rest(compare_gain, quasi_steady=True)
     p = exercise_parameters(saturated=True, quasi_steady=False)
     rows = (_peak_rows(free) + _tracking_rows(free, free_quasi, paper_angle)
-            + _saturation_rows(real, free, real_quasi, p)
+            + _saturation_rows(real, assisted, real_quasi, p)
             + _rest_rows(sweep, quasi_rest, full_rest))
     _figure_tracking(free, real, paper_angle, out_dir)
-    _figure_saturation(real, free, p, out_dir)
+    _figure_saturation(real, assisted, p, out_dir)
     _figure_effort(sweep, out_dir)
     return rows
