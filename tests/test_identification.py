@@ -97,3 +97,55 @@ def test_fitted_models_are_versioned_per_patient_and_kind(recorded: tuple[object
     with pytest.raises(store.StoreError, match="not patient ID-2's"):
         save_model(conn, "ID-2", "elbow", tuple(ids), {})  # type: ignore[arg-type]
     assert latest_model(conn, "ID-2", "elbow") is None  # type: ignore[arg-type]
+
+
+def test_identify_recovers_the_patient_within_tolerance(recorded: tuple[object, list[int]],
+                                                        capsys: pytest.CaptureFixture[str]
+                                                        ) -> None:
+    """`exotwin identify` on two ordinary minute-long sessions: the elbow flexors'
+    maximal torque within 5 %, the passive stiffness within 5 %, the delay within 5 ms,
+    the fatigue rate within 30 %, the damping within 50 % (with its caution); the
+    extensors' strength, never needed against gravity, and the reflex, not told apart
+    from damping at these speeds, are flagged instead of given."""
+    import json
+
+    from server.cli import main
+
+    conn, ids = recorded
+    before = latest_model(conn, "ID-1", "elbow")  # type: ignore[arg-type]
+    db = conn.execute("PRAGMA database_list").fetchone()[2]  # type: ignore[attr-defined]
+    assert main(["identify", "ID-1", "--device", "elbow", "--db", db, "--json"]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    stored = latest_model(conn, "ID-1", "elbow")  # type: ignore[arg-type]
+    assert stored is not None and stored.version == (before.version if before else 0) + 1
+    assert list(stored.sessions) == ids and doc["version"] == stored.version
+    e = {(x["name"]): x for x in doc["wearer"]}
+    flexion = 70 * 0.125 * 0.5 * 0.8  # N·m: healthy × strength × affected side × flexion
+    assert e["max_torque_positive"]["identifiable"]
+    assert abs(e["max_torque_positive"]["value"] / flexion - 1) < 0.05
+    assert e["passive_stiffness"]["identifiable"]
+    assert abs(e["passive_stiffness"]["value"] / 2.0 - 1) < 0.05
+    assert e["reaction_delay"]["identifiable"]
+    assert abs(e["reaction_delay"]["value"] - 0.1) <= 0.005
+    assert e["fatigue_per_repetition"]["identifiable"]
+    assert abs(e["fatigue_per_repetition"]["value"] / 0.01 - 1) < 0.3
+    assert abs(e["passive_damping"]["value"] / 0.4 - 1) < 0.5
+    assert "40 % low" in e["passive_damping"]["note"]
+    assert not e["max_torque_negative"]["identifiable"]
+    assert "not reached" in e["max_torque_negative"]["note"]
+    assert not e["reflex_threshold"]["identifiable"]
+    for x in doc["wearer"]:
+        if x["identifiable"]:
+            assert x["standard_error"] < 0.25 * abs(x["value"]) + 0.2
+
+
+def test_identify_without_sessions_is_a_one_line_error(
+        recorded: tuple[object, list[int]], capsys: pytest.CaptureFixture[str]) -> None:
+    from server.cli import main
+
+    conn, _ = recorded
+    db = conn.execute("PRAGMA database_list").fetchone()[2]  # type: ignore[attr-defined]
+    store.add_patient(conn, "ID-3", body_mass_kg=70, height_m=1.7, sex="male")  # type: ignore[arg-type]
+    assert main(["identify", "ID-3", "--device", "elbow", "--db", db]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and "no completed training session on elbow" in err
