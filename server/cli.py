@@ -181,6 +181,10 @@ def add_device_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--strength", type=float, default=1.0,
                         help="the simulated patient's strength (fraction of a healthy "
                              "person's peak torque)")
+    parser.add_argument("--wearer", action="append", default=[], metavar="NAME=VALUE",
+                        help="a field of the simulated patient's profile, e.g. "
+                             "passive_stiffness=1.5 (a known patient for an assessment); "
+                             "repeatable")
     parser.add_argument("--stop-on-stdin-eof", action="store_true",
                         help="stop when stdin closes (a parent process going away)")
 

@@ -69,12 +69,12 @@ def add_patient_arguments(group: Any, *, positional: bool = False) -> None:
     group.add_argument("--patient-id", type=int, metavar="ID", help="patient id (a number)")
 
 
-def parse_settings(pairs: list[str]) -> dict[str, str]:
+def parse_settings(pairs: list[str], option: str = "--set") -> dict[str, str]:
     settings = {}
     for pair in pairs:
         name, sep, value = pair.partition("=")
         if not sep or not name:
-            raise UsageError(f"--set takes NAME=VALUE, not {pair!r}")
+            raise UsageError(f"{option} takes NAME=VALUE, not {pair!r}")
         settings[name.strip()] = value.strip()
     return settings
 

@@ -75,7 +75,7 @@ from server.protocol import (
 from server.transport import Transport, ZenohTransport
 from sessions.device_interface import JOINT_FIELDS, RunState
 from sessions.simulated.virtual import simulated_device
-from sessions.simulated_patient import PatientProfile
+from sessions.simulated_patient import PatientProfile, with_wearer
 
 # A simulated device: its virtual-device FMU (sessions/simulated/virtual.py) or, for a
 # kind not yet ported to firmware, the Python loop (sessions/simulated/device.py).
@@ -207,10 +207,14 @@ def _shape_problem(cmd: Command, n_joints: int) -> str:
         if not float(cmd.values[0]).is_integer():
             return f"SET_MODE: mode {cmd.values[0]!r} is not an integer"
     if cmd.type == CommandType.PATIENT_CUE:
-        if n != 3 * n_joints + 1:
-            return f"PATIENT_CUE needs {3 * n_joints + 1} values, got {n}"
-        if not float(cmd.values[-1]).is_integer():
-            return f"PATIENT_CUE: completed repetitions {cmd.values[-1]!r} is not an integer"
+        if n not in (3 * n_joints + 1, 3 * n_joints + 2):
+            return (f"PATIENT_CUE needs {3 * n_joints + 1} values (or {3 * n_joints + 2} with "
+                    f"relaxed), got {n}")
+        if not float(cmd.values[3 * n_joints]).is_integer():
+            return (f"PATIENT_CUE: completed repetitions {cmd.values[3 * n_joints]!r} is not an "
+                    "integer")
+        if n == 3 * n_joints + 2 and cmd.values[-1] not in (0.0, 1.0):
+            return f"PATIENT_CUE: relaxed {cmd.values[-1]!r} is not 0 or 1"
     return ""
 
 
@@ -451,8 +455,9 @@ class DeviceHost:
                                   ctype)
         if ctype == CommandType.PATIENT_CUE:
             cue = np.array(cmd.values[:3 * n]).reshape(n, 3)
+            relaxed = len(cmd.values) == 3 * n + 2 and cmd.values[-1] == 1.0
             return self._from_ack(dev.set_patient_cue(cue[:, 0], cue[:, 1], cue[:, 2],
-                                                      int(cmd.values[-1])), ctype)
+                                                      int(cmd.values[3 * n]), relaxed), ctype)
         return _refused(RefusalReason.UNKNOWN_COMMAND, f"command {ctype.name} not supported")
 
     def _beyond_bounds(self, cmd: Command) -> str:
@@ -662,9 +667,12 @@ def device_command(args: argparse.Namespace) -> int:
             patient = Patient(body_mass=args.patient_mass, height=args.patient_height,
                               sex=args.sex)
     validate_id(args.id, "device id")
+    from server.cli_sessions import parse_settings  # the CLI's NAME=VALUE pairs
+
     with user_input():  # the profile's range checks
-        profile = PatientProfile(strength=args.strength, affected_side=args.affected_side,
-                                 seed=args.seed)
+        profile = with_wearer(PatientProfile(strength=args.strength,
+                                             affected_side=args.affected_side, seed=args.seed),
+                              parse_settings(args.wearer, "--wearer"))
     config = ZenohOptions.from_args(args).config(allow_remote=args.allow_remote)
     open_listener = unchecked_listener(config, args.zenoh_listen)
     if open_listener:

@@ -262,16 +262,18 @@ class RemoteDevice:
         return self.command(CommandType.SET_MODE, ALL_JOINTS, (float(int(mode)), *load))
 
     def set_patient_cue(self, target: Any, velocity: Any = None, push: Any = None,
-                        completed: int | None = None) -> Ack:
-        """What a simulated device's patient is asked to do; a real device refuses it."""
+                        completed: int | None = None, relaxed: bool = False) -> Ack:
+        """What a simulated device's patient is asked to do (`relaxed`: nothing, a passive
+        test); a real device refuses it."""
         n = len(self.joints)
         parts = [np.zeros(n) if v is None else np.atleast_1d(np.asarray(v, float))
                  for v in (target, velocity, push)]
         if any(p.shape != (n,) for p in parts):
             return Ack(False, -1, f"patient cue not sent: expected {n} values per field")
         values = np.column_stack(parts).ravel()
+        # `relaxed` only when set: a cue to follow stays the 3·J + 1 values of protocol v1
         return self.command(CommandType.PATIENT_CUE, ALL_JOINTS,
-                            (*values, float(completed or 0)))
+                            (*values, float(completed or 0), *((1.0,) if relaxed else ())))
 
     def start(self) -> Ack:
         return self.command(CommandType.START)

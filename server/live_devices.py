@@ -92,8 +92,9 @@ class LockedLink:
         return self._locked(lambda d: d.set_mode(mode, load_torque))
 
     def set_patient_cue(self, target: Any, velocity: Any = None, push: Any = None,
-                        completed: int | None = None) -> Ack:
-        return self._locked(lambda d: d.set_patient_cue(target, velocity, push, completed))
+                        completed: int | None = None, relaxed: bool = False) -> Ack:
+        return self._locked(lambda d: d.set_patient_cue(target, velocity, push, completed,
+                                                        relaxed))
 
     def set_assist_gain(self, joint: int | str, gain: float) -> Ack:
         return self._locked(lambda d: d.set_assist_gain(joint, gain))

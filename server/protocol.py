@@ -95,7 +95,8 @@ class CommandType(IntEnum):
     EMERGENCY_STOP = 7
     CLEAR_EMERGENCY_STOP = 8
     SET_MODE = 9  # [mode, load_0 … load_{J−1}]: ASSIST 0, POSITION 1, TORQUE 2 (N·m loads)
-    PATIENT_CUE = 10  # simulated devices only: [target_j, velocity_j, push_j]·J, completed
+    # simulated devices only: [target_j, velocity_j, push_j]·J, completed[, relaxed]
+    PATIENT_CUE = 10
 
 
 class AckStatus(IntEnum):
@@ -533,9 +534,9 @@ def _check_command(cmd: Command) -> None:
         if n < 2:
             raise ProtocolError(f"SET_MODE needs the mode and one load per joint, got {n} values")
     elif cmd.type == CommandType.PATIENT_CUE:
-        if n < 4 or (n - 1) % 3:
-            raise ProtocolError(f"PATIENT_CUE needs (target, velocity, push) per joint and the "
-                                f"completed repetitions, got {n} values")
+        if n < 4 or (n - 1) % 3 == 2:  # 3·J + 1, or 3·J + 2 with relaxed
+            raise ProtocolError(f"PATIENT_CUE needs (target, velocity, push) per joint, the "
+                                f"completed repetitions and optionally relaxed, got {n} values")
     elif arity is None:
         if cmd.joint == ALL_JOINTS:
             if n == 0 or n % 2:

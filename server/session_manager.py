@@ -117,9 +117,9 @@ class SessionLink:
         return self._session_tick(self.device.set_mode(mode, load_torque))
 
     def set_patient_cue(self, target: Any, velocity: Any = None, push: Any = None,
-                        completed: int | None = None) -> Ack:
+                        completed: int | None = None, relaxed: bool = False) -> Ack:
         return self._session_tick(self.device.set_patient_cue(target, velocity, push,
-                                                              completed))
+                                                              completed, relaxed))
 
     def set_assist_gain(self, joint: int | str, gain: float) -> Ack:
         return self._session_tick(self.device.set_assist_gain(joint, gain))

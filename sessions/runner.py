@@ -92,8 +92,8 @@ class SessionRunner:
         self.conn, self.link, self.info, self.protocol = conn, link, info, protocol
         self.on_event = on_event
         self.simulated_patient = simulated_patient
-        # whether the device can tell its simulated patient to relax (in-process devices;
-        # the device protocol's patient cue has no such field yet)
+        # whether the device can tell its simulated patient to relax (in-process devices,
+        # and over the device protocol the patient cue's relaxed field)
         cue = getattr(link, "set_patient_cue", None)
         self._can_relax = cue is not None and "relaxed" in inspect.signature(cue).parameters
         self.dt = 1.0 / info.control_rate_hz
@@ -207,8 +207,7 @@ class SessionRunner:
                 # a passive test whose simulated patient keeps pushing would record
                 # their effort as their tissue: it ends here, incomplete, saying why
                 self.protocol.give_up("this device cannot tell its simulated patient to "
-                                      "relax (the device protocol's patient cue has no such "
-                                      "field yet), so a passive motion would not be passive")
+                                      "relax, so a passive motion would not be passive")
                 self._record_protocol_events()
                 return
             relaxed = (True,) if instruction.cue_relaxed else ()

@@ -19,8 +19,10 @@ exoskeleton follows.
 
 from __future__ import annotations
 
+import dataclasses
+from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import Literal
+from typing import Any, Literal
 
 import numpy as np
 from scipy.linalg import expm
@@ -108,6 +110,23 @@ class PatientProfile:
         if self.spastic_stretch not in ("flexion", "extension"):
             raise ValueError(f"spastic_stretch must be flexion or extension, "
                              f"not {self.spastic_stretch!r}")
+
+
+def with_wearer(profile: PatientProfile, values: Mapping[str, str]) -> PatientProfile:
+    """`profile` with some of its fields set from text (a command line's NAME=VALUE);
+    ValueError naming an unknown field or a value out of its range."""
+    known = {f.name: f for f in dataclasses.fields(PatientProfile)}
+    typed: dict[str, Any] = {}
+    for name, text in values.items():
+        if name not in known or name == "seed":
+            raise ValueError(f"no wearer field {name!r}; known: "
+                             f"{', '.join(n for n in known if n != 'seed')}")
+        kind = type(getattr(profile, name))  # the field's type, from its value
+        try:
+            typed[name] = kind(text)
+        except ValueError:
+            raise ValueError(f"{name} takes a {kind.__name__}, not {text!r}") from None
+    return dataclasses.replace(profile, **typed)
 
 
 def joint_capacity(profile: PatientProfile, joint: str, sides: tuple[str, ...]) -> float:

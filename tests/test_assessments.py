@@ -213,7 +213,8 @@ def test_assessments_are_stored_and_shown_apart_from_training(tmp_path):
 
 
 class _CueWithoutRelax:
-    """A device whose patient cue has no relax field (as over the device protocol today)."""
+    """A device link whose patient cue cannot ask its patient to relax (as over the device
+    protocol before its `relaxed` field)."""
 
     def __init__(self, device):
         self._device = device
@@ -249,3 +250,33 @@ def test_a_passive_test_on_a_device_that_cannot_relax_its_patient_ends_incomplet
     assert session.status == "incomplete"
     assert "cannot tell its simulated patient to relax" in session.outcome_reason
     assert "passive_stiffness_elbow" not in results(conn, session.id)
+
+
+def test_passive_stiffness_over_a_real_zenoh_device_process(tmp_path, built_fmus, spawn):
+    """The device protocol's patient cue carries `relaxed` (docs/device-protocol.md §5.1):
+    an `exotwin device` process with a known wearer relaxes its patient, and the passive
+    test over Zenoh recovers the tissue as it does in-process (the same tolerances)."""
+    from server.transport import free_tcp_port, tcp_endpoint
+
+    db = tmp_path / "clinic.sqlite"
+    body = ("--mass", "70", "--height", "1.75")
+    out = exotwin("patients", "add", "ZEN-1", *body, "--sex", "male", db=db)
+    assert out.returncode == 0, out.stderr
+    endpoint = tcp_endpoint(free_tcp_port())
+    device = spawn("-m", "server.cli", "device", "--sim", "elbow", "--id", "el-passive",
+                   "--zenoh-listen", endpoint, "--patient-mass", "70", "--patient-height",
+                   "1.75", "--duration", "300", "--stop-on-stdin-eof",
+                   *(f"--wearer={k}={v}" for k, v in (TISSUE | SPASTIC).items()))
+    device.expect_event("ready", 60)
+    out = exotwin("run", "passive_stiffness", "--device-id", "el-passive", "--zenoh-connect",
+                  endpoint, "--patient", "ZEN-1", "--set", "stretches=1", "--json", db=db)
+    assert out.returncode == 0, out.stderr
+    doc = json.loads(out.stdout)
+    assert doc["status"] == "completed", doc
+    r = {name: m["value"] for name, m in doc["metrics"].items()}
+    assert r["passive_stiffness_elbow"] == pytest.approx(1.5, rel=0.10)
+    assert r["passive_damping_elbow"] == pytest.approx(0.2, abs=0.05)
+    assert r["passive_neutral_angle_elbow"] == pytest.approx(90.0, abs=3.0)
+    assert r["reflex_detected_elbow"] == 1.0
+    assert r["catch_angle_elbow"] == pytest.approx(100.0, abs=3.0)
+    assert not [e for e in doc["events"] if e["type"] == "refused"]

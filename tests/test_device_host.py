@@ -272,6 +272,8 @@ def test_values_beyond_physical_bounds_and_fractional_integers_are_refused_befor
     send(9, CommandType.PATIENT_CUE, (1.5, 0.0, 0.0, 1.5, 0.0, 0.0, 2.5))  # repetitions
     send(10, CommandType.SET_MODE, (2.0, 0.9 * torque[0], 0.0))
     send(11, CommandType.SET_MODE, (0.0, 0.0, 0.0))
+    send(12, CommandType.PATIENT_CUE, (1.5, 0.0, 0.0, 1.5, 0.0, 0.0, 2.0, 0.5))  # relaxed
+    send(13, CommandType.PATIENT_CUE, (1.5, 0.0, 0.0, 1.5, 0.0, 0.0, 2.0, 1.0))
     host.run(duration_s=0.3, realtime=False)
     host.close()
     reasons = {seq: ack.reason for seq, ack in acks.items()}
@@ -280,7 +282,8 @@ def test_values_beyond_physical_bounds_and_fractional_integers_are_refused_befor
                        5: RefusalReason.MALFORMED, 6: RefusalReason.OUT_OF_RANGE,
                        7: RefusalReason.OUT_OF_RANGE, 8: RefusalReason.OUT_OF_RANGE,
                        9: RefusalReason.MALFORMED, 10: RefusalReason.NONE,
-                       11: RefusalReason.NONE}
+                       11: RefusalReason.NONE, 12: RefusalReason.MALFORMED,
+                       13: RefusalReason.NONE}
     assert "knee" in acks[2].text and "speed limit" in acks[2].text
     assert "ankle" in acks[7].text and "actuator capacity" in acks[7].text
     s = np.concatenate([b.samples for b in batches])
