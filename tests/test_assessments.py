@@ -280,3 +280,34 @@ def test_passive_stiffness_over_a_real_zenoh_device_process(tmp_path, built_fmus
     assert r["reflex_detected_elbow"] == 1.0
     assert r["catch_angle_elbow"] == pytest.approx(100.0, abs=3.0)
     assert not [e for e in doc["events"] if e["type"] == "refused"]
+
+
+def test_an_eccentric_isokinetic_test_recovers_the_lengthening_torque(conn):
+    """Eccentric: the patient resists the motion and the device overpowers them, so only
+    a patient the device can drive against at speed. The elbow's motor gives less torque
+    the faster it turns, and it also carries the forearm: against the concentric test's
+    patient (1.05 N·m of flexion) it fell 35° behind (rms) and most strokes never reached
+    the set speed. This patient has 0.56 N·m of flexion and 0.39 N·m of extension, over
+    70–120° (the forearm within 30° of the vertical). A lengthening muscle keeps its whole
+    maximal torque in the wearer (no Hill reduction, no eccentric enhancement), so at
+    each speed the average torque over the load range is within 10 % of the maximal
+    voluntary torque and the peak within 15 % (the concentric test's tolerances). Results
+    are named by the muscles working: the flexors' in the extension strokes."""
+    wearer = dict(strength=0.008, extension_strength=0.7, noise_torque=0.015,
+                  max_shortening_velocity_dps=600.0, hill_curvature=0.3)
+    session, r = run(conn, "isokinetic_test", {"side": "right", "contraction": "eccentric",
+                                               "speed_2_dps": 90.0, "low_deg": 70.0,
+                                               "high_deg": 120.0, "rest_s": 2.0}, wearer)
+    assert session.status == "completed"
+    for speed in (60, 90):
+        v = math.radians(speed)
+        for direction, mvt in (("flexion", 70 * 0.008), ("extension", 70 * 0.008 * 0.7)):
+            key = f"{direction}_{speed}_elbow"
+            assert r[f"repetitions_{key}"] == 3.0  # every stroke reached the set speed
+            assert r[f"average_torque_{key}"] == pytest.approx(mvt, rel=0.10), key
+            assert r[f"peak_torque_{key}"] == pytest.approx(mvt, rel=0.15), key
+            # the work the muscles absorb (the torque in the pushed direction, against
+            # the motion), as the eccentric training's eccentric_work counts it
+            assert r[f"work_{key}"] > 0, key
+            assert r[f"mean_power_{key}"] == pytest.approx(r[f"average_torque_{key}"] * v,
+                                                           rel=0.05), key

@@ -15,7 +15,8 @@ bounds them: the knee–ankle device's is 115 °/s, so there the defaults are 60
 (knee) and 30 and 90 °/s (ankle). The elbow's position loop lets a pushing patient
 overshoot: faster than about 90 °/s it may reach the speed cap and stop safely.
 
-Results per speed and direction, from the record with the twin's estimate of the
+Results per speed and direction of the patient's torque (the muscles working: in an
+eccentric test the flexors work in the extension strokes), from the record with the twin's estimate of the
 patient's torque (gravity-corrected), over the load range only (the samples within
 LOAD_RANGE of the set speed, in the stroke's direction: ramping up to speed, and an
 overshoot, are not isokinetic): peak torque (20 ms mean) and the angle of the peak (best
@@ -175,6 +176,8 @@ def isokinetic_results(kind: str, joints: Sequence[str], joint: str, flexion_sig
             continue
         motion = flexion_sign if direction == "flexion" else -flexion_sign
         pushed = motion if concentric else -motion
+        # results by the muscles that work: eccentric, the flexors resist extension
+        muscles = direction if concentric else DIRECTIONS[1 - DIRECTIONS.index(direction)]
         set_speed = math.radians(float(speed))
         load = np.abs(motion * velocity[sl] - set_speed) <= LOAD_RANGE * set_speed
         if load.sum() < smooth:
@@ -182,7 +185,7 @@ def isokinetic_results(kind: str, joints: Sequence[str], joint: str, flexion_sig
         effort = moving_mean(pushed * tau[sl], smooth)[load]
         k = int(np.argmax(effort))
         work = float(np.sum(pushed * tau[sl][load] * motion * velocity[sl][load]) * dt)
-        strokes.setdefault(f"{direction}_{speed}", []).append(
+        strokes.setdefault(f"{muscles}_{speed}", []).append(
             (float(effort[k]), float(angle[sl][load][k]), work, work / (load.sum() * dt),
              float(np.mean(pushed * tau[sl][load]))))
     out: Results = {}
