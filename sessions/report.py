@@ -13,10 +13,10 @@ The text is real PDF text in an embedded TrueType font, so it can be searched an
 
 from __future__ import annotations
 
+import io
 import sqlite3
 from collections.abc import Sequence
 from pathlib import Path
-from typing import BinaryIO
 
 import matplotlib
 from matplotlib.backends.backend_pdf import PdfPages
@@ -143,29 +143,38 @@ def _trend_pages(pdf: PdfPages, trends: list[MetricTrend]) -> None:
         pdf.savefig(fig)
 
 
-def _write(out: PathLike, lines: list[str], trends: list[MetricTrend], replace: bool,
-           protect: Sequence[PathLike]) -> Path:
-    def write(handle: BinaryIO) -> None:
-        # TrueType in the PDF: its text can be searched and extracted
-        with matplotlib.rc_context({"pdf.fonttype": 42}), PdfPages(handle) as pdf:
-            _text_pages(pdf, lines)
-            _trend_pages(pdf, trends)
+def _pdf(lines: list[str], trends: list[MetricTrend]) -> bytes:
+    buffer = io.BytesIO()
+    # TrueType in the PDF: its text can be searched and extracted
+    with matplotlib.rc_context({"pdf.fonttype": 42}), PdfPages(buffer) as pdf:
+        _text_pages(pdf, lines)
+        _trend_pages(pdf, trends)
+    return buffer.getvalue()
 
-    return write_file(out, write, replace=replace, protect=protect)
+
+def session_report_pdf(conn: sqlite3.Connection, session_id: int) -> bytes:
+    """One session's or assessment's report as PDF bytes (also the console's download)."""
+    session = store.get_session(conn, session_id)
+    names = [m.name for m in store.list_metrics(conn, session.id, whole_session_only=True)]
+    trends = _trends(conn, session.patient_id, session.protocol, names)
+    return _pdf(session_lines(conn, session_id), trends)
+
+
+def patient_report_pdf(conn: sqlite3.Connection, patient: int | str) -> bytes:
+    """A patient's progress report as PDF bytes (also the console's download)."""
+    record = store.get_patient(conn, patient)
+    return _pdf(patient_lines(conn, record.id), _trends(conn, record.id, None, None))
 
 
 def write_session_report(conn: sqlite3.Connection, session_id: int, out: PathLike, *,
                          replace: bool = False, protect: Sequence[PathLike] = ()) -> Path:
     """One session's or assessment's report as a PDF at `out` (whole, 0600)."""
-    session = store.get_session(conn, session_id)
-    names = [m.name for m in store.list_metrics(conn, session.id, whole_session_only=True)]
-    trends = _trends(conn, session.patient_id, session.protocol, names)
-    return _write(out, session_lines(conn, session_id), trends, replace, protect)
+    pdf = session_report_pdf(conn, session_id)
+    return write_file(out, lambda handle: handle.write(pdf), replace=replace, protect=protect)
 
 
 def write_patient_report(conn: sqlite3.Connection, patient: int | str, out: PathLike, *,
                          replace: bool = False, protect: Sequence[PathLike] = ()) -> Path:
     """A patient's progress report as a PDF at `out` (whole, 0600)."""
-    record = store.get_patient(conn, patient)
-    return _write(out, patient_lines(conn, record.id), _trends(conn, record.id, None, None),
-                  replace, protect)
+    pdf = patient_report_pdf(conn, patient)
+    return write_file(out, lambda handle: handle.write(pdf), replace=replace, protect=protect)

@@ -18,6 +18,7 @@ from fmus.anthropometry import Patient as Body
 from server.backend import DeviceView, SessionView
 from server.recent_telemetry import RecentTelemetry
 from sessions import store
+from twin.assessments_panel import AssessmentsPanel
 from twin.client_state import Selection
 from twin.devices_panel import DevicesPanel
 from twin.history_panel import HistoryPanel
@@ -85,6 +86,7 @@ class BrowserConsole:
         self.plot_panel.set_width(440)
         self.notifier.add_browser(page, tabs, self.messages)
         self.history = HistoryPanel(page, tabs)
+        self.assessments = AssessmentsPanel(page, tabs)
         self.patients.refresh()
         self.refresh_devices(select_default=True)
         self._point_camera()
@@ -109,6 +111,7 @@ class BrowserConsole:
 
     def refresh_history(self) -> None:
         self.history.refresh()
+        self.assessments.refresh()
 
     def refresh_patients(self) -> None:
         self.patients.refresh()
@@ -117,6 +120,7 @@ class BrowserConsole:
         self.devices.refresh()
         if select_default or self.page.sel.protocol is None:
             self.protocol.refresh()
+            self.assessments.refresh_device()
 
     def _point_camera(self, preset: str | None = None) -> None:
         """The device's own camera (the side), or one of its presets."""
@@ -129,6 +133,7 @@ class BrowserConsole:
 
     def _on_device_chosen(self) -> None:
         self.protocol.refresh()
+        self.assessments.refresh_device()
         self._point_camera()
         self.page.dirty.set()
 
@@ -152,6 +157,7 @@ class BrowserConsole:
             self.poses.set_range(page.client.client_id, rom)
         self.protocol.lock(live is not None)
         self.run.sync(device, live)
+        self.assessments.sync(device, live)
         self.safety.sync(device, live)
         pose = self.poses.last_pose(page.client.client_id)
         also_held = None if device is None else self.safety.also_held(device)

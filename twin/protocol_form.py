@@ -119,6 +119,26 @@ def checked_settings(fields: list[FormField], shown: dict[str, Any]) -> dict[str
     return settings
 
 
+def field_control(gui: viser.GuiApi, f: FormField) -> Any:
+    """A field without viser's own bounds: the browser would clamp a typed value to
+    them silently; the bounds are in the hint and checked when the session starts."""
+    shown = f.shown(f.default)
+    if f.choices is not None:
+        return gui.add_dropdown(f.label, f.choices, initial_value=str(shown),
+                                hint=f.spec.description)
+    scale = 100.0 if f.share else 1.0
+    hint = f.spec.description
+    if f.minimum is not None and f.maximum is not None:
+        hint += (f"; this device accepts {scale * f.minimum:g} to {scale * f.maximum:g}"
+                 f"{unit_text(f.spec)}")
+    if f.share:
+        return gui.add_slider(f.label, 0, 100, 1, int(shown), hint=hint)
+    if f.spec.integer:
+        return gui.add_number(f.label, int(shown), step=1, hint=hint)
+    span = (f.maximum or 0.0) - (f.minimum or 0.0)
+    return gui.add_number(f.label, float(shown), step=0.5 if span > 20 else 0.1, hint=hint)
+
+
 class ProtocolForm:
     def __init__(self, page: Page, tabs: viser.GuiTabGroupHandle) -> None:
         self.page = page
@@ -183,7 +203,7 @@ class ProtocolForm:
                 with self.tab:
                     folder = page.gui.add_folder(page.t("protocol.parameters"))
                     with folder:
-                        handles = {f.spec.name: self._control(f) for f in fields}
+                        handles = {f.spec.name: field_control(page.gui, f) for f in fields}
                 self._forms[key] = (folder, fields, handles)
             for other, (folder, _fields, _handles) in self._forms.items():
                 if folder.visible != (other == key):
@@ -193,26 +213,6 @@ class ProtocolForm:
             for handle in self._handles.values():
                 if handle.disabled != self._locked:
                     handle.disabled = self._locked
-
-    def _control(self, f: FormField) -> Any:
-        """A field without viser's own bounds: the browser would clamp a typed value to
-        them silently; the bounds are in the hint and checked when the session starts."""
-        gui = self.page.gui
-        shown = f.shown(f.default)
-        if f.choices is not None:
-            return gui.add_dropdown(f.label, f.choices, initial_value=str(shown),
-                                    hint=f.spec.description)
-        scale = 100.0 if f.share else 1.0
-        hint = f.spec.description
-        if f.minimum is not None and f.maximum is not None:
-            hint += (f"; this device accepts {scale * f.minimum:g} to {scale * f.maximum:g}"
-                     f"{unit_text(f.spec)}")
-        if f.share:
-            return gui.add_slider(f.label, 0, 100, 1, int(shown), hint=hint)
-        if f.spec.integer:
-            return gui.add_number(f.label, int(shown), step=1, hint=hint)
-        span = (f.maximum or 0.0) - (f.minimum or 0.0)
-        return gui.add_number(f.label, float(shown), step=0.5 if span > 20 else 0.1, hint=hint)
 
     def settings(self) -> dict[str, Any]:
         """The protocol parameters as set on the page, in the protocol's units; FormError

@@ -1,0 +1,119 @@
+"""An assessment run from the console in a real browser (headless Chromium), on the demo
+elbow (an `exotwin device` process over Zenoh), and its reports downloaded as PDF and
+read back with pypdf: every figure in them is the store's (issue 15)."""
+
+from __future__ import annotations
+
+import io
+import os
+import time
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+
+from sessions import store
+from tests.browser_support import Served, choose, row, served_console, status_text, wait_until
+
+pytestmark = pytest.mark.skipif(not os.path.exists("/usr/bin/chromium"),
+                                reason="needs Debian chromium")
+pytest.importorskip("playwright.sync_api")
+pypdf = pytest.importorskip("pypdf")
+
+CODE = "P-ASSESS"
+# Short: one stretch per speed, no rest (about 12 s of device time). Gentle: at the
+# default 180°/s the loaded machine's late setpoints let the relaxed demo patient's
+# elbow overshoot its speed cap (a safe stop), which is not what this test is about.
+SETTINGS = {"slow stretch (°/s)": "30", "medium stretch (°/s)": "45",
+            "fast stretch (°/s)": "90", "stretches at each speed": "1",
+            "rest at the start between stretches (s)": "0"}
+
+
+def _patient(conn: object) -> None:
+    store.add_patient(conn, CODE, body_mass_kg=61.0, height_m=1.64,  # type: ignore[arg-type]
+                      sex="female", affected_side="left")
+
+
+@pytest.fixture(scope="module")
+def served(built_fmus, browser_watch) -> Iterator[Served]:
+    with served_console(["elbow"], browser_watch, prepare=_patient) as s:
+        yield s
+
+
+def _pdf_text(path: str) -> str:
+    reader = pypdf.PdfReader(io.BytesIO(Path(path).read_bytes()))
+    return "\n".join(page.extract_text() for page in reader.pages)
+
+
+def test_an_assessment_runs_from_the_console_and_its_reports_download(served):
+    page = served.open_page()
+    page.get_by_role("tab", name="Patient").click()
+    choose(page, "Patient", CODE)
+    page.get_by_role("tab", name="Assessments").click()
+    wait_until(lambda: page.get_by_role("combobox", name="Assessment", exact=True)
+               .input_value() != "–", 60, "the elbow's assessments")
+    choose(page, "Assessment", "Passive stiffness and spasticity")
+    next_run = page.get_by_text("Start runs").first
+
+    def arrived(what: str) -> None:
+        """Wait until the server has it: viser's page sends one GUI update per 50 ms and
+        keeps only the latest of those that come faster, so each value is sent alone."""
+        wait_until(lambda: what in next_run.inner_text(), 30, f"the server to have {what}")
+
+    arrived(f"Passive stiffness and spasticity for {CODE}")
+    choose(page, "the side tested", "left")
+    arrived("the side tested = left")
+    for label, value in SETTINGS.items():
+        row(page, label).locator("input").fill(value)
+        arrived(f"{label} = {value}")
+    page.get_by_role("button", name="Start assessment").click()
+
+    resumed = [0.0]  # when Resume was last pressed (monotonic s)
+
+    def ended() -> store.Session | None:
+        """Meanwhile what a therapist does when a stall of this loaded machine beyond the
+        device's watchdog time holds the session ('held: no data'): press Resume, at most
+        once a second (refused until the data flow again). The record keeps the hold, and
+        the results leave its samples out."""
+        if "held: no data" in status_text(page) and time.monotonic() - resumed[0] > 1.0:
+            resumed[0] = time.monotonic()
+            page.get_by_role("button", name="Resume").click()
+        sessions = served.read(lambda c: store.list_sessions(c, category="assessment"))
+        return sessions[0] if sessions and sessions[0].ended_at is not None else None
+
+    session = wait_until(ended, 240, "the assessment to end")
+    assert (session.protocol, session.status) == ("passive_stiffness", "completed"), session
+    settings = served.read(lambda c: store.get_protocol_parameters(c, session.id))
+    assert settings["side"].value == "left" and settings["stretches"].value == 1
+    assert settings["slow_dps"].value == 30.0
+    metrics = served.read(lambda c: store.list_metrics(c, session.id, whole_session_only=True))
+    stiffness = next(m for m in metrics if m.name == "passive_stiffness_elbow")
+
+    # its results on the page, as stored
+    results = page.locator("table").filter(has_text="passive_stiffness_elbow")
+    wait_until(lambda: results.count() == 1, 60, "the assessment's results on the page")
+    assert f"{stiffness.value:.4g}" in results.inner_text()
+    assert page.get_by_role("combobox", name="Assessment session", exact=True) \
+        .input_value().startswith(f"{session.id} ·")
+
+    with page.expect_download(timeout=60_000) as download:
+        page.get_by_role("button", name="Session report (PDF)").click()
+    assert download.value.suggested_filename == f"{CODE}_session{session.id}_report.pdf"
+    text = _pdf_text(download.value.path())
+    assert f"Patient {CODE}: female, 61 kg, 1.64 m, affected side left" in text
+    assert f"Session {session.id}, {session.started_at:%Y-%m-%d %H:%M} UTC" in text
+    assert "Passive stiffness and spasticity (assessment)" in text
+    assert "Outcome: completed" in text
+    assert "side = left" in text
+    assert f"passive_stiffness_elbow: {stiffness.value:.4g} {stiffness.unit}" in text
+    # a completed assessment of the affected side only: no deficit claimed
+    assert "needs a completed assessment of each side" in text
+
+    with page.expect_download(timeout=60_000) as download:
+        page.get_by_role("button", name="Progress report (PDF)").click()
+    assert download.value.suggested_filename == f"{CODE}_progress.pdf"
+    text = _pdf_text(download.value.path())
+    assert "exotwin report: progress" in text and f"Patient {CODE}" in text
+    assert "Training sessions: 0" in text and "Assessments: 1" in text
+    assert f"{session.id} {session.started_at:%Y-%m-%d %H:%M} Passive stiffness" in text
+    page.context.close()

@@ -1,0 +1,235 @@
+"""The Assessments tab: run one of the assessments (docs/assessments.md) on the selected
+device for the selected patient, see its results against the norms, and download the
+session's or the patient's progress report as PDF (sessions/report.py).
+
+    assessment + device ─▶ its fields (the protocol's own definitions: side, angles,
+        speeds, with the kind's defaults and the device's bounds) ─▶ Start
+    the patient's assessments (store) ─▶ one chosen ─▶ its results, % of norm ─▶ PDF
+
+The fields are the Protocol tab's (twin/protocol_form.py), and the session starts the
+same way; the results are the session's stored metrics, nothing computed here.
+"""
+
+from __future__ import annotations
+
+import logging
+from typing import Any
+
+import viser
+
+from server.backend import DeviceView, SessionError, SessionView
+from sessions import report, store
+from sessions.assessments.norms import compare_to_norms
+from sessions.protocols import PROTOCOLS, protocols_for
+from twin.page import Page, who
+from twin.protocol_form import FormError, FormField, checked_settings, field_control, form_fields
+
+log = logging.getLogger(__name__)
+
+NONE = "–"
+
+
+def _shown(value: Any) -> str:
+    return f"{value:g}" if isinstance(value, int | float) else str(value)
+
+
+def assessments_for(kind: str) -> list[str]:
+    """Names of the assessments that run on a device kind."""
+    return [n for n in protocols_for(kind) if PROTOCOLS[n].category == "assessment"]
+
+
+def results_markdown(conn: Any, session: store.Session, sex: str) -> str:
+    """The session's stored results as a table, with the % of norm where a norm covers
+    one (sessions/assessments/norms.json)."""
+    metrics = store.list_metrics(conn, session.id, whole_session_only=True)
+    compared = {c.name: c for c in compare_to_norms(
+        session.protocol, {m.name: m.value for m in metrics}, sex)}
+    head = (f"**{PROTOCOLS[session.protocol].title}**, session {session.id}, "
+            f"{session.started_at:%Y-%m-%d %H:%M}: {session.status}"
+            + (f" ({session.outcome_reason})" if session.outcome_reason else ""))
+    if not metrics:
+        return head + "\n\n_No results: the assessment did not measure any._"
+    rows = ["| result | value | % of norm |", "|---|---|---|"]
+    for m in metrics:
+        unit = "" if m.unit in ("", "1") else f" {m.unit}"
+        norm = compared.get(m.name)
+        shown = "" if norm is None else f"{norm.percent_of_norm:.0f} % ({norm.band})"
+        rows.append(f"| {m.name} | {m.value:.4g}{unit} | {shown} |")
+    return head + "\n\n" + "\n".join(rows)
+
+
+class AssessmentsPanel:
+    def __init__(self, page: Page, tabs: viser.GuiTabGroupHandle) -> None:
+        self.page = page
+        gui = page.gui
+        self.tab = tabs.add_tab(page.t("tab.assessments"), viser.Icon.CLIPBOARD_CHECK)
+        with self.tab:
+            self.dropdown = gui.add_dropdown(page.t("assessment"), (NONE,))
+        # (device id, assessment) → its folder, fields and their controls, built once
+        self._forms: dict[tuple[str, str], tuple[Any, list[FormField], dict[str, Any]]] = {}
+        with self.tab:
+            self.next_md = gui.add_markdown("")
+            self.start_button = gui.add_button(page.t("assessment.start"), color="green",
+                                               icon=viser.Icon.PLAYER_PLAY)
+            self.session_dropdown = gui.add_dropdown(page.t("assessment.session"), (NONE,))
+            self.results_md = gui.add_markdown(page.t("assessment.none"))
+            self.session_report = gui.add_button(page.t("assessment.report"),
+                                                 icon=viser.Icon.DOWNLOAD)
+            self.progress_report = gui.add_button(page.t("assessment.progress"),
+                                                  icon=viser.Icon.DOWNLOAD)
+        self._sessions: dict[str, int] = {}  # option → session id
+        self._key: tuple[str, str] | None = None
+        self.dropdown.on_update(lambda _e: self._show_form(self.page.device()))
+        self.start_button.on_click(self._on_start)
+        self.session_dropdown.on_update(lambda _e: self.page.submit(self._show_results))
+        self.session_report.on_click(lambda e: self.page.submit(lambda: self._download(e)))
+        self.progress_report.on_click(
+            lambda e: self.page.submit(lambda: self._download(e, progress=True)))
+
+    # ------------------------------------------------------------------ the form
+
+    def refresh_device(self) -> None:
+        """The selected device's assessments, and the chosen one's fields."""
+        device = self.page.device()
+        names = assessments_for(device.kind) if device else []
+        options = tuple(PROTOCOLS[n].title for n in names) or (NONE,)
+        with self.page.lock:
+            if tuple(self.dropdown.options) != options:
+                self.dropdown.options = options
+                self.dropdown.value = options[0]
+        self._show_form(device)
+
+    def _chosen(self) -> str | None:
+        return next((n for n, cls in PROTOCOLS.items()
+                     if cls.title == self.dropdown.value and cls.category == "assessment"),
+                    None)
+
+    def _show_form(self, device: DeviceView | None) -> None:
+        """The fields of the chosen assessment on `device`; the others are hidden, never
+        removed (an update on its way to a removed element is an error in the browser)."""
+        page = self.page
+        name = self._chosen()
+        with page.lock:
+            key = None if name is None or device is None else (device.device_id, name)
+            if key is not None and key not in self._forms:
+                assert device is not None and name is not None
+                fields = form_fields(PROTOCOLS[name], device)
+                with self.tab:
+                    folder = page.gui.add_folder(page.t("protocol.parameters"),
+                                                 order=self.next_md.order - 0.01)
+                    with folder:
+                        handles = {f.spec.name: field_control(page.gui, f) for f in fields}
+                for handle in handles.values():
+                    handle.on_update(lambda _e: self._show_next())
+                self._forms[key] = (folder, fields, handles)
+            for other, (folder, _fields, _handles) in self._forms.items():
+                if folder.visible != (other == key):
+                    folder.visible = other == key
+            self._key = key
+        self._show_next()
+
+    def _show_next(self) -> None:
+        """What Start would run, as this server holds it: the therapist (and a test) sees
+        that every value typed has arrived before starting."""
+        page = self.page
+        with page.lock:
+            if self._key is None:
+                page.set_text(self.next_md, "")
+                return
+            _folder, fields, handles = self._forms[self._key]
+            values = ", ".join(f"{f.label} = {_shown(handles[f.spec.name].value)}"
+                               for f in fields)
+        patient = page.patient()
+        who_for = patient.code if patient is not None else page.t("assessment.no_patient")
+        page.set_text(self.next_md, page.t("assessment.next", title=PROTOCOLS[self._key[1]].title,
+                                           patient=who_for, values=values))
+
+    def sync(self, device: DeviceView | None, live: SessionView | None) -> None:
+        """Start only while the device is free (the Run panel stops a running one)."""
+        disabled = device is None or live is not None or device.state.held \
+            or self._key is None
+        if self.start_button.disabled != disabled:
+            self.start_button.disabled = disabled
+
+    def _on_start(self, event: viser.GuiEvent) -> None:
+        page = self.page
+        device, patient, key = page.device(), page.patient(), self._key
+        if device is None or patient is None or key is None:
+            missing = "a device" if device is None else "a patient" if patient is None \
+                else "an assessment"
+            page.tell(event, "Assessment not started", f"Choose {missing} first.", "red")
+            return
+        _folder, fields, handles = self._forms[key]
+        try:
+            settings = checked_settings(fields, {n: h.value for n, h in handles.items()})
+        except FormError as exc:
+            page.tell(event, "Assessment not started", f"Please correct: {exc}", "red")
+            return
+        protocol = key[1]
+        page.tell(event, "Starting…", f"{PROTOCOLS[protocol].title} for {patient.code} "
+                                      f"on {device.device_id}", "blue")
+        try:
+            view = page.manager.start_session(device.device_id, patient.id, protocol,
+                                              settings, started_by=who(event))
+        except SessionError as exc:
+            page.tell(event, "Assessment not started", str(exc), "red")
+        else:
+            log.info("assessment %s started on %s", view.session_id, view.device_id)
+        page.dirty.set()
+
+    # ------------------------------------------------------------------ results, reports
+
+    def refresh(self) -> None:
+        """The patient's assessments, newest first and chosen when one is new. Reads the
+        store: call it on the page's worker."""
+        page = self.page
+        self._show_next()
+        if page.sel.patient_id is None:
+            return
+        with page.manager.reading() as conn:
+            sessions = store.list_sessions(conn, patient=page.sel.patient_id,
+                                           category="assessment")
+        listed = {f"{s.id} · {s.started_at:%Y-%m-%d %H:%M} · {PROTOCOLS[s.protocol].title}"
+                  f" · {s.status}": s.id for s in reversed(sessions)}
+        with page.lock:
+            self._sessions = listed
+            options = tuple(listed) or (NONE,)
+            if tuple(self.session_dropdown.options) != options:
+                self.session_dropdown.options = options
+                self.session_dropdown.value = options[0]
+        self._show_results()
+
+    def _show_results(self) -> None:
+        page = self.page
+        session_id = self._sessions.get(self.session_dropdown.value)
+        patient = page.patient()
+        if session_id is None or patient is None:
+            page.set_text(self.results_md, page.t("assessment.none"))
+            return
+        with page.manager.reading() as conn:
+            text = results_markdown(conn, store.get_session(conn, session_id), patient.sex)
+        page.set_text(self.results_md, text)
+
+    def _download(self, event: viser.GuiEvent, progress: bool = False) -> None:
+        """The PDF to the browser that asked."""
+        page, client = self.page, event.client
+        patient = page.patient()
+        session_id = self._sessions.get(self.session_dropdown.value)
+        if client is None or patient is None:
+            return
+        if session_id is None and not progress:
+            page.tell(event, "No report", "this patient has no assessment yet", "yellow")
+            return
+        try:
+            with page.manager.reading() as conn:
+                if progress:
+                    pdf = report.patient_report_pdf(conn, patient.id)
+                    name = f"{patient.code}_progress.pdf"
+                else:
+                    assert session_id is not None
+                    pdf = report.session_report_pdf(conn, session_id)
+                    name = f"{patient.code}_session{session_id}_report.pdf"
+        except store.StoreError as exc:
+            page.tell(event, "Report failed", str(exc), "red")
+            return
+        client.send_file_download(name, pdf, save_immediately=True)
