@@ -16,14 +16,14 @@ bounds them: the knee–ankle device's is 115 °/s, so there the defaults are 60
 overshoot: faster than about 90 °/s it may reach the speed cap and stop safely.
 
 Results per speed and direction of the patient's torque (the muscles working: in an
-eccentric test the flexors work in the extension strokes), from the record with the twin's estimate of the
-patient's torque (gravity-corrected), over the load range only (the samples within
-LOAD_RANGE of the set speed, in the stroke's direction: ramping up to speed, and an
-overshoot, are not isokinetic): peak torque (20 ms mean) and the angle of the peak (best
-repetition), the average torque, the work (∫τ dθ of the torque in the pushed direction)
-and the mean power (work per second in the load range), averaged over the repetitions,
-the coefficient of variation of their peaks, and per speed the agonist/antagonist ratio
-(flexion peak / extension peak).
+eccentric test the flexors work in the extension strokes), from the record with the
+twin's estimate of the patient's torque (gravity-corrected), over the load range only
+(the samples within LOAD_RANGE of the set speed, in the stroke's direction: ramping up
+to speed, and an overshoot, are not isokinetic): peak torque (20 ms mean) and the angle
+of the peak (best repetition), the average torque, the work (∫τ dθ of the torque in the
+pushed direction) and the mean power (work per second in the load range), averaged over
+the repetitions, the coefficient of variation of their peaks, and per speed the
+agonist/antagonist ratio (flexion peak / extension peak).
 """
 
 from __future__ import annotations
