@@ -53,3 +53,59 @@ def build(folder: Path) -> ctypes.CDLL:
         ctypes.POINTER(ctypes.c_double), ctypes.POINTER(ctypes.c_double), ctypes.c_double,
         ctypes.c_double]
     return lib
+
+
+# ---- the sit-to-stand's controller (fmus/c/firmware/sit_to_stand.c), its law alone
+
+J3 = ctypes.c_double * 3
+
+
+class ChainBody(ctypes.Structure):
+    _fields_ = [("link", ctypes.c_int), ("along", ctypes.c_double), ("mass", ctypes.c_double),
+                ("inertia", ctypes.c_double)]
+
+
+class PlanarChain(ctypes.Structure):
+    _fields_ = [("n_links", ctypes.c_int), ("length", J3), ("sign", J3),
+                ("n_bodies", ctypes.c_int), ("body", ChainBody * 4),
+                ("gravity", ctypes.c_double)]
+
+
+class SitToStandParameters(ctypes.Structure):
+    _fields_ = [("body", PlanarChain), ("tracking", ctypes.c_int), ("coupled", ctypes.c_int),
+                ("gpi_k", (ctypes.c_double * 6) * 3), ("pid_kp", J3), ("pid_ki", J3),
+                ("pid_kd", J3), ("pid_inertia", J3), ("hold_kp", J3), ("hold_ki", J3),
+                ("hold_kd", J3), ("inertia", J3), ("limit", J3)]
+
+
+class SitToStandState(ctypes.Structure):
+    _fields_ = [("chain", (ctypes.c_double * 4) * 3), ("u_integral", J3),
+                ("pid_integral", J3), ("hold_integral", J3)]
+
+
+class Measured(ctypes.Structure):
+    _fields_ = [("angle", J3), ("velocity", J3), ("device_torque", J3),
+                ("sensors", ctypes.c_double * 8)]
+
+
+class ControlInput(ctypes.Structure):
+    _fields_ = [("mode", ctypes.c_int), ("target", ctypes.POINTER(ctypes.c_double)),
+                ("target_velocity", ctypes.POINTER(ctypes.c_double)),
+                ("target_acceleration", ctypes.POINTER(ctypes.c_double)),
+                ("assist_gain", ctypes.POINTER(ctypes.c_double)),
+                ("load_torque", ctypes.POINTER(ctypes.c_double)),
+                ("range", ctypes.POINTER(ctypes.c_double * 2)), ("dt", ctypes.c_double)]
+
+
+def build_sit_to_stand(folder: Path) -> ctypes.CDLL:
+    """Compile the sit-to-stand's controller on its own (warnings as errors); load it."""
+    out = folder / "libsit_to_stand.so"
+    subprocess.run(["cc", "-std=c99", "-O2", "-Wall", "-Wextra", "-Werror", "-shared", "-fPIC",
+                    "-DFW_DEVICE_SIT_TO_STAND", "-I", str(FIRMWARE), "-o", str(out),
+                    str(FIRMWARE / "sit_to_stand.c"), "-lm"], check=True)
+    lib = ctypes.CDLL(str(out))
+    lib.fw_control.argtypes = [ctypes.POINTER(SitToStandParameters),
+                               ctypes.POINTER(SitToStandState), ctypes.POINTER(Measured),
+                               ctypes.POINTER(ControlInput), ctypes.POINTER(ctypes.c_double)]
+    lib.fw_controller_reset.argtypes = [ctypes.POINTER(SitToStandState)]
+    return lib

@@ -1,16 +1,15 @@
-"""Sit-to-stand controllers: Bézier trajectories, independent-joint PID, GPI."""
+"""Sit-to-stand controllers' design side: Bézier trajectories, the PID tables, the GPI's
+gains and its sampling bound (the laws themselves: tests/test_firmware_sit_to_stand.py)."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
-from numpy.polynomial import Polynomial
 
 from sessions.controllers.bezier import (
     TABLE_VI2_STAND_UP_DEG,
     BezierSegment,
     JointTrajectory,
-    MultiJointTrajectory,
     sigma,
     sit_down_trajectory,
     smooth_step,
@@ -18,74 +17,18 @@ from sessions.controllers.bezier import (
     trajectory_from_table,
 )
 from sessions.controllers.gpi import (
-    THESIS_GPI_FACTORS,
     THESIS_GPI_GAINS,
-    GPIController,
     GPIGains,
     is_hurwitz,
     sampled_spectral_radius,
 )
 from sessions.controllers.joint_pid import (
-    ACTUATOR_TORQUE_LIMITS_NM,
     PD_REGULATION_GAINS,
     PID_REGULATION_GAINS,
     TRACKING_GAINS_NO_PATIENT,
     TRACKING_GAINS_WITH_PATIENT,
-    JointPID,
     PIDGains,
-    integration_allowed,
 )
-
-
-def simulate(
-    controller,
-    reference,
-    disturbance,
-    *,
-    duration: float,
-    dt: float,
-    inertia=1.0,
-    q0=None,
-):
-    """Decoupled double integrators ``J q̈ = τ + J P(t)`` under a sampled controller (ZOH).
-
-    ``reference(t) -> (q_d, q̇_d, q̈_d)``; ``disturbance`` is a list of numpy Polynomials
-    (rad/s², one per joint), integrated exactly over each sample so the only
-    discretization is the controller's. Returns times, errors ``q − q_d`` at the end of
-    each sample, and torques.
-    """
-    n = controller.n_joints
-    inertia = np.broadcast_to(np.asarray(inertia, dtype=float), (n,))
-    vel = [p.integ() for p in disturbance]
-    pos = [v.integ() for v in vel]
-    q = np.array(reference(0.0)[0], dtype=float) if q0 is None else np.array(q0, dtype=float)
-    v = np.array(reference(0.0)[1], dtype=float)
-    steps = int(round(duration / dt))
-    errors = np.empty((steps, n))
-    torques = np.empty((steps, n))
-    for i in range(steps):
-        t, t1 = i * dt, (i + 1) * dt
-        q_d, qd_d, qdd_d = reference(t)
-        tau = controller.step(q, v, q_d, qd_d, qdd_d, dt)
-        u = tau / inertia
-        dv = np.array([vv(t1) - vv(t) for vv in vel])
-        dq = np.array([pp(t1) - pp(t) - vv(t) * dt for pp, vv in zip(pos, vel, strict=True)])
-        q = q + v * dt + 0.5 * u * dt * dt + dq
-        v = v + u * dt + dv
-        errors[i] = q - reference(t1)[0]
-        torques[i] = tau
-    return np.arange(1, steps + 1) * dt, errors, torques
-
-
-def from_trajectory(traj: MultiJointTrajectory):
-    return lambda t: (traj.position(t), traj.velocity(t), traj.acceleration(t))
-
-
-def constant(values):
-    values = np.asarray(values, dtype=float)
-    zero = np.zeros_like(values)
-    return lambda t: (values, zero, zero)
-
 
 # --------------------------------------------------------------------------- Bézier
 
@@ -273,108 +216,13 @@ def test_printed_ankle_row_would_be_barely_damped():
     )
 
 
-def test_pd_regulation_law_and_saturation():
-    pid = JointPID(PD_REGULATION_GAINS)
-    q, qd = np.array([0.1, -0.2, 0.05]), np.array([0.5, 0.0, -1.0])
-    tau = pid.step(q, qd, np.zeros(3), np.zeros(3), np.zeros(3), 0.01)
-    # −50 q̇ − 400 q = [−65, 80, 30]; the ankle's −65 N·m is cut at its 60 N·m limit.
-    np.testing.assert_allclose(tau, [-60.0, 80.0, 30.0])
-    np.testing.assert_array_equal(pid.saturated, [True, False, False])
-    assert ACTUATOR_TORQUE_LIMITS_NM == (60.0, 120.0, 70.0)
-
-
-def test_tracking_law_with_integral_and_effective_inertia():
-    gains = PIDGains.uniform(kp=10.0, ki=4.0, kd=2.0, n_joints=2)
-    pid = JointPID(gains, effective_inertia=[2.0, 0.5], torque_limit=np.inf)
-    q, qd = np.array([0.3, -0.1]), np.array([0.2, 0.0])
-    q_des, qd_des, qdd_des = np.array([0.1, 0.1]), np.array([0.1, -0.3]), np.array([1.0, 2.0])
-    dt = 0.01
-    pid.step(q, qd, q_des, qd_des, qdd_des, dt)
-    tau = pid.step(q, qd, q_des, qd_des, qdd_des, dt)
-    e = q - q_des
-    integral = 2 * e * dt
-    np.testing.assert_allclose(pid.integral, integral)
-    expected = np.array([2.0, 0.5]) * (qdd_des - 2.0 * (qd - qd_des) - 10.0 * e - 4.0 * integral)
-    np.testing.assert_allclose(tau, expected)
-
-
-def test_pid_rejects_constant_load_where_pd_leaves_offset():
-    target = np.deg2rad([0.0, 90.0, 90.0])
-    load = [Polynomial([d]) for d in (-10.0, -30.0, -20.0)]  # rad/s² (J = 1)
-    kwargs = dict(duration=6.0, dt=1e-3, q0=np.zeros(3))
-    _, e_pd, _ = simulate(
-        JointPID(PD_REGULATION_GAINS, torque_limit=np.inf), constant(target), load, **kwargs
-    )
-    np.testing.assert_allclose(e_pd[-1], np.array([-10.0, -30.0, -20.0]) / 400.0, atol=1e-5)
-    _, e_pid, tau = simulate(JointPID(PID_REGULATION_GAINS), constant(target), load, **kwargs)
-    assert np.all(np.abs(e_pid[-1]) < 2e-3)
-    assert np.abs(e_pid[-1, 1]) < 1e-4  # knee: faster poles (ω = 10 rad/s) than the hip
-    assert np.all(np.abs(tau) <= np.array(ACTUATOR_TORQUE_LIMITS_NM) + 1e-12)
-
-
-def test_anti_windup_reduces_overshoot_under_saturation():
-    target = np.deg2rad([0.0, 90.0, 90.0])
-    load = [Polynomial([d]) for d in (-10.0, -30.0, -20.0)]
-    overshoot = {}
-    for aw in (True, False):
-        pid = JointPID(PID_REGULATION_GAINS, anti_windup=aw)
-        _, e, tau = simulate(pid, constant(target), load, duration=6.0, dt=1e-3, q0=np.zeros(3))
-        assert np.max(np.abs(tau[:, 1])) == pytest.approx(120.0)  # the knee saturates
-        overshoot[aw] = e[:, 1:].max(axis=0)
-    assert np.all(overshoot[True] < 0.5 * overshoot[False])
-
-
-def test_integration_allowed_rule():
-    allowed = integration_allowed([150.0, 150.0, -150.0, -150.0, 50.0], 100.0, [-1, 1, 1, -1, -1])
-    np.testing.assert_array_equal(allowed, [False, True, False, True, True])
-
-
-def test_pid_tracking_with_feedforward_follows_stand_up():
-    traj = stand_up_trajectory()
-    pid = JointPID(TRACKING_GAINS_NO_PATIENT)
-    zero = [Polynomial([0.0])] * 3
-    _, e, _ = simulate(pid, from_trajectory(traj), zero, duration=3.0, dt=1e-3)
-    # Exact inverse dynamics plus feedback: only the sampling leaves a residue (< 0.03°).
-    assert np.max(np.abs(e)) < 5e-4
-
-    def no_feedforward(t):
-        q_d, qd_d, qdd_d = from_trajectory(traj)(t)
-        return q_d, qd_d, np.zeros_like(qdd_d)
-
-    pid.reset()
-    _, e_fb, _ = simulate(pid, no_feedforward, zero, duration=3.0, dt=1e-3)
-    assert np.max(np.abs(e_fb)) > 20 * np.max(np.abs(e))
-
-
-def test_pid_is_deterministic_and_resets():
-    def run(pid):
-        return [
-            pid.step([0.1, 0.2, 0.3], [0, 0, 0], [0, 0, 0], [0, 0, 0], [0, 0, 0], 0.01)
-            for _ in range(5)
-        ]
-
-    pid = JointPID(PID_REGULATION_GAINS)
-    first = run(pid)
-    assert np.any(pid.integral != 0.0)
-    pid.reset()
-    np.testing.assert_array_equal(pid.integral, 0.0)
-    np.testing.assert_array_equal(run(pid), first)
-
-
 def test_pid_parameter_errors():
     with pytest.raises(ValueError, match="^kp"):
         PIDGains((-1.0, 1.0, 1.0), (0, 0, 0), (1, 1, 1))
     with pytest.raises(ValueError, match="^ki"):
         PIDGains((1.0, 1.0), (0, 0, 0), (1, 1))
-    with pytest.raises(ValueError, match="^effective_inertia"):
-        JointPID(PD_REGULATION_GAINS, effective_inertia=0.0)
-    with pytest.raises(ValueError, match="^torque_limit"):
-        JointPID(PD_REGULATION_GAINS, torque_limit=[60.0, -1.0, 70.0])
-    pid = JointPID(PD_REGULATION_GAINS)
-    with pytest.raises(ValueError, match="^q:"):
-        pid.step([0.0, 0.0], [0, 0, 0], [0, 0, 0], [0, 0, 0], [0, 0, 0], 0.01)
-    with pytest.raises(ValueError, match="^dt"):
-        pid.step([0, 0, 0], [0, 0, 0], [0, 0, 0], [0, 0, 0], [0, 0, 0], 0.0)
+    with pytest.raises(ValueError, match="^omega"):
+        PIDGains.from_poles([0.0], [3.0])
 
 
 # --------------------------------------------------------------------------- GPI
@@ -417,76 +265,16 @@ def test_gpi_gain_errors_name_the_parameter():
         GPIGains.from_poles([-1.0, 2.0, -3.0])
     with pytest.raises(ValueError, match="^k:"):
         GPIGains((1.0, -2.0))
-    with pytest.raises(ValueError, match="^gains"):
-        GPIController([THESIS_GPI_GAINS], n_joints=3)
-
-
-GPI_DT = 2e-3
-MOVE = MultiJointTrajectory((JointTrajectory((BezierSegment(0.5, 2.5, 0.0, 1.0),)),), ("joint",))
-
-
-def test_gpi_tracks_bezier_and_rejects_constant_disturbance():
-    gpi = GPIController(n_joints=1, torque_limit=np.inf)
-    t, e, _ = simulate(gpi, from_trajectory(MOVE), [Polynomial([-9.81])], duration=9.0, dt=GPI_DT)
-    assert np.max(np.abs(e)) < 5e-3
-    assert np.max(np.abs(e[t > 8.0])) < 1e-7
-
-
-def test_gpi_cubic_disturbance_offset_and_five_integrator_fix():
-    a3 = 0.5  # rad/s⁵
-    cubic = [Polynomial([2.0, -1.0, 0.3, a3])]
-    gpi = GPIController(n_joints=1, torque_limit=np.inf)
-    t, e, _ = simulate(gpi, from_trajectory(MOVE), cubic, duration=9.0, dt=GPI_DT)
-    k = THESIS_GPI_GAINS.k
-    # Four integrators leave 6 a₃ k₅ / k₀ (see the gpi module docstring).
-    np.testing.assert_allclose(e[t > 8.0], 6 * a3 * k[5] / k[0], rtol=1e-3)
-
-    five = GPIGains.from_quadratic_factors(THESIS_GPI_FACTORS, real_poles=[-15.0])
-    assert five.n_integrators == 5
-    gpi5 = GPIController(five, n_joints=1, torque_limit=np.inf)
-    t, e5, _ = simulate(gpi5, from_trajectory(MOVE), cubic, duration=9.0, dt=1e-3)
-    assert np.max(np.abs(e5[t > 8.0])) < 1e-8
-
-
-def test_gpi_output_is_effective_inertia_times_u():
-    load = [Polynomial([-3.0])]
-    _, e1, tau1 = simulate(
-        GPIController(n_joints=1, torque_limit=np.inf),
-        from_trajectory(MOVE),
-        load,
-        duration=1.0,
-        dt=GPI_DT,
-    )
-    _, e2, tau2 = simulate(
-        GPIController(n_joints=1, torque_limit=np.inf, effective_inertia=2.5),
-        from_trajectory(MOVE),
-        load,
-        duration=1.0,
-        dt=GPI_DT,
-        inertia=2.5,
-    )
-    np.testing.assert_allclose(tau2, 2.5 * tau1, rtol=1e-9, atol=1e-9)
-    np.testing.assert_allclose(e2, e1, atol=1e-12)
 
 
 def test_gpi_sampling_limit():
+    """The firmware's law on the nominal plant does what this predicts
+    (tests/test_firmware_sit_to_stand.py)."""
     assert sampled_spectral_radius(THESIS_GPI_GAINS, 5e-3) < 1.0
     assert sampled_spectral_radius(THESIS_GPI_GAINS, 1e-2) > 1.0  # the prototype's 10 ms
-    gpi = GPIController()
+    assert sampled_spectral_radius(THESIS_GPI_GAINS, 7.3e-3) < 1.0 < sampled_spectral_radius(
+        THESIS_GPI_GAINS, 7.5e-3)  # the 7.4 ms bound
     with pytest.raises(ValueError, match="^dt"):
-        gpi.step([0, 0, 0], [0, 0, 0], [0, 0, 0], [0, 0, 0], [0, 0, 0], 1e-2)
-    unchecked = GPIController(check_sampling=False)
-    unchecked.step([0, 0, 0], [0, 0, 0], [0, 0, 0], [0, 0, 0], [0, 0, 0], 1e-2)
+        sampled_spectral_radius(THESIS_GPI_GAINS, 0.0)
 
 
-def test_gpi_saturation_with_and_without_anti_windup():
-    fast = MultiJointTrajectory((JointTrajectory((BezierSegment(0.0, 0.5, 0.0, 1.0),)),), ("j",))
-    load = [Polynomial([-5.0])]
-    final = {}
-    for aw in (True, False):
-        gpi = GPIController(n_joints=1, torque_limit=20.0, anti_windup=aw)
-        _, e, tau = simulate(gpi, from_trajectory(fast), load, duration=8.0, dt=GPI_DT)
-        assert np.max(np.abs(tau)) == pytest.approx(20.0)
-        final[aw] = np.abs(e[-1, 0])
-    assert final[True] < 1e-5  # recovers once the motion is within the torque limit
-    assert final[False] > 0.1  # the integrator chain winds up and the loop is lost

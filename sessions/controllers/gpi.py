@@ -26,8 +26,10 @@ rad/s⁵ with the thesis' gains). Five integrators (a degree-7 polynomial) cance
 
 **Sampling.** The controller is discrete (rectangle-rule integrals, zero-order-hold
 output). The thesis' fast triple pole at −87.4 rad/s makes the sampled loop unstable for
-``dt`` above 7.4 ms — the prototype's 10 ms included — so :class:`GPIController`
-checks the nominal sampled loop and refuses such ``dt`` (see :func:`sampled_spectral_radius`).
+``dt`` above 7.4 ms — the prototype's 10 ms included (:func:`sampled_spectral_radius`).
+
+The law runs in the firmware (fmus/c/firmware/sit_to_stand.c, with the thesis' four
+integrators); this module designs its gains, which reach it as parameters.
 """
 
 from __future__ import annotations
@@ -36,19 +38,12 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
-from numpy.typing import ArrayLike
 
-from sessions.controllers.joint_pid import (
-    ACTUATOR_TORQUE_LIMITS_NM,
-    check_dt,
-    integration_allowed,
-    saturate,
-)
 from sessions.controllers.validation import (
     FloatArray,
     finite_scalar,
     float_tuple,
-    positive_vector,
+    positive_scalar,
     vector,
 )
 
@@ -194,19 +189,6 @@ def _integrate_chain(chain: FloatArray, error: FloatArray, dt: float) -> FloatAr
     return new
 
 
-def _chain_step_matrices(m: int, dt: float) -> tuple[FloatArray, FloatArray]:
-    """(T, w) with ``_integrate_chain(chain, e, dt) == chain @ T + e[:, None] * w``.
-
-    The chain update is linear: column j gains dt times column j−1's *updated* value,
-    so T is upper triangular with powers of dt and w holds dt, dt², …, dtᵐ. One matrix
-    product per control tick instead of a Python loop over the integrators."""
-    t = np.zeros((m, m))
-    for i in range(m):
-        for j in range(i, m):
-            t[i, j] = dt ** (j - i)
-    return t, dt ** np.arange(1, m + 1)
-
-
 def _gpi_law(
     k: FloatArray,
     error: FloatArray,
@@ -232,12 +214,13 @@ def _gpi_law(
 def sampled_spectral_radius(gains: GPIGains, dt: float) -> float:
     """Spectral radius of the sampled GPI loop on the nominal plant ``q̈ = u`` (ZOH).
 
-    Built from the same update as :class:`GPIController`, so it describes the
+    Built from the same update as the firmware's law (fmus/c/firmware/sit_to_stand.c,
+    tested against this in tests/test_firmware_sit_to_stand.py), so it describes the
     implementation, not an idealization. The integral reconstructor's offset from the
     true velocity is constant (it is what the integrators reject), so it is left out:
     the loop converges iff the result is < 1.
     """
-    dt = check_dt(dt)
+    dt = positive_scalar(dt, "dt")
     m = gains.n_integrators
     size = m + 2
     # Propagate every basis state at once, treating each as one "joint".
@@ -250,116 +233,3 @@ def sampled_spectral_radius(gains: GPIGains, dt: float) -> float:
     v_next = v + u * dt
     transition = np.column_stack([q_next, v_next, new_chain]).T
     return float(np.max(np.abs(np.linalg.eigvals(transition))))
-
-
-class GPIController:
-    """Discrete GPI tracking controller per joint; ``step(...) -> tau`` (N·m).
-
-    ``step`` has the signature of :class:`~sessions.controllers.joint_pid.JointPID` so
-    the two are interchangeable, but ignores the measured velocity ``qd``: the GPI needs
-    only positions (the prototype had encoders and no tachometers). The velocity is
-    reconstructed as ``∫u`` of the input actually applied, so saturation does not
-    corrupt it; the error integrals stop by conditional integration while saturated
-    (same rule as the PID). Starting away from rest is a constant reconstruction offset
-    that the integrators reject.
-    """
-
-    def __init__(
-        self,
-        gains: GPIGains | Sequence[GPIGains] = THESIS_GPI_GAINS,
-        n_joints: int = 3,
-        *,
-        effective_inertia: ArrayLike = 1.0,
-        torque_limit: ArrayLike = ACTUATOR_TORQUE_LIMITS_NM,
-        anti_windup: bool = True,
-        check_sampling: bool = True,
-    ) -> None:
-        per_joint = (gains,) * n_joints if isinstance(gains, GPIGains) else tuple(gains)
-        if len(per_joint) != n_joints or not all(isinstance(g, GPIGains) for g in per_joint):
-            raise ValueError(f"gains: expected one GPIGains or {n_joints} of them")
-        if len({g.n_integrators for g in per_joint}) != 1:
-            raise ValueError("gains: every joint needs the same number of integrators")
-        self.gains = per_joint
-        self._k = np.array([g.k for g in per_joint])
-        self.effective_inertia = positive_vector(effective_inertia, "effective_inertia", n_joints)
-        self.torque_limit = positive_vector(torque_limit, "torque_limit", n_joints, allow_inf=True)
-        self.anti_windup = bool(anti_windup)
-        self.check_sampling = bool(check_sampling)
-        self._checked_dt: float | None = None
-        m = per_joint[0].n_integrators
-        self._chain = np.zeros((n_joints, m))
-        self._step_dt: float | None = None
-        self._u_integral = np.zeros(n_joints)
-        self._saturated = np.zeros(n_joints, dtype=bool)
-
-    @property
-    def n_joints(self) -> int:
-        """Number of joints."""
-        return self._k.shape[0]
-
-    @property
-    def velocity_estimate(self) -> FloatArray:
-        """Integral reconstructor ``∫u`` (rad/s), a copy."""
-        return self._u_integral.copy()
-
-    @property
-    def error_integrals(self) -> FloatArray:
-        """``∫e, ∬e, …`` per joint, shape ``(n_joints, m)``, a copy."""
-        return self._chain.copy()
-
-    @property
-    def saturated(self) -> np.ndarray:
-        """Which joints were torque-limited at the last step."""
-        return self._saturated.copy()
-
-    def reset(self) -> None:
-        """Clear every integral (start of a new motion, at rest)."""
-        self._chain[:] = 0.0
-        self._u_integral[:] = 0.0
-        self._saturated[:] = False
-
-    def _check_sampling(self, dt: float) -> None:
-        if not self.check_sampling or dt == self._checked_dt:
-            return
-        for g in set(self.gains):
-            rho = sampled_spectral_radius(g, dt)
-            if rho >= 1.0:
-                raise ValueError(
-                    f"dt: {dt} s is too long for these GPI gains (sampled loop spectral "
-                    f"radius {rho:.3f} >= 1); sample faster or choose slower poles"
-                )
-        self._checked_dt = dt
-
-    def step(
-        self,
-        q: ArrayLike,
-        qd: ArrayLike,
-        q_des: ArrayLike,
-        qd_des: ArrayLike,
-        qdd_des: ArrayLike,
-        dt: float,
-    ) -> FloatArray:
-        """Joint torques (N·m); ``qd`` (rad/s) is validated but not used."""
-        n = self.n_joints
-        dt = check_dt(dt)
-        self._check_sampling(dt)
-        vector(qd, "qd", n)
-        e = vector(q, "q", n) - vector(q_des, "q_des", n)
-        velocity_error = self._u_integral - vector(qd_des, "qd_des", n)
-        feedforward = vector(qdd_des, "qdd_des", n)
-
-        if self._step_dt != dt:
-            self._step_t, self._step_w = _chain_step_matrices(self._chain.shape[1], dt)
-            self._step_dt = dt
-        candidate = self._chain @ self._step_t + e[:, None] * self._step_w
-        if self.anti_windup:
-            u_try = _gpi_law(self._k, e, velocity_error, candidate, feedforward)
-            allowed = integration_allowed(self.effective_inertia * u_try, self.torque_limit, e)
-            candidate = np.where(allowed[:, None], candidate, self._chain)
-        self._chain = candidate
-        u = _gpi_law(self._k, e, velocity_error, self._chain, feedforward)
-        tau = self.effective_inertia * u
-        self._saturated = np.abs(tau) > self.torque_limit
-        tau = saturate(tau, self.torque_limit)
-        self._u_integral = self._u_integral + tau / self.effective_inertia * dt
-        return tau
