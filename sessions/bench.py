@@ -15,11 +15,13 @@ device, on the same FMU and the same protocol:
   - the bare plant FMU integrating the session's time in one fmi3DoStep (the floor: C
     integration, no control);
   - the replay of the recorded session.
+Modules a running server has loaded (Pinocchio) are imported before the first run.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import importlib
 import math
 import os
 import tempfile
@@ -186,6 +188,9 @@ def run_bench(quick: bool = False) -> list[Row]:
     them, the bare plant (the floor) and the session's replay."""
     rows: list[Row] = []
     baseline = baseline_factors(quick)
+    # Pinocchio loads on the first human-torque estimate (~0.3 s, once per process): a
+    # server has it loaded, so the first kind's session must not pay it alone.
+    importlib.import_module("fmus.rigid_body")
     with tempfile.TemporaryDirectory() as tmp:
         folder = Path(tmp)
         for kind, spec in DEVICES.items():
