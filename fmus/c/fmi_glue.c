@@ -431,12 +431,44 @@ static double dp_step(ModelData *m, double h, double k[7][NX], double *x1) {
     return worst;
 }
 
+/* An engaged brake's regularised friction is stiff (its slope holding / slip over a
+ * joint's inertia): an explicit error-controlled step is then held at its stability
+ * limit and rejected over and over, costing several times the fixed RK4 that resolves
+ * it, so a braked segment (a device that is idle or holds) keeps classic RK4 at the
+ * step that always resolved it. */
+#define STIFF_STEP 1e-4
+
+static void rk4_step(ModelData *m, double h) {
+    double k1[NX], k2[NX], k3[NX], k4[NX], tmp[NX];
+    model_derivatives(m, m->x, k1);
+    for (int i = 0; i < NX; i++) tmp[i] = m->x[i] + 0.5 * h * k1[i];
+    model_derivatives(m, tmp, k2);
+    for (int i = 0; i < NX; i++) tmp[i] = m->x[i] + 0.5 * h * k2[i];
+    model_derivatives(m, tmp, k3);
+    for (int i = 0; i < NX; i++) tmp[i] = m->x[i] + h * k3[i];
+    model_derivatives(m, tmp, k4);
+    for (int i = 0; i < NX; i++) m->x[i] += h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]);
+}
+
+static void integrate_stiff(ModelData *m, double span) {
+    unsigned long n = (unsigned long)ceil(span / STIFF_STEP - 1e-9);
+    if (n == 0) n = 1;
+    for (unsigned long k = 0; k < n; k++) {
+        rk4_step(m, span / (double)n);
+        model_events(m);
+    }
+}
+
 /* Integrate m->x over `span` s with the inputs held: steps of span / 2^k, halved
  * while the error is too large and doubled again once it is small, applying the
  * model's events after each accepted step.  The step starts whole in every
  * segment and depends on nothing else, so a batch stepped whole or tick by tick
  * is bit-identical and the FMU state needs no integrator memory. */
 static void integrate(ModelData *m, double span) {
+    if (model_stiff(m)) {
+        integrate_stiff(m, span);
+        return;
+    }
     const unsigned long whole = 1UL << STEP_MAX_HALVINGS;
     unsigned long done = 0, size = whole;
     double k[7][NX], x1[NX];

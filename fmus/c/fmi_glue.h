@@ -68,11 +68,14 @@ typedef struct {
  * model_derivatives: dx = f(x) with inputs and parameters read from m->v.
  * model_events: after each accepted integration step, apply discrete changes (stops,
  *   contacts) to m->x.
- * model_outputs: compute the outputs in m->v from m->x and the inputs. */
+ * model_outputs: compute the outputs in m->v from m->x and the inputs.
+ * model_stiff: whether the dynamics are stiff with the inputs now (a brake
+ *   engaged), integrated then at a fixed short step instead of the error control. */
 const char *model_initialize(ModelData *m);
 void model_derivatives(const ModelData *m, const double *x, double *dx);
 void model_events(ModelData *m);
 void model_outputs(ModelData *m);
+int model_stiff(const ModelData *m);
 
 #ifdef VIRTUAL_DEVICE
 /* A virtual device (plant + firmware + simulated wearer, virtual_device.c):

@@ -79,3 +79,5 @@ void model_outputs(ModelData *m) {
     V(joint_torque) = load_inertia(m) * accel + static_torque;
     V(energy) = 0.5 * total_inertia(m) * x[OMEGA] * x[OMEGA] + static_moment(m) * sin(x[THETA]);
 }
+
+int model_stiff(const ModelData *m) { return V(brake) > 0.0; }

@@ -142,3 +142,5 @@ void model_outputs(ModelData *m) {
     }
     V(energy) = energy;
 }
+
+int model_stiff(const ModelData *m) { return V(brake) > 0.0; }

@@ -186,3 +186,5 @@ void model_outputs(ModelData *m) {
     V(hip_y) = py;
     V(energy) = energy;
 }
+
+int model_stiff(const ModelData *m) { return V(brake) > 0.0; }
