@@ -25,21 +25,11 @@ def finite_scalar(value: float, name: str) -> float:
     return x
 
 
-def positive_scalar(value: float, name: str, *, allow_inf: bool = False) -> float:
-    """Return ``value`` as a float > 0 (optionally +inf, used for 'no limit')."""
-    if allow_inf and value == np.inf:
-        return float(np.inf)
+def positive_scalar(value: float, name: str) -> float:
+    """Return ``value`` as a float > 0."""
     x = finite_scalar(value, name)
     if x <= 0.0:
         raise ValueError(f"{name}: must be > 0, got {x}")
-    return x
-
-
-def nonnegative_scalar(value: float, name: str) -> float:
-    """Return ``value`` as a float >= 0."""
-    x = finite_scalar(value, name)
-    if x < 0.0:
-        raise ValueError(f"{name}: must be >= 0, got {x}")
     return x
 
 
@@ -51,13 +41,8 @@ def fraction(value: float, name: str) -> float:
     return x
 
 
-def vector(
-    value: ArrayLike, name: str, size: int | None = None, *, allow_posinf: bool = False
-) -> FloatArray:
-    """Return a 1-D float array; a scalar is broadcast when ``size`` is given.
-
-    Entries must be finite, except +inf when ``allow_posinf`` (a limit meaning 'none').
-    """
+def vector(value: ArrayLike, name: str, size: int | None = None) -> FloatArray:
+    """Return a 1-D array of finite floats; a scalar is broadcast when ``size`` is given."""
     arr = np.asarray(value, dtype=float)
     if arr.ndim == 0 and size is not None:
         arr = np.full(size, float(arr))
@@ -65,11 +50,7 @@ def vector(
         raise ValueError(f"{name}: expected a 1-D array, got shape {arr.shape}")
     if size is not None and arr.shape != (size,):
         raise ValueError(f"{name}: expected shape ({size},), got {arr.shape}")
-    # the controllers call this every control tick: one sum tells finite from not
-    if np.isfinite(arr.sum()):
-        return arr
-    ok = np.isfinite(arr) | (allow_posinf & np.isposinf(arr))
-    if not np.all(ok):
+    if not np.all(np.isfinite(arr)):
         raise ValueError(f"{name}: must be finite, got {arr}")
     return arr
 
@@ -82,11 +63,9 @@ def nonnegative_vector(value: ArrayLike, name: str, size: int | None = None) -> 
     return arr
 
 
-def positive_vector(
-    value: ArrayLike, name: str, size: int | None = None, *, allow_inf: bool = False
-) -> FloatArray:
-    """Return a 1-D float array with every entry > 0 (inertias, limits; +inf if allowed)."""
-    arr = vector(value, name, size, allow_posinf=allow_inf)
+def positive_vector(value: ArrayLike, name: str, size: int | None = None) -> FloatArray:
+    """Return a finite 1-D float array with every entry > 0 (natural frequencies)."""
+    arr = vector(value, name, size)
     if np.any(arr <= 0.0):
         raise ValueError(f"{name}: every entry must be > 0, got {arr}")
     return arr
