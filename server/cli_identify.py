@@ -26,7 +26,7 @@ def identify_command(args: argparse.Namespace) -> int:
         return 0
     print(f"patient {store.printable(args.patient)} on {fitted.kind}: model version "
           f"{fitted.version} from sessions {', '.join(map(str, fitted.sessions))}")
-    for e in fitted.model["wearer"]:
+    for e in fitted.model["wearer"] + fitted.model["device"]:
         name = e["name"] + (f" ({e['joint']})" if e["joint"] else "")
         if e["identifiable"] and e["standard_error"] is not None:
             print(f"  {name:34s} {e['value']:10.4g} ± {e['standard_error']:.2g} {e['unit']}")

@@ -29,6 +29,9 @@ WEARER = {"strength": 0.125, "affected_strength": 0.5, "flexion_strength": 0.8,
 # two ordinary elbow sessions of about a minute: slower with more assistance, faster with less
 SESSIONS = (({"reps": 9, "period_s": 6.0, "rest_s": 1.0, "assist_gain": 0.5}, 1),
             ({"reps": 15, "period_s": 3.0, "rest_s": 1.0, "assist_gain": 0.3}, 2))
+# N·m·s/rad at the motor shaft, unknown to the record (its model parameters say 0): the
+# joint feels gear_ratio² times it
+MOTOR_FRICTION = 2e-4
 
 
 @pytest.fixture(scope="module")
@@ -42,7 +45,8 @@ def recorded(tmp_path_factory: pytest.TempPathFactory, built_fmus: dict[str, Pat
     store.add_patient(conn, "ID-1", body_mass_kg=75, height_m=1.75, sex="male",
                       affected_side="right")
     ids = [run_headless(conn, "elbow", "elbow_assist", "ID-1", settings, seed=seed,
-                        wearer=WEARER).session_id for settings, seed in SESSIONS]
+                        wearer=WEARER, device_options={"motor_friction": MOTOR_FRICTION}
+                        ).session_id for settings, seed in SESSIONS]
     return conn, ids
 
 
@@ -134,6 +138,17 @@ def test_identify_recovers_the_patient_within_tolerance(recorded: tuple[object, 
     assert not e["max_torque_negative"]["identifiable"]
     assert "not reached" in e["max_torque_negative"]["note"]
     assert not e["reflex_threshold"]["identifiable"]
+    # the device: the injected friction within 2 %
+    friction = next(x for x in doc["device"] if x["name"] == "friction")
+    gear = load_recording(conn, ids[0]).parameters.gear_ratio  # type: ignore[arg-type]
+    assert friction["identifiable"]
+    assert abs(friction["value"] / (gear**2 * MOTOR_FRICTION) - 1) < 0.02
+    arx = {x["name"]: x for x in doc["device"] if x["name"].startswith("motor_arx")}
+    assert set(arx) == {"motor_arx_a", "motor_arx_b"}
+    # as the patient loads the drive: said so when determined, flagged with why when not
+    assert all(("loaded by the patient" in x["note"]) == x["identifiable"] and x["note"]
+               for x in arx.values())
+    assert arx["motor_arx_a"]["identifiable"] and -1 < arx["motor_arx_a"]["value"] < 0
     for x in doc["wearer"]:
         if x["identifiable"]:
             assert x["standard_error"] < 0.25 * abs(x["value"]) + 0.2

@@ -9,9 +9,10 @@ from typing import Any
 from fmus.devices import KINDS
 from fmus.devices import device as device_spec
 from sessions import store
+from sessions.identification.device_fit import fit_friction, fit_motor_arx
 from sessions.identification.models import FittedModel, save_model
 from sessions.identification.recording import load_recording
-from sessions.identification.wearer_fit import WearerFit, fit_wearer
+from sessions.identification.wearer_fit import Estimate, WearerFit, fit_wearer
 
 MAX_SESSIONS = 5  # the latest ones: a patient changes over weeks of therapy
 
@@ -25,8 +26,9 @@ def patient_sessions(conn: sqlite3.Connection, patient: int | str, kind: str) ->
     return chosen[-MAX_SESSIONS:]
 
 
-def fit_json(fit: WearerFit) -> dict[str, Any]:
+def fit_json(fit: WearerFit, device: list[Estimate]) -> dict[str, Any]:
     return {"wearer": [e.as_dict() for e in fit.estimates],
+            "device": [e.as_dict() for e in device],
             "residual_std_nm": fit.residual_std, "explained": fit.explained,
             "samples": fit.samples}
 
@@ -42,5 +44,7 @@ def identify(conn: sqlite3.Connection, patient: int | str, kind: str) -> FittedM
     if not sessions:
         raise ValueError(f"patient {record.code} has no completed training session on "
                          f"{kind} to identify from")
-    fit = fit_wearer([load_recording(conn, sid) for sid in sessions])
-    return save_model(conn, record.id, kind, tuple(sessions), fit_json(fit))
+    recordings = [load_recording(conn, sid) for sid in sessions]
+    fit = fit_wearer(recordings)
+    device = fit_friction(recordings) + fit_motor_arx(recordings)
+    return save_model(conn, record.id, kind, tuple(sessions), fit_json(fit, device))

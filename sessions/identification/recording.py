@@ -48,6 +48,7 @@ class WearerRecording:
     measured_angle: np.ndarray  # the sample's own (end of tick) angle and velocity
     measured_velocity: np.ndarray
     parameters: Any  # the device's model parameters
+    sensors: dict[str, np.ndarray]  # the device's own channels (motor voltage, …), per sample
 
 
 def device_parameters(model: dict[str, Any]) -> Any:
@@ -131,4 +132,5 @@ def load_recording(conn: sqlite3.Connection, session_id: int) -> WearerRecording
         static_torque=gravity_torque(kind, parameters, sensed), repetitions=done,
         relaxed=relaxed, human_torque=columns("human_torque"),
         device_torque=columns("device_torque"), measured_angle=measured,
-        measured_velocity=rate, parameters=parameters)
+        measured_velocity=rate, parameters=parameters,
+        sensors={name: ch[name] for name in device_spec(kind).sensors if name in ch})
