@@ -35,6 +35,27 @@ class Deadbeat(ctypes.Structure):
                 ("limit", ctypes.c_double)]
 
 
+DEVICES = ("ELBOW", "KNEE_ANKLE", "SIT_TO_STAND")  # FW_DEVICE_<kind>: device.h's choice
+PORTABLE = ("-std=c99", "-pedantic", "-Wall", "-Wextra", "-Werror")
+
+
+def compile_portably(folder: Path) -> list[Path]:
+    """Every firmware source compiled on its own as strict C99 with warnings as errors,
+    once per device (device.h includes the device's controller): the shared ones for
+    each, a device's controller for its own; the objects."""
+    controllers = {f"{d.lower()}.c" for d in DEVICES}
+    objects = []
+    for device in DEVICES:
+        for source in sorted(FIRMWARE.glob("*.c")):
+            if source.name in controllers and source.name != f"{device.lower()}.c":
+                continue
+            out = folder / f"{device.lower()}_{source.stem}.o"
+            subprocess.run(["cc", *PORTABLE, "-O2", f"-DFW_DEVICE_{device}", "-I", str(FIRMWARE),
+                            "-c", str(source), "-o", str(out)], check=True)
+            objects.append(out)
+    return objects
+
+
 def build(folder: Path) -> ctypes.CDLL:
     """Compile supervisor.c and deadbeat.c with warnings as errors; load the library."""
     out = folder / "libfirmware.so"

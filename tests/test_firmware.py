@@ -31,6 +31,15 @@ def lib(tmp_path_factory: pytest.TempPathFactory) -> ctypes.CDLL:
 # ------------------------------------------------------------------ C level
 
 
+def test_the_firmware_is_strict_c99_for_every_device(tmp_path):
+    """Portable: each source compiles alone, without the FMU's headers, as C99 with
+    -pedantic and warnings as errors."""
+    objects = firmware_lib.compile_portably(tmp_path)
+    shared = len(list(firmware_lib.FIRMWARE.glob("*.c"))) - len(firmware_lib.DEVICES)
+    assert len(objects) == len(firmware_lib.DEVICES) * (shared + 1)
+    assert all(o.stat().st_size > 0 for o in objects)
+
+
 def test_supervisor_latches_a_sensor_fault_on_a_non_finite_measurement(lib):
     s = firmware_lib.Supervisor()
     mech = ((ctypes.c_double * 2) * 1)((0.0, 2.0))

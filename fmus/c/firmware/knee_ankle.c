@@ -10,6 +10,10 @@
  * knee extension torque). */
 #include "device.h"
 
+#ifndef M_PI /* not C99's: math.h has it only as an extension */
+#define M_PI 3.14159265358979323846
+#endif
+
 /* g(θ): static ankle torque and knee-extension torque (N·m). */
 static void gravity(const FwControllerParameters *p, const double theta[], double g[]) {
     double q[2] = {theta[0], M_PI - theta[0] - theta[1]}; /* ankle, knee flexion */
