@@ -574,6 +574,29 @@ class SessionManager:
         except store.StoreError as exc:
             raise SessionError(str(exc)) from None
 
+    def update_patient(self, patient_id: int, changed_by: str, **changes: Any
+                       ) -> store.Patient:
+        """Change fields of a patient's file (store.update_patient's), audited."""
+        return self._patient_write(lambda conn: store.update_patient(
+            conn, patient_id, changed_by=changed_by, **changes))
+
+    def archive_patient(self, patient_id: int, changed_by: str, archived: bool = True
+                        ) -> store.Patient:
+        """Archive (or restore) a patient, audited; their sessions stay."""
+        return self._patient_write(lambda conn: store.archive_patient(
+            conn, patient_id, changed_by=changed_by, archived=archived))
+
+    def patient_changes(self, patient_id: int) -> list[store.PatientChange]:
+        with self.reading() as conn:
+            return store.list_patient_changes(conn, patient_id)
+
+    def _patient_write(self, fn: Callable[[sqlite3.Connection], store.Patient]
+                       ) -> store.Patient:
+        try:
+            return self.call(fn)
+        except store.StoreError as exc:
+            raise SessionError(str(exc)) from None
+
     def call(self, fn: Callable[[sqlite3.Connection], Any], timeout_s: float = ACTION_TIMEOUT_S
              ) -> Any:
         """Run `fn(conn)` in the session thread (writes to the store go this way)."""
@@ -904,7 +927,7 @@ class SessionManager:
         if state.held:
             raise SessionError(f"{device_id} is in {state.label}: clear it first")
         try:
-            patient = store.get_patient(conn, patient_ref)
+            patient = store.require_active(store.get_patient(conn, patient_ref))
             cls = protocol_class(protocol_name)
             if device.kind not in cls.kinds:
                 raise SessionError(f"{cls.title} does not run on a {device.kind} device")

@@ -267,6 +267,26 @@ _V9 = _statements(
 )
 
 
+# Version 10: patients are edited and archived, never deleted (issue 14): an archived
+# patient's sessions stay; each change says who made it, when, and the value before and
+# after (the patient's file is a clinical document).
+_V10 = _statements(
+    "ALTER TABLE patients ADD COLUMN archived_at TEXT",
+    """
+    CREATE TABLE patient_changes (
+        id         INTEGER PRIMARY KEY,
+        patient_id INTEGER NOT NULL REFERENCES patients(id),
+        field      TEXT NOT NULL CHECK (length(field) > 0),
+        old_value  TEXT,
+        new_value  TEXT,
+        changed_by TEXT NOT NULL CHECK (length(changed_by) > 0),
+        changed_at TEXT NOT NULL
+    )
+    """,
+    "CREATE INDEX patient_changes_by_patient ON patient_changes (patient_id, id)",
+)
+
+
 MIGRATIONS: tuple[Migration, ...] = (
     Migration(1, "initial schema", _V1),
     Migration(2, "session owner; indexes on parameter changes and events", _V2),
@@ -277,6 +297,7 @@ MIGRATIONS: tuple[Migration, ...] = (
     Migration(7, "session category: training or assessment", _V7),
     Migration(8, "protocol plans per patient", _V8),
     Migration(9, "fitted patient and device models", _V9),
+    Migration(10, "patients edited and archived, with their audit", _V10),
 )
 
 LATEST_VERSION = MIGRATIONS[-1].version

@@ -73,6 +73,24 @@ class Patient:
     affected_side: str
     notes: str
     created_at: datetime
+    archived_at: datetime | None = None  # archived: kept with its sessions, not offered
+
+    @property
+    def archived(self) -> bool:
+        return self.archived_at is not None
+
+
+@dataclass(frozen=True)
+class PatientChange:
+    """One audited change to a patient's file: a field's value before and after (as text;
+    'archived' for archiving and restoring), who made it and when."""
+
+    patient_id: int
+    field: str
+    old_value: str | None
+    new_value: str | None
+    changed_by: str
+    changed_at: datetime
 
 
 @dataclass(frozen=True)
@@ -541,12 +559,13 @@ def _param_value(value: Any, name: str, *, allow_none: bool = False) -> ParamVal
 # ---------------------------------------------------------------- patients
 
 _PATIENT_COLUMNS = (
-    "id, code, display_name, body_mass_kg, height_m, sex, affected_side, notes, created_at"
+    "id, code, display_name, body_mass_kg, height_m, sex, affected_side, notes, created_at,"
+    " archived_at"
 )
 
 
 def _patient_from_row(row: tuple[Any, ...]) -> Patient:
-    return Patient(*row[:8], created_at=_parse_ts(row[8]))
+    return Patient(*row[:8], created_at=_parse_ts(row[8]), archived_at=_parse_ts(row[9]))
 
 
 # A patient code: pseudonymous, typed on a command line and read off a screen, so plain
@@ -613,6 +632,12 @@ def _validated_patient_fields(fields: Mapping[str, Any]) -> dict[str, Any]:
         else:
             raise StoreError(f"unknown patient field {name!r}")
     return checked
+
+
+def check_patient_field(name: str, value: Any) -> Any:
+    """`value` as the store would keep it for the patient field `name`; StoreError if it
+    would refuse it (lets a form check each field before saving any)."""
+    return _validated_patient_fields({name: value})[name]
 
 
 def _code_taken(conn: sqlite3.Connection, code: str, *, other_than: int | None = None) -> None:
@@ -683,12 +708,18 @@ def list_patients(conn: sqlite3.Connection) -> list[Patient]:
     return [_patient_from_row(row) for row in rows]
 
 
-def update_patient(conn: sqlite3.Connection, patient: int | str, **changes: Any) -> Patient:
-    """Change some of code, display_name, body_mass_kg, height_m, sex, affected_side, notes."""
+def update_patient(conn: sqlite3.Connection, patient: int | str, *, changed_by: str,
+                   changed_at: datetime | None = None, **changes: Any) -> Patient:
+    """Change some of code, display_name, body_mass_kg, height_m, sex, affected_side,
+    notes; each field whose value changes is audited (who, when, before and after)."""
     current = get_patient(conn, patient)
     fields = _validated_patient_fields(changes)
+    fields = {name: value for name, value in fields.items()
+              if getattr(current, name) != value}
     if not fields:
         return current
+    changed_by = check_text(changed_by, "changed_by")
+    stamp = _ts(changed_at, "changed_at")
     with transaction(conn):
         if "code" in fields:
             _code_taken(conn, fields["code"], other_than=current.id)
@@ -696,7 +727,53 @@ def update_patient(conn: sqlite3.Connection, patient: int | str, **changes: Any)
         conn.execute(
             f"UPDATE patients SET {assignments} WHERE id = ?", (*fields.values(), current.id)
         )
+        for name, value in fields.items():
+            _audit(conn, current.id, name, getattr(current, name), value, changed_by, stamp)
         return get_patient(conn, current.id)
+
+
+def archive_patient(conn: sqlite3.Connection, patient: int | str, *, changed_by: str,
+                    archived: bool = True, changed_at: datetime | None = None) -> Patient:
+    """Archive a patient (or restore one, `archived` False), audited. Nothing is deleted:
+    their sessions stay and are read as before; a session is not started for them."""
+    current = get_patient(conn, patient)
+    if current.archived == archived:
+        return current
+    changed_by = check_text(changed_by, "changed_by")
+    stamp = _ts(changed_at, "changed_at")
+    with transaction(conn):
+        conn.execute("UPDATE patients SET archived_at = ? WHERE id = ?",
+                     (stamp if archived else None, current.id))
+        _audit(conn, current.id, "archived", current.archived, archived, changed_by, stamp)
+        return get_patient(conn, current.id)
+
+
+def require_active(patient: Patient) -> Patient:
+    """`patient`, unless archived (no session starts for an archived patient)."""
+    if patient.archived:
+        raise StoreError(f"patient {patient.code} is archived: restore them to start a "
+                         "session (their past sessions stay readable)")
+    return patient
+
+
+def _audit(conn: sqlite3.Connection, patient_id: int, name: str, old: Any, new: Any,
+           changed_by: str, stamp: str) -> None:
+    def shown(value: Any) -> str | None:
+        return None if value is None else (("yes" if value else "no")
+                                           if isinstance(value, bool) else f"{value}")
+    conn.execute("INSERT INTO patient_changes (patient_id, field, old_value, new_value,"
+                 " changed_by, changed_at) VALUES (?, ?, ?, ?, ?, ?)",
+                 (patient_id, name, shown(old), shown(new), changed_by, stamp))
+
+
+def list_patient_changes(conn: sqlite3.Connection, patient: int | str) -> list[PatientChange]:
+    """The audited changes to a patient's file, oldest first."""
+    owner = get_patient(conn, patient)
+    rows = conn.execute("SELECT patient_id, field, old_value, new_value, changed_by,"
+                        " changed_at FROM patient_changes WHERE patient_id = ? ORDER BY id",
+                        (owner.id,)).fetchall()
+    return [PatientChange(*row[:5], changed_at=datetime.fromisoformat(row[5]))
+            for row in rows]
 
 
 # ---------------------------------------------------------------- devices
@@ -820,7 +897,7 @@ def start_session(
     items = _parameter_items(parameters)
     stamp = _ts(started_at, "started_at")
     with transaction(conn):
-        owner = get_patient(conn, patient)
+        owner = require_active(get_patient(conn, patient))
         get_device(conn, device_id)
         cur = conn.execute(
             "INSERT INTO sessions (patient_id, device_id, protocol, seed, status, started_at,"

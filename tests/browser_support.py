@@ -146,6 +146,16 @@ def row(page: Any, label: str) -> Any:
         "xpath=../../following-sibling::div[1]")
 
 
+def folder(page: Any, title: str) -> Any:
+    """The inside of a viser folder, by its title (two folders may hold alike labels:
+    the new patient's and the edited one's). Opens it if closed."""
+    box = page.locator(".mantine-Paper-root", has=page.get_by_text(title, exact=True)) \
+        .filter(has=page.locator("input")).last
+    if not box.locator("input").first.is_visible():
+        page.get_by_text(title, exact=True).click()
+    return box
+
+
 def choose(page: Any, combobox: str, option: str) -> None:
     """Pick `option` (its visible text, or the start of it) in a viser dropdown."""
     page.get_by_role("combobox", name=combobox, exact=True).click()

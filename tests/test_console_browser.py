@@ -36,6 +36,7 @@ from sessions.device_interface import SafetyFlag
 from sessions.lifecycle import held_mask
 from sessions.telemetry import Telemetry, read_telemetry
 from tests import support
+from tests.browser_support import folder
 
 CHROMIUM = "/usr/bin/chromium"
 LAUNCH_FLAGS = ["--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
@@ -235,12 +236,12 @@ def test_page_loads_and_the_twin_is_drawn(console):
 
 def test_create_patient_and_start_a_session_records_it(console):
     page = console.page
-    page.get_by_text("New patient").click()
-    row(page, "Code (pseudonym)").locator("input").fill(CODE)
-    row(page, "Display name (optional)").locator("input").fill("Test Person")
-    row(page, "Body mass (kg)").locator("input").fill("82")
-    row(page, "Height (m)").locator("input").fill("1.81")
-    page.get_by_role("combobox", name="Affected side").click()
+    form = folder(page, "New patient")
+    row(form, "Code (pseudonym)").locator("input").fill(CODE)
+    row(form, "Display name (optional)").locator("input").fill("Test Person")
+    row(form, "Body mass (kg)").locator("input").fill("82")
+    row(form, "Height (m)").locator("input").fill("1.81")
+    form.get_by_role("combobox", name="Affected side").click()
     page.get_by_role("option", name="right").click()
     time.sleep(0.5)  # let the typed values reach the server before the click
     page.get_by_role("button", name="Create patient").click()

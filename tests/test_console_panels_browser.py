@@ -15,6 +15,7 @@ from tests.browser_support import (
     PAGE_LOAD_MS,
     Served,
     choose,
+    folder,
     row,
     served_console,
     status_text,
@@ -91,9 +92,9 @@ def test_each_browser_has_its_own_selection_and_only_the_one_that_asks_gets_name
 def test_a_height_in_centimetres_is_refused_with_a_message_and_nothing_is_saved(served):
     page = served.open_page()
     page.get_by_role("tab", name="Patient").click()
-    page.get_by_text("New patient").click()
-    row(page, "Code (pseudonym)").locator("input").fill("P-TALL")
-    row(page, "Height (m)").locator("input").fill("168")
+    form = folder(page, "New patient")
+    row(form, "Code (pseudonym)").locator("input").fill("P-TALL")
+    row(form, "Height (m)").locator("input").fill("168")
     page.get_by_role("button", name="Create patient").click()
     refusal = page.get_by_text("168 m is not possible")
     refusal.wait_for(timeout=30_000)
@@ -101,14 +102,70 @@ def test_a_height_in_centimetres_is_refused_with_a_message_and_nothing_is_saved(
     codes = served.read(lambda c: [p.code for p in store.list_patients(c)])
     assert "P-TALL" not in codes
     # the value typed stays as typed, to be corrected; nothing was changed silently
-    assert row(page, "Height (m)").locator("input").input_value() == "168"
+    assert row(form, "Height (m)").locator("input").input_value() == "168"
     # a display name another patient has is refused too (the message names the code)
-    row(page, "Height (m)").locator("input").fill("1.68")
-    row(page, "Display name (optional)").locator("input").fill(NAME.upper())
+    row(form, "Height (m)").locator("input").fill("1.68")
+    row(form, "Display name (optional)").locator("input").fill(NAME.upper())
     page.get_by_role("button", name="Create patient").click()
     page.get_by_text(f"patient {NAMED} already has this name").wait_for(timeout=30_000)
     assert "P-TALL" not in served.read(lambda c: [p.code for p in store.list_patients(c)])
     page.context.close()
+
+
+def test_a_patient_is_edited_and_archived_audited_and_their_sessions_stay(served):
+    page = served.open_page()
+    page.get_by_role("tab", name="Patient").click()
+    choose(page, "Patient", NAMED)
+    form = folder(page, "Edit this patient")
+    height = row(form, "Height (m)").locator("input")
+    wait_until(lambda: height.input_value() == "1.62", 30, "the stored height in the form")
+    # the name is not put into the form of a browser that did not ask for names
+    assert row(form, "Display name (optional)").locator("input").input_value() == ""
+    before = served.read(lambda c: store.get_patient(c, NAMED))
+    height.fill("175")
+    wait_until(lambda: height.input_value() == "175", 5, "the typed height")
+    page.wait_for_timeout(500)  # let the typed value reach the server before the click
+    page.get_by_role("button", name="Save changes").click()
+    page.get_by_text("175 m is not possible").wait_for(timeout=30_000)
+    assert served.read(lambda c: store.get_patient(c, NAMED)) == before  # nothing saved
+    height.fill("1.75")
+    row(form, "Body mass (kg)").locator("input").fill("66.5")
+    page.wait_for_timeout(500)
+    page.get_by_role("button", name="Save changes").click()
+    saved = wait_until(lambda: (p := served.read(lambda c: store.get_patient(c, NAMED)))
+                       .height_m == 1.75 and p, 30, "the edit saved")
+    assert (saved.body_mass_kg, saved.display_name, saved.notes) == (66.5, NAME, NOTES)
+    audit = served.read(lambda c: store.list_patient_changes(c, NAMED))
+    assert [(c.field, c.old_value, c.new_value) for c in audit] == [
+        ("body_mass_kg", "64.0", "66.5"), ("height_m", "1.62", "1.75")]
+    assert all(c.changed_by.startswith("console browser") for c in audit)
+    page.get_by_text("Height (m): 1.62 → 1.75").wait_for(timeout=30_000)  # who/when/what
+    # archived: kept, with its sessions, not offered to a new session
+    page.get_by_role("button", name="Archive patient").click()
+    wait_until(lambda: served.read(lambda c: store.get_patient(c, NAMED)).archived, 30,
+               "the patient archived")
+    page.get_by_role("button", name="Restore patient").wait_for(timeout=30_000)
+    other = served.open_page()
+    other.get_by_role("tab", name="Patient").click()
+    other.get_by_role("combobox", name="Patient", exact=True).click()
+    assert other.get_by_role("option", name=NAMED).count() == 0  # not listed ...
+    other.keyboard.press("Escape")
+    other.get_by_text("Show archived patients").click()  # ... unless asked for
+    choose(other, "Patient", f"{NAMED} (archived)")
+    other.get_by_text("Archived since").wait_for(timeout=30_000)
+    other.get_by_role("tab", name="History").click()  # their history stays reachable
+    other.get_by_text(f"Sessions of {NAMED}").wait_for(timeout=30_000)
+    other.get_by_role("tab", name="Protocol").click()
+    other.get_by_role("button", name="Start session").click()
+    other.get_by_text(f"patient {NAMED} is archived").first.wait_for(timeout=30_000)
+    assert served.read(lambda c: store.list_sessions(c, patient=NAMED)) == []
+    page.get_by_role("button", name="Restore patient").click()
+    wait_until(lambda: not served.read(lambda c: store.get_patient(c, NAMED)).archived, 30,
+               "the patient restored")
+    assert [c.field for c in served.read(lambda c: store.list_patient_changes(c, NAMED))
+            ][-2:] == ["archived", "archived"]
+    for p in (page, other):
+        p.context.close()
 
 
 def _buttons(page: object) -> list[tuple[str, float, float]]:
@@ -188,8 +245,7 @@ def test_a_browser_that_chooses_spanish_gets_the_console_in_spanish(served):
         assert spanish.get_by_role("tab", name=tab).count() == 1, tab
     assert spanish.get_by_role("button", name="Iniciar sesión").is_visible()
     spanish.get_by_role("tab", name="Paciente").click()
-    spanish.get_by_text("Nuevo paciente").click()
-    assert spanish.get_by_text("Estatura (m)").count() == 1
+    assert folder(spanish, "Nuevo paciente").get_by_text("Estatura (m)").count() == 1
     assert spanish.get_by_role("button", name="EMERGENCY STOP", exact=True).count() == 0
     # the choice is that browser's: the other stays in English
     assert english.get_by_role("button", name="EMERGENCY STOP", exact=True).count() == 1

@@ -123,7 +123,8 @@ def test_patient_round_trip_by_id_and_code(conn: sqlite3.Connection) -> None:
     assert store.get_patient(conn, p.id) == p == store.get_patient(conn, "P-001")
     assert (p.body_mass_kg, p.height_m, p.sex, p.affected_side) == (72.0, 1.74, "female", "left")
     assert p.created_at == T0 and p.created_at.tzinfo is not None
-    changed = store.update_patient(conn, "P-001", body_mass_kg=70.5, notes="")
+    changed = store.update_patient(conn, "P-001", body_mass_kg=70.5, notes="",
+                                   changed_by="test")
     assert (changed.body_mass_kg, changed.notes, changed.code) == (70.5, "", "P-001")
     assert store.get_patient(conn, p.id).body_mass_kg == 70.5
 
@@ -177,12 +178,41 @@ def test_duplicate_code_unknown_ids_and_bad_update(conn: sqlite3.Connection) -> 
         store.get_patient(conn, "NOPE")
     assert issubclass(StoreError, ValueError)
     with pytest.raises(StoreError, match="height_m"):
-        store.update_patient(conn, p.id, height_m=3.0, body_mass_kg=60)
+        store.update_patient(conn, p.id, height_m=3.0, body_mass_kg=60, changed_by="test")
     with pytest.raises(StoreError, match="P-002.*already exists"):
-        store.update_patient(conn, p.id, code="P-002")
+        store.update_patient(conn, p.id, code="P-002", changed_by="test")
     with pytest.raises(StoreError, match="unknown patient field 'age'"):
-        store.update_patient(conn, p.id, age=40)
+        store.update_patient(conn, p.id, age=40, changed_by="test")
     assert store.get_patient(conn, p.id) == p  # none of the failed updates landed
+
+
+def test_patient_edits_and_archiving_are_audited_and_keep_the_sessions(
+        conn: sqlite3.Connection) -> None:
+    p = _patient(conn, display_name="Ann")
+    store.register_device(conn, "el-1", "elbow", simulated=True)
+    session = store.start_session(conn, p.id, "el-1", "elbow_assist", seed=1,
+                                  control_rate_hz=1000.0)
+    store.end_session(conn, session.id, "completed")
+    t1, t2 = T0 + timedelta(days=1), T0 + timedelta(days=2)
+    store.update_patient(conn, p.id, height_m=1.68, body_mass_kg=72.0, display_name="Ann B",
+                         changed_by="therapist A", changed_at=t1)  # the mass is unchanged
+    archived = store.archive_patient(conn, p.id, changed_by="therapist B", changed_at=t2)
+    assert archived.archived and archived.archived_at == t2
+    assert store.archive_patient(conn, p.id, changed_by="therapist B") == archived  # no-op
+    changes = [(c.field, c.old_value, c.new_value, c.changed_by, c.changed_at)
+               for c in store.list_patient_changes(conn, p.id)]
+    assert changes == [("height_m", "1.74", "1.68", "therapist A", t1),
+                       ("display_name", "Ann", "Ann B", "therapist A", t1),
+                       ("archived", "no", "yes", "therapist B", t2)]
+    # the archived patient's sessions stay; no new one starts until they are restored
+    assert [s.id for s in store.list_sessions(conn, patient=p.code)] == [session.id]
+    with pytest.raises(StoreError, match="P-001 is archived"):
+        store.start_session(conn, p.id, "el-1", "elbow_assist", seed=2, control_rate_hz=1e3)
+    restored = store.archive_patient(conn, p.id, changed_by="therapist A", archived=False)
+    assert not restored.archived
+    assert store.list_patient_changes(conn, p.id)[-1].new_value == "no"
+    with pytest.raises(StoreError, match="changed_by"):
+        store.update_patient(conn, p.id, notes="x", changed_by="")
 
 
 # ---------------------------------------------------------------- devices, sessions
@@ -797,9 +827,10 @@ def test_codes_are_unique_and_found_without_regard_to_case(conn: sqlite3.Connect
         _patient(conn, "p1")
     other = _patient(conn, "x" * store.CODE_MAX_LENGTH)
     with pytest.raises(StoreError, match="already exists"):
-        store.update_patient(conn, other.id, code="p1")
+        store.update_patient(conn, other.id, code="p1", changed_by="test")
     assert store.get_patient(conn, "p1") == first
-    assert store.update_patient(conn, first.id, code="p1").code == "p1"  # its own code
+    # its own code
+    assert store.update_patient(conn, first.id, code="p1", changed_by="test").code == "p1"
     with pytest.raises(sqlite3.IntegrityError):  # the schema holds it, not only the Python
         conn.execute("INSERT INTO patients (code, body_mass_kg, height_m, sex, affected_side,"
                      " created_at) VALUES ('P1', 70, 1.7, 'male', 'none', 't')")

@@ -60,6 +60,93 @@ CATALOGUE: dict[str, dict[str, str]] = {
     "patient.side": {"en": "Affected side", "es": "Lado afectado"},
     "patient.notes": {"en": "Notes", "es": "Notas"},
     "patient.create": {"en": "Create patient", "es": "Crear paciente"},
+    "patient.mass.hint": {"en": "kilograms, {low}–{high}", "es": "kilogramos, {low}–{high}"},
+    "patient.height.hint": {"en": "metres, {low}–{high}", "es": "metros, {low}–{high}"},
+    "sex.male": {"en": "male", "es": "masculino"},
+    "sex.female": {"en": "female", "es": "femenino"},
+    "side.left": {"en": "left", "es": "izquierdo"},
+    "side.right": {"en": "right", "es": "derecho"},
+    "side.none": {"en": "none", "es": "ninguno"},
+    "patient.info": {"en": "**{code}**: {mass} kg, {height} m, {sex}, affected side {side}",
+                     "es": "**{code}**: {mass} kg, {height} m, {sex}, lado afectado {side}"},
+    "patient.names.none": {"en": "_No patient has a display name._",
+                           "es": "_Ningún paciente tiene nombre visible._"},
+    "patient.names.code": {"en": "code", "es": "código"},
+    "patient.names.name": {"en": "name", "es": "nombre"},
+    "patient.show_archived": {"en": "Show archived patients",
+                              "es": "Mostrar pacientes archivados"},
+    "patient.show_archived.hint": {"en": "Archived patients keep their sessions; tick to "
+                                         "choose one and review them",
+                                   "es": "Los pacientes archivados conservan sus sesiones; "
+                                         "marque para elegir uno y revisarlas"},
+    "patient.archived_label": {"en": "{code} (archived)", "es": "{code} (archivado)"},
+    "patient.archived_since": {"en": "_Archived since {when}: sessions can be reviewed, none "
+                                     "started._",
+                               "es": "_Archivado desde {when}: sus sesiones se pueden "
+                                     "revisar, no se inician nuevas._"},
+    "patient.edit": {"en": "Edit this patient", "es": "Editar este paciente"},
+    "patient.save": {"en": "Save changes", "es": "Guardar cambios"},
+    "patient.archive": {"en": "Archive patient", "es": "Archivar paciente"},
+    "patient.restore": {"en": "Restore patient", "es": "Restaurar paciente"},
+    "patient.not_created": {"en": "Patient not created", "es": "Paciente no creado"},
+    "patient.created": {"en": "Patient created", "es": "Paciente creado"},
+    "patient.created.body": {"en": "{code} is now the selected patient",
+                             "es": "{code} es ahora el paciente seleccionado"},
+    "patient.not_saved": {"en": "Patient not changed", "es": "Paciente sin cambios"},
+    "patient.saved": {"en": "Patient saved", "es": "Paciente guardado"},
+    "patient.saved.body": {"en": "the file of {code} was changed (see its changes below)",
+                           "es": "se modificó el expediente de {code} (vea sus cambios "
+                                 "abajo)"},
+    "patient.archived": {"en": "Patient archived", "es": "Paciente archivado"},
+    "patient.archived.body": {"en": "{code} is archived; their sessions stay",
+                              "es": "{code} quedó archivado; sus sesiones se conservan"},
+    "patient.restored": {"en": "Patient restored", "es": "Paciente restaurado"},
+    "patient.restored.body": {"en": "{code} can start sessions again",
+                              "es": "{code} puede volver a iniciar sesiones"},
+    "patient.bad.mass": {"en": "Body mass (kg): {value} kg is not possible; enter the body "
+                               "mass in kilograms, between {low} and {high}",
+                         "es": "Masa corporal (kg): {value} kg no es posible; escriba la masa "
+                               "corporal en kilogramos, entre {low} y {high}"},
+    "patient.bad.height": {"en": "Height (m): {value} m is not possible; enter the height in "
+                                 "metres, between {low} and {high}",
+                           "es": "Estatura (m): {value} m no es posible; escriba la estatura "
+                                 "en metros, entre {low} y {high}"},
+    "patient.bad.height.cm": {"en": " (for {cm} cm type {m})",
+                              "es": " (para {cm} cm escriba {m})"},
+    "patient.bad.code": {"en": "Code (pseudonym): enter 1 to {max_code} letters, digits, "
+                               "'.', '_' or '-', without spaces",
+                         "es": "Código (seudónimo): escriba de 1 a {max_code} letras, "
+                               "dígitos, '.', '_' o '-', sin espacios"},
+    "patient.bad.display_name": {"en": "Display name: at most {max_name} characters, on one "
+                                       "line",
+                                 "es": "Nombre visible: como máximo {max_name} caracteres, "
+                                       "en una línea"},
+    "patient.bad.notes": {"en": "Notes: at most {max_notes} characters of plain text",
+                          "es": "Notas: como máximo {max_notes} caracteres de texto simple"},
+    "patient.bad.code_taken": {"en": "Code (pseudonym): patient {code} already has this code; "
+                                     "choose another",
+                               "es": "Código (seudónimo): el paciente {code} ya tiene este "
+                                     "código; elija otro"},
+    "patient.bad.name_taken": {"en": "Display name: patient {code} already has this name; add "
+                                     "something that tells them apart",
+                               "es": "Nombre visible: el paciente {code} ya tiene este nombre; "
+                                     "agregue algo que los distinga"},
+    "audit.title": {"en": "Changes to this file", "es": "Cambios en este expediente"},
+    "audit.none": {"en": "_No changes since the file was created._",
+                   "es": "_Sin cambios desde que se creó el expediente._"},
+    "audit.when": {"en": "when", "es": "cuándo"},
+    "audit.who": {"en": "who", "es": "quién"},
+    "audit.what": {"en": "what", "es": "qué"},
+    "audit.changed": {"en": "{field}: {old} → {new}", "es": "{field}: {old} → {new}"},
+    "audit.archived": {"en": "archived", "es": "archivado"},
+    "audit.restored": {"en": "restored", "es": "restaurado"},
+    "field.code": {"en": "Code (pseudonym)", "es": "Código (seudónimo)"},
+    "field.display_name": {"en": "Display name", "es": "Nombre visible"},
+    "field.body_mass_kg": {"en": "Body mass (kg)", "es": "Masa corporal (kg)"},
+    "field.height_m": {"en": "Height (m)", "es": "Estatura (m)"},
+    "field.sex": {"en": "Sex", "es": "Sexo"},
+    "field.affected_side": {"en": "Affected side", "es": "Lado afectado"},
+    "field.notes": {"en": "Notes", "es": "Notas"},
     "patient.none": {"en": "_No patient yet: create one below._",
                      "es": "_Aún no hay pacientes: cree uno abajo._"},
     "device": {"en": "Device", "es": "Dispositivo"},
