@@ -64,17 +64,21 @@ def session_lines(conn: sqlite3.Connection, session_id: int) -> list[str]:
               f"Outcome: {session.status}"
               + (f": {session.outcome_reason}" if session.outcome_reason else ""), "",
               "Settings"]
-    for p in store.get_protocol_parameters(conn, session.id).values():
+    parameters = store.get_protocol_parameters(conn, session.id)
+    for p in parameters.values():
         value = p.value if isinstance(p.value, str) else _value(float(p.value), p.unit)
         lines.append(f"  {p.name} = {value}")
     metrics = store.list_metrics(conn, session.id, whole_session_only=True)
     results = {m.name: m.value for m in metrics}
     lines += ["", "Results"] + [f"  {m.name}: {_value(m.value, m.unit)}" for m in metrics]
     lines += ["", "Normative comparison"]
-    compared = compare_to_norms(session.protocol, results, patient.sex)
+    compared = compare_to_norms(session.protocol, results, patient.sex,
+                                {p.name: p.value for p in parameters.values()})
     for c in compared:
+        spread = "no SD published" if c.z_score is None else f"z = {c.z_score:+.1f}"
+        sd = "" if c.sd is None else f" ± {c.sd:g}"
         lines += [f"  {c.name}: {_value(c.value, c.unit)} is {c.percent_of_norm:.0f} % of the "
-                  f"norm {c.mean:g} ± {c.sd:g} {c.unit} (z = {c.z_score:+.1f}; {c.band})",
+                  f"norm {c.mean:g}{sd} {c.unit} ({spread}; {c.band})",
                   f"    source: {c.citation}"]
     if not compared:
         lines.append("  no norm covers these results")

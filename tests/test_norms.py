@@ -13,10 +13,16 @@ def test_every_norm_cites_its_source_and_is_well_formed():
     assert table["norms"]
     for norm in table["norms"]:
         source = table["sources"][norm["source"]]
-        assert source["citation"] and source["doi"] and source["population"]
+        assert source["citation"] and (source.get("doi") or source.get("url"))
+        assert source["population"] and source["test"]
         assert norm["protocol"] in PROTOCOLS
         assert norm["sex"] in ("male", "female")
-        assert norm["mean"] > 0 and norm["sd"] > 0 and norm["age_min"] < norm["age_max"]
+        assert norm["mean"] > 0 and norm["age_min"] < norm["age_max"]
+        assert norm["sd"] is None or norm["sd"] > 0
+        assert sum(k in norm for k in ("angle_deg", "speed_dps")) == 1
+        names = {s.name: s for s in PROTOCOLS[norm["protocol"]].PARAMETERS}
+        for name, value in norm.get("settings", {}).items():
+            assert names[name].parse(value) == value  # a setting the protocol takes
 
 
 def test_a_result_is_compared_with_the_norm_of_its_sex_joint_direction_and_angle():
@@ -33,3 +39,37 @@ def test_a_result_is_compared_with_the_norm_of_its_sex_joint_direction_and_angle
     (male,) = norms.compare_to_norms("isometric_strength", results, "male")
     assert male.percent_of_norm == pytest.approx(100 * 1.10 / 2.74)
     assert norms.compare_to_norms("range_of_motion", results, "female") == []
+
+
+def test_an_isokinetic_result_is_compared_at_its_speed_and_contraction_only():
+    """The knee's concentric peak torque per kg at 60°/s (Kang 1986, which gives no SD):
+    not at 90°/s, not for an eccentric test."""
+    results = {"peak_torque_per_kg_extension_60_knee": 1.254,  # half the men's 2.508
+               "peak_torque_per_kg_extension_90_knee": 1.0}
+    (male,) = norms.compare_to_norms("isokinetic_test", results, "male",
+                                     {"contraction": "concentric"})
+    assert male.name == "peak_torque_per_kg_extension_60_knee"
+    assert male.percent_of_norm == pytest.approx(50.0)
+    assert male.sd is None and male.z_score is None
+    assert "e-arm.org" in male.citation and male.band == "male, 21–28 years"
+    assert norms.compare_to_norms("isokinetic_test", results, "male",
+                                  {"contraction": "eccentric"}) == []
+
+
+def test_the_console_shows_a_stored_result_as_percent_of_its_norm(tmp_path):
+    from sessions import store
+    from twin.assessments_panel import results_markdown
+
+    conn = store.open_store(tmp_path / "clinic.sqlite")
+    store.add_patient(conn, "N-1", body_mass_kg=80.0, height_m=1.80, sex="male")
+    store.register_device(conn, "sim-knee", "knee_ankle", simulated=True)
+    session = store.start_session(conn, "N-1", "sim-knee", "isokinetic_test", seed=1,
+                                  control_rate_hz=1000.0, category="assessment",
+                                  parameters={"contraction": "concentric"})
+    store.record_metrics(conn, session.id, {
+        "peak_torque_per_kg_extension_60_knee": (1.875, "N.m/kg"),
+        "peak_torque_per_kg_extension_90_knee": (1.5, "N.m/kg")})
+    text = results_markdown(conn, store.end_session(conn, session.id), "male")
+    assert "| peak_torque_per_kg_extension_60_knee | 1.875 N.m/kg | 75 % (male, 21–28 years) |" \
+        in text
+    assert "| peak_torque_per_kg_extension_90_knee | 1.5 N.m/kg |  |" in text  # no norm

@@ -82,3 +82,33 @@ def test_report_refuses_bad_requests_in_one_line(clinic, tmp_path):
         assert len(result.stderr.strip().splitlines()) == 1
     assert out.read_text() == "the clinic's file"
     assert not (tmp_path / "x.pdf").exists() and not (tmp_path / "y.pdf").exists()
+
+
+def test_an_isokinetic_knee_test_s_report_shows_its_percent_of_norm(tmp_path):
+    """A stored concentric knee test at 60°/s: its peak torque per kg against the norm for
+    men at 60°/s, whose source gives no standard deviation (the report says so instead of
+    a z-score); the same result of an eccentric test is compared with no norm."""
+    from sessions.report import session_report_pdf
+
+    conn = store.open_store(tmp_path / "clinic.sqlite")
+    store.add_patient(conn, "REP-K", body_mass_kg=80.0, height_m=1.80, sex="male")
+    store.register_device(conn, "sim-knee", "knee_ankle", simulated=True)
+
+    def report(contraction: str) -> str:
+        session = store.start_session(
+            conn, "REP-K", "sim-knee", "isokinetic_test", seed=5, control_rate_hz=1000.0,
+            category="assessment", parameters={"contraction": contraction,
+                                               "speed_1_dps": (60.0, "deg/s")})
+        store.record_metrics(conn, session.id, {
+            "peak_torque_extension_60_knee": (150.0, "N.m"),
+            "peak_torque_per_kg_extension_60_knee": (1.875, "N.m/kg")})
+        store.end_session(conn, session.id, reason="all repetitions done")
+        out = tmp_path / f"{contraction}.pdf"
+        out.write_bytes(session_report_pdf(conn, session.id))
+        return text(out)
+
+    pdf = report("concentric")
+    assert ("peak_torque_per_kg_extension_60_knee: 1.875 N.m/kg is 75 % of the norm "
+            "2.508 N.m/kg (no SD published; male, 21–28 years)") in pdf
+    assert "Kang SY" in pdf and "e-arm.org" in pdf
+    assert "no norm covers these results" in report("eccentric")

@@ -42,8 +42,9 @@ def results_markdown(conn: Any, session: store.Session, sex: str) -> str:
     """The session's stored results as a table, with the % of norm where a norm covers
     one (sessions/assessments/norms.json)."""
     metrics = store.list_metrics(conn, session.id, whole_session_only=True)
+    settings = {p.name: p.value for p in store.get_protocol_parameters(conn, session.id).values()}
     compared = {c.name: c for c in compare_to_norms(
-        session.protocol, {m.name: m.value for m in metrics}, sex)}
+        session.protocol, {m.name: m.value for m in metrics}, sex, settings)}
     head = (f"**{PROTOCOLS[session.protocol].title}**, session {session.id}, "
             f"{session.started_at:%Y-%m-%d %H:%M}: {session.status}"
             + (f" ({session.outcome_reason})" if session.outcome_reason else ""))

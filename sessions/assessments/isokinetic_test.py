@@ -19,11 +19,11 @@ Results per speed and direction of the patient's torque (the muscles working: in
 eccentric test the flexors work in the extension strokes), from the record with the
 twin's estimate of the patient's torque (gravity-corrected), over the load range only
 (the samples within LOAD_RANGE of the set speed, in the stroke's direction: ramping up
-to speed, and an overshoot, are not isokinetic): peak torque (20 ms mean) and the angle
-of the peak (best repetition), the average torque, the work (∫τ dθ of the torque in the
-pushed direction) and the mean power (work per second in the load range), averaged over
-the repetitions, the coefficient of variation of their peaks, and per speed the
-agonist/antagonist ratio (flexion peak / extension peak).
+to speed, and an overshoot, are not isokinetic): peak torque (20 ms mean), per kg of
+body mass, and the angle of the peak (best repetition), the average torque, the work
+(∫τ dθ of the torque in the pushed direction) and the mean power (work per second in
+the load range), averaged over the repetitions, the coefficient of variation of their
+peaks, and per speed the agonist/antagonist ratio (flexion peak / extension peak).
 """
 
 from __future__ import annotations
@@ -153,13 +153,14 @@ class IsokineticTest(TestedSide, SingleJointExercise):
     def results(self, channels: Mapping[str, np.ndarray], events: Sequence[Any], dt: float,
                 model_parameters: Mapping[str, float], body_mass_kg: float) -> Results:
         return isokinetic_results(self.kind, self.joints, self.joint, self.flexion,
-                                  self.concentric, channels, events, dt, model_parameters)
+                                  self.concentric, channels, events, dt, model_parameters,
+                                  body_mass_kg)
 
 
 def isokinetic_results(kind: str, joints: Sequence[str], joint: str, flexion_sign: float,
                        concentric: bool, channels: Mapping[str, np.ndarray],
                        events: Sequence[Any], dt: float,
-                       model_parameters: Mapping[str, float]) -> Results:
+                       model_parameters: Mapping[str, float], body_mass_kg: float) -> Results:
     """The assessment's findings (see the module's docstring), per stroke phase
     'DIRECTION SPEED' of the record."""
     n = len(channels["t"])
@@ -193,6 +194,7 @@ def isokinetic_results(kind: str, joints: Sequence[str], joint: str, flexion_sig
         peaks = [p for p, *_ in done]
         best = int(np.argmax(peaks))
         out[f"peak_torque_{key}_{joint}"] = (peaks[best], "N.m")
+        out[f"peak_torque_per_kg_{key}_{joint}"] = (peaks[best] / body_mass_kg, "N.m/kg")
         out[f"angle_of_peak_{key}_{joint}"] = (math.degrees(done[best][1]), "deg")
         out[f"average_torque_{key}_{joint}"] = (float(np.mean([d[4] for d in done])), "N.m")
         out[f"work_{key}_{joint}"] = (float(np.mean([d[2] for d in done])), "J")
