@@ -70,9 +70,10 @@ class Served:
         self.db = serve.db
         self.frames: dict[int, list[bytes]] = {}  # id(page) → websocket frames received
 
-    def open_page(self, record_frames: bool = False) -> Any:
-        """A page in a new browser context, loaded up to its e-stop button."""
-        context = self.browser.new_context(viewport=VIEWPORT)
+    def open_page(self, record_frames: bool = False, timezone_id: str | None = None) -> Any:
+        """A page in a new browser context (in the time zone `timezone_id`, if given),
+        loaded up to its e-stop button."""
+        context = self.browser.new_context(viewport=VIEWPORT, timezone_id=timezone_id)
         context.set_default_timeout(PAGE_LOAD_MS)
         self.watch.watch_context(context)
         page = context.new_page()

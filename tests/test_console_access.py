@@ -301,14 +301,13 @@ def test_a_second_browser_never_receives_a_name(server):
                         "the names, once asked for")
 
         # The first browser creates a patient with a name it types: the name goes to
-        # the server only; every browser sees the new patient's code.
-        typed_name = a.receive_until(
-            lambda: a.element("GuiTextMessage", "Display name (optional)"), 10,
-            "the first browser's own name field")
-        code = a.receive_until(lambda: a.element("GuiTextMessage", "Code (pseudonym)"), 10,
-                               "the code field")
+        # the server only; every browser sees the new patient's code. (The New patient
+        # form's fields come after the selected patient's edit form's, alike labelled.)
         create = a.receive_until(lambda: a.element("GuiButtonMessage", "Create patient"), 10,
                                  "the create button")
+        typed_name = a.element("GuiTextMessage", "Display name (optional)", -1)
+        code = a.element("GuiTextMessage", "Code (pseudonym)", -1)
+        assert typed_name != a.element("GuiTextMessage", "Display name (optional)", 0)
         a.set_value(typed_name, "Typed Secret")
         a.set_value(code, "P-MARK")
         # one connection's messages are handled in order: the click comes after both

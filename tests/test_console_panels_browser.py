@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import os
 from collections.abc import Iterator
+from datetime import UTC, datetime
 
 import pytest
 
@@ -29,9 +30,17 @@ NAMED = "P-NAMED"
 NAME, NOTES = "Secret Person", "lives by the river"
 
 
+# a past session of the named patient, started at 18:30 UTC: 12:30 in Mexico City (UTC-6)
+PAST_SESSION_AT = datetime(2026, 1, 15, 18, 30, tzinfo=UTC)
+
+
 def _named_patient(conn: object) -> None:
-    store.add_patient(conn, NAMED, body_mass_kg=64.0, height_m=1.62,  # type: ignore[arg-type]
-                      sex="female", display_name=NAME, notes=NOTES)
+    patient = store.add_patient(conn, NAMED, body_mass_kg=64.0,  # type: ignore[arg-type]
+                                height_m=1.62, sex="female", display_name=NAME, notes=NOTES)
+    store.register_device(conn, "el-past", "elbow", simulated=True)  # type: ignore[arg-type]
+    past = store.start_session(conn, patient.id, "el-past", "elbow_assist",  # type: ignore
+                               seed=1, control_rate_hz=1000.0, started_at=PAST_SESSION_AT)
+    store.end_session(conn, past.id, "completed")  # type: ignore[arg-type]
 
 
 @pytest.fixture(scope="module")
@@ -158,7 +167,7 @@ def test_a_patient_is_edited_and_archived_audited_and_their_sessions_stay(served
     other.get_by_role("tab", name="Protocol").click()
     other.get_by_role("button", name="Start session").click()
     other.get_by_text(f"patient {NAMED} is archived").first.wait_for(timeout=30_000)
-    assert served.read(lambda c: store.list_sessions(c, patient=NAMED)) == []
+    assert len(served.read(lambda c: store.list_sessions(c, patient=NAMED))) == 1  # the past
     page.get_by_role("button", name="Restore patient").click()
     wait_until(lambda: not served.read(lambda c: store.get_patient(c, NAMED)).archived, 30,
                "the patient restored")
@@ -166,6 +175,20 @@ def test_a_patient_is_edited_and_archived_audited_and_their_sessions_stay(served
             ][-2:] == ["archived", "archived"]
     for p in (page, other):
         p.context.close()
+
+
+def test_times_are_shown_in_the_browsers_own_time_zone(served):
+    page = served.open_page(timezone_id="America/Mexico_City")
+    page.get_by_role("tab", name="Patient").click()
+    choose(page, "Patient", NAMED)
+    page.get_by_role("tab", name="History").click()
+    table = page.locator("table").filter(has_text="elbow assist")
+    # 18:30 UTC is 12:30 in Mexico City: the time as this browser's clock shows it
+    wait_until(lambda: table.count() == 1 and "2026-01-15 12:30" in table.inner_text(), 30,
+               "the session's start in the browser's local time")
+    text = table.inner_text()
+    assert "18:30" not in text and "UTC" not in text, text
+    page.context.close()
 
 
 def _buttons(page: object) -> list[tuple[str, float, float]]:

@@ -105,12 +105,15 @@ class WireClient:
                     found.append(content)
         return found
 
-    def element(self, type_name: str, label: str) -> str | None:
-        """The uuid of a received GUI element of this message type and label."""
-        for m in self.messages:
-            if m.get("type") == type_name and m.get("props", {}).get("label") == label:
-                return str(m["uuid"])
-        return None
+    def element(self, type_name: str, label: str, nth: int = 0) -> str | None:
+        """The uuid of a received GUI element of this message type and label (the `nth`
+        of them in the order they came, -1 the last: two forms may have alike labels)."""
+        found = [str(m["uuid"]) for m in self.messages
+                 if m.get("type") == type_name and m.get("props", {}).get("label") == label]
+        try:
+            return found[nth]
+        except IndexError:
+            return None
 
     def replay_done(self) -> bool:
         """viser's end-of-backlog marker: everything persistent has been sent."""

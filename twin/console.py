@@ -29,6 +29,7 @@ from server.console_gate import Routes
 from server.device_launch import DeviceLaunch
 from twin import patient_screen
 from twin.browser_console import BrowserConsole
+from twin.local_time import console_page
 from twin.notifications import Notifier
 from twin.page import Shared
 
@@ -63,6 +64,7 @@ class Console:
         self.patient_feed: patient_screen.PatientFeed | None = None
         if routes is not None:
             routes.pages[patient_screen.VIEW] = patient_screen.page_html()
+            routes.pages[""] = console_page()  # viser's page, with our script
             self.patient_feed = patient_screen.PatientFeed(manager, server.get_event_loop())
             routes.feeds[patient_screen.FEED_PATH] = self.patient_feed.serve
 

@@ -66,8 +66,9 @@ class HistoryPanel:
                 preferred = next((m for m in metrics if m.startswith("effort_share")),
                                  metrics[0])
                 self.metric_dropdown.value = keep if keep in metrics else preferred
-            sessions = {f"{s.session.id} · {s.session.started_at:%Y-%m-%d %H:%M} · "
-                        f"{s.session.protocol} · {s.session.status}": s.session.id
+            # no time in a choice's text: the browser's time zone is the table's
+            sessions = {f"{s.session.id} · {s.session.protocol.replace('_', ' ')} · "
+                        f"{s.session.status}": s.session.id
                         for s in reversed(history.sessions)}
             self._sessions = sessions
             options = tuple(sessions) or ("–",)

@@ -32,6 +32,7 @@ from sessions.review import (
     review_trend,
     session_settings,
 )
+from twin.local_time import local_time
 from twin.metric_names import MetricName, metric_label
 from twin.plots import empty_figure
 
@@ -45,6 +46,8 @@ PANEL_HEIGHT_PX = 900
 
 
 def local(moment: datetime) -> datetime:
+    """For the trend's date axis, which Plotly draws as given: the server's zone (the
+    tables' times are the browser's, twin/local_time.py)."""
     return moment.astimezone()
 
 
@@ -68,8 +71,7 @@ def sessions_table(rows: Sequence[SessionSummary], settings: dict[int, Settings]
     """The sessions, newest first (markdown)."""
     if not rows:
         return "_No session matches the filters._"
-    zone = local(rows[0].session.started_at).tzname() or "local"
-    lines = [f"| # | started ({zone}) | protocol | device | k_g | range | outcome | "
+    lines = ["| # | started | protocol | device | k_g | range | outcome | "
              "repetitions |", "|---|---|---|---|---|---|---|---|"]
     for summary in reversed(rows):
         s = summary.session
@@ -78,7 +80,7 @@ def sessions_table(rows: Sequence[SessionSummary], settings: dict[int, Settings]
         gains, rom = settings_text(settings[s.id])
         reps = summary.metrics.get("repetitions")
         outcome = f"**{s.status}**" + (f": {s.outcome_reason}" if s.outcome_reason else "")
-        lines.append(f"| {s.id} | {local(s.started_at):%Y-%m-%d %H:%M} | "
+        lines.append(f"| {s.id} | {local_time(s.started_at)} | "
                      f"{protocol_title(s.protocol)} | {label} ({s.device_id}) | {gains} | {rom} "
                      f"| {outcome} | {NONE if reps is None else f'{reps.value:.0f}'} |")
     return "\n".join(lines)
@@ -92,8 +94,9 @@ def trend_text(trend: ReviewTrend, name: MetricName, label: str) -> str:
     change = (trend.change or 0.0) * name.scale
     pct = "" if trend.change_pct is None else f" ({trend.change_pct:+.0f} %)"
     counted = sum(p.counted for p in trend.points)
+    day = local_time(trend.baseline.started_at, "date")
     return (f"**{label}**: baseline {trend.baseline.value * name.scale:.3g}{unit} (session "
-            f"{trend.baseline.session_id}, {local(trend.baseline.started_at):%Y-%m-%d}), latest "
+            f"{trend.baseline.session_id}, {day}), latest "
             f"{trend.latest.value * name.scale:.3g}{unit} — **{change:+.3g}{unit}{pct} since "
             f"baseline** over {counted} counted of {len(trend.points)} sessions. {BASELINE_RULE}")
 
@@ -260,7 +263,8 @@ class HistoryView:
             self.metric.options = options
             preferred = next((o for o in options if o.startswith("Patient's share")), options[0])
             self.metric.value = keep if keep in options else preferred
-        sessions = {f"{s.session.id} · {local(s.session.started_at):%Y-%m-%d %H:%M} · "
+        # no time in a choice's text: the browser's time zone is the table's (local_time)
+        sessions = {f"{s.session.id} · "
                     f"{protocol_title(s.session.protocol)} · {s.session.status}": s.session.id
                     for s in reversed(rows)}
         self._sessions = sessions

@@ -14,10 +14,12 @@ from __future__ import annotations
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
+from datetime import UTC, datetime
 
 import viser
 
 from server.backend import CONNECTION_EVENTS, ConsoleBackend, Notice
+from twin.local_time import local_time
 from twin.page import Page
 
 EVENTS_SHOWN = 40
@@ -127,10 +129,10 @@ class Notifier:
             area.expire(now)
 
     def show_notice(self, notice: Notice) -> None:
-        stamp = time.strftime("%H:%M:%S")
+        stamp = local_time(datetime.now(UTC), "time")
         where = notice.device_id or ""
         at = "" if notice.time_s is None else f" (t = {notice.time_s:.2f} s)"
-        line = f"`{stamp}` {where}: {notice.message}{at}"
+        line = f"{stamp} {where}: {notice.message}{at}"
         self._events = ([line] + self._events)[:EVENTS_SHOWN]
         for page, events_md in list(self._tabs.values()):
             page.set_text(events_md, self.events_text(page))

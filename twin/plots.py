@@ -20,6 +20,7 @@ import viser
 import viser.uplot as uplot
 
 from sessions.history import MetricTrend, PatientHistory
+from twin.local_time import local_time
 
 JOINT_COLOURS = ("#1f77b4", "#d62728", "#2ca02c")
 HUMAN_COLOUR, DEVICE_COLOUR = "#eb781e", "#286edc"
@@ -114,12 +115,12 @@ def sessions_table(history: PatientHistory) -> str:
     """Every session of the patient, one row each (markdown)."""
     if not history.sessions:
         return "_No sessions yet._"
-    header = ["#", "UTC", "protocol", "status"]
+    header = ["#", "started", "protocol", "status"]
     units: dict[str, str] = {}
     rows = []
     for summary in history.sessions:
         s = summary.session
-        cells = [str(s.id), s.started_at.strftime("%m-%d %H:%M"), s.protocol.replace("_", " "),
+        cells = [str(s.id), local_time(s.started_at), s.protocol.replace("_", " "),
                  s.status]
         for name in TABLE_METRICS:
             value, unit = _metric_value(summary.metrics, name)
