@@ -136,6 +136,14 @@ class SessionRunner:
                                                       [_plain(a) for a in args]))
         else:
             self._record_event("refused", ack.message, {"command": command})
+            if command == "set_patient_cue" and self.protocol.category == "assessment":
+                # the test's effort never reached its simulated patient: a result would
+                # be of something else (over the wire a push beyond the actuator's
+                # capacity is refused, §5.1), so the assessment ends here, saying why
+                self.protocol.give_up(f"the device refused the patient's cue "
+                                      f"({ack.message}), so the test's effort never "
+                                      "reached the patient")
+                self._record_protocol_events()
 
     def _record_event(self, kind: str, message: str, details: dict[str, Any] | None = None,
                       notify: bool = True) -> None:

@@ -311,3 +311,33 @@ def test_an_eccentric_isokinetic_test_recovers_the_lengthening_torque(conn):
             assert r[f"work_{key}"] > 0, key
             assert r[f"mean_power_{key}"] == pytest.approx(r[f"average_torque_{key}"] * v,
                                                            rel=0.05), key
+
+
+def test_a_strength_test_whose_cue_the_device_refuses_claims_no_result(tmp_path, built_fmus,
+                                                                      spawn):
+    """Over Zenoh a device refuses a patient cue whose push is beyond its actuator's
+    capacity (docs/device-protocol.md §5.1), and the strength tests ask for a healthy
+    adult's maximum and more: the elbow's patient then never pushes. The assessment ends
+    incomplete at the first refusal, saying why, with no peak torque stored (it had
+    completed with a negative 'peak' of the patient's idle torque)."""
+    from server.transport import free_tcp_port, tcp_endpoint
+
+    db = tmp_path / "clinic.sqlite"
+    out = exotwin("patients", "add", "ZEN-2", "--mass", "70", "--height", "1.75", "--sex",
+                  "male", db=db)
+    assert out.returncode == 0, out.stderr
+    endpoint = tcp_endpoint(free_tcp_port())
+    device = spawn("-m", "server.cli", "device", "--sim", "elbow", "--id", "el-strength",
+                   "--zenoh-listen", endpoint, "--duration", "300", "--stop-on-stdin-eof",
+                   *(f"--wearer={k}={v}" for k, v in WEAK.items()))
+    device.expect_event("ready", 60)
+    out = exotwin("run", "isometric_strength", "--device-id", "el-strength", "--zenoh-connect",
+                  endpoint, "--patient", "ZEN-2", "--set", "trials=1", "--set",
+                  "contraction_s=2", "--set", "rest_s=0.5", "--json", db=db)
+    doc = json.loads(out.stdout)
+    assert doc["status"] == "incomplete", doc["status"]
+    conn = store.open_for_reading(db)
+    reason = store.get_session(conn, doc["session"]).outcome_reason
+    conn.close()
+    assert "refused the patient's cue" in reason and "beyond its actuator capacity" in reason
+    assert not [name for name in doc["metrics"] if name.startswith("peak_torque")]
