@@ -16,7 +16,7 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 
 from fmus.devices import KINDS
-from server.cli_identify import add_identify_parser
+from server.cli_identify import add_identify_parser, add_preview_parser
 from server.cli_sessions import add_parsers
 from server.config import add_db_argument, add_zenoh_arguments
 from server.errors import UsageError, user_input
@@ -269,6 +269,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     add_parsers(sub)
     add_identify_parser(sub)
+    add_preview_parser(sub)
     return parser
 
 

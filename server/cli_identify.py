@@ -1,5 +1,6 @@
 """`exotwin identify`: fit a patient's model on a kind of device from their stored sessions
-(sessions/identification/) and store it as the next version."""
+(sessions/identification/) and store it as the next version; `exotwin preview`: what a
+change of settings would do, predicted with that model (sessions/preview.py)."""
 
 from __future__ import annotations
 
@@ -56,3 +57,65 @@ def _with_default_kind(args: argparse.Namespace) -> int:
         args.device = store.get_device(conn, sessions[-1].device_id).kind
         conn.close()
     return identify_command(args)
+
+
+def preview_command(args: argparse.Namespace) -> int:
+    from server.cli_sessions import parse_settings
+    from sessions.preview import metric_names, plan_source, preview, session_source
+
+    conn = store.open_for_reading(db_path(args.db))
+    with user_input():
+        what = args.source
+        if what.isdigit():
+            source = session_source(conn, int(what))
+        else:
+            patient, sep, protocol = what.partition("/")
+            if not sep:
+                raise UsageError(f"preview a session id or PATIENT/PROTOCOL (a plan), not "
+                                 f"{ascii(what)}")
+            source = plan_source(conn, patient, protocol)
+        result = preview(conn, source, _numbers(parse_settings(args.set or [])), args.reps)
+    if args.json:
+        print(json.dumps(result.as_dict(), indent=2))
+        return 0
+    changes = ", ".join(f"{k}={v}" for k, v in result.changed.items()) or "its settings"
+    print(f"preview of {what} with {changes} (model version {result.model_version})")
+    current = result.current
+    print(f"  {'':44s} {'current':>10s} {'predicted':>10s}")
+    for name in metric_names(source.kind):
+        was = current.repetition_means.get(name) if current else None
+        now = result.predicted.repetition_means.get(name)
+        print(f"  {name + ' (mean repetition)':44s} {_shown(was):>10s} {_shown(now):>10s}")
+    events = result.predicted.safety_events
+    print(f"  safety events predicted: {'; '.join(events) if events else 'none'}")
+    if result.assumed:
+        print(f"  not from the fit (the simulated patient's defaults): "
+              f"{', '.join(result.assumed)}")
+    return 0
+
+
+def _shown(value: float | None) -> str:
+    return "—" if value is None else f"{value:.3g}"
+
+
+def _numbers(settings: dict[str, str]) -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for name, text in settings.items():
+        try:
+            out[name] = float(text)
+        except ValueError:
+            raise UsageError(f"--set {name}: {ascii(text)} is not a number") from None
+    return out
+
+
+def add_preview_parser(sub: Any) -> None:
+    prev = sub.add_parser("preview", help="predict a change's effect with the patient's fitted "
+                          "model before applying it")
+    prev.add_argument("source", help="a session id, or PATIENT/PROTOCOL for a saved plan")
+    prev.add_argument("--set", action="append", metavar="NAME=VALUE",
+                      help="a setting to change (repeat); k_g sets every assist gain")
+    prev.add_argument("--reps", type=int, help="repetitions to simulate (default: the "
+                      "source's)")
+    add_db_argument(prev)
+    prev.add_argument("--json", action="store_true")
+    prev.set_defaults(handler=preview_command)

@@ -220,6 +220,8 @@ def run_bench(quick: bool = False) -> list[Row]:
             rows.append(factor_row(f"{kind}: replay of that session", simulated,
                                    *clock.spent(),
                                    "identical" if report.identical else "DIFFERS"))
+            if kind in PREVIEWED:
+                rows.append(preview_row(conn, kind, session_id))
             conn.close()
     return rows
 
@@ -255,6 +257,27 @@ def elbow_reference_loops(quick: bool) -> list[Row]:
 # device kind → rows of general-purpose simulators running its plant and controller
 REFERENCE_LOOPS: dict[str, Callable[[bool], list[Row]]] = {
     elbow_model.KIND: elbow_reference_loops}
+
+
+PREVIEWED = {elbow_model.KIND}  # kinds whose bench session is previewed (issue 16)
+
+
+def preview_row(conn: object, kind: str, session_id: int) -> Row:
+    """The what-if preview of the bench session with another k_g, on the patient's model
+    identified from that session (identification untimed): target ≤ 1 s for 60 s."""
+    from sessions.identification.identify import identify
+    from sessions.preview import preview, session_source
+
+    source = session_source(conn, session_id)
+    identify(conn, source.patient_id, kind)
+    gain = float(source.settings.get("assist_gain", 0.5))
+    clock = Clock()
+    result = preview(conn, source, {"k_g": 0.8 if gain < 0.8 else 0.5})
+    wall, cpu = clock.spent()
+    duration = result.predicted.metrics.get("duration", math.nan)
+    return factor_row(f"{kind}: preview of that session's protocol with another k_g",
+                      duration, wall, cpu, f"{cpu:.2f} s CPU, {wall:.2f} s wall for "
+                      f"{duration:.0f} s; target ≤ 1 s for a 60 s protocol")
 
 
 def format_rows(rows: list[Row]) -> str:

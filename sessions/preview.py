@@ -1,0 +1,245 @@
+"""What-if preview: the next repetitions of a session or plan with changed settings,
+simulated with the patient's latest fitted model (sessions/identification/) on their
+device's virtual-device FMU, before the therapist applies the change.
+
+The run is a headless session like any other, but on a scratch store of its own: a
+prediction is not a session and never enters the patient's file. Its wearer is the fitted
+one where the fit determined a parameter (strength per direction, passive stiffness and
+damping, reflex, delay, fatigue, the motor noise as the fit's residual); where it did not,
+the simulated patient's default stands, and the preview lists those as assumed.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import sqlite3
+import tempfile
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from fmus.devices import device as device_spec
+from sessions import store
+from sessions.headless import run_headless
+from sessions.identification.models import FittedModel, latest_model
+from sessions.identification.wearer_fit import stretch_signs
+from sessions.protocols import protocol_class
+
+GAIN_ALIAS = "k_g"  # sets every assist_gain… setting of the protocol at once
+SAFETY_EVENTS = ("safe_stop", "estop", "watchdog", "refused", "implausible")
+# per-joint fitted estimates → the virtual device's wearer parameters
+_FMU_NAMES = {"max_torque_positive": "wearer_capacity_positive",
+              "max_torque_negative": "wearer_capacity_negative",
+              "passive_stiffness": "wearer_passive_stiffness",
+              "passive_damping": "wearer_passive_damping",
+              "reflex_threshold": "wearer_reflex_threshold_velocity",
+              "reflex_gain": "wearer_reflex_gain"}
+_FAR = 10.0  # rad, the fit's reflex catch angle: the whole range
+
+
+@dataclass(frozen=True)
+class Source:
+    """What is previewed: the settings of a stored session or of a patient's plan."""
+
+    patient_id: int
+    kind: str
+    protocol: str
+    settings: dict[str, Any]
+    session_id: int | None = None
+
+
+@dataclass
+class Prediction:
+    settings: dict[str, Any]
+    # whole-session metrics by name (sessions/metrics.py), and each metric's mean over the
+    # repetitions ("range reached" is the mean repetition's range, not the session's
+    # widest swing, which one lucky repetition sets)
+    metrics: dict[str, float]
+    repetition_means: dict[str, float]
+    safety_events: list[str]  # their messages
+    outcome: str
+
+
+def recorded_metrics(conn: sqlite3.Connection, session_id: int
+                     ) -> tuple[dict[str, float], dict[str, float]]:
+    """A session's whole-session metrics and their means over its repetitions."""
+    whole: dict[str, float] = {}
+    per: dict[str, list[float]] = {}
+    for m in store.list_metrics(conn, session_id):
+        if m.repetition is None:
+            whole[m.name] = m.value
+        else:
+            per.setdefault(m.name, []).append(m.value)
+    return whole, {name: float(sum(v) / len(v)) for name, v in per.items()}
+
+
+@dataclass
+class Preview:
+    source: Source
+    model_version: int
+    changed: dict[str, Any]
+    predicted: Prediction
+    current: Prediction | None  # the source session as recorded, or the plan predicted
+    assumed: list[str] = field(default_factory=list)
+
+    def as_dict(self) -> dict[str, Any]:
+        return {"patient_id": self.source.patient_id, "kind": self.source.kind,
+                "protocol": self.source.protocol, "session": self.source.session_id,
+                "model_version": self.model_version, "changed": self.changed,
+                "settings": self.predicted.settings, "predicted": self.predicted.metrics,
+                "predicted_repetition_means": self.predicted.repetition_means,
+                "predicted_outcome": self.predicted.outcome,
+                "safety_events": self.predicted.safety_events,
+                "current": None if self.current is None else {
+                    "settings": self.current.settings, "metrics": self.current.metrics,
+                    "repetition_means": self.current.repetition_means,
+                    "outcome": self.current.outcome},
+                "assumed": self.assumed}
+
+
+def session_source(conn: sqlite3.Connection, session_id: int) -> Source:
+    session = store.get_session(conn, session_id)
+    settings = {name: p.value for name, p in
+                store.get_protocol_parameters(conn, session_id).items()}
+    return Source(session.patient_id, session.model["kind"], session.protocol, settings,
+                  session_id)
+
+
+def plan_source(conn: sqlite3.Connection, patient: int | str, protocol: str) -> Source:
+    plans = [p for p in store.list_plans(conn, patient) if p.protocol == protocol]
+    if not plans:
+        raise ValueError(f"patient {patient} has no plan for {protocol}")
+    plan = plans[0]
+    return Source(store.get_patient(conn, patient).id, plan.kind, plan.protocol,
+                  dict(plan.settings))
+
+
+def changed_settings(source: Source, changes: Mapping[str, Any]) -> dict[str, Any]:
+    """The source's settings with `changes` (k_g for every assist gain); a one-line
+    ValueError for a setting the protocol does not have."""
+    known = {s.name for s in protocol_class(source.protocol).PARAMETERS}
+    out = dict(source.settings)
+    for name, value in changes.items():
+        targets = sorted(k for k in known if k.startswith("assist_gain")) \
+            if name == GAIN_ALIAS else [name]
+        for target in targets:
+            if target not in known:
+                raise ValueError(f"{source.protocol} has no setting {name!r}; it has "
+                                 f"{', '.join(sorted(known))}")
+            out[target] = value
+        if not targets:
+            raise ValueError(f"{source.protocol} has no assist gain to set")
+    return out
+
+
+def fitted_wearer(fitted: FittedModel, joints: tuple[str, ...], kind: str
+                  ) -> tuple[dict[str, Any], dict[str, Any], list[str]]:
+    """(profile fields, virtual-device options, what stayed assumed) of a fitted model."""
+    estimates = fitted.model["wearer"]
+    profile: dict[str, Any] = {}
+    options: dict[str, Any] = {}
+    assumed = []
+    by_name: dict[str, dict[str, float]] = {}
+    for e in estimates:
+        if not e["identifiable"]:
+            assumed.append(e["name"] + (f" ({e['joint']})" if e["joint"] else ""))
+            continue
+        if e["joint"] is None:
+            profile[e["name"]] = e["value"]
+        else:
+            by_name.setdefault(e["name"], {})[e["joint"]] = e["value"]
+    for name, values in by_name.items():
+        if len(values) == len(joints):  # a per-joint option is set whole or not at all
+            options[_FMU_NAMES[name]] = [values[j] for j in joints]
+        else:
+            assumed.extend(f"{name} ({j})" for j in joints if j not in values)
+    if "wearer_reflex_gain" in options:
+        sign = stretch_signs(kind, len(joints), "extension")
+        options["wearer_stretch_sign"] = sign.tolist()
+        options["wearer_reflex_catch_angle"] = (-sign * _FAR).tolist()
+    profile["noise_torque"] = min(fitted.model["residual_std_nm"], 50.0)
+    friction = {e["joint"]: e["value"] for e in fitted.model.get("device", ())
+                if e["name"] == "friction" and e["identifiable"]}
+    if len(friction) == len(joints):
+        options |= friction_options(kind, friction)
+    else:
+        assumed.append("the device's friction")
+    return profile, options, assumed
+
+
+def friction_options(kind: str, friction: Mapping[str, float]) -> dict[str, float]:
+    """The virtual device's option that gives its joints the fitted viscous friction
+    (N·m·s/rad per joint, one shared parameter: their mean): the parameter the kind's
+    viscous term depends on, found by perturbing each, so no kind is named here."""
+    spec = device_spec(kind)
+    base = spec.default_parameters()
+    ones = np.ones(len(spec.joints))
+
+    def joint_friction(p: Any) -> float:
+        return float(np.mean(np.asarray(spec.viscous_torque(p, ones), float)))
+
+    for f in dataclasses.fields(base):
+        value = getattr(base, f.name)
+        if not isinstance(value, float):
+            continue
+        unit = joint_friction(dataclasses.replace(base, **{f.name: value + 1.0})) \
+            - joint_friction(base)
+        if unit > 0:
+            wanted = float(np.mean(list(friction.values())))
+            return {f.name: max(0.0, value + (wanted - joint_friction(base)) / unit)}
+    return {}
+
+
+def _predict(conn: sqlite3.Connection, source: Source, settings: dict[str, Any],
+             profile: dict[str, Any], options: dict[str, Any]) -> Prediction:
+    record = store.get_patient(conn, source.patient_id)
+    with tempfile.TemporaryDirectory(prefix="exotwin-preview-") as scratch:
+        sandbox = store.open_store(Path(scratch) / "preview.db")
+        try:
+            store.add_patient(sandbox, "PREVIEW", body_mass_kg=record.body_mass_kg,
+                              height_m=record.height_m, sex=record.sex,
+                              affected_side=record.affected_side)
+            runner = run_headless(sandbox, source.kind, source.protocol, "PREVIEW", settings,
+                                  seed=0, wearer=profile, device_options=options)
+            sid = runner.session_id
+            metrics, means = recorded_metrics(sandbox, sid)
+            events = store.list_events(sandbox, sid)
+            # the device's watchdog holding once the protocol is over is its rest
+            end = next((e.tick for e in events if e.kind == "finished"), None)
+            safety = [e.message for e in events if e.kind in SAFETY_EVENTS
+                      and not (e.kind == "watchdog" and end is not None and e.tick >= end)]
+            outcome = store.get_session(sandbox, sid).status
+        finally:
+            sandbox.close()
+    return Prediction(settings, metrics, means, safety, outcome)
+
+
+def preview(conn: sqlite3.Connection, source: Source, changes: Mapping[str, Any],
+            repetitions: int | None = None) -> Preview:
+    """Predict the next `repetitions` (default: the source's) with `changes`; a one-line
+    ValueError when the patient has no fitted model on the device."""
+    fitted = latest_model(conn, source.patient_id, source.kind)
+    if fitted is None:
+        raise ValueError(f"no fitted model of this patient on {source.kind}: run "
+                         "`exotwin identify` first")
+    with_reps = dict(changes) | ({"reps": repetitions} if repetitions else {})
+    settings = changed_settings(source, with_reps)
+    joints = device_spec(source.kind).joints
+    profile, options, assumed = fitted_wearer(fitted, joints, source.kind)
+    predicted = _predict(conn, source, settings, profile, options)
+    if source.session_id is not None:
+        whole, means = recorded_metrics(conn, source.session_id)
+        current = Prediction(changed_settings(source, {}), whole, means, [],
+                             store.get_session(conn, source.session_id).status)
+    else:
+        current = _predict(conn, source, changed_settings(source, {}), profile, options)
+    return Preview(source, fitted.version, dict(changes), predicted, current, assumed)
+
+
+def metric_names(kind: str) -> list[str]:
+    """The predicted values a preview shows first, per joint of `kind`."""
+    return [f"{m}_{j}" for j in device_spec(kind).joints
+            for m in ("effort_share", "rom", "peak_human_torque", "peak_device_torque")]
