@@ -73,8 +73,10 @@ TABLE_VI2_FINAL = np.array([seg[1] for seg in TABLE_VI2_STAND_UP_DEG[-1][2]])  #
 Controller = Literal["gpi", "pid", "pd"]
 Inertia = Literal["diagonal", "matrix"]
 
+
 def parameters(limits: tuple[float, float, float], dt: float) -> SitToStandParameters:
-    """Seed defaults with these per-actuator limits; the FMU's RK4 step no longer than dt."""
+    """Seed defaults with these per-actuator limits; the plant's integration segments no
+    longer than dt."""
     p = seed_parameters()
     return replace(p, ankle_torque_limit=limits[0], knee_torque_limit=limits[1],
                    hip_torque_limit=limits[2], internal_step=min(p.internal_step, dt))
