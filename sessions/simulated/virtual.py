@@ -210,8 +210,10 @@ class VirtualDevice:
         vrs = (fmi3ValueReference * len(names))(*[self._variables[n].valueReference
                                                   for n in names])
         arr = (fmi3Float64 * flat.size)(*flat.tolist())
+        # the FMU's own message names the variable it refused
+        what = names[0] if len(names) == 1 else f"{len(names)} variables"
         self._check(self._set_fn(self._instance, vrs, len(names), arr, flat.size),
-                    f"setting {', '.join(names)}")
+                    f"setting {what}")
 
     def get(self, *names: str) -> list[float]:
         vrs, buffer, total, _ = self._reader(*names)
