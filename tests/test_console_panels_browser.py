@@ -5,6 +5,7 @@ page is a browser context of its own, as another computer would be."""
 from __future__ import annotations
 
 import os
+import re
 from collections.abc import Iterator
 from datetime import UTC, datetime
 
@@ -22,6 +23,7 @@ from tests.browser_support import (
     status_text,
     wait_until,
 )
+from twin import i18n
 
 pytestmark = pytest.mark.skipif(not os.path.exists(CHROMIUM), reason="needs Debian chromium")
 pytest.importorskip("playwright.sync_api")
@@ -191,6 +193,64 @@ def test_times_are_shown_in_the_browsers_own_time_zone(served):
     page.context.close()
 
 
+# Words a Spanish page may show that the English catalogue also uses: proper names and
+# units, and the language chooser's own label (it says both, so either reader finds it).
+ALLOWED_WORDS = {"k_g", "sea", "fps", "language", "english", "idioma", "csv"}
+
+
+def english_words() -> set[str]:
+    """The words of the console's English messages that none of its Spanish ones has."""
+    def words(message: str) -> set[str]:
+        return set(re.findall(r"[a-záéíóúñü_]{3,}", re.sub(r"\{[^}]*\}", " ", message.lower())))
+
+    english = set().union(*(words(m["en"]) for m in i18n.CATALOGUE.values()))
+    spanish = set().union(*(words(m["es"]) for m in i18n.CATALOGUE.values()))
+    return english - spanish - ALLOWED_WORDS
+
+
+def test_a_browser_that_chooses_spanish_gets_the_console_in_spanish_with_no_english_word(
+        served):
+    """The tabs a therapist works in before a session: Patient, Assist & range and
+    History, with what is beside them (the status line, the twin's legend, the camera and
+    run controls, the live plots). Not walked yet: Protocol (its parameters' labels are
+    the protocols' English descriptions), Device (its connection column is the server's
+    English words), Assessments and Events (the server's messages are in English)."""
+    page, english = served.open_page(), served.open_page()
+    choose(page, "Language / Idioma", "Español")
+    page.get_by_role("button", name="PARO DE EMERGENCIA").wait_for(timeout=60_000)
+    wait_until(lambda: page.locator("text=/vista \\d+ fps/").count() >= 1, 60,
+               "the Spanish status line")
+    for tab in ("Paciente", "Dispositivo", "Protocolo", "Asistencia y rango", "Eventos",
+                "Historial", "Gráficas en vivo"):
+        assert page.get_by_role("tab", name=tab).count() == 1, tab
+    assert page.get_by_role("button", name="Iniciar sesión").is_visible()
+    assert folder(page, "Nuevo paciente").get_by_text("Estatura (m)").count() == 1
+    assert page.get_by_role("button", name="EMERGENCY STOP", exact=True).count() == 0
+    # the choice is that browser's: the other stays in English
+    assert english.get_by_role("button", name="EMERGENCY STOP", exact=True).count() == 1
+    assert english.get_by_role("tab", name="Patient").count() == 1
+    assert english.get_by_role("tab", name="Paciente").count() == 0
+    english.context.close()
+    english = english_words()
+    found: dict[str, set[str]] = {}
+    for tab in ("Paciente", "Asistencia y rango", "Historial"):
+        page.get_by_role("tab", name=tab, exact=True).click()
+        if tab == "Historial":
+            page.get_by_text("Sesiones de").first.wait_for(timeout=30_000)
+        visible = page.locator("body").inner_text()
+        # viser's own notices (it warns of this machine's software WebGL) are not the
+        # console's: the console's messages are in its own area, not viser's notifications
+        for notice in page.locator(".mantine-Notification-root").all_inner_texts():
+            visible = visible.replace(notice, "")
+        visible = visible.lower()
+        words = set(re.findall(r"[a-záéíóúñü_]{3,}", visible))
+        found[tab] = words & english
+    assert not any(found.values()), found
+    assert "en espera" in page.locator("body").inner_text()  # the device's state, translated
+    assert "vista" in page.locator("body").inner_text()
+    page.context.close()
+
+
 def _buttons(page: object) -> list[tuple[str, float, float]]:
     """(name, width, height) of every visible button on the page."""
     return page.evaluate("""() => [...document.querySelectorAll('button')]
@@ -257,22 +317,3 @@ def test_the_estop_is_the_largest_control_and_one_banner_holds_until_cleared(ser
         wait_until(lambda d=device_id: d not in banner_text(page), 30, f"{device_id} released")
     wait_until(lambda: page.get_by_text("Devices held").count() == 0, 30, "the banner to go")
     page.context.close()
-
-
-def test_a_browser_that_chooses_spanish_gets_the_console_in_spanish(served):
-    spanish, english = served.open_page(), served.open_page()
-    choose(spanish, "Language / Idioma", "Español")
-    spanish.get_by_role("button", name="PARO DE EMERGENCIA").wait_for(timeout=60_000)
-    for tab in ("Paciente", "Dispositivo", "Protocolo", "Asistencia y rango", "Eventos",
-                "Historial", "Gráficas en vivo"):
-        assert spanish.get_by_role("tab", name=tab).count() == 1, tab
-    assert spanish.get_by_role("button", name="Iniciar sesión").is_visible()
-    spanish.get_by_role("tab", name="Paciente").click()
-    assert folder(spanish, "Nuevo paciente").get_by_text("Estatura (m)").count() == 1
-    assert spanish.get_by_role("button", name="EMERGENCY STOP", exact=True).count() == 0
-    # the choice is that browser's: the other stays in English
-    assert english.get_by_role("button", name="EMERGENCY STOP", exact=True).count() == 1
-    assert english.get_by_role("tab", name="Patient").count() == 1
-    assert english.get_by_role("tab", name="Paciente").count() == 0
-    for page in (spanish, english):
-        page.context.close()

@@ -32,7 +32,7 @@ from twin.pose_stream import Shown
 from twin.protocol_form import ProtocolForm
 from twin.run_controls import RunControls
 from twin.safety_panel import SafetyPanel
-from twin.scene import LEGEND, camera_presets, camera_view
+from twin.scene import camera_presets, camera_view
 from twin.status_line import status_text
 
 PLOT_EVERY = 3  # frames per live-plot update (10 Hz at 30 frames/s)
@@ -67,10 +67,11 @@ class BrowserConsole:
         self.language.on_update(self._on_language)
         self.status = gui.add_markdown(page.t("starting"), order=1)
         self.messages = MessageArea(page, order=1.3)
-        gui.add_markdown(LEGEND, order=1.4)
-        self.camera_buttons = gui.add_button_group(
-            "Camera", tuple(camera_presets(DEFAULT_VIEW_KIND)), order=1.5)
-        self.camera_buttons.on_click(lambda _e: self._point_camera(self.camera_buttons.value))
+        gui.add_markdown(page.t("twin.legend"), order=1.4)  # what the twin's colours are
+        presets = {page.t(f"camera.{p}"): p for p in camera_presets(DEFAULT_VIEW_KIND)}
+        self.camera_buttons = gui.add_button_group(page.t("camera"), tuple(presets), order=1.5)
+        self.camera_buttons.on_click(
+            lambda _e: self._point_camera(presets[self.camera_buttons.value]))
         self.run = RunControls(page, lambda: self.protocol.settings())
         tabs = gui.add_tab_group(order=3)
         self.patients = PatientsPanel(page, tabs, self.refresh_history,
@@ -186,7 +187,8 @@ class BrowserConsole:
             device.device_id, device.kind, device.joints, patient, self.page.sel.scene_key or ()))
         if device.device_id not in self._plots:
             with self.plots_tab:
-                self._plots[device.device_id] = LivePlots(self.page.gui, device.joints)
+                self._plots[device.device_id] = LivePlots(self.page.gui, device.joints,
+                                                          self.page.t)
         for device_id, plots in self._plots.items():
             plots.show(device_id == device.device_id)
         self.plots = self._plots[device.device_id]

@@ -8,15 +8,15 @@ from collections.abc import Callable
 import viser
 
 from server.device_launch import DeviceLaunch, LaunchState
-from twin.labels import kind_label
+from twin.labels import kind_label, state_label
 from twin.page import Page
 
 
-def failure_text(launch: DeviceLaunch) -> str:
+def failure_text(page: Page, launch: DeviceLaunch) -> str:
     """A failed demo device on the page: why, and the end of what it wrote to stderr."""
     stderr = launch.stderr or "(nothing on stderr)"
-    return (f"**{launch.device_id} failed**: {launch.reason}.\n\n"
-            f"```\n{stderr}\n```")
+    return (page.t("devices.failed", id=launch.device_id, reason=launch.reason)
+            + f"\n\n```\n{stderr}\n```")
 
 
 class DevicesPanel:
@@ -37,7 +37,8 @@ class DevicesPanel:
         page = self.page
         devices = sorted(page.manager.devices(), key=lambda d: (d.kind, d.device_id))
         with page.lock:
-            options = tuple(f"{d.device_id} ({kind_label(d.kind)})"
+            lang = page.sel.language
+            options = tuple(f"{d.device_id} ({kind_label(d.kind, lang)})"
                             for d in devices) or ("–",)
             if page.sel.device_id is None and devices:
                 page.sel.device_id = devices[0].device_id
@@ -47,21 +48,22 @@ class DevicesPanel:
                 self.dropdown.options = options
             if self.dropdown.value != current:
                 self.dropdown.value = current
-        rows = ["| device | kind | state | connection | session |", "|---|---|---|---|---|"]
+        rows = [page.t("devices.header"), "|---|---|---|---|---|"]
         for d in devices:
             session = "–" if d.session_id is None else str(d.session_id)
-            rows.append(f"| {d.device_id} | {kind_label(d.kind)} | {d.state.label} | "
+            rows.append(f"| {d.device_id} | {kind_label(d.kind, lang)} | "
+                        f"{state_label(page, d.state.label)} | "
                         f"{d.connection} | {session} |")
         known = {d.device_id for d in devices}
         pending = [launch for launch in page.launches() if launch.device_id not in known
                    or launch.state is LaunchState.FAILED]
         for launch in pending:
             if launch.device_id not in known:
-                rows.append(f"| {launch.device_id} | {kind_label(launch.kind)} | "
+                rows.append(f"| {launch.device_id} | {kind_label(launch.kind, lang)} | "
                             f"{launch.state.value} | – | – |")
-        failures = [failure_text(launch) for launch in pending
+        failures = [failure_text(page, launch) for launch in pending
                     if launch.state is LaunchState.FAILED]
-        table = "\n".join(rows) if devices or pending else "_No device found yet._"
+        table = "\n".join(rows) if devices or pending else page.t("devices.none")
         page.set_text(self.table, "\n\n".join([table, *failures]))
 
     def _on_device(self, event: viser.GuiEvent) -> None:

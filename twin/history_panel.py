@@ -21,13 +21,13 @@ class HistoryPanel:
         self._trends: dict[str, Any] = {}
         self.full = HistoryView(page.client, page.manager)
         with tabs.add_tab(page.t("tab.history"), viser.Icon.HISTORY):
-            self.open_full = gui.add_button(
-                "Open the full history", icon=viser.Icon.HISTORY,
-                hint="Sessions, trends and two sessions compared, full width (this browser)")
+            self.open_full = gui.add_button(page.t("history.open"), icon=viser.Icon.HISTORY,
+                                            hint=page.t("history.open.hint"))
             self.table_md = gui.add_markdown(page.t("history.pick"))
             self.metric_dropdown = gui.add_dropdown(page.t("history.metric"), ("–",))
             self.trend_md = gui.add_markdown("")
-            self.trend_plot = gui.add_plotly(empty_figure("No sessions yet"), aspect=1.6)
+            self.trend_plot = gui.add_plotly(empty_figure(page.t("history.no_sessions")),
+                                            aspect=1.6)
             self.export_session = gui.add_dropdown(page.t("history.export_session"), ("–",))
             self.export_telemetry = gui.add_button(page.t("history.telemetry_csv"),
                                                    icon=viser.Icon.DOWNLOAD)
@@ -56,8 +56,8 @@ class HistoryPanel:
         with page.manager.reading() as conn:
             history = patient_history(conn, patient_id)
         with page.lock:
-            page.set_text(self.table_md, f"**Sessions of {history.patient.code}**\n\n"
-                                         + sessions_table(history))
+            title = page.t("history.sessions_of", code=history.patient.code)
+            page.set_text(self.table_md, f"**{title}**\n\n" + sessions_table(history, page.t))
             self._trends = dict(history.trends)
             metrics = tuple(history.trends) or ("–",)
             if tuple(self.metric_dropdown.options) != metrics:
@@ -81,7 +81,7 @@ class HistoryPanel:
         trend = self._trends.get(self.metric_dropdown.value)
         self.page.set_text(self.trend_md, "" if trend is None else trend_summary(trend))
         self.trend_plot.figure = trend_figure(trend) if trend is not None else \
-            empty_figure("No sessions with metrics yet")
+            empty_figure(self.page.t("history.no_metrics"))
 
     def _export(self, event: viser.GuiEvent, what: str) -> None:
         client = event.client
@@ -95,8 +95,8 @@ class HistoryPanel:
                     text = export.patient_history_csv(conn, patient.id)
                     name = f"{patient.code}_history.csv"
                 elif session_id is None:
-                    self.page.tell(event, "Nothing to export", "this patient has no session yet",
-                         "yellow")
+                    self.page.tell(event, self.page.t("history.nothing"),
+                                   self.page.t("history.nothing.body"), "yellow")
                     return
                 elif what == "telemetry":
                     text = export.telemetry_csv(conn, session_id)
@@ -105,6 +105,6 @@ class HistoryPanel:
                     text = export.metrics_csv(conn, session_id)
                     name = f"{patient.code}_session{session_id}_metrics.csv"
         except store.StoreError as exc:
-            self.page.tell(event, "Export failed", str(exc), "red")
+            self.page.tell(event, self.page.t("history.export_failed"), str(exc), "red")
             return
         client.send_file_download(name, (text or "").encode("utf-8"), save_immediately=True)

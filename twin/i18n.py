@@ -13,6 +13,8 @@ from __future__ import annotations
 
 import string
 
+from fmus.devices import DEVICES
+
 LANGUAGES = {"en": "English", "es": "Español"}
 DEFAULT_LANGUAGE = "en"
 
@@ -183,6 +185,123 @@ CATALOGUE: dict[str, dict[str, str]] = {
     "assist.not_changed": {"en": "Assist not changed", "es": "Asistencia sin cambio"},
     "range.not_changed": {"en": "Range not changed", "es": "Rango sin cambio"},
     "range.changed": {"en": "Range changed", "es": "Rango cambiado"},
+    # states as the status line and the device table show them (server/backend.py's labels)
+    "state.connecting": {"en": "connecting", "es": "conectando"},
+    "state.offline": {"en": "offline", "es": "fuera de línea"},
+    "state.preparing a session": {"en": "preparing a session", "es": "preparando una sesión"},
+    "state.idle": {"en": "idle", "es": "en espera"},
+    "state.idle (holding)": {"en": "idle (holding)", "es": "en espera (sosteniendo)"},
+    "state.running": {"en": "running", "es": "en curso"},
+    "state.paused": {"en": "paused", "es": "en pausa"},
+    "state.stopped": {"en": "stopped", "es": "detenida"},
+    "state.emergency stop": {"en": "emergency stop", "es": "paro de emergencia"},
+    "state.safe stop": {"en": "safe stop", "es": "paro seguro"},
+    "state.watchdog hold": {"en": "watchdog hold", "es": "retención por vigilancia"},
+    "state.unknown": {"en": "unknown", "es": "desconocido"},
+    "state.held: no data": {"en": "held: no data", "es": "retenida: sin datos"},
+    "state.completed": {"en": "completed", "es": "completada"},
+    "state.incomplete": {"en": "incomplete", "es": "incompleta"},
+    "state.aborted": {"en": "aborted", "es": "abortada"},
+    "status.no_device": {"en": "**No device yet.** Waiting for devices on the network…",
+                         "es": "**Aún no hay dispositivo.** Esperando dispositivos en la "
+                               "red…"},
+    "status.session": {"en": "session **{id}** ({code}) · {title} · {state} · repetition "
+                             "{rep}{of} · phase **{phase}** · {time} s",
+                       "es": "sesión **{id}** ({code}) · {title} · {state} · repetición "
+                             "{rep}{of} · fase **{phase}** · {time} s"},
+    "status.patient": {"en": "patient **{code}**", "es": "paciente **{code}**"},
+    "status.last": {"en": "last session {id}: **{state}**{reason}",
+                    "es": "última sesión {id}: **{state}**{reason}"},
+    "status.com": {"en": "CoM {x} cm forward of the ankle, {y} cm up",
+                   "es": "CdM {x} cm por delante del tobillo, {y} cm de altura"},
+    # the test reads "view N fps": the rate's words stay after the number in both
+    "status.rate": {"en": "view {fps} fps (poses sent to this browser per second, measured)",
+                    "es": "vista {fps} fps (posturas enviadas a este navegador por segundo, "
+                          "medidas)"},
+    "devices.header": {"en": "| device | kind | state | connection | session |",
+                       "es": "| dispositivo | tipo | estado | conexión | sesión |"},
+    "devices.none": {"en": "_No device found yet._", "es": "_Aún no se encontró ningún "
+                                                         "dispositivo._"},
+    "devices.failed": {"en": "**{id} failed**: {reason}.", "es": "**{id} falló**: {reason}."},
+    "run.a_device": {"en": "a device", "es": "un dispositivo"},
+    "run.a_patient": {"en": "a patient", "es": "un paciente"},
+    "run.a_protocol": {"en": "a protocol", "es": "un protocolo"},
+    "run.starting.body": {"en": "{title} for {code} on {device}",
+                          "es": "{title} para {code} en {device}"},
+    "run.stopped.body": {"en": "session {id} is saved with its metrics",
+                         "es": "la sesión {id} quedó guardada con sus métricas"},
+    "run.action.pause": {"en": "Pause", "es": "Pausa"},
+    "run.action.resume": {"en": "Resume", "es": "Reanudación"},
+    "run.action.stop": {"en": "Stop", "es": "Término"},
+    "run.not_started": {"en": "Session not started", "es": "Sesión no iniciada"},
+    "run.choose_first": {"en": "Choose {what} first.", "es": "Elija primero: {what}."},
+    "run.correct": {"en": "Please correct: {problem}", "es": "Corrija por favor: {problem}"},
+    "run.starting": {"en": "Starting…", "es": "Iniciando…"},
+    "run.stopped": {"en": "Session stopped", "es": "Sesión terminada"},
+    "run.refused": {"en": "{action} refused", "es": "{action}: rechazado"},
+    "run.not_done": {"en": "{action} not done", "es": "{action}: no realizado"},
+    "clear.refused": {"en": "Clear refused", "es": "Liberación rechazada"},
+    "clear.not_done": {"en": "Clear not done", "es": "Liberación no realizada"},
+    "history.open": {"en": "Open the full history", "es": "Abrir el historial completo"},
+    "history.open.hint": {"en": "Sessions, trends and two sessions compared, full width (this "
+                                "browser)",
+                          "es": "Sesiones, tendencias y dos sesiones comparadas, a todo lo "
+                                "ancho (este navegador)"},
+    "history.sessions_of": {"en": "Sessions of {code}", "es": "Sesiones de {code}"},
+    "history.started": {"en": "started", "es": "inicio"},
+    "history.protocol": {"en": "protocol", "es": "protocolo"},
+    "history.status": {"en": "status", "es": "estado"},
+    "history.no_sessions": {"en": "No sessions yet", "es": "Aún no hay sesiones"},
+    "history.no_metrics": {"en": "No sessions with metrics yet",
+                           "es": "Aún no hay sesiones con métricas"},
+    "history.nothing": {"en": "Nothing to export", "es": "Nada que exportar"},
+    "history.nothing.body": {"en": "this patient has no session yet",
+                             "es": "este paciente aún no tiene sesiones"},
+    "history.export_failed": {"en": "Export failed", "es": "La exportación falló"},
+    "plots.angle": {"en": "Angle and setpoint (°)", "es": "Ángulo y consigna (°)"},
+    "plots.torque": {"en": "Torque: human, device - - (N·m)",
+                     "es": "Par: humano, dispositivo - - (N·m)"},
+    "plots.series.angle": {"en": "{joint} angle", "es": "ángulo {joint}"},
+    "plots.series.setpoint": {"en": "{joint} setpoint", "es": "consigna {joint}"},
+    "plots.series.human": {"en": "{joint} human", "es": "{joint} humano"},
+    "plots.series.device": {"en": "{joint} device", "es": "{joint} dispositivo"},
+    "plots.series.share": {"en": "{joint} human share", "es": "{joint} parte humana"},
+    "joint.elbow": {"en": "elbow", "es": "codo"},
+    "joint.knee": {"en": "knee", "es": "rodilla"},
+    "joint.ankle": {"en": "ankle", "es": "tobillo"},
+    "joint.hip": {"en": "hip", "es": "cadera"},
+    "plots.share": {"en": "Human effort share (%)", "es": "Parte del esfuerzo humano (%)"},
+    "notice.session": {"en": "session {id}, ", "es": "sesión {id}, "},
+    "notice.aborted": {"en": "Session aborted", "es": "Sesión abortada"},
+    "notice.refused": {"en": "Refused", "es": "Rechazado"},
+    "notice.watchdog": {"en": "Watchdog hold", "es": "Retención por vigilancia"},
+    "notice.rom_clamp": {"en": "Range clamped", "es": "Rango limitado"},
+    "notice.cleared": {"en": "Cleared", "es": "Liberado"},
+    "notice.started": {"en": "Session started", "es": "Sesión iniciada"},
+    "notice.finished": {"en": "Session ended", "es": "Sesión terminada"},
+    "notice.paused": {"en": "Paused", "es": "En pausa"},
+    "notice.resumed": {"en": "Resumed", "es": "Reanudada"},
+    "notice.device": {"en": "Device", "es": "Dispositivo"},
+    "notice.stopped": {"en": "Exercise stopped", "es": "Ejercicio detenido"},
+    "notice.held": {"en": "Session held", "es": "Sesión retenida"},
+    "notice.incomplete": {"en": "Exercise incomplete", "es": "Ejercicio incompleto"},
+    "notice.error": {"en": "Session failed", "es": "La sesión falló"},
+    "notice.implausible": {"en": "Value not stored", "es": "Valor no guardado"},
+    "notice.connection": {"en": "Connection", "es": "Conexión"},
+    "twin.legend": {"en": "_Twin:_ skin = the patient; steel bars, **blue cuffs**, navy motors "
+                          "= the exoskeleton. Arcs at the joints: **orange** the patient's "
+                          "torque, **blue** the device's (sweep in proportion to the torque, "
+                          "turning the way it turns the limb); **green** the allowed range, "
+                          "**red** its limits.",
+                    "es": "_Gemelo:_ piel = el paciente; barras de acero, **abrazaderas "
+                          "azules**, motores azul marino = el exoesqueleto. Arcos en las "
+                          "articulaciones: **naranja** el par del paciente, **azul** el del "
+                          "dispositivo (su barrido es proporcional al par y gira como este "
+                          "gira el miembro); **verde** el rango permitido, **rojo** sus "
+                          "límites."},
+    "camera": {"en": "Camera", "es": "Cámara"},
+    "camera.side": {"en": "side", "es": "lateral"},
+    "camera.front": {"en": "front", "es": "frontal"},
     "history.pick": {"en": "_Pick a patient._", "es": "_Elija un paciente._"},
     "history.metric": {"en": "Metric", "es": "Métrica"},
     "history.export_session": {"en": "Session to export", "es": "Sesión a exportar"},
@@ -213,6 +332,23 @@ CATALOGUE: dict[str, dict[str, str]] = {
                        "es": "Esperando que empiece la sesión"},
     "screen.done": {"en": "Well done! The session is over", "es": "¡Muy bien! Terminó la sesión"},
 }
+
+# The device registry's kinds and joints in Spanish; their English is the registry's own
+# (fmus/devices.py), put into the catalogue below, so a new kind or joint without its
+# Spanish fails the catalogue's test.
+DEVICE_WORDS_ES = {
+    "kind.knee_ankle": "rodilla–tobillo SEA", "kind.sit_to_stand": "de sentado a de pie",
+    "kind.elbow": "asistencia de codo",
+    "joint.knee_ankle.ankle": "tobillo (θ1, pierna)",
+    "joint.knee_ankle.knee": "rodilla (θ2, muslo)",
+    "joint.sit_to_stand.ankle": "tobillo", "joint.sit_to_stand.knee": "rodilla",
+    "joint.sit_to_stand.hip": "cadera", "joint.elbow.elbow": "codo",
+}
+for _kind, _device in DEVICES.items():
+    for _key, _english in ((f"kind.{_kind}", _device.label),
+                           *((f"joint.{_kind}.{j}", _device.joint_label(j))
+                             for j in _device.joints)):
+        CATALOGUE[_key] = {"en": _english, "es": DEVICE_WORDS_ES.get(_key, "")}
 
 
 def text(lang: str, key: str, **fields: object) -> str:

@@ -4,21 +4,39 @@ device registry and the protocols' parameter definitions, never restated here)."
 from __future__ import annotations
 
 import re
+from typing import TYPE_CHECKING
 
 from fmus.devices import DEVICES
 from sessions.protocols.base import ParameterSpec
+from twin import i18n
+
+if TYPE_CHECKING:
+    from twin.page import Page
 
 # the protocols' units as the therapist reads them
 UNIT_SYMBOLS = {"deg": "°", "deg/s": "°/s", "N.m": "N·m"}
 
 
-def kind_label(kind: str) -> str:
-    return DEVICES[kind].label if kind in DEVICES else kind
+def kind_label(kind: str, lang: str = i18n.DEFAULT_LANGUAGE) -> str:
+    """The kind's label: the registry's (English), or the catalogue's "kind.<kind>"."""
+    if kind not in DEVICES:
+        return kind
+    return DEVICES[kind].label if lang == i18n.DEFAULT_LANGUAGE else \
+        i18n.text(lang, f"kind.{kind}")
 
 
-def joint_label(kind: str, joint: str) -> str:
-    """What a telemetry angle is, where it is not the plain joint angle."""
-    return DEVICES[kind].joint_label(joint) if kind in DEVICES else joint
+def joint_label(kind: str, joint: str, lang: str = i18n.DEFAULT_LANGUAGE) -> str:
+    """What a telemetry angle is, where it is not the plain joint angle: the registry's
+    words (English), or the catalogue's "joint.<kind>.<joint>"."""
+    if kind not in DEVICES:
+        return joint
+    return DEVICES[kind].joint_label(joint) if lang == i18n.DEFAULT_LANGUAGE else \
+        i18n.text(lang, f"joint.{kind}.{joint}")
+
+
+def state_label(page: Page, label: str) -> str:
+    """A device's or session's state (its backend label) in the page's language."""
+    return page.t(f"state.{label}")
 
 
 def parameter_label(spec: ParameterSpec, detailed: bool = False) -> str:

@@ -72,7 +72,7 @@ class LiveControls:
         group = _Group()
         with self.tab:
             for j, joint in enumerate(device.joints):
-                label = joint_label(device.kind, joint)
+                label = joint_label(device.kind, joint, page.sel.language)
                 gain = 0.0 if view is None else view.assist.get(joint, 0.0)
                 slider = gui.add_slider(f"k_g {label} (%)", 0, 100, 1, round(100 * gain),
                                         disabled=view is None, order=10 + 3 * j,
@@ -122,7 +122,8 @@ class LiveControls:
         if view is None or not live:
             self.page.set_text(self.note, self.page.t("assist.idle"))
         else:
-            parts = [self.page.t("assist.confirmed.joint", joint=joint_label(view.kind, j),
+            parts = [self.page.t("assist.confirmed.joint", joint=joint_label(view.kind, j,
+                                                                  self.page.sel.language),
                                  gain=f"{100 * g:.0f}",
                                  low=f"{math.degrees(view.range_of_motion[j][0]):.0f}",
                                  high=f"{math.degrees(view.range_of_motion[j][1]):.0f}")

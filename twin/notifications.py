@@ -26,15 +26,11 @@ EVENTS_SHOWN = 40
 # kind → (title, colour); kinds not listed are logged but not shown as a message. The
 # e-stop and the safe stop are the safety banner's.
 NOTIFY = {
-    "aborted": ("Session aborted", "red"), "refused": ("Refused", "yellow"),
-    "watchdog": ("Watchdog hold", "yellow"), "rom_clamp": ("Range clamped", "yellow"),
-    "cleared": ("Cleared", "green"), "started": ("Session started", "blue"),
-    "finished": ("Session ended", "green"), "paused": ("Paused", "blue"),
-    "resumed": ("Resumed", "blue"), "device": ("Device", "gray"),
-    "stopped": ("Exercise stopped", "orange"), "held": ("Session held", "orange"),
-    "incomplete": ("Exercise incomplete", "orange"), "error": ("Session failed", "red"),
-    "implausible": ("Value not stored", "yellow"),
-}
+    "aborted": "red", "refused": "yellow", "watchdog": "yellow", "rom_clamp": "yellow",
+    "cleared": "green", "started": "blue", "finished": "green", "paused": "blue",
+    "resumed": "blue", "device": "gray", "stopped": "orange", "held": "orange",
+    "incomplete": "orange", "error": "red", "implausible": "yellow",
+}  # kind → colour; its title is the message "notice.<kind>" (twin/i18n.py)
 # how long a message stays (s): long enough to read; a warning longer
 SHOWN_S = {"red": 20.0, "orange": 12.0, "yellow": 12.0}
 SHOWN_DEFAULT_S = 6.0
@@ -139,8 +135,12 @@ class Notifier:
         in_session = notice.device_id is not None and self.manager.has_session(notice.device_id)
         connection = notice.kind == "connection" or notice.kind in CONNECTION_EVENTS
         if notice.kind in NOTIFY or (connection and in_session):
-            title, colour = NOTIFY.get(notice.kind, ("Connection", "yellow"))
-            session = "" if notice.session_id is None else f"session {notice.session_id}, "
-            self.tell_all(title, f"{session}{where}: {notice.message}{at}", colour)
+            kind = notice.kind if notice.kind in NOTIFY else "connection"
+            colour = NOTIFY.get(kind, "yellow")
+            for area in list(self._areas.values()):
+                session = "" if notice.session_id is None else \
+                    area.page.t("notice.session", id=notice.session_id)
+                area.add(area.page.t(f"notice.{kind}"),
+                         f"{session}{where}: {notice.message}{at}", colour)
         if notice.kind in SESSION_CHANGES:
             self.submit(self._on_session_change)

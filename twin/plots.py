@@ -12,7 +12,7 @@ control path.
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
 import numpy as np
 import plotly.graph_objects as go
@@ -38,7 +38,9 @@ def _series(label: str, colour: str, dashed: bool = False, width: float = 1.5
 class LivePlots:
     """Three uPlot charts over the last seconds of one device's telemetry."""
 
-    def __init__(self, gui: viser.GuiApi, joints: Sequence[str]) -> None:
+    def __init__(self, gui: viser.GuiApi, joints: Sequence[str], t: Callable[..., str]
+                 ) -> None:
+        """`t`: the page's words (the charts' titles)."""
         self.joints = tuple(joints)
         empty = np.zeros(2)
         x: uplot.Series = {"label": "t (s)"}
@@ -46,25 +48,28 @@ class LivePlots:
         angle_series = [x]
         torque_series = [x]
         share_series = [x]
-        for j, name in enumerate(self.joints):
+        for j, joint in enumerate(self.joints):
             colour = JOINT_COLOURS[j % len(JOINT_COLOURS)]
-            angle_series += [_series(f"{name} angle", colour),
-                             _series(f"{name} setpoint", colour, dashed=True)]
-            torque_series += [_series(f"{name} human", HUMAN_COLOUR if len(self.joints) == 1
-                                      else colour),
-                              _series(f"{name} device", DEVICE_COLOUR if len(self.joints) == 1
-                                      else colour, dashed=True)]
-            share_series += [_series(f"{name} human share", colour, width=2.0)]
+            name = t(f"joint.{joint}")
+            angle_series += [_series(t("plots.series.angle", joint=name), colour),
+                             _series(t("plots.series.setpoint", joint=name), colour,
+                                     dashed=True)]
+            torque_series += [_series(t("plots.series.human", joint=name),
+                                      HUMAN_COLOUR if len(self.joints) == 1 else colour),
+                              _series(t("plots.series.device", joint=name),
+                                      DEVICE_COLOUR if len(self.joints) == 1 else colour,
+                                      dashed=True)]
+            share_series += [_series(t("plots.series.share", joint=name), colour, width=2.0)]
         self.angle = gui.add_uplot((empty,) * len(angle_series), tuple(angle_series),
-                                   title="Angle and setpoint (°)", scales=scales,
+                                   title=t("plots.angle"), scales=scales,
                                    height=PLOT_HEIGHT_PX)
         self.torque = gui.add_uplot((empty,) * len(torque_series), tuple(torque_series),
-                                    title="Torque: human, device - - (N·m)", scales=scales,
+                                    title=t("plots.torque"), scales=scales,
                                     height=PLOT_HEIGHT_PX)
         share_scales: dict[str, uplot.Scale] = {"x": {"time": False},
                                                 "y": {"auto": False, "range": (0.0, 100.0)}}
         self.share = gui.add_uplot((empty,) * len(share_series), tuple(share_series),
-                                   title="Human effort share (%)", scales=share_scales,
+                                   title=t("plots.share"), scales=share_scales,
                                    height=PLOT_HEIGHT_PX)
 
     def update(self, rows: np.ndarray, index: dict[str, int]) -> None:
@@ -111,17 +116,17 @@ def _metric_value(metrics: dict, name: str) -> tuple[str, str]:
     return "–", ""
 
 
-def sessions_table(history: PatientHistory) -> str:
-    """Every session of the patient, one row each (markdown)."""
+def sessions_table(history: PatientHistory, t: Callable[..., str]) -> str:
+    """Every session of the patient, one row each (markdown); `t`: the page's words."""
     if not history.sessions:
-        return "_No sessions yet._"
-    header = ["#", "started", "protocol", "status"]
+        return f"_{t('history.no_sessions')}._"
+    header = ["#", t("history.started"), t("history.protocol"), t("history.status")]
     units: dict[str, str] = {}
     rows = []
     for summary in history.sessions:
         s = summary.session
         cells = [str(s.id), local_time(s.started_at), s.protocol.replace("_", " "),
-                 s.status]
+                 t(f"state.{s.status}")]
         for name in TABLE_METRICS:
             value, unit = _metric_value(summary.metrics, name)
             units.setdefault(name, unit)

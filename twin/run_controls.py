@@ -54,24 +54,27 @@ class RunControls:
     def _on_start(self, event: viser.GuiEvent) -> None:
         page = self.page
         device, patient, protocol = page.device(), page.patient(), page.sel.protocol
+        t = page.t
         if device is None or patient is None or protocol is None:
-            missing = "a device" if device is None else "a patient" if patient is None \
-                else "a protocol"
-            self.page.tell(event, "Session not started", f"Choose {missing} first.", "red")
+            missing = t("run.a_device") if device is None else t("run.a_patient") \
+                if patient is None else t("run.a_protocol")
+            page.tell(event, t("run.not_started"), t("run.choose_first", what=missing), "red")
             return
         try:
             settings = self._settings()
         except FormError as exc:
-            self.page.tell(event, "Session not started", f"Please correct: {exc}", "red")
+            page.tell(event, t("run.not_started"), t("run.correct", problem=exc), "red")
             return
         self.start_button.disabled = True
-        self.page.tell(event, "Starting…", f"{PROTOCOLS[protocol].title} for "
-                                 f"{patient.code} on {device.device_id}", "blue")
+        page.tell(event, t("run.starting"), t("run.starting.body",
+                                              title=PROTOCOLS[protocol].title,
+                                              code=patient.code, device=device.device_id),
+                  "blue")
         try:
             view = page.manager.start_session(device.device_id, patient.id, protocol,
                                               settings, started_by=who(event))
         except SessionError as exc:
-            self.page.tell(event, "Session not started", str(exc), "red")
+            page.tell(event, t("run.not_started"), str(exc), "red")
             page.dirty.set()
             return
         log.info("session %s started on %s", view.session_id, view.device_id)
@@ -82,17 +85,18 @@ class RunControls:
         device = page.device()
         if device is None:
             return
-        changed_by = who(event)
+        changed_by, t = who(event), page.t
+        named = t(f"run.action.{action}")
         try:
             if action == "stop":
                 view = page.manager.stop(device.device_id, changed_by)
-                self.page.tell(event, "Session stopped", f"session {view.session_id} is saved "
-                                               "with its metrics", "green")
+                page.tell(event, t("run.stopped"), t("run.stopped.body", id=view.session_id),
+                          "green")
             else:
                 method = page.manager.pause if action == "pause" else page.manager.resume
                 ack = method(device.device_id, changed_by)
                 if not ack.accepted:
-                    self.page.tell(event, f"{action.capitalize()} refused", ack.message, "yellow")
+                    page.tell(event, t("run.refused", action=named), ack.message, "yellow")
         except SessionError as exc:
-            self.page.tell(event, f"{action.capitalize()} not done", str(exc), "red")
+            page.tell(event, t("run.not_done", action=named), str(exc), "red")
         page.dirty.set()

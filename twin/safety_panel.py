@@ -97,11 +97,11 @@ class SafetyPanel:
         try:
             ack = self.page.manager.clear_emergency_stop(device.device_id, who(event))
             if not ack.accepted:
-                self.page.tell(event, "Clear refused", ack.message, "yellow")
+                self.page.tell(event, self.page.t("clear.refused"), ack.message, "yellow")
             else:
                 self._after_clear(event, device.device_id)
         except SessionError as exc:
-            self.page.tell(event, "Clear not done", str(exc), "red")
+            self.page.tell(event, self.page.t("clear.not_done"), str(exc), "red")
         self.page.dirty.set()
 
     def _after_clear(self, event: viser.GuiEvent, device_id: str) -> None:

@@ -67,12 +67,6 @@ GAP_M = 0.012  # between the skin and what the exoskeleton puts beside it
 LIGHT_MESH: dict[str, Any] = {"radial_segments": 16, "cast_shadow": False, "receive_shadow": False}
 LIGHT_BOX: dict[str, Any] = {"cast_shadow": False, "receive_shadow": False}
 
-LEGEND = ("_Twin:_ skin = the patient; steel bars, **blue cuffs**, navy motors = the "
-          "exoskeleton. Arcs at the joints: **orange** the patient's torque, **blue** the "
-          "device's (sweep in proportion to the torque, turning the way it turns the limb); "
-          "**green** the allowed range, **red** its limits.")
-
-
 @dataclass(frozen=True)
 class TwinPose:
     """One moment of the device, in the units of its telemetry (rad, N·m, m)."""

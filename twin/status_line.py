@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from server.backend import DeviceView, SessionView
-from twin.labels import kind_label
+from twin.labels import kind_label, state_label
 from twin.page import Page
 from twin.scene import TwinPose
 
@@ -12,30 +12,31 @@ def status_text(page: Page, device: DeviceView | None, view: SessionView | None,
                 live: SessionView | None, also_held: str | None, pose: TwinPose | None,
                 fps: float) -> str:
     """`fps`: the twin's poses this browser was sent per second (twin/pose_stream.py)."""
+    t = page.t
     if device is None:
-        starting = [f"{launch.device_id} ({kind_label(launch.kind)}): "
+        starting = [f"{launch.device_id} ({kind_label(launch.kind, page.sel.language)}): "
                     f"{launch.state.value}" for launch in page.launches()]
-        return "  \n".join(["**No device yet.** Waiting for devices on the network…",
-                            *starting])
-    parts = [f"**{device.device_id}** · {kind_label(device.kind)} · "
-             f"**{device.state.label}**"]
+        return "  \n".join([t("status.no_device"), *starting])
+    parts = [f"**{device.device_id}** · {kind_label(device.kind, page.sel.language)} · "
+             f"**{state_label(page, device.state.label)}**"]
     if live is not None:
         reps = live.parameters.get("reps")
-        of = f"/{reps}" if reps is not None else ""
-        parts.append(f"session **{live.session_id}** ({live.patient_code}) · {live.title} · "
-                     f"{live.state.label} · repetition {live.repetition}{of} · phase "
-                     f"**{live.phase}** · {live.time_s:.1f} s")
+        parts.append(t("status.session", id=live.session_id, code=live.patient_code,
+                       title=live.title, state=state_label(page, live.state.label),
+                       rep=live.repetition, of=f"/{reps}" if reps is not None else "",
+                       phase=live.phase, time=f"{live.time_s:.1f}"))
     else:
         patient = page.patient()
         if patient is not None:
-            parts.append(f"patient **{patient.code}**")
+            parts.append(t("status.patient", code=patient.code))
         if view is not None:
             reason = f" — {view.outcome_reason}" if view.outcome_reason else ""
-            parts.append(f"last session {view.session_id}: **{view.state.label}**{reason}")
+            parts.append(t("status.last", id=view.session_id,
+                           state=state_label(page, view.state.label), reason=reason))
     if also_held:
         parts.append(also_held)
     if pose is not None and pose.com is not None:  # a device that reports its CoM
         x, y = pose.com
-        parts.append(f"CoM {100 * x:+.0f} cm forward of the ankle, {100 * y:.0f} cm up")
-    parts.append(f"view {fps:.0f} fps (poses sent to this browser per second, measured)")
+        parts.append(t("status.com", x=f"{100 * x:+.0f}", y=f"{100 * y:.0f}"))
+    parts.append(t("status.rate", fps=f"{fps:.0f}"))
     return "  \n".join(parts)
