@@ -290,7 +290,7 @@ def test_moving_the_assist_slider_changes_the_effort_share(console):
     slider.press("End")  # → 100 %: the device carries all the static torque
     # a key press is a slider change like a drag's: logged once the control is quiet
     change = wait_until(lambda: next((c for c in console.changes()
-                                      if c.name == "assist_gain.elbow"), None), 20,
+                                      if c.name == "assist_gain.elbow"), None), 60,
                         "the change in the log")
     assert (change.old_value, change.new_value) == (0.5, 1.0)
     assert change.changed_by.startswith("console browser")
@@ -329,8 +329,9 @@ def test_a_k_g_drag_is_one_logged_change_and_a_typed_k_g_is_sent_once(console):
     page.mouse.move(track["x"] + 0.6 * track["width"], y, steps=12)
     page.mouse.up()
     dropped = wait_until(lambda: [c for c in console.changes()
-                                  if c.name == "assist_gain.elbow"][logged:], 20,
-                         "the drag in the log")
+                                  if c.name == "assist_gain.elbow"][logged:], 60,
+                         "the drag in the log")  # once 2 s of the session's time passed
+    # after its last value: a bound only, as long as a loaded server's session thread lags
     values = wait_until(lambda: (v := assist_commands(console)[sent:]) and
                         v[-1] == dropped[0].new_value and v, 10, "the drag's commands stored")
     MEASURED["kg_values_sent_for_one_drag"] = len(values)
@@ -370,7 +371,7 @@ def test_narrowing_the_range_stops_the_joint_at_the_new_limit(console):
     def highs() -> list[store.ParameterChange]:
         return [c for c in console.changes() if c.name == "range_of_motion.elbow.high"]
 
-    change = wait_until(lambda: highs() and highs()[-1], 20, "the range change in the log")
+    change = wait_until(lambda: highs() and highs()[-1], 60, "the range change in the log")
     new_high = float(change.new_value)
     assert len(highs()) == 1, [(c.old_value, c.new_value) for c in highs()]
     assert 60 * DEG < new_high < 80 * DEG, math.degrees(new_high)
