@@ -285,7 +285,9 @@ def test_moving_the_assist_slider_changes_the_effort_share(console):
     slider = row(page, "k_g elbow (%)").locator("[role=slider]")
     slider.wait_for()
     assert slider.get_attribute("aria-valuenow") == "50"  # the protocol's k_g
-    time.sleep(1.5)  # a stretch at 50 % to compare with
+    # a stretch at 50 % to compare with: 1.5 s the session was not held for (a loaded
+    # machine may hold it meanwhile, and then longer passes)
+    wait_until(lambda: active_ticks_after(console, -1) >= 1500, 60, "1.5 s at 50 %")
     slider.focus()
     slider.press("End")  # → 100 %: the device carries all the static torque
     # a key press is a slider change like a drag's: logged once the control is quiet
@@ -298,7 +300,8 @@ def test_moving_the_assist_slider_changes_the_effort_share(console):
                "2 s of telemetry from 0.5 s after the change")
     telemetry = console.telemetry()
     active = unheld(console, telemetry)
-    before = window_mean(telemetry, active, "elbow_effort_share", change.tick - 1500,
+    unheld_before = telemetry.ticks[active & (telemetry.ticks <= change.tick)]
+    before = window_mean(telemetry, active, "elbow_effort_share", unheld_before[-1500] - 1,
                          change.tick)
     after = window_mean(telemetry, active, "elbow_effort_share", change.tick + 500,
                         int(telemetry.ticks[-1]))
