@@ -121,12 +121,7 @@ def served_console(kinds: Sequence[str], watch: BrowserWatch,
     serve = support.ServeProcess(tmp, list(kinds))
     watch.watch_server(serve.log)
     try:
-        def ready() -> str | None:
-            url, devices = serve.url(), serve.device_states()
-            assert set(devices.values()) <= {"ready"}, serve.events("device")
-            return url if len(devices) == len(kinds) else None
-
-        url = wait_until(ready, 300, "the server and its devices to be ready")
+        url = serve.wait_ready()
         with sync_api.sync_playwright() as pw:
             browser = pw.chromium.launch(executable_path=CHROMIUM, headless=True,
                                          args=LAUNCH_FLAGS)

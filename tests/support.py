@@ -111,6 +111,7 @@ class ServeProcess:
                  env: dict[str, str] | None = None, extra: Sequence[str] = ()) -> None:
         self.db = tmp / "exotwin.sqlite"
         self.log = tmp / "serve.log"
+        self.kinds = tuple(kinds)
         with open(self.log, "w") as out:
             self.proc = subprocess.Popen(
                 [sys.executable, "-m", "server.cli", "serve", "--port", "0",
@@ -137,6 +138,16 @@ class ServeProcess:
     def device_states(self) -> dict[str, str]:
         """Demo device id → "ready" or "failed", for those that reported."""
         return {d["device_id"]: d["state"] for d in self.events("device")}
+
+    def wait_ready(self) -> str:
+        """The console's URL once it and every demo device are up (the console comes up
+        first; a device shows as starting until it streams); AssertionError if one fails."""
+        def ready() -> str | None:
+            url, devices = self.url(), self.device_states()
+            assert set(devices.values()) <= {"ready"}, self.events("device")
+            return url if len(devices) == len(self.kinds) else None
+
+        return wait_until(ready, 300, "the server and its devices to be ready")
 
     def stop(self) -> int | None:
         """SIGTERM, as a service manager stops it; its exit code (None: it had to be

@@ -104,14 +104,7 @@ def console(built_fmus, browser_watch) -> Iterator[Console]:
     serve = support.ServeProcess(tmp, ["elbow"])
     browser_watch.watch_server(serve.log)
     try:
-        def ready() -> str | None:
-            """The console's URL once the console and its elbow device are up (the
-            console comes up first; the device shows as starting until it streams)."""
-            url, devices = serve.url(), serve.device_states()
-            assert set(devices.values()) <= {"ready"}, serve.events("device")
-            return url if devices else None
-
-        url = wait_until(ready, 300, "the server and its elbow device to be ready")
+        url = serve.wait_ready()
         assert url.startswith("http://127.0.0.1:")  # loopback by default
         bare, _, token = url.partition("/?token=")
         assert len(token) >= 32  # a fresh random access token in the printed URL

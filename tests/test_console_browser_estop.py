@@ -30,12 +30,7 @@ def console(built_fmus) -> Iterator[tuple[object, list[str]]]:
     tmp = Path(tempfile.mkdtemp(prefix="exotwin-browser-estop-"))
     serve = support.ServeProcess(tmp, KINDS)
     try:
-        def ready() -> str | None:
-            url, devices = serve.url(), serve.device_states()
-            assert set(devices.values()) <= {"ready"}, serve.events("device")
-            return url if len(devices) == len(KINDS) else None
-
-        url = wait_until(ready, 300, "the server and its three devices to be ready")
+        url = serve.wait_ready()
         with sync_api.sync_playwright() as pw:
             context = pw.chromium.launch_persistent_context(
                 str(tmp / "chromium-profile"), executable_path=CHROMIUM, headless=True,

@@ -106,12 +106,7 @@ def views(built_fmus) -> Iterator[Views]:
     headless_session(db, "knee_ankle_assist", "knee_ankle", "reps=1")
     serve = support.ServeProcess(tmp, KINDS)
     try:
-        def ready() -> str | None:
-            url, devices = serve.url(), serve.device_states()
-            assert set(devices.values()) <= {"ready"}, serve.events("device")
-            return url if len(devices) == len(KINDS) else None
-
-        url = wait_until(ready, 300, "the server and its three devices to be ready")
+        url = serve.wait_ready()
         SCREENSHOTS.mkdir(parents=True, exist_ok=True)
         with sync_api.sync_playwright() as pw:
             context = pw.chromium.launch_persistent_context(
