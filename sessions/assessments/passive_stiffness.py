@@ -208,9 +208,11 @@ def passive_stiffness_results(kind: str, joints: Sequence[str], joint: str,
             speeds.append(float(np.mean(np.abs(velocity[idx]))))
             if above.size:
                 onsets.append(float(angle[idx[above[0]]]))
+                # a stroke cut short by a hold may end within `smooth` of its catch
                 after = idx[above[0] + smooth:]
-                reflex_speed.append(stretch_sign * velocity[after])
-                reflex_torque.append(r[above[0] + smooth:])
+                if after.size:
+                    reflex_speed.append(stretch_sign * velocity[after])
+                    reflex_torque.append(r[above[0] + smooth:])
         if not speeds:
             continue
         out[f"stretch_speed_{level}_{joint}"] = (math.degrees(float(np.mean(speeds))), "deg/s")
