@@ -17,6 +17,7 @@ import os
 import queue
 import subprocess
 import sys
+import tempfile
 import threading
 import time
 from pathlib import Path
@@ -132,10 +133,13 @@ def test_a_device_breaking_one_rule_fails_on_that_rule(broken, expected):
 def cli_check(device_argv: list[str], device_id: str) -> tuple[int, dict]:
     """`exotwin device-check --json`; the device starts once the check says it waits."""
     endpoint = tcp_endpoint(free_tcp_port())
+    # stdout goes to a file: the thread below owns the stderr pipe, and communicate()
+    # would read (and close) that pipe under it.
+    report = tempfile.TemporaryFile(mode="w+")
     checker = subprocess.Popen(
         [sys.executable, "-m", "server.cli", "device-check", "--device-id", device_id,
          "--zenoh-listen", endpoint, "--json", "--wait", str(APPEAR_S)],
-        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=ENV, cwd=REPO)
+        stdout=report, stderr=subprocess.PIPE, text=True, env=ENV, cwd=REPO)
     progress: queue.Queue[str] = queue.Queue()
     assert checker.stderr is not None
     stderr = checker.stderr
@@ -147,11 +151,14 @@ def cli_check(device_argv: list[str], device_id: str) -> tuple[int, dict]:
     device = subprocess.Popen([*device_argv, "--connect", endpoint],
                               stdout=subprocess.DEVNULL, env=ENV, cwd=REPO)
     try:
-        out, _ = checker.communicate(timeout=APPEAR_S + 120)
+        checker.wait(timeout=APPEAR_S + 120)
     finally:
-        device.kill()
-        device.wait(timeout=10)
-    return checker.returncode, json.loads(out)
+        for proc in (device, checker):
+            proc.kill()
+            proc.wait(timeout=10)
+    with report:
+        report.seek(0)
+        return checker.returncode, json.loads(report.read())
 
 
 def test_the_command_line_reports_json_and_exits_by_the_verdict():
