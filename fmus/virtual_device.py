@@ -111,8 +111,8 @@ def firmware_variables(n_joints: int, n_sensors: int, mechanical: tuple[tuple[fl
         _param("wearer_reaction_delay", "s", "sensing to muscle torque", 0.08, 0.0, 1.0),
         _param("wearer_noise_torque", "N.m", "motor noise standard deviation", 0.0, 0.0, 50.0),
         _param("wearer_noise_time_constant", "s", "motor noise low-pass", 0.05, 1e-4, 10.0),
-        _param("wearer_fatigue_per_repetition", "1", "strength lost per repetition", 0.0,
-               0.0, 0.5),
+        _param("wearer_fatigue_per_repetition", "1", "strength lost per repetition "
+               "(negative: gained)", 0.0, -0.5, 0.5),
         _param("wearer_seed", "1", "seed of the wearer's noise (firmware/rng.h)", 0.0, 0.0,
                2.0**53),
         _input("setpoint", "rad", "reference per joint", initial_angle, -10.0, 10.0, j),

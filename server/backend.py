@@ -17,6 +17,7 @@ import numpy as np
 
 from server.recent_telemetry import RecentTelemetry
 from sessions import store
+from sessions.assist_as_needed import AdaptationSettings
 from sessions.device_interface import Ack
 
 
@@ -114,6 +115,15 @@ class DeviceView:
 
 
 @dataclass(frozen=True)
+class AdaptationView:
+    """Assist-as-needed in a running session: switched on with these settings, and
+    whether a therapist's change of k_g paused it."""
+
+    settings: AdaptationSettings
+    paused: bool
+
+
+@dataclass(frozen=True)
 class SessionView:
     session_id: int
     device_id: str
@@ -133,6 +143,7 @@ class SessionView:
     samples: int
     completed: int = 0  # repetitions done
     outcome_reason: str = ""  # once ended: what happened and why, as stored
+    assist_as_needed: AdaptationView | None = None  # None: off
 
 
 class ConsoleBackend(Protocol):
@@ -167,6 +178,8 @@ class ConsoleBackend(Protocol):
                         changed_by: str, *, dragging: bool = ...) -> Ack: ...
     def set_range_of_motion(self, device_id: str, joint: str, low: float, high: float,
                             changed_by: str, *, dragging: bool = ...) -> Ack: ...
+    def set_assist_as_needed(self, device_id: str, settings: AdaptationSettings | None,
+                             changed_by: str) -> None: ...
     def pause(self, device_id: str, changed_by: str) -> Ack: ...
     def resume(self, device_id: str, changed_by: str) -> Ack: ...
     def stop(self, device_id: str, changed_by: str) -> SessionView: ...

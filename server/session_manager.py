@@ -37,6 +37,7 @@ from typing import Any
 import numpy as np
 
 from server.backend import (
+    AdaptationView,
     DeviceState,
     DeviceView,
     Notice,
@@ -58,6 +59,7 @@ from server.session_queue import (
     SessionQueue,
 )
 from sessions import store
+from sessions.assist_as_needed import AdaptationSettings
 from sessions.device_interface import Ack, RunState, SafetyFlag
 from sessions.headless import SETTLE_S
 from sessions.lifecycle import SIGNAL_LOSS_LIMIT_S, HoldCause, Outcome, signal_loss_outcome
@@ -665,6 +667,21 @@ class SessionManager:
         return self._coalesced(device_id, f"range_of_motion.{joint}",
                                (joint, float(low), float(high)), changed_by, dragging)
 
+    def set_assist_as_needed(self, device_id: str, settings: AdaptationSettings | None,
+                             changed_by: str) -> None:
+        """Assist-as-needed on with `settings` (again after a therapist's change paused
+        it), or off (None), in the running session; SessionError saying why settings
+        do not fit."""
+        def switch(conn: sqlite3.Connection) -> None:
+            live = self._require(device_id)
+            try:
+                live.runner.switch_adaptation(settings, changed_by)
+            except ValueError as exc:
+                raise SessionError(str(exc)) from None
+            self._update_view(live)
+        self._blocking(switch)
+        self._changed()
+
     def pause(self, device_id: str, changed_by: str) -> Ack:
         return self._blocking(lambda conn: self._run_state(conn, device_id, "pause",
                                                            changed_by))
@@ -1173,6 +1190,8 @@ class SessionManager:
                              in zip(runner.info.joints, runner.range_of_motion, strict=True)},
             state=live.state, phase=protocol.phase, repetition=protocol.repetition,
             time_s=runner.tick * runner.dt, samples=runner.tick, completed=protocol.completed,
+            assist_as_needed=None if runner.adaptation is None else AdaptationView(
+                runner.adaptation.settings, runner.adaptation.paused),
             outcome_reason=self._outcomes.get(live.device_id, "") if live.state.ended else "")
         with self._lock:
             self._views[live.device_id] = view

@@ -13,6 +13,7 @@ import numpy as np
 from fmus.anthropometry import Patient
 from fmus.devices import device
 from sessions import store
+from sessions.assist_as_needed import AdaptationSettings
 from sessions.protocols import protocol_class
 from sessions.runner import SessionInfo, SessionRunner, model_parameters, profile_dict
 from sessions.simulated.virtual import simulated_device
@@ -55,12 +56,14 @@ def run_headless(conn: sqlite3.Connection, kind: str, protocol_name: str, patien
                  progress: Callable[[float, float], None] | None = None,
                  on_runner: Callable[[SessionRunner, Any], None] | None = None,
                  strength: float = 1.0, device_options: Mapping[str, Any] | None = None,
-                 wearer: Mapping[str, Any] | None = None) -> SessionRunner:
+                 wearer: Mapping[str, Any] | None = None,
+                 adaptation: AdaptationSettings | None = None) -> SessionRunner:
     """Validate everything first (nothing is written on a bad request), then run.
     `strength` scales the simulated patient's (fraction of a healthy person's);
     `device_options` go to the simulated device (a virtual device: values of its
     firmware parameters, e.g. a lower speed cap); `wearer`: fields of the simulated
-    patient's profile (sessions/simulated_patient.py) beyond the stored patient's."""
+    patient's profile (sessions/simulated_patient.py) beyond the stored patient's;
+    `adaptation`: assist-as-needed switched on from the start."""
     cls = protocol_class(protocol_name)
     if kind not in cls.kinds:
         raise ValueError(f"protocol {protocol_name} does not run on {kind}; it runs on "
@@ -71,6 +74,8 @@ def run_headless(conn: sqlite3.Connection, kind: str, protocol_name: str, patien
                                options=cls.simulated_options(settings) | dict(device_options or {}),
                                wearer=wearer)
     protocol = cls(kind, dev.joints, settings, dev.range_of_motion)
+    if adaptation is not None:
+        adaptation.check(dev.joints, protocol.assist_gains())
     info = SessionInfo(kind=kind, joints=dev.joints, channels=dev.channels,
                        device_id=f"sim-{kind}", simulated=True,
                        control_rate_hz=1.0 / dev.dt,
@@ -83,6 +88,8 @@ def run_headless(conn: sqlite3.Connection, kind: str, protocol_name: str, patien
         on_runner(runner, dev)
     try:
         runner.begin()
+        if adaptation is not None:
+            runner.switch_adaptation(adaptation, "the session's settings")
         settle = round(SETTLE_S / dev.dt)
         max_ticks = round(max_duration_s / dev.dt)
         # A virtual device steps a state batch at a time: the protocol steps on the

@@ -127,6 +127,40 @@ def _cov(values: list[float]) -> float:
     return float(np.std(values) / mean) if mean else 0.0
 
 
+def _human_torque(kind: str, joints: Sequence[str], channels: Mapping[str, np.ndarray],
+                  dt: float, model_parameters: Mapping[str, float]) -> np.ndarray:
+    parameters = parameter_set(kind, model_parameters)
+    angle = np.column_stack([channels[f"{j}_angle"] for j in joints])
+    velocity = np.column_stack([channels[f"{j}_velocity"] for j in joints])
+    device_tau = np.column_stack([channels[f"{j}_device_torque"] for j in joints])
+    return estimate_human_torque(kind, parameters, angle, velocity, device_tau, dt)
+
+
+def _active(events: Sequence[Any], channels: Mapping[str, np.ndarray], offset: int
+            ) -> np.ndarray:
+    """Of the samples in `channels` (the session's from sample `offset`), those whose
+    human torque is the patient's: not held, and off the seat (the estimate books the
+    seat's reaction to the patient, human_torque.py)."""
+    n = len(channels["t"])
+    active = ~held_mask(list(events), offset + n)[offset:]
+    if "seated" in channels:
+        active &= channels["seated"] == 0
+    return active
+
+
+def window_metrics(kind: str, joints: Sequence[str], channels: Mapping[str, np.ndarray],
+                   dt: float, events: Sequence[Any], model_parameters: Mapping[str, float],
+                   window: slice, offset: int) -> Metrics:
+    """The metrics of one window of samples (a repetition just done) while the session
+    runs, bit for bit those session_metrics stores for it at the end. `channels`: the
+    session's samples from sample `offset`, which is one before the window where there
+    is one (a sample's torque estimate takes the sample before it)."""
+    human = _human_torque(kind, joints, channels, dt, model_parameters)
+    return _window_metrics(joints, channels, human,
+                           slice(window.start - offset, window.stop - offset), dt,
+                           _active(events, channels, offset))
+
+
 def session_metrics(kind: str, joints: Sequence[str], channels: Mapping[str, np.ndarray],
                     dt: float, events: Sequence[Any], model_parameters: Mapping[str, float]
                     ) -> dict[int | None, Metrics]:
@@ -134,16 +168,8 @@ def session_metrics(kind: str, joints: Sequence[str], channels: Mapping[str, np.
     n = len(channels["t"]) if "t" in channels else 0
     if n == 0:  # a session that ended before its first sample
         return {None: {"duration": (0.0, "s")}}
-    parameters = parameter_set(kind, model_parameters)
-    angle = np.column_stack([channels[f"{j}_angle"] for j in joints])
-    velocity = np.column_stack([channels[f"{j}_velocity"] for j in joints])
-    device_tau = np.column_stack([channels[f"{j}_device_torque"] for j in joints])
-    human = estimate_human_torque(kind, parameters, angle, velocity, device_tau, dt)
-    active = ~held_mask(list(events), n)
-    if "seated" in channels:
-        # the estimate books the seat's reaction to the patient (human_torque.py):
-        # only the samples off the seat are the patient's
-        active &= channels["seated"] == 0
+    human = _human_torque(kind, joints, channels, dt, model_parameters)
+    active = _active(events, channels, 0)
     result: dict[int | None, Metrics] = {None: _window_metrics(joints, channels, human,
                                                                slice(0, n), dt, active)}
     whole = result[None]

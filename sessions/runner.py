@@ -17,6 +17,7 @@ import contextlib
 import dataclasses
 import inspect
 import json
+import math
 import sqlite3
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -24,6 +25,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
+from sessions import assist_as_needed as aan
 from sessions import store
 from sessions.device_interface import Ack
 from sessions.lifecycle import (
@@ -118,6 +120,9 @@ class SessionRunner:
         self.lifecycle = Lifecycle()
         self._last_target: np.ndarray | None = None  # rad, the protocol's last setpoint
         self.finished = False
+        self.adaptation: aan.AssistAsNeeded | None = None  # assist-as-needed, when on
+        self._repetition_start = 0  # sample index the repetition under way began at
+        self._adapted_at: dict[str, int] = {}  # joint → tick of its last automatic k_g
 
     @property
     def session_id(self) -> int:
@@ -173,6 +178,51 @@ class SessionRunner:
         for e in self.protocol.drain_events():
             self._record_event(e.kind, e.message, {"phase": e.phase,
                                                    "repetition": e.repetition})
+            if e.kind == "repetition_start":
+                self._repetition_start = self.tick
+            elif e.kind == "repetition_end" and self.adaptation is not None \
+                    and not self.protocol.done \
+                    and self.protocol.completed < self.protocol.params.get("reps", math.inf):
+                self._adapt(e.repetition)  # (after the last one nothing is left to adapt)
+
+    # ------------------------------------------------------------ assist-as-needed
+
+    def switch_adaptation(self, settings: aan.AdaptationSettings | None, by: str) -> None:
+        """Assist-as-needed on with `settings` (again after a pause), or off (None);
+        logged. A one-line ValueError for settings that do not fit (AdaptationSettings.
+        check)."""
+        if settings is None:
+            if self.adaptation is not None:
+                self.adaptation = None
+                self._record_event(aan.SWITCH_EVENT, f"assist-as-needed switched off by {by}",
+                                   {"on": False, "by": by})
+            return
+        if not self.protocol.assist_gains() or self.protocol.category == "assessment":
+            raise ValueError(f"{self.protocol.title} has no k_g to adapt")
+        settings.check(self.info.joints, self.assist)
+        self.adaptation = aan.AssistAsNeeded(settings)
+        self._record_event(aan.SWITCH_EVENT, f"assist-as-needed switched on by {by}: "
+                           f"{settings.describe()}",
+                           {"on": True, "by": by, "settings": settings.as_dict(),
+                            "gains": dict(self.assist)})
+
+    def _adapt(self, repetition: int) -> None:
+        """After a repetition: its measures from the recorded telemetry (committed first),
+        then each joint's change of k_g, sent and logged with its reason."""
+        assert self.adaptation is not None
+        self.writer.flush()
+        measures = aan.measure_repetition(
+            self.conn, self.session.id, self.info.kind, self.info.joints, self.dt,
+            self.info.model_parameters, self.body_mass_kg,
+            slice(self._repetition_start, self.tick))
+        for change in self.adaptation.after_repetition(repetition, measures, self.assist):
+            setting = f"assist_gain.{change.joint}"
+            args = (change.joint, change.after)
+            ack = self.send_setting(setting, args)
+            if ack.accepted:
+                self._adapted_at[change.joint] = ack.tick
+                self._record_event(aan.CHANGE_EVENT, change.reason, change.details())
+            self.record_setting(setting, args, ack, aan.BY)
 
     def hold(self, cause: HoldCause, message: str) -> bool:
         """Hold the session from this tick: the protocol's clock and counting stop.
@@ -314,6 +364,17 @@ class SessionRunner:
         if name == "assist_gain":
             self._log("set_assist_gain", (joint, args[1]), ack)
             self.assist[joint] = float(args[1])
+            if changed_by != aan.BY and self.adaptation and not self.adaptation.paused:
+                # the therapist's change wins: no automatic one until they switch it on
+                self.adaptation.paused = True
+                self._record_event(aan.SWITCH_EVENT, f"assist-as-needed paused: {changed_by} "
+                                   f"set k_g of {joint} to {aan.percent(float(args[1]))} %; "
+                                   "it adapts again when switched on again",
+                                   {"on": False, "paused": True, "by": changed_by})
+                if self._adapted_at.get(joint, -1) > ack.tick:
+                    # an automatic change reached the device after theirs (the live
+                    # console sends from its own thread): theirs again
+                    self._change(setting, args, changed_by)
         else:
             j = self.info.joints.index(joint)
             low, high = float(args[1]), float(args[2])

@@ -48,7 +48,9 @@ class PatientProfile:
     reaction_delay: float = 0.08  # s, sensing to muscle torque
     noise_torque: float = 0.3  # N·m, standard deviation of the motor noise
     noise_time_constant: float = 0.05  # s, the noise is low-pass (Ornstein–Uhlenbeck)
-    fatigue_per_repetition: float = 0.01  # fraction of strength lost per repetition
+    # fraction of strength lost per repetition; negative: gained (a patient who warms up
+    # or learns the task over the session)
+    fatigue_per_repetition: float = 0.01
     seed: int = 0
     # What the assessments measure (the defaults add nothing: a wearer as before).
     # Maximal voluntary torque by direction, as fractions of the joint's healthy peak
@@ -85,7 +87,7 @@ class PatientProfile:
             "reaction_delay": (self.reaction_delay, 0.0, 1.0),
             "noise_torque": (self.noise_torque, 0.0, 50.0),
             "noise_time_constant": (self.noise_time_constant, 1e-4, 10.0),
-            "fatigue_per_repetition": (self.fatigue_per_repetition, 0.0, 0.5),
+            "fatigue_per_repetition": (self.fatigue_per_repetition, -0.5, 0.5),
             "flexion_strength": (self.flexion_strength, 0.0, 2.0),
             "extension_strength": (self.extension_strength, 0.0, 2.0),
             "max_shortening_velocity_dps": (self.max_shortening_velocity_dps, 0.0, 5000.0),

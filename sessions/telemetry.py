@@ -251,13 +251,16 @@ class TelemetryWriter:
         self.close()
 
 
-def read_telemetry(conn: sqlite3.Connection, session_id: int) -> Telemetry:
-    """A session's whole telemetry: ticks and channel -> float64 array, bit-identical."""
+def read_telemetry(conn: sqlite3.Connection, session_id: int, since_tick: int = 0
+                   ) -> Telemetry:
+    """A session's whole telemetry (or its committed samples from tick `since_tick`, the
+    repetition just done of a running session): ticks and channel -> float64 array,
+    bit-identical."""
     session = get_session(conn, session_id)
     rows = conn.execute(
         "SELECT chunk_index, first_tick, n_samples, channels, data FROM telemetry_chunks"
-        " WHERE session_id = ? ORDER BY chunk_index",
-        (session.id,),
+        " WHERE session_id = ? AND first_tick + n_samples > ? ORDER BY chunk_index",
+        (session.id, since_tick),
     ).fetchall()
     names: list[str] | None = None
     ticks, blocks = [], []
@@ -282,5 +285,8 @@ def read_telemetry(conn: sqlite3.Connection, session_id: int) -> Telemetry:
     # concatenate copies out of the read-only blob buffers, so callers may
     # modify the arrays; asarray converts to native order on big-endian hosts.
     matrix = np.concatenate(blocks, axis=1)
-    channels = {name: np.asarray(matrix[i], dtype=np.float64) for i, name in enumerate(names)}
-    return Telemetry(session.id, session.control_rate_hz, np.concatenate(ticks), channels)
+    all_ticks = np.concatenate(ticks)
+    skip = int(np.searchsorted(all_ticks, since_tick))  # of the first chunk read
+    channels = {name: np.asarray(matrix[i, skip:], dtype=np.float64)
+                for i, name in enumerate(names)}
+    return Telemetry(session.id, session.control_rate_hz, all_ticks[skip:], channels)

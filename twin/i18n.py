@@ -288,6 +288,9 @@ CATALOGUE: dict[str, dict[str, str]] = {
     "notice.error": {"en": "Session failed", "es": "La sesión falló"},
     "notice.implausible": {"en": "Value not stored", "es": "Valor no guardado"},
     "notice.connection": {"en": "Connection", "es": "Conexión"},
+    "notice.assist_adapted": {"en": "Assist-as-needed changed k_g",
+                              "es": "La asistencia según necesidad cambió k_g"},
+    "notice.assist_as_needed": {"en": "Assist-as-needed", "es": "Asistencia según necesidad"},
     "twin.legend": {"en": "_Twin:_ skin = the patient; steel bars, **blue cuffs**, navy motors "
                           "= the exoskeleton. Arcs at the joints: **orange** the patient's "
                           "torque, **blue** the device's (sweep in proportion to the torque, "

@@ -19,6 +19,7 @@ from datetime import UTC, datetime
 import viser
 
 from server.backend import CONNECTION_EVENTS, ConsoleBackend, Notice
+from sessions.assist_as_needed import CHANGE_EVENT, SWITCH_EVENT
 from twin.local_time import local_time
 from twin.page import Page
 
@@ -30,6 +31,7 @@ NOTIFY = {
     "cleared": "green", "started": "blue", "finished": "green", "paused": "blue",
     "resumed": "blue", "device": "gray", "stopped": "orange", "held": "orange",
     "incomplete": "orange", "error": "red", "implausible": "yellow",
+    CHANGE_EVENT: "blue", SWITCH_EVENT: "blue",  # assist-as-needed's
 }  # kind → colour; its title is the message "notice.<kind>" (twin/i18n.py)
 # how long a message stays (s): long enough to read; a warning longer
 SHOWN_S = {"red": 20.0, "orange": 12.0, "yellow": 12.0}
