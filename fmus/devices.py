@@ -124,6 +124,11 @@ class Device:
     # Each joint has a left and a right actuator and both of the wearer's sides act on it
     # (else the device is on one side, the one it is worn on).
     bilateral: bool = False
+    # Drives coupled through a dead band (backlash): the parameter that is the dead band
+    # (rad), and a parameter set's (stiffness N·m/rad, damping N·m·s/rad, motor inertia
+    # kg·m²) beyond it, per joint with all its actuators together; None: no dead band.
+    backlash_parameter: str | None = None
+    drive_coupling: Callable[[Any], tuple[float, float, float]] | None = None
 
     def rigid_body(self, parameters: Any) -> RigidBody:
         """Pinocchio model of this device with these parameters."""
@@ -193,6 +198,7 @@ DEVICES: dict[str, Device] = {d.kind: d for d in (
         device_model_name=sit_to_stand.DEVICE_MODEL_NAME, sensors=sit_to_stand.SENSORS,
         command_unit=sit_to_stand.COMMAND_UNIT, joint_inertia=sit_to_stand.joint_inertia,
         plant_inputs=tuple(v.name for v in sit_to_stand.INPUTS), bilateral=True,
+        backlash_parameter="backlash", drive_coupling=sit_to_stand.drive_coupling,
     ),
     Device(
         kind=elbow.KIND, label="elbow assist", model_name=elbow.MODEL_NAME,

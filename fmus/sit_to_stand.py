@@ -232,6 +232,15 @@ def continuous_state(p: SitToStandParameters, q: np.ndarray, v: np.ndarray,
     return np.concatenate([q, v, np.repeat(q, len(SIDES)), np.repeat(v, len(SIDES))])
 
 
+def drive_coupling(p: SitToStandParameters) -> tuple[float, float, float]:
+    """(stiffness N·m/rad, damping N·m·s/rad, motor inertia kg·m²) of each joint's
+    actuators taken together, beyond their dead band `backlash`: both sides share the
+    command equally and move alike, so they act as one motor of twice the inertia
+    through twice the coupling (model.c; rigid while backlash is 0)."""
+    sides = len(SIDES)
+    return sides * p.coupling_stiffness, sides * p.coupling_damping, sides * p.motor_inertia
+
+
 def without_chair(p: SitToStandParameters) -> SitToStandParameters:
     """The model with no chair (a twin fed the seat's measured reaction instead)."""
     return replace(p, chair_height=0.0)

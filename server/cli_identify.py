@@ -6,36 +6,59 @@ from __future__ import annotations
 
 import argparse
 import json
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from fmus.devices import KINDS
 from server.config import add_db_argument, db_path
 from server.errors import UsageError, user_input
 from sessions import store
 
+if TYPE_CHECKING:
+    from sessions.identification.changes import ParameterChange
+
 
 def identify_command(args: argparse.Namespace) -> int:
+    from sessions.identification.changes import changes_since_last_fit
     from sessions.identification.identify import identify
 
     conn = store.open_store(db_path(args.db), create=False)
     with user_input():
         fitted = identify(conn, args.patient, args.device)
+    changes = changes_since_last_fit(conn, fitted.patient_id, fitted.kind)
+    assert changes is not None  # the fit just stored
     if args.json:
         print(json.dumps({"patient": args.patient, "kind": fitted.kind,
                           "version": fitted.version, "sessions": list(fitted.sessions),
-                          "fitted_at": fitted.fitted_at.isoformat()} | fitted.model, indent=2))
+                          "fitted_at": fitted.fitted_at.isoformat()} | fitted.model
+                         | {"changes_since_last_fit": changes.as_dict()}, indent=2))
         return 0
     print(f"patient {store.printable(args.patient)} on {fitted.kind}: model version "
           f"{fitted.version} from sessions {', '.join(map(str, fitted.sessions))}")
+    was = {(c.name, c.joint): c for c in changes.changes}
     for e in fitted.model["wearer"] + fitted.model["device"]:
         name = e["name"] + (f" ({e['joint']})" if e["joint"] else "")
         if e["identifiable"] and e["standard_error"] is not None:
-            print(f"  {name:34s} {e['value']:10.4g} ± {e['standard_error']:.2g} {e['unit']}")
+            print(f"  {name:34s} {e['value']:10.4g} ± {e['standard_error']:.2g} {e['unit']}"
+                  f"{_before(was[(e['name'], e['joint'])])}")
         else:
             print(f"  {name:34s} not identifiable: {e['note']}")
     print(f"  residual {fitted.model['residual_std_nm']:.3f} N·m; explains "
           f"{fitted.model['explained']:.0%} of the recorded torque's variance")
+    if changes.old_version is None:
+        print("  (the patient's first model on this device: nothing to compare)")
     return 0
+
+
+def _before(change: ParameterChange) -> str:
+    """What the previous fit said of a parameter, and whether the change is beyond the
+    two fits' errors."""
+    old = change.old
+    if old is None:
+        return ""
+    if not old.identifiable or old.standard_error is None:
+        return "   (version before: not identifiable)"
+    mark = "  changed" if change.significant else ""
+    return f"   (version before: {old.value:.4g} ± {old.standard_error:.2g}){mark}"
 
 
 def add_identify_parser(sub: Any) -> None:

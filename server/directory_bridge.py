@@ -45,6 +45,7 @@ class DirectoryBridge:
         self._transport = transport
         self.manager.shadow_source = self.predicted
         self.manager.on_notice(self._publish_session_event)
+        self.manager.on_notice(self._shadow_patient)
         self.directory = DeviceDirectory(transport, on_change=self.on_change,
                                          on_samples=self.on_samples, on_event=self.on_event,
                                          **options)
@@ -70,6 +71,24 @@ class DirectoryBridge:
                                     encode_event(event))
         except Exception:  # a publishing failure must never disturb the session
             log.exception("session %s: event not published", notice.session_id)
+
+    def _shadow_patient(self, notice: Notice) -> None:
+        """A session starting on a shadowed device: its twin takes the patient's latest
+        fitted model on the device's kind (sessions/identification/), or the device's own
+        model when they have none."""
+        shadow = self._shadows.get(notice.device_id or "")
+        if notice.kind != "started" or notice.session_id is None or shadow is None:
+            return
+        from sessions.identification.models import latest_model
+
+        try:
+            with self.manager.reading() as conn:
+                patient = store.get_session(conn, notice.session_id).patient_id
+                fitted = latest_model(conn, patient, shadow.twin.kind)
+        except Exception:  # the twin keeps its model; the session must not notice
+            log.exception("session %s: no fitted model for the shadow", notice.session_id)
+            return
+        shadow.use_fitted(None if fitted is None else fitted.model)
 
     def predicted(self, device_id: str) -> np.ndarray | None:
         shadow = self._shadows.get(device_id)

@@ -48,6 +48,12 @@ is not judged (a stop's impact is an impulse no period-wise torque carries; a br
 has nothing to say about its transmission). The sit-to-stand's shadow FMU runs without its
 chair (chair_height = 0): the seat's reaction is already inside τ_ext.
 
+**The patient's fitted model.** Given one (sessions/identification/; `fitted`, and
+`ShadowService.use_fitted` when a session starts for the patient on the device), the twin's
+joint friction is the one the patient's sessions showed, in the human-torque estimate's
+passive term and in the prediction's plant alike: a device whose friction its record
+understates then no longer books the difference to the wearer.
+
 Estimates are published on `exotwin/device/<id>/shadow` (`shadow_key`, payload
 `encode_shadow`, docs/device-protocol.md §10); `ShadowService` wires a device's samples to a
 twin and that key.
@@ -56,12 +62,13 @@ twin and that key.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import json
 import logging
 import math
 import queue
 import threading
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -73,6 +80,7 @@ from server.protocol import ROOT, DeviceInfo, ProtocolError, validate_id
 from server.transport import Transport
 from sessions.device_interface import HOLDING_FLAGS, RunState
 from sessions.human_torque import effort_share
+from sessions.identification.fitted_device import fitted_friction
 from sessions.plant import Plant
 from sessions.reported_parameters import parameter_set
 from sessions.telemetry import read_telemetry
@@ -177,7 +185,12 @@ class ShadowTwin:
     """Streaming shadow of one device: feed protocol samples in seq order with `update`.
 
     kind, parameters: the device's model (e.g. from its info document, see
-    `from_device_info`). threshold: mismatch (rad) that flags a horizon of `horizon_s`.
+    `from_device_info`); fitted: the wearer's latest fitted model on this kind (its JSON,
+    sessions/identification/), whose device friction replaces the parameters' (its
+    backlash does not enter: a re-synchronisation cannot place the motors inside their
+    dead band from the joints' measurement, so the mismatch stays against a drive without
+    one, which is what it flags). threshold: mismatch (rad) that flags a horizon of
+    `horizon_s`.
     sensors: the device's extra channel names (info `sensors`), to find the sit-to-stand's
     `seat_reaction` and the knee–ankle's spring deflections.
     """
@@ -185,10 +198,17 @@ class ShadowTwin:
     def __init__(self, kind: str, parameters: Any, threshold: float = DEFAULT_THRESHOLD_RAD,
                  *, horizon_s: float = DEFAULT_HORIZON_S, sensors: Sequence[str] = (),
                  dt: float = 1e-3,
-                 filter_time_constant_s: float = DEFAULT_FILTER_TIME_CONSTANT_S) -> None:
+                 filter_time_constant_s: float = DEFAULT_FILTER_TIME_CONSTANT_S,
+                 fitted: Mapping[str, Any] | None = None) -> None:
         if threshold <= 0 or horizon_s < dt:
             raise ValueError("threshold must be positive and the horizon at least one period")
+        if fitted is not None:
+            # the joints' friction the patient's sessions showed, which the human torque
+            # estimate's passive term and the prediction's plant both carry
+            parameters = dataclasses.replace(parameters,
+                                             **fitted_friction(kind, parameters, fitted))
         self.kind = kind
+        self.fitted = fitted
         self.parameters = parameters
         self.threshold = float(threshold)
         self.dt = dt
@@ -465,6 +485,11 @@ def decode_shadow(payload: bytes) -> dict[str, Any]:
 # --------------------------------------------------------------------------- service
 
 
+@dataclass(frozen=True)
+class _UseFitted:
+    model: Mapping[str, Any] | None
+
+
 class ShadowService:
     """A ShadowTwin on one device's samples, publishing on its shadow key.
 
@@ -484,7 +509,9 @@ class ShadowService:
         self.key = shadow_key(info.device_id)
         self.published = 0
         self._on_event = on_event
-        self._queue: queue.SimpleQueue[np.ndarray | None] = queue.SimpleQueue()
+        self._rebuild = functools.partial(ShadowTwin.from_device_info, info, threshold,
+                                          **twin_options)
+        self._queue: queue.SimpleQueue[np.ndarray | _UseFitted | None] = queue.SimpleQueue()
         self._thread = threading.Thread(target=self._run, name=f"shadow-{self.device_id}",
                                         daemon=True)
         self._thread.start()
@@ -492,8 +519,23 @@ class ShadowService:
     def feed(self, samples: np.ndarray) -> None:
         self._queue.put(samples.copy())
 
+    def use_fitted(self, model: Mapping[str, Any] | None) -> None:
+        """From the next fed samples on, the twin runs with this fitted model's JSON (the
+        patient now wearing the device; None: the device's own model)."""
+        self._queue.put(_UseFitted(model))
+
     def _run(self) -> None:
         while (samples := self._queue.get()) is not None:
+            if isinstance(samples, _UseFitted):
+                try:
+                    twin = self._rebuild(fitted=samples.model)
+                except (ValueError, RuntimeError):
+                    log.exception("%s: the fitted model is not usable; the shadow keeps "
+                                  "its model", self.device_id)
+                    continue
+                self.twin.close()
+                self.twin = twin
+                continue
             try:
                 result = self.twin.update(samples)
                 if len(result):
@@ -529,24 +571,32 @@ class ShadowReplay:
     samples: int
     max_mismatch: dict[str, float]
     events: list[MismatchEvent]
+    model_version: int | None = None  # the patient's fitted model it ran with, if any
 
     def as_dict(self) -> dict[str, Any]:
         return {"samples": self.samples, "max_mismatch_rad": self.max_mismatch,
-                "flagged": [dataclasses.asdict(e) for e in self.events]}
+                "flagged": [dataclasses.asdict(e) for e in self.events],
+                "fitted_model_version": self.model_version}
 
     def summary(self) -> str:
         worst = ", ".join(f"{j} {math.degrees(v):.2f}°" for j, v in self.max_mismatch.items())
-        lines = [f"  shadow twin over {self.samples} samples: largest mismatch {worst}"]
+        model = ("the recorded model" if self.model_version is None
+                 else f"the patient's fitted model version {self.model_version}")
+        lines = [f"  shadow twin ({model}) over {self.samples} samples: largest mismatch "
+                 f"{worst}"]
         lines += [f"  flagged at t = {e.t:.3f} s: {e.message}" for e in self.events[:10]]
         return "\n".join(lines)
 
 
-def shadow_recorded_session(conn: Any, session_id: int,
-                            threshold: float = DEFAULT_THRESHOLD_RAD) -> ShadowReplay:
-    """Feed a stored session's recorded motion through its device's twin (the
-    replay of a session from a real device, which has nothing to re-simulate)."""
+def recorded_session_twin(conn: Any, session_id: int,
+                          threshold: float = DEFAULT_THRESHOLD_RAD, *, fitted: bool = True,
+                          **options: Any) -> tuple[ShadowTwin, np.ndarray, int | None]:
+    """A twin of a stored session's device, with the patient's latest fitted model on it
+    (unless `fitted` is False), and the session's recorded samples; the fitted model's
+    version (None: the device's recorded model alone)."""
     from server.protocol import rows_to_samples
     from sessions import store
+    from sessions.identification.models import latest_model
 
     session = store.get_session(conn, session_id)
     model = session.model
@@ -558,7 +608,19 @@ def shadow_recorded_session(conn: Any, session_id: int,
     samples = rows_to_samples(rows, int(telemetry.ticks[0]) if len(rows) else 0, len(joints),
                               n_sensors)
     parameters = parameter_set(kind, model["parameters"])
-    twin = ShadowTwin(kind, parameters, threshold, sensors=names[3 + 6 * len(joints):])
+    latest = latest_model(conn, session.patient_id, kind) if fitted else None
+    twin = ShadowTwin(kind, parameters, threshold, sensors=names[3 + 6 * len(joints):],
+                      fitted=None if latest is None else latest.model, **options)
+    return twin, samples, None if latest is None else latest.version
+
+
+def shadow_recorded_session(conn: Any, session_id: int,
+                            threshold: float = DEFAULT_THRESHOLD_RAD) -> ShadowReplay:
+    """Feed a stored session's recorded motion through its device's twin (the
+    replay of a session from a real device, which has nothing to re-simulate), with the
+    patient's latest fitted model on the device if they have one."""
+    twin, samples, version = recorded_session_twin(conn, session_id, threshold)
+    joints = twin.joints
     try:
         events: list[MismatchEvent] = []
         worst = np.zeros(len(joints))
@@ -570,4 +632,5 @@ def shadow_recorded_session(conn: Any, session_id: int,
                 worst = np.maximum(worst, finite.max(axis=0))
     finally:
         twin.close()
-    return ShadowReplay(len(samples), dict(zip(joints, worst.tolist(), strict=True)), events)
+    return ShadowReplay(len(samples), dict(zip(joints, worst.tolist(), strict=True)), events,
+                        version)

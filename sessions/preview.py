@@ -6,12 +6,13 @@ The run is a headless session like any other, but on a scratch store of its own:
 prediction is not a session and never enters the patient's file. Its wearer is the fitted
 one where the fit determined a parameter (strength per direction, passive stiffness and
 damping, reflex, delay, fatigue, the motor noise as the fit's residual); where it did not,
-the simulated patient's default stands, and the preview lists those as assumed.
+the simulated patient's default stands, and the preview lists those as assumed. Its device
+has the fitted friction and backlash (sessions/identification/fitted_device.py), where the
+fit determined them.
 """
 
 from __future__ import annotations
 
-import dataclasses
 import sqlite3
 import tempfile
 from collections.abc import Mapping
@@ -19,11 +20,10 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 from fmus.devices import device as device_spec
 from sessions import store
 from sessions.headless import run_headless
+from sessions.identification.fitted_device import fitted_device
 from sessions.identification.models import FittedModel, latest_model
 from sessions.identification.wearer_fit import stretch_signs
 from sessions.protocols import protocol_class
@@ -161,36 +161,9 @@ def fitted_wearer(fitted: FittedModel, joints: tuple[str, ...], kind: str
         options["wearer_stretch_sign"] = sign.tolist()
         options["wearer_reflex_catch_angle"] = (-sign * _FAR).tolist()
     profile["noise_torque"] = min(fitted.model["residual_std_nm"], 50.0)
-    friction = {e["joint"]: e["value"] for e in fitted.model.get("device", ())
-                if e["name"] == "friction" and e["identifiable"]}
-    if len(friction) == len(joints):
-        options |= friction_options(kind, friction)
-    else:
-        assumed.append("the device's friction")
-    return profile, options, assumed
-
-
-def friction_options(kind: str, friction: Mapping[str, float]) -> dict[str, float]:
-    """The virtual device's option that gives its joints the fitted viscous friction
-    (N·m·s/rad per joint, one shared parameter: their mean): the parameter the kind's
-    viscous term depends on, found by perturbing each, so no kind is named here."""
-    spec = device_spec(kind)
-    base = spec.default_parameters()
-    ones = np.ones(len(spec.joints))
-
-    def joint_friction(p: Any) -> float:
-        return float(np.mean(np.asarray(spec.viscous_torque(p, ones), float)))
-
-    for f in dataclasses.fields(base):
-        value = getattr(base, f.name)
-        if not isinstance(value, float):
-            continue
-        unit = joint_friction(dataclasses.replace(base, **{f.name: value + 1.0})) \
-            - joint_friction(base)
-        if unit > 0:
-            wanted = float(np.mean(list(friction.values())))
-            return {f.name: max(0.0, value + (wanted - joint_friction(base)) / unit)}
-    return {}
+    device, not_fitted = fitted_device(kind, device_spec(kind).default_parameters(),
+                                       fitted.model)
+    return profile, options | device, assumed + not_fitted
 
 
 def _predict(conn: sqlite3.Connection, source: Source, settings: dict[str, Any],

@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 from sessions import store
+from sessions.headless import run_headless
 from sessions.identification.models import latest_model, list_models, save_model
 from sessions.identification.recording import load_recording
 from sessions.identification.wearer_model import WearerModel, wearer_torque
@@ -72,6 +73,63 @@ def test_fitted_models_are_versioned_per_patient_and_kind(recorded: tuple[object
     assert latest_model(conn, "ID-2", "elbow") is None  # type: ignore[arg-type]
 
 
+def _estimate(name: str, value: float, se: float | None, joint: str | None = "elbow",
+              identifiable: bool = True) -> dict[str, object]:
+    return {"name": name, "joint": joint, "value": value, "standard_error": se,
+            "unit": "N·m", "identifiable": identifiable, "note": ""}
+
+
+def test_what_changed_since_the_last_fit(recorded: tuple[object, list[int]]) -> None:
+    """Per parameter the old and new values with both errors; a change is marked only
+    beyond twice the difference's standard error, and a parameter either fit did not
+    determine has no difference."""
+    from sessions.identification.changes import changes_since_last_fit
+
+    conn, _ = recorded
+    store.add_patient(conn, "CH-1", body_mass_kg=70, height_m=1.7, sex="male")  # type: ignore[arg-type]
+    assert changes_since_last_fit(conn, "CH-1", "elbow") is None  # type: ignore[arg-type]
+    # a model names the patient's own sessions: one short one
+    own = [run_headless(conn, "elbow", "elbow_assist", "CH-1",  # type: ignore[arg-type]
+                        {"reps": 1}, seed=3).session_id]
+    first = {"wearer": [_estimate("max_torque_positive", 4.0, 0.1),
+                        _estimate("passive_stiffness", 2.0, 0.1),
+                        _estimate("passive_damping", 0.3, 0.1),
+                        _estimate("max_torque_negative", 1.0, None, identifiable=False)],
+             "device": [_estimate("friction", 0.5, 0.01)]}
+    save_model(conn, "CH-1", "elbow", tuple(own), first)  # type: ignore[arg-type]
+    only = changes_since_last_fit(conn, "CH-1", "elbow")  # type: ignore[arg-type]
+    assert only is not None and only.old_version is None and only.new_version == 1
+    assert all(c.old is None and not c.significant for c in only.changes)
+    second = {"wearer": [_estimate("max_torque_positive", 4.5, 0.1),  # 3.5 SE: changed
+                         _estimate("passive_stiffness", 2.2, 0.1),  # 1.4 SE: noise
+                         _estimate("passive_damping", 0.3, None, identifiable=False),
+                         _estimate("max_torque_negative", 2.0, 0.2)],
+              "device": [_estimate("friction", 0.5, 0.01), _estimate("backlash", 0.0, 0.001,
+                                                                     joint=None)]}
+    save_model(conn, "CH-1", "elbow", tuple(own), second)  # type: ignore[arg-type]
+    diff = changes_since_last_fit(conn, "CH-1", "elbow")  # type: ignore[arg-type]
+    assert diff is not None and (diff.old_version, diff.new_version) == (1, 2)
+    by = {c.name: c for c in diff.changes}
+    assert [c.name for c in diff.changes] == ["max_torque_positive", "passive_stiffness",
+                                              "passive_damping", "max_torque_negative",
+                                              "friction", "backlash"]
+    strength = by["max_torque_positive"]
+    assert strength.old is not None and strength.new is not None
+    assert (strength.old.value, strength.old.standard_error) == (4.0, 0.1)
+    assert (strength.new.value, strength.new.standard_error) == (4.5, 0.1)
+    assert strength.difference == pytest.approx(0.5) and strength.significant
+    assert by["passive_stiffness"].difference == pytest.approx(0.2)
+    assert not by["passive_stiffness"].significant
+    assert by["passive_damping"].difference is None  # no longer determined
+    assert by["max_torque_negative"].difference is None  # not determined before
+    assert by["friction"].difference == 0 and not by["friction"].significant
+    assert by["backlash"].old is None and by["backlash"].side == "device"
+    doc = diff.as_dict()
+    assert doc["changes"][0]["old"] == {"value": 4.0, "standard_error": 0.1,
+                                        "identifiable": True}
+    assert doc["changes"][0]["significant"] is True
+
+
 def test_identify_recovers_the_patient_within_tolerance(recorded: tuple[object, list[int]],
                                                         capsys: pytest.CaptureFixture[str]
                                                         ) -> None:
@@ -92,6 +150,11 @@ def test_identify_recovers_the_patient_within_tolerance(recorded: tuple[object, 
     stored = latest_model(conn, "ID-1", "elbow")  # type: ignore[arg-type]
     assert stored is not None and stored.version == (before.version if before else 0) + 1
     assert list(stored.sessions) == ids and doc["version"] == stored.version
+    since = doc["changes_since_last_fit"]
+    assert since["new_version"] == stored.version
+    assert since["old_version"] == (before.version if before else None)
+    assert {(c["name"], c["joint"]) for c in since["changes"]} == {
+        (x["name"], x["joint"]) for x in doc["wearer"] + doc["device"]}
     e = {(x["name"]): x for x in doc["wearer"]}
     flexion = 70 * 0.125 * 0.5 * 0.8  # N·m: healthy × strength × affected side × flexion
     assert e["max_torque_positive"]["identifiable"]

@@ -45,6 +45,7 @@ class WearerRecording:
     relaxed: np.ndarray  # int32, 1 while told to relax
     human_torque: np.ndarray  # what they put, per tick
     device_torque: np.ndarray
+    motor_command: np.ndarray  # held over the tick, in the device's command unit
     measured_angle: np.ndarray  # the sample's own (end of tick) angle and velocity
     measured_velocity: np.ndarray
     parameters: Any  # the device's model parameters
@@ -131,6 +132,7 @@ def load_recording(conn: sqlite3.Connection, session_id: int) -> WearerRecording
         target_velocity=np.ascontiguousarray(cue_rate), push=np.ascontiguousarray(push),
         static_torque=gravity_torque(kind, parameters, sensed), repetitions=done,
         relaxed=relaxed, human_torque=columns("human_torque"),
-        device_torque=columns("device_torque"), measured_angle=measured,
+        device_torque=columns("device_torque"), motor_command=columns("motor_command"),
+        measured_angle=measured,
         measured_velocity=rate, parameters=parameters,
         sensors={name: ch[name] for name in device_spec(kind).sensors if name in ch})
