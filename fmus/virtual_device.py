@@ -8,7 +8,9 @@ run_count, clear_count, heard_count), read by the firmware at the top of every t
 The batch comes out as the array `samples[BATCH][4 + 6 J + S]`, one row per tick in
 the layout of the protocol's state batch (docs/device-protocol.md §4.2) with every
 field a float64: seq, t, safety flags, run state, then per joint angle, velocity,
-setpoint, device torque, human torque and motor command, then the S sensors.
+setpoint, device torque, human torque and motor command, then the S sensors; and as
+`telemetry[BATCH][3 + 7 J + S]`, the rows a session records (no seq, each joint's effort
+share appended), so that a host reads a batch whole with one fmi3GetFloat64.
 
 The wearer's gains, strength per direction, passive tissue and spasticity are design
 results (sessions/simulated_patient.py) given as parameters; the defaults describe a
@@ -34,6 +36,12 @@ REQUEST_OK, REQUEST_FAULT, REQUEST_TOO_FAST, REQUEST_TOO_STRONG = 0, 1, 2, 3
 
 def sample_width(n_joints: int, n_sensors: int) -> int:
     return 4 + 6 * n_joints + n_sensors
+
+
+def telemetry_width(n_joints: int, n_sensors: int) -> int:
+    """Channels of a recorded row: a sample without its seq, then an effort share per
+    joint."""
+    return sample_width(n_joints, n_sensors) - 1 + n_joints
 
 
 def _param(name: str, unit: str, description: str, start: float | tuple[float, ...],
@@ -148,6 +156,9 @@ def firmware_variables(n_joints: int, n_sensors: int, mechanical: tuple[tuple[fl
         _output("samples", "1", "the last doStep's samples in the state batch layout",
                 (BATCH, sample_width(n_joints, n_sensors))),
         _output("sample_count", "1", "rows of samples filled by the last doStep"),
+        _output("telemetry", "1", "the same rows as a session records them: each sample "
+                "without its seq, then per joint the effort share |tau_h| / (|tau_h| + "
+                "|tau_d|) (0 when both are 0)", (BATCH, telemetry_width(n_joints, n_sensors))),
         _output("events", "1", "safety events of the last doStep: tick, code, joint, value",
                 (MAX_EVENTS, 4)),
         _output("event_count", "1", "rows of events filled"),

@@ -122,3 +122,34 @@ def test_sleep_until_never_returns_before_its_deadline_even_when_a_signal_interr
         signal.setitimer(signal.ITIMER_REAL, 0)
         signal.signal(signal.SIGALRM, previous)
     sleep_until(time.monotonic() - 1.0)  # a deadline already past: returns
+
+
+@pytest.mark.parametrize("kind", list(DEVICES))
+def test_a_virtual_devices_rows_are_its_samples_with_the_effort_share_bit_for_bit(kind):
+    """The FMU hands out each batch as the session records it (telemetry): its state
+    batch samples without seq, then |τ_h| / (|τ_h| + |τ_d|) per joint, 0 when both are 0."""
+    from sessions.simulated.virtual import simulated_device
+    from sessions.simulated_patient import PatientProfile
+
+    spec = DEVICES[kind]
+    dev = simulated_device(kind, spec.default_parameters(), PatientProfile(seed=3))
+    n = len(dev.joints)
+    try:
+        dev.set_assist_gain(0, 0.5)
+        checked = []
+        for batch in range(60):
+            if batch == 10:
+                dev.start()  # idle and braked first, then running
+            rows = dev.step_batch(1 + batch % 10)
+            samples = np.array(dev.get("samples")).reshape(10, -1)[:len(rows)]
+            human = np.abs(samples[:, 8:4 + 6 * n:6])
+            total = human + np.abs(samples[:, 7:4 + 6 * n:6])
+            share = human / np.where(total > 0, total, np.inf)
+            assert rows.shape == (len(samples), len(dev.channels))
+            assert rows[:, :samples.shape[1] - 1].tobytes() == samples[:, 1:].tobytes()
+            assert rows[:, samples.shape[1] - 1:].tobytes() == share.tobytes()
+            checked.append(share)
+        shares = np.concatenate(checked)
+        assert np.all((shares >= 0) & (shares <= 1)) and shares.max() > 0
+    finally:
+        dev.close()

@@ -363,15 +363,27 @@ fmi3Status fmi3SetFloat64(fmi3Instance instance, const fmi3ValueReference vr[], 
         return fmi3Error;
     }
     k = 0;
+    int parameters = 0;
     for (size_t i = 0; i < nvr; i++) {
         const VariableInfo *info = &VARIABLES[vr[i]];
         memcpy(&inst->data.v[info->offset], &values[k], (size_t)info->size * sizeof(double));
         k += (size_t)info->size;
+        parameters |= info->causality != CAUSALITY_INPUT;
     }
     if (inst->mode == MODE_STEP) {
-        model_outputs(&inst->data);
 #ifdef VIRTUAL_DEVICE
+        /* A virtual device's inputs are the session's commands: they reach the plant
+         * only through the firmware at the next tick, so between steps they change
+         * nothing but the firmware's verdicts on them (set once or twice per batch). */
+        if (!parameters) {
+            device_request_outputs(&inst->data);
+            return fmi3OK;
+        }
+        model_outputs(&inst->data);
         device_outputs(&inst->data);
+#else
+        (void)parameters;
+        model_outputs(&inst->data);
 #endif
     }
     return fmi3OK;

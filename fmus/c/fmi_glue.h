@@ -90,6 +90,8 @@ const char *device_begin_step(ModelData *m, double step, unsigned long *ticks,
 void device_begin_tick(ModelData *m);
 void device_end_tick(ModelData *m);
 void device_outputs(ModelData *m);
+/* the outputs that depend on the device's inputs (its verdicts on requests) */
+void device_request_outputs(ModelData *m);
 #endif
 
 /* The longest integration step (s) the model allows; read from a parameter

@@ -6,6 +6,7 @@
  * are the array output `samples`, in the layout of the protocol's state
  * batch.  The plant-specific binding (its sensors and actuators) is the
  * device's device_io.c. */
+#include <math.h>
 #include <string.h>
 
 #include "fmi_glue.h"
@@ -130,6 +131,46 @@ void device_end_tick(ModelData *m) {
     fw_end_tick(&m->fw, &m->fw.measured);
 }
 
+/* The batch as a session records it (sessions/simulated/virtual.py's
+ * telemetry_channels): each sample without its seq, then each joint's effort
+ * share |tau_h| / (|tau_h| + |tau_d|), 0 when both are 0 (|tau_h| / inf), NaN
+ * with a NaN human torque; so the host reads a batch's rows with one call and
+ * no arithmetic. */
+static void telemetry_rows(ModelData *m) {
+    const FwDevice *d = &m->fw;
+    int n = d->n_joints, width = fw_sample_width(d), row = width - 1 + n;
+    double *out = A(telemetry);
+    for (int i = 0; i < d->n_samples; i++, out += row) {
+        const double *s = d->samples[i];
+        memcpy(out, s + 1, (size_t)(width - 1) * sizeof(double));
+        for (int j = 0; j < n; j++) {
+            double human = fabs(s[4 + 6 * j + 4]);
+            double total = human + fabs(s[4 + 6 * j + 3]);
+            out[width - 1 + j] = human / (total > 0 ? total : INFINITY);
+        }
+    }
+}
+
+/* What the firmware would say of the requests now in the inputs: all that an
+ * input changes between steps. */
+void device_request_outputs(ModelData *m) {
+    const FwDevice *d = &m->fw;
+    int joint;
+    A(setpoint_request)[0] = fw_motion_request(d, A(setpoint_velocity), NULL, &joint);
+    A(setpoint_request)[1] = joint;
+    A(mode_request)[0] = fw_motion_request(d, NULL, A(load_torque), &joint);
+    A(mode_request)[1] = joint;
+    A(cue_request)[0] = fw_motion_request(d, A(cue_velocity), NULL, &joint);
+    A(cue_request)[1] = joint;
+    for (int j = 0; j < d->n_joints; j++) {
+        double r[2];
+        A(range_request_status)[j] =
+            fw_range_request(&d->sup, j, A(range_low)[j], A(range_high)[j], r);
+        A(range_requested)[2 * j] = r[0];
+        A(range_requested)[2 * j + 1] = r[1];
+    }
+}
+
 void device_outputs(ModelData *m) {
     const FwDevice *d = &m->fw;
     int n = d->n_joints, width = fw_sample_width(d);
@@ -137,6 +178,7 @@ void device_outputs(ModelData *m) {
     for (int i = 0; i < d->n_samples; i++)
         memcpy(samples + (size_t)i * width, d->samples[i], (size_t)width * sizeof(double));
     V(sample_count) = d->n_samples;
+    telemetry_rows(m);
     memcpy(A(events), d->events, sizeof d->events);
     V(event_count) = d->n_events;
     V(events_lost) = d->events_lost;
@@ -146,22 +188,10 @@ void device_outputs(ModelData *m) {
     V(fault_joint) = d->sup.fault_joint;
     V(fault_value) = d->sup.fault_value;
     V(ticks) = (double)d->tick;
-    /* what the firmware would say of the requests now in the inputs */
-    int joint;
-    A(setpoint_request)[0] = fw_motion_request(d, A(setpoint_velocity), NULL, &joint);
-    A(setpoint_request)[1] = joint;
-    A(mode_request)[0] = fw_motion_request(d, NULL, A(load_torque), &joint);
-    A(mode_request)[1] = joint;
-    A(cue_request)[0] = fw_motion_request(d, A(cue_velocity), NULL, &joint);
-    A(cue_request)[1] = joint;
     for (int j = 0; j < n; j++) {
-        double r[2];
-        A(range_request_status)[j] =
-            fw_range_request(&d->sup, j, A(range_low)[j], A(range_high)[j], r);
-        A(range_requested)[2 * j] = r[0];
-        A(range_requested)[2 * j + 1] = r[1];
         A(range_of_motion)[2 * j] = d->sup.rom[j][0];
         A(range_of_motion)[2 * j + 1] = d->sup.rom[j][1];
     }
+    device_request_outputs(m);
     device_report(m);
 }

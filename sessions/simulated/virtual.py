@@ -151,11 +151,13 @@ class VirtualDevice:
             self._fmu.freeInstance()
             detail = self.log[-1] if self.log else "no message"
             raise DeviceError(f"{self.kind} virtual device: {detail}") from None
-        width = vd.sample_width(len(self.joints), len(spec.sensors))
-        self._width = width
-        # the batch read: samples, sample_count, events, event_count, events_lost
-        self._batch = self._reader("samples", "sample_count", "events", "event_count",
-                                   "events_lost")
+        self._width = vd.telemetry_width(len(self.joints), len(spec.sensors))
+        if self._width != len(self.channels):  # the FMU's row layout is telemetry_channels
+            raise DeviceError(f"{self.kind} virtual device: rows of {self._width} values, "
+                              f"{len(self.channels)} channels")
+        # the batch read, in one call: its rows as recorded, events, event_count,
+        # events_lost
+        self._batch = self._reader("telemetry", "events", "event_count", "events_lost")
         # the firmware's answer to each kind of request: (status, joint)
         self._requests = {what: self._reader(f"{what}_request")[:2]
                           for what in ("setpoint", "mode", "cue")}
@@ -171,6 +173,8 @@ class VirtualDevice:
         self._check(self._get_fn(self._instance, self._in_vrs, len(INPUTS), in_buffer, at),
                     "reading the inputs")
         self._dirty = False
+        # (tick, velocity bytes) the firmware last accepted a velocity request at
+        self._accepted_velocity: tuple[int, bytes] | None = None
         n = len(self.joints)
         self._zeros = np.zeros(n)  # an omitted vector; shared, so read-only
         self._zeros.flags.writeable = False
@@ -289,6 +293,16 @@ class VirtualDevice:
         """Hand `values` to the firmware's inputs and ask it (its `<what>_request` output)
         whether it accepts them; None if it does, else why not, the inputs put back."""
         slices, inputs = self._slices, self._in
+        velocity = values.get(f"{what}_velocity")
+        verdict = None if velocity is None else (self.tick_count, velocity.tobytes())
+        if verdict is not None and verdict == self._accepted_velocity:
+            # The firmware accepted this velocity (fw_motion_request) since the last tick,
+            # and only a tick changes its verdict: a cue at the setpoint's rate, the
+            # common case, is not asked again. Its inputs go with the next step.
+            for name, value in values.items():
+                inputs[slices[name]] = value
+            self._dirty = True
+            return None
         before = [(slices[name], inputs[slices[name]].copy()) for name in values]
         for name, value in values.items():
             inputs[slices[name]] = value
@@ -300,6 +314,8 @@ class VirtualDevice:
             self._check(status, f"reading the {what} request")
         status, joint = int(answer[0]), int(answer[1])
         if status == vd.REQUEST_OK:
+            if verdict is not None:
+                self._accepted_velocity = verdict
             return None
         for where, value in before:
             inputs[where] = value
@@ -503,29 +519,17 @@ class VirtualDevice:
         if status != _OK:
             self._check(status, f"doStep at t = {t:.6f} s")
         vrs, buffer, total, values = self._batch
-        status = self._get_fn(self._instance, vrs, 5, buffer, total)
+        status = self._get_fn(self._instance, vrs, 4, buffer, total)
         if status != _OK:
             self._check(status, "reading the batch")
-        n_samples = vd.BATCH * self._width
-        samples = values[:n_samples].reshape(vd.BATCH, self._width)[:ticks]
-        events = values[n_samples + 1:n_samples + 1 + 4 * vd.MAX_EVENTS].reshape(-1, 4)
-        n_events = int(values[n_samples + 1 + 4 * vd.MAX_EVENTS])
-        rows = self._rows(samples)
+        n_values = vd.BATCH * self._width
+        # a copy: the buffer is the next batch's
+        rows = values[:ticks * self._width].reshape(ticks, self._width).copy()
         self.tick_count += ticks
-        self._last_flags = int(samples[-1, 2])
+        self._last_flags = int(rows[-1, 1])
+        n_events = int(values[n_values + 4 * vd.MAX_EVENTS])
         if n_events:
-            self._report(events[:n_events])
-        return rows
-
-    def _rows(self, samples: np.ndarray) -> np.ndarray:
-        n = len(self.joints)
-        rows = np.empty((len(samples), len(self.channels)))
-        body = samples.shape[1] - 1
-        rows[:, :body] = samples[:, 1:]
-        human = np.abs(samples[:, 8:4 + 6 * n:6])
-        total = human + np.abs(samples[:, 7:4 + 6 * n:6])
-        # |τ_h| / (|τ_h| + |τ_d|), 0 when both are 0 (then |τ_h| / ∞)
-        rows[:, body:] = human / np.where(total > 0, total, np.inf)
+            self._report(values[n_values:n_values + 4 * n_events].reshape(-1, 4))
         return rows
 
     def _report(self, events: np.ndarray) -> None:
