@@ -18,6 +18,7 @@ from the ground), ``q2`` knee, ``q3`` hip (relative); seated ``q = (90°, 90°, 
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Literal
@@ -294,8 +295,35 @@ class MultiJointTrajectory:
 
     def evaluate(self, t: ArrayLike, order: int = 0) -> FloatArray:
         """``order``-th time derivative of the desired angles (rad/sⁿ), ``t.shape + (n,)``."""
-        values = [j.evaluate(t, order) for j in self.joints]
-        return np.array(values) if isinstance(t, float) else np.stack(values, axis=-1)
+        if isinstance(t, float) and type(order) is int and order >= 0:
+            return self._at(t, order)
+        return np.stack([j.evaluate(t, order) for j in self.joints], axis=-1)
+
+    @functools.cached_property
+    def _plan(self) -> tuple[tuple[tuple[float, float], ...],
+                             tuple[tuple[float, tuple[tuple[int, float, float], ...]], ...]]:
+        """The segments' distinct intervals (t_i, span), and per joint its initial angle
+        and, per segment, (its interval, q_f - q_i, span)."""
+        intervals = list(dict.fromkeys((s.t_i, s._span) for j in self.joints  # type: ignore[attr-defined]
+                                       for s in j.segments))
+        joints = tuple((j.initial, tuple((intervals.index((s.t_i, s._span)), s._rise, s._span)  # type: ignore[attr-defined]
+                                         for s in j.segments)) for j in self.joints)
+        return tuple(intervals), joints
+
+    def _at(self, t: float, order: int) -> FloatArray:
+        """`evaluate` at one time, each joint summed as JointTrajectory.evaluate sums it,
+        the smooth step of an interval computed once for the joints whose segments share
+        it (Table VI.2's joints move in common segments): a protocol asks 100 times a
+        second."""
+        intervals, joints = self._plan
+        steps = [_step_at((t - t_i) / span, order) for t_i, span in intervals]
+        values = []
+        for initial, segments in joints:
+            total = 0.0 + (initial if order == 0 else 0.0)
+            for k, rise, span in segments:
+                total = total + rise * steps[k] / span**order
+            values.append(total)
+        return np.array(values)
 
     def position(self, t: ArrayLike) -> FloatArray:
         """Desired angles (rad)."""
