@@ -115,6 +115,7 @@ class Device:
     # ("N", "N.m" or "V") and what each joint moves (kg·m², the diagonal the wearer's
     # neuromuscular gains and the firmware's J_e are designed on).
     device_model_name: str
+    device_definition: Callable[[], FmuDefinition]  # the virtual device's FMU definition
     sensors: tuple[str, ...]
     command_unit: str
     joint_inertia: Callable[[Any], np.ndarray]
@@ -135,6 +136,12 @@ class Device:
         from fmus.rigid_body import load  # Pinocchio only where a model is built
 
         return load(self.urdf(parameters), parameters.gravity, self.armature(parameters))
+
+    def speed_caps(self) -> tuple[float, ...]:
+        """rad/s per joint: the speed at which the device's firmware latches a safe stop
+        (its device definition's `speed_cap`)."""
+        cap = next(v for v in self.device_definition().variables if v.name == "speed_cap")
+        return tuple(float(c) for c in np.atleast_1d(cap.start))
 
     def joint_label(self, joint: str) -> str:
         return self.joint_labels.get(joint, joint)
@@ -174,7 +181,8 @@ DEVICES: dict[str, Device] = {d.kind: d for d in (
         camera=((0.05, -1.5, 0.55), (0.0, 0.0, 0.3)), torque_reference_nm=40.0,
         figure=Figure({"shank": ("shank",), "thigh": ("thigh",)}, base=(("foot", 0.0),)),
         bench_session=("knee_ankle_assist", {"reps": 7, "period_s": 8.0, "rest_s": 0.5}),
-        device_model_name=knee_ankle.DEVICE_MODEL_NAME, sensors=knee_ankle.SENSORS,
+        device_model_name=knee_ankle.DEVICE_MODEL_NAME,
+        device_definition=knee_ankle.device_definition, sensors=knee_ankle.SENSORS,
         command_unit=knee_ankle.COMMAND_UNIT, joint_inertia=knee_ankle.joint_inertia,
         plant_inputs=tuple(v.name for v in knee_ankle.INPUTS),
     ),
@@ -195,7 +203,8 @@ DEVICES: dict[str, Device] = {d.kind: d for d in (
         figure=Figure({"shank": ("shank",), "thigh": ("thigh",), "hat": ("trunk", "head")},
                       base=(("foot", 0.0),), chair=True),
         bench_session=("sit_to_stand", {"reps": 6}),
-        device_model_name=sit_to_stand.DEVICE_MODEL_NAME, sensors=sit_to_stand.SENSORS,
+        device_model_name=sit_to_stand.DEVICE_MODEL_NAME,
+        device_definition=sit_to_stand.device_definition, sensors=sit_to_stand.SENSORS,
         command_unit=sit_to_stand.COMMAND_UNIT, joint_inertia=sit_to_stand.joint_inertia,
         plant_inputs=tuple(v.name for v in sit_to_stand.INPUTS), bilateral=True,
         backlash_parameter="backlash", drive_coupling=sit_to_stand.drive_coupling,
@@ -214,7 +223,8 @@ DEVICES: dict[str, Device] = {d.kind: d for d in (
         # seated, the upper arm hanging from the shoulder to the elbow on the device's rest
         figure=Figure({"forearm": ("forearm", "hand")}, base=(("upper_arm", math.pi / 2),)),
         bench_session=("elbow_assist", {"reps": 15, "period_s": 3.0, "rest_s": 1.0}),
-        device_model_name=elbow.DEVICE_MODEL_NAME, sensors=elbow.SENSORS,
+        device_model_name=elbow.DEVICE_MODEL_NAME,
+        device_definition=elbow.device_definition, sensors=elbow.SENSORS,
         command_unit=elbow.COMMAND_UNIT, joint_inertia=elbow.joint_inertia,
         plant_inputs=tuple(v.name for v in elbow.INPUTS),
     ),

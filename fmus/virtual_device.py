@@ -145,11 +145,14 @@ def firmware_variables(n_joints: int, n_sensors: int, mechanical: tuple[tuple[fl
         _input("clear_count", "1", "+1 per clear of the e-stop and faults", 0.0),
         _input("heard_count", "1", "+1 per word from the session (watchdog)", 0.0),
         _input("cue_active", "1", "1: the wearer follows the cue instead of the setpoint; "
-               "2: the wearer relaxes (no voluntary torque: a passive test)", 0.0, 0.0, 2.0),
+               "2: the wearer relaxes (no voluntary torque: a passive test); 3: a maximal "
+               "effort (cue_push is the share of their maximal voluntary torque)", 0.0, 0.0,
+               3.0),
         _input("cue_target", "rad", "what the wearer is asked to follow", initial_angle,
                -10.0, 10.0, j),
         _input("cue_velocity", "rad/s", "its rate", (0.0,) * n_joints, shape=j),
-        _input("cue_push", "N.m", "voluntary push asked of the wearer", (0.0,) * n_joints,
+        _input("cue_push", "N.m", "voluntary push asked of the wearer (a share in [-1, 1] "
+               "with a maximal effort)", (0.0,) * n_joints,
                -1e4, 1e4, j),
         _input("repetitions_done", "1", "repetitions so far (the wearer's fatigue)", 0.0, 0.0,
                1e6),

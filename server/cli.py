@@ -178,6 +178,9 @@ def add_device_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seed", type=int, default=0, help="simulated patient's noise seed")
     parser.add_argument("--affected-side", choices=("left", "right", "none"), default="none",
                         help="the simulated patient's affected side")
+    parser.add_argument("--side", choices=("left", "right"), default="right",
+                        help="the patient's side the device is worn on (a one-sided device; "
+                             "an assessment of one side records it)")
     parser.add_argument("--strength", type=float, default=1.0,
                         help="the simulated patient's strength (fraction of a healthy "
                              "person's peak torque)")

@@ -18,7 +18,7 @@ import subprocess
 import sys
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO, Any
@@ -76,10 +76,14 @@ class SimulatorProcesses:
     # ------------------------------------------------------------------ launching
 
     def launch(self, kind: str, device_id: str, patient: store.Patient | None = None,
-               seed: int = 0, *, not_this: Any = None) -> None:
-        """Start the device process and return at once; its state says how it went."""
+               seed: int = 0, *, options: Mapping[str, Any] | None = None,
+               not_this: Any = None) -> None:
+        """Start the device process and return at once; its state says how it went.
+        `options`: the simulated device's, of a session (the side it is worn on)."""
         args = [sys.executable, "-m", "server.cli", "device", "--sim", kind, "--id", device_id,
                 "--connect", self.endpoint, "--seed", str(seed), "--stop-on-stdin-eof"]
+        if options and "side" in options:
+            args += ["--side", str(options["side"])]
         if self.zenoh_config_for is not None:
             args += ["--zenoh-config", str(self.zenoh_config_for(device_id))]
         if patient is not None:
@@ -129,18 +133,23 @@ class SimulatorProcesses:
                 raise SessionError("the server is stopping")
             return self._view(device_id, self._processes[device_id])
 
-    def relaunch(self, device_id: str, patient: store.Patient, seed: int) -> Any:
-        """Restart `device_id` for `patient` and `seed`; returns its new RemoteDevice.
-        SessionError if it does not come back (with the process's reason and stderr)."""
+    def relaunch(self, device_id: str, patient: store.Patient, seed: int,
+                 options: Mapping[str, Any] | None = None) -> Any:
+        """Restart `device_id` for `patient`, `seed` and `options` (the side it is worn
+        on); returns its new RemoteDevice. SessionError if it does not come back (with the
+        process's reason and stderr)."""
         with self._changed:
             entry = self._processes.get(device_id)
         if entry is None:
             raise SessionError(f"{device_id} is not a device this server launched")
+        unknown = sorted(set(options or {}) - {"side"})
+        if unknown:  # before stopping it: the device stays as it was
+            raise SessionError(f"{device_id} cannot be launched with {', '.join(unknown)}")
         self.bridge.restarting.add(device_id)
         try:
             old = self.bridge.directory.device(device_id)
             self._stop(entry)
-            self.launch(entry.kind, device_id, patient, seed, not_this=old)
+            self.launch(entry.kind, device_id, patient, seed, options=options, not_this=old)
             launch = self.wait(device_id)
             if launch.state is not LaunchState.READY:
                 raise SessionError(f"{device_id} did not restart: {launch.reason}"

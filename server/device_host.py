@@ -34,7 +34,7 @@ import signal
 import sys
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from typing import Any
 
@@ -55,6 +55,7 @@ from server.protocol import (
     BatchFlag,
     Command,
     CommandType,
+    CueEffort,
     DeviceInfo,
     DeviceKind,
     JointInfo,
@@ -209,13 +210,20 @@ def _shape_problem(cmd: Command, n_joints: int) -> str:
     if cmd.type == CommandType.PATIENT_CUE:
         if n not in (3 * n_joints + 1, 3 * n_joints + 2):
             return (f"PATIENT_CUE needs {3 * n_joints + 1} values (or {3 * n_joints + 2} with "
-                    f"relaxed), got {n}")
+                    f"the effort), got {n}")
         if not float(cmd.values[3 * n_joints]).is_integer():
             return (f"PATIENT_CUE: completed repetitions {cmd.values[3 * n_joints]!r} is not an "
                     "integer")
-        if n == 3 * n_joints + 2 and cmd.values[-1] not in (0.0, 1.0):
-            return f"PATIENT_CUE: relaxed {cmd.values[-1]!r} is not 0 or 1"
+        if n == 3 * n_joints + 2 and cmd.values[-1] not in tuple(map(float, CueEffort)):
+            return (f"PATIENT_CUE: effort {cmd.values[-1]!r} is not 0 (follow), 1 (relaxed) "
+                    "or 2 (maximal)")
     return ""
+
+
+def _cue_effort(cmd: Command, n_joints: int) -> CueEffort:
+    """A well-formed PATIENT_CUE's effort (FOLLOW when the value is absent)."""
+    return (CueEffort(int(cmd.values[-1])) if len(cmd.values) == 3 * n_joints + 2
+            else CueEffort.FOLLOW)
 
 
 def device_info(device: SimulatedDevice, device_id: str,
@@ -455,9 +463,10 @@ class DeviceHost:
                                   ctype)
         if ctype == CommandType.PATIENT_CUE:
             cue = np.array(cmd.values[:3 * n]).reshape(n, 3)
-            relaxed = len(cmd.values) == 3 * n + 2 and cmd.values[-1] == 1.0
-            return self._from_ack(dev.set_patient_cue(cue[:, 0], cue[:, 1], cue[:, 2],
-                                                      int(cmd.values[3 * n]), relaxed), ctype)
+            effort = _cue_effort(cmd, n)
+            return self._from_ack(dev.set_patient_cue(
+                cue[:, 0], cue[:, 1], cue[:, 2], int(cmd.values[3 * n]),
+                relaxed=effort == CueEffort.RELAXED, maximal=effort == CueEffort.MAXIMAL), ctype)
         return _refused(RefusalReason.UNKNOWN_COMMAND, f"command {ctype.name} not supported")
 
     def _beyond_bounds(self, cmd: Command) -> str:
@@ -467,10 +476,16 @@ class DeviceHost:
         own speed caps and torque capacity, which the info document states, §6)."""
         if cmd.type != CommandType.PATIENT_CUE:
             return ""
+        maximal = _cue_effort(cmd, self.n_joints) == CueEffort.MAXIMAL
         torque = [j.max_torque_nm for j in self.info.joints]
         for j in range(self.n_joints):
             push = cmd.values[3 * j + 2]
-            if abs(push) > torque[j]:
+            # a maximal effort asks for a share of the patient's own maximum: the device
+            # holds what it can, and the test notices when it cannot (docs/assessments.md)
+            if maximal and abs(push) > 1.0:
+                return (f"maximal effort share {push:.4g} at the {self.device.joints[j]} is "
+                        "outside [-1, 1]")
+            if not maximal and abs(push) > torque[j]:
                 return (f"push {push:.4g} N·m at the {self.device.joints[j]} is beyond its "
                         f"actuator capacity ({float(torque[j]):.4g} N·m)")
         return ""
@@ -622,18 +637,20 @@ def run_simulated_device(
     stop_event: threading.Event | None = None,
     on_ready: Callable[[DeviceHost], None] | None = None,
     realtime: bool = True,
+    options: Mapping[str, Any] | None = None,
 ) -> HostStats:
     """Run a simulated `kind` device as protocol device `device_id` until `duration_s`
     (s of device time) or `stop_event`; returns the host's statistics.
 
     `transport_config` is a zenoh.Config (a session is opened and closed here) or an open
     Transport (shared, e.g. several devices in one process; left open). `on_ready` is
-    called once the liveliness token is declared, before the first tick.
+    called once the liveliness token is declared, before the first tick. `options`: the
+    simulated device's (the side it is worn on).
     """
     owns = isinstance(transport_config, zenoh.Config)
     transport: Transport = (ZenohTransport.open(transport_config) if owns
                             else transport_config)  # type: ignore[assignment]
-    device = make_device(kind, patient=patient, profile=profile)
+    device = make_device(kind, patient=patient, profile=profile, **dict(options or {}))
     host = DeviceHost(device, device_id, transport, batch_size=batch_size, owns_transport=owns)
     try:
         host.open()
@@ -701,7 +718,8 @@ def device_command(args: argparse.Namespace) -> int:
     batch_size = DEFAULT_BATCH_SIZE if args.batch_size is None else args.batch_size
     stats = run_simulated_device(
         args.sim, args.id, config, patient=patient, profile=profile,
-        duration_s=args.duration, batch_size=batch_size, stop_event=stop, on_ready=ready)
+        duration_s=args.duration, batch_size=batch_size, stop_event=stop, on_ready=ready,
+        options={"side": args.side})
     print(json.dumps({"event": "stopped", "device_id": args.id, "stats": stats.as_dict()}),
           flush=True)
     return 0

@@ -32,6 +32,7 @@ from server.protocol import (
     AckMessage,
     Command,
     CommandType,
+    CueEffort,
     DeviceInfo,
     ProtocolError,
     RefusalReason,
@@ -262,8 +263,10 @@ class RemoteDevice:
         return self.command(CommandType.SET_MODE, ALL_JOINTS, (float(int(mode)), *load))
 
     def set_patient_cue(self, target: Any, velocity: Any = None, push: Any = None,
-                        completed: int | None = None, relaxed: bool = False) -> Ack:
+                        completed: int | None = None, relaxed: bool = False,
+                        maximal: bool = False) -> Ack:
         """What a simulated device's patient is asked to do (`relaxed`: nothing, a passive
+        test; `maximal`: `push` is the share of their maximal voluntary torque, a strength
         test); a real device refuses it."""
         n = len(self.joints)
         parts = [np.zeros(n) if v is None else np.atleast_1d(np.asarray(v, float))
@@ -271,9 +274,11 @@ class RemoteDevice:
         if any(p.shape != (n,) for p in parts):
             return Ack(False, -1, f"patient cue not sent: expected {n} values per field")
         values = np.column_stack(parts).ravel()
-        # `relaxed` only when set: a cue to follow stays the 3·J + 1 values of protocol v1
+        # the effort only when asked: a cue to follow stays the 3·J + 1 values of protocol v1
+        effort = CueEffort.MAXIMAL if maximal else CueEffort.RELAXED if relaxed else None
         return self.command(CommandType.PATIENT_CUE, ALL_JOINTS,
-                            (*values, float(completed or 0), *((1.0,) if relaxed else ())))
+                            (*values, float(completed or 0),
+                             *(() if effort is None else (float(effort),))))
 
     def start(self) -> Ack:
         return self.command(CommandType.START)

@@ -22,13 +22,14 @@ log = logging.getLogger(__name__)
 class DirectoryBridge:
     """Every device a DeviceDirectory finds becomes a RemoteLiveDevice of the manager.
 
-    `relaunch(device_id, patient, seed)`, when given, restarts a simulated device this
+    `relaunch(device_id, patient, seed, options)`, when given, restarts a simulated device this
     server launched, for the patient, and returns its new RemoteDevice; while it runs the
     device's disappearance is expected and not reported as a lost device.
     """
 
     def __init__(self, manager: SessionManager,
-                 relaunch: Callable[[str, store.Patient, int], Any] | None = None) -> None:
+                 relaunch: Callable[[str, store.Patient, int, dict[str, Any]], Any] | None = None
+                 ) -> None:
         self.manager = manager
         self.relaunch = relaunch
         self.directory: Any = None

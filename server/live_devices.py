@@ -64,9 +64,13 @@ class LiveDevice(Protocol):
     def link(self) -> DeviceLink: ...
     def model_parameters(self) -> dict[str, float]: ...
     def patient_profile(self) -> dict[str, Any] | None: ...
+    # what a simulated device was built with for the session (the side it is worn on),
+    # for the session's record; None when not known
+    def device_options(self) -> dict[str, Any] | None: ...
     def notices(self) -> tuple[str, ...]: ...  # for each session's record, at its start
     def prepare(self, conn: sqlite3.Connection, patient: store.Patient, seed: int,
-                plant: Mapping[str, float]) -> None: ...
+                plant: Mapping[str, float], options: Mapping[str, Any] | None = None
+                ) -> None: ...
     def release(self) -> None: ...
     def connection(self) -> str: ...
     def attach(self, sink: DeviceSink) -> None: ...
@@ -92,9 +96,10 @@ class LockedLink:
         return self._locked(lambda d: d.set_mode(mode, load_torque))
 
     def set_patient_cue(self, target: Any, velocity: Any = None, push: Any = None,
-                        completed: int | None = None, relaxed: bool = False) -> Ack:
+                        completed: int | None = None, relaxed: bool = False,
+                        maximal: bool = False) -> Ack:
         return self._locked(lambda d: d.set_patient_cue(target, velocity, push, completed,
-                                                        relaxed))
+                                                        relaxed, maximal))
 
     def set_assist_gain(self, joint: int | str, gain: float) -> Ack:
         return self._locked(lambda d: d.set_assist_gain(joint, gain))
@@ -182,11 +187,17 @@ class LocalDevice:
         late = f", {self.resyncs} clock re-anchors" if self.resyncs else ""
         return f"in-process{late}"
 
+    def device_options(self) -> dict[str, Any] | None:
+        return dict(self.device.options) or None
+
     def prepare(self, conn: sqlite3.Connection, patient: store.Patient, seed: int,
-                plant: Mapping[str, float]) -> None:
+                plant: Mapping[str, float], options: Mapping[str, Any] | None = None
+                ) -> None:
         """A fresh device for this patient (and the protocol's plant parameters, e.g. the
-        chair height); it does not tick until `release()`."""
-        fresh = simulated_device_for(conn, self.kind, patient.id, seed, plant=dict(plant))
+        chair height, and its options, e.g. the side an assessment tests); it does not
+        tick until `release()`."""
+        fresh = simulated_device_for(conn, self.kind, patient.id, seed, plant=dict(plant),
+                                     options=options)
         with self.lock:
             self._held = True
             old, self.device = self.device, fresh
@@ -242,7 +253,7 @@ class RemoteLiveDevice:
     Samples arrive from the directory (`on_samples`); seq is the device's sample counter,
     and the RemoteDevice's acks name the seq of the first sample that reflects a command.
     A simulated device that this server launched can be relaunched for the patient before a
-    session (`relaunch(device_id, patient, seed)` returns the new proxy); any other device
+    session (`relaunch(device_id, patient, seed, options)` returns the new proxy); any other device
     runs as it is.
     """
 
@@ -251,7 +262,8 @@ class RemoteLiveDevice:
     ack_lead = 1
 
     def __init__(self, remote: Any, info: DeviceInfo, status: Callable[[], Any],
-                 relaunch: Callable[[str, store.Patient, int], Any] | None = None) -> None:
+                 relaunch: Callable[[str, store.Patient, int, dict[str, Any]], Any] | None = None
+                 ) -> None:
         self.remote = remote
         self.device_id = info.device_id
         self.generation = 0
@@ -259,6 +271,7 @@ class RemoteLiveDevice:
         self._relaunch = relaunch
         self._sink: DeviceSink | None = None
         self._profile: dict[str, Any] | None = None  # the simulated patient it was launched for
+        self._options: dict[str, Any] | None = None  # and the options it was launched with
         self._adopt(info)
 
     def _adopt(self, info: DeviceInfo) -> None:
@@ -307,13 +320,20 @@ class RemoteLiveDevice:
         self._adopt(info)
         self.generation += 1
 
+    def device_options(self) -> dict[str, Any] | None:
+        return self._options
+
     def prepare(self, conn: sqlite3.Connection, patient: store.Patient, seed: int,
-                plant: Mapping[str, float]) -> None:
+                plant: Mapping[str, float], options: Mapping[str, Any] | None = None
+                ) -> None:
         # A device over the wire is built as it is; protocol v1 cannot set plant parameters
-        # (a simulated chair height stays the device's own).
+        # (a simulated chair height stays the device's own). One this server launched is
+        # relaunched with the options (the side it is worn on) and the patient.
+        self._options = None
         if self._relaunch is None:
             return
-        remote = self._relaunch(self.device_id, patient, seed)
+        remote = self._relaunch(self.device_id, patient, seed, dict(options or {}))
+        self._options = dict(options or {}) or None
         if remote is not self.remote:
             self.replace_remote(remote, remote.info)
         self._profile = profile_dict(patient_profile(patient, seed))

@@ -95,8 +95,16 @@ class CommandType(IntEnum):
     EMERGENCY_STOP = 7
     CLEAR_EMERGENCY_STOP = 8
     SET_MODE = 9  # [mode, load_0 … load_{J−1}]: ASSIST 0, POSITION 1, TORQUE 2 (N·m loads)
-    # simulated devices only: [target_j, velocity_j, push_j]·J, completed[, relaxed]
+    # simulated devices only: [target_j, velocity_j, push_j]·J, completed[, effort]
     PATIENT_CUE = 10
+
+
+class CueEffort(IntEnum):
+    """PATIENT_CUE's optional last value: what the simulated patient does with the cue."""
+
+    FOLLOW = 0  # follow the target, pushing with push_j N·m
+    RELAXED = 1  # no voluntary torque at all (a passive test)
+    MAXIMAL = 2  # a maximal effort: push_j is the share (−1..1) of their maximal torque
 
 
 class AckStatus(IntEnum):
@@ -534,9 +542,10 @@ def _check_command(cmd: Command) -> None:
         if n < 2:
             raise ProtocolError(f"SET_MODE needs the mode and one load per joint, got {n} values")
     elif cmd.type == CommandType.PATIENT_CUE:
-        if n < 4 or (n - 1) % 3 == 2:  # 3·J + 1, or 3·J + 2 with relaxed
+        if n < 4 or (n - 1) % 3 == 2:  # 3·J + 1, or 3·J + 2 with the effort
             raise ProtocolError(f"PATIENT_CUE needs (target, velocity, push) per joint, the "
-                                f"completed repetitions and optionally relaxed, got {n} values")
+                                f"completed repetitions and optionally the effort, got {n} "
+                                "values")
     elif arity is None:
         if cmd.joint == ALL_JOINTS:
             if n == 0 or n % 2:

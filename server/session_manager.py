@@ -119,9 +119,10 @@ class SessionLink:
         return self._session_tick(self.device.set_mode(mode, load_torque))
 
     def set_patient_cue(self, target: Any, velocity: Any = None, push: Any = None,
-                        completed: int | None = None, relaxed: bool = False) -> Ack:
+                        completed: int | None = None, relaxed: bool = False,
+                        maximal: bool = False) -> Ack:
         return self._session_tick(self.device.set_patient_cue(target, velocity, push,
-                                                              completed, relaxed))
+                                                              completed, relaxed, maximal))
 
     def set_assist_gain(self, joint: int | str, gain: float) -> Ack:
         return self._session_tick(self.device.set_assist_gain(joint, gain))
@@ -634,7 +635,8 @@ class SessionManager:
                 device, record, cls = self._check_start(conn, device_id, patient, protocol,
                                                         settings)
                 try:
-                    device.prepare(conn, record, seed, cls.plant_parameters(settings))
+                    device.prepare(conn, record, seed, cls.plant_parameters(settings),
+                                   cls.simulated_options(settings))
                 except Exception as exc:
                     log.exception("preparing %s failed", device_id)
                     raise SessionError(f"could not prepare {device_id} for {record.code}: "
@@ -967,6 +969,7 @@ class SessionManager:
                                control_rate_hz=1.0 / device.dt,
                                model_parameters=device.model_parameters(),
                                patient_profile=device.patient_profile(),
+                               device_options=device.device_options(),
                                notices=device.notices())
             link = SessionLink(device.link(), device.ack_lead)
             holder: dict[str, LiveRunner] = {}

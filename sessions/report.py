@@ -25,6 +25,7 @@ from matplotlib.figure import Figure
 from sessions import store
 from sessions.assessments.bilateral import bilateral_deficits
 from sessions.assessments.norms import compare_to_norms
+from sessions.assessments.result_text import result_text, value_text
 from sessions.history import MetricTrend, patient_history
 from sessions.output_file import PathLike, write_file
 from sessions.protocols import PROTOCOLS
@@ -33,11 +34,6 @@ A4 = (8.27, 11.69)  # in
 LINES_PER_PAGE = 62
 TRENDS_PER_PAGE = 4
 MAX_TRENDS = 8  # results whose trend a report plots
-
-
-def _value(value: float, unit: str) -> str:
-    unit = "" if unit in ("", "1") else f" {unit}"
-    return f"{value:.4g}{unit}"
 
 
 def _title(protocol: str) -> str:
@@ -66,18 +62,19 @@ def session_lines(conn: sqlite3.Connection, session_id: int) -> list[str]:
               "Settings"]
     parameters = store.get_protocol_parameters(conn, session.id)
     for p in parameters.values():
-        value = p.value if isinstance(p.value, str) else _value(float(p.value), p.unit)
+        value = p.value if isinstance(p.value, str) else value_text(float(p.value), p.unit)
         lines.append(f"  {p.name} = {value}")
     metrics = store.list_metrics(conn, session.id, whole_session_only=True)
     results = {m.name: m.value for m in metrics}
-    lines += ["", "Results"] + [f"  {m.name}: {_value(m.value, m.unit)}" for m in metrics]
+    lines += ["", "Results"] + [f"  {m.name}: {result_text(m.name, m.value, m.unit)}"
+                                for m in metrics]
     lines += ["", "Normative comparison"]
     compared = compare_to_norms(session.protocol, results, patient.sex,
                                 {p.name: p.value for p in parameters.values()})
     for c in compared:
         spread = "no SD published" if c.z_score is None else f"z = {c.z_score:+.1f}"
         sd = "" if c.sd is None else f" ± {c.sd:g}"
-        lines += [f"  {c.name}: {_value(c.value, c.unit)} is {c.percent_of_norm:.0f} % of the "
+        lines += [f"  {c.name}: {value_text(c.value, c.unit)} is {c.percent_of_norm:.0f} % of the "
                   f"norm {c.mean:g}{sd} {c.unit} ({spread}; {c.band})",
                   f"    source: {c.citation}"]
     if not compared:
@@ -86,8 +83,8 @@ def session_lines(conn: sqlite3.Connection, session_id: int) -> list[str]:
         deficits = [d for d in bilateral_deficits(conn, patient.id, session.protocol)
                     if session.id in (d.affected_session, d.unaffected_session)]
         lines += ["", "Bilateral deficit (unaffected − affected) / unaffected"]
-        lines += [f"  {d.name}: affected {_value(d.affected, d.unit)}, unaffected "
-                  f"{_value(d.unaffected, d.unit)}: {100 * d.deficit:.1f} %" for d in deficits]
+        lines += [f"  {d.name}: affected {value_text(d.affected, d.unit)}, unaffected "
+                  f"{value_text(d.unaffected, d.unit)}: {100 * d.deficit:.1f} %" for d in deficits]
         if not deficits:
             lines.append("  needs a completed assessment of each side and an affected side")
     return lines

@@ -50,7 +50,7 @@ class DeviceLink(Protocol):
     def set_setpoint(self, target: Any, velocity: Any = None) -> Ack: ...
     def set_mode(self, mode: Any, load_torque: Any = None) -> Ack: ...
     def set_patient_cue(self, target: Any, velocity: Any = None, push: Any = None,
-                        completed: int | None = None) -> Ack: ...
+                        completed: int | None = None) -> Ack: ...  # relaxed, maximal: optional
     def set_assist_gain(self, joint: int | str, gain: float) -> Ack: ...
     def set_range_of_motion(self, joint: int | str, low: float, high: float) -> Ack: ...
     def start(self) -> Ack: ...
@@ -98,6 +98,8 @@ class SessionRunner:
         # and over the device protocol the patient cue's relaxed field)
         cue = getattr(link, "set_patient_cue", None)
         self._can_relax = cue is not None and "relaxed" in inspect.signature(cue).parameters
+        # and ask them for a maximal effort (a strength test; the cue's `maximal`)
+        self._can_max = cue is not None and "maximal" in inspect.signature(cue).parameters
         self.dt = 1.0 / info.control_rate_hz
         self.tick = 0  # samples recorded so far
         self.assist = {j: 0.0 for j in info.joints}
@@ -268,9 +270,18 @@ class SessionRunner:
                                       "relax, so a passive motion would not be passive")
                 self._record_protocol_events()
                 return
-            relaxed = (True,) if instruction.cue_relaxed else ()
+            if instruction.cue_maximal and not self._can_max:
+                # a strength test whose patient cannot be asked for their maximum would
+                # book a followed cue as their strength
+                self.protocol.give_up("this device cannot ask its simulated patient for a "
+                                      "maximal effort, so a strength test would not measure "
+                                      "their strength")
+                self._record_protocol_events()
+                return
+            effort = ((False, True) if instruction.cue_maximal
+                      else (True,) if instruction.cue_relaxed else ())
             self._send("set_patient_cue", instruction.cue_target, instruction.cue_velocity,
-                       instruction.cue_push, self.protocol.completed, *relaxed)
+                       instruction.cue_push, self.protocol.completed, *effort)
 
     # ------------------------------------------------------------ samples
 

@@ -8,6 +8,7 @@ from __future__ import annotations
 import json
 import math
 
+import numpy as np
 import pytest
 from scipy.optimize import brentq
 
@@ -15,6 +16,7 @@ from fmus import elbow
 from sessions import store
 from sessions.assessments.bilateral import bilateral_deficits
 from sessions.headless import run_headless
+from sessions.reported_parameters import parameter_set
 from tests.cli_support import exotwin
 
 # a patient with spastic elbow flexors: stretched by extension faster than 40°/s past
@@ -90,23 +92,25 @@ def test_isometric_strength_recovers_the_maximal_voluntary_torques(conn):
     assert 0.0 < r["time_to_peak_flexion_90_elbow"] < 1.0
 
 
-@pytest.mark.parametrize(("strength", "status"), [(0.07, "completed"), (0.2, "stopped")])
-def test_a_patient_stronger_than_the_device_holds_gets_no_peak(conn, strength, status):
-    """4.9 N·m: the joint gives way slowly, the contraction ends there and the procedure
-    goes on. 14 N·m: it gives way so fast that the device's speed cap stops the session
-    first. Either way no peak is claimed."""
+@pytest.mark.parametrize("strength", [0.07, 0.2, 1.0])
+def test_a_patient_stronger_than_the_device_holds_gets_a_lower_bound_only(conn, strength):
+    """4.9, 14 and 70 N·m of flexion against the elbow's 4.2 N·m motor (which also carries
+    the forearm): each contraction ends as the device reaches its torque limit, before
+    its safety limits stop the session, and no peak torque is claimed. What the patient
+    was measured giving is stored as a lower bound, below their true strength (the
+    device's limit is not their strength) and above most of what the device holds."""
     session, r = run(conn, "isometric_strength", STRENGTH | {"side": "right",
                                                              "directions": "flexion"},
                      WEAK | {"strength": strength})
-    assert session.status == status
-    assert "peak_torque_flexion_90_elbow" not in r
+    assert session.status == "completed"
+    assert not [name for name in r if name.startswith("peak_torque")]
+    assert r["trials_at_device_limit_flexion_90_elbow"] == r["trials_flexion_90_elbow"] == 3.0
+    assert r["trials_not_held_flexion_90_elbow"] == 3.0
+    capacity = float(elbow.torque_capacity(parameter_set(
+        "elbow", store.get_session(conn, session.id).model["parameters"]))[0])
+    assert 0.75 * capacity < r["at_least_peak_torque_flexion_90_elbow"] < 70 * strength
     events = store.list_events(conn, session.id)
-    if status == "completed":
-        assert r["trials_not_held_flexion_90_elbow"] == r["trials_flexion_90_elbow"] == 3.0
-        assert sum("gave way" in e.message for e in events) == 3
-    else:
-        assert "above its cap" in session.outcome_reason and "safe stop" in session.outcome_reason
-        assert r["trials_not_held_flexion_90_elbow"] == 1.0
+    assert sum("reached its torque limit" in e.message for e in events) == 3
 
 
 def test_an_affected_side_40_percent_weaker_shows_a_40_percent_deficit(conn):
@@ -229,27 +233,34 @@ class _CueWithoutRelax:
 def test_a_passive_test_on_a_device_that_cannot_relax_its_patient_ends_incomplete(conn):
     """Its patient would keep following the motion with their own muscles: no result is
     claimed for their tissue, and the record says why."""
+    session, r = run_on_link(conn, _CueWithoutRelax, "passive_stiffness", {"stretches": 1},
+                             TISSUE)
+    assert session.status == "incomplete"
+    assert "cannot tell its simulated patient to relax" in session.outcome_reason
+    assert "passive_stiffness_elbow" not in r
+
+
+def run_on_link(conn, link, protocol: str, settings: dict, wearer: dict
+                ) -> tuple[store.Session, dict]:
+    """A session on an in-process elbow reached through `link(device)`, for up to 20 s."""
     from sessions.headless import simulated_device_for
     from sessions.protocols import protocol_class
     from sessions.runner import SessionInfo, SessionRunner, model_parameters, profile_dict
 
-    dev = simulated_device_for(conn, "elbow", "ASSESS-1", 3, wearer=TISSUE)
-    link = _CueWithoutRelax(dev)
-    protocol = protocol_class("passive_stiffness")("elbow", dev.joints, {"stretches": 1},
-                                                   dev.range_of_motion)
+    dev = simulated_device_for(conn, "elbow", "ASSESS-1", 3, wearer=wearer)
+    chosen = protocol_class(protocol)("elbow", dev.joints, settings, dev.range_of_motion)
     info = SessionInfo(kind="elbow", joints=dev.joints, channels=dev.channels,
                        device_id="sim-elbow", simulated=True, control_rate_hz=1000.0,
                        model_parameters=model_parameters(dev.parameters),
                        patient_profile=profile_dict(dev.profile))
-    runner = SessionRunner(conn, link, info, protocol, "ASSESS-1", 3, simulated_patient=True)
+    runner = SessionRunner(conn, link(dev), info, chosen, "ASSESS-1", 3,
+                           simulated_patient=True)
     runner.begin()
-    while not protocol.done and runner.tick < 20000:
+    while not chosen.done and runner.tick < 20000:
         runner.on_batch(dev.step_batch())
     session = runner.finish()
     dev.close()
-    assert session.status == "incomplete"
-    assert "cannot tell its simulated patient to relax" in session.outcome_reason
-    assert "passive_stiffness_elbow" not in results(conn, session.id)
+    return session, results(conn, session.id)
 
 
 def test_passive_stiffness_over_a_real_zenoh_device_process(tmp_path, built_fmus, spawn):
@@ -313,13 +324,11 @@ def test_an_eccentric_isokinetic_test_recovers_the_lengthening_torque(conn):
                                                            rel=0.05), key
 
 
-def test_a_strength_test_whose_cue_the_device_refuses_claims_no_result(tmp_path, built_fmus,
-                                                                      spawn):
-    """Over Zenoh a device refuses a patient cue whose push is beyond its actuator's
-    capacity (docs/device-protocol.md §5.1), and the strength tests ask for a healthy
-    adult's maximum and more: the elbow's patient then never pushes. The assessment ends
-    incomplete at the first refusal, saying why, with no peak torque stored (it had
-    completed with a negative 'peak' of the patient's idle torque)."""
+def test_isometric_strength_over_a_real_zenoh_device_process(tmp_path, built_fmus, spawn):
+    """The patient cue's maximal effort (docs/device-protocol.md §5.1) asks the patient of
+    an `exotwin device` process for a share of their own maximum, not for N·m the device
+    could not hold against: over Zenoh the test recovers the known maximal voluntary
+    torques within the in-process tolerance (10 %)."""
     from server.transport import free_tcp_port, tcp_endpoint
 
     db = tmp_path / "clinic.sqlite"
@@ -334,10 +343,127 @@ def test_a_strength_test_whose_cue_the_device_refuses_claims_no_result(tmp_path,
     out = exotwin("run", "isometric_strength", "--device-id", "el-strength", "--zenoh-connect",
                   endpoint, "--patient", "ZEN-2", "--set", "trials=1", "--set",
                   "contraction_s=2", "--set", "rest_s=0.5", "--json", db=db)
+    assert out.returncode == 0, out.stderr
     doc = json.loads(out.stdout)
-    assert doc["status"] == "incomplete", doc["status"]
+    assert doc["status"] == "completed", doc
+    r = {name: m["value"] for name, m in doc["metrics"].items()}
+    assert r["peak_torque_flexion_90_elbow"] == pytest.approx(2.8, rel=0.10)
+    assert r["peak_torque_extension_90_elbow"] == pytest.approx(2.8 * 0.7, rel=0.10)
+    assert r["trials_at_device_limit_flexion_90_elbow"] == 0.0
+    assert not [e for e in doc["events"] if e["type"] == "refused"]
+
+
+class _RefusingCue(_CueWithoutRelax):
+    """A device link that refuses every patient cue (as a device does one beyond its
+    bounds, docs/device-protocol.md §5.1)."""
+
+    def set_patient_cue(self, target, velocity=None, push=None, completed=None,
+                        relaxed=False, maximal=False):
+        from sessions.device_interface import Ack
+
+        return Ack(False, -1, "cue refused: beyond its bounds")
+
+
+class _CueWithoutMaximal(_CueWithoutRelax):
+    """A device link whose patient cue can relax its patient but not ask for a maximal
+    effort (as over the device protocol before its `effort` 2)."""
+
+    def set_patient_cue(self, target, velocity=None, push=None, completed=None,
+                        relaxed=False):
+        return self._device.set_patient_cue(target, velocity, push, completed, relaxed)
+
+
+@pytest.mark.parametrize(("link", "reason"), [
+    (_RefusingCue, "refused the patient's cue"),
+    (_CueWithoutMaximal, "cannot ask its simulated patient for a maximal effort")])
+def test_a_strength_test_whose_patient_never_gives_their_maximum_claims_no_result(
+        conn, link, reason):
+    """Its patient never pushed as asked: the assessment ends incomplete at once, saying
+    why, with no peak torque stored (it had completed with a negative 'peak' of the
+    patient's idle torque)."""
+    session, r = run_on_link(conn, link, "isometric_strength", {"trials": 1, "rest_s": 0.5,
+                                                               "contraction_s": 2.0}, WEAK)
+    assert session.status == "incomplete"
+    assert reason in session.outcome_reason
+    assert not [name for name in r if "peak_torque" in name]
+
+
+def test_both_sides_over_zenoh_show_the_affected_side_s_40_percent_deficit(tmp_path,
+                                                                          built_fmus, spawn):
+    """Two `exotwin device` processes worn on either side (`--side`) of one simulated
+    patient whose affected left is 40 % weaker: the isometric test of each side over Zenoh
+    records its side, and the bilateral deficit is 40 ± 5 %."""
+    from server.transport import free_tcp_port, tcp_endpoint
+
+    db = tmp_path / "clinic.sqlite"
+    out = exotwin("patients", "add", "ZEN-3", "--mass", "70", "--height", "1.75", "--sex",
+                  "male", "--side", "left", db=db)
+    assert out.returncode == 0, out.stderr
+    endpoints = {}
+    for side in ("left", "right"):
+        endpoints[side] = tcp_endpoint(free_tcp_port())
+        device = spawn("-m", "server.cli", "device", "--sim", "elbow", "--id", f"el-{side}",
+                       "--side", side, "--affected-side", "left", "--zenoh-listen",
+                       endpoints[side], "--duration", "300", "--stop-on-stdin-eof",
+                       *(f"--wearer={k}={v}" for k, v in WEAK.items()))
+        device.expect_event("ready", 60)
+    for side, endpoint in endpoints.items():
+        out = exotwin("run", "isometric_strength", "--device-id", f"el-{side}",
+                      "--zenoh-connect", endpoint, "--patient", "ZEN-3", "--set", f"side={side}",
+                      "--set", "directions=flexion", "--set", "trials=1", "--set",
+                      "contraction_s=2", "--set", "rest_s=0.5", "--json", db=db)
+        assert out.returncode == 0, out.stderr
+        assert json.loads(out.stdout)["status"] == "completed"
     conn = store.open_for_reading(db)
-    reason = store.get_session(conn, doc["session"]).outcome_reason
+    deficits = {d.name: d for d in bilateral_deficits(conn, "ZEN-3", "isometric_strength")}
     conn.close()
-    assert "refused the patient's cue" in reason and "beyond its actuator capacity" in reason
-    assert not [name for name in doc["metrics"] if name.startswith("peak_torque")]
+    flexion = deficits["peak_torque_flexion_90_elbow"]
+    assert flexion.unaffected == pytest.approx(2.8, rel=0.10)
+    assert flexion.deficit == pytest.approx(0.40, abs=0.05)
+
+
+def test_an_in_process_live_device_is_worn_on_the_side_the_assessment_tests(conn, built_fmus):
+    """The console's in-process device is rebuilt for each session with the protocol's
+    options: worn on the tested side, its patient is that side's (the affected left has
+    the profile's 40 % of the right's strength), and the session records the side."""
+    from server.live_devices import LocalDevice
+
+    record = store.get_patient(conn, "ASSESS-1")
+    device = LocalDevice("elbow", "el-side")
+    flexion = {}
+    for side in ("left", "right"):
+        device.prepare(conn, record, 3, {}, {"side": side})
+        flexion[side] = float(np.atleast_1d(device.device.get("wearer_capacity_positive"))[0])
+        assert device.device_options() == {"side": side}
+        device.release()
+    device.close()
+    assert flexion["left"] == pytest.approx(0.4 * flexion["right"])
+
+
+def _every_assessment_on_every_joint():
+    from fmus.devices import device
+    from sessions.protocols import PROTOCOLS
+
+    return [(name, kind, joint) for name, cls in PROTOCOLS.items()
+            if cls.category == "assessment" for kind in cls.kinds
+            for joint in device(kind).joints]
+
+
+@pytest.mark.parametrize(("name", "kind", "joint"), _every_assessment_on_every_joint())
+def test_every_assessment_s_defaults_are_valid_on_every_device_it_runs_on(name, kind, joint,
+                                                                          built_fmus):
+    """The defaults a form offers on each device kind and joint: inside the joint's range
+    and the bounds the device's definition sets (the speeds its drive can test at), so a
+    session started with them is not refused."""
+    from fmus.devices import device
+    from sessions.protocols import PROTOCOLS
+    from sessions.simulated.virtual import simulated_device
+
+    cls = PROTOCOLS[name]
+    dev = simulated_device(kind, device(kind).default_parameters())
+    joints, rom = dev.joints, dev.range_of_motion
+    dev.close()
+    defaults = cls.defaults_for(kind, {"joint": joint})
+    cls(kind, joints, defaults, rom)  # a ProtocolError names the default it refuses
+    for parameter, (low, high) in cls.bounds_for(kind, defaults).items():
+        assert low <= float(defaults[parameter]) <= high, parameter

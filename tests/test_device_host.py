@@ -274,6 +274,12 @@ def test_values_beyond_physical_bounds_and_fractional_integers_are_refused_befor
     send(11, CommandType.SET_MODE, (0.0, 0.0, 0.0))
     send(12, CommandType.PATIENT_CUE, (1.5, 0.0, 0.0, 1.5, 0.0, 0.0, 2.0, 0.5))  # relaxed
     send(13, CommandType.PATIENT_CUE, (1.5, 0.0, 0.0, 1.5, 0.0, 0.0, 2.0, 1.0))
+    # a maximal effort's push is a share of the patient's own maximum, in [-1, 1]
+    send(14, CommandType.PATIENT_CUE, (1.5, 0.0, 1.0, 1.5, 0.0, -0.5, 2.0, 2.0))
+    send(15, CommandType.PATIENT_CUE, (1.5, 0.0, 1.5, 1.5, 0.0, 0.0, 2.0, 2.0))
+    send(16, CommandType.PATIENT_CUE, (1.5, 0.0, 0.0, 1.5, 0.0, 0.0, 2.0, 3.0))  # effort
+    # back to following before the full-strength patient's maximum reaches the joints
+    send(17, CommandType.PATIENT_CUE, (1.5, 0.0, 0.0, 1.5, 0.0, 0.0, 2.0, 0.0))
     host.run(duration_s=0.3, realtime=False)
     host.close()
     reasons = {seq: ack.reason for seq, ack in acks.items()}
@@ -283,7 +289,10 @@ def test_values_beyond_physical_bounds_and_fractional_integers_are_refused_befor
                        7: RefusalReason.OUT_OF_RANGE, 8: RefusalReason.OUT_OF_RANGE,
                        9: RefusalReason.MALFORMED, 10: RefusalReason.NONE,
                        11: RefusalReason.NONE, 12: RefusalReason.MALFORMED,
-                       13: RefusalReason.NONE}
+                       13: RefusalReason.NONE, 14: RefusalReason.NONE,
+                       15: RefusalReason.OUT_OF_RANGE, 16: RefusalReason.MALFORMED,
+                       17: RefusalReason.NONE}
+    assert "ankle" in acks[15].text and "outside [-1, 1]" in acks[15].text
     assert "knee" in acks[2].text and "speed limit" in acks[2].text
     assert "ankle" in acks[7].text and "actuator capacity" in acks[7].text
     s = np.concatenate([b.samples for b in batches])

@@ -250,6 +250,7 @@ COMMANDS = [
     Command(2**64 - 1, CommandType.CLEAR_EMERGENCY_STOP),
     Command(10, CommandType.PATIENT_CUE, ALL_JOINTS, (1.0, 0.1, 2.0, 3.0)),  # one joint
     Command(11, CommandType.PATIENT_CUE, ALL_JOINTS, (1.0, 0.1, 0.0, 3.0, 1.0)),  # relaxed
+    Command(12, CommandType.PATIENT_CUE, ALL_JOINTS, (1.0, 0.1, -0.5, 3.0, 2.0)),  # maximal
 ]
 
 
@@ -301,7 +302,7 @@ def test_malformed_commands_raise_protocol_error(payload, reason):
         (Command(-1, CommandType.STOP), "outside u64"),
         (Command(1, CommandType.SET_ASSIST_GAIN, 0, (math.inf,)), "must be finite"),
         (Command(1, CommandType.PATIENT_CUE, ALL_JOINTS, (1.0, 0.1, 0.0, 3.0, 1.0, 0.0)),
-         "optionally relaxed, got 6 values"),
+         "optionally the effort, got 6 values"),
     ],
 )
 def test_invalid_commands_are_refused_by_the_encoder(cmd, reason):

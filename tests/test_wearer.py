@@ -143,3 +143,23 @@ def test_the_maximal_torque_falls_with_the_speed_of_shortening():
             expected[v < 0] = -3.5 * ((1 + v / vmax) / (1 - v / (0.3 * vmax)))[v < 0]
         assert human[1:][-300:] == pytest.approx(expected[-300:], abs=1e-9)
         assert np.abs(v[-300:]).min() > 0.5  # the test ran at speed
+
+
+@pytest.mark.parametrize(("share", "expected"), [(1.0, 70 * 0.05), (-1.0, -70 * 0.05 * 0.6)])
+def test_a_maximal_effort_gives_the_direction_s_maximum(share, expected):
+    """A maximal effort's push is the share of the wearer's own maximum in that direction:
+    at ±1 all of it, whatever the cue's target (here 30° away: a wearer following it
+    would pull towards it) and their limb's weight; beyond ±1 it is refused."""
+    profile = PatientProfile(noise_torque=0.0, strength=0.05, extension_strength=0.6)
+    dev = VirtualDevice("elbow", elbow.default_parameters(), profile)
+    dev.set_mode(ControlMode.POSITION)
+    dev.set_setpoint([math.radians(90.0)], [0.0])
+    dev.start()
+    dev.step_batch()
+    assert dev.set_patient_cue([math.radians(120.0)], [0.0], [share], 0, maximal=True).accepted
+    human = np.concatenate([dev.step_batch() for _ in range(3)])[
+        :, dev.channels.index("elbow_human_torque")]
+    refused = dev.set_patient_cue([math.radians(90.0)], [0.0], [1.5], 0, maximal=True)
+    dev.close()
+    assert human[1:] == pytest.approx(expected, abs=1e-12)
+    assert not refused.accepted and "outside [-1, 1]" in refused.message

@@ -20,6 +20,7 @@ import viser
 from server.backend import DeviceView, SessionError, SessionView
 from sessions import report, store
 from sessions.assessments.norms import compare_to_norms
+from sessions.assessments.result_text import result_text
 from sessions.protocols import PROTOCOLS, protocols_for
 from twin.page import Page, who
 from twin.protocol_form import FormError, FormField, checked_settings, field_control, form_fields
@@ -52,10 +53,9 @@ def results_markdown(conn: Any, session: store.Session, sex: str) -> str:
         return head + "\n\n_No results: the assessment did not measure any._"
     rows = ["| result | value | % of norm |", "|---|---|---|"]
     for m in metrics:
-        unit = "" if m.unit in ("", "1") else f" {m.unit}"
         norm = compared.get(m.name)
         shown = "" if norm is None else f"{norm.percent_of_norm:.0f} % ({norm.band})"
-        rows.append(f"| {m.name} | {m.value:.4g}{unit} | {shown} |")
+        rows.append(f"| {m.name} | {result_text(m.name, m.value, m.unit)} | {shown} |")
     return head + "\n\n" + "\n".join(rows)
 
 

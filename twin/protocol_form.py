@@ -62,6 +62,7 @@ def form_fields(cls: type[TherapyProtocol], device: DeviceView) -> list[FormFiel
     """The fields of protocol `cls` on `device`: its kind's defaults, its joints as the
     choices of a joint, angles inside the device's mechanical range."""
     defaults = cls.defaults_for(device.kind)
+    bounds = cls.bounds_for(device.kind, defaults)  # e.g. the speeds its drive can test at
     labels = [parameter_label(spec) for spec in cls.PARAMETERS]
     fields = []
     for spec, label in zip(cls.PARAMETERS, labels, strict=True):
@@ -80,6 +81,9 @@ def form_fields(cls: type[TherapyProtocol], device: DeviceView) -> list[FormFiel
                      + ([lo] if lo is not None else []))
             hi = min([math.floor(math.degrees(r[1])) for r in ranges]
                      + ([hi] if hi is not None else []))
+        if spec.name in bounds:
+            lo, hi = (max(v for v in (lo, bounds[spec.name][0]) if v is not None),
+                      min(v for v in (hi, bounds[spec.name][1]) if v is not None))
         fields.append(FormField(spec, label, defaults[spec.name], lo, hi, choices))
     return fields
 

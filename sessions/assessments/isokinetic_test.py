@@ -10,10 +10,11 @@ can):
     move ─▶ flexion 60 ─▶ extension 60 ─▶ … ─▶ rest ─▶ flexion 180 ─▶ … ─▶ finished
 
 Speeds by joint, from the literature: knee 60 and 180 °/s; elbow 60 and 180 °/s;
-ankle 30 and 120 °/s (docs/assessments.md cites the sources). A device's speed cap
-bounds them: the knee–ankle device's is 115 °/s, so there the defaults are 60 and 90 °/s
-(knee) and 30 and 90 °/s (ankle). The elbow's position loop lets a pushing patient
-overshoot: faster than about 90 °/s it may reach the speed cap and stop safely.
+ankle 30 and 120 °/s (docs/assessments.md cites the sources). A device drives only up to
+DRIVE_SHARE of its speed cap (its device definition's): its position loop lets a pushing
+patient overshoot the set speed, and at the cap it stops safely (the elbow's overshoot
+reached its 229 °/s cap from 120 °/s). So a device's valid speeds are bounded
+(`bounds_for`), and its defaults lie within them (KIND_DEFAULTS).
 
 Results per speed and direction of the patient's torque (the muscles working: in an
 eccentric test the flexors work in the extension strokes), from the record with the
@@ -52,12 +53,13 @@ from sessions.protocols.base import (
     SingleJointExercise,
 )
 from sessions.protocols.isokinetic import stroke
-from sessions.simulated_patient import HEALTHY_MAX_TORQUE
 
 DIRECTIONS = ("flexion", "extension")
 LOAD_RANGE = 0.1  # within this share of the set speed: the isokinetic part of a stroke
 PEAK_MEAN_S = 0.02  # s
-EFFORT_SHARE = 2.0  # of a healthy adult's maximum: "as hard as you can"
+# of the joint's speed cap: the fastest set speed a device drives a pushing patient at
+DRIVE_SHARE = 0.5
+EASE = 0.1  # of the set speed: slower (a stroke's very ends), the patient's effort eases
 
 
 class IsokineticTest(TestedSide, SingleJointExercise):
@@ -67,10 +69,12 @@ class IsokineticTest(TestedSide, SingleJointExercise):
     PARAMETERS: ClassVar[tuple[ParameterSpec, ...]] = (
         JOINT_PARAMETER,
         SIDE_PARAMETER,
-        ParameterSpec("speed_1_dps", "deg/s", 60.0, "first test speed (knee, elbow: 60; "
-                      "ankle: 30)", 5.0, 300.0),
-        ParameterSpec("speed_2_dps", "deg/s", 180.0, "second test speed (knee, elbow: 180; "
-                      "ankle: 120), within the device's speed cap", 5.0, 300.0),
+        ParameterSpec("speed_1_dps", "deg/s", 60.0, "first test speed (the literature's "
+                      "knee, elbow: 60; ankle: 30), up to half the device's speed cap", 5.0,
+                      300.0),
+        ParameterSpec("speed_2_dps", "deg/s", 90.0, "second test speed (the literature's "
+                      "knee, elbow: 180; ankle: 120), up to half the device's speed cap", 5.0,
+                      300.0),
         ParameterSpec("contraction", "", "concentric", "the patient pushes with the motion "
                       "(concentric) or against it (eccentric)",
                       choices=("concentric", "eccentric")),
@@ -82,19 +86,26 @@ class IsokineticTest(TestedSide, SingleJointExercise):
     )
     MODE = ControlMode.POSITION
     KIND_DEFAULTS: ClassVar[dict[str, dict[str, float | str]]] = {
-        "knee_ankle": {"speed_1_dps": 60.0, "speed_2_dps": 90.0, "low_deg": 60.0,
+        # up to half the 115 °/s speed cap (bounds_for): the literature's 60 and 180 °/s
+        # (knee), 30 and 120 °/s (ankle) are beyond it
+        "knee_ankle": {"speed_1_dps": 30.0, "speed_2_dps": 45.0, "low_deg": 60.0,
                        "high_deg": 88.0},
-        "knee_ankle.ankle": {"speed_1_dps": 30.0, "speed_2_dps": 90.0},
     }
+
+    @classmethod
+    def bounds_for(cls, kind: str, values: Mapping[str, Any] | None = None
+                   ) -> dict[str, tuple[float, float]]:
+        top = cls.speed_limit_dps(kind, values, DRIVE_SHARE)
+        return {name: (5.0, top) for name in ("speed_1_dps", "speed_2_dps")}
 
     def __init__(self, kind: str, joints: tuple[str, ...], values: Mapping[str, Any],
                  range_of_motion: np.ndarray) -> None:
         super().__init__(kind, joints, values, range_of_motion)
+        self.check_bounds()
         self.low, self.high = self.check_range()
         self.speeds = [math.radians(float(self.params[f"speed_{i}_dps"])) for i in (1, 2)]
         self.reps = int(self.params["cycles"])
         self.concentric = self.params["contraction"] == "concentric"
-        self.effort = EFFORT_SHARE * HEALTHY_MAX_TORQUE.get(self.joint, 100.0)
         # the flexed and the extended end
         self.flexed, self.extended = ((self.high, self.low) if self.flexion > 0
                                       else (self.low, self.high))
@@ -125,11 +136,12 @@ class IsokineticTest(TestedSide, SingleJointExercise):
                 cue_velocity=np.zeros(n), cue_push=np.zeros(n))
         sign = math.copysign(1.0, end - begin)
         target, rate = self.posture(begin + sign * travel), self.along(sign * speed)
-        # the effort follows the stroke's speed: eased at its ends, as the device slows
-        push = sign * self.effort * (1.0 if self.concentric else -1.0) * speed \
-            / self.speeds[self.level]
+        # a maximal effort (the share of the patient's own maximum) once the stroke is
+        # under way; eased at its very ends, as the device turns
+        push = sign * (1.0 if self.concentric else -1.0) * min(
+            1.0, speed / (EASE * self.speeds[self.level]))
         return Instruction(target=target, velocity=rate, cue_target=target, cue_velocity=rate,
-                           cue_push=self.along(push))
+                           cue_push=self.along(push), cue_maximal=True)
 
     def _stroke(self, direction: str, t: float) -> None:
         if direction == "flexion":

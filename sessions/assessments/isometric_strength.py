@@ -4,7 +4,9 @@ dynamometer's isometric test).
 
 At each angle in turn the device holds the joint (ControlMode.POSITION) while the patient
 is asked for a maximal effort in one direction for `contraction_s`, building up over
-RAMP_S, then rests `rest_s`; `trials` times, then the other direction:
+RAMP_S (the patient cue's maximal effort: a share of the patient's own maximum, whatever
+the device's actuators give), then rests `rest_s`; `trials` times, then the other
+direction:
 
     move ─▶ flexion 90 ─▶ rest ─▶ flexion 90 … extension 90 … move ─▶ flexion 60 … ─▶ finished
 
@@ -14,11 +16,16 @@ the muscles'): the peak torque (the highest PEAK_WINDOW_S running mean of the to
 the asked direction, best trial), per kg of body mass, the time to peak (from the cue
 until the torque first reaches RISE_SHARE of that trial's peak: a maximal contraction's
 plateau is flat within its noise, so the instant of its highest value says nothing) and
-the coefficient of variation of the trials' peaks. A patient who moves the
-joint more than GIVE_WAY_DEG from the test angle is stronger than the device holds: the
-contraction ends there (the patient is asked to stop before the device's safety limits
-stop it), is counted in trials_not_held and left out of the peak (the device's actuators
-bound what it can measure, docs/assessments.md).
+the coefficient of variation of the trials' peaks.
+
+A patient stronger than the device holds drives its actuator to its torque limit
+(DEVICE_LIMIT_SHARE of its capacity for LIMIT_STEPS protocol steps) or moves the joint
+more than GIVE_WAY_DEG from the test angle: the contraction ends there (the patient is
+asked to stop before the device's safety limits stop the session) and is counted in
+trials_not_held and trials_at_device_limit. The device's actuators bound what it can
+measure (docs/assessments.md), so then no peak torque is claimed: only a lower bound,
+at_least_peak_torque, the most the patient was measured giving while the joint was held
+("at least X N·m, the device's limit"), never the device's limit as their strength.
 """
 
 from __future__ import annotations
@@ -29,6 +36,7 @@ from typing import Any, ClassVar
 
 import numpy as np
 
+from fmus.devices import device
 from sessions.assessments.record import (
     Results,
     coefficient_of_variation,
@@ -49,7 +57,7 @@ from sessions.protocols.base import (
     envelope,
     move_duration,
 )
-from sessions.simulated_patient import HEALTHY_MAX_TORQUE
+from sessions.reported_parameters import parameter_set
 
 DIRECTIONS = ("flexion", "extension")
 RAMP_S = 0.5  # s for the effort to build up (and to fade)
@@ -57,7 +65,10 @@ PEAK_WINDOW_S = 0.5  # s, the running mean whose highest value is the peak
 RISE_WINDOW_S = 0.05  # s, the running mean whose rise gives the time to peak
 RISE_SHARE = 0.9  # of the peak: "reached" it
 GIVE_WAY_DEG = 10.0  # deg from the test angle: the device did not hold
-EFFORT_SHARE = 2.0  # of a healthy adult's maximum: "as hard as you can"
+# of the actuator's capacity: the device is at its limit (its controller saturates there,
+# and the patient's torque beyond it moves the joint)
+DEVICE_LIMIT_SHARE = 0.95
+LIMIT_STEPS = 3  # protocol steps in a row (30 ms): not one noisy sample
 
 
 class IsometricStrength(TestedSide, SingleJointExercise):
@@ -92,7 +103,7 @@ class IsometricStrength(TestedSide, SingleJointExercise):
         # (angle, direction) of every contraction, in order
         self.plan = [(a, d) for a in self.angles for d in self.directions
                      for _ in range(self.trials)]
-        self.effort = EFFORT_SHARE * HEALTHY_MAX_TORQUE.get(self.joint, 100.0)
+        self.at_limit = 0  # protocol steps in a row with the device at its torque limit
         self.at = self.angles[0]
         self.move_from = self.at
 
@@ -107,9 +118,15 @@ class IsometricStrength(TestedSide, SingleJointExercise):
         contracting = self.phase.startswith(DIRECTIONS)
         gave_way = contracting and abs(sample.angle[self.j] - self.at) > math.radians(
             GIVE_WAY_DEG)
-        if contracting and (self.elapsed(t) >= contraction_s or gave_way):
+        limited = abs(sample.device_torque[self.j]) >= DEVICE_LIMIT_SHARE * self.capacity
+        self.at_limit = self.at_limit + 1 if contracting and limited else 0
+        at_limit = self.at_limit >= LIMIT_STEPS
+        if contracting and (self.elapsed(t) >= contraction_s or gave_way or at_limit):
+            self.at_limit = 0
             self.end_repetition(f"the {self.joint} gave way: stronger than the device "
-                                "holds" if gave_way else "")
+                                "holds" if gave_way else "the device reached its torque "
+                                "limit: the patient is stronger than it holds" if at_limit
+                                else "")
             if self.completed >= len(self.plan):
                 self.finish()
             else:
@@ -135,9 +152,12 @@ class IsometricStrength(TestedSide, SingleJointExercise):
         cue = goal
         if self.phase.startswith(DIRECTIONS):
             direction = self.plan[self.completed][1]
-            push = self.along(self.sign(direction) * self.effort
+            # the share of the patient's own maximum: "as hard as you can"
+            push = self.along(self.sign(direction)
                               * envelope(self.elapsed(t), contraction_s, RAMP_S))
             cue = sample.angle.copy()  # the patient pushes; the device holds the angle
+            return Instruction(target=goal, velocity=np.zeros(n), cue_target=cue,
+                               cue_velocity=np.zeros(n), cue_push=push, cue_maximal=True)
         return Instruction(target=goal, velocity=np.zeros(n), cue_target=cue,
                            cue_velocity=np.zeros(n), cue_push=push)
 
@@ -164,33 +184,51 @@ def isometric_strength_results(kind: str, joints: Sequence[str], joint: str,
                                body_mass_kg: float) -> Results:
     """The assessment's findings (see the module's docstring), per contraction phase
     'DIRECTION ANGLE' of the record; a contraction counts if it lasted `contraction_s`
-    with the joint held."""
+    with the joint held and the device short of its torque limit."""
     n = len(channels["t"])
     j = list(joints).index(joint)
     tau = human_torque(kind, joints, channels, dt, model_parameters)[:, j]
     angle = channels[f"{joint}_angle"]
+    capacity = float(device(kind).torque_capacity(parameter_set(kind, model_parameters))[j])
+    at_limit = np.abs(channels[f"{joint}_device_torque"]) >= DEVICE_LIMIT_SHARE * capacity
     keep = not_held(events, n)
     window = max(1, round(PEAK_WINDOW_S / dt))
     rise = max(1, round(RISE_WINDOW_S / dt))
-    trials: dict[str, list[tuple[float, float, bool]]] = {}  # (peak, time to peak, held)
+    # (peak, time to peak, held, at the device's limit, the highest RISE_WINDOW_S mean)
+    trials: dict[str, list[tuple[float, float, bool, bool, float]]] = {}
     for phase, _, sl in phase_windows(events, n):
         direction, _, at = phase.partition(" ")
         if direction not in DIRECTIONS:
             continue
         sign = flexion_sign if direction == "flexion" else -flexion_sign
+        off = np.degrees(np.abs(angle[sl] - math.radians(float(at)))) > GIVE_WAY_DEG
         effort = moving_mean(sign * tau[sl], window)
-        effort[~keep[sl]] = -np.inf  # a held device's brake is not the patient
+        # a held device's brake is not the patient, and a joint given way is not held
+        effort[~keep[sl] | off] = -np.inf
         peak = float(effort.max())
-        reached = int(np.argmax(moving_mean(sign * tau[sl], rise) >= RISE_SHARE * peak))
-        moved = float(np.degrees(np.abs(angle[sl] - math.radians(float(at))).max()))
+        rising = moving_mean(sign * tau[sl], rise)
+        reached = int(np.argmax(rising >= RISE_SHARE * peak))
+        rising[~keep[sl] | off] = -np.inf
+        limited = bool(off.any() or at_limit[sl].any())
         trials.setdefault(f"{direction}_{at}", []).append(
-            (peak, reached * dt, moved <= GIVE_WAY_DEG and bool(keep[sl].all())
-             and (sl.stop - sl.start) * dt >= contraction_s - 2 * dt))
+            (peak, reached * dt, not limited and bool(keep[sl].all())
+             and (sl.stop - sl.start) * dt >= contraction_s - 2 * dt, limited,
+             float(rising.max())))
     out: Results = {}
     for key, done in trials.items():
-        held = [(p, t) for p, t, ok in done if ok]
+        held = [(p, t) for p, t, ok, *_ in done if ok]
+        limited = [lim for *_, lim, _ in done if lim]
         out[f"trials_{key}_{joint}"] = (float(len(done)), "1")
         out[f"trials_not_held_{key}_{joint}"] = (float(len(done) - len(held)), "1")
+        out[f"trials_at_device_limit_{key}_{joint}"] = (float(len(limited)), "1")
+        if limited:
+            # stronger than the device holds: what was measured is a lower bound of the
+            # patient's strength, never their peak (nor is the device's limit); the
+            # contraction ended while still building up, so its short mean is the bound
+            bound = max(fast for *_, fast in done)
+            if math.isfinite(bound):
+                out[f"at_least_peak_torque_{key}_{joint}"] = (bound, "N.m")
+            continue
         if not held:
             continue
         peak, time_to_peak = max(held)

@@ -55,6 +55,9 @@ MOVING = 0.5  # of a stroke's top speed: its samples under way
 SMOOTH_S = 0.02  # s, running mean of the reflex residual
 REFLEX_DETECTION = 0.15  # N·m at least, and 4 × the residual's RMS where no reflex acts
 NOISE_FACTOR = 4.0
+# of the joint's speed cap: the fastest stretch a device drives a relaxed limb at (the
+# position loop's overshoot must stay below the cap, where the session stops safely)
+STRETCH_SHARE = 0.8
 
 
 class PassiveStiffness(TestedSide, SingleJointExercise):
@@ -71,16 +74,30 @@ class PassiveStiffness(TestedSide, SingleJointExercise):
         ParameterSpec("slow_dps", "deg/s", 10.0, "slow stretch (Tardieu V1: below any "
                       "reflex)", 1.0, 60.0),
         ParameterSpec("medium_dps", "deg/s", 90.0, "medium stretch", 5.0, 200.0),
-        ParameterSpec("fast_dps", "deg/s", 180.0, "fast stretch (Tardieu V3; within the "
-                      "device's speed cap)", 5.0, 200.0),
+        ParameterSpec("fast_dps", "deg/s", 180.0, "fast stretch (Tardieu V3; up to 80 % "
+                      "of the device's speed cap)", 5.0, 200.0),
         ParameterSpec("stretches", "1", 3, "stretches at each speed", 1, 10, integer=True),
         ParameterSpec("rest_s", "s", 1.0, "rest at the start between stretches", 0.0, 30.0),
     )
     MODE = ControlMode.POSITION
+    # inside the joints' 34–100° and up to 80 % of their 115 °/s speed cap (bounds_for):
+    # the flexors stretched by extension, as at the elbow
+    KIND_DEFAULTS: ClassVar[dict[str, dict[str, float | str]]] = {
+        "knee_ankle": {"start_deg": 45.0, "end_deg": 95.0, "medium_dps": 45.0,
+                       "fast_dps": 90.0},
+    }
+
+    @classmethod
+    def bounds_for(cls, kind: str, values: Mapping[str, Any] | None = None
+                   ) -> dict[str, tuple[float, float]]:
+        top = cls.speed_limit_dps(kind, values, STRETCH_SHARE)
+        return {f"{s}_dps": (spec.minimum or 0.0, min(top, spec.maximum or top))
+                for s in SPEEDS for spec in cls.PARAMETERS if spec.name == f"{s}_dps"}
 
     def __init__(self, kind: str, joints: tuple[str, ...], values: Mapping[str, Any],
                  range_of_motion: np.ndarray) -> None:
         super().__init__(kind, joints, values, range_of_motion)
+        self.check_bounds()
         self.start, self.end = self.check_angle("start_deg"), self.check_angle("end_deg")
         if self.start == self.end:
             raise ProtocolError("start_deg and end_deg must differ: a stretch needs a range")

@@ -88,6 +88,9 @@ class Instruction:
     cue_velocity: np.ndarray | None = None  # rad/s
     cue_push: np.ndarray | None = None  # N·m of voluntary effort asked
     cue_relaxed: bool = False  # the patient is asked to relax (a passive test)
+    # a maximal effort: cue_push is the share (−1..1) of the patient's maximal voluntary
+    # torque in each joint's + or − direction (a strength test)
+    cue_maximal: bool = False
 
 
 @dataclass(frozen=True)
@@ -182,6 +185,14 @@ class TherapyProtocol:
         """Every parameter's default on a device kind, given the values already chosen
         (a form shows these; the session fills in the same for what it is not given)."""
         return {spec.name: spec.default for spec in cls.PARAMETERS}
+
+    @classmethod
+    def bounds_for(cls, kind: str, values: Mapping[str, Any] | None = None
+                   ) -> dict[str, tuple[float, float]]:
+        """Bounds of parameters (in their units) that depend on the device kind beyond the
+        parameters' own (the speeds its drive can test at), given the values chosen: a
+        form offers only these, and the session refuses a value outside them."""
+        return {}
 
     @classmethod
     def plant_parameters(cls, values: Mapping[str, Any]) -> dict[str, float]:
@@ -315,6 +326,13 @@ def nominal_torque_capacity(kind: str) -> np.ndarray:
     return np.array(_nominal_capacity(kind))
 
 
+@functools.cache
+def nominal_speed_cap(kind: str) -> tuple[float, ...]:
+    """rad/s per joint: the speed at which the kind's firmware stops the session safely
+    (its device definition's, fmus/devices.py)."""
+    return device(kind).speed_caps()
+
+
 MOVE_SPEED = 0.5  # rad/s, peak rate of the move to an exercise's start posture
 MIN_MOVE_S = 1.0  # s
 
@@ -376,6 +394,17 @@ class SingleJointExercise(TherapyProtocol):
                      ) -> dict[str, float | str]:
         return super().defaults_for(kind) | cls._kind_defaults(kind, values or {})
 
+    @classmethod
+    def speed_limit_dps(cls, kind: str, values: Mapping[str, Any] | None, share: float
+                        ) -> float:
+        """deg/s, whole: `share` of the speed cap of the joint exercised on `kind` (the
+        kind's default joint unless `values` name one; the slowest joint for a name the
+        kind lacks, which the session refuses anyway)."""
+        joint = cls._kind_defaults(kind, values or {})["joint"]
+        caps = dict(zip(device(kind).joints, nominal_speed_cap(kind), strict=True))
+        cap = caps.get(joint, min(caps.values()))
+        return float(math.floor(share * math.degrees(cap)))
+
     # -- checks for subclasses -----------------------------------------------
 
     def check_angle(self, name: str) -> float:
@@ -400,6 +429,16 @@ class SingleJointExercise(TherapyProtocol):
         from the start (initial_range); the therapist may change it later."""
         self.low, self.high = self.check_range()
         self.range_of_motion[self.j] = (self.low, self.high)
+
+    def check_bounds(self) -> None:
+        """Every parameter within its bounds on this device kind (bounds_for)."""
+        for name, (low, high) in self.bounds_for(self.kind, self.params).items():
+            value = float(self.params[name])
+            if not low - 1e-9 <= value <= high + 1e-9:
+                spec = next(s for s in self.PARAMETERS if s.name == name)
+                raise ProtocolError(f"{name} = {value:g} {spec.unit} is outside what the "
+                                    f"{self.kind} device can do at the {self.joint}: "
+                                    f"{low:g} to {high:g} {spec.unit}")
 
     def check_torque(self, name: str, share: float = 1.0) -> float:
         """Parameter `name` (N·m), at most `share` of the joint's actuator capacity."""

@@ -361,11 +361,17 @@ class VirtualDevice:
         return Ack(True, self.tick_count)
 
     def set_patient_cue(self, target: Any, velocity: Any = None, push: Any = None,
-                        completed: int | None = None, relaxed: bool = False) -> Ack:
+                        completed: int | None = None, relaxed: bool = False,
+                        maximal: bool = False) -> Ack:
         """What the simulated wearer is asked to do: follow `target` (rad, rad/s) and push
         with `push` (N·m); `completed` repetitions so far set their fatigue. `relaxed`:
         they put no voluntary torque at all (a passive test); only their tissue and
-        reflexes resist."""
+        reflexes resist. `maximal`: a maximal effort, `push` being the share in [-1, 1]
+        of their maximal voluntary torque in each joint's + or − direction (a strength
+        test asks for the person's maximum, whatever the device's actuators give)."""
+        if relaxed and maximal:
+            return self._refuse("cue refused: a patient cannot relax and give a maximal "
+                                "effort at once")
         if completed is not None:
             if completed < 0:
                 return self._refuse("cue refused: completed repetitions must be >= 0")
@@ -376,12 +382,15 @@ class VirtualDevice:
         for v in (target_v, velocity_v, push_v):
             if isinstance(v, str):
                 return self._refuse(v)
+        if maximal and np.abs(push_v).max() > 1.0:
+            return self._refuse(f"cue refused: a maximal effort's share {push_v.tolist()} is "
+                                "outside [-1, 1]")
         refused = self._requested("cue", {"cue_velocity": velocity_v})
         if refused:
             return self._refuse(refused)
         self._write("cue_target", target_v)
         self._write("cue_push", push_v)
-        self._write("cue_active", 2.0 if relaxed else 1.0)
+        self._write("cue_active", 3.0 if maximal else 2.0 if relaxed else 1.0)
         return Ack(True, self.tick_count)
 
     def set_assist_gain(self, joint: int | str, gain: float) -> Ack:

@@ -107,7 +107,9 @@ static void apply_commands(FwDevice *d, const FwCommands *c) {
     }
     if (d->has_wearer) {
         d->wearer.repetitions_done = c->repetitions_done;
-        fw_wearer_relax(&d->wearer, c->cue_active >= 1.5); /* 2: relaxed (fmus/virtual_device.py) */
+        /* 2: relaxed, 3: a maximal effort (fmus/virtual_device.py) */
+        fw_wearer_relax(&d->wearer, c->cue_active >= 1.5 && c->cue_active < 2.5);
+        fw_wearer_maximal(&d->wearer, c->cue_active >= 2.5);
     }
 }
 

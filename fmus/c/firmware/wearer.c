@@ -41,6 +41,8 @@ void fw_wearer_relax(FwWearer *w, int relaxed) {
     w->relaxed = relaxed;
 }
 
+void fw_wearer_maximal(FwWearer *w, int maximal) { w->maximal = maximal; }
+
 /* Share of the maximal torque left at `speed` (rad/s) in the torque's own
  * direction: Hill's hyperbola while shortening, all of it while lengthening
  * or without a v_max. */
@@ -108,7 +110,16 @@ void fw_wearer_torque(FwWearer *w, const double angle[], const double velocity[]
         double raw = seen[2] + now * p->kp[j] * (target[j] - angle[j]) +
                      now * p->kd[j] * (target_velocity[j] - velocity[j]) +
                      late * p->kp[j] * error + late * p->kd[j] * (target_velocity[j] - seen[1]) +
-                     p->ki[j] * w->integral[j] + push[j];
+                     p->ki[j] * w->integral[j];
+        if (w->maximal) {
+            /* from what they do to follow (holding their limb's weight, say) to their
+             * maximum in the asked direction: at a share of ±1 all of it */
+            double share = push[j] > 1.0 ? 1.0 : (push[j] < -1.0 ? -1.0 : push[j]);
+            double maximum = share > 0 ? p->capacity_positive[j] : -p->capacity_negative[j];
+            raw = (1.0 - fabs(share)) * raw + fabs(share) * maximum;
+        } else {
+            raw += push[j];
+        }
         double high = p->capacity_positive[j] * fatigue * force_velocity(p, velocity[j]);
         double low = -p->capacity_negative[j] * fatigue * force_velocity(p, -velocity[j]);
         double saturated = raw < low ? low : (raw > high ? high : raw);

@@ -28,7 +28,13 @@
  *     resists with reflex_gain · (stretch speed − threshold) — the catch
  *     of the Tardieu scale, absent in slow stretches.
  * A relaxed wearer (fw_wearer_relax) puts no voluntary torque: only the
- * tissue, the reflex and the motor noise remain (a passive test).
+ * tissue, the reflex and the motor noise remain (a passive test).  A wearer
+ * asked for a maximal effort (fw_wearer_maximal) reads each joint's push as
+ * a share s in [-1, 1] of their maximal voluntary torque in that joint's
+ * + or − direction: their voluntary torque goes from what they do to follow
+ * the cue (s = 0) to that maximum (|s| = 1), (1 − |s|) follow + |s| max, so
+ * a strength test reaches the maximum whatever the device carries; fatigue
+ * and the speed of shortening still bound it.
  *
  * The gains and strengths come from the design side (Python:
  * sessions/simulated_patient.py); this file is only the per-tick law. */
@@ -79,6 +85,7 @@ typedef struct {
     double noise[FW_MAX_JOINTS];
     double repetitions_done;
     int relaxed;                     /* 1: no voluntary torque (a passive test) */
+    int maximal;                     /* 1: push is a share of the maximal voluntary torque */
     FwRng rng;
 } FwWearer;
 
@@ -88,6 +95,9 @@ double fw_wearer_fatigue(const FwWearer *w);
 /* 1: the wearer relaxes from this tick on (their learnt share is forgotten);
  * 0: they take part again. */
 void fw_wearer_relax(FwWearer *w, int relaxed);
+/* 1: `push` is the share of their maximal voluntary torque the wearer gives
+ * from this tick on; 0: they follow the cue and push with `push` N·m. */
+void fw_wearer_maximal(FwWearer *w, int maximal);
 /* The wearer's joint torques (N·m) for this tick. */
 void fw_wearer_torque(FwWearer *w, const double angle[], const double velocity[],
                       const double target[], const double target_velocity[],
