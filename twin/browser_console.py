@@ -29,6 +29,7 @@ from twin.page import Page, Shared
 from twin.patients_panel import PatientsPanel
 from twin.plots import LivePlots
 from twin.pose_stream import Shown
+from twin.preview_panel import PreviewPanel
 from twin.protocol_form import ProtocolForm
 from twin.run_controls import RunControls
 from twin.safety_panel import SafetyPanel
@@ -79,6 +80,7 @@ class BrowserConsole:
         self.devices = DevicesPanel(page, tabs, self._on_device_chosen)
         self.protocol = ProtocolForm(page, tabs)
         self.live = LiveControls(page, tabs)
+        self.preview = PreviewPanel(page, tabs)
         # Live plots in a panel of their own, beside the 3D twin, so that the therapist
         # sees them while moving the assist and range controls.
         self.plot_panel = gui.add_panel()
@@ -158,6 +160,7 @@ class BrowserConsole:
             self.poses.set_range(page.client.client_id, rom)
         self.protocol.lock(live is not None)
         self.run.sync(device, live)
+        self.preview.sync(device, live)
         self.assessments.sync(device, live)
         self.safety.sync(device, live)
         pose = self.poses.last_pose(page.client.client_id)

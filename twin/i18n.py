@@ -185,6 +185,87 @@ CATALOGUE: dict[str, dict[str, str]] = {
     "assist.not_changed": {"en": "Assist not changed", "es": "Asistencia sin cambio"},
     "range.not_changed": {"en": "Range not changed", "es": "Rango sin cambio"},
     "range.changed": {"en": "Range changed", "es": "Rango cambiado"},
+    # the Preview tab (twin/preview_panel.py) and assist-as-needed
+    "tab.preview": {"en": "Preview", "es": "Vista previa"},
+    "preview.idle": {"en": "_Preview a change before you make it: the twin runs the next "
+                           "repetitions with the patient's fitted model._",
+                     "es": "_Vea un cambio antes de hacerlo: el gemelo simula las próximas "
+                           "repeticiones con el modelo ajustado del paciente._"},
+    "preview.kg": {"en": "k_g (%)", "es": "k_g (%)"},
+    "preview.low": {"en": "Range low (°)", "es": "Rango inferior (°)"},
+    "preview.high": {"en": "Range high (°)", "es": "Rango superior (°)"},
+    "preview.period": {"en": "Speed: period (s)", "es": "Velocidad: periodo (s)"},
+    "preview.reps": {"en": "Repetitions to preview", "es": "Repeticiones a simular"},
+    "preview.run": {"en": "Preview", "es": "Vista previa"},
+    "preview.apply": {"en": "Apply", "es": "Aplicar"},
+    "preview.running": {"en": "_Simulating…_", "es": "_Simulando…_"},
+    "preview.no_source": {"en": "_Nothing to preview: choose a patient with a session on "
+                                "this device, or start one._",
+                          "es": "_Nada que simular: elija un paciente con una sesión en este "
+                                "dispositivo, o inicie una._"},
+    "preview.failed": {"en": "Preview not possible", "es": "Vista previa no posible"},
+    "preview.not_applied": {"en": "Not applied", "es": "No aplicado"},
+    "preview.speed_next": {"en": "a speed or repetition count is a protocol setting: set it "
+                                 "in the Protocol tab for the next session",
+                           "es": "la velocidad o las repeticiones son ajustes del protocolo: "
+                                 "fíjelos en la pestaña Protocolo para la próxima sesión"},
+    "preview.header": {"en": "**Preview** of {changed} (fitted model v{version}):",
+                       "es": "**Vista previa** de {changed} (modelo ajustado v{version}):"},
+    "preview.nothing_changed": {"en": "the settings in force",
+                                "es": "los ajustes vigentes"},
+    "preview.current": {"en": "current settings", "es": "ajustes actuales"},
+    "preview.predicted": {"en": "predicted", "es": "previsto"},
+    "preview.actual": {"en": "actual ({n} rep.)", "es": "real ({n} rep.)"},
+    "preview.events": {"en": "Safety events predicted: {events}",
+                       "es": "Eventos de seguridad previstos: {events}"},
+    "preview.no_events": {"en": "none", "es": "ninguno"},
+    "preview.metric.effort_share": {"en": "effort share", "es": "parte del esfuerzo"},
+    "preview.metric.rom": {"en": "range reached", "es": "rango alcanzado"},
+    "preview.metric.peak_human_torque": {"en": "peak patient torque",
+                                         "es": "par máximo del paciente"},
+    "preview.metric.peak_device_torque": {"en": "peak device torque",
+                                          "es": "par máximo del dispositivo"},
+    "preview.no_fit": {"en": "_No fitted model of this patient on this device yet: run "
+                             "`exotwin identify`._",
+                       "es": "_Aún no hay modelo ajustado de este paciente en este "
+                             "dispositivo: ejecute `exotwin identify`._"},
+    "preview.fit.first": {"en": "**Fitted model v{version}**, the first: nothing to compare "
+                                "yet ((?): not determined by the sessions).",
+                          "es": "**Modelo ajustado v{version}**, el primero: aún nada que "
+                                "comparar ((?): no determinado por las sesiones)."},
+    "preview.fit.since": {"en": "**What changed since the last fit** (v{old} → v{new}; "
+                                "(?): not determined by the sessions):",
+                          "es": "**Qué cambió desde el último ajuste** (v{old} → v{new}; "
+                                "(?): no determinado por las sesiones):"},
+    "preview.fit.before": {"en": "before", "es": "antes"},
+    "preview.fit.now": {"en": "now", "es": "ahora"},
+    "preview.fit.changed": {"en": "changed", "es": "cambió"},
+    "aan": {"en": "Assist-as-needed", "es": "Asistencia según necesidad"},
+    "aan.on": {"en": "Assist-as-needed on", "es": "Asistencia según necesidad activa"},
+    "aan.on.hint": {"en": "after each repetition k_g moves toward the target, within the "
+                          "bounds; your own change of k_g pauses it",
+                    "es": "tras cada repetición k_g se acerca al objetivo, dentro de los "
+                          "límites; su propio cambio de k_g la pausa"},
+    "aan.target": {"en": "Target", "es": "Objetivo"},
+    "aan.target.range": {"en": "range reached (%)", "es": "rango alcanzado (%)"},
+    "aan.target.effort_share": {"en": "effort share (0–1)", "es": "parte del esfuerzo (0–1)"},
+    "aan.target.tracking_error": {"en": "tracking error (° RMS)",
+                                  "es": "error de seguimiento (° RMS)"},
+    "aan.value": {"en": "Target value", "es": "Valor objetivo"},
+    "aan.value.hint": {"en": "in the target's unit", "es": "en la unidad del objetivo"},
+    "aan.min": {"en": "Lowest k_g (%)", "es": "k_g mínimo (%)"},
+    "aan.max": {"en": "Highest k_g (%)", "es": "k_g máximo (%)"},
+    "aan.step": {"en": "Largest change per repetition (%)",
+                 "es": "Mayor cambio por repetición (%)"},
+    "aan.window": {"en": "Repetitions averaged", "es": "Repeticiones promediadas"},
+    "aan.off": {"en": "_Assist-as-needed is off._",
+                "es": "_La asistencia según necesidad está inactiva._"},
+    "aan.paused": {"en": "**Paused**: a therapist changed k_g. Tick it to switch it on again.",
+                   "es": "**En pausa**: un terapeuta cambió k_g. Márquela para activarla de "
+                         "nuevo."},
+    "aan.running": {"en": "**On**: {settings}.", "es": "**Activa**: {settings}."},
+    "aan.refused": {"en": "Assist-as-needed not switched",
+                    "es": "Asistencia según necesidad sin cambio"},
     # states as the status line and the device table show them (server/backend.py's labels)
     "state.connecting": {"en": "connecting", "es": "conectando"},
     "state.offline": {"en": "offline", "es": "fuera de línea"},

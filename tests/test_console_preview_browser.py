@@ -1,0 +1,101 @@
+"""The Preview tab in a real headless Chromium on the real console: a change of k_g
+previewed with the patient's fitted model, applied to the running session, then the
+actual values of the repetitions since shown beside the predicted; assist-as-needed
+switched on from the page."""
+
+from __future__ import annotations
+
+import re
+import sqlite3
+import time
+from collections.abc import Iterator
+from copy import deepcopy as copy_of
+
+import pytest
+
+from sessions import assist_as_needed as aan
+from sessions import store
+from sessions.identification.models import latest_model, save_model
+from tests.browser_support import Served, choose, folder, served_console, wait_until
+from tests.identified_patient import fitted, recorded
+
+__all__ = ["fitted", "recorded"]  # the fixtures
+NUMBER = r"\d+\.\d+"
+
+
+@pytest.fixture(scope="module")
+def served(built_fmus, browser_watch, fitted) -> Iterator[Served]:
+    source, _ids = fitted
+
+    def copy(conn: sqlite3.Connection) -> None:
+        """The patient, their sessions and fit; and a second fit, made up from the first
+        with a stronger elbow (its error as the first's), to show what changed."""
+        source.backup(conn)
+        first = latest_model(conn, "ID-1", "elbow")
+        model = copy_of(first.model)
+        for e in model["wearer"]:
+            if e["name"] == "max_torque_positive":
+                e["value"] *= 1.5
+        save_model(conn, "ID-1", "elbow", first.sessions, model)
+
+    with served_console(["elbow"], browser_watch, prepare=copy) as s:
+        yield s
+
+
+def test_preview_then_apply_shows_predicted_and_actual(served: Served) -> None:
+    page = served.open_page()
+    choose(page, "Patient", "ID-1")
+    page.get_by_role("tab", name="Protocol").click()
+    reps = page.get_by_role("textbox", name="repetitions", exact=True)
+    # enough repetitions (5 s each) that some follow the change on a loaded machine
+    reps.fill("40")
+    wait_until(lambda: reps.input_value() == "40", 5, "the repetitions to be set")
+    time.sleep(0.5)  # let the typed value reach the server before the click (as the
+    # console tests do: viser sends a typed value on its own, not with the click)
+    page.get_by_role("button", name="Start session").click()
+    session = wait_until(lambda: served.read(lambda c: next(
+        (s for s in store.list_sessions(c, patient="ID-1") if s.status == "running"),
+        None)), 60, "the session to run")
+
+    page.get_by_role("tab", name="Preview").click()
+    fit = page.locator("table", has_text="before")
+    wait_until(lambda: fit.count() and "since the last fit" in page.content(), 60,
+               "what changed since the last fit")
+    assert "(v1 → v2" in page.content()
+    changed = [r for r in fit.inner_text().splitlines() if "changed" in r]
+    assert len(changed) == 1 and "max_torque_positive (elbow)" in changed[0], changed
+    gain = page.get_by_role("textbox", name="k_g (%)", exact=True)
+    wait_until(lambda: gain.input_value() == "50", 30, "the k_g in force")
+    gain.fill("70")
+    wait_until(lambda: gain.input_value() == "70", 5, "k_g 70 % typed")
+    time.sleep(0.5)  # as above
+    page.get_by_role("button", name="Preview", exact=True).click()
+    table = page.locator("table", has_text="predicted")
+    wait_until(lambda: table.count() and "k_g = 0.7" in page.content(), 120,
+               "the preview")
+    text = table.inner_text()
+    assert re.search(rf"effort share \(elbow\)\s+{NUMBER}\s+{NUMBER}", text), text
+    assert re.search(rf"range reached \(elbow\)\s+{NUMBER}°\s+{NUMBER}°", text), text
+
+    page.get_by_role("button", name="Apply", exact=True).click()
+    change = wait_until(lambda: next((c for c in served.read(
+        lambda c: store.list_parameter_changes(c, session.id))
+        if c.name == "assist_gain.elbow"), None), 60, "k_g applied")
+    assert (change.old_value, change.new_value) == (0.5, 0.7)
+    assert change.changed_by.startswith("console browser")
+    actual = page.locator("table", has_text="actual")
+    wait_until(lambda: actual.count() and re.search(
+        rf"effort share \(elbow\)\s+{NUMBER}\s+{NUMBER}\s+{NUMBER}", actual.inner_text()),
+        120, "the actual values of a repetition since the change")
+    assert re.search(r"actual \([1-9]\d* rep\.\)", actual.inner_text())
+
+    box = folder(page, "Assist-as-needed")
+    box.get_by_text("Assist-as-needed on").click()
+    switched = wait_until(lambda: next((e for e in served.read(
+        lambda c: store.list_events(c, session.id, kind=aan.SWITCH_EVENT))
+        if e.details.get("on")), None), 60, "assist-as-needed switched on")
+    assert switched.details["by"].startswith("console browser")
+    assert switched.details["settings"]["min_gain"] == {"elbow": 0.2}
+    wait_until(lambda: "switched on by console browser" in page.content(), 60,
+               "the switch in the panel's log")
+    assert page.get_by_text(re.compile(r"On: target 90 % of the range")).count()
