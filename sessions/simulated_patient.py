@@ -57,6 +57,9 @@ class PatientProfile:
     # (× strength, × affected_strength on the affected side).
     flexion_strength: float = 1.0
     extension_strength: float = 1.0
+    # and by joint, as fractions of `strength`: "knee=0.06" (a weak knee above a
+    # standing patient's strong ankle); joints not named keep all of it
+    joint_strength: str = ""
     # and falling with the speed of shortening by Hill's hyperbola (0: it does not)
     max_shortening_velocity_dps: float = 0.0
     hill_curvature: float = 0.25
@@ -109,9 +112,26 @@ class PatientProfile:
         if not self.passive_low_deg < self.passive_high_deg:
             raise ValueError(f"passive_low_deg = {self.passive_low_deg} must be below "
                              f"passive_high_deg = {self.passive_high_deg}")
+        for joint, share in self.joint_shares().items():
+            if joint not in HEALTHY_MAX_TORQUE or not 0.0 <= share <= 2.0:
+                raise ValueError(f"joint_strength {joint}={share}: a joint of "
+                                 f"{', '.join(HEALTHY_MAX_TORQUE)} and a share in [0, 2]")
         if self.spastic_stretch not in ("flexion", "extension"):
             raise ValueError(f"spastic_stretch must be flexion or extension, "
                              f"not {self.spastic_stretch!r}")
+
+
+    def joint_shares(self) -> dict[str, float]:
+        """joint_strength as {joint: share of `strength`}; ValueError if it does not parse."""
+        shares = {}
+        for item in filter(None, (x.strip() for x in self.joint_strength.split(","))):
+            joint, _, share = item.partition("=")
+            try:
+                shares[joint.strip()] = float(share)
+            except ValueError:
+                raise ValueError(f"joint_strength {item!r}: give JOINT=SHARE, e.g. "
+                                 "knee=0.06") from None
+        return shares
 
 
 def with_wearer(profile: PatientProfile, values: Mapping[str, str]) -> PatientProfile:
@@ -137,7 +157,7 @@ def joint_capacity(profile: PatientProfile, joint: str, sides: tuple[str, ...]) 
     for side in sides:
         share = profile.affected_strength if side == profile.affected_side else 1.0
         total += HEALTHY_MAX_TORQUE[joint] * profile.strength * share
-    return total
+    return total * profile.joint_shares().get(joint, 1.0)
 
 
 def maximal_voluntary_torque(profile: PatientProfile, joint: str, sides: tuple[str, ...],

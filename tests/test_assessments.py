@@ -467,3 +467,25 @@ def test_every_assessment_s_defaults_are_valid_on_every_device_it_runs_on(name, 
     cls(kind, joints, defaults, rom)  # a ProtocolError names the default it refuses
     for parameter, (low, high) in cls.bounds_for(kind, defaults).items():
         assert low <= float(defaults[parameter]) <= high, parameter
+
+
+def test_the_knee_ankle_s_isokinetic_test_recovers_the_knee_s_torque_at_its_speeds(conn):
+    """The knee–ankle device stands its wearer up and its knee SEA gives 12 N·m: it can
+    test a knee only near the straight leg, on a light patient (40 kg) with a strong
+    ankle (for their balance) and a weak knee: 6 % of a healthy knee, its flexion 20 % and
+    its extension 80 % of that, 2.4 and 9.6 N·m. At the kind's default speeds (20 and
+    30 °/s over 80–87°, within half its 115 °/s speed cap) the peak torques are within
+    10 % of those."""
+    store.add_patient(conn, "KNEE-1", body_mass_kg=40.0, height_m=1.5, sex="female")
+    wearer = dict(joint_strength="knee=0.06", flexion_strength=0.2, extension_strength=0.8,
+                  noise_torque=0.03)
+    runner = run_headless(conn, "knee_ankle", "isokinetic_test", "KNEE-1",
+                          {"side": "right", "cycles": 2, "rest_s": 1.0}, seed=3,
+                          wearer=wearer)
+    session, r = store.get_session(conn, runner.session_id), results(conn, runner.session_id)
+    assert session.status == "completed"
+    for speed in (20, 30):
+        for direction, mvt in (("flexion", 200 * 0.06 * 0.2), ("extension", 200 * 0.06 * 0.8)):
+            key = f"{direction}_{speed}_knee"
+            assert r[f"repetitions_{key}"] >= 1.0, key
+            assert r[f"peak_torque_{key}"] == pytest.approx(mvt, rel=0.10), key

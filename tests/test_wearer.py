@@ -163,3 +163,16 @@ def test_a_maximal_effort_gives_the_direction_s_maximum(share, expected):
     dev.close()
     assert human[1:] == pytest.approx(expected, abs=1e-12)
     assert not refused.accepted and "outside [-1, 1]" in refused.message
+
+
+def test_strength_by_joint_scales_that_joint_only_and_refuses_what_does_not_parse():
+    from sessions.simulated_patient import maximal_voluntary_torque, with_wearer
+
+    weak_knee = with_wearer(PatientProfile(strength=0.5), {"joint_strength": "knee=0.1"})
+    assert maximal_voluntary_torque(weak_knee, "knee", ("right",), "extension") == (
+        pytest.approx(200 * 0.5 * 0.1))
+    assert maximal_voluntary_torque(weak_knee, "ankle", ("right",), "flexion") == (
+        pytest.approx(150 * 0.5))
+    for bad in ("knee", "knee=x", "wrist=0.5", "knee=3"):
+        with pytest.raises(ValueError, match="joint_strength"):
+            PatientProfile(joint_strength=bad)

@@ -87,9 +87,12 @@ class IsokineticTest(TestedSide, SingleJointExercise):
     MODE = ControlMode.POSITION
     KIND_DEFAULTS: ClassVar[dict[str, dict[str, float | str]]] = {
         # up to half the 115 °/s speed cap (bounds_for): the literature's 60 and 180 °/s
-        # (knee), 30 and 120 °/s (ankle) are beyond it
-        "knee_ankle": {"speed_1_dps": 30.0, "speed_2_dps": 45.0, "low_deg": 60.0,
-                       "high_deg": 88.0},
+        # (knee), 30 and 120 °/s (ankle) are beyond it. The device stands its wearer up,
+        # its SEA giving 12 N·m: only within 10° of the straight knee (θ2 = 90°) does it
+        # carry what a pushing patient leaves of their body's weight, and on those 7° a
+        # stroke reaches 20 and 30 °/s (45 °/s hardly at all) between its 0.2 s ramps
+        "knee_ankle": {"speed_1_dps": 20.0, "speed_2_dps": 30.0, "low_deg": 80.0,
+                       "high_deg": 87.0},
     }
 
     @classmethod
