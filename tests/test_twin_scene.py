@@ -17,6 +17,7 @@ from tests.viser_wire import WireClient, open_socket
 from twin.scene import (
     ARC_POINTS,
     FULL_SWEEP_RAD,
+    SENT_DECIMALS,
     TwinPose,
     TwinScene,
     camera_presets,
@@ -108,7 +109,18 @@ def test_a_pose_moves_the_links_and_is_sent_once(server):
                                                "SetOrientationMessage" and m.get("name") ==
                                                "/twin/link/forearm"], 20, "the forearm turned")
         w, _, y, _ = turned[-1]["wxyz"]
-        assert 2 * math.atan2(-y, w) == pytest.approx(angle)  # about −y: up from +x
+        # about −y: up from +x (sent rounded to SENT_DECIMALS)
+        assert 2 * math.atan2(-y, w) == pytest.approx(angle, abs=4 * 10.0 ** -SENT_DECIMALS)
+        # the same pose again, then the torques changed: only the torque arcs are sent
+        sent = len(client.messages)
+        scene.show(TwinPose(np.array([angle]), np.array([2.0]), np.array([3.0])))
+        scene.show(TwinPose(np.array([angle]), np.array([2.0]), np.array([-3.0])))
+        client.receive_until(lambda: any(m.get("name") == "/twin/torque/device"
+                                         for m in client.messages[sent:]), 20,
+                             "the device's torque arc")
+        names = {m.get("name") for m in client.messages[sent:]}
+        assert "/twin/torque/device" in names and "/twin/link/forearm" not in names, names
+        assert "/twin/torque/human" not in names and "/twin/range/elbow" not in names, names
     finally:
         client.close()
 

@@ -10,11 +10,14 @@ Why the event loop: viser's message buffer sets an asyncio.Event from the thread
 a message, and asyncio's Event is not thread-safe; a pose queued from another thread while
 the loop registered a waiter once raised "deque mutated during iteration" (from
 twin/scene.py). Every message of a twin (building, moving, removing it) is therefore queued
-on the loop. A batch still waiting there when the next is ready is not doubled: the next
-one is skipped, so a slow loop shows fewer poses instead of a growing delay, and the rate
-shown counts what was really sent. Why its own thread: the console's view thread also
-refreshes controls and reads the store, and the twin must not wait for them (a browser
-received 13 poses/s with gaps of 1.6 s when it did).
+on the loop. A batch still waiting there when the next is due is not doubled: the next
+is made as soon as the loop has sent it (within that period; a period later would halve
+the rate whenever the loop is a little late), so a slow loop shows fewer poses instead of
+a growing delay, and the rate shown counts what was really sent. A scene is sent only what
+changed in it (twin/scene.py), so a loaded loop has less to do per pose. Why its own
+thread: the console's view thread also refreshes controls and reads the store, and the
+twin must not wait for them (a browser received 13 poses/s with gaps of 1.6 s when it
+did).
 """
 
 from __future__ import annotations
@@ -71,7 +74,8 @@ class PoseStream:
         self.loop = server.get_event_loop()
         self._twins: dict[int, _Twin] = {}
         self._lock = threading.Lock()
-        self._pending = threading.Event()  # a batch queued on the loop, not yet applied
+        self._free = threading.Event()  # no batch queued on the loop, waiting to be applied
+        self._free.set()
         self._thread = PacedThread("twin-poses", self.period, self._step)
 
     def start(self) -> PoseStream:
@@ -121,8 +125,8 @@ class PoseStream:
     # ------------------------------------------------------------------ the thread
 
     def _step(self) -> None:
-        if self._pending.is_set():
-            return  # the loop has not sent the last batch yet
+        if not self._free.wait(self.period):
+            return  # the loop has not sent the last batch within a period: skip this one
         with self._lock:
             twins = list(self._twins.values())
         batch: list[tuple[_Twin, TwinScene, TwinFrame, np.ndarray | None]] = []
@@ -146,9 +150,9 @@ class PoseStream:
                                                                  index, row)), ghost))
         if not batch:
             return
-        self._pending.set()
+        self._free.clear()
         if not self._on_loop(lambda: self._apply(batch)):
-            self._pending.clear()
+            self._free.set()
 
     # ------------------------------------------------------------------ on viser's loop
 
@@ -171,7 +175,7 @@ class PoseStream:
         except Exception:
             log.exception("twin pose update failed")
         finally:
-            self._pending.clear()
+            self._free.set()
 
     def _rebuild(self, twin: _Twin, shown: Shown | None) -> None:
         try:

@@ -66,6 +66,9 @@ GAP_M = 0.012  # between the skin and what the exoskeleton puts beside it
 # a page responsive while the twin moves at the pose rate.
 LIGHT_MESH: dict[str, Any] = {"radial_segments": 16, "cast_shadow": False, "receive_shadow": False}
 LIGHT_BOX: dict[str, Any] = {"cast_shadow": False, "receive_shadow": False}
+# Poses are sent rounded to 0.1 mm (and quaternions to 1e-4): finer than a screen shows,
+# coarse enough that a twin at rest sends nothing new.
+SENT_DECIMALS = 4
 
 @dataclass(frozen=True)
 class TwinPose:
@@ -276,6 +279,7 @@ class TwinScene:
             self._com_line = self._lines("com_line", 1, COM_OK_RGB, 2.0)
         self._ghost: ViserUrdf | None = None
         self.last_pose: TwinPose | None = None
+        self._sent: dict[tuple[int, str], Any] = {}  # (handle, property) → value last sent
 
     # ------------------------------------------------------------------ building
 
@@ -397,20 +401,34 @@ class TwinScene:
                          ticks, human, dev, pose.com)
 
     def apply(self, frame: TwinFrame) -> None:
-        """Move the twin to `frame` (one batch of scene messages)."""
+        """Move the twin to `frame` (one batch of scene messages): only what changed is
+        sent (a fixed joint's range arcs, a link that did not move, stay as they are)."""
         with self.server.atomic():
             for handle, position, wxyz in zip(self._link_frames, frame.link_positions,
                                               frame.link_wxyz, strict=True):
-                handle.position = tuple(position)
-                handle.wxyz = tuple(wxyz)
+                self._send(handle, "position", tuple(np.round(position, SENT_DECIMALS)))
+                self._send(handle, "wxyz", tuple(np.round(wxyz, SENT_DECIMALS)))
             for handle, arc in zip(self._arcs, frame.range_arcs, strict=True):
-                handle.points = arc.astype(np.float32)
-            self._limit_ticks.points = frame.limit_ticks.astype(np.float32)
-            self._human.points = frame.human_arcs.astype(np.float32)
-            self._device.points = frame.device_arcs.astype(np.float32)
+                self._send_points(handle, arc)
+            self._send_points(self._limit_ticks, frame.limit_ticks)
+            self._send_points(self._human, frame.human_arcs)
+            self._send_points(self._device, frame.device_arcs)
             if self._com is not None and frame.com is not None:
                 self._draw_com(*frame.com)
         self.last_pose = frame.pose
+
+    def _send(self, handle: Any, prop: str, value: Any, sent: Any = None) -> None:
+        """`handle.prop = value` (or `sent`, value's form for viser), unless `value` is
+        what was sent last."""
+        key = (id(handle), prop)
+        if self._sent.get(key) != value:
+            self._sent[key] = value
+            setattr(handle, prop, value if sent is None else sent)
+
+    def _send_points(self, handle: viser.LineSegmentsHandle, points: np.ndarray) -> None:
+        """Line segments' points (float32, as sent), unless unchanged since the last."""
+        shown = np.round(points, SENT_DECIMALS).astype(np.float32)
+        self._send(handle, "points", shown.tobytes(), shown)
 
     def show(self, pose: TwinPose) -> None:
         """Compute and apply in one go (for callers already where messages are sent)."""
@@ -448,12 +466,12 @@ class TwinScene:
         assert self._support is not None and self._floor is not None
         heel, toe = self._support
         colour = COM_OK_RGB if heel <= forward <= toe else COM_OUT_RGB
-        self._com.position = (forward, self.front, up)
-        self._com.color = colour
-        self._com_line.points = np.array([[[forward, self.front, up],
-                                           [forward, self.front, self._floor]]],
-                                         dtype=np.float32)
-        self._com_line.colors = np.array(colour, dtype=np.uint8)
+        self._send(self._com, "position",
+                   tuple(np.round((forward, self.front, up), SENT_DECIMALS)))
+        self._send(self._com, "color", colour)
+        self._send_points(self._com_line, np.array([[[forward, self.front, up],
+                                                     [forward, self.front, self._floor]]]))
+        self._send(self._com_line, "colors", colour, np.array(colour, dtype=np.uint8))
 
     def remove(self) -> None:
         self._frame.remove()
