@@ -8,6 +8,7 @@ PROTOCOL_VERSION and the document.
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import json
 import math
@@ -432,9 +433,10 @@ _MAX_RUN_STATE = max(RunState)
 class StateEncoder:
     """`encode_state_batch(StateBatch(kind, rows_to_samples(rows, ...), flags))` for one
     device's channel rows, made once per device: a device process encodes 100 batches a
-    second, and the general path's per-batch dtypes and per-field checks cost more than
-    its control. The checks are the same, made on the rows in bulk; a batch that fails
-    one goes through the general path, which raises its precise error."""
+    second, each after 10 ms of the machine running others, so what counts is how little
+    code one batch runs cold (a dozen numpy calls cost twice the struct packing of the
+    same values). The checks are the same, made per row on plain floats; a batch that
+    fails one goes through the general path, which raises its precise error."""
 
     def __init__(self, kind: DeviceKind | int | str, n_joints: int, n_sensors: int) -> None:
         self.kind = DeviceKind.parse(kind)
@@ -442,48 +444,38 @@ class StateEncoder:
             raise ProtocolError(f"{self.kind.label} has {len(self.kind.joints)} joints, "
                                 f"not {n_joints}")
         self.n_joints, self.n_sensors = n_joints, n_sensors
-        dtype = sample_dtype(n_joints, n_sensors)
         n_floats = len(JOINT_FIELDS) * n_joints + n_sensors
-        self._flat = np.dtype({
-            "names": ["seq", "t", "safety", "run_state", "floats"],
-            "formats": ["<u8", "<f8", "<u4", "<u4", ("<f8", (n_floats,))],
-            "itemsize": dtype.itemsize,
-        })
-        # the row columns that must be finite (t and the joint fields but the human
-        # torque) and those that may be NaN but not infinite
-        fields = [(j, f) for j in range(n_joints) for f in JOINT_FIELDS]
-        self._finite = np.array([0] + [3 + i for i, (_, f) in enumerate(fields)
-                                       if f not in _NAN_ALLOWED_JOINT_FIELDS])
-        self._not_inf = np.array([3 + i for i, (_, f) in enumerate(fields)
-                                  if f in _NAN_ALLOWED_JOINT_FIELDS]
-                                 + list(range(3 + len(fields), 3 + n_floats)))
-        self._n_floats = n_floats
+        # a row's columns on the wire: t, safety, run_state, then the float block
+        self._width = 3 + n_floats
+        # one sample as the wire lays it out (sample_dtype, no padding)
+        self._sample_format = "QdII" + "d" * n_floats
+        self._batches: dict[int, struct.Struct] = {}  # samples per batch -> its packing
         self._header = functools.partial(_STATE_HEADER.pack, MAGIC, PROTOCOL_VERSION,
                                          MessageType.STATE_BATCH, self.kind, n_joints,
                                          n_sensors)
 
     def encode(self, rows: np.ndarray, first_seq: int, flags: int = 0) -> bytes:
         """The state batch of `rows` (channel rows, as rows_to_samples takes them)."""
-        n = len(rows)
-        used = rows[:, :3 + self._n_floats]
-        # A finite sum (one C call) means every value is finite, which passes both
-        # checks; only otherwise (a NaN human torque, a fault) are the columns checked
-        # one kind at a time. A device process encodes 100 batches a second.
-        states = rows[:, 2]
-        if not (1 <= n <= MAX_SAMPLES_PER_BATCH and self.n_sensors <= MAX_SENSORS
-                and (math.isfinite(used.sum())
-                     or (np.isfinite(rows[:, self._finite]).all()
-                         and not np.isinf(rows[:, self._not_inf]).any()))
-                and states.min() >= 0 and states.max() <= _MAX_RUN_STATE):
-            return encode_state_batch(StateBatch(self.kind, rows_to_samples(
-                rows, first_seq, self.n_joints, self.n_sensors), flags))
-        out = np.zeros(n, dtype=self._flat)
-        out["seq"] = np.arange(first_seq, first_seq + n, dtype=np.uint64)
-        out["t"] = rows[:, 0]
-        out["safety"] = rows[:, 1]
-        out["run_state"] = states
-        out["floats"] = rows[:, 3:3 + self._n_floats]
-        return self._header(n, int(flags)) + out.tobytes()
+        n, width = len(rows), self._width
+        values: list[float | int] = []
+        if 1 <= n <= MAX_SAMPLES_PER_BATCH and self.n_sensors <= MAX_SENSORS:
+            for seq, row in enumerate(rows.tolist(), first_seq):
+                used = row[:width]
+                # A finite sum means every value is finite, which passes both checks;
+                # only otherwise (a NaN human torque, a fault) does the general path
+                # check the columns one kind at a time.
+                if not (math.isfinite(sum(used)) and 0 <= used[2] <= _MAX_RUN_STATE):
+                    break
+                used[0:3] = seq, used[0], int(used[1]), int(used[2])
+                values += used
+            else:
+                packing = self._batches.get(n)
+                if packing is None:
+                    packing = self._batches[n] = struct.Struct("<" + self._sample_format * n)
+                with contextlib.suppress(struct.error):  # flags beyond u32: general path
+                    return self._header(n, int(flags)) + packing.pack(*values)
+        return encode_state_batch(StateBatch(self.kind, rows_to_samples(
+            rows, first_seq, self.n_joints, self.n_sensors), flags))
 
 
 # --------------------------------------------------------------------------- commands

@@ -158,6 +158,9 @@ class VirtualDevice:
         # the batch read, in one call: its rows as recorded, events, event_count,
         # events_lost
         self._batch = self._reader("telemetry", "events", "event_count", "events_lost")
+        # the rows of a batch of 1..BATCH ticks, as views of that read's buffer
+        self._batch_rows = {k: self._batch[3][:k * self._width].reshape(k, self._width)
+                            for k in range(1, vd.BATCH + 1)}
         # the firmware's answer to each kind of request: (status, joint)
         self._requests = {what: self._reader(f"{what}_request")[:2]
                           for what in ("setpoint", "mode", "cue")}
@@ -522,7 +525,8 @@ class VirtualDevice:
         return self.tick_count * self.dt
 
     def _advance(self, ticks: int) -> np.ndarray:
-        self._flush()
+        if self._dirty:
+            self._flush()
         t = self.tick_count * self.dt
         status = self._step_fn(self._instance, t, ticks * self.dt, True, *self._step_out)
         if status != _OK:
@@ -531,14 +535,14 @@ class VirtualDevice:
         status = self._get_fn(self._instance, vrs, 4, buffer, total)
         if status != _OK:
             self._check(status, "reading the batch")
-        n_values = vd.BATCH * self._width
-        # a copy: the buffer is the next batch's
-        rows = values[:ticks * self._width].reshape(ticks, self._width).copy()
+        rows = self._batch_rows[ticks].copy()  # a copy: the buffer is the next batch's
         self.tick_count += ticks
-        self._last_flags = int(rows[-1, 1])
-        n_events = int(values[n_values + 4 * vd.MAX_EVENTS])
+        # scalars straight from the ctypes buffer: no numpy call for a number
+        self._last_flags = int(buffer[(ticks - 1) * self._width + 1])
+        events_at = vd.BATCH * self._width
+        n_events = int(buffer[events_at + 4 * vd.MAX_EVENTS])
         if n_events:
-            self._report(values[n_values:n_values + 4 * n_events].reshape(-1, 4))
+            self._report(values[events_at:events_at + 4 * n_events].reshape(-1, 4))
         return rows
 
     def _report(self, events: np.ndarray) -> None:
