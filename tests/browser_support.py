@@ -16,6 +16,8 @@ from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
+import msgspec
+
 from sessions import store
 from tests import support
 from tests.viser_wire import decode_frame
@@ -61,6 +63,49 @@ class BrowserWatch:
         return found
 
 
+class SentValues:
+    """The GUI values a page has sent its console, in order, as they left its websocket.
+
+    viser's page sends a field's value a little after it changed (it throttles updates),
+    a click at once: a click right after typing may reach the server before the value.
+    Waiting until the value has been sent orders them (one websocket, read in order by
+    the server), with no guess at how long that takes."""
+
+    def __init__(self, page: Any) -> None:
+        self.page = page
+        self.values: list[Any] = []
+        page.on("websocket", lambda ws: ws.on("framesent", self._on_frame))
+
+    def _on_frame(self, payload: Any) -> None:
+        if not isinstance(payload, bytes | bytearray):
+            return
+        try:
+            decoded = msgspec.msgpack.decode(payload)
+        except msgspec.DecodeError:
+            return
+        for message in decoded if isinstance(decoded, list) else [decoded]:
+            if isinstance(message, dict) and message.get("type") == "GuiUpdateMessage":
+                self.values.append((message.get("updates") or {}).get("value"))
+
+    def mark(self) -> int:
+        """Where the values sent from now on begin (for `wait_for`'s `since`)."""
+        self.page.evaluate("1")  # Playwright delivers events during its calls
+        return len(self.values)
+
+    def wait_for(self, value: Any, what: str = "", since: int = 0) -> None:
+        """Until the page has sent `value` (a number or text), after the first `since`."""
+        def sent() -> bool:
+            self.page.evaluate("1")
+            return any(_same(v, value) for v in self.values[since:])
+        wait_until(sent, 60, f"the page to send {what or repr(value)}")
+
+
+def _same(sent: Any, value: Any) -> bool:
+    if isinstance(value, int | float) and isinstance(sent, int | float):
+        return abs(float(sent) - float(value)) < 1e-9
+    return sent == value
+
+
 class Served:
     """The server, its store, the browser and every page opened on it."""
 
@@ -69,6 +114,7 @@ class Served:
         self.serve, self.url, self.browser, self.watch = serve, url, browser, watch
         self.db = serve.db
         self.frames: dict[int, list[bytes]] = {}  # id(page) → websocket frames received
+        self.sent: dict[int, SentValues] = {}  # id(page) → the values it sent
 
     def open_page(self, record_frames: bool = False, timezone_id: str | None = None) -> Any:
         """A page in a new browser context (in the time zone `timezone_id`, if given),
@@ -77,6 +123,7 @@ class Served:
         context.set_default_timeout(PAGE_LOAD_MS)
         self.watch.watch_context(context)
         page = context.new_page()
+        self.sent[id(page)] = SentValues(page)
         if record_frames:
             frames = self.frames.setdefault(id(page), [])
             page.on("websocket", lambda ws: ws.on(
@@ -86,6 +133,10 @@ class Served:
         page.get_by_role("button", name="EMERGENCY STOP", exact=True).wait_for(
             timeout=PAGE_LOAD_MS)
         return page
+
+    def wait_sent(self, page: Any, value: Any, what: str = "", since: int = 0) -> None:
+        """Until `page` has sent `value` to the server (SentValues)."""
+        self.sent[id(page)].wait_for(value, what, since)
 
     def received_text(self, page: Any) -> str:
         """Everything the server sent this page (recorded with record_frames), as text."""

@@ -36,18 +36,19 @@ from sessions.device_interface import SafetyFlag
 from sessions.lifecycle import held_mask
 from sessions.telemetry import Telemetry, read_telemetry
 from tests import support
-from tests.browser_support import folder
+from tests.browser_support import (
+    CHROMIUM,
+    LAUNCH_FLAGS,
+    PAGE_LOAD_MS,
+    VIEWPORT,
+    SentValues,
+    folder,
+    row,
+    status_text,
+)
 
-CHROMIUM = "/usr/bin/chromium"
-LAUNCH_FLAGS = ["--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
-                "--disable-background-networking", "--disable-component-update",
-                "--disable-sync"]
-VIEWPORT = {"width": 1600, "height": 1000}
 DEG = math.pi / 180
 CODE = "P-BROWSER"
-# Only bounds a page that never comes: on a loaded 2-core machine the software-GL page
-# takes 10–40 s to show, and as long for a screenshot of its canvas.
-PAGE_LOAD_MS = 120_000
 
 pytestmark = pytest.mark.skipif(not os.path.exists(CHROMIUM), reason="needs Debian chromium")
 sync_api = pytest.importorskip("playwright.sync_api")
@@ -79,8 +80,9 @@ class Console:
     """The server process, its store and the first browser page."""
 
     def __init__(self, proc: subprocess.Popen[str], url: str, db: Path, page: object,
-                 context: object) -> None:
+                 context: object, sent: SentValues) -> None:
         self.proc, self.url, self.db, self.page, self.context = proc, url, db, page, context
+        self.sent = sent  # what the page sent the server, to click after it
         self.session_id: int | None = None
         self.resumed_at = 0.0  # when the test last pressed Resume (monotonic s)
 
@@ -115,6 +117,7 @@ def console(built_fmus, browser_watch) -> Iterator[Console]:
             context.set_default_timeout(PAGE_LOAD_MS)  # screenshots and clicks too
             browser_watch.watch_context(context)
             page = context.new_page()
+            sent = SentValues(page)
             refused = page.goto(bare)  # without the token: no console
             assert refused.status == 403 and "EMERGENCY STOP" not in page.content()
             started = time.monotonic()
@@ -122,7 +125,7 @@ def console(built_fmus, browser_watch) -> Iterator[Console]:
             page.get_by_role("button", name="EMERGENCY STOP").wait_for(timeout=PAGE_LOAD_MS)
             MEASURED["page_load_s"] = time.monotonic() - started
             assert "token" not in page.url  # kept as a cookie, not in the address bar
-            console = Console(serve.proc, url, serve.db, page, context)
+            console = Console(serve.proc, url, serve.db, page, context, sent)
             ATTENDED.append(console)
             yield console
             ATTENDED.clear()
@@ -136,17 +139,6 @@ def console(built_fmus, browser_watch) -> Iterator[Console]:
 
 
 # --------------------------------------------------------------------------- page helpers
-
-
-def row(page: object, label: str) -> object:
-    """The control next to a label (viser puts the label and its input side by side; it
-    breaks labels after '_' with <wbr>, which :text-is does not see through)."""
-    return page.locator(f'label:text("{label}")').locator(  # type: ignore[attr-defined]
-        "xpath=../../following-sibling::div[1]")
-
-
-def status_text(page: object) -> str:
-    return page.locator("text=/view \\d+ fps/").first.inner_text()  # type: ignore
 
 
 def canvas_pixels(page: object) -> np.ndarray:
@@ -236,7 +228,8 @@ def test_create_patient_and_start_a_session_records_it(console):
     row(form, "Height (m)").locator("input").fill("1.81")
     form.get_by_role("combobox", name="Affected side").click()
     page.get_by_role("option", name="right").click()
-    time.sleep(0.5)  # let the typed values reach the server before the click
+    for value in (CODE, "Test Person", 82, 1.81, "right"):  # each at the server before
+        console.sent.wait_for(value)  # the click that saves them
     page.get_by_role("button", name="Create patient").click()
     patient = wait_until(lambda: console.read(lambda c: next(
         (p for p in store.list_patients(c) if p.code == CODE), None)), 10, "the patient")
@@ -250,9 +243,9 @@ def test_create_patient_and_start_a_session_records_it(console):
     page.get_by_role("tab", name="Protocol").click()
     assert page.get_by_role("combobox", name="Protocol").input_value() == "Elbow assist"
     reps = page.get_by_role("textbox", name="repetitions", exact=True)
+    since = console.sent.mark()
     reps.fill("60")
-    wait_until(lambda: reps.input_value() == "60", 5, "the repetitions to be set")
-    time.sleep(0.5)
+    console.sent.wait_for(60, "the repetitions", since)
     page.get_by_role("button", name="Start session").click()
     wait_until(lambda: "running" in status_text(page) and CODE in status_text(page), 30,
                "the session to run")
@@ -337,9 +330,9 @@ def test_a_k_g_drag_is_one_logged_change_and_a_typed_k_g_is_sent_once(console):
     # typing "70" sends nothing until it is committed, then 70 % once (never 7 %)
     box = row(page, "k_g elbow, typed (%)").locator("input")
     box.fill("")
+    since = console.sent.mark()
     box.press_sequentially("70")
-    wait_until(lambda: box.input_value() == "70", 5, "the typed value")
-    time.sleep(0.5)  # let the keystrokes reach the server before the click
+    console.sent.wait_for(70, "the typed k_g", since)  # the keystrokes at the server
     assert assist_commands(console)[sent + len(values):] == []
     page.get_by_role("button", name="Set typed k_g").click()
     typed = wait_until(lambda: [c for c in console.changes()
@@ -349,9 +342,9 @@ def test_a_k_g_drag_is_one_logged_change_and_a_typed_k_g_is_sent_once(console):
     assert wait_until(lambda: assist_commands(console)[sent + len(values):], 10,
                       "the typed k_g's command stored") == [0.7]
     # back to 100 % for the tests that follow
+    since = console.sent.mark()
     box.fill("100")
-    wait_until(lambda: box.input_value() == "100", 5, "the typed value")
-    time.sleep(0.5)
+    console.sent.wait_for(100, "the typed k_g", since)
     page.get_by_role("button", name="Set typed k_g").click()
     wait_until(lambda: row(page, "k_g elbow (%)").locator("[role=slider]").get_attribute(
         "aria-valuenow") == "100", 10, "the slider at the confirmed 100 %")
@@ -405,16 +398,17 @@ def test_two_pages_agree_and_the_emergency_stop_halts_within_100_ms(console):
     wait_until(lambda: mirrored.get_attribute("aria-valuenow") == "97", 5,
                "the other page's slider to follow")
 
-    # e-stop mid-sweep, while the forearm moves fast: a quarter into the 4 s sweep (the
-    # store has each repetition's start a few ms after it happens)
-    def repetitions() -> int:
-        return len(console.read(lambda c: store.list_events(c, console.session_id,
-                                                            kind="repetition_start")))
+    # e-stop mid-sweep, while the forearm moves fast: from a fifth into the 4 s sweep, on
+    # the session's clock (the stored telemetry), whatever the machine's load
+    def repetition_starts() -> list[int]:
+        return [e.tick for e in console.read(lambda c: store.list_events(
+            c, console.session_id, kind="repetition_start"))]
 
-    seen = repetitions()
-    wait_until(lambda: repetitions() > seen, 60,
-               "the next repetition to start")
-    time.sleep(0.9)
+    seen = len(repetition_starts())
+    start = wait_until(lambda: (ticks := repetition_starts()[seen:]) and ticks[0], 60,
+                       "the next repetition to start")
+    wait_until(lambda: active_ticks_after(console, start) >= 800, 60,
+               "0.8 s of the sweep recorded")
     # when the browser dispatches the click (Playwright first waits for the button to be
     # stable, which on a loaded software-rendered page takes frames)
     page.evaluate("document.addEventListener('pointerdown', () => "

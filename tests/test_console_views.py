@@ -5,6 +5,7 @@
     → pose updates a browser receives per second, on the page's own clock
     → the full-width history view over a store with headless sessions
     → the patient screen (?view=patient): large, no names, no controls, its own update rate
+    → one emergency stop holds the three devices; each is released by its own clear
 
 Screenshots of every view go to build/screenshots/ (ignored by git) for a person to look at.
 Rates are measurements: printed at the end of the module (pytest -s), asserted only where
@@ -47,7 +48,6 @@ class Views:
                  page: object) -> None:
         self.serve, self.url, self.context, self.page = serve, url, context, page
         self.frames: list[tuple[float, list[dict]]] = []  # (monotonic s, messages)
-        self.console_errors: list[str] = []
 
     def listen(self, page: object) -> None:
         def on_socket(ws: object) -> None:
@@ -55,21 +55,6 @@ class Views:
                 (time.monotonic(), decode_frame(payload) if isinstance(payload, bytes)
                  else [])))
         page.on("websocket", on_socket)  # type: ignore[attr-defined]
-        page.on("console", lambda m: self.console_errors.append(m.text)  # type: ignore
-                if m.type == "error" else None)
-
-    def missing_components(self) -> dict[str, list[str]]:
-        """The browser's "Tried to update non-existent component" errors: those of the live
-        plots (uPlot data updated in the same client batch as the plot's removal when a
-        device changes; twin/plots.py, not these views) and any other."""
-        plots = {m["uuid"] for _, batch in self.frames for m in batch
-                 if m.get("type") == "GuiUplotMessage"}
-        found: dict[str, list[str]] = {"live plots": [], "other": []}
-        for error in self.console_errors:
-            if "non-existent component" in error:
-                uuid = error.split("'")[1] if "'" in error else ""
-                found["live plots" if uuid in plots else "other"].append(error)
-        return found
 
     def pump(self) -> None:
         """Playwright's sync API delivers events during its calls: make one."""
@@ -95,7 +80,7 @@ def headless_session(db: Path, protocol: str, kind: str, *settings: str, seed: i
 
 
 @pytest.fixture(scope="module")
-def views(built_fmus) -> Iterator[Views]:
+def views(built_fmus, browser_watch) -> Iterator[Views]:
     tmp = Path(tempfile.mkdtemp(prefix="exotwin-views-"))
     db = tmp / "exotwin.sqlite"
     # a history to review: one at less assist, then two at the protocol's k_g, and another
@@ -105,6 +90,7 @@ def views(built_fmus) -> Iterator[Views]:
                          seed=seed)
     headless_session(db, "knee_ankle_assist", "knee_ankle", "reps=1")
     serve = support.ServeProcess(tmp, KINDS)
+    browser_watch.watch_server(serve.log)
     try:
         url = serve.wait_ready()
         SCREENSHOTS.mkdir(parents=True, exist_ok=True)
@@ -113,6 +99,7 @@ def views(built_fmus) -> Iterator[Views]:
                 str(tmp / "chromium-profile"), executable_path=CHROMIUM, headless=True,
                 args=LAUNCH_FLAGS, viewport=VIEWPORT)
             context.set_default_timeout(PAGE_LOAD_MS)
+            browser_watch.watch_context(context)  # the suite's check: no missing component
             page = context.new_page()
             result = Views(serve, url, context, page)
             result.listen(page)
@@ -120,9 +107,6 @@ def views(built_fmus) -> Iterator[Views]:
             page.get_by_role("button", name="EMERGENCY STOP").wait_for(timeout=PAGE_LOAD_MS)
             yield result
             context.close()
-            missing = result.missing_components()
-            MEASURED["non_existent_live_plot_updates"] = len(missing["live plots"])
-            assert not missing["other"], missing["other"][:5]
     finally:
         code = serve.stop()
         print("\nmeasured:", json.dumps({k: round(v, 3) for k, v in MEASURED.items()}))
@@ -355,3 +339,73 @@ def test_the_history_view_reviews_sessions_full_width(views):
     page.get_by_role("option", name="stopped", exact=True).click()
     wait_until(lambda: table.locator("tbody tr").count() == 1, 30, "only the stopped session")
     assert "stopped" in table.inner_text()
+
+
+# --------------------------------------------------------------------------- the e-stop
+
+
+def listed_states(page: object) -> dict[str, str]:
+    """Device id → state, from the Device tab's table."""
+    table = page.locator("table").filter(has_text="connection").first  # type: ignore
+    states = {}
+    for line in table.inner_text().splitlines():
+        cells = [c.strip() for c in line.split("\t")]
+        if len(cells) >= 3 and cells[0] != "device":
+            states[cells[0]] = cells[2]
+    return states
+
+
+def select(page: object, device_id: str) -> None:
+    page.get_by_role("combobox", name="Device").click()  # type: ignore[attr-defined]
+    page.get_by_role("option").filter(has_text=device_id).click()  # type: ignore
+    wait_until(lambda: status_head(page).startswith(device_id), 30,
+               f"{device_id} to be selected")
+
+
+def status_head(page: object) -> str:
+    """The status line's first part: '<id> · <kind> · <state>'."""
+    return status(page).split("\n")[0]
+
+
+def test_one_press_holds_all_three_and_each_is_released_by_its_own_clear(views):
+    """One emergency stop holds the three demo devices (each an `exotwin device` process
+    over Zenoh); clearing shows each latched device and releases only the one the
+    therapist cleared, until none is held. What the page shows is checked, and each
+    device's state as the Device tab lists it: read from the safety word the device
+    itself reports."""
+    page = views.page
+    ids = sorted(views.serve.device_states())
+    page.get_by_role("button", name="Close history").click()  # the full view covers tabs
+    page.get_by_role("tab", name="Device").click()
+    wait_until(lambda: set(listed_states(page)) == set(ids), 60, "the three devices listed")
+    assert "emergency stop" not in listed_states(page).values()
+
+    page.get_by_role("button", name="EMERGENCY STOP").click()
+    notice = page.get_by_text("confirmed in").first
+    notice.wait_for(timeout=60_000)
+    text = notice.inner_text()
+    for device_id in ids:  # the press reached every device the console commands
+        assert f"{device_id}: holding" in text, text
+    wait_until(lambda: set(listed_states(page).values()) == {"emergency stop"}, 30,
+               "every device to report its e-stop")
+
+    for n, device_id in enumerate(ids):
+        select(page, device_id)
+        still = ids[n + 1:]
+        head = status(page)
+        assert "emergency stop" in status_head(page)
+        # the others that stay held are named on the page, each with its state
+        for other in [*ids[:n], *still]:
+            assert (f"{other} (emergency stop)" in head) == (other in still), head
+        page.get_by_role("button", name="Clear emergency stop").click()
+        wait_until(lambda d=device_id: listed_states(page)[d] != "emergency stop", 30,
+                   f"{device_id} to report its release")
+        states = listed_states(page)
+        # released only by its own clear: the others are still held
+        assert [d for d in ids if states[d] == "emergency stop"] == still, states
+        if still:  # and the clear's notice says which stay held
+            page.get_by_text("still held: " + ", ".join(f"{d} (emergency stop)" for d in still)
+                             ).first.wait_for(timeout=30_000)
+    wait_until(lambda: "also held" not in status(page), 30, "nothing held elsewhere")
+    assert not page.get_by_role("button", name="Clear emergency stop").is_visible()
+    assert "emergency stop" not in listed_states(page).values()
