@@ -183,7 +183,7 @@ def serve(
             for device_id, kind in device_ids.items():
                 manager.add_device(LocalDevice(kind, device_id))
         routes = Routes()  # the console's own pages beside viser's (the patient screen)
-        viser_server = start_gated_viser(listener, policy, "exotwin console", routes)
+        viser_server = start_gated_viser(listener, policy, "exotwin", routes)
         real_port = viser_server.get_port()
         if not is_loopback(host):
             print(REMOTE_WARNING.format(host=host), file=sys.stderr, flush=True)

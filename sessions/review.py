@@ -181,7 +181,10 @@ def session_joint(conn: sqlite3.Connection, session: Session) -> str:
 
 def repetition_curves(conn: sqlite3.Connection, session: Session,
                       joint: str | None = None) -> list[RepetitionCurve]:
-    """Angle and torques of each completed repetition (repetition_start to _end events)."""
+    """Angle and torques of each completed repetition (repetition_start to _end events);
+    none for a session without a recorded device (one only entered in the store)."""
+    if joint is None and not session.model.get("joints"):
+        return []
     joint = joint or session_joint(conn, session)
     telemetry = read_telemetry(conn, session.id)
     starts = {e.details.get("repetition"): e.tick for e in

@@ -106,6 +106,8 @@ def test_a_height_in_centimetres_is_refused_with_a_message_and_nothing_is_saved(
     form = folder(page, "New patient")
     row(form, "Code (pseudonym)").locator("input").fill("P-TALL")
     row(form, "Height (m)").locator("input").fill("168")
+    for value in ("P-TALL", 168):  # at the server before the click
+        served.wait_sent(page, value)
     page.get_by_role("button", name="Create patient").click()
     refusal = page.get_by_text("168 m is not possible")
     refusal.wait_for(timeout=30_000)
@@ -117,6 +119,8 @@ def test_a_height_in_centimetres_is_refused_with_a_message_and_nothing_is_saved(
     # a display name another patient has is refused too (the message names the code)
     row(form, "Height (m)").locator("input").fill("1.68")
     row(form, "Display name (optional)").locator("input").fill(NAME.upper())
+    for value in (1.68, NAME.upper()):
+        served.wait_sent(page, value)
     page.get_by_role("button", name="Create patient").click()
     page.get_by_text(f"patient {NAMED} already has this name").wait_for(timeout=30_000)
     assert "P-TALL" not in served.read(lambda c: [p.code for p in store.list_patients(c)])
@@ -133,15 +137,17 @@ def test_a_patient_is_edited_and_archived_audited_and_their_sessions_stay(served
     # the name is not put into the form of a browser that did not ask for names
     assert row(form, "Display name (optional)").locator("input").input_value() == ""
     before = served.read(lambda c: store.get_patient(c, NAMED))
+    since = served.sent[id(page)].mark()
     height.fill("175")
-    wait_until(lambda: height.input_value() == "175", 5, "the typed height")
-    page.wait_for_timeout(500)  # let the typed value reach the server before the click
+    served.wait_sent(page, 175, "the typed height", since)  # at the server before the click
     page.get_by_role("button", name="Save changes").click()
     page.get_by_text("175 m is not possible").wait_for(timeout=30_000)
     assert served.read(lambda c: store.get_patient(c, NAMED)) == before  # nothing saved
+    since = served.sent[id(page)].mark()
     height.fill("1.75")
     row(form, "Body mass (kg)").locator("input").fill("66.5")
-    page.wait_for_timeout(500)
+    for value in (1.75, 66.5):
+        served.wait_sent(page, value, since=since)
     page.get_by_role("button", name="Save changes").click()
     saved = wait_until(lambda: (p := served.read(lambda c: store.get_patient(c, NAMED)))
                        .height_m == 1.75 and p, 30, "the edit saved")
@@ -193,62 +199,165 @@ def test_times_are_shown_in_the_browsers_own_time_zone(served):
     page.context.close()
 
 
-# Words a Spanish page may show that the English catalogue also uses: proper names and
-# units, and the language chooser's own label (it says both, so either reader finds it).
-ALLOWED_WORDS = {"k_g", "sea", "fps", "language", "english", "idioma", "csv"}
+# The words a Spanish page shows as they are written in English too, stated: the units,
+# abbreviations and file formats (k_g, fps, RMS, CSV, PDF, stderr), the time zone's
+# abbreviation (UTC: the browsers of the tests are in it), the product's name (exotwin),
+# the knee–ankle device's SEA (series elastic actuator) and the Tardieu scale (proper
+# names), and the language chooser's own label (it says both, so either reader finds it).
+ALLOWED_WORDS = {"k_g", "k_g1", "k_g2", "fps", "rms", "csv", "pdf", "stderr", "utc",
+                 "exotwin", "sea", "tardieu", "language", "english", "idioma"}
+WORD = re.compile(r"[a-záéíóúñü_][a-záéíóúñü_0-9]{2,}")
+# (Spanish tab, its English) as the walk opens them
+TABS = (("Paciente", "Patient"), ("Dispositivo", "Device"), ("Protocolo", "Protocol"),
+        ("Asistencia y rango", "Assist & range"), ("Evaluaciones", "Assessments"),
+        ("Historial", "History"), ("Eventos", "Events"))
 
 
-def english_words() -> set[str]:
-    """The words of the console's English messages that none of its Spanish ones has."""
-    def words(message: str) -> set[str]:
-        return set(re.findall(r"[a-záéíóúñü_]{3,}", re.sub(r"\{[^}]*\}", " ", message.lower())))
-
-    english = set().union(*(words(m["en"]) for m in i18n.CATALOGUE.values()))
-    spanish = set().union(*(words(m["es"]) for m in i18n.CATALOGUE.values()))
-    return english - spanish - ALLOWED_WORDS
+def words(text: str) -> set[str]:
+    return set(WORD.findall(re.sub(r"\{[^}]*\}", " ", text.lower())))
 
 
-def test_a_browser_that_chooses_spanish_gets_the_console_in_spanish_with_no_english_word(
-        served):
-    """The tabs a therapist works in before a session: Patient, Assist & range and
-    History, with what is beside them (the status line, the twin's legend, the camera and
-    run controls, the live plots). Not walked yet: Protocol (its parameters' labels are
-    the protocols' English descriptions), Device (its connection column is the server's
-    English words), Assessments and Events (the server's messages are in English)."""
+class Walk:
+    """The text a Spanish page and an English one show of the same console, side by side:
+    every word the English one shows, or the English catalogue has, that no Spanish
+    message has, must not be on the Spanish page."""
+
+    def __init__(self, names: list[str]) -> None:
+        self.names = sorted(names, key=len, reverse=True)  # device ids, patient codes
+        self.spanish_text: dict[str, str] = {}  # where → what the Spanish page showed
+        self.english_words = set().union(*(words(m["en"]) for m in i18n.CATALOGUE.values()))
+        self.spanish_words = set().union(*(words(m["es"]) for m in i18n.CATALOGUE.values()))
+
+    def text(self, page: object) -> str:
+        """What the page shows, without viser's own notices (it warns of this machine's
+        software WebGL: the console's messages are in its own area) and without names."""
+        visible = page.locator("body").inner_text()  # type: ignore[attr-defined]
+        for notice in page.locator(  # type: ignore[attr-defined]
+                ".mantine-Notification-root").all_inner_texts():
+            visible = visible.replace(notice, "")
+        for name in self.names:
+            visible = visible.replace(name, " ")
+        return visible
+
+    def look(self, where: str, spanish: object, english: object | None) -> None:
+        self.spanish_text[where] = self.text(spanish)
+        if english is not None:
+            self.english_words |= words(self.text(english))
+
+    def english_on_spanish_pages(self) -> dict[str, list[str]]:
+        """Where → each English word found there, in its line."""
+        english = self.english_words - self.spanish_words - ALLOWED_WORDS
+        found: dict[str, list[str]] = {}
+        for where, text in self.spanish_text.items():
+            for word in sorted(words(text) & english):
+                line = next(x for x in text.splitlines() if word in words(x))
+                found.setdefault(where, []).append(f"{word}: {line.strip()[:120]}")
+        return found
+
+
+def shows(page: object, text: str) -> None:
+    """Until the page shows `text`; what it shows instead, if it never does."""
+    try:
+        wait_until(lambda: text in page.locator("body").inner_text(), 60,  # type: ignore
+                   repr(text))
+    except AssertionError as exc:
+        body = page.locator("body").inner_text()  # type: ignore[attr-defined]
+        raise AssertionError(f"{exc}; the page shows:\n{body[:3000]}") from None
+
+
+def test_a_browser_that_chooses_spanish_gets_every_tab_and_view_in_spanish(served):
+    """Every tab of the console, the server's messages on it (a refused start, the
+    emergency stop's banner and answers, the clearing, the events), the full-width
+    history and the patient screen, walked in Spanish beside an English page."""
     page, english = served.open_page(), served.open_page()
+    knee, elbow = served.device_id("knee_ankle"), served.device_id("elbow")
+    codes = served.read(lambda c: [p.code for p in store.list_patients(c)])
+    walk = Walk([knee, elbow, "el-past", *codes])  # el-past: the past session's device
     choose(page, "Language / Idioma", "Español")
     page.get_by_role("button", name="PARO DE EMERGENCIA").wait_for(timeout=60_000)
     wait_until(lambda: page.locator("text=/vista \\d+ fps/").count() >= 1, 60,
                "the Spanish status line")
-    for tab in ("Paciente", "Dispositivo", "Protocolo", "Asistencia y rango", "Eventos",
-                "Historial", "Gráficas en vivo"):
-        assert page.get_by_role("tab", name=tab).count() == 1, tab
-    assert page.get_by_role("button", name="Iniciar sesión").is_visible()
-    assert folder(page, "Nuevo paciente").get_by_text("Estatura (m)").count() == 1
     assert page.get_by_role("button", name="EMERGENCY STOP", exact=True).count() == 0
     # the choice is that browser's: the other stays in English
     assert english.get_by_role("button", name="EMERGENCY STOP", exact=True).count() == 1
-    assert english.get_by_role("tab", name="Patient").count() == 1
     assert english.get_by_role("tab", name="Paciente").count() == 0
-    english.context.close()
-    english = english_words()
-    found: dict[str, set[str]] = {}
-    for tab in ("Paciente", "Asistencia y rango", "Historial"):
-        page.get_by_role("tab", name=tab, exact=True).click()
-        if tab == "Historial":
-            page.get_by_text("Sesiones de").first.wait_for(timeout=30_000)
-        visible = page.locator("body").inner_text()
-        # viser's own notices (it warns of this machine's software WebGL) are not the
-        # console's: the console's messages are in its own area, not viser's notifications
-        for notice in page.locator(".mantine-Notification-root").all_inner_texts():
-            visible = visible.replace(notice, "")
-        visible = visible.lower()
-        words = set(re.findall(r"[a-záéíóúñü_]{3,}", visible))
-        found[tab] = words & english
-    assert not any(found.values()), found
-    assert "en espera" in page.locator("body").inner_text()  # the device's state, translated
-    assert "vista" in page.locator("body").inner_text()
-    page.context.close()
+    for p, tab in ((page, "Paciente"), (english, "Patient")):  # a patient with a history
+        p.get_by_role("tab", name=tab, exact=True).click()
+        choose(p, tab, NAMED)
+    for spanish_tab, english_tab in TABS:
+        for p, tab in ((page, spanish_tab), (english, english_tab)):
+            p.get_by_role("tab", name=tab, exact=True).click()
+        if spanish_tab == "Dispositivo":  # the connection column, in words
+            wait_until(lambda: "muestras recibidas" in page.content()
+                       and "samples delivered" in english.content(), 60, "the connections")
+        if spanish_tab == "Historial":
+            page.get_by_text(f"Sesiones de {NAMED}").first.wait_for(timeout=60_000)
+            english.get_by_text(f"Sessions of {NAMED}").first.wait_for(timeout=60_000)
+        if spanish_tab == "Evaluaciones":
+            wait_until(lambda: page.get_by_role("combobox", name="Evaluación", exact=True)
+                       .input_value() != "–", 60, "the elbow's assessments")
+        walk.look(spanish_tab, page, english)
+    assert "en espera" in page.locator("body").inner_text()  # the device's state
+    # the protocol form's labels, and a value it refuses, in Spanish
+    for p, tab, field, start in ((page, "Protocolo", "repeticiones", "Iniciar sesión"),
+                                 (english, "Protocol", "repetitions", "Start session")):
+        p.get_by_role("tab", name=tab, exact=True).click()
+        since = served.sent[id(p)].mark()
+        p.get_by_role("textbox", name=field, exact=True).fill("0")
+        served.wait_sent(p, 0, field, since)
+        p.get_by_role("button", name=start).click()
+    for p, refusal in ((page, "Corrija por favor"), (english, "Please correct")):
+        shows(p, refusal)
+    walk.look("protocol refused", page, english)
+
+    # the emergency stop: its banner and each device's answer, then each cleared
+    page.evaluate("document.activeElement && document.activeElement.blur()")
+    page.keyboard.press("Escape")
+    page.get_by_text("Dispositivos detenidos").wait_for(timeout=PAGE_LOAD_MS)
+    english.get_by_text("Devices held").wait_for(timeout=PAGE_LOAD_MS)
+    page.get_by_text("confirmado en").first.wait_for(timeout=PAGE_LOAD_MS)
+    english.get_by_text("confirmed in").first.wait_for(timeout=PAGE_LOAD_MS)
+    walk.look("emergency stop", page, english)
+    for device_id in (elbow, knee):
+        page.get_by_role("tab", name="Dispositivo", exact=True).click()
+        choose(page, "Dispositivo", device_id)
+        clear = page.get_by_role("button", name="Liberar paro de emergencia")
+        clear.wait_for(timeout=60_000)
+        clear.click()
+        wait_until(lambda d=device_id: d not in (page.get_by_text("Dispositivos detenidos")
+                                                 .locator("xpath=..").inner_text()
+                                                 if page.get_by_text("Dispositivos detenidos")
+                                                 .count() else ""), 60, f"{device_id} released")
+        walk.look(f"cleared {device_id}", page, english)
+    wait_until(lambda: page.get_by_text("Dispositivos detenidos").count() == 0, 60,
+               "the banner to go")
+    for p, tab in ((page, "Eventos"), (english, "Events")):  # the server's news
+        p.get_by_role("tab", name=tab, exact=True).click()
+    wait_until(lambda: "paro de emergencia" in page.content(), 60, "the e-stop's events")
+    walk.look("events", page, english)
+
+    # the full-width history
+    for p, tab, button in ((page, "Historial", "Abrir el historial completo"),
+                           (english, "History", "Open the full history")):
+        p.get_by_role("tab", name=tab, exact=True).click()
+        p.get_by_role("button", name=button).click()
+    for p, words_of_it in ((page, "línea base"), (english, "baseline")):
+        p.locator("table").filter(has_text="k_g").first.wait_for(timeout=60_000)
+        p.get_by_text(words_of_it).first.wait_for(timeout=60_000)
+    walk.look("full history", page, english)
+
+    # the patient screen
+    base = served.url.split("/?")[0]
+    for p, lang in ((page, "es"), (english, "en")):
+        p.goto(f"{base}/?view=patient&lang={lang}")
+        wait_until(lambda p=p: p.evaluate("window.feedStats && window.feedStats.count") > 0,
+                   60, "the patient screen's first update")
+    walk.look("patient screen", page, english)
+    for p in (page, english):
+        p.context.close()
+    found = walk.english_on_spanish_pages()
+    assert not found, "\n".join(f"{where}: {line}" for where, lines in found.items()
+                                for line in lines)
 
 
 def _buttons(page: object) -> list[tuple[str, float, float]]:

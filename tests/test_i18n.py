@@ -45,3 +45,52 @@ def test_every_joint_of_the_registry_has_its_plain_name_in_both_languages():
 
     joints = {j for d in DEVICES.values() for j in d.joints}
     assert all(f"joint.{j}" in i18n.CATALOGUE for j in joints), joints
+
+
+def test_every_protocol_its_parameters_and_their_choices_have_their_spanish():
+    from sessions.protocols import PROTOCOLS
+    from twin.labels import choice_label, description, parameter_label, protocol_title
+
+    for name, cls in PROTOCOLS.items():
+        assert protocol_title(name, "es") != cls.title, name
+        labels = [parameter_label(spec, lang="es") for spec in cls.PARAMETERS]
+        for spec, label in zip(cls.PARAMETERS, labels, strict=True):
+            assert description(spec, "es"), (name, spec.name)
+            # a label, not a sentence (as long as the English ones may be, before the unit)
+            assert len(label.split(" (")[0]) <= 40, label
+            for choice in spec.choices or ():
+                assert choice_label(choice, "es"), choice
+    # the Spanish keeps the shape the labels are made from: unit after the label
+    from sessions.protocols.base import ParameterSpec
+
+    spec = ParameterSpec("low_deg", "deg", 20.0, "range of motion, extended end")
+    assert parameter_label(spec, lang="es") == "rango de movimiento (°)"
+    assert parameter_label(spec, detailed=True, lang="es") == \
+        "rango de movimiento, extremo extendido (°)"
+
+
+def test_every_metric_offered_by_name_has_its_spanish_name():
+    from twin.metric_names import NAMES, metric_label
+
+    assert set(i18n.METRIC_NAMES_ES) == set(NAMES)
+    assert metric_label("rom_elbow", "elbow", "es")[0] == "Rango de movimiento, codo (°)"
+    assert metric_label("rom_elbow", "elbow")[0] == "Range of motion, elbow (°)"
+
+
+@pytest.mark.parametrize(("english", "spanish"), [
+    ("live, 99.8 % of samples delivered, 2 gaps, last state 14 ms ago",
+     "en vivo, 99.8 % de las muestras recibidas, 2 huecos, último estado hace 14 ms"),
+    ("in-process", "en el proceso"),
+    ("stopped by the console (console browser 3) (phase rest, repetition 2; 1 of 5 "
+     "repetitions done)",
+     "detenida por la consola (navegador 3) (fase descanso, repetición 2; 1 de 5 "
+     "repeticiones hechas)"),
+    ("session completed: Elbow assist: 5 repetitions done",
+     "sesión completada: Asistencia de codo: 5 repeticiones hechas"),
+    ("Elbow assist started", "Asistencia de codo: iniciada"),
+    ("el-1a2b is in emergency stop: clear it first",
+     "el-1a2b está en paro de emergencia: libérelo primero"),
+])
+def test_the_servers_messages_are_shown_in_spanish(english, spanish):
+    assert i18n.server_text("es", english) == spanish
+    assert i18n.server_text("en", english) == english  # the record's own words

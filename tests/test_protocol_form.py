@@ -49,11 +49,12 @@ def test_knee_protocols_show_the_knee_defaults_inside_the_knee_range(devices):
     assert (elbow["low_deg"].default, elbow["high_deg"].default) == (20.0, 110.0)
 
 
+@pytest.mark.parametrize("lang", ["en", "es"])
 @pytest.mark.parametrize("name", sorted(PROTOCOLS))
-def test_labels_are_distinct_and_carry_their_unit(devices, name):
+def test_labels_are_distinct_and_carry_their_unit(devices, name, lang):
     cls = PROTOCOLS[name]
     for kind in cls.kinds:
-        fields = form_fields(cls, devices[kind])
+        fields = form_fields(cls, devices[kind], lang)
         labels = [f.label for f in fields]
         assert len(set(labels)) == len(labels), labels
         for f in fields:
@@ -76,3 +77,15 @@ def test_values_the_device_would_refuse_are_refused_in_words(devices):
     assert f"{by_name['high_deg'].maximum:g} °" not in str(refused.value)  # "100°", not "100 °"
     with pytest.raises(FormError):
         checked_settings(fields, {**shown, "reps": 2.5})
+
+
+def test_a_spanish_form_shows_spanish_choices_and_starts_with_the_protocols_values(devices):
+    fields = form_fields(PROTOCOLS["isokinetic"], devices["knee_ankle"], "es")
+    by_name = {f.spec.name: f for f in fields}
+    assert by_name["direction"].shown("extension") == "extensión"
+    assert set(by_name["joint"].choice_labels) == {"rodilla", "tobillo"}
+    settings = checked_settings(fields, shown_defaults(fields))
+    assert settings["direction"] == "extension" and settings["joint"] == "knee"
+    with pytest.raises(FormError) as refused:
+        checked_settings(fields, {**shown_defaults(fields), "low_deg": 90.0, "high_deg": 80.0})
+    assert "debe ser menor que" in str(refused.value)

@@ -12,6 +12,7 @@ same way; the results are the session's stored metrics, nothing computed here.
 
 from __future__ import annotations
 
+import functools
 import logging
 from typing import Any
 
@@ -22,6 +23,8 @@ from sessions import report, store
 from sessions.assessments.norms import compare_to_norms
 from sessions.assessments.result_text import result_text
 from sessions.protocols import PROTOCOLS, protocols_for
+from twin import i18n
+from twin.labels import protocol_title
 from twin.page import Page, who
 from twin.protocol_form import FormError, FormField, checked_settings, field_control, form_fields
 
@@ -39,19 +42,23 @@ def assessments_for(kind: str) -> list[str]:
     return [n for n in protocols_for(kind) if PROTOCOLS[n].category == "assessment"]
 
 
-def results_markdown(conn: Any, session: store.Session, sex: str) -> str:
+def results_markdown(conn: Any, session: store.Session, sex: str,
+                     lang: str = i18n.DEFAULT_LANGUAGE) -> str:
     """The session's stored results as a table, with the % of norm where a norm covers
-    one (sessions/assessments/norms.json)."""
+    one (sessions/assessments/norms.json), in `lang`."""
+    t = functools.partial(i18n.text, lang)
     metrics = store.list_metrics(conn, session.id, whole_session_only=True)
     settings = {p.name: p.value for p in store.get_protocol_parameters(conn, session.id).values()}
     compared = {c.name: c for c in compare_to_norms(
         session.protocol, {m.name: m.value for m in metrics}, sex, settings)}
-    head = (f"**{PROTOCOLS[session.protocol].title}**, session {session.id}, "
-            f"{session.started_at:%Y-%m-%d %H:%M}: {session.status}"
-            + (f" ({session.outcome_reason})" if session.outcome_reason else ""))
+    head = (f"**{protocol_title(session.protocol, lang)}**, "
+            f"{t('review.session', id=session.id)}, "
+            f"{session.started_at:%Y-%m-%d %H:%M}: {t(f'state.{session.status}')}"
+            + (f" ({i18n.server_text(lang, session.outcome_reason)})"
+               if session.outcome_reason else ""))
     if not metrics:
-        return head + "\n\n_No results: the assessment did not measure any._"
-    rows = ["| result | value | % of norm |", "|---|---|---|"]
+        return head + "\n\n" + t("assessment.no_results")
+    rows = [t("assessment.results_header"), "|---|---|---|"]
     for m in metrics:
         norm = compared.get(m.name)
         shown = "" if norm is None else f"{norm.percent_of_norm:.0f} % ({norm.band})"
@@ -79,13 +86,15 @@ class AssessmentsPanel:
             self.progress_report = gui.add_button(page.t("assessment.progress"),
                                                   icon=viser.Icon.DOWNLOAD)
         self._sessions: dict[str, int] = {}  # option → session id
+        self._titles: dict[str, str] = {}  # an assessment's title as shown → its name
         self._key: tuple[str, str] | None = None
-        self.dropdown.on_update(lambda _e: self._show_form(self.page.device()))
+        self.dropdown.on_update(page.on_gui(lambda _e: self._show_form(self.page.device())))
         self.start_button.on_click(self._on_start)
         self.session_dropdown.on_update(lambda _e: self.page.submit(self._show_results))
-        self.session_report.on_click(lambda e: self.page.submit(lambda: self._download(e)))
-        self.progress_report.on_click(
-            lambda e: self.page.submit(lambda: self._download(e, progress=True)))
+        # a report is a file for the browser, not a change of the page: made on viser's
+        # callback thread, not the view thread (the other pages need not wait for it)
+        self.session_report.on_click(lambda e: self._download(e))
+        self.progress_report.on_click(lambda e: self._download(e, progress=True))
 
     # ------------------------------------------------------------------ the form
 
@@ -93,7 +102,8 @@ class AssessmentsPanel:
         """The selected device's assessments, and the chosen one's fields."""
         device = self.page.device()
         names = assessments_for(device.kind) if device else []
-        options = tuple(PROTOCOLS[n].title for n in names) or (NONE,)
+        self._titles = {protocol_title(n, self.page.sel.language): n for n in names}
+        options = tuple(self._titles) or (NONE,)
         with self.page.lock:
             if tuple(self.dropdown.options) != options:
                 self.dropdown.options = options
@@ -101,9 +111,7 @@ class AssessmentsPanel:
         self._show_form(device)
 
     def _chosen(self) -> str | None:
-        return next((n for n, cls in PROTOCOLS.items()
-                     if cls.title == self.dropdown.value and cls.category == "assessment"),
-                    None)
+        return self._titles.get(self.dropdown.value)
 
     def _show_form(self, device: DeviceView | None) -> None:
         """The fields of the chosen assessment on `device`; the others are hidden, never
@@ -114,14 +122,14 @@ class AssessmentsPanel:
             key = None if name is None or device is None else (device.device_id, name)
             if key is not None and key not in self._forms:
                 assert device is not None and name is not None
-                fields = form_fields(PROTOCOLS[name], device)
+                fields = form_fields(PROTOCOLS[name], device, page.sel.language)
                 with self.tab:
                     folder = page.gui.add_folder(page.t("protocol.parameters"),
                                                  order=self.next_md.order - 0.01)
                     with folder:
                         handles = {f.spec.name: field_control(page.gui, f) for f in fields}
                 for handle in handles.values():
-                    handle.on_update(lambda _e: self._show_next())
+                    handle.on_update(page.on_gui(lambda _e: self._show_next()))
                 self._forms[key] = (folder, fields, handles)
             for other, (folder, _fields, _handles) in self._forms.items():
                 if folder.visible != (other == key):
@@ -142,7 +150,8 @@ class AssessmentsPanel:
                                for f in fields)
         patient = page.patient()
         who_for = patient.code if patient is not None else page.t("assessment.no_patient")
-        page.set_text(self.next_md, page.t("assessment.next", title=PROTOCOLS[self._key[1]].title,
+        page.set_text(self.next_md, page.t("assessment.next",
+                                           title=protocol_title(self._key[1], page.sel.language),
                                            patient=who_for, values=values))
 
     def sync(self, device: DeviceView | None, live: SessionView | None) -> None:
@@ -155,25 +164,29 @@ class AssessmentsPanel:
     def _on_start(self, event: viser.GuiEvent) -> None:
         page = self.page
         device, patient, key = page.device(), page.patient(), self._key
+        t = page.t
         if device is None or patient is None or key is None:
-            missing = "a device" if device is None else "a patient" if patient is None \
-                else "an assessment"
-            page.tell(event, "Assessment not started", f"Choose {missing} first.", "red")
+            missing = t("run.a_device") if device is None else t("run.a_patient") \
+                if patient is None else t("assessment.an_assessment")
+            page.tell(event, t("assessment.not_started"), t("run.choose_first", what=missing),
+                      "red")
             return
         _folder, fields, handles = self._forms[key]
         try:
             settings = checked_settings(fields, {n: h.value for n, h in handles.items()})
         except FormError as exc:
-            page.tell(event, "Assessment not started", f"Please correct: {exc}", "red")
+            page.tell(event, t("assessment.not_started"), t("run.correct", problem=exc), "red")
             return
         protocol = key[1]
-        page.tell(event, "Starting…", f"{PROTOCOLS[protocol].title} for {patient.code} "
-                                      f"on {device.device_id}", "blue")
+        page.tell(event, t("run.starting"), t("run.starting.body",
+                                              title=protocol_title(protocol, page.sel.language),
+                                              code=patient.code, device=device.device_id),
+                  "blue")
         try:
             view = page.manager.start_session(device.device_id, patient.id, protocol,
                                               settings, started_by=who(event))
         except SessionError as exc:
-            page.tell(event, "Assessment not started", str(exc), "red")
+            page.tell(event, t("assessment.not_started"), page.server_text(str(exc)), "red")
         else:
             log.info("assessment %s started on %s", view.session_id, view.device_id)
         page.dirty.set()
@@ -190,8 +203,9 @@ class AssessmentsPanel:
         with page.manager.reading() as conn:
             sessions = store.list_sessions(conn, patient=page.sel.patient_id,
                                            category="assessment")
-        listed = {f"{s.id} · {s.started_at:%Y-%m-%d %H:%M} · {PROTOCOLS[s.protocol].title}"
-                  f" · {s.status}": s.id for s in reversed(sessions)}
+        listed = {f"{s.id} · {s.started_at:%Y-%m-%d %H:%M} · "
+                  f"{protocol_title(s.protocol, page.sel.language)} · "
+                  f"{page.t(f'state.{s.status}')}": s.id for s in reversed(sessions)}
         with page.lock:
             self._sessions = listed
             options = tuple(listed) or (NONE,)
@@ -208,7 +222,8 @@ class AssessmentsPanel:
             page.set_text(self.results_md, page.t("assessment.none"))
             return
         with page.manager.reading() as conn:
-            text = results_markdown(conn, store.get_session(conn, session_id), patient.sex)
+            text = results_markdown(conn, store.get_session(conn, session_id), patient.sex,
+                                    page.sel.language)
         page.set_text(self.results_md, text)
 
     def _download(self, event: viser.GuiEvent, progress: bool = False) -> None:
@@ -219,7 +234,8 @@ class AssessmentsPanel:
         if client is None or patient is None:
             return
         if session_id is None and not progress:
-            page.tell(event, "No report", "this patient has no assessment yet", "yellow")
+            page.tell(event, page.t("assessment.no_report"), page.t("assessment.none_yet"),
+                      "yellow")
             return
         try:
             with page.manager.reading() as conn:
@@ -231,6 +247,7 @@ class AssessmentsPanel:
                     pdf = report.session_report_pdf(conn, session_id)
                     name = f"{patient.code}_session{session_id}_report.pdf"
         except store.StoreError as exc:
-            page.tell(event, "Report failed", str(exc), "red")
+            page.tell(event, page.t("assessment.report_failed"), page.server_text(str(exc)),
+                      "red")
             return
         client.send_file_download(name, pdf, save_immediately=True)

@@ -96,6 +96,7 @@ class BrowserConsole:
         return self
 
     def close(self) -> None:
+        self.page.gone = True  # the changes still queued for it are dropped
         self.notifier.forget(self.page.client.client_id)
         self.poses.forget(self.page.client.client_id)
 

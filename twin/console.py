@@ -3,14 +3,16 @@ history, each browser with its own (twin/browser_console.py); notifications and 
 go to every browser.
 
     therapist ─ click/slider ─▶ panel callback (viser thread pool) ─▶ backend ─▶ device ─▶ Ack
+        └─ what it changes on the page ─▶ Shared.submit ─▶ view thread (twin/page.py)
     backend ─ notices, state changes ─▶ queue ─▶ view thread ─▶ notifications, controls
     RecentTelemetry ─▶ pose thread (twin/pose_stream.py, 50 Hz) ─▶ each browser's TwinScene
     RecentTelemetry ─▶ view thread (30 Hz) ─▶ each browser's LivePlots (10 Hz) · status (2 Hz)
     /?view=patient ─▶ the patient screen (twin/patient_screen.py, its own feed)
-    store (own connection per read) ─▶ History tab: sessions table, Plotly trends, CSV exports
+    store (own connection per read, on the view thread) ─▶ History tab: sessions, trends
 
-The view thread is the only writer of the live plots, the pose stream of the scenes, each
-throttled to its rate; the control path (device → session thread) never waits for them.
+The view thread is the only writer of the pages' GUI (built, changed and removed there),
+the pose stream of the scenes (on viser's loop), each throttled to its rate; the control
+path (device → session thread) never waits for them.
 """
 
 from __future__ import annotations
@@ -94,6 +96,10 @@ class Console:
         self.shared.close()
 
     def _on_connect(self, client: viser.ClientHandle) -> None:
+        """The page is built on the view thread, with every other change of a page."""
+        self.shared.submit(lambda: self._build(client))
+
+    def _build(self, client: viser.ClientHandle) -> None:
         if self.shared.closed.is_set():
             return
         browser = BrowserConsole(self.shared, self.notifier, client,
@@ -168,6 +174,7 @@ class Console:
                 next_frame = time.monotonic()  # late: skip, never catch up in a burst
 
     def _view_step(self, frame: int) -> None:
+        self.shared.run_jobs()
         self._rebuild_due()
         while True:
             try:

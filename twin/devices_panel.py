@@ -14,8 +14,9 @@ from twin.page import Page
 
 def failure_text(page: Page, launch: DeviceLaunch) -> str:
     """A failed demo device on the page: why, and the end of what it wrote to stderr."""
-    stderr = launch.stderr or "(nothing on stderr)"
-    return (page.t("devices.failed", id=launch.device_id, reason=launch.reason)
+    stderr = launch.stderr or page.t("devices.no_stderr")
+    return (page.t("devices.failed", id=launch.device_id,
+                   reason=page.server_text(launch.reason))
             + f"\n\n```\n{stderr}\n```")
 
 
@@ -30,7 +31,7 @@ class DevicesPanel:
         with tabs.add_tab(page.t("tab.device"), viser.Icon.DEVICE_DESKTOP):
             self.dropdown = gui.add_dropdown(page.t("device"), ("–",))
             self.table = gui.add_markdown("")
-        self.dropdown.on_update(self._on_device)
+        self.dropdown.on_update(page.on_gui(self._on_device))
 
     def refresh(self) -> None:
         """The list and the table from the backend; selects the first device if none is."""
@@ -53,14 +54,14 @@ class DevicesPanel:
             session = "–" if d.session_id is None else str(d.session_id)
             rows.append(f"| {d.device_id} | {kind_label(d.kind, lang)} | "
                         f"{state_label(page, d.state.label)} | "
-                        f"{d.connection} | {session} |")
+                        f"{page.server_text(d.connection)} | {session} |")
         known = {d.device_id for d in devices}
         pending = [launch for launch in page.launches() if launch.device_id not in known
                    or launch.state is LaunchState.FAILED]
         for launch in pending:
             if launch.device_id not in known:
                 rows.append(f"| {launch.device_id} | {kind_label(launch.kind, lang)} | "
-                            f"{launch.state.value} | – | – |")
+                            f"{page.t('launch.' + launch.state.value)} | – | – |")
         failures = [failure_text(page, launch) for launch in pending
                     if launch.state is LaunchState.FAILED]
         table = "\n".join(rows) if devices or pending else page.t("devices.none")

@@ -9,6 +9,7 @@ import viser
 from sessions import export, store
 from sessions.history import patient_history
 from twin.history_view import HistoryView
+from twin.labels import protocol_title
 from twin.page import Page
 from twin.plots import empty_figure, sessions_table, trend_figure, trend_summary
 
@@ -19,7 +20,7 @@ class HistoryPanel:
         gui = page.gui
         self._sessions: dict[str, int] = {}
         self._trends: dict[str, Any] = {}
-        self.full = HistoryView(page.client, page.manager)
+        self.full = HistoryView(page.client, page.manager, page.sel.language, page.on_gui)
         with tabs.add_tab(page.t("tab.history"), viser.Icon.HISTORY):
             self.open_full = gui.add_button(page.t("history.open"), icon=viser.Icon.HISTORY,
                                             hint=page.t("history.open.hint"))
@@ -36,7 +37,7 @@ class HistoryPanel:
             self.export_history = gui.add_button(page.t("history.patient_csv"),
                                                  icon=viser.Icon.DOWNLOAD)
         self.open_full.on_click(lambda _e: self.page.submit(self._open_full))
-        self.metric_dropdown.on_update(lambda e: self._show_trend())
+        self.metric_dropdown.on_update(page.on_gui(lambda _e: self._show_trend()))
         self.export_telemetry.on_click(lambda e: self._export(e, "telemetry"))
         self.export_metrics.on_click(lambda e: self._export(e, "metrics"))
         self.export_history.on_click(lambda e: self._export(e, "history"))
@@ -46,7 +47,7 @@ class HistoryPanel:
             self.full.open(self.page.sel.patient_id)
 
     def refresh(self) -> None:
-        """Reads the store: call it on the page's worker, not on a callback thread."""
+        """Reads the store and shows what it read: on the view thread (Page.submit)."""
         page = self.page
         patient_id = page.sel.patient_id
         if patient_id is None:
@@ -57,7 +58,8 @@ class HistoryPanel:
             history = patient_history(conn, patient_id)
         with page.lock:
             title = page.t("history.sessions_of", code=history.patient.code)
-            page.set_text(self.table_md, f"**{title}**\n\n" + sessions_table(history, page.t))
+            page.set_text(self.table_md,
+                          f"**{title}**\n\n" + sessions_table(history, page.sel.language))
             self._trends = dict(history.trends)
             metrics = tuple(history.trends) or ("–",)
             if tuple(self.metric_dropdown.options) != metrics:
@@ -67,8 +69,9 @@ class HistoryPanel:
                                  metrics[0])
                 self.metric_dropdown.value = keep if keep in metrics else preferred
             # no time in a choice's text: the browser's time zone is the table's
-            sessions = {f"{s.session.id} · {s.session.protocol.replace('_', ' ')} · "
-                        f"{s.session.status}": s.session.id
+            lang = page.sel.language
+            sessions = {f"{s.session.id} · {protocol_title(s.session.protocol, lang)} · "
+                        f"{page.t(f'state.{s.session.status}')}": s.session.id
                         for s in reversed(history.sessions)}
             self._sessions = sessions
             options = tuple(sessions) or ("–",)
@@ -79,9 +82,10 @@ class HistoryPanel:
 
     def _show_trend(self) -> None:
         trend = self._trends.get(self.metric_dropdown.value)
-        self.page.set_text(self.trend_md, "" if trend is None else trend_summary(trend))
-        self.trend_plot.figure = trend_figure(trend) if trend is not None else \
-            empty_figure(self.page.t("history.no_metrics"))
+        self.page.set_text(self.trend_md, "" if trend is None else
+                           trend_summary(trend, self.page.sel.language))
+        self.trend_plot.figure = empty_figure(self.page.t("history.no_metrics")) \
+            if trend is None else trend_figure(trend, self.page.sel.language)
 
     def _export(self, event: viser.GuiEvent, what: str) -> None:
         client = event.client
@@ -105,6 +109,7 @@ class HistoryPanel:
                     text = export.metrics_csv(conn, session_id)
                     name = f"{patient.code}_session{session_id}_metrics.csv"
         except store.StoreError as exc:
-            self.page.tell(event, self.page.t("history.export_failed"), str(exc), "red")
+            self.page.tell(event, self.page.t("history.export_failed"),
+                           self.page.server_text(str(exc)), "red")
             return
         client.send_file_download(name, (text or "").encode("utf-8"), save_immediately=True)

@@ -11,9 +11,13 @@ Units stay SI in both languages; numbers are formatted by the caller.
 
 from __future__ import annotations
 
+import re
 import string
+from typing import Any
 
 from fmus.devices import DEVICES
+from sessions.protocols import PROTOCOLS
+from sessions.review import BASELINE_RULE, KG_TOLERANCE, RANGE_TOLERANCE_DEG
 
 LANGUAGES = {"en": "English", "es": "Español"}
 DEFAULT_LANGUAGE = "en"
@@ -158,6 +162,20 @@ CATALOGUE: dict[str, dict[str, str]] = {
                               "the next session._",
                         "es": "_Bloqueado mientras corre la sesión: son los ajustes de la "
                               "próxima sesión._"},
+    "protocol.none_runs": {"en": "_No protocol runs on the {kind} device yet._",
+                           "es": "_Aún no hay protocolo para el dispositivo {kind}._"},
+    "form.accepts": {"en": "; this device accepts {low} to {high}{unit}",
+                     "es": "; este dispositivo acepta de {low} a {high}{unit}"},
+    "form.choose": {"en": "{label}: choose one of {choices}",
+                    "es": "{label}: elija una de estas opciones: {choices}"},
+    "form.whole": {"en": "{label}: a whole number, please (not {value})",
+                   "es": "{label}: un número entero, por favor (no {value})"},
+    "form.outside": {"en": "{label}: {value} is outside what this device accepts, {low} to "
+                           "{high}{unit}",
+                     "es": "{label}: {value} está fuera de lo que acepta este dispositivo, "
+                           "de {low} a {high}{unit}"},
+    "form.order": {"en": "{low} must be smaller than {high}",
+                   "es": "{low} debe ser menor que {high}"},
     "assist.idle": {"en": "_Start a session to adjust assist and range._",
                     "es": "_Inicie una sesión para ajustar la asistencia y el rango._"},
     "assist.kg.hint": {"en": "share of the static torque the device carries; a drag is "
@@ -321,6 +339,23 @@ CATALOGUE: dict[str, dict[str, str]] = {
     "run.stopped": {"en": "Session stopped", "es": "Sesión terminada"},
     "run.refused": {"en": "{action} refused", "es": "{action}: rechazado"},
     "run.not_done": {"en": "{action} not done", "es": "{action}: no realizado"},
+    "estop.pressed": {"en": "EMERGENCY STOP pressed", "es": "PARO DE EMERGENCIA pulsado"},
+    "estop.holding": {"en": "holding", "es": "detenido"},
+    "estop.not_confirmed": {"en": "NOT CONFIRMED — {why}", "es": "NO CONFIRMADO — {why}"},
+    "estop.confirmed": {"en": " (confirmed in {ms} ms)", "es": " (confirmado en {ms} ms)"},
+    "estop.no_device": {"en": "no device is connected", "es": "no hay ningún dispositivo "
+                                                            "conectado"},
+    "estop.also_held": {"en": "**also held:** {devices} — select each device to clear it",
+                        "es": "**también detenidos:** {devices} — seleccione cada "
+                              "dispositivo para liberarlo"},
+    "clear.done": {"en": "{id} cleared", "es": "{id} liberado"},
+    "clear.still_held": {"en": "still held: {devices}; select each device to clear it",
+                         "es": "siguen detenidos: {devices}; seleccione cada dispositivo "
+                               "para liberarlo"},
+    "devices.no_stderr": {"en": "(nothing on stderr)", "es": "(nada en stderr)"},
+    "launch.starting": {"en": "starting", "es": "arrancando"},
+    "launch.ready": {"en": "ready", "es": "listo"},
+    "launch.failed": {"en": "failed", "es": "falló"},
     "clear.refused": {"en": "Clear refused", "es": "Liberación rechazada"},
     "clear.not_done": {"en": "Clear not done", "es": "Liberación no realizada"},
     "history.open": {"en": "Open the full history", "es": "Abrir el historial completo"},
@@ -339,6 +374,65 @@ CATALOGUE: dict[str, dict[str, str]] = {
     "history.nothing.body": {"en": "this patient has no session yet",
                              "es": "este paciente aún no tiene sesiones"},
     "history.export_failed": {"en": "Export failed", "es": "La exportación falló"},
+    "history.short.repetitions": {"en": "reps", "es": "repet."},
+    "history.short.rom": {"en": "range", "es": "rango"},
+    "history.short.effort_share": {"en": "human share", "es": "parte humana"},
+    "history.change": {"en": "{change} since baseline", "es": "{change} desde la línea base"},
+    "history.summary": {"en": "**{name}**: baseline {baseline}, latest {latest} — **{change}** "
+                              "({n} sessions)",
+                        "es": "**{name}**: línea base {baseline}, última {latest} — **{change}** "
+                              "({n} sesiones)"},
+    "history.baseline": {"en": "baseline", "es": "línea base"},
+    "history.per_session": {"en": "session", "es": "sesión"},
+    # the full-width history view (twin/history_view.py)
+    "review.title": {"en": "### Sessions of {code}\n{n} sessions; times in this browser's "
+                           "local time.",
+                     "es": "### Sesiones de {code}\n{n} sesiones; horas en la hora local de "
+                           "este navegador."},
+    "review.close": {"en": "Close history", "es": "Cerrar historial"},
+    "review.show_protocol": {"en": "Show protocol", "es": "Mostrar protocolo"},
+    "review.show_outcome": {"en": "Show outcome", "es": "Mostrar resultado"},
+    "review.all_protocols": {"en": "all protocols", "es": "todos los protocolos"},
+    "review.all_outcomes": {"en": "all outcomes", "es": "todos los resultados"},
+    "review.trend_of": {"en": "Trend of", "es": "Tendencia de"},
+    "review.compare": {"en": "Compare session", "es": "Comparar la sesión"},
+    "review.with": {"en": "with session", "es": "con la sesión"},
+    "review.pick_two": {"en": "Pick two sessions to compare",
+                        "es": "Elija dos sesiones para comparar"},
+    "review.no_metric": {"en": "No metric to show", "es": "No hay métrica que mostrar"},
+    "review.no_match": {"en": "_No session matches the filters._",
+                        "es": "_Ninguna sesión coincide con los filtros._"},
+    "review.header": {"en": "| # | started | protocol | device | k_g | range | outcome | "
+                            "repetitions |",
+                      "es": "| # | inicio | protocolo | dispositivo | k_g | rango | resultado | "
+                            "repeticiones |"},
+    "review.nothing_counted": {"en": "**{label}**: no completed session to count yet.",
+                               "es": "**{label}**: aún no hay una sesión completada que "
+                                     "contar."},
+    "review.trend": {"en": "**{label}**: baseline {baseline} (session {id}, {day}), latest "
+                           "{latest} — **{change} since baseline** over {counted} counted of "
+                           "{total} sessions.",
+                     "es": "**{label}**: línea base {baseline} (sesión {id}, {day}), última "
+                           "{latest} — **{change} desde la línea base** con {counted} contadas "
+                           "de {total} sesiones."},
+    "review.counted": {"en": "counted", "es": "contadas"},
+    "review.not_counted": {"en": "shown, not counted", "es": "mostradas, no contadas"},
+    "review.point": {"en": "session {id}, {status}", "es": "sesión {id}, {status}"},
+    "review.session": {"en": "session {id}", "es": "sesión {id}"},
+    "review.baseline": {"en": "baseline: session {id}", "es": "línea base: sesión {id}"},
+    "review.date_axis": {"en": "date (local time)", "es": "fecha (hora local)"},
+    "review.angle": {"en": "Angle (°)", "es": "Ángulo (°)"},
+    "review.torque": {"en": "Torque (N·m)", "es": "Par (N·m)"},
+    "review.patient": {"en": "{title}: patient", "es": "{title}: paciente"},
+    "review.device": {"en": "{title}: device", "es": "{title}: dispositivo"},
+    "review.progress": {"en": "repetition (%)", "es": "repetición (%)"},
+    # the baseline rule is sessions/review.py's (its tolerances filled in below)
+    "review.baseline_rule": {"en": BASELINE_RULE, "es": (
+        "Línea base: la primera sesión completada del mismo protocolo con ajustes "
+        f"comparables (cada k_g a menos de {100 * KG_TOLERANCE:.0f} puntos porcentuales y "
+        f"el rango a menos de {RANGE_TOLERANCE_DEG:.0f}° de los de la última sesión "
+        "completada). Las sesiones no completadas o con otros ajustes se muestran pero no "
+        "cuentan.")},
     "plots.angle": {"en": "Angle and setpoint (°)", "es": "Ángulo y consigna (°)"},
     "plots.torque": {"en": "Torque: human, device - - (N·m)",
                      "es": "Par: humano, dispositivo - - (N·m)"},
@@ -403,6 +497,16 @@ CATALOGUE: dict[str, dict[str, str]] = {
                         "es": "_Aún no hay evaluaciones de este paciente._"},
     "assessment.report": {"en": "Session report (PDF)", "es": "Informe de la sesión (PDF)"},
     "assessment.progress": {"en": "Progress report (PDF)", "es": "Informe de progreso (PDF)"},
+    "assessment.an_assessment": {"en": "an assessment", "es": "una evaluación"},
+    "assessment.not_started": {"en": "Assessment not started", "es": "Evaluación no iniciada"},
+    "assessment.no_results": {"en": "_No results: the assessment did not measure any._",
+                              "es": "_Sin resultados: la evaluación no midió ninguno._"},
+    "assessment.results_header": {"en": "| result | value | % of norm |",
+                                  "es": "| resultado | valor | % de la norma |"},
+    "assessment.no_report": {"en": "No report", "es": "Sin informe"},
+    "assessment.none_yet": {"en": "this patient has no assessment yet",
+                            "es": "este paciente aún no tiene evaluaciones"},
+    "assessment.report_failed": {"en": "Report failed", "es": "El informe falló"},
     "events.none": {"en": "_No events yet._", "es": "_Aún no hay eventos._"},
     # the patient screen (twin/patient_screen, console-views)
     "screen.target": {"en": "Target", "es": "Objetivo"},
@@ -433,6 +537,298 @@ for _kind, _device in DEVICES.items():
                            *((f"joint.{_kind}.{j}", _device.joint_label(j))
                              for j in _device.joints)):
         CATALOGUE[_key] = {"en": _english, "es": DEVICE_WORDS_ES.get(_key, "")}
+
+
+# The clinical names of the metrics (twin/metric_names.py's NAMES) in Spanish
+METRIC_NAMES_ES = {
+    "effort_share": "Parte del esfuerzo del paciente", "rom": "Rango de movimiento",
+    "peak_human_torque": "Par máximo del paciente", "mean_human_torque": "Par medio del "
+                                                                          "paciente",
+    "human_work": "Trabajo del paciente",
+    "angle_at_peak_human_torque": "Ángulo del par máximo del paciente",
+    "tracking_error_rms": "Error de seguimiento (RMS)",
+    "cov_rom": "Variabilidad del rango entre repeticiones",
+    "peak_device_torque": "Par máximo del dispositivo", "repetitions": "Repeticiones hechas",
+    "duration": "Duración",
+}
+# The protocols in Spanish (their English is each protocol's own `title`).
+PROTOCOL_TITLES_ES = {
+    "elbow_assist": "Asistencia de codo", "knee_ankle_assist": "Asistencia de rodilla–tobillo",
+    "isometric": "Sostén isométrico", "isotonic": "Ejercicio isotónico",
+    "isokinetic": "Ejercicio isocinético", "sit_to_stand": "De sentado a de pie",
+    "cpm": "Movilización pasiva continua",
+    "passive_stiffness": "Rigidez pasiva y espasticidad",
+    "isometric_strength": "Fuerza isométrica", "range_of_motion": "Rango de movimiento",
+    "isokinetic_test": "Prueba isocinética", "eccentric": "Ejercicio excéntrico reactivo",
+}
+# The protocols' parameter descriptions (sessions/protocols/, each parameter's one
+# definition) in Spanish, keyed by the English description: a field's label and hint are
+# made from it the way they are from the English (twin/labels.py: the label is the text
+# before the first comma, without its brackets), so each Spanish keeps that shape.
+PARAMETERS_ES = {
+    "repetitions": "repeticiones",
+    "one flexion and extension": "una flexión y extensión",
+    "rest between repetitions": "descanso entre repeticiones",
+    "k_g, share of the static torque the device carries":
+        "k_g, parte del par estático que carga el dispositivo",
+    "range of motion, extended end": "rango de movimiento, extremo extendido",
+    "range of motion, flexed end": "rango de movimiento, extremo flexionado",
+    "k_g1": "k_g1", "k_g2": "k_g2",
+    "flexed end, both angles (paper: 0.785 rad)":
+        "extremo flexionado, ambos ángulos (artículo: 0.785 rad)",
+    "upright end, both angles (paper: 1.57 rad)":
+        "extremo erguido, ambos ángulos (artículo: 1.57 rad)",
+    "exercised joint (knee_ankle: ankle or knee; elbow: elbow)":
+        "articulación ejercitada (rodilla–tobillo: tobillo o rodilla; codo: codo)",
+    "holds": "sostenes",
+    "one hold, the patient pushing": "un sostén, el paciente empujando",
+    "rest between holds, the device still holding":
+        "descanso entre sostenes, el dispositivo sigue sosteniendo",
+    "hold angle of the exercised joint (elbow: 90, where the forearm's weight needs no "
+    "torque; knee–ankle: 80)":
+        "ángulo de sostén de la articulación (codo: 90, donde el peso del antebrazo no "
+        "requiere par; rodilla–tobillo: 80)",
+    "the way the patient pushes (elbow: flexion; knee–ankle: extension, straightening the "
+    "leg)":
+        "sentido del empuje del paciente (codo: flexión; rodilla–tobillo: extensión, "
+        "enderezando la pierna)",
+    "voluntary torque the patient holds, at most 80% of the actuator's (elbow 1.5; knee 5; "
+    "ankle 0.6)":
+        "par voluntario que sostiene el paciente, como máximo el 80 % del actuador (codo "
+        "1.5; rodilla 5; tobillo 0.6)",
+    "full sweeps to do": "barridos completos a realizar",
+    "pace cued to the patient: one sweep there and back":
+        "ritmo, indicado al paciente: un barrido de ida y vuelta",
+    "rest between sweeps, at the start end": "descanso entre barridos, en el extremo inicial",
+    "range of motion, lower end (elbow: 20, extended; knee–ankle: 50, flexed)":
+        "rango de movimiento, extremo inferior (codo: 20, extendido; rodilla–tobillo: 50, "
+        "flexionado)",
+    "range of motion, upper end (elbow: 110, flexed; knee–ankle: 88, upright)":
+        "rango de movimiento, extremo superior (codo: 110, flexionado; rodilla–tobillo: 88, "
+        "erguido)",
+    "constant load torque, at most the actuator's (elbow 1; knee 4; ankle 0.5)":
+        "par de carga constante, como máximo el del actuador (codo 1; rodilla 4; tobillo "
+        "0.5)",
+    "the motion the load opposes (elbow: flexion; knee–ankle: extension)":
+        "movimiento que resiste la carga (codo: flexión; rodilla–tobillo: extensión)",
+    "how close to an end of the range counts as reaching it":
+        "tolerancia, lo cerca de un extremo del rango que cuenta como alcanzarlo",
+    "joint speed of the strokes": "velocidad articular de los recorridos",
+    "working strokes (elbow: both; knee–ankle: extension)":
+        "recorridos de trabajo (codo: ambos; rodilla–tobillo: extensión)",
+    "range of motion, lower end (elbow: 20; knee–ankle: 60)":
+        "rango de movimiento, extremo inferior (codo: 20; rodilla–tobillo: 60)",
+    "range of motion, upper end (elbow: 110; knee–ankle: 88)":
+        "rango de movimiento, extremo superior (codo: 110; rodilla–tobillo: 88)",
+    "patient's push in the direction of motion, at most 80% of the actuator's (elbow 1.5; "
+    "knee 4; ankle 0.5)":
+        "empuje del paciente, en el sentido del movimiento, como máximo el 80 % del "
+        "actuador (codo 1.5; rodilla 4; tobillo 0.5)",
+    "stand up and sit down, this many times": "levantarse y sentarse, tantas veces",
+    "Table V.3: stand 2.64 s / sit 3.52 s ('normal'), 3.66 s / 5.09 s ('slow')":
+        "velocidad, Tabla V.3: levantarse 2.64 s / sentarse 3.52 s ('normal'), 3.66 s / "
+        "5.09 s ('slow')",
+    "share of the tracking torque the device gives, all joints":
+        "nivel de asistencia, parte del par de seguimiento que da el dispositivo en todas "
+        "las articulaciones",
+    "a state ends when every joint is this close to its target":
+        "tolerancia, un estado termina cuando cada articulación está así de cerca de su "
+        "objetivo",
+    "standing hold before sitting down": "tiempo de pie antes de sentarse",
+    "seated rest before each stand-up": "descanso sentado antes de cada levantada",
+    "seat above the floor (a plant parameter, see plant_parameters)":
+        "altura del asiento sobre el suelo (un parámetro de la planta, vea plant_parameters)",
+    "range of motion, lower end": "rango de movimiento, extremo inferior",
+    "range of motion, upper end": "rango de movimiento, extremo superior",
+    "joint speed": "velocidad articular",
+    "up-and-down cycles": "ciclos de subida y bajada",
+    "the patient's resistance that counts as a spasm (within the device's actuator)":
+        "resistencia, la del paciente que cuenta como espasmo (dentro de la capacidad del "
+        "actuador)",
+    "what the device does on a spasm": "ante un espasmo, lo que hace el dispositivo",
+    "how long a pause on a spasm lasts": "duración de la pausa ante un espasmo",
+    "spasms in one cycle that end the session":
+        "espasmos que terminan la sesión, en un mismo ciclo",
+    "the side tested (the device is worn on it)": "lado evaluado (el dispositivo va en él)",
+    "where each stretch starts (the muscle short)":
+        "inicio de cada estiramiento (el músculo corto)",
+    "where each stretch ends (the muscle long)": "fin de cada estiramiento (el músculo largo)",
+    "slow stretch (Tardieu V1: below any reflex)":
+        "estiramiento lento (Tardieu V1: por debajo de todo reflejo)",
+    "medium stretch": "estiramiento medio",
+    "fast stretch (Tardieu V3; within the device's speed cap)":
+        "estiramiento rápido (Tardieu V3; dentro del límite de velocidad del dispositivo)",
+    "stretches at each speed": "estiramientos a cada velocidad",
+    "rest at the start between stretches": "descanso al inicio entre estiramientos",
+    "test angles used (of angle_1..3_deg)": "ángulos de prueba usados (de angle_1..3_deg)",
+    "first test angle": "primer ángulo de prueba",
+    "second test angle": "segundo ángulo de prueba",
+    "third test angle": "tercer ángulo de prueba",
+    "directions tested": "sentidos evaluados",
+    "maximal contractions per direction and angle":
+        "contracciones máximas, por sentido y ángulo",
+    "one maximal contraction": "una contracción máxima",
+    "rest after each contraction": "descanso tras cada contracción",
+    "where each sweep starts": "inicio de cada barrido",
+    "the device's speed in the passive sweeps":
+        "velocidad pasiva, la del dispositivo en los barridos pasivos",
+    "the tissue's resistance that ends a passive sweep (within the device's actuator)":
+        "resistencia, la del tejido que termina un barrido pasivo (dentro de la capacidad "
+        "del actuador)",
+    "the speed of the cue the patient follows in the active sweeps":
+        "velocidad activa, la de la guía que sigue el paciente en los barridos activos",
+    "the cue stays at the end of the range": "la guía se queda al final del rango",
+    "first test speed (knee, elbow: 60; ankle: 30)":
+        "primera velocidad de prueba (rodilla, codo: 60; tobillo: 30)",
+    "second test speed (knee, elbow: 180; ankle: 120), within the device's speed cap":
+        "segunda velocidad de prueba (rodilla, codo: 180; tobillo: 120), dentro del límite "
+        "de velocidad del dispositivo",
+    "the patient pushes with the motion (concentric) or against it (eccentric)":
+        "contracción, el paciente empuja con el movimiento (concéntrica) o contra él "
+        "(excéntrica)",
+    "flexion-and-extension cycles per speed":
+        "ciclos de flexión y extensión, por velocidad",
+    "the stroke's extended end": "extremo extendido del recorrido",
+    "the stroke's flexed end": "extremo flexionado del recorrido",
+    "rest between the speeds": "descanso entre las velocidades",
+}
+# The values a parameter chooses from, as a Spanish field shows them (the setting keeps
+# the protocol's own value)
+CHOICES_ES = {
+    "ankle": "tobillo", "knee": "rodilla", "elbow": "codo", "both": "ambos",
+    "flexion": "flexión", "extension": "extensión", "left": "izquierdo", "right": "derecho",
+    "slow": "lenta", "normal": "normal", "reverse": "invertir", "pause": "pausar",
+    "concentric": "concéntrica", "eccentric": "excéntrica",
+}
+for _name, _cls in PROTOCOLS.items():
+    CATALOGUE[f"protocol.{_name}"] = {"en": _cls.title, "es": PROTOCOL_TITLES_ES.get(_name, "")}
+    for _spec in _cls.PARAMETERS:
+        CATALOGUE[f"parameter.{_spec.description}"] = {
+            "en": _spec.description, "es": PARAMETERS_ES.get(_spec.description, "")}
+        for _choice in _spec.choices or ():
+            CATALOGUE[f"choice.{_choice}"] = {"en": _choice,
+                                              "es": CHOICES_ES.get(_choice, "")}
+
+
+# The phases of the protocols (the status line's "phase …", the outcomes' "(phase …)").
+PHASES_ES = {
+    "ready": "preparada", "prepare": "preparación", "rest": "descanso", "up": "subida",
+    "down": "bajada", "hold": "sostén", "move": "movimiento", "paused": "en pausa",
+    "relaxed": "relajado", "return": "regreso", "sweep": "barrido", "finished": "terminada",
+    "stopped": "detenida", "seated": "sentado", "erect": "de pie", "sit": "sentándose",
+    "stand": "levantándose", "flexion": "flexión", "extension": "extensión",
+    "stretch": "estiramiento", "contract": "contracción", "push": "empuje",
+}
+for _phase, _spanish in PHASES_ES.items():
+    CATALOGUE[f"phase.{_phase}"] = {"en": _phase, "es": _spanish}
+
+# The server's messages (its records, refusals and news stay in English, the language of
+# the stored session) as Spanish pages show them: phrases, each an English pattern and its
+# Spanish, applied in order (the specific before the general); a message the patterns do
+# not cover keeps the words they do not know. A value in a pattern is a named group.
+_SERVER_PHRASES_ES: list[tuple[str, str]] = [
+    # the Device tab's connection column (server/live_devices.py)
+    (r"\b(?P<pct>[\d.]+) % of samples delivered, (?P<gaps>\d+) gaps",
+     r"\g<pct> % de las muestras recibidas, \g<gaps> huecos"),
+    (r", last state (?P<ms>\d+) ms ago", r", último estado hace \g<ms> ms"),
+    (r"^connecting\b", "conectando"), (r"^live\b", "en vivo"), (r"^lost\b", "perdida"),
+    (r"^gone$", "desaparecido"), (r"^in-process\b", "en el proceso"),
+    (r"(?P<n>\d+) clock re-anchors", r"\g<n> reanclajes del reloj"),
+    # devices coming and going (server/directory.py, server/directory_bridge.py)
+    (r"^(?P<sim>simulated )?(?P<kind>\S+) device (?P<id>\S+) appeared \((?P<n>\d+) joints?, "
+     r"(?P<hz>[\d.]+) Hz\)",
+     lambda m: f"apareció el dispositivo {'simulado ' if m['sim'] else ''}"
+               f"{DEVICE_WORDS_ES.get('kind.' + m['kind'], m['kind'])} {m['id']} "
+               f"({m['n']} articulaciones, {m['hz']} Hz)"),
+    (r"^device (?P<id>\S+) left the network", r"el dispositivo \g<id> salió de la red"),
+    # who did it (twin/page.py's who)
+    (r"\bthe console \(console browser (?P<n>\d+)\)", r"la consola (navegador \g<n>)"),
+    (r"\bconsole browser (?P<n>\d+)", r"navegador \g<n>"),
+    # the emergency stop and its clearing (server/session_manager.py, the firmware)
+    (r"^emergency stop of (?P<id>\S+) cleared by ", r"paro de emergencia de \g<id> liberado "
+                                                    r"por "),
+    (r"^emergency stop of (?P<id>\S+) NOT confirmed: ",
+     r"paro de emergencia de \g<id> NO confirmado: "),
+    (r"^emergency stop by ", "paro de emergencia por "),
+    (r"^emergency stop and faults cleared: the device may move again$",
+     "paro de emergencia y fallas liberados: el dispositivo puede moverse de nuevo"),
+    (r"^emergency stop: the device holds$", "paro de emergencia: el dispositivo se detiene"),
+    (r"\bemergency stop\b", "paro de emergencia"), (r"\bsafe stop\b", "paro seguro"),
+    (r"^no answer within (?P<s>[\d.]+) s$", r"sin respuesta en \g<s> s"),
+    # holds (sessions/runner.py)
+    (r"^session held \((?P<cause>[\w ]+)\): ", r"sesión retenida (\g<cause>): "),
+    (r"^(?P<cause>[\w]+) hold released by (?P<by>.+) after (?P<s>[\d.]+) s$",
+     r"retención (\g<cause>) liberada por \g<by> tras \g<s> s"),
+    (r"\(therapist\)", "(terapeuta)"), (r"\(estop\)", "(paro de emergencia)"),
+    (r"\(watchdog\)", "(vigilancia)"), (r"\(safe_stop\)", "(paro seguro)"),
+    (r"\(lost_device\)", "(dispositivo perdido)"),
+    (r"^paused by ", "pausada por "),
+    (r"^resume refused: the device is in (?P<state>.+?); ",
+     r"reanudación rechazada: el dispositivo está en \g<state>; "),
+    (r"^resume refused: the device holds after ", "reanudación rechazada: el dispositivo "
+                                                  "sigue detenido tras "),
+    (r"; clear it first$", "; libérelo primero"),
+    # outcomes (sessions/lifecycle.py, sessions/runner.py)
+    (r"^session (?P<status>completed|stopped|incomplete|aborted): ",
+     lambda m: f"sesión {text('es', 'state.' + m['status'])}: "),
+    (r"\bstopped by request\b", "detenida a petición"),
+    (r"\bstopped by ", "detenida por "),
+    (r"\bphase (?P<phase>[a-z_]+)",
+     lambda m: "fase " + PHASES_ES.get(m["phase"], m["phase"])),
+    (r"\brepetition (?P<n>-?\d+)", r"repetición \g<n>"),
+    (r"\b(?P<n>\d+) of (?P<m>\d+) repetitions\b", r"\g<n> de \g<m> repeticiones"),
+    (r"\b(?P<n>\d+) repetitions\b", r"\g<n> repeticiones"),
+    (r" done\)", " hechas)"), (r" done$", " hechas"),
+    (r"^no data for (?P<s>[\d.]+) s \(", r"sin datos durante \g<s> s ("),
+    (r"\); the session ended at that limit \(", "); la sesión terminó en ese límite ("),
+    (r"^the device refused to start: ", "el dispositivo se negó a iniciar: "),
+    (r" started$", ": iniciada"),
+    # refusals of a start (server/session_manager.py)
+    (r"^(?P<id>\S+) refused to start: ", r"\g<id> se negó a iniciar: "),
+    (r"^(?P<id>\S+) is in (?P<state>.+): clear it first$",
+     r"\g<id> está en \g<state>: libérelo primero"),
+    (r"^(?P<id>\S+) is offline$", r"\g<id> está fuera de línea"),
+    (r"^(?P<id>\S+) already runs session (?P<n>\d+)", r"\g<id> ya ejecuta la sesión \g<n>"),
+    (r"^(?P<id>\S+) is being prepared for another session$",
+     r"\g<id> se está preparando para otra sesión"),
+    (r"^no session is running on (?P<id>\S+)$", r"no hay sesión en curso en \g<id>"),
+    (r"^patient (?P<code>\S+) is archived: restore them to start a session \(their past "
+     r"sessions stay readable\)",
+     r"el paciente \g<code> está archivado: restáurelo para iniciar una sesión (sus "
+     r"sesiones pasadas siguen disponibles)"),
+    (r"^the device did not answer in time$", "el dispositivo no respondió a tiempo"),
+    (r"^the session thread did not answer in time$",
+     "el hilo de la sesión no respondió a tiempo"),
+]
+
+
+def _spanish_words() -> list[tuple[re.Pattern[str], Any]]:
+    """The phrases, with the protocols' titles, the device states and the kinds' labels
+    (whole words, after the phrases that name them)."""
+    def word(english: str) -> str:
+        return rf"(?<![\w-]){re.escape(english)}(?![\w-])"
+
+    phrases: list[tuple[str, Any]] = list(_SERVER_PHRASES_ES)
+    for name, cls in PROTOCOLS.items():
+        phrases.append((word(cls.title), PROTOCOL_TITLES_ES[name]))
+    for kind, device in DEVICES.items():
+        phrases.append((word(device.label), DEVICE_WORDS_ES[f"kind.{kind}"]))
+    for key, messages in CATALOGUE.items():
+        if key.startswith("state.") and len(messages["en"]) > 3:
+            phrases.append((word(messages["en"]), messages["es"]))
+    return [(re.compile(pattern), spanish) for pattern, spanish in phrases]
+
+
+_SERVER_ES = _spanish_words()
+
+
+def server_text(lang: str, message: str) -> str:
+    """A message of the server's in `lang` (English: as it is)."""
+    if lang != "es":
+        return message
+    for pattern, spanish in _SERVER_ES:
+        message = pattern.sub(spanish, message)
+    return message
 
 
 def text(lang: str, key: str, **fields: object) -> str:

@@ -1,5 +1,6 @@
-"""The therapist's words for device kinds, joints and protocol parameters (from the
-device registry and the protocols' parameter definitions, never restated here)."""
+"""The therapist's words for device kinds, joints, protocols and their parameters (from the
+device registry and the protocols' definitions, never restated here; their Spanish is
+twin/i18n.py's)."""
 
 from __future__ import annotations
 
@@ -34,18 +35,44 @@ def joint_label(kind: str, joint: str, lang: str = i18n.DEFAULT_LANGUAGE) -> str
         i18n.text(lang, f"joint.{kind}.{joint}")
 
 
+def phase_label(page: Page, phase: str) -> str:
+    """A protocol's phase in the page's language (as the protocol names it if the
+    catalogue does not know it)."""
+    key = f"phase.{phase}"
+    return page.t(key) if key in i18n.CATALOGUE else phase
+
+
 def state_label(page: Page, label: str) -> str:
     """A device's or session's state (its backend label) in the page's language."""
     return page.t(f"state.{label}")
 
 
-def parameter_label(spec: ParameterSpec, detailed: bool = False) -> str:
+def protocol_title(name: str, lang: str = i18n.DEFAULT_LANGUAGE) -> str:
+    """A protocol's title (its own, in English; the catalogue's "protocol.<name>")."""
+    key = f"protocol.{name}"
+    return i18n.text(lang, key) if key in i18n.CATALOGUE else name.replace("_", " ")
+
+
+def description(spec: ParameterSpec, lang: str = i18n.DEFAULT_LANGUAGE) -> str:
+    """A parameter's description in `lang` (the hint of its field)."""
+    return i18n.text(lang, f"parameter.{spec.description}")
+
+
+def choice_label(value: str, lang: str = i18n.DEFAULT_LANGUAGE) -> str:
+    """One of a parameter's choices as a field shows it."""
+    return i18n.text(lang, f"choice.{value}")
+
+
+def parameter_label(spec: ParameterSpec, detailed: bool = False,
+                    lang: str = i18n.DEFAULT_LANGUAGE) -> str:
     """A short label with its unit; the description becomes the hint. `detailed`: up to
     the second comma of the description (to tell two alike labels apart)."""
-    words = re.sub(r"\s*\([^)]*\)", "", spec.description)  # device notes go in the hint
+    # device notes go in the hint
+    words = re.sub(r"\s*\([^)]*\)", "", description(spec, lang))
     parts = [p.strip() for p in words.split(",")]
     text = ", ".join(parts[:2]) if detailed else parts[0]
-    if len(text) > 40:
+    # the English descriptions are the protocols' own; the Spanish ones are written short
+    if len(text) > 40 and lang == i18n.DEFAULT_LANGUAGE:
         name = spec.name
         for suffix in ("_deg", "_dps", "_nm", "_m", "_s"):  # the unit is shown after it
             name = name.removesuffix(suffix)

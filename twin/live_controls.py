@@ -163,7 +163,8 @@ class LiveControls:
         ack = page.manager.set_assist_gain(page.sel.device_id, joint, percent / 100.0,
                                            who(event), dragging=dragging)
         if not ack.accepted:
-            page.tell(event, page.t("assist.not_changed"), ack.message, "yellow")
+            page.tell(event, page.t("assist.not_changed"), page.server_text(ack.message),
+                      "yellow")
             page.dirty.set()
 
     def _on_range(self, event: viser.GuiEvent, joint: str) -> None:
@@ -174,10 +175,11 @@ class LiveControls:
         ack = page.manager.set_range_of_motion(page.sel.device_id, joint, low, high,
                                                who(event), dragging=True)
         if not ack.accepted:
-            page.tell(event, page.t("range.not_changed"), ack.message, "yellow")
+            page.tell(event, page.t("range.not_changed"), page.server_text(ack.message),
+                      "yellow")
             page.dirty.set()
         elif ack.message:
-            page.tell(event, page.t("range.changed"), ack.message, "yellow")
+            page.tell(event, page.t("range.changed"), page.server_text(ack.message), "yellow")
 
 
 def _follow(handle: Any, confirmed: Any) -> None:

@@ -9,7 +9,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from fmus.devices import DEVICES
+from twin import i18n
+from twin.labels import joint_label
 
 
 @dataclass(frozen=True)
@@ -35,14 +36,21 @@ NAMES: dict[str, MetricName] = {
 }
 
 
-def metric_label(metric: str, kind: str | None = None) -> tuple[str, MetricName] | None:
-    """'Range of motion, elbow (°)' and its display rule, or None for a metric not offered."""
+def metric_label(metric: str, kind: str | None = None, lang: str = i18n.DEFAULT_LANGUAGE
+                 ) -> tuple[str, MetricName] | None:
+    """'Range of motion, elbow (°)' and its display rule, or None for a metric not offered
+    (in `lang`: the Spanish names are twin/i18n.py's METRIC_NAMES_ES)."""
     for base, name in NAMES.items():
         joint = metric.removeprefix(f"{base}_") if metric.startswith(f"{base}_") else None
         if metric == base or (joint and "_" not in joint):
             where = ""
             if joint:
-                where = ", " + (DEVICES[kind].joint_label(joint) if kind in DEVICES else joint)
+                where = ", " + (joint_label(kind, joint, lang) if kind is not None else joint)
             unit = f" ({name.unit})" if name.unit else ""
-            return f"{name.label}{where}{unit}", name
+            return f"{base_label(base, lang)}{where}{unit}", name
     return None
+
+
+def base_label(base: str, lang: str = i18n.DEFAULT_LANGUAGE) -> str:
+    """A metric's clinical name without its joint and unit ('Range of motion')."""
+    return NAMES[base].label if lang == i18n.DEFAULT_LANGUAGE else i18n.METRIC_NAMES_ES[base]

@@ -87,12 +87,14 @@ class Notifier:
     """The messages every browser gets, and the events every browser's Events tab lists
     (the same events: they are the devices' and sessions', not a browser's)."""
 
-    def __init__(self, manager: ConsoleBackend, submit: Callable[[Callable[[], object]], None],
+    def __init__(self, manager: ConsoleBackend,
+                 submit: Callable[[Callable[[], object], Page | None], None],
                  on_session_change: Callable[[], None]) -> None:
-        """`submit(job)` runs a job off the view thread (the history's store reads)."""
+        """`submit(job, page)` runs a job on the view thread, where the pages change
+        (Shared.submit): a message from another thread waits for it."""
         self.manager, self.submit = manager, submit
         self._on_session_change = on_session_change
-        self._events: list[str] = []
+        self._events: list[tuple[str, str, str, str]] = []  # (time, device, message, at)
         self._tabs: dict[int, tuple[Page, viser.GuiMarkdownHandle]] = {}  # client id →
         self._areas: dict[int, MessageArea] = {}  # client id →
 
@@ -108,18 +110,22 @@ class Notifier:
         self._areas.pop(client_id, None)
 
     def events_text(self, page: Page) -> str:
-        return "  \n".join(self._events) if self._events else page.t("events.none")
+        """The events, newest first, in the page's language."""
+        lines = [f"{stamp} {where}: {page.server_text(message)}{at}"
+                 for stamp, where, message, at in self._events]
+        return "  \n".join(lines) if lines else page.t("events.none")
 
     def tell(self, client_id: int | None, title: str, body: str, colour: str = "blue"
              ) -> None:
         """A message to one browser (the answer to what it did)."""
         area = None if client_id is None else self._areas.get(client_id)
         if area is not None:
-            area.add(title, body, colour)
+            self.submit(lambda: area.add(title, body, colour), area.page)
 
-    def tell_all(self, title: str, body: str, colour: str) -> None:
+    def tell_all(self, message: Callable[[Page], tuple[str, str]], colour: str) -> None:
+        """`message(page)`: the (title, body) for each browser, in its language."""
         for area in list(self._areas.values()):
-            area.add(title, body, colour)
+            self.submit(lambda a=area: a.add(*message(a.page), colour), area.page)
 
     def expire(self) -> None:
         now = time.monotonic()
@@ -130,8 +136,7 @@ class Notifier:
         stamp = local_time(datetime.now(UTC), "time")
         where = notice.device_id or ""
         at = "" if notice.time_s is None else f" (t = {notice.time_s:.2f} s)"
-        line = f"{stamp} {where}: {notice.message}{at}"
-        self._events = ([line] + self._events)[:EVENTS_SHOWN]
+        self._events = ([(stamp, where, notice.message, at)] + self._events)[:EVENTS_SHOWN]
         for page, events_md in list(self._tabs.values()):
             page.set_text(events_md, self.events_text(page))
         in_session = notice.device_id is not None and self.manager.has_session(notice.device_id)
@@ -143,6 +148,7 @@ class Notifier:
                 session = "" if notice.session_id is None else \
                     area.page.t("notice.session", id=notice.session_id)
                 area.add(area.page.t(f"notice.{kind}"),
-                         f"{session}{where}: {notice.message}{at}", colour)
+                         f"{session}{where}: {area.page.server_text(notice.message)}{at}",
+                         colour)
         if notice.kind in SESSION_CHANGES:
-            self.submit(self._on_session_change)
+            self.submit(self._on_session_change, None)

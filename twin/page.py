@@ -1,17 +1,25 @@
 """What the panels of one browser's console share: that browser (its viser client, its own
 selection and language) and what every browser shares (the viser server, the backend, the
-lock, the state-changed flag, the store-reading worker).
+lock, the state-changed flag, the queue of GUI changes).
 
-Panels are built and called from viser's callback threads, the view thread and the
-console's one worker thread; `lock` guards the selections and the element handles."""
+Every change of a page's GUI (building it, updating, hiding or removing an element) is
+made on one thread, the console's view thread: a change made from another thread could
+pass a removal made meanwhile on this one (a language switch removes the whole page) and
+reach the browser after it, as an update of an element it no longer has ("Tried to update
+non-existent component"). viser's callbacks, the session and Zenoh threads' news and the
+store reads of the history therefore queue their changes (`submit`, `on_gui`); only what
+must not wait for a frame stays on its own thread (the e-stop's command, a slider's value
+on its way to the device), and its answer to the page is queued like the rest. `lock`
+guards the selections."""
 
 from __future__ import annotations
 
+import logging
+import queue
 import threading
 from collections.abc import Callable, Sequence
-from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, TypeVar
 
 import viser
 
@@ -21,6 +29,9 @@ from sessions import store
 from twin import i18n
 from twin.client_state import Selection
 from twin.pose_stream import PoseStream
+
+log = logging.getLogger(__name__)
+E = TypeVar("E")
 
 
 @dataclass
@@ -33,9 +44,9 @@ class Shared:
     lock: threading.RLock = field(default_factory=threading.RLock)
     # set when the manager's state changed: the view thread refreshes every browser
     dirty: threading.Event = field(default_factory=threading.Event)
-    # store reads off the callback threads (history), one at a time
-    work: ThreadPoolExecutor = field(
-        default_factory=lambda: ThreadPoolExecutor(1, thread_name_prefix="console-work"))
+    # (the page it changes, or None for every page's; the change), run by the view thread
+    gui_jobs: queue.SimpleQueue[tuple[Page | None, Callable[[], object]]] = field(
+        default_factory=queue.SimpleQueue)
     closed: threading.Event = field(default_factory=threading.Event)
     # every browser's 3D twin, moved on its own thread (started by the console)
     poses: PoseStream = field(init=False)
@@ -45,18 +56,31 @@ class Shared:
     # a message to one browser (client id, title, body, colour): the console's Notifier
     tell: Callable[[int | None, str, str, str], None] = lambda *_: None
 
-    def submit(self, job: Callable[[], object]) -> None:
-        """`job` on the worker; nothing once the console closes (a browser that connects
-        or acts while the server stops gets no more reads)."""
-        with self.lock:
-            if not self.closed.is_set():
-                self.work.submit(job)
+    def submit(self, job: Callable[[], object], page: Page | None = None) -> None:
+        """`job` (a change of the GUI, or a store read that shows its result) on the view
+        thread, at its next frame; nothing once the console closes, or once `page` is
+        gone. A store read there holds the other pages' refresh for its time, never the
+        twin (twin/pose_stream.py) nor the sessions."""
+        if not self.closed.is_set():
+            self.gui_jobs.put((page, job))
+
+    def run_jobs(self) -> None:
+        """The queued GUI changes, in the order they were asked for (view thread)."""
+        while True:
+            try:
+                page, job = self.gui_jobs.get_nowait()
+            except queue.Empty:
+                return
+            if page is not None and page.gone:
+                continue
+            try:
+                job()
+            except Exception:
+                log.exception("console GUI change failed")
 
     def close(self) -> None:
         self.poses.close()
-        with self.lock:
-            self.closed.set()
-            self.work.shutdown(wait=False, cancel_futures=True)
+        self.closed.set()
 
 
 class Page:
@@ -68,6 +92,7 @@ class Page:
         self.client = client
         self.gui: viser.GuiApi = client.gui
         self.sel = sel if sel is not None else Selection()
+        self.gone = False  # its browser left, or its page is built anew: no more changes
         self._last_text: dict[int, str] = {}
 
     @property
@@ -87,7 +112,12 @@ class Page:
         return self.shared.dirty
 
     def submit(self, job: Callable[[], object]) -> None:
-        self.shared.submit(job)
+        """`job` on the view thread (Shared.submit), unless this page is gone by then."""
+        self.shared.submit(job, self)
+
+    def on_gui(self, callback: Callable[[E], object]) -> Callable[[E], None]:
+        """A viser callback that changes the page, run on the view thread."""
+        return lambda event: self.submit(lambda: callback(event))
 
     def tell(self, event: viser.GuiEvent | None, title: str, body: str,
              colour: str = "blue") -> None:
@@ -97,6 +127,11 @@ class Page:
     def t(self, key: str, **fields: object) -> str:
         """The message `key` in this browser's language."""
         return i18n.text(self.sel.language, key, **fields)
+
+    def server_text(self, message: str) -> str:
+        """A message of the server's (its records are in English) in this browser's
+        language, as far as the catalogue knows its phrases."""
+        return i18n.server_text(self.sel.language, message)
 
     def set_text(self, handle: Any, text: str) -> None:
         """Markdown content, sent only when it changed."""

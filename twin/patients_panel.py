@@ -192,12 +192,12 @@ class PatientsPanel:
             with gui.add_folder(t("patient.new"), expand_by_default=False):
                 self.new = PatientFields(page, new_code())
                 self.create = gui.add_button(t("patient.create"), icon=viser.Icon.USER_PLUS)
-        self.dropdown.on_update(self._on_patient)
-        self.show_archived.on_update(lambda _e: self.refresh())
-        self.show_names.on_update(self._on_show_names)
-        self.create.on_click(self._on_create)
-        self.save.on_click(self._on_save)
-        self.archive.on_click(self._on_archive)
+        self.dropdown.on_update(page.on_gui(self._on_patient))
+        self.show_archived.on_update(page.on_gui(lambda _e: self.refresh()))
+        self.show_names.on_update(page.on_gui(self._on_show_names))
+        self.create.on_click(page.on_gui(self._on_create))
+        self.save.on_click(page.on_gui(self._on_save))
+        self.archive.on_click(page.on_gui(self._on_archive))
 
     def refresh(self, select_id: int | None = None) -> None:
         page, t = self.page, self.page.t
@@ -299,7 +299,7 @@ class PatientsPanel:
         try:
             patient = page.manager.add_patient(values.pop("code"), **values)
         except (SessionError, ValueError) as exc:
-            page.tell(event, t("patient.not_created"), str(exc), "red")
+            page.tell(event, t("patient.not_created"), page.server_text(str(exc)), "red")
             return
         page.tell(event, t("patient.created"), t("patient.created.body", code=patient.code),
                   "green")
@@ -323,7 +323,7 @@ class PatientsPanel:
         try:
             saved = page.manager.update_patient(patient.id, who(event), **values)
         except (SessionError, ValueError) as exc:
-            page.tell(event, t("patient.not_saved"), str(exc), "red")
+            page.tell(event, t("patient.not_saved"), page.server_text(str(exc)), "red")
             return
         page.tell(event, t("patient.saved"), t("patient.saved.body", code=saved.code),
                   "green")
@@ -340,7 +340,7 @@ class PatientsPanel:
             done = page.manager.archive_patient(patient.id, who(event),
                                                 archived=not patient.archived)
         except (SessionError, ValueError) as exc:
-            page.tell(event, t("patient.not_saved"), str(exc), "red")
+            page.tell(event, t("patient.not_saved"), page.server_text(str(exc)), "red")
             return
         page.tell(event, t("patient.archived" if done.archived else "patient.restored"),
                   t("patient.archived.body" if done.archived else "patient.restored.body",

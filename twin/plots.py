@@ -11,6 +11,7 @@ control path.
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Callable, Sequence
 
@@ -20,6 +21,8 @@ import viser
 import viser.uplot as uplot
 
 from sessions.history import MetricTrend, PatientHistory
+from twin import i18n
+from twin.labels import protocol_title
 from twin.local_time import local_time
 
 JOINT_COLOURS = ("#1f77b4", "#d62728", "#2ca02c")
@@ -101,8 +104,7 @@ class LivePlots:
 
 # The metrics the session table shows, when a session has them (per joint: the first
 # joint); the Metric chooser below the table shows any metric's trend.
-TABLE_METRICS = ("repetitions", "rom", "effort_share")
-SHORT = {"repetitions": "reps", "rom": "range", "effort_share": "human share"}
+TABLE_METRICS = ("repetitions", "rom", "effort_share")  # their headers: "history.short.*"
 
 
 def _metric_value(metrics: dict, name: str) -> tuple[str, str]:
@@ -116,8 +118,9 @@ def _metric_value(metrics: dict, name: str) -> tuple[str, str]:
     return "–", ""
 
 
-def sessions_table(history: PatientHistory, t: Callable[..., str]) -> str:
-    """Every session of the patient, one row each (markdown); `t`: the page's words."""
+def sessions_table(history: PatientHistory, lang: str = i18n.DEFAULT_LANGUAGE) -> str:
+    """Every session of the patient, one row each (markdown), in `lang`."""
+    t = functools.partial(i18n.text, lang)
     if not history.sessions:
         return f"_{t('history.no_sessions')}._"
     header = ["#", t("history.started"), t("history.protocol"), t("history.status")]
@@ -125,51 +128,55 @@ def sessions_table(history: PatientHistory, t: Callable[..., str]) -> str:
     rows = []
     for summary in history.sessions:
         s = summary.session
-        cells = [str(s.id), local_time(s.started_at), s.protocol.replace("_", " "),
+        cells = [str(s.id), local_time(s.started_at), protocol_title(s.protocol, lang),
                  t(f"state.{s.status}")]
         for name in TABLE_METRICS:
             value, unit = _metric_value(summary.metrics, name)
             units.setdefault(name, unit)
             cells.append(value)
         rows.append(cells)
-    header += [f"{SHORT[n]} ({units[n]})" if units.get(n) not in (None, "", "1") else SHORT[n]
-               for n in TABLE_METRICS]
+    header += [t(f"history.short.{n}") + (f" ({units[n]})" if units.get(n) not in
+                                          (None, "", "1") else "") for n in TABLE_METRICS]
     lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
     lines += ["| " + " | ".join(r) + " |" for r in rows]
     return "\n".join(lines)
 
 
-def change_text(trend: MetricTrend) -> str:
+def change_text(trend: MetricTrend, lang: str = i18n.DEFAULT_LANGUAGE) -> str:
     """'+2.5 deg (+12 %) since baseline' in the metric's unit."""
+    t = functools.partial(i18n.text, lang)
     unit = f" {trend.unit}" if trend.unit and trend.unit != "1" else ""
     pct = "" if trend.change_pct is None else f" ({trend.change_pct:+.0f} %)"
-    return f"{trend.change:+.3g}{unit}{pct} since baseline"
+    return t("history.change", change=f"{trend.change:+.3g}{unit}{pct}")
 
 
-def trend_summary(trend: MetricTrend) -> str:
+def trend_summary(trend: MetricTrend, lang: str = i18n.DEFAULT_LANGUAGE) -> str:
     """Baseline, latest and the change, in words (markdown)."""
+    t = functools.partial(i18n.text, lang)
     unit = "" if trend.unit in ("", "1") else f" {trend.unit}"
-    return (f"**{trend.name}**: baseline {trend.baseline:.3g}{unit}, latest "
-            f"{trend.latest:.3g}{unit} — **{change_text(trend)}** "
-            f"({len(trend.points)} sessions)")
+    return t("history.summary", name=trend.name, baseline=f"{trend.baseline:.3g}{unit}",
+             latest=f"{trend.latest:.3g}{unit}", change=change_text(trend, lang),
+             n=len(trend.points))
 
 
-def trend_figure(trend: MetricTrend) -> go.Figure:
+def trend_figure(trend: MetricTrend, lang: str = i18n.DEFAULT_LANGUAGE) -> go.Figure:
     """A metric across sessions, with its baseline (the first session) dashed."""
+    t = functools.partial(i18n.text, lang)
     x = list(range(1, len(trend.points) + 1))
     y = [p.value for p in trend.points]
-    hover = [f"session {p.session_id}<br>{p.started_at:%Y-%m-%d %H:%M}<br>{p.protocol}, "
-             f"{p.status}" for p in trend.points]
+    hover = [f"{t('review.session', id=p.session_id)}<br>{p.started_at:%Y-%m-%d %H:%M}<br>"
+             f"{protocol_title(p.protocol, lang)}, {t(f'state.{p.status}')}"
+             for p in trend.points]
     fig = go.Figure()
     fig.add_trace(go.Scatter(x=x, y=y, mode="lines+markers", name=trend.name,
                              hovertext=hover, hoverinfo="text+y"))
     fig.add_hline(y=trend.baseline, line_dash="dash", line_color="grey",
-                  annotation_text="baseline", annotation_position="bottom right")
+                  annotation_text=t("history.baseline"), annotation_position="bottom right")
     unit = "" if trend.unit in ("", "1") else f" ({trend.unit})"
     slope = ("" if trend.slope_per_session is None or not math.isfinite(trend.slope_per_session)
-             else f", {trend.slope_per_session:+.3g}/session")
+             else f", {trend.slope_per_session:+.3g}/" + t("history.per_session"))
     fig.update_layout(title=dict(text=f"{trend.name}{unit}{slope}", font=dict(size=12)),
-                      xaxis_title="session", yaxis_title=f"{trend.name}{unit}",
+                      xaxis_title=t("history.per_session"), yaxis_title=f"{trend.name}{unit}",
                       margin=dict(l=50, r=10, t=40, b=40), height=280, showlegend=False)
     fig.update_xaxes(dtick=1)
     return fig

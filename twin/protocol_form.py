@@ -11,6 +11,7 @@ The fields are locked while the device runs a session: they cannot change it the
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 from typing import Any
@@ -25,7 +26,16 @@ from sessions.protocols.base import (
     ParameterSpec,
     TherapyProtocol,
 )
-from twin.labels import is_share, kind_label, parameter_label, unit_text
+from twin import i18n
+from twin.labels import (
+    choice_label,
+    description,
+    is_share,
+    kind_label,
+    parameter_label,
+    protocol_title,
+    unit_text,
+)
 from twin.page import Page
 
 
@@ -35,7 +45,8 @@ class FormError(ValueError):
 
 @dataclass(frozen=True)
 class FormField:
-    """One parameter as the form shows it (bounds in the parameter's own unit)."""
+    """One parameter as the form shows it (bounds in the parameter's own unit), in the
+    language `lang`."""
 
     spec: ParameterSpec
     label: str
@@ -43,31 +54,47 @@ class FormField:
     minimum: float | None
     maximum: float | None
     choices: tuple[str, ...] | None
+    lang: str = i18n.DEFAULT_LANGUAGE
 
     @property
     def share(self) -> bool:
         """Shown as a percentage (0–100) for a 0–1 parameter."""
         return is_share(self.spec)
 
+    @property
+    def choice_labels(self) -> dict[str, str]:
+        """A choice as the field shows it → the protocol's value."""
+        return {choice_label(c, self.lang): c for c in self.choices or ()}
+
     def shown(self, value: float | str) -> float | str:
         """A parameter value as the field shows it."""
         if self.choices is not None:
-            return str(value)
+            return choice_label(str(value), self.lang)
         number = float(value)
         return round(100 * number) if self.share else \
             int(number) if self.spec.integer else number
 
+    def hint(self) -> str:
+        """The description, and the values this device accepts."""
+        hint = description(self.spec, self.lang)
+        if self.choices is None and self.minimum is not None and self.maximum is not None:
+            scale = 100.0 if self.share else 1.0
+            hint += i18n.text(self.lang, "form.accepts", low=f"{scale * self.minimum:g}",
+                              high=f"{scale * self.maximum:g}", unit=unit_text(self.spec))
+        return hint
 
-def form_fields(cls: type[TherapyProtocol], device: DeviceView) -> list[FormField]:
-    """The fields of protocol `cls` on `device`: its kind's defaults, its joints as the
-    choices of a joint, angles inside the device's mechanical range."""
+
+def form_fields(cls: type[TherapyProtocol], device: DeviceView,
+                lang: str = i18n.DEFAULT_LANGUAGE) -> list[FormField]:
+    """The fields of protocol `cls` on `device`, labelled in `lang`: its kind's defaults,
+    its joints as the choices of a joint, angles inside the device's mechanical range."""
     defaults = cls.defaults_for(device.kind)
     bounds = cls.bounds_for(device.kind, defaults)  # e.g. the speeds its drive can test at
-    labels = [parameter_label(spec) for spec in cls.PARAMETERS]
+    labels = [parameter_label(spec, lang=lang) for spec in cls.PARAMETERS]
     fields = []
     for spec, label in zip(cls.PARAMETERS, labels, strict=True):
         if labels.count(label) > 1:  # two "range of motion (deg)": say which end
-            label = parameter_label(spec, detailed=True)
+            label = parameter_label(spec, detailed=True, lang=lang)
         lo, hi = spec.minimum, spec.maximum
         choices = spec.choices
         if spec.name == "joint" and choices is not None:
@@ -84,40 +111,44 @@ def form_fields(cls: type[TherapyProtocol], device: DeviceView) -> list[FormFiel
         if spec.name in bounds:
             lo, hi = (max(v for v in (lo, bounds[spec.name][0]) if v is not None),
                       min(v for v in (hi, bounds[spec.name][1]) if v is not None))
-        fields.append(FormField(spec, label, defaults[spec.name], lo, hi, choices))
+        fields.append(FormField(spec, label, defaults[spec.name], lo, hi, choices, lang))
     return fields
 
 
 def checked_settings(fields: list[FormField], shown: dict[str, Any]) -> dict[str, Any]:
     """The settings from the values the fields show, in the protocol's units; FormError
-    listing every value the session would refuse."""
+    listing every value the session would refuse (in the fields' language)."""
     settings: dict[str, Any] = {}
     problems = []
     for f in fields:
+        t = functools.partial(i18n.text, f.lang)
         value = shown[f.spec.name]
         if f.choices is not None:
-            if str(value) not in f.choices:
-                problems.append(f"{f.label}: choose one of {', '.join(f.choices)}")
-            settings[f.spec.name] = str(value)
+            chosen = f.choice_labels.get(str(value))
+            if chosen is None:
+                problems.append(t("form.choose", label=f.label,
+                                  choices=", ".join(f.choice_labels)))
+            settings[f.spec.name] = chosen if chosen is not None else str(value)
             continue
         number = float(value)
         if f.share:
             number /= 100.0
         if f.spec.integer and number != int(number):
-            problems.append(f"{f.label}: a whole number, please (not {value:g})")
+            problems.append(t("form.whole", label=f.label, value=f"{value:g}"))
         low = f.minimum if f.minimum is not None else -math.inf
         high = f.maximum if f.maximum is not None else math.inf
         if not low <= number <= high:
             scale = 100.0 if f.share else 1.0
-            problems.append(f"{f.label}: {scale * number:g} is outside what this device "
-                            f"accepts, {scale * low:g} to {scale * high:g}"
-                            f"{unit_text(f.spec)}")
+            problems.append(t("form.outside", label=f.label, value=f"{scale * number:g}",
+                              low=f"{scale * low:g}", high=f"{scale * high:g}",
+                              unit=unit_text(f.spec)))
         settings[f.spec.name] = int(number) if f.spec.integer else number
     low_name, high_name = RANGE_PARAMETERS
     if low_name in settings and high_name in settings \
             and settings[low_name] >= settings[high_name]:
         labels = {f.spec.name: f.label for f in fields}
-        problems.append(f"{labels[low_name]} must be smaller than {labels[high_name]}")
+        problems.append(i18n.text(fields[0].lang, "form.order", low=labels[low_name],
+                                  high=labels[high_name]))
     if problems:
         raise FormError("; ".join(problems))
     return settings
@@ -128,19 +159,15 @@ def field_control(gui: viser.GuiApi, f: FormField) -> Any:
     them silently; the bounds are in the hint and checked when the session starts."""
     shown = f.shown(f.default)
     if f.choices is not None:
-        return gui.add_dropdown(f.label, f.choices, initial_value=str(shown),
-                                hint=f.spec.description)
-    scale = 100.0 if f.share else 1.0
-    hint = f.spec.description
-    if f.minimum is not None and f.maximum is not None:
-        hint += (f"; this device accepts {scale * f.minimum:g} to {scale * f.maximum:g}"
-                 f"{unit_text(f.spec)}")
+        return gui.add_dropdown(f.label, tuple(f.choice_labels), initial_value=str(shown),
+                                hint=f.hint())
     if f.share:
-        return gui.add_slider(f.label, 0, 100, 1, int(shown), hint=hint)
+        return gui.add_slider(f.label, 0, 100, 1, int(shown), hint=f.hint())
     if f.spec.integer:
-        return gui.add_number(f.label, int(shown), step=1, hint=hint)
+        return gui.add_number(f.label, int(shown), step=1, hint=f.hint())
     span = (f.maximum or 0.0) - (f.minimum or 0.0)
-    return gui.add_number(f.label, float(shown), step=0.5 if span > 20 else 0.1, hint=hint)
+    return gui.add_number(f.label, float(shown), step=0.5 if span > 20 else 0.1,
+                          hint=f.hint())
 
 
 class ProtocolForm:
@@ -151,11 +178,12 @@ class ProtocolForm:
         with self.tab:
             self.dropdown = gui.add_dropdown(page.t("protocol"), ("–",))
             self.note = gui.add_markdown("")
-        self.dropdown.on_update(self._on_protocol)
+        self.dropdown.on_update(page.on_gui(self._on_protocol))
         # (device id, protocol) → its folder, fields and their controls
         self._forms: dict[tuple[str, str], tuple[Any, list[FormField], dict[str, Any]]] = {}
         self._fields: list[FormField] = []
         self._handles: dict[str, Any] = {}
+        self._titles: dict[str, str] = {}  # a protocol's title as shown → its name
         self._locked = False
 
     def refresh(self) -> None:
@@ -164,13 +192,14 @@ class ProtocolForm:
         device = page.device()
         names = protocols_for(device.kind) if device else []
         with page.lock:
-            options = tuple(PROTOCOLS[n].title for n in names) or ("–",)
+            self._titles = {protocol_title(n, page.sel.language): n for n in names}
+            options = tuple(self._titles) or ("–",)
             self.dropdown.options = options
             self.dropdown.value = options[0]
             page.sel.protocol = names[0] if names else None
         if device is not None and not names:
-            page.set_text(self.note, f"_No protocol runs on the "
-                                     f"{kind_label(device.kind)} device yet._")
+            page.set_text(self.note, page.t("protocol.none_runs",
+                                            kind=kind_label(device.kind, page.sel.language)))
         else:
             page.set_text(self.note, "")
         self._build_fields(device)
@@ -188,8 +217,7 @@ class ProtocolForm:
     def _on_protocol(self, event: viser.GuiEvent) -> None:
         if event.client is None:
             return
-        title = self.dropdown.value
-        name = next((n for n, cls in PROTOCOLS.items() if cls.title == title), None)
+        name = self._titles.get(self.dropdown.value)
         if name is not None and name != self.page.sel.protocol:
             self.page.sel.protocol = name
             self._build_fields(self.page.device())
@@ -203,7 +231,7 @@ class ProtocolForm:
                 (device.device_id, page.sel.protocol)
             if key is not None and key not in self._forms:
                 assert device is not None and page.sel.protocol is not None
-                fields = form_fields(PROTOCOLS[page.sel.protocol], device)
+                fields = form_fields(PROTOCOLS[page.sel.protocol], device, page.sel.language)
                 with self.tab:
                     folder = page.gui.add_folder(page.t("protocol.parameters"))
                     with folder:

@@ -10,7 +10,7 @@ from typing import Any
 import viser
 
 from server.backend import DeviceView, SessionError, SessionState, SessionView
-from sessions.protocols import PROTOCOLS
+from twin.labels import protocol_title
 from twin.page import Page, who
 from twin.protocol_form import FormError
 
@@ -65,16 +65,16 @@ class RunControls:
         except FormError as exc:
             page.tell(event, t("run.not_started"), t("run.correct", problem=exc), "red")
             return
-        self.start_button.disabled = True
+        page.submit(lambda: setattr(self.start_button, "disabled", True))  # no second start
         page.tell(event, t("run.starting"), t("run.starting.body",
-                                              title=PROTOCOLS[protocol].title,
+                                              title=protocol_title(protocol, page.sel.language),
                                               code=patient.code, device=device.device_id),
                   "blue")
         try:
             view = page.manager.start_session(device.device_id, patient.id, protocol,
                                               settings, started_by=who(event))
         except SessionError as exc:
-            page.tell(event, t("run.not_started"), str(exc), "red")
+            page.tell(event, t("run.not_started"), page.server_text(str(exc)), "red")
             page.dirty.set()
             return
         log.info("session %s started on %s", view.session_id, view.device_id)
@@ -96,7 +96,9 @@ class RunControls:
                 method = page.manager.pause if action == "pause" else page.manager.resume
                 ack = method(device.device_id, changed_by)
                 if not ack.accepted:
-                    page.tell(event, t("run.refused", action=named), ack.message, "yellow")
+                    page.tell(event, t("run.refused", action=named),
+                              page.server_text(ack.message), "yellow")
         except SessionError as exc:
-            page.tell(event, t("run.not_done", action=named), str(exc), "red")
+            page.tell(event, t("run.not_done", action=named), page.server_text(str(exc)),
+                      "red")
         page.dirty.set()

@@ -14,6 +14,7 @@ import time
 import viser
 
 from server.backend import DeviceView, SessionError, SessionView
+from twin.labels import state_label
 from twin.notifications import Notifier
 from twin.page import Page, who
 
@@ -25,15 +26,16 @@ ESTOP_STYLE = ('<style>[id="{uuid}"] {{ height: 96px !important; font-size: 30px
                "!important; font-weight: 800; }}</style>")
 
 
-def latched_elsewhere(devices: list[DeviceView], selected: str) -> list[str]:
+def latched_elsewhere(page: Page, devices: list[DeviceView], selected: str) -> list[str]:
     """'id (state)' of every device but the selected one that holds until cleared."""
-    return [f"{d.device_id} ({d.state.label})" for d in devices
+    return [f"{d.device_id} ({state_label(page, d.state.label)})" for d in devices
             if d.device_id != selected and d.state.held]
 
 
 def banner_text(page: Page, devices: list[DeviceView]) -> str:
     """The one safety banner: every held device, and how to release it ('' if none)."""
-    held = [f"**{d.device_id}** ({d.state.label})" for d in devices if d.state.held]
+    held = [f"**{d.device_id}** ({state_label(page, d.state.label)})" for d in devices
+            if d.state.held]
     if not held:
         return ""
     return f"### ⛔ {page.t('banner.title')}\n" + ", ".join(held) + ".  \n" \
@@ -71,23 +73,28 @@ class SafetyPanel:
 
     def also_held(self, device: DeviceView) -> str | None:
         """The status line naming the other held devices (none stays held without a word)."""
-        others = latched_elsewhere(self.page.manager.devices(), device.device_id)
+        others = latched_elsewhere(self.page, self.page.manager.devices(), device.device_id)
         if not others:
             return None
-        return "**also held:** " + ", ".join(others) + " — select each device to clear it"
+        return self.page.t("estop.also_held", devices=", ".join(others))
 
     def _on_estop(self, event: viser.GuiEvent | viser.CommandEvent) -> None:
         """The button and the shortcut alike."""
         pressed = time.perf_counter()
         acks = self.page.manager.emergency_stop(f"the console ({who(event)})")
         took_ms = 1e3 * (time.perf_counter() - pressed)
-        lines = [f"{i}: {'holding' if a.accepted else 'NOT CONFIRMED — ' + a.message}"
-                 for i, a in sorted(acks.items())]
         bad = any(not a.accepted for a in acks.values())
-        self.notifier.tell_all("EMERGENCY STOP pressed",
-                               "; ".join(lines) + f" (confirmed in {took_ms:.0f} ms)" if acks
-                               else "no device is connected",
-                               "red" if bad or not acks else "orange")
+
+        def told(page: Page) -> tuple[str, str]:
+            """The press and each device's answer, in that browser's language."""
+            lines = [f"{i}: " + (page.t("estop.holding") if a.accepted else page.t(
+                "estop.not_confirmed", why=page.server_text(a.message)))
+                for i, a in sorted(acks.items())]
+            body = "; ".join(lines) + page.t("estop.confirmed", ms=f"{took_ms:.0f}") \
+                if acks else page.t("estop.no_device")
+            return page.t("estop.pressed"), body
+
+        self.notifier.tell_all(told, "red" if bad or not acks else "orange")
         self.page.dirty.set()
 
     def _on_clear(self, event: viser.GuiEvent) -> None:
@@ -97,16 +104,19 @@ class SafetyPanel:
         try:
             ack = self.page.manager.clear_emergency_stop(device.device_id, who(event))
             if not ack.accepted:
-                self.page.tell(event, self.page.t("clear.refused"), ack.message, "yellow")
+                self.page.tell(event, self.page.t("clear.refused"),
+                               self.page.server_text(ack.message), "yellow")
             else:
                 self._after_clear(event, device.device_id)
         except SessionError as exc:
-            self.page.tell(event, self.page.t("clear.not_done"), str(exc), "red")
+            self.page.tell(event, self.page.t("clear.not_done"),
+                           self.page.server_text(str(exc)), "red")
         self.page.dirty.set()
 
     def _after_clear(self, event: viser.GuiEvent, device_id: str) -> None:
         """Say which devices the clear left held: each is released by its own action."""
-        others = latched_elsewhere(self.page.manager.devices(), device_id)
+        others = latched_elsewhere(self.page, self.page.manager.devices(), device_id)
         if others:
-            self.page.tell(event, f"{device_id} cleared", "still held: " + ", ".join(others)
-                           + "; select each device to clear it", "orange")
+            self.page.tell(event, self.page.t("clear.done", id=device_id),
+                           self.page.t("clear.still_held", devices=", ".join(others)),
+                           "orange")
