@@ -60,6 +60,9 @@ def test_every_protocol_its_parameters_and_their_choices_have_their_spanish():
             assert len(label.split(" (")[0]) <= 40, label
             for choice in spec.choices or ():
                 assert choice_label(choice, "es"), choice
+    # none kept for a description no protocol has any more (it changed: its Spanish too)
+    described = {spec.description for cls in PROTOCOLS.values() for spec in cls.PARAMETERS}
+    assert set(i18n.PARAMETERS_ES) <= described, set(i18n.PARAMETERS_ES) - described
     # the Spanish keeps the shape the labels are made from: unit after the label
     from sessions.protocols.base import ParameterSpec
 
@@ -81,6 +84,7 @@ def test_every_metric_offered_by_name_has_its_spanish_name():
     ("live, 99.8 % of samples delivered, 2 gaps, last state 14 ms ago",
      "en vivo, 99.8 % de las muestras recibidas, 2 huecos, último estado hace 14 ms"),
     ("in-process", "en el proceso"),
+    ("at least 3.9 N.m (device limit)", "al menos 3.9 N.m (límite del dispositivo)"),
     ("stopped by the console (console browser 3) (phase rest, repetition 2; 1 of 5 "
      "repetitions done)",
      "detenida por la consola (navegador 3) (fase descanso, repetición 2; 1 de 5 "

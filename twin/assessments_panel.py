@@ -62,7 +62,8 @@ def results_markdown(conn: Any, session: store.Session, sex: str,
     for m in metrics:
         norm = compared.get(m.name)
         shown = "" if norm is None else f"{norm.percent_of_norm:.0f} % ({norm.band})"
-        rows.append(f"| {m.name} | {result_text(m.name, m.value, m.unit)} | {shown} |")
+        value = i18n.server_text(lang, result_text(m.name, m.value, m.unit))
+        rows.append(f"| {m.name} | {value} | {shown} |")
     return head + "\n\n" + "\n".join(rows)
 
 

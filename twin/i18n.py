@@ -656,8 +656,9 @@ PARAMETERS_ES = {
     "slow stretch (Tardieu V1: below any reflex)":
         "estiramiento lento (Tardieu V1: por debajo de todo reflejo)",
     "medium stretch": "estiramiento medio",
-    "fast stretch (Tardieu V3; within the device's speed cap)":
-        "estiramiento rápido (Tardieu V3; dentro del límite de velocidad del dispositivo)",
+    "fast stretch (Tardieu V3; up to 80 % of the device's speed cap)":
+        "estiramiento rápido (Tardieu V3; hasta el 80 % del límite de velocidad del "
+        "dispositivo)",
     "stretches at each speed": "estiramientos a cada velocidad",
     "rest at the start between stretches": "descanso al inicio entre estiramientos",
     "test angles used (of angle_1..3_deg)": "ángulos de prueba usados (de angle_1..3_deg)",
@@ -678,11 +679,14 @@ PARAMETERS_ES = {
     "the speed of the cue the patient follows in the active sweeps":
         "velocidad activa, la de la guía que sigue el paciente en los barridos activos",
     "the cue stays at the end of the range": "la guía se queda al final del rango",
-    "first test speed (knee, elbow: 60; ankle: 30)":
-        "primera velocidad de prueba (rodilla, codo: 60; tobillo: 30)",
-    "second test speed (knee, elbow: 180; ankle: 120), within the device's speed cap":
-        "segunda velocidad de prueba (rodilla, codo: 180; tobillo: 120), dentro del límite "
-        "de velocidad del dispositivo",
+    "first test speed (the literature's knee, elbow: 60; ankle: 30), up to half the "
+    "device's speed cap":
+        "primera velocidad de prueba (la de la literatura para rodilla, codo: 60; tobillo: "
+        "30), hasta la mitad del límite de velocidad del dispositivo",
+    "second test speed (the literature's knee, elbow: 180; ankle: 120), up to half the "
+    "device's speed cap":
+        "segunda velocidad de prueba (la de la literatura para rodilla, codo: 180; tobillo: "
+        "120), hasta la mitad del límite de velocidad del dispositivo",
     "the patient pushes with the motion (concentric) or against it (eccentric)":
         "contracción, el paciente empuja con el movimiento (concéntrica) o contra él "
         "(excéntrica)",
@@ -783,6 +787,9 @@ _SERVER_PHRASES_ES: list[tuple[str, str]] = [
     (r"\); the session ended at that limit \(", "); la sesión terminó en ese límite ("),
     (r"^the device refused to start: ", "el dispositivo se negó a iniciar: "),
     (r" started$", ": iniciada"),
+    # an assessment's result that is a lower bound (sessions/assessments/result_text.py)
+    (r"^at least (?P<value>.+) \(device limit\)$",
+     r"al menos \g<value> (límite del dispositivo)"),
     # refusals of a start (server/session_manager.py)
     (r"^(?P<id>\S+) refused to start: ", r"\g<id> se negó a iniciar: "),
     (r"^(?P<id>\S+) is in (?P<state>.+): clear it first$",
