@@ -239,8 +239,11 @@ class Walk:
             visible = visible.replace(name, " ")
         return visible
 
-    def look(self, where: str, spanish: object, english: object | None) -> None:
-        self.spanish_text[where] = self.text(spanish)
+    def look(self, where: str, spanish: object | None, english: object | None) -> None:
+        """What the pages show now (either may be None: a message that closes by itself
+        is read on each page as soon as it shows there)."""
+        if spanish is not None:
+            self.spanish_text[where] = self.text(spanish)
         if english is not None:
             self.english_words |= words(self.text(english))
 
@@ -258,8 +261,8 @@ class Walk:
 def shows(page: object, text: str) -> None:
     """Until the page shows `text`; what it shows instead, if it never does."""
     try:
-        wait_until(lambda: text in page.locator("body").inner_text(), 60,  # type: ignore
-                   repr(text))
+        wait_until(lambda: text in page.locator("body").inner_text(),  # type: ignore
+                   PAGE_LOAD_MS / 1000, repr(text))
     except AssertionError as exc:
         body = page.locator("body").inner_text()  # type: ignore[attr-defined]
         raise AssertionError(f"{exc}; the page shows:\n{body[:3000]}") from None
@@ -299,25 +302,27 @@ def test_a_browser_that_chooses_spanish_gets_every_tab_and_view_in_spanish(serve
         walk.look(spanish_tab, page, english)
     assert "en espera" in page.locator("body").inner_text()  # the device's state
     # the protocol form's labels, and a value it refuses, in Spanish
-    for p, tab, field, start in ((page, "Protocolo", "repeticiones", "Iniciar sesión"),
-                                 (english, "Protocol", "repetitions", "Start session")):
+    for p, tab, field, start, refusal in (
+            (page, "Protocolo", "repeticiones", "Iniciar sesión", "Corrija por favor"),
+            (english, "Protocol", "repetitions", "Start session", "Please correct")):
         p.get_by_role("tab", name=tab, exact=True).click()
         since = served.sent[id(p)].mark()
         p.get_by_role("textbox", name=field, exact=True).fill("0")
         served.wait_sent(p, 0, field, since)
         p.get_by_role("button", name=start).click()
-    for p, refusal in ((page, "Corrija por favor"), (english, "Please correct")):
-        shows(p, refusal)
-    walk.look("protocol refused", page, english)
+        shows(p, refusal)  # (the message closes by itself after a while: read it now)
+        walk.look("protocol refused", *((p, None) if p is page else (None, p)))
 
     # the emergency stop: its banner and each device's answer, then each cleared
     page.evaluate("document.activeElement && document.activeElement.blur()")
     page.keyboard.press("Escape")
+    shows(page, "confirmado en")  # each device's answer (a message: read it as it shows)
+    walk.look("emergency stop", page, None)
+    shows(english, "confirmed in")
+    walk.look("emergency stop", None, english)
     page.get_by_text("Dispositivos detenidos").wait_for(timeout=PAGE_LOAD_MS)
     english.get_by_text("Devices held").wait_for(timeout=PAGE_LOAD_MS)
-    page.get_by_text("confirmado en").first.wait_for(timeout=PAGE_LOAD_MS)
-    english.get_by_text("confirmed in").first.wait_for(timeout=PAGE_LOAD_MS)
-    walk.look("emergency stop", page, english)
+    walk.look("held", page, english)
     for device_id in (elbow, knee):
         page.get_by_role("tab", name="Dispositivo", exact=True).click()
         choose(page, "Dispositivo", device_id)
