@@ -155,6 +155,7 @@ def drag_range_thumb(page: object, label: str, thumb: int, value: float, lo: flo
     """Drag one handle of a two-handled range slider to `value` with the mouse."""
     control = row(page, label)
     track = control.locator(".multi-slider-track-container")
+    track.scroll_into_view_if_needed()  # a mouse outside the page's window moves nothing
     box = track.bounding_box()
     handle = control.locator(".multi-slider-thumb").nth(thumb).bounding_box()
     x0, y = handle["x"] + handle["width"] / 2, handle["y"] + handle["height"] / 2
@@ -310,6 +311,7 @@ def test_a_k_g_drag_is_one_logged_change_and_a_typed_k_g_is_sent_once(console):
     logged = len([c for c in console.changes() if c.name == "assist_gain.elbow"])
     sent = len(assist_commands(console))
     # drag the real slider with the mouse from 100 % down to about 60 %
+    slider.locator(".mantine-Slider-track").scroll_into_view_if_needed()
     track = slider.locator(".mantine-Slider-track").bounding_box()
     thumb = slider.locator("[role=slider]").bounding_box()
     y = thumb["y"] + thumb["height"] / 2
