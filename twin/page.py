@@ -14,10 +14,12 @@ guards the selections."""
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import queue
 import threading
 from collections.abc import Callable, Sequence
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from typing import Any, TypeVar
 
@@ -47,6 +49,9 @@ class Shared:
     # (the page it changes, or None for every page's; the change), run by the view thread
     gui_jobs: queue.SimpleQueue[tuple[Page | None, Callable[[], object]]] = field(
         default_factory=queue.SimpleQueue)
+    # long computations (a preview's simulation), one at a time, off the view thread
+    work: ThreadPoolExecutor = field(
+        default_factory=lambda: ThreadPoolExecutor(1, thread_name_prefix="console-work"))
     closed: threading.Event = field(default_factory=threading.Event)
     # every browser's 3D twin, moved on its own thread (started by the console)
     poses: PoseStream = field(init=False)
@@ -63,6 +68,20 @@ class Shared:
         twin (twin/pose_stream.py) nor the sessions."""
         if not self.closed.is_set():
             self.gui_jobs.put((page, job))
+
+    def submit_work(self, job: Callable[[], object]) -> None:
+        """`job` on the worker thread: a computation too long to hold every page's
+        refresh for (seconds); what it shows on a page it queues with `submit`."""
+        if not self.closed.is_set():
+            with contextlib.suppress(RuntimeError):  # shut down meanwhile: the server stops
+                self.work.submit(self._logged, job)
+
+    @staticmethod
+    def _logged(job: Callable[[], object]) -> None:
+        try:
+            job()
+        except Exception:
+            log.exception("console work failed")
 
     def run_jobs(self) -> None:
         """The queued GUI changes, in the order they were asked for (view thread)."""
@@ -81,6 +100,7 @@ class Shared:
     def close(self) -> None:
         self.poses.close()
         self.closed.set()
+        self.work.shutdown(wait=False, cancel_futures=True)
 
 
 class Page:
@@ -114,6 +134,10 @@ class Page:
     def submit(self, job: Callable[[], object]) -> None:
         """`job` on the view thread (Shared.submit), unless this page is gone by then."""
         self.shared.submit(job, self)
+
+    def submit_work(self, job: Callable[[], object]) -> None:
+        """`job` on the worker thread (Shared.submit_work)."""
+        self.shared.submit_work(job)
 
     def on_gui(self, callback: Callable[[E], object]) -> Callable[[E], None]:
         """A viser callback that changes the page, run on the view thread."""

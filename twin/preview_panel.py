@@ -160,7 +160,7 @@ class PreviewPanel:
         if event.client is None:
             return
         self.page.set_text(self.table, self.page.t("preview.running"))
-        self.page.submit(lambda: self._run_preview(event))
+        self.page.submit_work(lambda: self._run_preview(event))  # seconds: off the view thread
 
     def _run_preview(self, event: viser.GuiEvent) -> None:
         page, t = self.page, self.page.t
