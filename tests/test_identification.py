@@ -135,7 +135,7 @@ def test_identify_recovers_the_patient_within_tolerance(recorded: tuple[object, 
                                                         ) -> None:
     """`exotwin identify` on two ordinary minute-long sessions: the elbow flexors'
     maximal torque within 5 %, the passive stiffness within 5 %, the delay within 5 ms,
-    the fatigue rate within 30 %, the damping within 50 % (with its caution); the
+    the fatigue rate within 30 %, the damping within 25 % (with its caution); the
     extensors' strength, never needed against gravity, and the reflex, not told apart
     from damping at these speeds, are flagged instead of given."""
     import json
@@ -165,8 +165,12 @@ def test_identify_recovers_the_patient_within_tolerance(recorded: tuple[object, 
     assert abs(e["reaction_delay"]["value"] - 0.1) <= 0.005
     assert e["fatigue_per_repetition"]["identifiable"]
     assert abs(e["fatigue_per_repetition"]["value"] / 0.01 - 1) < 0.3
-    assert abs(e["passive_damping"]["value"] / 0.4 - 1) < 0.5
-    assert "40 % low" in e["passive_damping"]["note"]
+    # the damping within 25 % and within twice its stated error (measured: 0.347 ± 0.067;
+    # before the noise's AR(1) coefficient was fitted with the rest, 0.22 ± 0.05)
+    damping = e["passive_damping"]
+    assert abs(damping["value"] / 0.4 - 1) < 0.25
+    assert abs(damping["value"] - 0.4) < 2 * damping["standard_error"]
+    assert "15 % low" in damping["note"]
     assert not e["max_torque_negative"]["identifiable"]
     assert "not reached" in e["max_torque_negative"]["note"]
     assert not e["reflex_threshold"]["identifiable"]

@@ -14,10 +14,12 @@ Assumed, not fitted: the passive tissue's neutral at the joint's zero, no end-ra
 (ordinary sessions stay inside the passive range), the reflex stretched by `stretch`
 (extension by default) over the whole range, its delay of 30 ms, no force–velocity fall.
 
-Known limit, measured on simulated patients (tests/test_identification.py): the passive
-damping comes out about a third low, beyond its stated error, and a reflex over a threshold
-within the sessions' speeds is not told apart from damping (it is flagged); the dedicated
-passive-stretch assessment (sessions/assessments/passive_stiffness.py) measures both.
+Known limits, measured on simulated patients (tests/test_identification.py): a reflex over
+a threshold within the sessions' speeds is not told apart from damping (it is flagged), so
+the damping, which shares the stretch's speed with it, comes out some 15 % low (within its
+stated error); the dedicated passive-stretch assessment (sessions/assessments/
+passive_stiffness.py) measures both. The strength and stiffness come out 2-5 % low, beyond
+their stated errors, which count the motor noise only.
 """
 
 from __future__ import annotations
@@ -46,9 +48,10 @@ JOINT_PARAMETERS = (
 )
 FATIGUE = ("fatigue_per_repetition", "1/repetition", 0.0, 0.5, 0.002)
 DELAY_RANGE_S = (0.02, 0.25)
-DAMPING_CAUTION = ("may be up to 40 % low: the closed loop hides part of it; the passive "
+DAMPING_CAUTION = ("may be some 15 % low: a stretch reflex takes part of it; the passive "
                    "stretch assessment measures it")
 _COARSE_S = 0.04
+NOISE_AR = (0.0, 0.999)  # bounds of the motor noise's AR(1) coefficient per control tick
 TOLERANCE = 1e-6  # relative, of the cost and the parameters: well inside their errors
 COARSE_TOLERANCE = 1e-3  # where the delay's profile is only searched
 _FAR = 10.0  # rad: a catch angle beyond any joint's range
@@ -128,18 +131,22 @@ def fit_wearer(recordings: Sequence[WearerRecording], stretch: str = "extension"
     upper = np.concatenate([np.full(n, p[3]) for p in JOINT_PARAMETERS] + [[FATIGUE[3]]])
     start = np.clip(start, lower, upper - 1e-9)
 
-    whitening = [0.0]  # AR(1) coefficient of the motor noise; 0: plain least squares
+    n_model = len(start)
+    bounds = [lower, upper]
 
     def residuals(theta: np.ndarray, delay: float) -> np.ndarray:
         model = _model(theta, n, delay, sign)
-        return np.concatenate([_innovations(wearer_torque(model, r) - r.human_torque,
-                                            whitening[0]) for r in recordings])
+        # beyond the model's parameters, the motor noise's AR(1) coefficient (none: plain
+        # least squares)
+        a = float(theta[n_model]) if len(theta) > n_model else 0.0
+        return np.concatenate([_innovations(wearer_torque(model, r) - r.human_torque, a)
+                               for r in recordings])
 
     fits: dict[int, tuple[float, np.ndarray, object]] = {}
 
     def profile(ticks: int, warm: np.ndarray, tolerance: float = TOLERANCE) -> float:
         if ticks not in fits:
-            result = least_squares(residuals, warm, bounds=(lower, upper), x_scale="jac",
+            result = least_squares(residuals, warm, bounds=tuple(bounds), x_scale="jac",
                                    args=(ticks * first.dt,), diff_step=1e-4, ftol=tolerance,
                                    xtol=tolerance)
             fits[ticks] = (float(2 * result.cost), result.x, result)
@@ -155,10 +162,13 @@ def fit_wearer(recordings: Sequence[WearerRecording], stretch: str = "extension"
     # The wearer's noise moves the limb it then senses: plain least squares books part
     # of it to the intrinsic stiffness and damping. What the noise's AR(1) model does
     # not predict from the previous tick is independent of everything sensed before, so
-    # the fit of those innovations (the prediction-error method) is not biased.
+    # the fit of those innovations (the prediction-error method) is not biased. The AR(1)
+    # coefficient is fitted with the rest: estimated once from the plain fit's residuals,
+    # which carry that fit's bias, it came out low, and left the damping a third low.
     plain = fits[best][2].fun  # type: ignore[attr-defined]
-    whitening[0] = float(np.clip(plain[n:] @ plain[:-n] / (plain @ plain), 0.0, 0.999))
-    warm = fits[best][1]
+    first_guess = float(np.clip(plain[n:] @ plain[:-n] / (plain @ plain), 0.0, NOISE_AR[1]))
+    warm = np.append(fits[best][1], first_guess)
+    bounds[:] = [np.append(lower, NOISE_AR[0]), np.append(upper, NOISE_AR[1])]
     fits.clear()
     profile(best, warm)
     step = round(_COARSE_S / tick) // 2
@@ -176,7 +186,8 @@ def fit_wearer(recordings: Sequence[WearerRecording], stretch: str = "extension"
     names = tuple(f"{p[0]}.{j}" for p in JOINT_PARAMETERS for j in joints) + (FATIGUE[0],)
     resolution = np.concatenate([np.full(n, p[4]) for p in JOINT_PARAMETERS] + [[FATIGUE[4]]])
     tau = max(correlation_time(r[k::n]) for k in range(n))  # ~1: the innovations are white
-    u = uncertainty(np.asarray(jacobian), r, theta, names, resolution, tau)
+    u = uncertainty(np.asarray(jacobian), r, theta, names + ("noise_ar1",),
+                    np.append(resolution, 1.0), tau)
     # the delay's error from the profile's curvature: Σr² / σ² rises by 1 per (error)²
     sigma2 = u.residual_std**2 * tau
     left, right = fits.get(best - 1, fits[best])[0], fits.get(best + 1, fits[best])[0]
