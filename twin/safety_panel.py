@@ -22,8 +22,12 @@ ESTOP_HOTKEY = "escape"
 # viser draws every button alike; its button element carries the handle's uuid as its
 # DOM id, which a style rule can make the largest control on the page (an attribute
 # selector: a uuid may start with a digit, which an #id selector does not allow)
-ESTOP_STYLE = ('<style>[id="{uuid}"] {{ height: 96px !important; font-size: 30px '
-               "!important; font-weight: 800; }}</style>")
+ESTOP_STYLE = ('<style>[id="{uuid}"] {{ height: 96px !important; font-size: 28px '
+               "!important; font-weight: 800; }} "
+               # its words wrap onto a second line rather than run out of the button
+               # ("PARO DE EMERGENCIA" is wider than the panel in one line)
+               '[id="{uuid}"] .mantine-Button-label {{ white-space: normal; '
+               "line-height: 1.1; text-align: center; }}</style>")
 
 
 def latched_elsewhere(page: Page, devices: list[DeviceView], selected: str) -> list[str]:
