@@ -299,3 +299,64 @@ def _mean(values: Sequence[float | None]) -> float | None:
     if any(v is None for v in values):
         return None
     return float(np.mean([float(v) for v in values if v is not None]))
+
+
+def rerun(events: Sequence[Any], metrics: Mapping[int | None, Mapping[str, Any]],
+          channels: Mapping[str, np.ndarray], joints: Sequence[str],
+          planned_repetitions: float) -> list[tuple[str, dict[str, Any]]]:
+    """The adaptation made again from a session's record alone: its switch events (the
+    settings and the k_g in force when switched on, the therapist's pauses), the
+    repetitions' metrics (`metrics`: by repetition, a human torque implausible for the
+    patient already taken out) and the channels' setpoints; (reason, details) of each
+    change, in order, to compare with the logged ones (replay does)."""
+    windows = repetition_windows(events, 2**62)
+    adaptation: AssistAsNeeded | None = None
+    gains: dict[str, float] = {}
+    made = []
+    for e in events:
+        if e.kind == SWITCH_EVENT:
+            if e.details.get("paused") and adaptation is not None:
+                adaptation.paused = True
+            elif e.details.get("on"):
+                adaptation = AssistAsNeeded(AdaptationSettings.from_dict(
+                    e.details["settings"]))
+                gains = {j: float(g) for j, g in e.details["gains"].items()}
+            else:
+                adaptation = None
+        rep = (e.details or {}).get("repetition")
+        if e.kind != "repetition_end" or adaptation is None or rep not in windows \
+                or rep >= planned_repetitions or rep not in metrics:
+            continue
+        measures = measures_of(metrics[rep], channels, joints, windows[rep])
+        for change in adaptation.after_repetition(rep, measures, gains):
+            gains[change.joint] = change.after
+            made.append((change.reason, change.details()))
+    return made
+
+
+def replay_differences(conn: sqlite3.Connection, session: store.Session,
+                       metrics: Mapping[int | None, Mapping[str, Any]],
+                       channels: Mapping[str, np.ndarray]) -> dict[str, tuple[float, float]]:
+    """Replay's check: each logged automatic change against the adaptation rerun on the
+    replayed record (`metrics`: recomputed from it), as (logged k_g, rerun k_g) by
+    'assist_as_needed[N]' where they differ (NaN: a change only one of them made)."""
+    events = store.list_events(conn, session.id)
+    logged = [(e.message, e.details) for e in events if e.kind == CHANGE_EVENT]
+    if not logged and not any(e.kind == SWITCH_EVENT for e in events):
+        return {}
+    joints = session.model["joints"]
+    per_repetition = {r: dict(v) for r, v in metrics.items() if r is not None}
+    refuse_implausible(per_repetition, joints,  # as the runner measured them
+                       store.get_patient(conn, session.patient_id).body_mass_kg)
+    reps = store.get_protocol_parameters(conn, session.id).get("reps")
+    made = rerun(events, per_repetition, channels, joints,
+                 math.inf if reps is None else float(reps.value))
+    out = {}
+    for i in range(max(len(made), len(logged))):
+        a = logged[i] if i < len(logged) else None
+        b = made[i] if i < len(made) else None
+        if a != b:
+            out[f"assist_as_needed[{i + 1}]"] = (
+                math.nan if a is None else float(a[1]["after"]),
+                math.nan if b is None else float(b[1]["after"]))
+    return out

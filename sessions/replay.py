@@ -28,7 +28,7 @@ import numpy as np
 
 from fmus.devices import device as device_spec
 from fmus.virtual_device import BATCH
-from sessions import store
+from sessions import assist_as_needed, store
 from sessions.metrics import session_metrics
 from sessions.simulated.virtual import simulated_device
 from sessions.simulated_patient import PatientProfile
@@ -135,7 +135,7 @@ def _metric_differences(conn: sqlite3.Connection, session: store.Session,
     recomputed = session_metrics(model["kind"], tuple(model["joints"]), channels,
                                  1.0 / session.control_rate_hz, events, model["parameters"])
     stored = store.list_metrics(conn, session.id)
-    diffs = {}
+    diffs = assist_as_needed.replay_differences(conn, session, recomputed, channels)
     for m in stored:
         values = recomputed.get(m.repetition, {})
         if m.name not in values:

@@ -135,30 +135,37 @@ def test_the_reasons_state_the_recorded_repetitions(conn: sqlite3.Connection,
 def test_the_changes_follow_from_the_record_alone(conn: sqlite3.Connection,
                                                   growing: int) -> None:
     """The adaptation rerun on the stored repetitions' metrics and telemetry makes the
-    very changes the session logged: it used nothing that was not recorded."""
-    per_rep: dict[int, dict[str, float]] = {}
+    very changes the session logged: it used nothing that was not recorded (replay checks
+    the same on the replayed record)."""
+    per_rep: dict[int | None, dict[str, float]] = {}
     for m in store.list_metrics(conn, growing):
         if m.repetition is not None:
             per_rep.setdefault(m.repetition, {})[m.name] = m.value
     events = store.list_events(conn, growing)
-    channels = read_telemetry(conn, growing).channels
-    windows = repetition_windows(events, len(channels["t"]))
-    rerun = aan.AssistAsNeeded(ADAPT)
-    gain = {"elbow": START_GAIN["growing"]}
-    made = []
-    for rep in sorted(windows)[:-1]:  # none after the last: nothing is left to adapt
-        measures = aan.measures_of(per_rep[rep], channels, ("elbow",), windows[rep])
-        for change in rerun.after_repetition(rep, measures, gain):
-            gain[change.joint] = change.after
-            made.append((change.reason, change.details()))
+    made = aan.rerun(events, per_rep, read_telemetry(conn, growing).channels, ("elbow",),
+                     SETTINGS["reps"])
     logged = [(e.message, e.details) for e in events if e.kind == aan.CHANGE_EVENT]
-    assert made == logged
+    assert len(made) > 2 and made == logged
+    # and a record that says otherwise is told apart: the rerun is not the log read back
+    assert aan.rerun(events, per_rep | {1: per_rep[1] | {"tracking_error_rms_elbow": 1.0}},
+                     read_telemetry(conn, growing).channels, ("elbow",),
+                     SETTINGS["reps"])[0] != logged[0]
 
 
 def test_the_adaptive_session_replays_bit_for_bit(conn: sqlite3.Connection,
-                                                  growing: int) -> None:
+                                                  growing: int, tmp_path: Path) -> None:
     report = replay_session(conn, growing)
     assert report.identical, report.summary()
+    # a log whose automatic change the record does not explain does not replay
+    altered = store.open_store(tmp_path / "altered.db")
+    conn.backup(altered)
+    first = store.list_events(altered, growing, kind=aan.CHANGE_EVENT)[0]
+    with store.transaction(altered):
+        altered.execute("UPDATE events SET message = 'elbow k_g 60 -> 70 %' WHERE id = ?",
+                        (first.id,))
+    report = replay_session(altered, growing)
+    assert not report.identical and list(report.metric_differences) == [
+        "assist_as_needed[1]"], report.summary()
 
 
 def test_a_therapists_change_wins_and_pauses_the_adaptation(conn: sqlite3.Connection
