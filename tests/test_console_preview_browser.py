@@ -59,19 +59,20 @@ def test_preview_then_apply_shows_predicted_and_actual(served: Served) -> None:
 
     page.get_by_role("tab", name="Preview").click()
     fit = page.locator("table", has_text="before")
-    wait_until(lambda: fit.count() and "since the last fit" in page.content(), 60,
+    wait_until(lambda: fit.count() and "since the last fit" in page.content(), 120,
                "what changed since the last fit")
     assert "(v1 → v2" in page.content()
     changed = [r for r in fit.inner_text().splitlines() if "changed" in r]
     assert len(changed) == 1 and "max_torque_positive (elbow)" in changed[0], changed
     gain = page.get_by_role("textbox", name="k_g (%)", exact=True)
-    wait_until(lambda: gain.input_value() == "50", 30, "the k_g in force")
+    wait_until(lambda: gain.input_value() == "50", 120, "the k_g in force")
     gain.fill("70")
     wait_until(lambda: gain.input_value() == "70", 5, "k_g 70 % typed")
     time.sleep(0.5)  # as above
     page.get_by_role("button", name="Preview", exact=True).click()
     table = page.locator("table", has_text="predicted")
-    wait_until(lambda: table.count() and "k_g = 0.7" in page.content(), 120,
+    # bounds only: a loaded machine's console may take minutes over the two simulations
+    wait_until(lambda: table.count() and "k_g = 0.7" in page.content(), 240,
                "the preview")
     text = table.inner_text()
     assert re.search(rf"effort share \(elbow\)\s+{NUMBER}\s+{NUMBER}", text), text
@@ -86,7 +87,7 @@ def test_preview_then_apply_shows_predicted_and_actual(served: Served) -> None:
     actual = page.locator("table", has_text="actual")
     wait_until(lambda: actual.count() and re.search(
         rf"effort share \(elbow\)\s+{NUMBER}\s+{NUMBER}\s+{NUMBER}", actual.inner_text()),
-        120, "the actual values of a repetition since the change")
+        240, "the actual values of a repetition since the change")
     assert re.search(r"actual \([1-9]\d* rep\.\)", actual.inner_text())
 
     box = folder(page, "Assist-as-needed")
