@@ -51,6 +51,8 @@ DELAY_RANGE_S = (0.02, 0.25)
 DAMPING_CAUTION = ("may be some 15 % low: a stretch reflex takes part of it; the passive "
                    "stretch assessment measures it")
 _COARSE_S = 0.04
+MIN_AT_STRENGTH_S = 0.5  # s at a strength, over the sessions, that determine it
+_STRENGTH_STEP = 1e-3  # N·m
 NOISE_AR = (0.0, 0.999)  # bounds of the motor noise's AR(1) coefficient per control tick
 TOLERANCE = 1e-6  # relative, of the cost and the parameters: well inside their errors
 COARSE_TOLERANCE = 1e-3  # where the delay's profile is only searched
@@ -101,6 +103,23 @@ def _innovations(error: np.ndarray, a: float) -> np.ndarray:
     """What an AR(1) noise of coefficient `a` does not predict of `error` (ticks × joints)
     from its previous tick, flattened."""
     return (error[1:] - a * error[:-1]).ravel()
+
+
+def _ticks_at_strength(model: WearerModel, recordings: Sequence[WearerRecording],
+                       name: str, joint: int) -> int:
+    """Ticks over the recordings in which the model's wearer is held at joint `joint`'s
+    strength `name` (max_torque_positive or _negative): where raising it raises their
+    torque by as much."""
+    field = "capacity_positive" if name.endswith("positive") else "capacity_negative"
+    step = np.zeros(len(getattr(model, field)))
+    step[joint] = _STRENGTH_STEP
+    raised = dataclasses.replace(model, **{field: getattr(model, field) + step})
+    sign = 1.0 if name.endswith("positive") else -1.0
+    # at the strength the torque rises by the step times what fatigue leaves of it (well
+    # above a quarter in any session), elsewhere only through the integral's anti-windup
+    return sum(int(np.count_nonzero(
+        sign * (wearer_torque(raised, r) - wearer_torque(model, r))[:, joint]
+        > 0.25 * _STRENGTH_STEP)) for r in recordings)
 
 
 def stretch_signs(kind: str, n: int, stretch: str) -> np.ndarray:
@@ -193,32 +212,39 @@ def fit_wearer(recordings: Sequence[WearerRecording], stretch: str = "extension"
     left, right = fits.get(best - 1, fits[best])[0], fits.get(best + 1, fits[best])[0]
     curvature = (left - 2 * cost + right) / tick**2
     delay_se = float(np.sqrt(2 * sigma2 / curvature)) if curvature > 0 else np.inf
+    fitted = _model(theta, n, best * tick, sign)
     estimates = []
     for i, name in enumerate(names):
         base, _, joint = name.partition(".")
         spec = next(p for p in (*JOINT_PARAMETERS, FATIGUE) if p[0] == base)
         note = u.reasons[i]
-        if base.startswith("max_torque") and not u.identifiable[i]:
+        identifiable = bool(u.identifiable[i])
+        if base.startswith("max_torque"):
             k = joints.index(joint)
             side = torque[:, k] if base.endswith("positive") else -torque[:, k]
-            note = (f"not reached in these sessions ({note}); it is at least "
-                    f"{max(float(side.max()), 0.0):.1f} N·m")
+            # a strength is what the patient held at it, not a peak the model clips: a
+            # fit can trade a few clipped ticks against its other parameters
+            held = _ticks_at_strength(fitted, recordings, base, k)
+            if identifiable and held * tick < MIN_AT_STRENGTH_S:
+                identifiable = False
+                note = f"the fit clips only {held * tick * 1e3:.0f} ms at it"
+            if not identifiable:
+                note = (f"not reached in these sessions ({note}); it is at least "
+                        f"{max(float(side.max()), 0.0):.1f} N·m")
         if base == "passive_damping" and not note:
             note = DAMPING_CAUTION
         estimates.append(Estimate(base, joint or None, float(theta[i]),
-                                  float(u.standard_error[i]), spec[1],
-                                  bool(u.identifiable[i]), note))
+                                  float(u.standard_error[i]), spec[1], identifiable, note))
     gains = {e.joint: e for e in estimates if e.name == "reflex_gain"}
     estimates = [dataclasses.replace(e, identifiable=False, note="no stretch reflex is "
                                      "determined in these sessions")
                  if e.name == "reflex_threshold" and not gains[e.joint].identifiable else e
                  for e in estimates]
-    delay = best * tick
+    delay = fitted.reaction_delay
     delay_ok = bool(np.isfinite(delay_se) and delay_se <= 0.25 * delay)
     estimates.append(Estimate("reaction_delay", None, delay, delay_se, "s", delay_ok,
                               "" if delay_ok else "the fit is as good over a wide range "
                               "of delays"))
-    fitted = _model(theta, n, delay, sign)
     error = np.concatenate([(wearer_torque(fitted, r) - r.human_torque).ravel()
                             for r in recordings])
     return WearerFit(estimates=tuple(estimates), model=fitted,
