@@ -28,7 +28,7 @@ run: fmus
 	$(BIN)/exotwin serve
 
 test: fmus browser openssl
-	$(BIN)/python -m pytest -q
+	$(BIN)/python -m pytest -q -n 2 --dist loadgroup  # groups: tests/conftest.py
 
 # ruff, then the import contracts in pyproject.toml (layers fmus <- sessions <- server <- twin)
 lint: $(STAMP)

@@ -16,6 +16,19 @@ from server.transport import ZenohTransport
 from tests.browser_support import BrowserWatch
 from tests.support import Child
 
+# `make test` runs the suite on two pytest-xdist workers (--dist loadgroup), a test
+# file's tests on one worker so that its module fixtures are set up once. The browser
+# test files all go to the same worker, one after the other: each drives a console
+# server, its devices and a Chromium, and two at once would only queue for the same
+# two cores.
+BROWSER_GROUP = "browser"
+
+
+def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+    for item in items:
+        browser = hasattr(item.module, "CHROMIUM") or "browser_watch" in item.fixturenames
+        item.add_marker(pytest.mark.xdist_group(BROWSER_GROUP if browser else item.path.name))
+
 
 @pytest.fixture(scope="session")
 def built_fmus() -> dict[str, Path]:
