@@ -94,6 +94,11 @@ def test_every_metric_offered_by_name_has_its_spanish_name():
     ("Elbow assist started", "Asistencia de codo: iniciada"),
     ("el-1a2b is in emergency stop: clear it first",
      "el-1a2b está en paro de emergencia: libérelo primero"),
+    # a stalled machine's silence (server/receiver.py), met by the Spanish walk test
+    ("no state for 506 ms (timeout 500 ms; this server itself stalled 17 ms more)",
+     "sin estado durante 506 ms (límite 500 ms; este servidor mismo se detuvo 17 ms más)"),
+    ("no state for 612 ms (timeout 500 ms)", "sin estado durante 612 ms (límite 500 ms)"),
+    ("state received again after silence", "estado recibido de nuevo tras el silencio"),
 ])
 def test_the_servers_messages_are_shown_in_spanish(english, spanish):
     assert i18n.server_text("es", english) == spanish

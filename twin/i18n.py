@@ -803,6 +803,13 @@ _SERVER_PHRASES_ES: list[tuple[str, str]] = [
      r"sessions stay readable\)",
      r"el paciente \g<code> está archivado: restáurelo para iniciar una sesión (sus "
      r"sesiones pasadas siguen disponibles)"),
+    # a device's silence and its end (server/receiver.py)
+    (r"\bno state for (?P<ms>\d+) ms \(timeout (?P<limit>\d+) ms(?P<own>; this server itself "
+     r"stalled (?P<stalled>\d+) ms more)?\)",
+     lambda m: f"sin estado durante {m['ms']} ms (límite {m['limit']} ms"
+               + (f"; este servidor mismo se detuvo {m['stalled']} ms más" if m["own"] else "")
+               + ")"),
+    (r"\bstate received again after silence\b", "estado recibido de nuevo tras el silencio"),
     (r"^the device did not answer in time$", "el dispositivo no respondió a tiempo"),
     (r"^the session thread did not answer in time$",
      "el hilo de la sesión no respondió a tiempo"),
