@@ -400,23 +400,28 @@ def test_two_pages_agree_and_the_emergency_stop_halts_within_100_ms(console):
     wait_until(lambda: mirrored.get_attribute("aria-valuenow") == "97", 5,
                "the other page's slider to follow")
 
-    # e-stop mid-sweep, while the forearm moves fast: from a fifth into the 4 s sweep, on
-    # the session's clock (the stored telemetry), whatever the machine's load
+    # e-stop mid-sweep, while the forearm moves fast: the test before narrowed the range
+    # to about 65°, which the flexion reaches 1.3 s into the 4 s sweep, so the press is
+    # sent 0.1 s into the sweep as the stored telemetry shows it (its ack came ~0.9 s
+    # later on a quiet machine, in the middle of the flexion). It uses the page's
+    # shortcut, Escape, which the page handles as the button: a click first waits for
+    # the button to be stable, which on a loaded software-rendered page took 1-3 s and
+    # landed the press where the joint stood at the limit (the button's click is tested
+    # in test_console_views and test_console_panels_browser)
     def repetition_starts() -> list[int]:
         return [e.tick for e in console.read(lambda c: store.list_events(
             c, console.session_id, kind="repetition_start"))]
 
+    page.evaluate("document.activeElement && document.activeElement.blur()")
+    page.evaluate("document.addEventListener('keydown', () => "
+                  "{ window.exotwinPressedAt = Date.now(); }, {capture: true, once: true})")
     seen = len(repetition_starts())
     start = wait_until(lambda: (ticks := repetition_starts()[seen:]) and ticks[0], 60,
                        "the next repetition to start")
-    wait_until(lambda: active_ticks_after(console, start) >= 800, 60,
-               "0.8 s of the sweep recorded")
-    # when the browser dispatches the click (Playwright first waits for the button to be
-    # stable, which on a loaded software-rendered page takes frames)
-    page.evaluate("document.addEventListener('pointerdown', () => "
-                  "{ window.exotwinPressedAt = Date.now(); }, {capture: true, once: true})")
+    wait_until(lambda: active_ticks_after(console, start) >= 100, 60,
+               "0.1 s of the sweep recorded")
     clicked, clicked_at = time.monotonic(), time.time()
-    page.get_by_role("button", name="EMERGENCY STOP").click()
+    page.keyboard.press("Escape")
     pressed_at = page.evaluate("window.exotwinPressedAt") / 1000.0
     notice = other.get_by_text("confirmed in").first
     notice.wait_for(timeout=30_000)  # a bound: the loaded page may take seconds
@@ -449,8 +454,8 @@ def test_two_pages_agree_and_the_emergency_stop_halts_within_100_ms(console):
     held = after & (ticks > change.tick + 100)
     MEASURED["estop_max_velocity_after_100ms_rad_s"] = float(np.abs(velocity[held]).max())
     MEASURED["estop_drift_after_100ms_deg"] = float(np.ptp(angle[held]) / DEG)
-    # it was moving when the button was pressed (the press lands 1–3 s into a 4 s sweep,
-    # Playwright's own wait for a stable button varying with the machine's load)
+    # it was moving when the device acknowledged (faster than 0.1 rad/s from 0.25 s to
+    # 1.35 s into the sweep)
     assert moving > 0.1
     assert halt_ms <= 100
     assert np.ptp(angle[held]) < 2 * DEG  # and it is held there
