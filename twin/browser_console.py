@@ -103,6 +103,10 @@ class BrowserConsole:
     def tear_down(self) -> None:
         """Everything this browser was sent goes, to be built anew (its selection stays)."""
         self.close()
+        # what is still buffered for this page (a plot's data of this frame) goes first,
+        # in its own batch: viser's client applies a batch's removals before its updates,
+        # so an update sent with the reset would reach an element already removed
+        self.page.client.flush()
         self.page.gui.reset()
         self.page.sel.scene_key = None
 
