@@ -6,6 +6,7 @@ would otherwise hang."""
 
 from __future__ import annotations
 
+import ctypes
 import json
 import os
 import queue
@@ -20,6 +21,15 @@ from typing import Any, TypeVar
 
 T = TypeVar("T")
 REPO = Path(__file__).resolve().parents[1]
+_LIBC = ctypes.CDLL(None, use_errno=True)
+_PR_SET_PDEATHSIG = 1  # <linux/prctl.h>
+
+
+def stop_with_the_tests() -> None:
+    """`preexec_fn` for the tests' servers and devices: SIGTERM (a clean stop) when the
+    test process dies, so that a killed pytest leaves no console or device running. The
+    signal follows the thread that started the child: start them from the main thread."""
+    _LIBC.prctl(_PR_SET_PDEATHSIG, signal.SIGTERM)
 
 
 def wait_until(condition: Callable[[], T], timeout_s: float, what: str,
@@ -58,7 +68,8 @@ class Child:
     def __init__(self, argv: Sequence[str]) -> None:
         env = dict(os.environ, PYTHONPATH=str(REPO), PYTHONUNBUFFERED="1")
         self.proc = subprocess.Popen(list(argv), stdin=subprocess.PIPE,
-                                     stdout=subprocess.PIPE, text=True, env=env, cwd=REPO)
+                                     stdout=subprocess.PIPE, text=True, env=env, cwd=REPO,
+                                     preexec_fn=stop_with_the_tests)
         self.lines: queue.Queue[str] = queue.Queue()
         threading.Thread(target=self._read, daemon=True).start()
 
@@ -117,7 +128,7 @@ class ServeProcess:
                 [sys.executable, "-m", "server.cli", "serve", "--port", "0",
                  "--db", str(self.db), "--demo-kinds", ",".join(kinds), *extra],
                 stdout=out, stderr=subprocess.STDOUT, text=True, cwd=REPO,
-                env={**os.environ, **(env or {})})
+                env={**os.environ, **(env or {})}, preexec_fn=stop_with_the_tests)
 
     def events(self, kind: str) -> list[dict[str, Any]]:
         """Its JSON lines of this "event" kind so far ("ready", "device")."""
