@@ -75,12 +75,8 @@ from server.protocol import (
 )
 from server.transport import Transport, ZenohTransport
 from sessions.device_interface import JOINT_FIELDS, RunState
-from sessions.simulated.virtual import simulated_device
+from sessions.simulated.virtual import VirtualDevice, simulated_device
 from sessions.simulated_patient import PatientProfile, with_wearer
-
-# A simulated device: its virtual-device FMU (sessions/simulated/virtual.py) or, for a
-# kind not yet ported to firmware, the Python loop (sessions/simulated/device.py).
-SimulatedDevice = Any
 
 log = logging.getLogger(__name__)
 
@@ -226,7 +222,7 @@ def _cue_effort(cmd: Command, n_joints: int) -> CueEffort:
             else CueEffort.FOLLOW)
 
 
-def device_info(device: SimulatedDevice, device_id: str,
+def device_info(device: VirtualDevice, device_id: str,
                 batch_size: int = DEFAULT_BATCH_SIZE) -> DeviceInfo:
     """The info document (§6) of a simulated device: mechanical limits and speed limits from
     its supervisor, what its actuators deliver, its plant parameters as floats (SI), its
@@ -251,20 +247,21 @@ def device_info(device: SimulatedDevice, device_id: str,
     )
 
 
-def sensor_names(device: SimulatedDevice) -> tuple[str, ...]:
+def sensor_names(device: VirtualDevice) -> tuple[str, ...]:
     """The protocol's extra channels: everything after the per-joint fields."""
     return device.channels[3 + len(JOINT_FIELDS) * len(device.joints):]
 
 
 class DeviceHost:
-    """One SimulatedDevice on a transport, speaking the device protocol.
+    """One virtual device (its FMU: plant, firmware and wearer) on a transport, speaking
+    the device protocol.
 
     `open()` declares the protocol entities (token last), `run()` runs the paced control
     loop in the calling thread until the duration or `stop_event`, `close()` flushes and
     withdraws everything. `stats` may be read at any time.
     """
 
-    def __init__(self, device: SimulatedDevice, device_id: str, transport: Transport, *,
+    def __init__(self, device: VirtualDevice, device_id: str, transport: Transport, *,
                  batch_size: int = DEFAULT_BATCH_SIZE, owns_transport: bool = False) -> None:
         if not 1 <= batch_size <= 4096:
             raise ValueError(f"batch_size must be 1..4096, got {batch_size}")
@@ -394,7 +391,7 @@ class DeviceHost:
             self._answer(pending.command.seq, pending.command.type, outcome, tick * dev.dt)
 
     def _apply(self, cmd: Command) -> _Outcome:
-        """Device-state checks of §5.1, then the SimulatedDevice's own command method."""
+        """Device-state checks of §5.1, then the virtual device's own command method."""
         dev = self.device
         ctype = cmd.type
         if ctype == CommandType.EMERGENCY_STOP:

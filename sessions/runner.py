@@ -44,7 +44,7 @@ PROTOCOL_EVERY = 10  # control ticks per protocol step: 100 Hz at 1 kHz
 
 
 class DeviceLink(Protocol):
-    """What the runner needs of a device; SimulatedDevice and the Zenoh
+    """What the runner needs of a device; the VirtualDevice and the Zenoh
     RemoteDevice both provide it."""
 
     def set_setpoint(self, target: Any, velocity: Any = None) -> Ack: ...
