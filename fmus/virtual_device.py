@@ -32,6 +32,10 @@ EVENT_WATCHDOG, EVENT_WATCHDOG_CLEARED, EVENT_OUT_OF_RANGE, EVENT_OVER_VELOCITY,
     EVENT_SENSOR_FAULT = 1, 2, 3, 4, 5
 # why the firmware refuses a motion request (FwRequest in firmware/device.h)
 REQUEST_OK, REQUEST_FAULT, REQUEST_TOO_FAST, REQUEST_TOO_STRONG = 0, 1, 2, 3
+# and of a setpoint's stamp: for a later sample than the next, older than the watchdog
+# time, before the stamp of the reference in force
+REQUEST_STAMP_AHEAD, REQUEST_STAMP_STALE, REQUEST_STAMP_BEHIND = 4, 5, 6
+UNSTAMPED = -1.0  # setpoint_stamp of a setpoint without a stamp (FW_UNSTAMPED)
 
 
 def sample_width(n_joints: int, n_sensors: int) -> int:
@@ -129,6 +133,9 @@ def firmware_variables(n_joints: int, n_sensors: int, mechanical: tuple[tuple[fl
         _input("setpoint_velocity", "rad/s", "reference rate per joint", (0.0,) * n_joints,
                shape=j),
         _input("setpoint_count", "1", "+1 per setpoint", 0.0),
+        _input("setpoint_stamp", "1", "the seq of the first sample the setpoint is valid for "
+               "(docs/device-protocol.md §5.1); -1: from the tick it arrives", -1.0, -1.0,
+               2.0**53),
         _input("mode", "1", "0 ASSIST, 1 POSITION, 2 TORQUE", 0.0, 0.0, 2.0),
         _input("load_torque", "N.m", "TORQUE mode load per joint", (0.0,) * n_joints,
                shape=j),
@@ -177,9 +184,10 @@ def firmware_variables(n_joints: int, n_sensors: int, mechanical: tuple[tuple[fl
                 "mechanical range", (n_joints, 2)),
         _output("range_request_status", "1", "per joint: 0 as asked, 1 clamped, -1 refused",
                 j),
-        _output("setpoint_request", "1", "what the firmware says of setpoint_velocity: "
-                "status (0 accepted, 1 a safe stop is latched, 2 beyond the speed cap), joint",
-                (2,)),
+        _output("setpoint_request", "1", "what the firmware says of setpoint_velocity and "
+                "setpoint_stamp: status (0 accepted, 1 a safe stop is latched, 2 beyond the "
+                "speed cap, 4 a stamp ahead of the next sample, 5 older than the watchdog "
+                "time, 6 before the reference in force's), joint", (2,)),
         _output("mode_request", "1", "of load_torque: status (0, 1, or 3 beyond the torque "
                 "capacity), joint", (2,)),
         _output("cue_request", "1", "of cue_velocity: status (0, 1 or 2), joint", (2,)),

@@ -108,6 +108,7 @@ static void read_commands(const ModelData *m, int n, FwCommands *c) {
     memcpy(c->cue_velocity, A(cue_velocity), bytes);
     memcpy(c->cue_push, A(cue_push), bytes);
     c->setpoint_count = V(setpoint_count);
+    c->setpoint_stamp = V(setpoint_stamp);
     c->mode = V(mode);
     c->range_count = V(range_count);
     c->run_command = V(run_command);
@@ -156,7 +157,8 @@ static void telemetry_rows(ModelData *m) {
 void device_request_outputs(ModelData *m) {
     const FwDevice *d = &m->fw;
     int joint;
-    A(setpoint_request)[0] = fw_motion_request(d, A(setpoint_velocity), NULL, &joint);
+    A(setpoint_request)[0] =
+        fw_setpoint_request(d, A(setpoint_velocity), V(setpoint_stamp), &joint);
     A(setpoint_request)[1] = joint;
     A(mode_request)[0] = fw_motion_request(d, NULL, A(load_torque), &joint);
     A(mode_request)[1] = joint;

@@ -72,11 +72,12 @@ def wearer_parameters(profile: PatientProfile, joints: tuple[str, ...],
 
 
 # the protocol's commands: the virtual device's inputs (fmus/virtual_device.py)
-INPUTS = ("setpoint", "setpoint_velocity", "setpoint_count", "mode", "load_torque",
-          "assist_gain", "range_low", "range_high", "range_count", "run_command", "run_count",
-          "estop", "clear_count", "heard_count", "cue_active", "cue_target", "cue_velocity",
-          "cue_push", "repetitions_done")
+INPUTS = ("setpoint", "setpoint_velocity", "setpoint_count", "setpoint_stamp", "mode",
+          "load_torque", "assist_gain", "range_low", "range_high", "range_count",
+          "run_command", "run_count", "estop", "clear_count", "heard_count", "cue_active",
+          "cue_target", "cue_velocity", "cue_push", "repetitions_done")
 _OK = 0
+_STAMP_REFUSALS = (vd.REQUEST_STAMP_AHEAD, vd.REQUEST_STAMP_STALE, vd.REQUEST_STAMP_BEHIND)
 _FLAG_WATCHDOG = int(SafetyFlag.WATCHDOG)
 
 
@@ -189,7 +190,8 @@ class VirtualDevice:
         self.range_of_motion = np.array(self.get("range_of_motion")).reshape(n, 2)
         self._last_flags = 0
         self._run_state = RunState.IDLE
-        self._setpoint_tick = 0
+        self._setpoint_seq = 1  # the sample whose setpoint is the reference in force's
+        self._setpoint_accepted_at: int | None = None  # tick_count then
 
     def _log_message(self, _env: Any, _status: int, _category: bytes, message: bytes) -> None:
         self.log.append(message.decode(errors="replace"))
@@ -276,29 +278,51 @@ class VirtualDevice:
     def keep_alive(self) -> None:
         self._count("heard_count")
 
-    def set_setpoint(self, target: Any, velocity: Any = None) -> Ack:
-        """New reference (rad, rad/s) for every joint, from this tick on."""
+    def set_setpoint(self, target: Any, velocity: Any = None, valid_from: int | None = None
+                     ) -> Ack:
+        """New reference (rad, rad/s) for every joint. `valid_from`: the sample (tick
+        index) it is valid for, whose setpoint is `target` itself, later ones extrapolated
+        from it (docs/device-protocol.md §5.1's stamp: a setpoint that comes late then
+        continues the reference instead of setting it back by its lateness); None: from
+        this tick on, the sample `tick_count + 1`. The firmware refuses a stamp after the
+        next sample, older than its watchdog time or before the reference in force's."""
         self.keep_alive()
         target_v = self._vector(target, "setpoint")
         velocity_v = self._vector(velocity, "setpoint velocity")
         for v in (target_v, velocity_v):
             if isinstance(v, str):
                 return self._refuse(v)
+        if valid_from is not None and not (0 <= valid_from <= 2**53
+                                           and float(valid_from).is_integer()):
+            return self._refuse(f"setpoint refused: its stamp {valid_from!r} is not a sample "
+                                "index")
+        if valid_from is not None and self._setpoint_accepted_at == self.tick_count \
+                and valid_from < self._setpoint_seq:
+            # the firmware reads one setpoint per tick, so it cannot know of the one
+            # accepted before this one for the same tick, whose stamp is in force
+            return self._refuse(self._stamp_refusal(vd.REQUEST_STAMP_BEHIND, valid_from))
+        stamp = vd.UNSTAMPED if valid_from is None else float(valid_from)
+        # a stamp's verdict changes with every setpoint: asked each time
         refused = self._requested("setpoint", {"setpoint": target_v,
-                                               "setpoint_velocity": velocity_v})
+                                               "setpoint_velocity": velocity_v,
+                                               "setpoint_stamp": np.array([stamp])},
+                                  cached=valid_from is None)
         if refused:
             return self._refuse(refused)
         self._count("setpoint_count")
-        self._setpoint_tick = self.tick_count
+        self._setpoint_seq = self.tick_count + 1 if valid_from is None else int(valid_from)
+        self._setpoint_accepted_at = self.tick_count
         return Ack(True, self.tick_count)
 
-    def _requested(self, what: str, values: dict[str, np.ndarray]) -> str | None:
+    def _requested(self, what: str, values: dict[str, np.ndarray], cached: bool = True
+                   ) -> str | None:
         """Hand `values` to the firmware's inputs and ask it (its `<what>_request` output)
-        whether it accepts them; None if it does, else why not, the inputs put back."""
+        whether it accepts them; None if it does, else why not, the inputs put back.
+        `cached`: a velocity the firmware accepted at this tick is not asked again."""
         slices, inputs = self._slices, self._in
         velocity = values.get(f"{what}_velocity")
         verdict = None if velocity is None else (self.tick_count, velocity.tobytes())
-        if verdict is not None and verdict == self._accepted_velocity:
+        if cached and verdict is not None and verdict == self._accepted_velocity:
             # The firmware accepted this velocity (fw_motion_request) since the last tick,
             # and only a tick changes its verdict: a cue at the setpoint's rate, the
             # common case, is not asked again. Its inputs go with the next step.
@@ -325,6 +349,8 @@ class VirtualDevice:
         if status == vd.REQUEST_FAULT:
             reason = self.fault or "a safe stop is latched"
             return f"{what} refused: {reason}; clear the fault first"
+        if status in _STAMP_REFUSALS:
+            return self._stamp_refusal(status, float(values["setpoint_stamp"][0]))
         name = self.joints[joint]
         if status == vd.REQUEST_TOO_FAST:
             asked, bound = values[f"{what}_velocity"][joint], self._speed_cap[joint]
@@ -334,9 +360,22 @@ class VirtualDevice:
         return (f"{what} refused: load {asked:.4g} N·m at the {name} is beyond its actuator "
                 f"capacity ({bound:.4g} N·m)")
 
-    def reference(self) -> tuple[np.ndarray, np.ndarray]:
-        """The reference as the firmware extrapolates it now (rad) and its rate (rad/s)."""
-        ahead = (self.tick_count - self._setpoint_tick) * self.dt
+    def _stamp_refusal(self, status: int, stamp: float) -> str:
+        """Why the firmware refused a setpoint stamped `stamp`, in words."""
+        following = self.tick_count + 1
+        said = f"setpoint refused: stamped for sample {stamp:.0f}"
+        if status == vd.REQUEST_STAMP_AHEAD:
+            return f"{said}, after this device's next sample {following}"
+        if status == vd.REQUEST_STAMP_STALE:
+            return (f"{said}, {(following - stamp) * self.dt * 1e3:.0f} ms before this "
+                    f"device's next sample {following}: older than its "
+                    f"{self._watchdog * 1e3:.0f} ms watchdog time")
+        return f"{said}, before the reference in force (from sample {self._setpoint_seq})"
+
+    def reference(self, at: int | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """The reference as the firmware extrapolates it for sample `at` (rad; None: the
+        next one, `tick_count + 1`) and its rate (rad/s)."""
+        ahead = ((self.tick_count + 1 if at is None else at) - self._setpoint_seq) * self.dt
         velocity = self._input("setpoint_velocity").copy()
         return self._input("setpoint") + velocity * ahead, velocity
 

@@ -27,6 +27,7 @@ const char *fw_device_init(FwDevice *d, int n_joints, int n_sensors, double dt,
     }
     d->run_state = FW_IDLE;
     d->mode = FW_ASSIST;
+    d->setpoint_seq = 1; /* the reference at boot (the joints' angles) holds from sample 1 */
     return NULL;
 }
 
@@ -43,6 +44,18 @@ FwRequest fw_motion_request(const FwDevice *d, const double velocity[], const do
         if (torque && !(fabs(torque[j]) <= d->torque_capacity[j])) return FW_REQUEST_TOO_STRONG;
     }
     *joint = -1;
+    return FW_REQUEST_OK;
+}
+
+FwRequest fw_setpoint_request(const FwDevice *d, const double velocity[], double stamp,
+                              int *joint) {
+    FwRequest motion = fw_motion_request(d, velocity, NULL, joint);
+    if (motion != FW_REQUEST_OK || stamp == FW_UNSTAMPED) return motion;
+    double next = (double)(d->tick + 1); /* the seq of the sample this tick makes */
+    /* written so that a NaN is refused too */
+    if (!(stamp <= next)) return FW_REQUEST_STAMP_AHEAD;
+    if ((next - stamp) * d->dt > d->sup.watchdog) return FW_REQUEST_STAMP_STALE;
+    if (stamp < (double)d->setpoint_seq) return FW_REQUEST_STAMP_BEHIND;
     return FW_REQUEST_OK;
 }
 
@@ -95,15 +108,20 @@ static void apply_commands(FwDevice *d, const FwCommands *c) {
     }
     for (int j = 0; j < n; j++) d->assist_gain[j] = c->assist_gain[j];
     if (changed(d, SEEN_SETPOINT, c->setpoint_count) &&
-        fw_motion_request(d, c->setpoint_velocity, NULL, &joint) == FW_REQUEST_OK) {
-        double elapsed = (double)(d->tick - d->setpoint_tick) * d->dt;
+        fw_setpoint_request(d, c->setpoint_velocity, c->setpoint_stamp, &joint) ==
+            FW_REQUEST_OK) {
+        /* on time, a stamp is this tick's sample: the same arithmetic as no stamp */
+        unsigned long long from = c->setpoint_stamp == FW_UNSTAMPED
+                                      ? d->tick + 1
+                                      : (unsigned long long)c->setpoint_stamp;
+        double elapsed = (double)(from - d->setpoint_seq) * d->dt;
         for (int j = 0; j < n; j++) {
             d->target_acceleration[j] =
                 elapsed > 0 ? (c->setpoint_velocity[j] - d->target_velocity[j]) / elapsed : 0.0;
             d->target[j] = c->setpoint[j];
             d->target_velocity[j] = c->setpoint_velocity[j];
         }
-        d->setpoint_tick = d->tick;
+        d->setpoint_seq = from;
     }
     if (d->has_wearer) {
         d->wearer.repetitions_done = c->repetitions_done;
@@ -155,7 +173,7 @@ void fw_begin_tick(FwDevice *d, const FwCommands *c, const FwMeasured *m) {
         }
     } else {
         d->holding_angle_valid = 0;
-        double ahead = (double)(d->tick - d->setpoint_tick) * d->dt;
+        double ahead = (double)(d->tick + 1 - d->setpoint_seq) * d->dt;
         double rate[FW_MAX_JOINTS], accel[FW_MAX_JOINTS];
         for (int j = 0; j < n; j++) {
             d->setpoint[j] = d->target[j] + d->target_velocity[j] * ahead;

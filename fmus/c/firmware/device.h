@@ -9,9 +9,12 @@
  * (a counter that changed means "this command again"), read at the top of
  * every tick, so a command takes effect at the first tick after it arrived
  * and an emergency stop within one control period.  Setpoints come at the
- * protocol's rate (~100 Hz) as angle and velocity; between them the
- * firmware extrapolates linearly and takes the acceleration feedforward
- * from the change of velocity.
+ * protocol's rate (~100 Hz) as angle and velocity, stamped with the
+ * sample they are valid for (docs/device-protocol.md §5.1); between them the
+ * firmware extrapolates linearly from that stamp, not from when the setpoint
+ * arrived (a late server's setpoint would set the reference back by its
+ * lateness), and takes the acceleration feedforward from the change of
+ * velocity over the stamps' interval.
  *
  * The device-specific part (the controller, its hold, its gravity model) is
  * the FwController interface at the end, implemented once per device
@@ -33,6 +36,7 @@
 #endif
 
 #define FW_BATCH 10       /* control ticks per state batch */
+#define FW_UNSTAMPED (-1.0) /* FwCommands.setpoint_stamp of a setpoint without one */
 #define FW_MAX_SENSORS 8
 #define FW_MAX_EVENTS 16  /* per batch; more are counted, not kept */
 /* one sample in the layout of the protocol's state batch (docs/device-protocol.md
@@ -47,6 +51,9 @@ typedef enum { FW_ASSIST = 0, FW_POSITION = 1, FW_TORQUE = 2 } FwMode;
 typedef struct {
     double setpoint[FW_MAX_JOINTS], setpoint_velocity[FW_MAX_JOINTS];
     double setpoint_count;
+    /* the seq of the first sample the setpoint is valid for (its setpoint field
+     * shows the angle itself), an integer; FW_UNSTAMPED: from the tick it arrives */
+    double setpoint_stamp;
     double mode, load_torque[FW_MAX_JOINTS];
     double assist_gain[FW_MAX_JOINTS];
     double range_low[FW_MAX_JOINTS], range_high[FW_MAX_JOINTS], range_count;
@@ -95,7 +102,7 @@ typedef struct {
     double assist_gain[FW_MAX_JOINTS], load_torque[FW_MAX_JOINTS];
     double target[FW_MAX_JOINTS], target_velocity[FW_MAX_JOINTS];
     double target_acceleration[FW_MAX_JOINTS];
-    unsigned long long setpoint_tick;
+    unsigned long long setpoint_seq;     /* the sample seq whose setpoint is `target` */
     int holding_angle_valid;
     double hold_angle[FW_MAX_JOINTS];
     double seen[5];                      /* counters of FwCommands last acted on */
@@ -133,12 +140,20 @@ typedef enum {
     FW_REQUEST_OK = 0,
     FW_REQUEST_FAULT = 1,      /* a safe stop is latched: clear it first */
     FW_REQUEST_TOO_FAST = 2,   /* a velocity beyond the joint's speed cap */
-    FW_REQUEST_TOO_STRONG = 3  /* a torque beyond the joint's torque capacity */
+    FW_REQUEST_TOO_STRONG = 3, /* a torque beyond the joint's torque capacity */
+    /* a setpoint's stamp (docs/device-protocol.md §5.1): */
+    FW_REQUEST_STAMP_AHEAD = 4,  /* for a sample after the next one: not ours to guess */
+    FW_REQUEST_STAMP_STALE = 5,  /* older than the watchdog time: the session is not live */
+    FW_REQUEST_STAMP_BEHIND = 6  /* before the reference in force's: out of order */
 } FwRequest;
 /* velocity (rad/s) or torque (N·m) per joint may be NULL; *joint gets the joint at fault
  * (-1 for the whole device or none). */
 FwRequest fw_motion_request(const FwDevice *d, const double velocity[], const double torque[],
                             int *joint);
+/* A setpoint's request: its velocities (fw_motion_request), then its stamp (FW_UNSTAMPED
+ * or the seq of the first sample it is valid for). */
+FwRequest fw_setpoint_request(const FwDevice *d, const double velocity[], double stamp,
+                              int *joint);
 
 /* ---- implemented once per device (elbow.c, knee_ankle.c, sit_to_stand.c) ---- */
 /* Motor commands for this tick. */
