@@ -98,8 +98,7 @@ class IsokineticTest(TestedSide, SingleJointExercise):
     @classmethod
     def bounds_for(cls, kind: str, values: Mapping[str, Any] | None = None
                    ) -> dict[str, tuple[float, float]]:
-        top = cls.speed_limit_dps(kind, values, DRIVE_SHARE)
-        return {name: (5.0, top) for name in ("speed_1_dps", "speed_2_dps")}
+        return cls.speed_bounds(kind, values, DRIVE_SHARE, ("speed_1_dps", "speed_2_dps"))
 
     def __init__(self, kind: str, joints: tuple[str, ...], values: Mapping[str, Any],
                  range_of_motion: np.ndarray) -> None:

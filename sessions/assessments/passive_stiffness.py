@@ -90,9 +90,7 @@ class PassiveStiffness(TestedSide, SingleJointExercise):
     @classmethod
     def bounds_for(cls, kind: str, values: Mapping[str, Any] | None = None
                    ) -> dict[str, tuple[float, float]]:
-        top = cls.speed_limit_dps(kind, values, STRETCH_SHARE)
-        return {f"{s}_dps": (spec.minimum or 0.0, min(top, spec.maximum or top))
-                for s in SPEEDS for spec in cls.PARAMETERS if spec.name == f"{s}_dps"}
+        return cls.speed_bounds(kind, values, STRETCH_SHARE, [f"{s}_dps" for s in SPEEDS])
 
     def __init__(self, kind: str, joints: tuple[str, ...], values: Mapping[str, Any],
                  range_of_motion: np.ndarray) -> None:

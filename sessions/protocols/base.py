@@ -405,6 +405,17 @@ class SingleJointExercise(TherapyProtocol):
         cap = caps.get(joint, min(caps.values()))
         return float(math.floor(share * math.degrees(cap)))
 
+    @classmethod
+    def speed_bounds(cls, kind: str, values: Mapping[str, Any] | None, share: float,
+                     names: Sequence[str]) -> dict[str, tuple[float, float]]:
+        """deg/s: the bounds of the speed parameters `names` on `kind`, each from its own
+        minimum up to `share` of the joint's speed cap (speed_limit_dps), and never
+        beyond its own maximum."""
+        top = cls.speed_limit_dps(kind, values, share)
+        specs = {spec.name: spec for spec in cls.PARAMETERS}
+        return {name: (specs[name].minimum or 0.0, min(top, specs[name].maximum or top))
+                for name in names}
+
     # -- checks for subclasses -----------------------------------------------
 
     def check_angle(self, name: str) -> float:
