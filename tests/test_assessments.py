@@ -161,6 +161,28 @@ def test_range_of_motion_recovers_the_passive_and_the_active_ends(conn):
 
 
 
+def _true_work_per_stroke(conn, session: store.Session) -> dict[str, list[float]]:
+    """'DIRECTION_SPEED_elbow' → per stroke, the work of the wearer's true torque channel
+    over the samples within 10 % of the set speed in the stroke's direction (J)."""
+    from fmus.devices import device
+    from sessions.assessments.record import phase_windows
+    from sessions.telemetry import read_telemetry
+
+    ch = read_telemetry(conn, session.id).channels
+    dt = 1.0 / session.control_rate_hz
+    out: dict[str, list[float]] = {}
+    for phase, _, sl in phase_windows(store.list_events(conn, session.id), len(ch["t"])):
+        direction, _, speed = phase.partition(" ")
+        if direction not in ("flexion", "extension"):
+            continue
+        motion = device("elbow").flexion_sign * (1 if direction == "flexion" else -1)
+        velocity, set_speed = ch["elbow_velocity"][sl], math.radians(float(speed))
+        load = np.abs(motion * velocity - set_speed) <= 0.1 * set_speed
+        out.setdefault(f"{direction}_{speed}_elbow", []).append(
+            float(np.sum(ch["elbow_human_torque"][sl][load] * velocity[load]) * dt))
+    return out
+
+
 def test_isokinetic_test_recovers_the_torque_at_each_speed(conn):
     """The wearer's maximal torque falls with the speed of shortening (Hill, v_max 600°/s,
     k 0.3). At 60 and 90°/s (faster, the elbow's position loop lets a pushing patient
@@ -173,6 +195,7 @@ def test_isokinetic_test_recovers_the_torque_at_each_speed(conn):
                                                "low_deg": 60.0, "high_deg": 130.0,
                                                "rest_s": 2.0}, wearer)
     assert session.status == "completed"
+    true_work = _true_work_per_stroke(conn, session)
     vmax = math.radians(600.0)
     for speed in (60, 90):
         v = math.radians(speed)
@@ -185,6 +208,11 @@ def test_isokinetic_test_recovers_the_torque_at_each_speed(conn):
             assert r[f"mean_power_{key}"] == pytest.approx(r[f"average_torque_{key}"] * v,
                                                            rel=0.05), key
             assert 60.0 <= r[f"angle_of_peak_{key}"] <= 130.0
+            # per set: the repetitions' spread, and the work within 10 % of the wearer's
+            # own (∫τ dθ of their true torque over the same load range, which a real
+            # device cannot measure)
+            assert 0.0 < r[f"cv_peak_torque_{key}"] < 0.1, key
+            assert r[f"work_{key}"] == pytest.approx(np.mean(true_work[key]), rel=0.10), key
         assert r[f"flexion_extension_ratio_{speed}_elbow"] == pytest.approx(
             r[f"peak_torque_flexion_{speed}_elbow"] / r[f"peak_torque_extension_{speed}_elbow"])
     assert r["average_torque_flexion_90_elbow"] < r["average_torque_flexion_60_elbow"]
