@@ -23,7 +23,14 @@ import time
 from collections.abc import Iterator
 from typing import Any, TextIO
 
-from server.backend import DeviceState, Notice, SessionError, SessionState, SessionView
+from server.backend import (
+    DeviceState,
+    DeviceView,
+    Notice,
+    SessionError,
+    SessionState,
+    SessionView,
+)
 from server.config import ZenohOptions, db_path
 from server.errors import UsageError
 
@@ -81,19 +88,20 @@ def _interrupts() -> Iterator[threading.Event]:
         signal.signal(signal.SIGINT, previous)
 
 
-def _wait_for_device(manager: Any, device_id: str, timeout_s: float) -> None:
+def _wait_for_device(manager: Any, device_id: str, timeout_s: float) -> DeviceView:
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:
         view = next((d for d in manager.devices() if d.device_id == device_id), None)
         if view is not None and view.state not in _WAITING:
-            return
+            return view
         time.sleep(0.05)
     raise UsageError(f"device {device_id} did not answer within {timeout_s:g} s "
                      "(check --zenoh-connect/--zenoh-listen and that it runs)")
 
 
 def live_run_command(args: argparse.Namespace, patient: int | str,
-                     settings: dict[str, str]) -> int:
+                     settings: dict[str, Any]) -> int:
+    from server.cli_sessions import with_plan
     from server.directory_bridge import DirectoryBridge
     from server.session_manager import SessionManager
     from server.transport import ZenohTransport
@@ -112,7 +120,9 @@ def live_run_command(args: argparse.Namespace, patient: int | str,
     bridge = DirectoryBridge(manager)
     try:
         bridge.open(transport)
-        _wait_for_device(manager, args.device_id, args.wait)
+        device = _wait_for_device(manager, args.device_id, args.wait)
+        with manager.reading() as conn:  # the patient's plan for this kind, --set on top
+            settings = with_plan(conn, patient, device.kind, args.protocol, settings)
         with _interrupts() as pressed:
             try:
                 view = manager.start_session(args.device_id, patient, args.protocol, settings,

@@ -12,6 +12,7 @@ import argparse
 import functools
 import json
 import re
+import sqlite3
 import sys
 from collections.abc import Callable
 from pathlib import Path
@@ -132,12 +133,7 @@ def run_command(args: argparse.Namespace) -> int:
     else:
         conn = store.open_store(path)
         patient = ensure_demo_patient(conn)
-    plan = store.get_plan(conn, patient, args.device, args.protocol)
-    if plan is not None:  # the patient's plan, with this run's --set on top
-        settings = plan.settings | settings
-        parse_parameters(cls.PARAMETERS, settings)
-        print(f"settings from the patient's plan of {plan.saved_at:%Y-%m-%d %H:%M}",
-              file=sys.stderr)
+    settings = with_plan(conn, patient, args.device, args.protocol, settings)
     progress = _Progress(f"{args.protocol} on {args.device}")
     try:
         runner = run_headless(conn, args.device, args.protocol, patient, settings,
@@ -158,6 +154,22 @@ def run_command(args: argparse.Namespace) -> int:
         for name, m in metrics.items():
             print(f"  {name:40s} {m['value']:12.4g} {m['unit']}")
     return exit_code(SessionState(session.status))  # as a live run's
+
+
+def with_plan(conn: sqlite3.Connection, patient: int | str, kind: str, protocol: str,
+              settings: dict[str, Any]) -> dict[str, Any]:
+    """The patient's plan of `protocol` on `kind` (if they have one) with this run's
+    `settings` (--set) on top, checked against the protocol; the run says it used it."""
+    from sessions.protocols.base import parse_parameters
+
+    plan = store.get_plan(conn, patient, kind, protocol)
+    if plan is None:
+        return settings
+    merged = plan.settings | settings
+    parse_parameters(protocol_class(protocol).PARAMETERS, merged)
+    print(f"settings from the patient's plan of {plan.saved_at:%Y-%m-%d %H:%M}",
+          file=sys.stderr)
+    return merged
 
 
 def _live_run(args: argparse.Namespace) -> int:

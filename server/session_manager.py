@@ -64,7 +64,7 @@ from sessions.device_interface import Ack, RunState, SafetyFlag
 from sessions.headless import SETTLE_S
 from sessions.lifecycle import SIGNAL_LOSS_LIMIT_S, HoldCause, Outcome, signal_loss_outcome
 from sessions.protocols import protocol_class
-from sessions.protocols.base import ProtocolError, TherapyProtocol
+from sessions.protocols.base import ProtocolError, TherapyProtocol, parse_parameters
 from sessions.replay import DEVICE_CLOCK_EVENT, TICK_OFFSET
 from sessions.runner import DeviceLink, SessionInfo, SessionRunner
 from sessions.safety import SafetyEvent
@@ -592,6 +592,21 @@ class SessionManager:
     def patient_changes(self, patient_id: int) -> list[store.PatientChange]:
         with self.reading() as conn:
             return store.list_patient_changes(conn, patient_id)
+
+    def save_plan(self, patient_id: int, kind: str, protocol: str,
+                  settings: Mapping[str, Any]) -> store.Plan:
+        """Save (or replace) the patient's plan of `protocol` on `kind`: the settings
+        their next session of it starts from (docs/assessments.md, Plans), checked
+        against the protocol first."""
+        try:
+            cls = protocol_class(protocol)
+            if kind not in cls.kinds:
+                raise SessionError(f"{cls.title} does not run on a {kind} device")
+            parsed = parse_parameters(cls.PARAMETERS, settings)
+            return self.call(lambda conn: store.save_plan(
+                conn, patient_id, kind, protocol, {k: parsed[k] for k in settings}))
+        except (store.StoreError, ProtocolError, ValueError) as exc:
+            raise SessionError(str(exc)) from None
 
     def _patient_write(self, fn: Callable[[sqlite3.Connection], store.Patient]
                        ) -> store.Patient:
