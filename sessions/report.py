@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import io
 import sqlite3
+import textwrap
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -25,13 +26,22 @@ from matplotlib.figure import Figure
 from sessions import store
 from sessions.assessments.bilateral import bilateral_deficits
 from sessions.assessments.norms import compare_to_norms
-from sessions.assessments.result_text import result_text, value_text
+from sessions.assessments.result_text import (
+    SESSION_MEASURES,
+    display,
+    is_session_metric,
+    result_label,
+    result_text,
+    shown_order,
+    value_text,
+)
 from sessions.history import MetricTrend, patient_history
 from sessions.output_file import PathLike, write_file
 from sessions.protocols import PROTOCOLS
 
 A4 = (8.27, 11.69)  # in
 LINES_PER_PAGE = 62
+LINE_CHARS = 110  # of the 7.2 pt monospaced text across the page's width, with margins
 TRENDS_PER_PAGE = 4
 MAX_TRENDS = 8  # results whose trend a report plots
 
@@ -64,18 +74,29 @@ def session_lines(conn: sqlite3.Connection, session_id: int) -> list[str]:
     for p in parameters.values():
         value = p.value if isinstance(p.value, str) else value_text(float(p.value), p.unit)
         lines.append(f"  {p.name} = {value}")
-    metrics = store.list_metrics(conn, session.id, whole_session_only=True)
+    metrics = sorted(store.list_metrics(conn, session.id, whole_session_only=True),
+                     key=lambda m: shown_order(m.name))
     results = {m.name: m.value for m in metrics}
-    lines += ["", "Results"] + [f"  {m.name}: {result_text(m.name, m.value, m.unit)}"
-                                for m in metrics]
+
+    def label(name: str) -> str:
+        return result_label(name, session.protocol)
+
+    for heading, shown in (("Results", [m for m in metrics if not is_session_metric(m.name)]),
+                           (SESSION_MEASURES, [m for m in metrics
+                                                 if is_session_metric(m.name)])):
+        if shown:
+            lines += ["", heading] + [f"  {label(m.name)}: {result_text(m.name, m.value, m.unit)}"
+                                      for m in shown]
     lines += ["", "Normative comparison"]
     compared = compare_to_norms(session.protocol, results, patient.sex,
                                 {p.name: p.value for p in parameters.values()})
     for c in compared:
         spread = "no SD published" if c.z_score is None else f"z = {c.z_score:+.1f}"
         sd = "" if c.sd is None else f" ± {c.sd:g}"
-        lines += [f"  {c.name}: {value_text(c.value, c.unit)} is {c.percent_of_norm:.0f} % of the "
-                  f"norm {c.mean:g}{sd} {c.unit} ({spread}; {c.band})",
+        unit = display(c.name, c.unit)[1]
+        lines += [f"  {label(c.name)}: {value_text(c.value, c.unit)} is "
+                  f"{c.percent_of_norm:.0f} % of the norm {c.mean:g}{sd} {unit} "
+                  f"({spread}; {c.band})",
                   f"    source: {c.citation}"]
     if not compared:
         lines.append("  no norm covers these results")
@@ -83,7 +104,7 @@ def session_lines(conn: sqlite3.Connection, session_id: int) -> list[str]:
         deficits = [d for d in bilateral_deficits(conn, patient.id, session.protocol)
                     if session.id in (d.affected_session, d.unaffected_session)]
         lines += ["", "Bilateral deficit (unaffected − affected) / unaffected"]
-        lines += [f"  {d.name}: affected {value_text(d.affected, d.unit)}, unaffected "
+        lines += [f"  {label(d.name)}: affected {value_text(d.affected, d.unit)}, unaffected "
                   f"{value_text(d.unaffected, d.unit)}: {100 * d.deficit:.1f} %" for d in deficits]
         if not deficits:
             lines.append("  needs a completed assessment of each side and an affected side")
@@ -103,7 +124,8 @@ def patient_lines(conn: sqlite3.Connection, patient: int | str) -> list[str]:
                                                                 category="assessment")})
     lines += ["", "Bilateral deficit (unaffected − affected) / unaffected"]
     deficits = [(p, d) for p in protocols for d in bilateral_deficits(conn, record.id, p)]
-    lines += [f"  {_title(p)}, {d.name}: {100 * d.deficit:.1f} %" for p, d in deficits]
+    lines += [f"  {_title(p)}, {result_label(d.name, p)}: {100 * d.deficit:.1f} %"
+              for p, d in deficits]
     if not deficits:
         lines.append("  needs a completed assessment of each side and an affected side")
     return lines
@@ -111,16 +133,27 @@ def patient_lines(conn: sqlite3.Connection, patient: int | str) -> list[str]:
 
 def _trends(conn: sqlite3.Connection, patient: int, protocol: str | None,
             names: Sequence[str] | None) -> list[MetricTrend]:
-    """Trends of assessment results (or of one protocol's), the ones with 2 sessions or
-    more first."""
+    """Trends of assessment results (or of one protocol's): the protocols' own results
+    before the measures every session has, each the ones of most sessions first."""
     history = patient_history(conn, patient, statuses=("completed",), protocol=protocol,
                               category=None if protocol else "assessment")
     trends = [t for name, t in history.trends.items() if names is None or name in names]
-    trends.sort(key=lambda t: -len(t.points))
+    trends.sort(key=lambda t: (is_session_metric(t.name), -len(t.points)))
     return trends[:MAX_TRENDS]
 
 
+def _wrapped(lines: list[str]) -> list[str]:
+    """Each line within the page's width; a continuation indented under its start."""
+    out = []
+    for line in lines:
+        indent = " " * (len(line) - len(line.lstrip(" ")) + 4)
+        out += textwrap.wrap(line, LINE_CHARS, subsequent_indent=indent,
+                             break_long_words=False, break_on_hyphens=False) or [""]
+    return out
+
+
 def _text_pages(pdf: PdfPages, lines: list[str]) -> None:
+    lines = _wrapped(lines)
     for start in range(0, max(len(lines), 1), LINES_PER_PAGE):
         fig = Figure(figsize=A4)
         for k, line in enumerate(lines[start:start + LINES_PER_PAGE]):
@@ -136,9 +169,11 @@ def _trend_pages(pdf: PdfPages, trends: list[MetricTrend]) -> None:
         for k, trend in enumerate(trends[start:start + TRENDS_PER_PAGE]):
             ax = fig.add_subplot(TRENDS_PER_PAGE, 1, k + 1)
             days = [p.started_at for p in trend.points]
-            ax.plot(days, [p.value for p in trend.points], "o-")
-            unit = "" if trend.unit in ("", "1") else f" ({trend.unit})"
-            ax.set_title(f"{trend.name}{unit}", fontsize=8)
+            scale, unit = display(trend.name, trend.unit)
+            ax.plot(days, [scale * p.value for p in trend.points], "o-")
+            protocol = trend.points[0].protocol if trend.points else ""
+            ax.set_title(f"{_title(protocol)}: {result_label(trend.name, protocol)}"
+                         + (f" ({unit})" if unit else ""), fontsize=8)
             ax.tick_params(labelsize=7)
         fig.tight_layout()
         pdf.savefig(fig)

@@ -45,7 +45,9 @@ def _pdf_text(path: str) -> str:
     return "\n".join(page.extract_text() for page in reader.pages)
 
 
-def test_an_assessment_runs_from_the_console_and_its_reports_download(served):
+def _open_assessment(served: Served) -> tuple[object, object]:
+    """A new page on the patient's Assessments tab with the passive stiffness test chosen;
+    (the page, its "Start runs …" line)."""
     page = served.open_page()
     page.get_by_role("tab", name="Patient").click()
     choose(page, "Patient", CODE)
@@ -53,19 +55,44 @@ def test_an_assessment_runs_from_the_console_and_its_reports_download(served):
     wait_until(lambda: page.get_by_role("combobox", name="Assessment", exact=True)
                .input_value() != "–", 60, "the elbow's assessments")
     choose(page, "Assessment", "Passive stiffness and spasticity")
-    next_run = page.get_by_text("Start runs").first
+    return page, page.get_by_text("Start runs").first
 
-    def arrived(what: str) -> None:
+
+def test_an_assessment_runs_from_the_console_and_its_reports_download(served):
+    """Typed settings saved as the patient's plan; a new page starts from the plan and
+    runs the assessment; its results by name, and both reports as PDF."""
+    planner, next_run = _open_assessment(served)
+
+    def arrived(line: object, what: str) -> None:
         """Wait until the server has it: viser's page sends one GUI update per 50 ms and
         keeps only the latest of those that come faster, so each value is sent alone."""
-        wait_until(lambda: what in next_run.inner_text(), 30, f"the server to have {what}")
+        wait_until(lambda: what in line.inner_text(), 30,  # type: ignore[attr-defined]
+                   f"the server to have {what}")
 
-    arrived(f"Passive stiffness and spasticity for {CODE}")
-    choose(page, "the side tested", "left")
-    arrived("the side tested = left")
+    arrived(next_run, f"Passive stiffness and spasticity for {CODE}")
+    choose(planner, "the side tested", "left")
+    arrived(next_run, "the side tested = left")
     for label, value in SETTINGS.items():
-        row(page, label).locator("input").fill(value)
-        arrived(f"{label} = {value}")
+        row(planner, label).locator("input").fill(value)
+        arrived(next_run, f"{label} = {value}")
+    planner.get_by_role("button", name="Save as the patient's plan").click()
+
+    def saved() -> store.Plan | None:
+        return served.read(lambda c: store.get_plan(c, CODE, "elbow", "passive_stiffness"))
+
+    plan = wait_until(saved, 30, "the plan in the store", poll_s=0.1)
+    assert plan.settings["side"] == "left" and plan.settings["slow_dps"] == 30.0
+    assert plan.settings["stretches"] == 1 and plan.settings["rest_s"] == 0.0
+    planner.get_by_text("The settings of the patient's plan of").first.wait_for(timeout=30_000)
+    planner.context.close()
+
+    # the next session starts from the plan: a new page shows its values, not the defaults
+    page, next_run = _open_assessment(served)
+    arrived(next_run, "the side tested = left")
+    for label, value in SETTINGS.items():
+        arrived(next_run, f"{label} = {value}")
+    page.get_by_text(f"The settings of the patient's plan of {plan.saved_at:%Y-%m-%d %H:%M}") \
+        .first.wait_for(timeout=30_000)
     page.get_by_role("button", name="Start assessment").click()
 
     resumed = [0.0]  # when Resume was last pressed (monotonic s)
@@ -90,9 +117,11 @@ def test_an_assessment_runs_from_the_console_and_its_reports_download(served):
     stiffness = next(m for m in metrics if m.name == "passive_stiffness_elbow")
 
     # its results on the page, as stored
-    results = page.locator("table").filter(has_text="passive_stiffness_elbow")
+    results = page.locator("table").filter(has_text="Passive stiffness, elbow")
     wait_until(lambda: results.count() == 1, 60, "the assessment's results on the page")
-    assert f"{stiffness.value:.4g}" in results.inner_text()
+    shown = results.inner_text()
+    assert f"{stiffness.value:.4g} N·m/rad" in shown
+    assert "passive_stiffness_elbow" not in shown  # by its name, not its stored key
     assert page.get_by_role("combobox", name="Assessment session", exact=True) \
         .input_value().startswith(f"{session.id} ·")
 
@@ -105,7 +134,8 @@ def test_an_assessment_runs_from_the_console_and_its_reports_download(served):
     assert "Passive stiffness and spasticity (assessment)" in text
     assert "Outcome: completed" in text
     assert "side = left" in text
-    assert f"passive_stiffness_elbow: {stiffness.value:.4g} {stiffness.unit}" in text
+    assert f"Passive stiffness, elbow: {stiffness.value:.4g} N·m/rad" in text
+    assert "passive_stiffness_elbow" not in text  # by its name, not its stored key
     # a completed assessment of the affected side only: no deficit claimed
     assert "needs a completed assessment of each side" in text
 

@@ -69,7 +69,14 @@ def test_the_console_shows_a_stored_result_as_percent_of_its_norm(tmp_path):
     store.record_metrics(conn, session.id, {
         "peak_torque_per_kg_extension_60_knee": (1.875, "N.m/kg"),
         "peak_torque_per_kg_extension_90_knee": (1.5, "N.m/kg")})
-    text = results_markdown(conn, store.end_session(conn, session.id), "male")
-    assert "| peak_torque_per_kg_extension_60_knee | 1.875 N.m/kg | 75 % (male, 21–28 years) |" \
-        in text
-    assert "| peak_torque_per_kg_extension_90_knee | 1.5 N.m/kg |  |" in text  # no norm
+    ended = store.end_session(conn, session.id)
+    text = results_markdown(conn, ended, "male")
+    assert ("| Peak torque per kg of body mass, extension at 60 °/s, knee | 1.875 N·m/kg | "
+            "75 % (male, 21–28 years) |") in text
+    assert ("| Peak torque per kg of body mass, extension at 90 °/s, knee | 1.5 N·m/kg |  |"
+            in text)  # no norm
+    # in Spanish: the result's name, and who the norm is for
+    text = results_markdown(conn, ended, "male", "es")
+    assert ("| Par máximo por kg de masa corporal, extensión a 60 °/s, rodilla | 1.875 N·m/kg "
+            "| 75 % (masculino, 21–28 años) |") in text
+    assert "peak_torque" not in text and "years" not in text

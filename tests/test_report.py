@@ -8,6 +8,7 @@ from pypdf import PdfReader
 
 from sessions import store
 from sessions.assessments.bilateral import bilateral_deficits
+from sessions.assessments.result_text import result_label, result_text
 from sessions.headless import run_headless
 from tests.cli_support import exotwin
 
@@ -47,15 +48,28 @@ def test_an_assessment_s_report_has_every_field(clinic, tmp_path):
                   "affected side left", f"Session {session.id}",
                   f"{session.started_at:%Y-%m-%d %H:%M}", "Device sim-elbow (elbow, simulated)",
                   f"Outcome: {session.status}", "side = left", "trials = 2",
-                  "angle_1_deg = 90 deg", "no norm covers these results"):
+                  "angle_1_deg = 90°", "contraction_s = 5 s", "no norm covers these results"):
         assert field in pdf, field
-    for m in store.list_metrics(conn, session.id, whole_session_only=True):
-        assert f"{m.name}: {m.value:.4g}" in pdf, m.name
+    for name in store.get_protocol_parameters(conn, session.id):
+        assert f" {name} = " in pdf, name  # every setting
+    metrics = store.list_metrics(conn, session.id, whole_session_only=True)
+    # every result and measure by its name, with its value in its unit
+    for m in metrics:
+        assert (f"{result_label(m.name, 'isometric_strength')}: "
+                f"{result_text(m.name, m.value, m.unit)}") in pdf, m.name
+    peak = next(m for m in metrics if m.name == "peak_torque_flexion_90_elbow")
+    assert f"Peak torque, flexion at 90°, elbow: {peak.value:.4g} N·m" in pdf
+    cv = next(m for m in metrics if m.name == "cv_peak_torque_flexion_90_elbow")
+    assert f"Coefficient of variation of the peaks, flexion at 90°, elbow: {100 * cv.value:.4g} %" \
+        in pdf
+    assert "_flexion_" not in pdf and "N.m" not in pdf  # no stored key, no stored unit
     (flexion,) = [d for d in bilateral_deficits(conn, "REP-1", "isometric_strength")
                   if d.name == "peak_torque_flexion_90_elbow"]
-    assert f"peak_torque_flexion_90_elbow: affected {flexion.affected:.4g} N.m" in pdf
-    assert f"{100 * flexion.deficit:.1f} %" in pdf
+    assert (f"Peak torque, flexion at 90°, elbow: affected {flexion.affected:.4g} N·m, "
+            f"unaffected {flexion.unaffected:.4g} N·m: {100 * flexion.deficit:.1f} %") in pdf
+    # the trend plots, titled by their results: this protocol's sessions of both sides
     assert "Trends" in pdf
+    assert "Isometric strength: Peak torque, flexion at 90°, elbow (N·m)" in pdf
 
 
 def test_a_patient_s_progress_report_lists_training_and_assessments_apart(clinic, tmp_path):
@@ -66,7 +80,13 @@ def test_a_patient_s_progress_report_lists_training_and_assessments_apart(clinic
     training, assessments = pdf.split("Training sessions: 1")[1].split("Assessments: 2")
     assert "Elbow" in training and "Isometric strength" not in training
     assert assessments.count("Isometric strength: completed") == 2
-    assert "peak_torque_flexion_90_elbow" in assessments and "Trends" in pdf
+    conn = store.open_for_reading(db)
+    (flexion,) = [d for d in bilateral_deficits(conn, "REP-1", "isometric_strength")
+                  if d.name == "peak_torque_flexion_90_elbow"]
+    assert (f"Isometric strength, Peak torque, flexion at 90°, elbow: "
+            f"{100 * flexion.deficit:.1f} %") in assessments
+    assert "Trends" in pdf and "_flexion_" not in pdf
+    assert "Isometric strength: Peak torque, flexion at 90°, elbow (N·m)" in pdf
 
 
 def test_report_refuses_bad_requests_in_one_line(clinic, tmp_path):
@@ -108,7 +128,7 @@ def test_an_isokinetic_knee_test_s_report_shows_its_percent_of_norm(tmp_path):
         return text(out)
 
     pdf = report("concentric")
-    assert ("peak_torque_per_kg_extension_60_knee: 1.875 N.m/kg is 75 % of the norm "
-            "2.508 N.m/kg (no SD published; male, 21–28 years)") in pdf
+    assert ("Peak torque per kg of body mass, extension at 60 °/s, knee: 1.875 N·m/kg is "
+            "75 % of the norm 2.508 N·m/kg (no SD published; male, 21–28 years)") in pdf
     assert "Kang SY" in pdf and "e-arm.org" in pdf
     assert "no norm covers these results" in report("eccentric")

@@ -20,8 +20,8 @@ import viser
 
 from server.backend import DeviceView, SessionError, SessionView
 from sessions import report, store
-from sessions.assessments.norms import compare_to_norms
-from sessions.assessments.result_text import result_text
+from sessions.assessments import result_text
+from sessions.assessments.norms import NormComparison, compare_to_norms
 from sessions.protocols import PROTOCOLS, protocols_for
 from twin import i18n
 from twin.labels import protocol_title
@@ -42,12 +42,43 @@ def assessments_for(kind: str) -> list[str]:
     return [n for n in protocols_for(kind) if PROTOCOLS[n].category == "assessment"]
 
 
+def result_label(name: str, protocol: str, lang: str = i18n.DEFAULT_LANGUAGE) -> str:
+    """A stored result's human name in `lang` ('Peak torque, flexion at 90°, elbow'), made
+    of the same parts in Spanish; the stored name for one of no known quantity."""
+    if lang == i18n.DEFAULT_LANGUAGE:
+        return result_text.result_label(name, protocol)
+    parts = result_text.result_name(name, protocol)
+    if parts is None:
+        return name
+    words = i18n.RESULT_WORDS_ES
+    label = i18n.RESULT_NAMES_ES.get(parts.quantity) or i18n.METRIC_NAMES_ES[parts.quantity]
+    if parts.direction is not None:
+        label += ", " + words["direction_at"].format(
+            direction=i18n.text(lang, f"choice.{parts.direction}"),
+            at=result_text.at_text(parts))
+    elif parts.at is not None:
+        label += ", " + words["at"].format(at=result_text.at_text(parts))
+    if parts.level is not None:
+        label += ", " + words["level"].format(level=words[parts.level])
+    return label + (", " + i18n.text(lang, f"joint.{parts.joint}") if parts.joint else "")
+
+
+def norm_band(norm: NormComparison, lang: str = i18n.DEFAULT_LANGUAGE) -> str:
+    """Who a norm is for ('female, 18–41 years'), in `lang`."""
+    if lang == i18n.DEFAULT_LANGUAGE:
+        return norm.band
+    return i18n.RESULT_WORDS_ES["band"].format(sex=i18n.text(lang, f"sex.{norm.sex}"),
+                                               low=norm.age_min, high=norm.age_max)
+
+
 def results_markdown(conn: Any, session: store.Session, sex: str,
                      lang: str = i18n.DEFAULT_LANGUAGE) -> str:
-    """The session's stored results as a table, with the % of norm where a norm covers
-    one (sessions/assessments/norms.json), in `lang`."""
+    """The session's stored results as a table, each by its human name with its value
+    in its unit and the % of norm where a norm covers one
+    (sessions/assessments/norms.json), in `lang`; then the measures every session has."""
     t = functools.partial(i18n.text, lang)
-    metrics = store.list_metrics(conn, session.id, whole_session_only=True)
+    metrics = sorted(store.list_metrics(conn, session.id, whole_session_only=True),
+                     key=lambda m: result_text.shown_order(m.name))
     settings = {p.name: p.value for p in store.get_protocol_parameters(conn, session.id).values()}
     compared = {c.name: c for c in compare_to_norms(
         session.protocol, {m.name: m.value for m in metrics}, sex, settings)}
@@ -58,13 +89,25 @@ def results_markdown(conn: Any, session: store.Session, sex: str,
                if session.outcome_reason else ""))
     if not metrics:
         return head + "\n\n" + t("assessment.no_results")
-    rows = [t("assessment.results_header"), "|---|---|---|"]
-    for m in metrics:
-        norm = compared.get(m.name)
-        shown = "" if norm is None else f"{norm.percent_of_norm:.0f} % ({norm.band})"
-        value = i18n.server_text(lang, result_text(m.name, m.value, m.unit))
-        rows.append(f"| {m.name} | {value} | {shown} |")
-    return head + "\n\n" + "\n".join(rows)
+
+    def table(shown: list[store.Metric]) -> str:
+        rows = [t("assessment.results_header"), "|---|---|---|"]
+        for m in shown:
+            norm = compared.get(m.name)
+            against = "" if norm is None else \
+                f"{norm.percent_of_norm:.0f} % ({norm_band(norm, lang)})"
+            value = i18n.server_text(lang, result_text.result_text(m.name, m.value, m.unit))
+            rows.append(f"| {result_label(m.name, session.protocol, lang)} | {value} | "
+                        f"{against} |")
+        return "\n".join(rows)
+
+    own = [m for m in metrics if not result_text.is_session_metric(m.name)]
+    common = [m for m in metrics if result_text.is_session_metric(m.name)]
+    measures = result_text.SESSION_MEASURES if lang == i18n.DEFAULT_LANGUAGE else \
+        i18n.RESULT_WORDS_ES["session_measures"]
+    parts = [head] + ([table(own)] if own else []) \
+        + ([f"**{measures}**", table(common)] if common else [])
+    return "\n\n".join(parts)
 
 
 class AssessmentsPanel:
@@ -80,6 +123,9 @@ class AssessmentsPanel:
             self.next_md = gui.add_markdown("")
             self.start_button = gui.add_button(page.t("assessment.start"), color="green",
                                                icon=viser.Icon.PLAYER_PLAY)
+            self.plan_md = gui.add_markdown("")
+            self.save_plan_button = gui.add_button(page.t("assessment.save_plan"),
+                                                   icon=viser.Icon.DEVICE_FLOPPY)
             self.session_dropdown = gui.add_dropdown(page.t("assessment.session"), (NONE,))
             self.results_md = gui.add_markdown(page.t("assessment.none"))
             self.session_report = gui.add_button(page.t("assessment.report"),
@@ -89,8 +135,12 @@ class AssessmentsPanel:
         self._sessions: dict[str, int] = {}  # option → session id
         self._titles: dict[str, str] = {}  # an assessment's title as shown → its name
         self._key: tuple[str, str] | None = None
+        # (patient id, device id, assessment) whose plan (or defaults) the form was given:
+        # given once, so what the therapist types afterwards stays
+        self._planned: tuple[int, str, str] | None = None
         self.dropdown.on_update(page.on_gui(lambda _e: self._show_form(self.page.device())))
         self.start_button.on_click(self._on_start)
+        self.save_plan_button.on_click(self._on_save_plan)
         self.session_dropdown.on_update(lambda _e: self.page.submit(self._show_results))
         # a report is a file for the browser, not a change of the page: made on viser's
         # callback thread, not the view thread (the other pages need not wait for it)
@@ -136,7 +186,32 @@ class AssessmentsPanel:
                 if folder.visible != (other == key):
                     folder.visible = other == key
             self._key = key
+        self._apply_plan()
         self._show_next()
+
+    def _apply_plan(self) -> None:
+        """The form from the patient's plan of the chosen assessment on this device's kind
+        (`exotwin plan`, or Save below), or from the defaults without one: once per
+        patient, device and assessment chosen. Reads the store (briefly)."""
+        page = self.page
+        device, key, patient_id = page.device(), self._key, page.sel.patient_id
+        if device is None or key is None or patient_id is None \
+                or (patient_id, *key) == self._planned:
+            return
+        self._planned = (patient_id, *key)
+        with page.manager.reading() as conn:
+            plan = store.get_plan(conn, patient_id, device.kind, key[1])
+        _folder, fields, handles = self._forms[key]
+        with page.lock:
+            for f in fields:
+                value = plan.settings.get(f.spec.name, f.default) if plan else f.default
+                if handles[f.spec.name].value != f.shown(value):
+                    handles[f.spec.name].value = f.shown(value)
+        self._show_plan(plan)
+
+    def _show_plan(self, plan: store.Plan | None) -> None:
+        self.page.set_text(self.plan_md, "" if plan is None else self.page.t(
+            "assessment.from_plan", saved=f"{plan.saved_at:%Y-%m-%d %H:%M}"))
 
     def _show_next(self) -> None:
         """What Start would run, as this server holds it: the therapist (and a test) sees
@@ -162,23 +237,53 @@ class AssessmentsPanel:
         if self.start_button.disabled != disabled:
             self.start_button.disabled = disabled
 
-    def _on_start(self, event: viser.GuiEvent) -> None:
+    def _chosen_settings(self, event: viser.GuiEvent, failed: str
+                         ) -> tuple[DeviceView, store.Patient, str, dict[str, Any]] | None:
+        """The device, patient, assessment and the form's checked settings; None (the
+        therapist told why, under the title `failed`) if one is missing or wrong."""
         page = self.page
         device, patient, key = page.device(), page.patient(), self._key
         t = page.t
         if device is None or patient is None or key is None:
             missing = t("run.a_device") if device is None else t("run.a_patient") \
                 if patient is None else t("assessment.an_assessment")
-            page.tell(event, t("assessment.not_started"), t("run.choose_first", what=missing),
-                      "red")
-            return
+            page.tell(event, t(failed), t("run.choose_first", what=missing), "red")
+            return None
         _folder, fields, handles = self._forms[key]
         try:
             settings = checked_settings(fields, {n: h.value for n, h in handles.items()})
         except FormError as exc:
-            page.tell(event, t("assessment.not_started"), t("run.correct", problem=exc), "red")
+            page.tell(event, t(failed), t("run.correct", problem=exc), "red")
+            return None
+        return device, patient, key[1], settings
+
+    def _on_save_plan(self, event: viser.GuiEvent) -> None:
+        """The form's settings as the patient's plan of this assessment on this kind."""
+        page = self.page
+        chosen = self._chosen_settings(event, "assessment.plan_not_saved")
+        if chosen is None:
             return
-        protocol = key[1]
+        device, patient, protocol, settings = chosen
+        try:
+            plan = page.manager.save_plan(patient.id, device.kind, protocol, settings)
+        except SessionError as exc:
+            page.tell(event, page.t("assessment.plan_not_saved"), page.server_text(str(exc)),
+                      "red")
+            return
+        self._planned = (patient.id, device.device_id, protocol)
+        log.info("plan of %s for patient %s saved", protocol, patient.id)
+        page.tell(event, page.t("assessment.plan_saved"), page.t(
+            "assessment.plan_saved.body", title=protocol_title(protocol, page.sel.language),
+            code=patient.code), "green")
+        page.submit(lambda: self._show_plan(plan))
+
+    def _on_start(self, event: viser.GuiEvent) -> None:
+        page = self.page
+        t = page.t
+        chosen = self._chosen_settings(event, "assessment.not_started")
+        if chosen is None:
+            return
+        device, patient, protocol, settings = chosen
         page.tell(event, t("run.starting"), t("run.starting.body",
                                               title=protocol_title(protocol, page.sel.language),
                                               code=patient.code, device=device.device_id),
@@ -198,6 +303,7 @@ class AssessmentsPanel:
         """The patient's assessments, newest first and chosen when one is new. Reads the
         store: call it on the page's worker."""
         page = self.page
+        page.submit(self._apply_plan)  # another patient: their plan (a GUI change)
         self._show_next()
         if page.sel.patient_id is None:
             return

@@ -507,6 +507,15 @@ CATALOGUE: dict[str, dict[str, str]] = {
     "assessment.none_yet": {"en": "this patient has no assessment yet",
                             "es": "este paciente aún no tiene evaluaciones"},
     "assessment.report_failed": {"en": "Report failed", "es": "El informe falló"},
+    "assessment.save_plan": {"en": "Save as the patient's plan",
+                             "es": "Guardar como plan del paciente"},
+    "assessment.plan_saved": {"en": "Plan saved", "es": "Plan guardado"},
+    "assessment.plan_saved.body": {
+        "en": "{title} for {code}: their next assessment starts from these settings",
+        "es": "{title} para {code}: su próxima evaluación parte de estos valores"},
+    "assessment.plan_not_saved": {"en": "Plan not saved", "es": "Plan no guardado"},
+    "assessment.from_plan": {"en": "_The settings of the patient's plan of {saved}_",
+                             "es": "_Los valores del plan del paciente del {saved}_"},
     "events.none": {"en": "_No events yet._", "es": "_Aún no hay eventos._"},
     # the patient screen (twin/patient_screen, console-views)
     "screen.target": {"en": "Target", "es": "Objetivo"},
@@ -550,6 +559,49 @@ METRIC_NAMES_ES = {
     "cov_rom": "Variabilidad del rango entre repeticiones",
     "peak_device_torque": "Par máximo del dispositivo", "repetitions": "Repeticiones hechas",
     "duration": "Duración",
+}
+# The assessments' results and the other session metrics in Spanish (their English is
+# sessions/assessments/result_text.py's QUANTITIES; METRIC_NAMES_ES has the rest), and
+# the words a result's name is made of (twin/assessments_panel.py puts them together)
+RESULT_NAMES_ES = {
+    "peak_torque": "Par máximo", "at_least_peak_torque": "Par máximo",
+    "peak_torque_per_kg": "Par máximo por kg de masa corporal",
+    "time_to_peak": "Tiempo hasta el par máximo",
+    "cv_peak_torque": "Coeficiente de variación de los máximos",
+    "trials": "Contracciones hechas", "trials_not_held": "Contracciones no contadas",
+    "trials_at_device_limit": "Contracciones en el límite del dispositivo",
+    "angle_of_peak": "Ángulo del par máximo", "average_torque": "Par medio",
+    "work": "Trabajo", "mean_power": "Potencia media", "repetitions": "Repeticiones",
+    "flexion_extension_ratio": "Razón flexión/extensión de los máximos "
+                               "(agonista/antagonista)",
+    "passive_stiffness": "Rigidez pasiva", "passive_damping": "Amortiguamiento pasivo",
+    "passive_neutral_angle": "Ángulo neutro pasivo",
+    "residual_rms": "Lo que deja el ajuste pasivo (RMS)",
+    "stretch_speed": "Velocidad de estiramiento", "catches": "Estiramientos con enganche",
+    "catch_angle": "Ángulo de enganche",
+    "catch_angle_fastest": "Ángulo de enganche en el estiramiento más rápido (Tardieu R1)",
+    "reflex_detected": "Reflejo de estiramiento detectado (1 sí, 0 no)",
+    "reflex_gain": "Ganancia del reflejo",
+    "reflex_threshold_velocity": "Velocidad umbral del reflejo",
+    "reflex_latency": "Latencia del reflejo",
+    "passive_flexion_end": "Fin pasivo de la flexión",
+    "passive_extension_end": "Fin pasivo de la extensión",
+    "active_flexion_end": "Fin activo de la flexión",
+    "active_extension_end": "Fin activo de la extensión",
+    "passive_rom": "Rango de movimiento pasivo", "active_rom": "Rango de movimiento activo",
+    "eccentric_work": "Trabajo excéntrico", "eccentric_power": "Potencia excéntrica",
+    "human_power": "Potencia media del paciente",
+    "time_of_peak_human_torque": "Momento del par máximo del paciente",
+    "cov_peak_human_torque": "Variabilidad del par máximo del paciente entre repeticiones",
+    "mean_device_torque": "Par medio del dispositivo",
+    "device_work": "Trabajo del dispositivo", "device_power": "Potencia media del dispositivo",
+    "human_torque_estimate_error_rms": "Error de la estimación del par del paciente del "
+                                       "gemelo (RMS)",
+}
+RESULT_WORDS_ES = {
+    "direction_at": "{direction} a {at}", "at": "a {at}", "level": "estiramiento {level}",
+    "slow": "lento", "medium": "medio", "fast": "rápido",
+    "band": "{sex}, {low}–{high} años", "session_measures": "Medidas de la sesión",
 }
 # The protocols in Spanish (their English is each protocol's own `title`).
 PROTOCOL_TITLES_ES = {

@@ -85,6 +85,8 @@ class IsokineticTest(TestedSide, SingleJointExercise):
         ParameterSpec("rest_s", "s", 30.0, "rest between the speeds", 0.0, 180.0),
     )
     MODE = ControlMode.POSITION
+    # its results' test points (peak_torque_flexion_60_elbow) are speeds, deg/s
+    TESTS_AT_SPEEDS = True
     KIND_DEFAULTS: ClassVar[dict[str, dict[str, float | str]]] = {
         # up to half the 115 °/s speed cap (bounds_for): the literature's 60 and 180 °/s
         # (knee), 30 and 120 °/s (ankle) are beyond it. The device stands its wearer up,

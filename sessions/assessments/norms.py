@@ -33,7 +33,14 @@ class NormComparison:
     unit: str
     citation: str
     population: str
-    band: str  # who the norm is for: sex and age band
+    sex: str  # who the norm is for: sex and age band (years)
+    age_min: int
+    age_max: int
+
+    @property
+    def band(self) -> str:
+        """Who the norm is for, in English: 'female, 18–41 years'."""
+        return f"{self.sex}, {self.age_min}–{self.age_max} years"
 
     @property
     def percent_of_norm(self) -> float:
@@ -76,6 +83,6 @@ def compare_to_norms(protocol: str, results: Mapping[str, float], sex: str,
                 where = f" doi:{source['doi']}" if source.get("doi") else f" {source['url']}"
                 out.append(NormComparison(
                     name, value, norm["mean"], norm.get("sd"), norm["unit"],
-                    source["citation"] + where, source["population"],
-                    f"{sex}, {norm['age_min']}–{norm['age_max']} years"))
+                    source["citation"] + where, source["population"], sex,
+                    int(norm["age_min"]), int(norm["age_max"])))
     return out
