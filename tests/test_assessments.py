@@ -89,7 +89,11 @@ def test_isometric_strength_recovers_the_maximal_voluntary_torques(conn):
     assert r["peak_torque_per_kg_flexion_90_elbow"] == pytest.approx(
         r["peak_torque_flexion_90_elbow"] / 70.0)
     assert 0.0 < r["cv_peak_torque_flexion_90_elbow"] < 0.1
-    assert 0.0 < r["time_to_peak_flexion_90_elbow"] < 1.0
+    # the effort builds up as a share of the maximum, linearly over RAMP_S (0.5 s): 90 %
+    # of it at 0.45 s, within 60 ms (the 50 ms rise mean, a 10 ms protocol step, and the
+    # 0.1 N·m noise on a 5.6 N·m/s rise; seeds 3-5 gave 0.44-0.50 s)
+    for direction in ("flexion", "extension"):
+        assert r[f"time_to_peak_{direction}_90_elbow"] == pytest.approx(0.45, abs=0.06)
 
 
 @pytest.mark.parametrize("strength", [0.07, 0.2, 1.0])
@@ -208,11 +212,11 @@ def test_isokinetic_test_recovers_the_torque_at_each_speed(conn):
             assert r[f"mean_power_{key}"] == pytest.approx(r[f"average_torque_{key}"] * v,
                                                            rel=0.05), key
             assert 60.0 <= r[f"angle_of_peak_{key}"] <= 130.0
-            # per set: the repetitions' spread, and the work within 10 % of the wearer's
+            # per set: the repetitions' spread, and the work within 5 % of the wearer's
             # own (∫τ dθ of their true torque over the same load range, which a real
-            # device cannot measure)
+            # device cannot measure; the twin's estimate gave within 1.2 %)
             assert 0.0 < r[f"cv_peak_torque_{key}"] < 0.1, key
-            assert r[f"work_{key}"] == pytest.approx(np.mean(true_work[key]), rel=0.10), key
+            assert r[f"work_{key}"] == pytest.approx(np.mean(true_work[key]), rel=0.05), key
         assert r[f"flexion_extension_ratio_{speed}_elbow"] == pytest.approx(
             r[f"peak_torque_flexion_{speed}_elbow"] / r[f"peak_torque_extension_{speed}_elbow"])
     assert r["average_torque_flexion_90_elbow"] < r["average_torque_flexion_60_elbow"]
