@@ -32,7 +32,8 @@ def test_every_result_a_golden_session_stores_has_a_name_in_both_languages(proto
         assert "_" not in english + spanish, (english, spanish)
 
 
-def test_every_quantity_has_its_spanish_name():
+def test_every_quantity_has_its_spanish_name_once():
+    assert not set(i18n.RESULT_NAMES_ES) & set(i18n.METRIC_NAMES_ES)
     spanish = i18n.RESULT_NAMES_ES | i18n.METRIC_NAMES_ES
     assert set(result_text.QUANTITIES) <= set(spanish)
     assert all(spanish[q] for q in result_text.QUANTITIES)

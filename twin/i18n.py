@@ -571,7 +571,7 @@ RESULT_NAMES_ES = {
     "trials": "Contracciones hechas", "trials_not_held": "Contracciones no contadas",
     "trials_at_device_limit": "Contracciones en el límite del dispositivo",
     "angle_of_peak": "Ángulo del par máximo", "average_torque": "Par medio",
-    "work": "Trabajo", "mean_power": "Potencia media", "repetitions": "Repeticiones",
+    "work": "Trabajo", "mean_power": "Potencia media",
     "flexion_extension_ratio": "Razón flexión/extensión de los máximos "
                                "(agonista/antagonista)",
     "passive_stiffness": "Rigidez pasiva", "passive_damping": "Amortiguamiento pasivo",

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from sessions.assessments.result_text import QUANTITIES
 from twin import i18n
 from twin.labels import joint_label
 
@@ -20,19 +21,25 @@ class MetricName:
     scale: float = 1.0  # stored value × scale = shown value
 
 
+def _named(base: str, unit: str, scale: float = 1.0) -> MetricName:
+    """The metric's clinical name as the reports have it (sessions/assessments/
+    result_text.py's QUANTITIES: one English name per metric)."""
+    return MetricName(QUANTITIES[base].label, unit, scale)
+
+
 # base name → how it is shown (stored units: deg, N.m, J, s, 1)
 NAMES: dict[str, MetricName] = {
-    "effort_share": MetricName("Patient's share of the effort", "%", 100.0),
-    "rom": MetricName("Range of motion", "°"),
-    "peak_human_torque": MetricName("Peak patient torque", "N·m"),
-    "mean_human_torque": MetricName("Mean patient torque", "N·m"),
-    "human_work": MetricName("Patient's work", "J"),
-    "angle_at_peak_human_torque": MetricName("Angle at peak patient torque", "°"),
-    "tracking_error_rms": MetricName("Tracking error (RMS)", "°"),
-    "cov_rom": MetricName("Variability of the range between repetitions", "%", 100.0),
-    "peak_device_torque": MetricName("Peak device torque", "N·m"),
-    "repetitions": MetricName("Repetitions done", ""),
-    "duration": MetricName("Duration", "s"),
+    "effort_share": _named("effort_share", "%", 100.0),
+    "rom": _named("rom", "°"),
+    "peak_human_torque": _named("peak_human_torque", "N·m"),
+    "mean_human_torque": _named("mean_human_torque", "N·m"),
+    "human_work": _named("human_work", "J"),
+    "angle_at_peak_human_torque": _named("angle_at_peak_human_torque", "°"),
+    "tracking_error_rms": _named("tracking_error_rms", "°"),
+    "cov_rom": _named("cov_rom", "%", 100.0),
+    "peak_device_torque": _named("peak_device_torque", "N·m"),
+    "repetitions": _named("repetitions", ""),
+    "duration": _named("duration", "s"),
 }
 
 

@@ -54,7 +54,7 @@ QUANTITIES: dict[str, Quantity] = {
     "average_torque": Quantity("Average torque"),
     "work": Quantity("Work"),
     "mean_power": Quantity("Mean power"),
-    "repetitions": Quantity("Repetitions"),
+    "repetitions": Quantity("Repetitions done"),
     "flexion_extension_ratio": Quantity("Flexion/extension ratio of the peaks "
                                         "(agonist/antagonist)"),
     # passive stiffness and spasticity
