@@ -15,6 +15,7 @@ import ctypes
 import dataclasses
 import functools
 from collections.abc import Sequence
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -39,10 +40,24 @@ def _bind(dll: Any, name: str, *argtypes: Any) -> Any:
     return fn
 
 
+def _runtime_file(name: str) -> bool:
+    return name.startswith("binaries/") or name == "modelDescription.xml"
+
+
 @functools.cache
 def _unpacked(path: str, mtime: float) -> tuple[str, Any]:
-    # one extraction per FMU file and process: instances share the unzipped binary
-    return extract(path), read_model_description(path)
+    # one extraction per FMU file and process: instances share the unzipped binary.
+    # Only what an instance loads (not the sources), and the model description not
+    # checked against the FMI schema again: tests/test_fmus.py and test_firmware.py
+    # validate every built FMU, and the check costs 3-10 ms of every session's start.
+    return (extract(path, include=_runtime_file),
+            read_model_description(path, validate=False))
+
+
+def unpacked(path: Path) -> tuple[str, Any]:
+    """(unzipped folder, model description) of a built FMU, once per file and process;
+    a rebuilt FMU (a new mtime) is unpacked again."""
+    return _unpacked(str(path), path.stat().st_mtime)
 
 
 class Plant:
@@ -52,7 +67,7 @@ class Plant:
                  outputs: Sequence[str], step: float = 1e-3, name: str = "plant") -> None:
         model = device(kind)
         path = fmu_path(model.model_name)
-        unzipdir, md = _unpacked(str(path), path.stat().st_mtime)
+        unzipdir, md = unpacked(path)
         self.kind = kind
         self.step_size = step
         self.variables = {v.name: v for v in md.modelVariables}

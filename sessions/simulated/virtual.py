@@ -25,7 +25,6 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
-from fmpy import extract, read_model_description
 from fmpy.fmi1 import FMICallException
 from fmpy.fmi3 import FMU3Slave, fmi3Float64, fmi3ValueReference
 
@@ -34,6 +33,7 @@ from fmus.build import fmu_path
 from fmus.devices import device as device_spec
 from sessions.controllers.firmware_parameters import designed_parameters
 from sessions.device_interface import JOINT_FIELDS, Ack, ControlMode, RunState, SafetyFlag
+from sessions.plant import unpacked
 from sessions.safety import SafetyEvent, SafetyLimits
 from sessions.simulated_patient import (
     INTRINSIC_SHARE,
@@ -112,8 +112,7 @@ class VirtualDevice:
     def _open(self) -> None:
         spec = self.spec
         path = fmu_path(spec.device_model_name)
-        md = read_model_description(str(path))
-        self._unzipdir = extract(str(path))
+        self._unzipdir, md = unpacked(path)
         self._variables = {v.name: v for v in md.modelVariables}
         self._sizes = {v.name: math.prod(int(d.start) for d in v.dimensions) if v.dimensions
                        else 1 for v in md.modelVariables}
