@@ -61,21 +61,37 @@ static inline void chain_dynamics(const PlanarChain *c, const double *q, const d
     double A[CHAIN_MAX_LINKS][CHAIN_MAX_LINKS] = {{0}};
     double Mphi[CHAIN_MAX_LINKS][CHAIN_MAX_LINKS];
     double bphi[CHAIN_MAX_LINKS] = {0};
+    /* The trigonometry once per angle and per pair of links (cos is even and sin odd,
+     * and phi_j - phi_j = 0 exactly): the same values as calling it in each term, at a
+     * third of the calls, which dominated the plants' derivatives. */
+    double cos_phi[CHAIN_MAX_LINKS], cos_d[CHAIN_MAX_LINKS][CHAIN_MAX_LINKS];
+    double sin_d[CHAIN_MAX_LINKS][CHAIN_MAX_LINKS];
     chain_absolute(c, q, phi);
     chain_absolute(c, qd, phid);
+    for (int j = 0; j < n; j++) {
+        cos_phi[j] = cos(phi[j]);
+        cos_d[j][j] = 1.0;
+        sin_d[j][j] = 0.0;
+        for (int k = j + 1; k < n; k++) {
+            double d = phi[j] - phi[k];
+            cos_d[j][k] = cos_d[k][j] = cos(d);
+            sin_d[j][k] = sin(d);
+            sin_d[k][j] = -sin_d[j][k];
+        }
+    }
     for (int b = 0; b < c->n_bodies; b++) {
         const ChainBody *body = &c->body[b];
         for (int j = 0; j < n; j++) {
             double aj = chain_lever(c, body, j);
-            bphi[j] += c->gravity * body->mass * aj * cos(phi[j]);
+            bphi[j] += c->gravity * body->mass * aj * cos_phi[j];
             for (int k = 0; k < n; k++) A[j][k] += body->mass * aj * chain_lever(c, body, k);
         }
         A[body->link][body->link] += body->inertia;
     }
     for (int j = 0; j < n; j++) {
         for (int k = 0; k < n; k++) {
-            Mphi[j][k] = A[j][k] * cos(phi[j] - phi[k]);
-            bphi[j] += A[j][k] * sin(phi[j] - phi[k]) * phid[k] * phid[k];
+            Mphi[j][k] = A[j][k] * cos_d[j][k];
+            bphi[j] += A[j][k] * sin_d[j][k] * phid[k] * phid[k];
         }
     }
     /* S^T X S with S lower-triangular of signs: (S^T X S)[i][l] =

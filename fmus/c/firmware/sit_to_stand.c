@@ -77,8 +77,9 @@ static void accelerations(const Inertia *J, const double tau[], double u[]) {
 
 static void gpi(const FwControllerParameters *p, FwControllerState *s, const FwMeasured *m,
                 const FwControlInput *c, const Inertia *J, double tau[]) {
-    double dt = c->dt, w[M_INT];
-    for (int j = 0; j < M_INT; j++) w[j] = pow(dt, j + 1);
+    /* dt^k once per tick, not per term: the same pow() values, a tenth of the calls */
+    double dt = c->dt, w[M_INT + 1];
+    for (int j = 0; j <= M_INT; j++) w[j] = pow(dt, j);
     double e[3], velocity_error[3], candidate[3][M_INT], u[3], t[3];
     for (int i = 0; i < 3; i++) {
         e[i] = m->angle[i] - c->target[i];
@@ -86,8 +87,8 @@ static void gpi(const FwControllerParameters *p, FwControllerState *s, const FwM
         /* each integrator gains dt times the updated one before it */
         for (int col = 0; col < M_INT; col++) {
             double sum = 0.0;
-            for (int r = 0; r <= col; r++) sum += s->chain[i][r] * pow(dt, col - r);
-            candidate[i][col] = sum + e[i] * w[col];
+            for (int r = 0; r <= col; r++) sum += s->chain[i][r] * w[col - r];
+            candidate[i][col] = sum + e[i] * w[col + 1];
         }
         u[i] = gpi_law(p->gpi_k[i], e[i], velocity_error[i], candidate[i],
                        c->target_acceleration[i]);
