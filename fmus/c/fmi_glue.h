@@ -107,7 +107,14 @@ static inline double clamp(double value, double lo, double hi) {
  * Coulomb friction regularised over `slip` rad/s so that it stops the joint
  * without chattering (the error control resolves the steep part with short steps). */
 static inline double brake_torque(double engaged, double holding, double slip, double rate) {
-    return -engaged * holding * tanh(rate / slip);
+    double direction = rate / slip;
+    if (engaged == 0.0) {
+        /* Released, as it always is on the error-controlled path: tanh, the costliest
+         * call of a plant's derivative, only gives the zero's sign here, which
+         * copysign gives bit for bit (tanh keeps the sign and a non-zero value). */
+        return -engaged * holding * (isnan(direction) ? direction : copysign(1.0, direction));
+    }
+    return -engaged * holding * tanh(direction);
 }
 
 /* ------------------------------------------------------------------------
