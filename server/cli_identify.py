@@ -97,12 +97,16 @@ def preview_command(args: argparse.Namespace) -> int:
                 raise UsageError(f"preview a session id or PATIENT/PROTOCOL (a plan), not "
                                  f"{ascii(what)}")
             source = plan_source(conn, patient, protocol)
-        result = preview(conn, source, _numbers(parse_settings(args.set or [])), args.reps)
+        result = preview(conn, source, _values(parse_settings(args.set or [])), args.reps,
+                         args.protocol)
     if args.json:
         print(json.dumps(result.as_dict(), indent=2))
         return 0
     changes = ", ".join(f"{k}={v}" for k, v in result.changed.items()) or "its settings"
-    print(f"preview of {what} with {changes} (model version {result.model_version})")
+    switched = "" if result.predicted.protocol == source.protocol else \
+        f" as {result.predicted.protocol}"
+    print(f"preview of {what}{switched} with {changes} (model version "
+          f"{result.model_version})")
     current = result.current
     print(f"  {'':44s} {'current':>10s} {'predicted':>10s}")
     for name in metric_names(source.kind):
@@ -121,13 +125,15 @@ def _shown(value: float | None) -> str:
     return "—" if value is None else f"{value:.3g}"
 
 
-def _numbers(settings: dict[str, str]) -> dict[str, Any]:
+def _values(settings: dict[str, str]) -> dict[str, Any]:
+    """Numbers where they parse as one, else the text (a choice, such as a direction):
+    the protocol checks each against its parameter."""
     out: dict[str, Any] = {}
     for name, text in settings.items():
         try:
             out[name] = float(text)
         except ValueError:
-            raise UsageError(f"--set {name}: {ascii(text)} is not a number") from None
+            out[name] = text
     return out
 
 
@@ -139,6 +145,9 @@ def add_preview_parser(sub: Any) -> None:
                       help="a setting to change (repeat); k_g sets every assist gain")
     prev.add_argument("--reps", type=int, help="repetitions to simulate (default: the "
                       "source's)")
+    prev.add_argument("--protocol", metavar="NAME", help="preview another protocol on the "
+                      "same device: the patient's plan of it, or its defaults, with --set "
+                      "on top")
     add_db_argument(prev)
     prev.add_argument("--json", action="store_true")
     prev.set_defaults(handler=preview_command)

@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import sqlite3
 import tempfile
-from collections.abc import Mapping
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -28,7 +28,12 @@ from sessions.identification.models import FittedModel, latest_model
 from sessions.identification.wearer_fit import stretch_signs
 from sessions.protocols import protocol_class
 
-GAIN_ALIAS = "k_g"  # sets every assist_gain… setting of the protocol at once
+GAIN_ALIAS = "k_g"  # sets every setting of the protocol's k_g at once (gain_settings)
+# the settings that are a protocol's k_g: per joint (assist_gain, assist_gain_knee, ...),
+# or one for every joint (the sit-to-stand's assist_level)
+GAIN_SETTINGS = ("assist_gain", "assist_level")
+# a protocol's count of repetitions, by the name it has (a CPM counts cycles)
+REPETITION_SETTINGS = ("reps", "cycles")
 SAFETY_EVENTS = ("safe_stop", "estop", "watchdog", "refused", "implausible")
 # per-joint fitted estimates → the virtual device's wearer parameters
 _FMU_NAMES = {"max_torque_positive": "wearer_capacity_positive",
@@ -49,6 +54,7 @@ class Source:
     protocol: str
     settings: dict[str, Any]
     session_id: int | None = None
+    from_plan: bool = False  # the settings are the patient's saved plan's
 
 
 @dataclass
@@ -61,6 +67,7 @@ class Prediction:
     repetition_means: dict[str, float]
     safety_events: list[str]  # their messages
     outcome: str
+    protocol: str
 
 
 def recorded_metrics(conn: sqlite3.Connection, session_id: int
@@ -84,16 +91,21 @@ class Preview:
     predicted: Prediction
     current: Prediction | None  # the source session as recorded, or the plan predicted
     assumed: list[str] = field(default_factory=list)
+    previewed: Source | None = None  # what was predicted: the source, or another protocol
 
     def as_dict(self) -> dict[str, Any]:
         return {"patient_id": self.source.patient_id, "kind": self.source.kind,
                 "protocol": self.source.protocol, "session": self.source.session_id,
+                "predicted_protocol": self.predicted.protocol,
+                "predicted_from_plan": None if self.previewed is None
+                else self.previewed.from_plan,
                 "model_version": self.model_version, "changed": self.changed,
                 "settings": self.predicted.settings, "predicted": self.predicted.metrics,
                 "predicted_repetition_means": self.predicted.repetition_means,
                 "predicted_outcome": self.predicted.outcome,
                 "safety_events": self.predicted.safety_events,
                 "current": None if self.current is None else {
+                    "protocol": self.current.protocol,
                     "settings": self.current.settings, "metrics": self.current.metrics,
                     "repetition_means": self.current.repetition_means,
                     "outcome": self.current.outcome},
@@ -114,7 +126,34 @@ def plan_source(conn: sqlite3.Connection, patient: int | str, protocol: str) -> 
         raise ValueError(f"patient {patient} has no plan for {protocol}")
     plan = plans[0]
     return Source(store.get_patient(conn, patient).id, plan.kind, plan.protocol,
-                  dict(plan.settings))
+                  dict(plan.settings), from_plan=True)
+
+
+def protocol_source(conn: sqlite3.Connection, source: Source, protocol: str) -> Source:
+    """The same patient on the same kind of device with another `protocol`, at the
+    settings of their saved plan of it, or else its defaults on the kind; a one-line
+    ValueError for a protocol that does not run there."""
+    cls = protocol_class(protocol)
+    if source.kind not in cls.kinds:
+        raise ValueError(f"protocol {protocol} does not run on {source.kind}; it runs on "
+                         f"{', '.join(cls.kinds)}")
+    plan = store.get_plan(conn, source.patient_id, source.kind, protocol)
+    chosen = {} if plan is None else dict(plan.settings)
+    # every setting, so that a change is made against the value it would run at
+    settings = dict(cls.defaults_for(source.kind, chosen)) | chosen
+    return Source(source.patient_id, source.kind, protocol, settings,
+                  from_plan=plan is not None)
+
+
+def repetition_setting(protocol: str) -> str | None:
+    """The name of `protocol`'s count of repetitions; None if it has none."""
+    known = {s.name for s in protocol_class(protocol).PARAMETERS}
+    return next((name for name in REPETITION_SETTINGS if name in known), None)
+
+
+def gain_settings(names: Iterable[str]) -> list[str]:
+    """Those of a protocol's setting `names` that set its k_g, in order."""
+    return sorted(n for n in names if n.startswith(GAIN_SETTINGS))
 
 
 def changed_settings(source: Source, changes: Mapping[str, Any]) -> dict[str, Any]:
@@ -123,8 +162,7 @@ def changed_settings(source: Source, changes: Mapping[str, Any]) -> dict[str, An
     known = {s.name for s in protocol_class(source.protocol).PARAMETERS}
     out = dict(source.settings)
     for name, value in changes.items():
-        targets = sorted(k for k in known if k.startswith("assist_gain")) \
-            if name == GAIN_ALIAS else [name]
+        targets = gain_settings(known) if name == GAIN_ALIAS else [name]
         for target in targets:
             if target not in known:
                 raise ValueError(f"{source.protocol} has no setting {name!r}; it has "
@@ -180,36 +218,55 @@ def _predict(conn: sqlite3.Connection, source: Source, settings: dict[str, Any],
             sid = runner.session_id
             metrics, means = recorded_metrics(sandbox, sid)
             events = store.list_events(sandbox, sid)
-            # the device's watchdog holding once the protocol is over is its rest
-            end = next((e.tick for e in events if e.kind == "finished"), None)
+            # the device's watchdog holding once the protocol is over (done, or ended
+            # short) is its rest
+            end = next((e.tick for e in events if e.kind in ("finished", *store.END_STATUSES)),
+                       None)
             safety = [e.message for e in events if e.kind in SAFETY_EVENTS
                       and not (e.kind == "watchdog" and end is not None and e.tick >= end)]
             outcome = store.get_session(sandbox, sid).status
         finally:
             sandbox.close()
-    return Prediction(settings, metrics, means, safety, outcome)
+    return Prediction(settings, metrics, means, safety, outcome, source.protocol)
+
+
+def _with_repetitions(protocol: str, changes: Mapping[str, Any], repetitions: int | None
+                      ) -> dict[str, Any]:
+    if not repetitions:
+        return dict(changes)
+    name = repetition_setting(protocol)
+    if name is None:
+        raise ValueError(f"{protocol} has no count of repetitions to preview")
+    return dict(changes) | {name: repetitions}
 
 
 def preview(conn: sqlite3.Connection, source: Source, changes: Mapping[str, Any],
-            repetitions: int | None = None) -> Preview:
-    """Predict the next `repetitions` (default: the source's) with `changes`; a one-line
-    ValueError when the patient has no fitted model on the device."""
+            repetitions: int | None = None, protocol: str | None = None) -> Preview:
+    """Predict the next `repetitions` (default: the source's) with `changes`, of the
+    source's protocol or of another `protocol` (protocol_source: the patient's plan of it,
+    or its defaults, with `changes` on top); a one-line ValueError when the patient has
+    no fitted model on the device."""
     fitted = latest_model(conn, source.patient_id, source.kind)
     if fitted is None:
         raise ValueError(f"no fitted model of this patient on {source.kind}: run "
                          "`exotwin identify` first")
-    with_reps = dict(changes) | ({"reps": repetitions} if repetitions else {})
-    settings = changed_settings(source, with_reps)
+    target = source if protocol in (None, source.protocol) else \
+        protocol_source(conn, source, str(protocol))
+    settings = changed_settings(target, _with_repetitions(target.protocol, changes,
+                                                          repetitions))
     joints = device_spec(source.kind).joints
     profile, options, assumed = fitted_wearer(fitted, joints, source.kind)
-    predicted = _predict(conn, source, settings, profile, options)
+    predicted = _predict(conn, target, settings, profile, options)
     if source.session_id is not None:
         whole, means = recorded_metrics(conn, source.session_id)
         current = Prediction(changed_settings(source, {}), whole, means, [],
-                             store.get_session(conn, source.session_id).status)
+                             store.get_session(conn, source.session_id).status,
+                             source.protocol)
     else:
-        current = _predict(conn, source, changed_settings(source, {}), profile, options)
-    return Preview(source, fitted.version, dict(changes), predicted, current, assumed)
+        current = _predict(conn, source, changed_settings(
+            source, _with_repetitions(source.protocol, {}, repetitions)), profile, options)
+    return Preview(source, fitted.version, dict(changes), predicted, current, assumed,
+                   target)
 
 
 def metric_names(kind: str) -> list[str]:

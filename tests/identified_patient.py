@@ -21,6 +21,7 @@ WEARER = {"strength": 0.125, "affected_strength": 0.5, "flexion_strength": 0.8,
 # two ordinary elbow sessions of about a minute: slower with more assistance, faster with less
 SESSIONS = (({"reps": 9, "period_s": 6.0, "rest_s": 1.0, "assist_gain": 0.5}, 1),
             ({"reps": 15, "period_s": 3.0, "rest_s": 1.0, "assist_gain": 0.3}, 2))
+PATIENT = {"body_mass_kg": 75, "height_m": 1.75, "sex": "male", "affected_side": "right"}
 # N·m·s/rad at the motor shaft, unknown to the record (its model parameters say 0): the
 # joint feels gear_ratio² times it
 MOTOR_FRICTION = 2e-4
@@ -34,8 +35,7 @@ def recorded(tmp_path_factory: pytest.TempPathFactory, built_fmus: dict[str, Pat
     except FmuNotBuilt:
         build_library("wearer_replay")
     conn = store.open_store(tmp_path_factory.mktemp("identify") / "store.db")
-    store.add_patient(conn, "ID-1", body_mass_kg=75, height_m=1.75, sex="male",
-                      affected_side="right")
+    store.add_patient(conn, "ID-1", **PATIENT)
     ids = [run_headless(conn, "elbow", "elbow_assist", "ID-1", settings, seed=seed,
                         wearer=WEARER, device_options={"motor_friction": MOTOR_FRICTION}
                         ).session_id for settings, seed in SESSIONS]
