@@ -300,12 +300,13 @@ def _refused(exc: Exception) -> bool:
     so that quick commands do not load the store or the protocols."""
     from fmus.build import FmuNotBuilt
     from server.protocol import ProtocolError as WireError
+    from sessions.assist_as_needed import AdaptationRefused
     from sessions.output_file import OutputRefused
     from sessions.protocols.base import ProtocolError
     from sessions.store import StoreError
 
     return isinstance(exc, UsageError | StoreError | ProtocolError | WireError | FmuNotBuilt
-                      | OutputRefused)
+                      | OutputRefused | AdaptationRefused)
 
 
 if __name__ == "__main__":

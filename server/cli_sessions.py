@@ -20,10 +20,12 @@ from typing import Any
 
 from fmus.devices import KINDS
 from server.backend import SessionState
+from server.cli_assist import adaptation_from_args, add_assist_arguments
 from server.cli_live import exit_code
 from server.config import add_db_argument, add_zenoh_arguments, db_path
 from server.errors import UsageError, user_input
 from sessions import export, store
+from sessions.assist_as_needed import CHANGE_EVENT
 from sessions.demo_patient import ensure_demo_patient
 from sessions.history import PatientHistory, patient_history
 from sessions.output_file import check_target, store_files
@@ -123,6 +125,7 @@ def run_command(args: argparse.Namespace) -> int:
 
     settings = parse_settings(args.set or [])
     parse_parameters(cls.PARAMETERS, settings)  # a bad value: error, nothing written
+    adaptation = adaptation_from_args(args, args.device)
     patient = chosen_patient(args)
     if patient is None and not args.demo_patient:
         raise UsageError("say which patient: --patient CODE, --patient-id ID or --demo-patient")
@@ -137,22 +140,31 @@ def run_command(args: argparse.Namespace) -> int:
     progress = _Progress(f"{args.protocol} on {args.device}")
     try:
         runner = run_headless(conn, args.device, args.protocol, patient, settings,
-                              seed=args.seed, progress=progress)
+                              seed=args.seed, progress=progress, adaptation=adaptation)
     finally:
         progress.close()
     session = store.get_session(conn, runner.session_id)
     metrics = {m.name: {"value": m.value, "unit": m.unit}
                for m in store.list_metrics(conn, runner.session_id, whole_session_only=True)}
+    # assist-as-needed's changes of k_g, each with its reason
+    adapted = [e for e in store.list_events(conn, session.id) if e.kind == CHANGE_EVENT]
     if args.json:
         print(json.dumps({"session": session.id, "status": session.status,
                           "reason": session.outcome_reason,
                           "protocol": session.protocol, "device": args.device,
-                          "metrics": metrics}, indent=2))
+                          "metrics": metrics, "assist_as_needed": None if adaptation is None
+                          else {"settings": adaptation.as_dict(), "changes": [
+                              {"time_s": e.time_s, "reason": e.message} | e.details
+                              for e in adapted]}}, indent=2))
     else:
         print(f"session {session.id} ({session.status}): {args.protocol} on {args.device}")
         print(f"  {session.outcome_reason}")
         for name, m in metrics.items():
             print(f"  {name:40s} {m['value']:12.4g} {m['unit']}")
+        if adaptation is not None:
+            print(f"  assist-as-needed: {adaptation.describe()}")
+            for e in adapted:
+                print(f"    t = {e.time_s:.1f} s: {e.message}")
     return exit_code(SessionState(session.status))  # as a live run's
 
 
@@ -179,6 +191,9 @@ def _live_run(args: argparse.Namespace) -> int:
 
     if args.device is not None or args.headless:
         raise UsageError("--device-id runs live on that device: no --device or --headless")
+    if args.assist_as_needed is not None or args.aan_min or args.aan_max:
+        raise UsageError("--assist-as-needed runs with --headless; a live session's is "
+                         "switched on in the console's Preview tab")
     cls = protocol_class(args.protocol)
     settings = parse_settings(args.set or [])
     parse_parameters(cls.PARAMETERS, settings)  # a bad value: error, nothing written
@@ -402,6 +417,7 @@ def add_parsers(sub: Any) -> None:
     run.add_argument("--seed", type=int, default=0)
     add_db_argument(run)
     run.add_argument("--headless", action="store_true", help="as fast as the CPU allows")
+    add_assist_arguments(run)
     run.add_argument("--json", action="store_true")
     run.add_argument("--wait", type=float, default=DISCOVERY_TIMEOUT_S, metavar="S",
                      help="with --device-id: how long to wait for the device to answer")

@@ -19,6 +19,7 @@ wins: it pauses the adaptation until the therapist switches it on again.
 
 from __future__ import annotations
 
+import functools
 import math
 import sqlite3
 from collections.abc import Mapping, Sequence
@@ -27,6 +28,7 @@ from typing import Any
 
 import numpy as np
 
+from fmus.devices import device
 from sessions import store
 from sessions.metrics import Metrics, refuse_implausible, repetition_windows, window_metrics
 from sessions.telemetry import read_telemetry
@@ -46,6 +48,27 @@ TARGET_LIMITS = {"range": (0.05, 1.0), "effort_share": (0.0, 1.0),
                  "tracking_error": (0.1, 90.0)}
 
 
+class AdaptationRefused(ValueError):
+    """Assist-as-needed cannot be switched on as asked: the one line says why."""
+
+
+def check_adaptable(protocol: Any) -> None:
+    """AdaptationRefused unless `protocol` (a running TherapyProtocol) has k_g to adapt:
+    an assessment's procedure is fixed."""
+    if not protocol.assist_gains() or protocol.category == "assessment":
+        raise AdaptationRefused(f"{protocol.title} has no k_g to adapt")
+
+
+@functools.cache
+def gain_limits(kind: str) -> tuple[float, float]:
+    """The k_g (0-1) a device of `kind` takes: the declared range of its device
+    definition's assist_gain input, beyond which its firmware and the wire refuse one."""
+    gain = next(v for v in device(kind).device_definition().variables
+                if v.name == "assist_gain")
+    assert gain.min is not None and gain.max is not None
+    return float(gain.min), float(gain.max)
+
+
 @dataclass(frozen=True)
 class AdaptationSettings:
     """The therapist's switch: the target, the bounds of k_g per joint (0-1), the largest
@@ -58,37 +81,40 @@ class AdaptationSettings:
     max_step: float = 0.05
     window: int = 3
 
-    def check(self, joints: Sequence[str], gains: Mapping[str, float]
-              ) -> AdaptationSettings:
-        """These settings for a device's `joints` whose k_g in force are `gains`, or a
-        one-line ValueError saying what is wrong (a k_g outside its new bounds too: the
-        adaptation never leaves them, nor jumps into them)."""
+    def check(self, kind: str, gains: Mapping[str, float]) -> AdaptationSettings:
+        """These settings for a device of `kind` whose k_g in force are `gains`, or a
+        one-line AdaptationRefused saying what is wrong: bounds the device would refuse (its
+        gain_limits), a k_g outside its new bounds (the adaptation never leaves them, nor
+        jumps into them)."""
+        joints = device(kind).joints
+        lowest, highest = gain_limits(kind)
         if self.target not in TARGETS:
-            raise ValueError(f"assist-as-needed target {self.target!r} is not one of "
+            raise AdaptationRefused(f"assist-as-needed target {self.target!r} is not one of "
                              f"{', '.join(TARGETS)}")
         low, high = TARGET_LIMITS[self.target]
         if not low <= self.target_value <= high:
-            raise ValueError(f"the {self.target.replace('_', ' ')} target "
+            raise AdaptationRefused(f"the {self.target.replace('_', ' ')} target "
                              f"{self.target_value:g} is outside [{low:g}, {high:g}]")
         if set(self.min_gain) != set(joints) or set(self.max_gain) != set(joints):
-            raise ValueError(f"assist-as-needed needs the bounds of k_g of "
+            raise AdaptationRefused(f"assist-as-needed needs the bounds of k_g of "
                              f"{', '.join(joints)}")
         for j in joints:
-            if not 0.0 <= self.min_gain[j] <= self.max_gain[j] <= 1.0:
-                raise ValueError(f"the bounds of k_g of {j} must satisfy 0 <= minimum "
-                                 f"<= maximum <= 100 %, not {percent(self.min_gain[j])}-"
-                                 f"{percent(self.max_gain[j])} %")
+            if not lowest <= self.min_gain[j] <= self.max_gain[j] <= highest:
+                raise AdaptationRefused(f"the bounds of k_g of {j} must satisfy "
+                                 f"{percent(lowest)} <= minimum <= maximum <= "
+                                 f"{percent(highest)} % (the {kind} device's), not "
+                                 f"{percent(self.min_gain[j])}-{percent(self.max_gain[j])} %")
         if not 0.01 <= self.max_step <= 1.0:
-            raise ValueError(f"the largest change of k_g per repetition must be 1-100 %, "
+            raise AdaptationRefused(f"the largest change of k_g per repetition must be 1-100 %, "
                              f"not {percent(self.max_step)} %")
         if not 1 <= self.window <= 20:
-            raise ValueError(f"assist-as-needed averages 1-20 repetitions, not "
+            raise AdaptationRefused(f"assist-as-needed averages 1-20 repetitions, not "
                              f"{self.window}")
         for j in joints:
             if j not in gains:
-                raise ValueError(f"the protocol sets no k_g of {j}: nothing to adapt")
+                raise AdaptationRefused(f"the protocol sets no k_g of {j}: nothing to adapt")
             if not self.min_gain[j] <= gains[j] <= self.max_gain[j]:
-                raise ValueError(f"k_g of {j} is {percent(gains[j])} %, outside the bounds "
+                raise AdaptationRefused(f"k_g of {j} is {percent(gains[j])} %, outside the bounds "
                                  f"{percent(self.min_gain[j])}-{percent(self.max_gain[j])} "
                                  "%: set it within them first")
         return self

@@ -13,7 +13,7 @@ import numpy as np
 from fmus.anthropometry import Patient
 from fmus.devices import device
 from sessions import store
-from sessions.assist_as_needed import AdaptationSettings
+from sessions.assist_as_needed import AdaptationSettings, check_adaptable
 from sessions.protocols import protocol_class
 from sessions.runner import SessionInfo, SessionRunner, model_parameters, profile_dict
 from sessions.simulated.virtual import simulated_device
@@ -74,8 +74,9 @@ def run_headless(conn: sqlite3.Connection, kind: str, protocol_name: str, patien
                                options=cls.simulated_options(settings) | dict(device_options or {}),
                                wearer=wearer)
     protocol = cls(kind, dev.joints, settings, dev.range_of_motion)
-    if adaptation is not None:
-        adaptation.check(dev.joints, protocol.assist_gains())
+    if adaptation is not None:  # refused before anything is written
+        check_adaptable(protocol)
+        adaptation.check(kind, protocol.assist_gains())
     info = SessionInfo(kind=kind, joints=dev.joints, channels=dev.channels,
                        device_id=f"sim-{kind}", simulated=True,
                        control_rate_hz=1.0 / dev.dt,

@@ -199,9 +199,8 @@ class SessionRunner:
                 self._record_event(aan.SWITCH_EVENT, f"assist-as-needed switched off by {by}",
                                    {"on": False, "by": by})
             return
-        if not self.protocol.assist_gains() or self.protocol.category == "assessment":
-            raise ValueError(f"{self.protocol.title} has no k_g to adapt")
-        settings.check(self.info.joints, self.assist)
+        aan.check_adaptable(self.protocol)
+        settings.check(self.info.kind, self.assist)
         self.adaptation = aan.AssistAsNeeded(settings)
         self._record_event(aan.SWITCH_EVENT, f"assist-as-needed switched on by {by}: "
                            f"{settings.describe()}",

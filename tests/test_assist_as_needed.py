@@ -206,7 +206,7 @@ def test_settings_that_do_not_fit_are_refused_in_one_line(conn: sqlite3.Connecti
                      adaptation=outside)
     with pytest.raises(ValueError, match="target 'speed' is not one of"):
         aan.AdaptationSettings("speed", 1.0, {"elbow": 0.2}, {"elbow": 0.8}).check(
-            ("elbow",), {"elbow": 0.5})
+            "elbow", {"elbow": 0.5})
     assert len(store.list_sessions(conn)) == sessions_before
 
 
