@@ -71,9 +71,13 @@ def session_lines(conn: sqlite3.Connection, session_id: int) -> list[str]:
               + (f": {session.outcome_reason}" if session.outcome_reason else ""), "",
               "Settings"]
     parameters = store.get_protocol_parameters(conn, session.id)
+    cls = PROTOCOLS.get(session.protocol)
+    # each setting by the name --set and plans use, and what it is
+    described = {s.name: s.description for s in (cls.PARAMETERS if cls else ())}
     for p in parameters.values():
         value = p.value if isinstance(p.value, str) else value_text(float(p.value), p.unit)
-        lines.append(f"  {p.name} = {value}")
+        about = f": {described[p.name]}" if p.name in described else ""
+        lines.append(f"  {p.name} = {value}{about}")
     metrics = sorted(store.list_metrics(conn, session.id, whole_session_only=True),
                      key=lambda m: shown_order(m.name))
     results = {m.name: m.value for m in metrics}

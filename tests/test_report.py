@@ -52,6 +52,8 @@ def test_an_assessment_s_report_has_every_field(clinic, tmp_path):
         assert field in pdf, field
     for name in store.get_protocol_parameters(conn, session.id):
         assert f" {name} = " in pdf, name  # every setting
+    assert "angle_1_deg = 90°: first test angle" in pdf  # and what it is
+    assert "trials = 2: maximal contractions per direction and angle" in pdf
     metrics = store.list_metrics(conn, session.id, whole_session_only=True)
     # every result and measure by its name, with its value in its unit
     for m in metrics:
