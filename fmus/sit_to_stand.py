@@ -359,9 +359,17 @@ def device_definition(p: SitToStandParameters | None = None) -> FmuDefinition:
     """The sit-to-stand's virtual device: this plant, its firmware and a simulated wearer."""
     p = p or default_parameters()
     j = (len(JOINTS),)
+    # The device's default law is the PID tracking with J_e = M(q) at the measured posture.
+    # With the thesis' independent joints (J_e = diag M(seated)) the standing chain's
+    # straight-leg mode (0.155 kg·m² against a seated knee's 12.7) multiplies the sampled
+    # loop's gain up to 87 times: its torque flipped between the caps every tick while
+    # standing. The GPI with M(q) is inertia-decoupled but reconstructs the speed from its
+    # own (saturated) commands, blind to the wearer's and the seat's torques: in sessions
+    # with the actuators' caps it still flipped between them while standing. The PID reads
+    # the measured speed (tests/test_sit_to_stand_hold.py has the numbers).
     controller = (
         Variable("tracking", "parameter", "fixed", "1", "0: GPI tracking, 1: PID tracking",
-                 start=0.0, min=0.0, max=1.0),
+                 start=1.0, min=0.0, max=1.0),
         _gain("gpi_gains", "1", "GPI gains k_0 … k_5 per joint (eq. 6.12; s^-6 … s^-1)",
               (len(JOINTS), GPI_INTEGRATORS + 2), hi=1e12),
         _gain("pid_kp", "1", "PID tracking k_p (1/s²)", j),
@@ -375,7 +383,7 @@ def device_definition(p: SitToStandParameters | None = None) -> FmuDefinition:
         _gain("effective_inertia", "kg.m2", "J_e per joint, seated", j, start=1.0, hi=1e3),
         Variable("inertia_coupling", "parameter", "fixed", "1", "J_e of the tracking laws: "
                  "0 each joint's own (effective_inertia, pid_inertia), 1 M(q), the chain's "
-                 "mass matrix at the measured posture", start=0.0, min=0.0, max=1.0),
+                 "mass matrix at the measured posture", start=1.0, min=0.0, max=1.0),
     )
     device = controller + firmware_variables(
         len(JOINTS), len(SENSORS), tuple(map(tuple, p.joint_limits())),

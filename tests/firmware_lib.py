@@ -115,7 +115,8 @@ class ControlInput(ctypes.Structure):
                 ("target_acceleration", ctypes.POINTER(ctypes.c_double)),
                 ("assist_gain", ctypes.POINTER(ctypes.c_double)),
                 ("load_torque", ctypes.POINTER(ctypes.c_double)),
-                ("range", ctypes.POINTER(ctypes.c_double * 2)), ("dt", ctypes.c_double)]
+                ("range", ctypes.POINTER(ctypes.c_double * 2)), ("dt", ctypes.c_double),
+                ("ahead", ctypes.c_double)]
 
 
 def build_sit_to_stand(folder: Path) -> ctypes.CDLL:

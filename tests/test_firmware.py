@@ -177,15 +177,17 @@ def test_knee_ankle_wearer_at_rest_carries_one_minus_k_g_of_gravity():
     dev.close()
 
 
-@pytest.mark.parametrize(("tracking", "tolerance_deg"), [(0, 0.5), (1, 3.5)])
-def test_sit_to_stand_gpi_and_pid_reach_the_table_vi2_standing_posture(tracking, tolerance_deg):
+@pytest.mark.parametrize(("law", "tolerance_deg"), [
+    ({"tracking": 0, "inertia_coupling": 0}, 0.5), ({"tracking": 1}, 1.0)])
+def test_sit_to_stand_gpi_and_pid_reach_the_table_vi2_standing_posture(law, tolerance_deg):
     """Seed 001: tracking the 10th-order Bézier stand-up of Table VI.2 (at the healthy
     subject's normal speed) in POSITION with the firmware's GPI (J_e from the seated
-    mass matrix) or its PID, the wearer following, ends at (84°, 4°, 4°)."""
+    mass matrix) or its PID (the device's default, J_e = M(q)), the wearer following,
+    ends at (84°, 4°, 4°)."""
     stand = stand_up_trajectory("normal")
     final = np.radians([row[-1] for row in TABLE_VI2_STAND_UP_DEG[-1][2]])
     dev = VirtualDevice("sit_to_stand", sit_to_stand.default_parameters(), QUIET,
-                        options={"tracking": tracking})
+                        options=law)
     dev.set_mode(ControlMode.POSITION)
     dev.start()
     ticks = iter(range(10**6))

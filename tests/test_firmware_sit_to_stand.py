@@ -73,12 +73,13 @@ class Law:
         lib.fw_controller_reset(ctypes.byref(self.state))
         self._range = ((ctypes.c_double * 2) * 3)()
 
-    def step(self, q, qd, q_d, qd_d, qdd_d, dt: float) -> np.ndarray:
+    def step(self, q, qd, q_d, qd_d, qdd_d, dt: float, ahead: float = 0.0) -> np.ndarray:
+        """`ahead` (s): how far the device has extrapolated q_d since its setpoint."""
         m = firmware_lib.Measured()
         m.angle[:], m.velocity[:] = list(q), list(qd)
         arrays = [firmware_lib.J3(*map(float, v)) for v in (q_d, qd_d, qdd_d, (1.0,) * 3,
                                                              (0.0,) * 3)]
-        c = firmware_lib.ControlInput(POSITION, *arrays, self._range, dt)
+        c = firmware_lib.ControlInput(POSITION, *arrays, self._range, dt, ahead)
         out = firmware_lib.J3()
         self.lib.fw_control(ctypes.byref(self.p), ctypes.byref(self.state), ctypes.byref(m),
                             ctypes.byref(c), out)
@@ -157,6 +158,24 @@ def test_tracking_law_with_integral_and_effective_inertia(lib):
     np.testing.assert_allclose(np.array(law.state.pid_integral), integral)
     np.testing.assert_allclose(
         tau, inertia * (qdd_d - 2.0 * (qd - qd_d) - 10.0 * e - 4.0 * integral))
+
+
+def test_between_setpoints_the_reference_carries_on_with_its_acceleration(lib):
+    """The device extrapolates q_d linearly and holds q̇_d; the law goes on along
+    q_d + ½q̈_d·τ², q̇_d + q̈_d·τ, so its feedforward and its reference agree (a held q̇_d
+    under a fed-forward q̈_d was a torque kick at every ~100 Hz setpoint)."""
+    gains = PIDGains.uniform(kp=700.0, ki=0.0, kd=70.0)
+    q, qd = np.array([1.5, 1.4, 1.6]), np.array([0.3, -0.5, 0.2])
+    q_d, qd_d, qdd_d = np.array([1.52, 1.38, 1.57]), np.array([0.2, -0.6, 0.4]), \
+        np.array([3.0, -8.0, 5.0])
+    ahead, dt = 0.007, 1e-3
+    tau = Law(lib, pid=gains).step(q, qd, q_d, qd_d, qdd_d, dt, ahead)
+    carried = q_d + 0.5 * qdd_d * ahead**2, qd_d + qdd_d * ahead
+    np.testing.assert_allclose(tau, Law(lib, pid=gains).step(q, qd, *carried, qdd_d, dt),
+                               rtol=1e-12)
+    np.testing.assert_allclose(
+        tau, qdd_d - 70.0 * (qd - carried[1]) - 700.0 * (q - carried[0]), rtol=1e-12)
+    assert np.abs(tau - Law(lib, pid=gains).step(q, qd, q_d, qd_d, qdd_d, dt)).min() > 1.0
 
 
 def test_pid_rejects_a_constant_load_where_pd_leaves_an_offset(lib):

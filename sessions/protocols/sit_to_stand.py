@@ -9,8 +9,9 @@ Table VI.2 (10th-order Bézier, eq. 6.3–6.6), time-scaled to the healthy
 subject's stand-up of Table V.3 ('normal' 2.64 s, 'slow' 3.66 s); erect holds
 the standing posture for erect_s; sit plays the sit-down trajectory (Table
 VI.2 reversed, 3.52 s or 5.09 s); relaxed and seated are rests on the chair.
-The device tracks the trajectory in ControlMode.ASSIST (GPI scaled by the
-assist level, the same for the three joints) and the simulated patient is
+The device tracks the trajectory in ControlMode.ASSIST (its tracking law,
+by default the PID with J_e = M(q), scaled by the assist level, the same for the
+three joints) and the simulated patient is
 cued with the same trajectory.
 
 Closed loop, as the thesis' future work asks: a state ends only when its

@@ -139,8 +139,9 @@ def firmware_options(kind: Controller, inertia: Inertia, p: SitToStandParameters
         gains, j_e = PD_REGULATION_GAINS, DEVICES[DEVICE].joint_inertia(p)
     else:
         raise ValueError(f"unknown controller {kind!r}")
-    return {"tracking": 1.0, "pid_kp": gains.kp, "pid_ki": gains.ki, "pid_kd": gains.kd,
-            "pid_inertia": j_e}
+    # the thesis' independent joints, not the device's default J_e = M(q)
+    return {"tracking": 1.0, "inertia_coupling": 0.0, "pid_kp": gains.kp, "pid_ki": gains.ki,
+            "pid_kd": gains.kd, "pid_inertia": j_e}
 
 
 def stand_up(kind: Controller, *, limits: tuple[float, float, float] = (GENEROUS_LIMIT,) * 3,

@@ -184,7 +184,7 @@ void fw_begin_tick(FwDevice *d, const FwCommands *c, const FwMeasured *m) {
         for (int j = 0; j < n; j++)
             if (clamped & (1u << j)) rate[j] = accel[j] = 0.0; /* no motion through the limit */
         FwControlInput in = {d->mode, d->setpoint, rate, accel, d->assist_gain, d->load_torque,
-                             d->sup.rom, d->dt};
+                             d->sup.rom, d->dt, ahead};
         fw_control(&d->controller, &d->state, m, &in, command);
         for (int j = 0; j < n; j++) {
             cue[j] = d->setpoint[j];

@@ -86,6 +86,7 @@ typedef struct {
     const double *assist_gain, *load_torque;
     double (*range)[2];
     double dt;
+    double ahead; /* s since the sample the setpoint is valid for (its extrapolation) */
 } FwControlInput;
 
 typedef struct {

@@ -5,8 +5,9 @@
  * turned into torques by J_e and scaled by the assist level; POSITION tracks
  * at full strength; TORQUE is the k_g share of G(q) plus the loads.  J_e is
  * either each joint's own inertia (the joints controlled independently, the
- * coupling treated as a disturbance: the thesis' design) or M(q), the
- * document's comparison.  Holding is the regulation PD plus G(q).
+ * coupling treated as a disturbance: the thesis' design) or M(q), the device's
+ * default (fmus/sit_to_stand.py says why).  Holding is the regulation PD plus
+ * G(q).
  * Conditional integration stops the error integrals while the torque is
  * saturated and the error pushes it further out. */
 #include "device.h"
@@ -66,6 +67,38 @@ static void torques(const Inertia *J, const double u[], double tau[]) {
     }
 }
 
+/* Torques within the limits for the accelerations u.  Each joint's J_e·u is cut at its
+ * limit; with M(q) the others' torques also carry a cut joint's share of the coupling,
+ * M_ji u_i, for an acceleration it will not have.  Left in, that share drove the chain
+ * for it: with a patient too weak to help, the ankle at its cap while tilting the seated
+ * body, the knee's share extended it, lifted the body off the seat and tipped it back
+ * past the ankle's 4 rad/s cap.  So the joint furthest over its limit is cut first, its
+ * acceleration scaled by the share of its torque it gets (continuous at the limit), the
+ * others' torques recomputed, and so on while one is over. */
+static void feasible_torques(const Inertia *J, const double u[], const double limit[],
+                             double tau[]) {
+    torques(J, u, tau);
+    int cut[3] = {0, 0, 0};
+    double held[3] = {0.0, 0.0, 0.0}, a[3] = {u[0], u[1], u[2]};
+    for (int pass = 0; J->coupled && pass < 3; pass++) {
+        int worst = -1;
+        double over = 1.0;
+        for (int i = 0; i < 3; i++)
+            if (!cut[i] && fabs(tau[i]) > over * limit[i]) {
+                worst = i;
+                over = fabs(tau[i]) / limit[i];
+            }
+        if (worst < 0) break;
+        cut[worst] = 1;
+        held[worst] = saturate(tau[worst], limit[worst]);
+        a[worst] /= over;
+        torques(J, a, tau);
+        for (int i = 0; i < 3; i++)
+            if (cut[i]) tau[i] = held[i];
+    }
+    for (int i = 0; i < 3; i++) tau[i] = saturate(tau[i], limit[i]);
+}
+
 /* the accelerations the (saturated) torques give on the same model */
 static void accelerations(const Inertia *J, const double tau[], double u[]) {
     if (J->coupled) {
@@ -100,8 +133,7 @@ static void gpi(const FwControllerParameters *p, FwControllerState *s, const FwM
     for (int i = 0; i < 3; i++)
         u[i] = gpi_law(p->gpi_k[i], e[i], velocity_error[i], s->chain[i],
                        c->target_acceleration[i]);
-    torques(J, u, t);
-    for (int i = 0; i < 3; i++) tau[i] = saturate(t[i], p->limit[i]);
+    feasible_torques(J, u, p->limit, tau);
     /* the velocity is reconstructed from what the joints were given, not asked for */
     accelerations(J, tau, u);
     for (int i = 0; i < 3; i++) s->u_integral[i] += u[i] * dt;
@@ -123,12 +155,24 @@ static void pid(const double kp[], const double ki[], const double kd[], const I
         if (integration_allowed(t[i], limit[i], e[i])) integral[i] = candidate[i];
     for (int i = 0; i < 3; i++)
         u[i] = accel[i] - kd[i] * e_dot[i] - kp[i] * e[i] - ki[i] * integral[i];
-    torques(J, u, t);
-    for (int i = 0; i < 3; i++) tau[i] = saturate(t[i], limit[i]);
+    feasible_torques(J, u, limit, tau);
 }
 
 static const double UNIT_INERTIA[3] = {1.0, 1.0, 1.0};
 static const double ZERO[3] = {0.0, 0.0, 0.0};
+
+/* The reference between setpoints carried on with its acceleration feedforward:
+ * q_d + q̇_d·τ + ½q̈_d·τ² and q̇_d + q̈_d·τ on the device's linear extrapolation.
+ * That alone holds q̇_d while it feeds q̈_d forward, asking the law to accelerate
+ * and to keep its speed at once; at ~100 Hz setpoints the mismatch came back as a
+ * torque kick every 10 ms (up to 115 N·m in one tick seated, measured). */
+static void reference(const FwControlInput *c, double target[], double rate[]) {
+    double tau = c->ahead;
+    for (int i = 0; i < 3; i++) {
+        target[i] = c->target[i] + 0.5 * c->target_acceleration[i] * tau * tau;
+        rate[i] = c->target_velocity[i] + c->target_acceleration[i] * tau;
+    }
+}
 
 void fw_control(const FwControllerParameters *p, FwControllerState *s, const FwMeasured *m,
                 const FwControlInput *c, double command[]) {
@@ -138,15 +182,18 @@ void fw_control(const FwControllerParameters *p, FwControllerState *s, const FwM
         for (int i = 0; i < 3; i++) command[i] = c->assist_gain[i] * g[i] + c->load_torque[i];
         return;
     }
-    double tau[3];
-    if (p->tracking == 1) {
-        Inertia J = inertia_at(p, p->coupled, p->pid_inertia, m->angle);
+    double tau[3], target[3], rate[3];
+    reference(c, target, rate);
+    FwControlInput in = *c;
+    in.target = target;
+    in.target_velocity = rate;
+    Inertia J = inertia_at(p, p->coupled, p->tracking == 1 ? p->pid_inertia : p->inertia,
+                           m->angle);
+    if (p->tracking == 1)
         pid(p->pid_kp, p->pid_ki, p->pid_kd, &J, p->limit, s->pid_integral, m->angle,
-            m->velocity, c->target, c->target_velocity, c->target_acceleration, c->dt, tau);
-    } else {
-        Inertia J = inertia_at(p, p->coupled, p->inertia, m->angle);
-        gpi(p, s, m, c, &J, tau);
-    }
+            m->velocity, target, rate, c->target_acceleration, c->dt, tau);
+    else
+        gpi(p, s, m, &in, &J, tau);
     for (int i = 0; i < 3; i++)
         command[i] = c->mode == FW_POSITION ? tau[i] : c->assist_gain[i] * tau[i];
 }
