@@ -107,8 +107,11 @@ def test_a_therapist_hold_stops_the_protocol_clock_and_is_left_out_of_human_torq
 
 
 def test_a_stalled_sit_to_stand_is_incomplete_with_its_phase_joint_and_values(conn):
+    # the device alone, its ankle actuators at 20 N·m, cannot lift the patient (at their
+    # 60 N·m it now lifts this 62 kg patient on its own)
     runner = run_headless(conn, "sit_to_stand", "sit_to_stand", PATIENT,
-                          {"reps": 2, "rest_s": 0.5}, seed=1, strength=0.0)
+                          {"reps": 2, "rest_s": 0.5}, seed=1, strength=0.0,
+                          device_options={"ankle_torque_limit": 20.0})
     session = store.get_session(conn, runner.session_id)
     assert session.status == "incomplete"
     reason = session.outcome_reason

@@ -64,6 +64,12 @@ def record(device: VirtualDevice, motion: str, seconds: float, gain: float = 1.0
     return rows_to_samples(np.array(rows), 1, n, len(sensor_names(device)))
 
 
+# A dead band the shadow must flag, beyond its 3° threshold. With a law that flipped its
+# torque every tick 0.05 rad (2.9°) was flagged, each flip crossing the band; the smooth
+# default law lags its link by at most about the band (2.85° measured in the stand-up).
+BAD_TRANSMISSION_RAD = 0.08
+
+
 def sts_with_backlash(backlash: float) -> VirtualDevice:
     params = dataclasses.replace(device_spec("sit_to_stand").default_parameters(),
                                  backlash=backlash)
@@ -72,7 +78,7 @@ def sts_with_backlash(backlash: float) -> VirtualDevice:
 
 @pytest.mark.parametrize("motion", ["sine", "stand"])
 def test_sit_to_stand_backlash_is_flagged_by_a_backlash_free_shadow(motion):
-    real = sts_with_backlash(0.05)
+    real = sts_with_backlash(BAD_TRANSMISSION_RAD)
     samples = record(real, motion, 2.0)
     nominal = device_spec("sit_to_stand").default_parameters()  # backlash = 0
     shadow = ShadowTwin("sit_to_stand", nominal, DEFAULT_THRESHOLD_RAD,
@@ -175,7 +181,7 @@ def test_shadow_service_publishes_per_batch_and_reports_mismatch():
     transport = InMemoryTransport()
     received: list[dict] = []
     transport.subscribe(shadow_key("sts-2"), lambda _k, p: received.append(decode_shadow(p)))
-    real = sts_with_backlash(0.05)
+    real = sts_with_backlash(BAD_TRANSMISSION_RAD)
     samples = record(real, "sine", 1.5)
     info = device_info(real, "sts-2")
     info = DeviceInfo(**{**info.__dict__,
