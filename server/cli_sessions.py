@@ -25,9 +25,11 @@ from server.cli_live import exit_code
 from server.config import add_db_argument, add_zenoh_arguments, db_path
 from server.errors import UsageError, user_input
 from sessions import export, store
+from sessions.assessments.norms import NormComparison, compare_to_norms
+from sessions.assessments.result_text import result_label
 from sessions.assist_as_needed import CHANGE_EVENT
 from sessions.demo_patient import ensure_demo_patient
-from sessions.history import PatientHistory, patient_history
+from sessions.history import PatientHistory, SessionSummary, patient_history
 from sessions.output_file import check_target, store_files
 from sessions.protocols import protocol_class
 
@@ -248,11 +250,18 @@ def history_command(args: argparse.Namespace) -> int:
     # training and assessments apart: each its own sessions and trends
     parts = {category: patient_history(conn, patient, category=category)
              for category in store.CATEGORIES}
+    norms = {s.session.id: _norms(conn, parts["assessment"].patient, s)
+             for s in parts["assessment"].sessions}
     if args.json:
         training, assessments = parts["training"], parts["assessment"]
+        shown = _history_json(assessments)
+        for session in shown["sessions"]:
+            session["norms"] = [{"result": c.name, "value": c.value, "unit": c.unit,
+                                 "percent_of_norm": c.percent_of_norm, "mean": c.mean,
+                                 "sd": c.sd, "z_score": c.z_score, "band": c.band,
+                                 "citation": c.citation} for c in norms[session["id"]]]
         print(json.dumps({"patient": _patient_json(training.patient)}
-                         | _history_json(training)
-                         | {"assessments": _history_json(assessments)}, indent=2))
+                         | _history_json(training) | {"assessments": shown}, indent=2))
         return 0
     for category, history in parts.items():
         if category != "training":
@@ -263,6 +272,9 @@ def history_command(args: argparse.Namespace) -> int:
             print(f"  {s.session.id:4d} {s.session.started_at:%Y-%m-%d %H:%M} "
                   f"{s.session.protocol:18s} {s.session.status}"
                   + (f": {s.session.outcome_reason}" if s.session.outcome_reason else ""))
+            for c in norms.get(s.session.id, ()):
+                print(f"       {result_label(c.name, s.session.protocol)}: "
+                      f"{c.percent_of_norm:.0f} % of the norm ({c.band})")
         for name, t in sorted(history.trends.items()):
             pct = f"{t.change_pct:+.1f} %" if t.change_pct is not None else "—"
             print(f"  {name:40s} baseline {t.baseline:10.4g}  latest {t.latest:10.4g} "
@@ -271,6 +283,16 @@ def history_command(args: argparse.Namespace) -> int:
 
 
 _PLURAL = {"training": "sessions", "assessment": "assessments"}
+
+
+def _norms(conn: sqlite3.Connection, patient: store.Patient, summary: SessionSummary
+           ) -> list[NormComparison]:
+    """An assessment's results against the norms for the patient's sex, at its settings."""
+    settings = {p.name: p.value
+                for p in store.get_protocol_parameters(conn, summary.session.id).values()}
+    return compare_to_norms(summary.session.protocol,
+                            {k: m.value for k, m in summary.metrics.items()}, patient.sex,
+                            settings)
 
 
 def _history_json(history: PatientHistory) -> dict[str, Any]:

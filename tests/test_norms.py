@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import pytest
 
+from sessions import store
 from sessions.assessments import norms
 from sessions.protocols import PROTOCOLS
 
@@ -56,20 +57,23 @@ def test_an_isokinetic_result_is_compared_at_its_speed_and_contraction_only():
                                   {"contraction": "eccentric"}) == []
 
 
+def _knee_test(conn, code: str, results: dict) -> store.Session:
+    """A stored concentric isokinetic knee test of a man with these results."""
+    store.add_patient(conn, code, body_mass_kg=80.0, height_m=1.80, sex="male")
+    store.register_device(conn, "sim-knee", "knee_ankle", simulated=True)
+    session = store.start_session(conn, code, "sim-knee", "isokinetic_test", seed=1,
+                                  control_rate_hz=1000.0, category="assessment",
+                                  parameters={"contraction": "concentric"})
+    store.record_metrics(conn, session.id, results)
+    return store.end_session(conn, session.id, reason="all repetitions done")
+
+
 def test_the_console_shows_a_stored_result_as_percent_of_its_norm(tmp_path):
-    from sessions import store
     from twin.assessments_panel import results_markdown
 
     conn = store.open_store(tmp_path / "clinic.sqlite")
-    store.add_patient(conn, "N-1", body_mass_kg=80.0, height_m=1.80, sex="male")
-    store.register_device(conn, "sim-knee", "knee_ankle", simulated=True)
-    session = store.start_session(conn, "N-1", "sim-knee", "isokinetic_test", seed=1,
-                                  control_rate_hz=1000.0, category="assessment",
-                                  parameters={"contraction": "concentric"})
-    store.record_metrics(conn, session.id, {
-        "peak_torque_per_kg_extension_60_knee": (1.875, "N.m/kg"),
-        "peak_torque_per_kg_extension_90_knee": (1.5, "N.m/kg")})
-    ended = store.end_session(conn, session.id)
+    ended = _knee_test(conn, "N-1", {"peak_torque_per_kg_extension_60_knee": (1.875, "N.m/kg"),
+                                     "peak_torque_per_kg_extension_90_knee": (1.5, "N.m/kg")})
     text = results_markdown(conn, ended, "male")
     assert ("| Peak torque per kg of body mass, extension at 60 °/s, knee | 1.875 N·m/kg | "
             "75 % (male, 21–28 years) |") in text
@@ -80,3 +84,24 @@ def test_the_console_shows_a_stored_result_as_percent_of_its_norm(tmp_path):
     assert ("| Par máximo por kg de masa corporal, extensión a 60 °/s, rodilla | 1.875 N·m/kg "
             "| 75 % (masculino, 21–28 años) |") in text
     assert "peak_torque" not in text and "years" not in text
+
+
+def test_exotwin_history_shows_each_assessment_s_percent_of_norm(tmp_path):
+    """A stored concentric knee test at 60°/s of a man: `exotwin history` gives its peak
+    torque per kg as % of Kang 1986's norm, by name in the text and in full in --json."""
+    import json
+
+    from tests.cli_support import exotwin
+
+    db = tmp_path / "clinic.sqlite"
+    conn = store.open_store(db)
+    _knee_test(conn, "N-2", {"peak_torque_per_kg_extension_60_knee": (1.254, "N.m/kg")})
+    conn.close()
+    text = exotwin("history", "N-2", db=db).stdout
+    assert ("Peak torque per kg of body mass, extension at 60 °/s, knee: 50 % of the norm "
+            "(male, 21–28 years)") in text
+    doc = json.loads(exotwin("history", "N-2", "--json", db=db).stdout)
+    (norm,) = doc["assessments"]["sessions"][0]["norms"]
+    assert norm["result"] == "peak_torque_per_kg_extension_60_knee"
+    assert norm["percent_of_norm"] == pytest.approx(50.0, abs=0.01)
+    assert norm["sd"] is None and "Kang SY" in norm["citation"]
