@@ -13,9 +13,8 @@ from twin import i18n
 from twin.assessments_panel import result_label
 
 REPLAY = Path(__file__).with_name("replay")
-# the goldens of the assessments and of the training modes that have their own results
-GOLDENS = ("isometric_strength", "isokinetic_test", "passive_stiffness", "range_of_motion",
-           "eccentric", "cpm")
+# every golden session: the assessments and the training protocols
+GOLDENS = sorted(path.stem for path in REPLAY.glob("*.json"))
 
 
 def _golden_metrics(protocol: str) -> list[str]:

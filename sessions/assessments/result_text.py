@@ -80,6 +80,13 @@ QUANTITIES: dict[str, Quantity] = {
     # reactive eccentric training
     "eccentric_work": Quantity("Eccentric work"),
     "eccentric_power": Quantity("Eccentric power"),
+    # sit-to-stand, isometric holds (sessions/metrics.py's protocol-specific measures)
+    "seat_off_time": Quantity("Seat-off time (from the session's start)"),
+    "stand_up_duration": Quantity("Stand-up duration"),
+    "sit_down_duration": Quantity("Sit-down duration"),
+    "success": Quantity("Stood up (1 yes, 0 no)"),
+    "hold_time": Quantity("Time held"),
+    "hold_mean_human_torque": Quantity("Mean patient torque in the holds"),
     # every session's (SESSION_METRICS)
     "effort_share": Quantity("Patient's share of the effort", 100.0, "%"),
     "rom": Quantity("Range of motion"),
