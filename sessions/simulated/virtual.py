@@ -329,7 +329,7 @@ class VirtualDevice:
                 inputs[slices[name]] = value
             self._dirty = True
             return None
-        before = [(slices[name], inputs[slices[name]].copy()) for name in values]
+        before = inputs.copy()  # one copy of every input: what a refusal puts back
         for name, value in values.items():
             inputs[slices[name]] = value
         self._dirty = True
@@ -343,8 +343,7 @@ class VirtualDevice:
             if verdict is not None:
                 self._accepted_velocity = verdict
             return None
-        for where, value in before:
-            inputs[where] = value
+        inputs[:] = before  # only `values` changed since the copy
         if status == vd.REQUEST_FAULT:
             reason = self.fault or "a safe stop is latched"
             return f"{what} refused: {reason}; clear the fault first"
