@@ -54,6 +54,9 @@ typedef struct {
 typedef struct {
     double v[NSLOTS]; /* every variable's elements, a variable at its offset (AT_name) */
     double x[NX]; /* continuous states */
+    /* 1 while a virtual device's firmware reads its sensors, every tick: model_outputs
+     * may then leave what no sensor reads (accelerations, energy) for the step's end */
+    int sensing;
 #ifdef VIRTUAL_DEVICE
     FwDevice fw; /* the device firmware and its simulated wearer */
 #endif

@@ -35,7 +35,9 @@ void device_capacity(const ModelData *m, double capacity[]) {
 }
 
 void device_sense(ModelData *m, FwMeasured *out) {
+    m->sensing = 1;
     model_outputs(m);
+    m->sensing = 0;
     out->angle[0] = V(ankle_angle);
     out->angle[1] = V(knee_angle);
     out->velocity[0] = V(ankle_velocity);

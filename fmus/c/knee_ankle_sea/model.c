@@ -111,17 +111,13 @@ void model_events(ModelData *m) {
 void model_outputs(ModelData *m) {
     const double *x = m->x;
     PlanarChain c = knee_ankle_leg(m);
-    double fa[2], tau[2], qdd[2], hx, hy;
+    double fa[2], tau[2], qdd[2] = {0.0, 0.0}, hx, hy; /* qdd: the solve fills it */
     actuator_forces(m, x, fa);
-    joint_torques(m, x, fa, tau);
-    chain_accelerations(&c, &x[Q1], &x[QD1], tau, qdd);
     V(ankle_angle) = x[Q1];
     V(knee_flexion) = x[Q2];
     V(knee_angle) = M_PI - x[Q1] - x[Q2];
     V(ankle_velocity) = x[QD1];
     V(knee_velocity) = -x[QD1] - x[QD2];
-    V(ankle_acceleration) = qdd[0];
-    V(knee_flexion_acceleration) = qdd[1];
     V(ankle_motor_force_applied) = ankle_motor(m);
     V(knee_motor_force_applied) = knee_motor(m);
     V(ankle_actuator_force) = fa[0];
@@ -130,6 +126,11 @@ void model_outputs(ModelData *m) {
     V(knee_spring_deflection) = fa[1] / V(knee_spring_stiffness);
     V(ankle_device_torque) = V(ankle_lever) * fa[0];
     V(knee_device_torque) = V(knee_lever) * fa[1];
+    if (m->sensing) return; /* the firmware's sensors are all above */
+    joint_torques(m, x, fa, tau);
+    chain_accelerations(&c, &x[Q1], &x[QD1], tau, qdd);
+    V(ankle_acceleration) = qdd[0];
+    V(knee_flexion_acceleration) = qdd[1];
     chain_joint_position(&c, &x[Q1], 2, &hx, &hy);
     V(hip_x) = hx;
     V(hip_y) = hy;

@@ -49,7 +49,9 @@ void device_capacity(const ModelData *m, double capacity[]) {
 }
 
 void device_sense(ModelData *m, FwMeasured *out) {
+    m->sensing = 1;
     model_outputs(m);
+    m->sensing = 0;
     out->angle[0] = V(ankle_angle);
     out->angle[1] = V(knee_angle);
     out->angle[2] = V(hip_angle);

@@ -154,13 +154,16 @@ void model_outputs(ModelData *m) {
         {AT_ankle_torque_applied_left, AT_ankle_torque_applied_right},
         {AT_knee_torque_applied_left, AT_knee_torque_applied_right},
         {AT_hip_torque_applied_left, AT_hip_torque_applied_right}};
-    joint_torques(m, &c, x, tau);
-    chain_accelerations(&c, x, &x[NJ], tau, qdd);
-    double energy = chain_energy(&c, x, &x[NJ]);
+    double energy = 0.0;
+    if (!m->sensing) { /* no sensor of the firmware reads the accelerations or energy */
+        joint_torques(m, &c, x, tau);
+        chain_accelerations(&c, x, &x[NJ], tau, qdd);
+        energy = chain_energy(&c, x, &x[NJ]);
+    }
     for (int j = 0; j < NJ; j++) {
         m->v[angle[j]] = x[j];
         m->v[speed[j]] = x[NJ + j];
-        m->v[accel[j]] = qdd[j];
+        if (!m->sensing) m->v[accel[j]] = qdd[j];
         double sum = 0.0;
         for (int s = 0; s < NS; s++) {
             sum += coupling_torque(m, x, j, s);
@@ -181,6 +184,7 @@ void model_outputs(ModelData *m) {
     chain_center_of_mass(&c, x, &px, &py);
     V(com_x) = px;
     V(com_y) = py;
+    if (m->sensing) return;
     chain_joint_position(&c, x, 2, &px, &py);
     V(hip_x) = px;
     V(hip_y) = py;
