@@ -68,6 +68,7 @@ class Prediction:
     safety_events: list[str]  # their messages
     outcome: str
     protocol: str
+    outcome_reason: str = ""  # why it ended so, in the session record's words
 
 
 def recorded_metrics(conn: sqlite3.Connection, session_id: int
@@ -103,6 +104,7 @@ class Preview:
                 "settings": self.predicted.settings, "predicted": self.predicted.metrics,
                 "predicted_repetition_means": self.predicted.repetition_means,
                 "predicted_outcome": self.predicted.outcome,
+                "predicted_outcome_reason": self.predicted.outcome_reason,
                 "safety_events": self.predicted.safety_events,
                 "current": None if self.current is None else {
                     "protocol": self.current.protocol,
@@ -224,10 +226,11 @@ def _predict(conn: sqlite3.Connection, source: Source, settings: dict[str, Any],
                        None)
             safety = [e.message for e in events if e.kind in SAFETY_EVENTS
                       and not (e.kind == "watchdog" and end is not None and e.tick >= end)]
-            outcome = store.get_session(sandbox, sid).status
+            session = store.get_session(sandbox, sid)
         finally:
             sandbox.close()
-    return Prediction(settings, metrics, means, safety, outcome, source.protocol)
+    return Prediction(settings, metrics, means, safety, session.status, source.protocol,
+                      session.outcome_reason)
 
 
 def _with_repetitions(protocol: str, changes: Mapping[str, Any], repetitions: int | None

@@ -99,6 +99,15 @@ def test_every_metric_offered_by_name_has_its_spanish_name():
      "sin estado durante 506 ms (límite 500 ms; este servidor mismo se detuvo 17 ms más)"),
     ("no state for 612 ms (timeout 500 ms)", "sin estado durante 612 ms (límite 500 ms)"),
     ("state received again after silence", "estado recibido de nuevo tras el silencio"),
+    # assist-as-needed's refusals (sessions/assist_as_needed.py), shown by the Preview tab
+    ("the bounds of k_g of elbow must satisfy 0 <= minimum <= maximum <= 100 % (the elbow "
+     "device's), not 90-80 %",
+     "los límites de k_g de elbow deben cumplir 0 <= mínimo <= máximo <= 100 % (los del "
+     "dispositivo elbow), no 90-80 %"),
+    ("k_g of knee is 50 %, outside the bounds 60-80 %: set it within them first",
+     "k_g de knee es 50 %, fuera de los límites 60-80 %: fíjelo dentro de ellos primero"),
+    ("Continuous passive motion has no k_g to adapt",
+     "Movilización pasiva continua no tiene k_g que adaptar"),
 ])
 def test_the_servers_messages_are_shown_in_spanish(english, spanish):
     assert i18n.server_text("es", english) == spanish

@@ -229,6 +229,22 @@ CATALOGUE: dict[str, dict[str, str]] = {
                                  "fíjelos en la pestaña Protocolo para la próxima sesión"},
     "preview.header": {"en": "**Preview** of {changed} (fitted model v{version}):",
                        "es": "**Vista previa** de {changed} (modelo ajustado v{version}):"},
+    "preview.header.protocol": {"en": "**Preview** of {protocol} at {origin}, with "
+                                      "{changed} (fitted model v{version}):",
+                                "es": "**Vista previa** de {protocol} con {origin}, con "
+                                      "{changed} (modelo ajustado v{version}):"},
+    "preview.origin.plan": {"en": "the patient's plan", "es": "el plan del paciente"},
+    "preview.origin.defaults": {"en": "its defaults", "es": "sus valores por defecto"},
+    "preview.protocol": {"en": "Protocol to preview", "es": "Protocolo a simular"},
+    "preview.protocol.same": {"en": "the session's", "es": "el de la sesión"},
+    "preview.protocol.hint": {"en": "another protocol: at the patient's plan of it, or its "
+                                    "defaults; it is started as the next session",
+                              "es": "otro protocolo: con el plan del paciente, o sus valores "
+                                    "por defecto; se inicia como la próxima sesión"},
+    "preview.protocol_next": {"en": "another protocol is the next session's: start it from "
+                                    "the Protocol tab",
+                              "es": "otro protocolo es el de la próxima sesión: inícielo desde "
+                                    "la pestaña Protocolo"},
     "preview.nothing_changed": {"en": "the settings in force",
                                 "es": "los ajustes vigentes"},
     "preview.current": {"en": "current settings", "es": "ajustes actuales"},
@@ -237,6 +253,8 @@ CATALOGUE: dict[str, dict[str, str]] = {
     "preview.events": {"en": "Safety events predicted: {events}",
                        "es": "Eventos de seguridad previstos: {events}"},
     "preview.no_events": {"en": "none", "es": "ninguno"},
+    "preview.outcome": {"en": "**Predicted outcome: {outcome}**: {reason}",
+                        "es": "**Resultado previsto: {outcome}**: {reason}"},
     "preview.metric.effort_share": {"en": "effort share", "es": "parte del esfuerzo"},
     "preview.metric.rom": {"en": "range reached", "es": "rango alcanzado"},
     "preview.metric.peak_human_torque": {"en": "peak patient torque",
@@ -271,8 +289,11 @@ CATALOGUE: dict[str, dict[str, str]] = {
                                   "es": "error de seguimiento (° RMS)"},
     "aan.value": {"en": "Target value", "es": "Valor objetivo"},
     "aan.value.hint": {"en": "in the target's unit", "es": "en la unidad del objetivo"},
-    "aan.min": {"en": "Lowest k_g (%)", "es": "k_g mínimo (%)"},
-    "aan.max": {"en": "Highest k_g (%)", "es": "k_g máximo (%)"},
+    "aan.bounds": {"en": "Bounds of k_g per joint (the device takes {low}–{high} %)",
+                   "es": "Límites de k_g por articulación (el dispositivo admite "
+                         "{low}–{high} %)"},
+    "aan.min": {"en": "Lowest k_g, {joint} (%)", "es": "k_g mínimo, {joint} (%)"},
+    "aan.max": {"en": "Highest k_g, {joint} (%)", "es": "k_g máximo, {joint} (%)"},
     "aan.step": {"en": "Largest change per repetition (%)",
                  "es": "Mayor cambio por repetición (%)"},
     "aan.window": {"en": "Repetitions averaged", "es": "Repeticiones promediadas"},
@@ -870,6 +891,18 @@ _SERVER_PHRASES_ES: list[tuple[str, str]] = [
     (r"^the device did not answer in time$", "el dispositivo no respondió a tiempo"),
     (r"^the session thread did not answer in time$",
      "el hilo de la sesión no respondió a tiempo"),
+    # assist-as-needed's refusals (sessions/assist_as_needed.py)
+    (r"^the bounds of k_g of (?P<j>\w+) must satisfy (?P<lo>[\d.]+) <= minimum <= maximum "
+     r"<= (?P<hi>[\d.]+) % \(the (?P<kind>\w+) device's\), not ",
+     r"los límites de k_g de \g<j> deben cumplir \g<lo> <= mínimo <= máximo <= \g<hi> % "
+     r"(los del dispositivo \g<kind>), no "),
+    (r"^k_g of (?P<j>\w+) is (?P<g>[\d.]+) %, outside the bounds (?P<b>[\d.-]+) %: set it "
+     r"within them first$",
+     r"k_g de \g<j> es \g<g> %, fuera de los límites \g<b> %: fíjelo dentro de ellos "
+     r"primero"),
+    (r"^the largest change of k_g per repetition must be 1-100 %, not ",
+     "el mayor cambio de k_g por repetición debe ser 1-100 %, no "),
+    (r"^(?P<title>.+) has no k_g to adapt$", r"\g<title> no tiene k_g que adaptar"),
 ]
 
 

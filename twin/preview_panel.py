@@ -1,15 +1,18 @@
-"""The Preview tab: what a change of k_g, range or speed would do, before it is made, and
-assist-as-needed.
+"""The Preview tab: what a change of k_g, range, speed or protocol would do, before it is
+made, and assist-as-needed.
 
     Preview ─▶ sessions/preview.py simulates the next repetitions with the patient's
                latest fitted model, at the settings in force and at the changed ones
+               (another protocol: at the patient's plan of it, or its defaults)
     Apply   ─▶ the change goes to the running session (k_g and range; a speed is a
-               protocol setting, so it is the next session's)
+               protocol setting, and so is a protocol: the next session's)
     then    ─▶ the repetitions done since, measured from their recorded telemetry,
                shown beside what was predicted
 
 Assist-as-needed (sessions/assist_as_needed.py) is switched on here, with its target and
-bounds; its changes, each with its reason, are listed from the session's log.
+the bounds of k_g of each joint of the device (fields per kind, the device's own limits
+as theirs); what the device would refuse is refused by AdaptationSettings.check, its
+words shown. Its changes, each with its reason, are listed from the session's log.
 """
 
 from __future__ import annotations
@@ -22,12 +25,23 @@ from typing import Any
 import numpy as np
 import viser
 
+from fmus.devices import DEVICES
 from server.backend import DeviceView, SessionError, SessionView
 from sessions import assist_as_needed as aan
 from sessions import store
 from sessions.identification.changes import FittedValue, changes_since_last_fit
-from sessions.preview import GAIN_ALIAS, Preview, Source, metric_names, preview, session_source
-from twin.labels import joint_label
+from sessions.preview import (
+    GAIN_ALIAS,
+    Preview,
+    Source,
+    gain_settings,
+    metric_names,
+    preview,
+    protocol_source,
+    session_source,
+)
+from sessions.protocols import PROTOCOLS, protocols_for
+from twin.labels import joint_label, protocol_title
 from twin.live_controls import _follow
 from twin.page import Page, who
 
@@ -37,6 +51,7 @@ SHOWN_EVENTS = 12  # assist-as-needed log lines shown, the latest first
 TARGET_KEYS = tuple(aan.TARGETS)  # the dropdown's order
 # the target's number box: in % of the range, an effort share, or deg RMS
 TARGET_DEFAULTS = {"range": 90.0, "effort_share": 0.6, "tracking_error": 5.0}
+GAIN_BOUNDS = (0.2, 0.8)  # the bounds fields' first values (0-1)
 
 
 @dataclass
@@ -56,8 +71,13 @@ class PreviewPanel:
         self._applied: _Applied | None = None
         self._seen: tuple[Any, ...] = ()  # (session, repetitions done, adaptation) shown
         self._session_id: int | None = None
+        self._kind: str | None = None  # the device kind the protocols and bounds are for
+        self._protocols: dict[str, str] = {}  # a protocol's title as shown → its name
         with tabs.add_tab(t("tab.preview"), viser.Icon.CRYSTAL_BALL):
             self.note = gui.add_markdown(t("preview.idle"))
+            self.protocol = gui.add_dropdown(t("preview.protocol"),
+                                             (t("preview.protocol.same"),),
+                                             hint=t("preview.protocol.hint"))
             self.gain = gui.add_number(t("preview.kg"), 50, min=0, max=100, step=1)
             self.low = gui.add_number(t("preview.low"), 20, step=1)
             self.high = gui.add_number(t("preview.high"), 110, step=1)
@@ -74,8 +94,9 @@ class PreviewPanel:
                     t("aan.target"), tuple(t(f"aan.target.{k}") for k in TARGET_KEYS))
                 self.aan_value = gui.add_number(t("aan.value"), TARGET_DEFAULTS["range"],
                                                 step=0.01, hint=t("aan.value.hint"))
-                self.aan_min = gui.add_number(t("aan.min"), 20, min=0, max=100, step=1)
-                self.aan_max = gui.add_number(t("aan.max"), 80, min=0, max=100, step=1)
+                # kind → joint → (lowest, highest) k_g fields; only the device's shown
+                self.bounds: dict[str, tuple[Any, dict[str, tuple[Any, Any]]]] = {
+                    kind: self._bounds_fields(kind) for kind in DEVICES}
                 self.aan_step = gui.add_number(t("aan.step"), 5, min=1, max=100, step=1)
                 self.aan_window = gui.add_number(t("aan.window"), 3, min=1, max=20, step=1)
                 self.aan_state = gui.add_markdown(t("aan.off"))
@@ -85,12 +106,34 @@ class PreviewPanel:
         self.apply_button.on_click(self._on_apply)
         self.aan_on.on_update(self._on_switch)
         self.aan_target.on_update(self._on_target)
+        self.protocol.on_update(self._on_protocol)
+
+    def _bounds_fields(self, kind: str) -> tuple[Any, dict[str, tuple[Any, Any]]]:
+        """The folder of a kind's bounds of k_g, a lowest and a highest per joint (%), as
+        far as the device takes them; hidden until its device is chosen."""
+        gui, t, lang = self.page.gui, self.page.t, self.page.sel.language
+        low, high = (100 * g for g in aan.gain_limits(kind))
+        folder = gui.add_folder(t("aan.bounds", low=f"{low:g}", high=f"{high:g}"),
+                                visible=False)
+        fields = {}
+        with folder:
+            for joint in DEVICES[kind].joints:
+                label = joint_label(kind, joint, lang)
+                fields[joint] = tuple(
+                    gui.add_number(t(key, joint=label), 100 * value, min=low, max=high,
+                                   step=1)
+                    for key, value in (("aan.min", GAIN_BOUNDS[0]),
+                                       ("aan.max", GAIN_BOUNDS[1])))
+        return folder, fields  # type: ignore[return-value]
 
     # ------------------------------------------------------------ sync (view thread)
 
     def sync(self, device: DeviceView | None, live: SessionView | None) -> None:
         """The settings in force shown when a session starts; the actual values and the
         assist-as-needed log read anew after each repetition (on the worker)."""
+        kind = device.kind if device is not None else None
+        if kind != self._kind:
+            self._show_kind(kind)
         if live is not None and live.session_id != self._session_id:
             self._session_id = live.session_id  # kept once it ends: its log stays shown
             self._show_in_force(live)
@@ -105,6 +148,24 @@ class PreviewPanel:
         if seen != self._seen:
             self._seen = seen
             self.page.submit(self._read_record)
+
+    def _show_kind(self, kind: str | None) -> None:
+        """The protocols to preview and the bounds fields of the chosen device's kind."""
+        self._kind = kind
+        lang = self.page.sel.language
+        names = [n for n in protocols_for(kind) if PROTOCOLS[n].category == "training"] \
+            if kind is not None else []
+        self._protocols = {protocol_title(n, lang): n for n in names}
+        same = self.page.t("preview.protocol.same")
+        self.protocol.options = (same, *self._protocols)
+        self.protocol.value = same
+        for other, (folder, _fields) in self.bounds.items():
+            if folder.visible != (other == kind):
+                folder.visible = other == kind
+
+    def _chosen_protocol(self) -> str | None:
+        """The protocol chosen to preview; None: the session's own."""
+        return self._protocols.get(self.protocol.value)
 
     def _show_in_force(self, live: SessionView) -> None:
         gains = list(live.assist.values())
@@ -143,18 +204,48 @@ class PreviewPanel:
                     if s.model.get("kind") == device.kind and s.status != "running"]
             return session_source(conn, last[-1].id) if last else None
 
-    def _changes(self, source: Source) -> dict[str, Any]:
-        """The settings on the form that differ from the source's."""
+    def _previewed(self, conn: Any, source: Source) -> Source:
+        """What is previewed: the source, or the chosen protocol (protocol_source)."""
+        protocol = self._chosen_protocol()
+        return source if protocol in (None, source.protocol) else \
+            protocol_source(conn, source, str(protocol))
+
+    def _changes(self, settings: dict[str, Any]) -> dict[str, Any]:
+        """The settings on the form that differ from `settings` (of those it has)."""
         wanted = {GAIN_ALIAS: float(self.gain.value) / 100, "low_deg": float(self.low.value),
                   "high_deg": float(self.high.value), "period_s": float(self.period.value)}
-        current = source.settings
-        gains = [v for k, v in current.items() if k.startswith("assist_gain")]
         out = {}
         for name, value in wanted.items():
-            now = float(np.mean(gains)) if name == GAIN_ALIAS else current.get(name)
-            if now is not None and not math.isclose(float(now), value, abs_tol=1e-9):
+            now = _form_value(settings, name)
+            if now is not None and not math.isclose(now, value, abs_tol=1e-9):
                 out[name] = value
         return out
+
+    def _on_protocol(self, event: viser.GuiEvent) -> None:
+        if event.client is not None:  # the form shows the chosen protocol's settings
+            self.page.submit_work(self._fill_form)
+
+    def _fill_form(self) -> None:
+        """The form's fields at the settings of what is to be previewed (worker)."""
+        page = self.page
+        try:
+            source = self._source()
+            if source is None:
+                return
+            with page.manager.reading() as conn:
+                settings = self._previewed(conn, source).settings
+        except (ValueError, store.StoreError):
+            log.exception("reading the protocol to preview failed")
+            return
+
+        def show() -> None:
+            for handle, name, scale in ((self.gain, GAIN_ALIAS, 100), (self.low, "low_deg", 1),
+                                        (self.high, "high_deg", 1),
+                                        (self.period, "period_s", 1)):
+                value = _form_value(settings, name)
+                if value is not None:
+                    handle.value = round(scale * value, 6)
+        page.submit(show)
 
     def _on_preview(self, event: viser.GuiEvent) -> None:
         if event.client is None:
@@ -169,16 +260,23 @@ class PreviewPanel:
             if source is None:
                 page.set_text(self.table, t("preview.no_source"))
                 return
-            changes = self._changes(source)
             with page.manager.reading() as conn:
-                result = preview(conn, source, changes, int(self.reps.value))
+                target = self._previewed(conn, source)
+                result = preview(conn, source, self._changes(target.settings),
+                                 int(self.reps.value), target.protocol)
         except (ValueError, store.StoreError) as exc:
             page.set_text(self.table, "")
-            page.tell(event, t("preview.failed"), str(exc), "yellow")
+            page.tell(event, t("preview.failed"), page.server_text(str(exc)), "yellow")
             return
         self._result = result
         self._applied = None
-        self.apply_button.disabled = not result.changed or page.live_session() is None
+        # a change of protocol is the next session's: nothing to apply to this one
+        blocked = not result.changed or page.live_session() is None or \
+            result.predicted.protocol != source.protocol
+
+        def show() -> None:
+            self.apply_button.disabled = blocked
+        page.submit(show)
         page.set_text(self.table, self._table())
 
     def _on_apply(self, event: viser.GuiEvent) -> None:
@@ -187,6 +285,9 @@ class PreviewPanel:
         if event.client is None or live is None or result is None:
             return
         changed = result.changed
+        if result.predicted.protocol != result.source.protocol:
+            page.tell(event, t("preview.not_applied"), t("preview.protocol_next"), "yellow")
+            return
         if "period_s" in changed or "reps" in changed:
             page.tell(event, t("preview.not_applied"), t("preview.speed_next"), "yellow")
         acks = []
@@ -287,8 +388,21 @@ class PreviewPanel:
         changed = ", ".join(f"{k} = {v:g}" for k, v in result.changed.items()) or \
             t("preview.nothing_changed")
         events = "; ".join(result.predicted.safety_events) or t("preview.no_events")
-        return "\n".join([t("preview.header", changed=changed, version=result.model_version),
-                          "", *rows, "", t("preview.events", events=events)])
+        previewed = result.previewed
+        if previewed is None or previewed.protocol == result.source.protocol:
+            header = t("preview.header", changed=changed, version=result.model_version)
+        else:
+            origin = t("preview.origin.plan" if previewed.from_plan
+                       else "preview.origin.defaults")
+            header = t("preview.header.protocol", changed=changed, origin=origin,
+                       protocol=protocol_title(previewed.protocol, self.page.sel.language),
+                       version=result.model_version)
+        lines = [header, "", *rows, "", t("preview.events", events=events)]
+        predicted = result.predicted
+        if predicted.outcome != "completed":  # why a column has no repetitions to show
+            lines += ["", t("preview.outcome", outcome=t(f"state.{predicted.outcome}"),
+                            reason=self.page.server_text(predicted.outcome_reason))]
+        return "\n".join(lines)
 
     def _metric_label(self, name: str) -> str:
         kind = self._result.source.kind if self._result else ""
@@ -320,31 +434,43 @@ class PreviewPanel:
         if on:
             target = self._target()
             value = float(self.aan_value.value)
-            joints = tuple(live.assist)
+            _folder, fields = self.bounds[live.kind]
             settings = aan.AdaptationSettings(
                 target, value / 100 if target == "range" else value,
-                dict.fromkeys(joints, float(self.aan_min.value) / 100),
-                dict.fromkeys(joints, float(self.aan_max.value) / 100),
+                {j: float(low.value) / 100 for j, (low, _high) in fields.items()},
+                {j: float(high.value) / 100 for j, (_low, high) in fields.items()},
                 float(self.aan_step.value) / 100, int(self.aan_window.value))
         try:
             page.manager.set_assist_as_needed(live.device_id, settings, who(event))
         except SessionError as exc:
             self.aan_on.value = not on
-            page.tell(event, page.t("aan.refused"), str(exc), "yellow")
+            page.tell(event, page.t("aan.refused"), page.server_text(str(exc)), "yellow")
         page.dirty.set()
 
 
 def _in_force(live: SessionView) -> dict[str, Any]:
     """A running session's protocol settings with the k_g and range in force."""
     settings = dict(live.parameters)
-    gains = [k for k in settings if k.startswith("assist_gain")]
-    for name in gains:
-        joint = name.removeprefix("assist_gain").lstrip("_") or next(iter(live.assist))
-        settings[name] = live.assist[joint]
+    for name in gain_settings(settings):
+        joint = name.removeprefix("assist_gain").lstrip("_")
+        # one setting for every joint (assist_gain of one joint, assist_level of all):
+        # their mean
+        settings[name] = live.assist[joint] if joint in live.assist else \
+            float(np.mean(list(live.assist.values())))
     low, high = next(iter(live.range_of_motion.values()))
     if "low_deg" in settings:
         settings["low_deg"], settings["high_deg"] = math.degrees(low), math.degrees(high)
     return settings
+
+
+def _form_value(settings: dict[str, Any], name: str) -> float | None:
+    """A form field's value in `settings`: k_g the mean of the assist gains; None for a
+    setting they do not have."""
+    if name == GAIN_ALIAS:
+        gains = [float(settings[k]) for k in gain_settings(settings)]
+        return float(np.mean(gains)) if gains else None
+    value = settings.get(name)
+    return None if value is None else float(value)
 
 
 def _fitted(value: FittedValue | None) -> str:
