@@ -115,10 +115,14 @@ class Device:
     # ("N", "N.m" or "V") and what each joint moves (kg·m², the diagonal the wearer's
     # neuromuscular gains and the firmware's J_e are designed on).
     device_model_name: str
-    device_definition: Callable[[], FmuDefinition]  # the virtual device's FMU definition
+    # the virtual device's FMU definition, for a parameter set (default: the seed's)
+    device_definition: Callable[..., FmuDefinition]
     sensors: tuple[str, ...]
     command_unit: str
     joint_inertia: Callable[[Any], np.ndarray]
+    # The plant's state at its start (device angles rad, rates rad/s): what the firmware
+    # senses at its first tick, before any sample is recorded.
+    start_state: Callable[[Any], tuple[np.ndarray, np.ndarray]]
     # The plant FMU's inputs in order: each joint's motor command (one per body side when
     # `bilateral`, each side taking an equal share), the human torques, then the brake.
     plant_inputs: tuple[str, ...]
@@ -142,6 +146,15 @@ class Device:
         (its device definition's `speed_cap`)."""
         cap = next(v for v in self.device_definition().variables if v.name == "speed_cap")
         return tuple(float(c) for c in np.atleast_1d(cap.start))
+
+    def mechanical_ranges(self, parameters: Any) -> np.ndarray:
+        """rad, rows (low, high) per joint: the mechanical range the firmware of a device
+        with `parameters` clamps every requested range of motion into, and its range before
+        any request (the device definition's `range_low`, `range_high`)."""
+        start = {v.name: v.start for v in self.device_definition(parameters).variables
+                 if v.name in ("range_low", "range_high")}
+        return np.column_stack([np.atleast_1d(start["range_low"]),
+                                np.atleast_1d(start["range_high"])]).astype(float)
 
     def joint_label(self, joint: str) -> str:
         return self.joint_labels.get(joint, joint)
@@ -184,6 +197,7 @@ DEVICES: dict[str, Device] = {d.kind: d for d in (
         device_model_name=knee_ankle.DEVICE_MODEL_NAME,
         device_definition=knee_ankle.device_definition, sensors=knee_ankle.SENSORS,
         command_unit=knee_ankle.COMMAND_UNIT, joint_inertia=knee_ankle.joint_inertia,
+        start_state=knee_ankle.start_state,
         plant_inputs=tuple(v.name for v in knee_ankle.INPUTS),
     ),
     Device(
@@ -206,6 +220,7 @@ DEVICES: dict[str, Device] = {d.kind: d for d in (
         device_model_name=sit_to_stand.DEVICE_MODEL_NAME,
         device_definition=sit_to_stand.device_definition, sensors=sit_to_stand.SENSORS,
         command_unit=sit_to_stand.COMMAND_UNIT, joint_inertia=sit_to_stand.joint_inertia,
+        start_state=sit_to_stand.start_state,
         plant_inputs=tuple(v.name for v in sit_to_stand.INPUTS), bilateral=True,
         backlash_parameter="backlash", drive_coupling=sit_to_stand.drive_coupling,
     ),
@@ -226,6 +241,7 @@ DEVICES: dict[str, Device] = {d.kind: d for d in (
         device_model_name=elbow.DEVICE_MODEL_NAME,
         device_definition=elbow.device_definition, sensors=elbow.SENSORS,
         command_unit=elbow.COMMAND_UNIT, joint_inertia=elbow.joint_inertia,
+        start_state=elbow.start_state,
         plant_inputs=tuple(v.name for v in elbow.INPUTS),
     ),
 )}

@@ -235,6 +235,11 @@ SENSORS = ("armature_current", "motor_speed", "applied_voltage")
 COMMAND_UNIT = "V"
 
 
+def start_state(p: ElbowParameters) -> tuple[np.ndarray, np.ndarray]:
+    """The plant's start in the device's angles (rad) and their rates (rad/s)."""
+    return np.array([p.angle_start]), np.array([p.velocity_start])
+
+
 def joint_inertia(p: ElbowParameters) -> np.ndarray:
     """What the elbow moves (kg·m²): the forearm with its load and the reflected rotor."""
     return np.array([p.load_inertia + p.reflected_rotor_inertia])
@@ -281,6 +286,6 @@ def device_definition(p: ElbowParameters | None = None) -> FmuDefinition:
         _firmware_param("hold_damping", 3.0, "N.m.s/rad", "position loop damping"),
     ) + DEADBEAT
     device = controller + firmware_variables(
-        1, len(SENSORS), ((p.angle_min, p.angle_max),), (p.angle_start,), (SPEED_CAP,))
+        1, len(SENSORS), ((p.angle_min, p.angle_max),), tuple(start_state(p)[0]), (SPEED_CAP,))
     return virtual_device_definition(fmu_definition(p), DEVICE_MODEL_NAME, "elbow",
                                      tuple(v.name for v in INPUTS), device)

@@ -320,6 +320,12 @@ SENSORS = ("ankle_spring_deflection", "knee_spring_deflection", "ankle_actuator_
 COMMAND_UNIT = "N"
 
 
+def start_state(p: KneeAnkleParameters) -> tuple[np.ndarray, np.ndarray]:
+    """The plant's start in the device's angles (rad) and their rates (rad/s)."""
+    return (np.array([p.ankle_angle_start, p.knee_angle_start]),
+            np.array([p.ankle_velocity_start, p.knee_velocity_start]))
+
+
 def joint_inertia(p: KneeAnkleParameters) -> np.ndarray:
     """Each joint's own inertia (kg·m²), the mass matrix's diagonal at the start posture."""
     from fmus.rigid_body import load  # Pinocchio only where a model is built
@@ -343,6 +349,6 @@ def device_definition(p: KneeAnkleParameters | None = None) -> FmuDefinition:
     )
     device = controller + firmware_variables(
         2, len(SENSORS), ((p.ankle_min, p.ankle_max), KNEE_ANGLE_RANGE),
-        (p.ankle_angle_start, p.knee_angle_start), SPEED_CAP)
+        tuple(start_state(p)[0]), SPEED_CAP)
     return virtual_device_definition(fmu_definition(p), DEVICE_MODEL_NAME, "knee_ankle",
                                      tuple(v.name for v in INPUTS), device)

@@ -339,6 +339,12 @@ SENSORS = ("seat_reaction", "seated", "com_x", "com_y")
 COMMAND_UNIT = "N.m"
 
 
+def start_state(p: SitToStandParameters) -> tuple[np.ndarray, np.ndarray]:
+    """The plant's start in the device's angles (rad) and their rates (rad/s)."""
+    return (np.array([p.ankle_angle_start, p.knee_angle_start, p.hip_angle_start]),
+            np.array([p.ankle_velocity_start, p.knee_velocity_start, p.hip_velocity_start]))
+
+
 def joint_inertia(p: SitToStandParameters) -> np.ndarray:
     """J_e: each joint's own inertia (kg·m²) at the seated posture, where the thesis'
     independent-joint laws are designed."""
@@ -387,6 +393,6 @@ def device_definition(p: SitToStandParameters | None = None) -> FmuDefinition:
     )
     device = controller + firmware_variables(
         len(JOINTS), len(SENSORS), tuple(map(tuple, p.joint_limits())),
-        (p.ankle_angle_start, p.knee_angle_start, p.hip_angle_start), SPEED_CAP)
+        tuple(start_state(p)[0]), SPEED_CAP)
     return virtual_device_definition(fmu_definition(p), DEVICE_MODEL_NAME, "sit_to_stand",
                                      tuple(v.name for v in INPUTS), device)

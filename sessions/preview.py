@@ -43,6 +43,9 @@ _FMU_NAMES = {"max_torque_positive": "wearer_capacity_positive",
               "reflex_threshold": "wearer_reflex_threshold_velocity",
               "reflex_gain": "wearer_reflex_gain"}
 _FAR = 10.0  # rad, the fit's reflex catch angle: the whole range
+# fitted scalars → the simulated patient's profile fields (others share the name); a model
+# fitted before the strength change was signed named it as the profile does
+_PROFILE_NAMES = {"strength_loss_per_repetition": "fatigue_per_repetition"}
 
 
 @dataclass(frozen=True)
@@ -188,7 +191,7 @@ def fitted_wearer(fitted: FittedModel, joints: tuple[str, ...], kind: str
             assumed.append(e["name"] + (f" ({e['joint']})" if e["joint"] else ""))
             continue
         if e["joint"] is None:
-            profile[e["name"]] = e["value"]
+            profile[_PROFILE_NAMES.get(e["name"], e["name"])] = e["value"]
         else:
             by_name.setdefault(e["name"], {})[e["joint"]] = e["value"]
     for name, values in by_name.items():

@@ -5,11 +5,17 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from fmus.build import FmuNotBuilt, build_library, library_path
+from fmus.devices import device as device_spec
 from sessions import store
 from sessions.headless import run_headless
+from sessions.identification.recording import load_recording
+from sessions.identification.wearer_model import WearerModel
+from sessions.simulated.virtual import wearer_parameters
+from sessions.simulated_patient import PatientProfile
 
 # A weak right-hemiparetic patient: their elbow flexors reach their strength in the
 # sweeps of an assisted session, so their maximal torque and fatigue show.
@@ -42,6 +48,27 @@ def recorded(tmp_path_factory: pytest.TempPathFactory, built_fmus: dict[str, Pat
     return conn, ids
 
 
+def true_model(conn: object, session_id: int) -> WearerModel:
+    """The simulated wearer of a stored session, as its virtual device got it (worn on
+    the right, as headless sessions are)."""
+    session = store.get_session(conn, session_id)  # type: ignore[arg-type]
+    profile = PatientProfile(**session.model["patient_profile"])
+    rec = load_recording(conn, session_id)  # type: ignore[arg-type]
+    spec = device_spec(rec.kind)
+    p = wearer_parameters(profile, rec.joints, spec.wearer_sides("right"), rec.inertia,
+                          spec.flexion_sign)
+    return WearerModel(
+        capacity_positive=np.asarray(p["wearer_capacity_positive"]),
+        capacity_negative=np.asarray(p["wearer_capacity_negative"]),
+        passive_stiffness=np.asarray(p["wearer_passive_stiffness"]),
+        passive_neutral=np.asarray(p["wearer_passive_neutral"]),
+        passive_damping=np.asarray(p["wearer_passive_damping"]),
+        stretch_sign=np.asarray(p["wearer_stretch_sign"]),
+        reflex_threshold_velocity=np.asarray(p["wearer_reflex_threshold_velocity"]),
+        reflex_gain=np.asarray(p["wearer_reflex_gain"]),
+        reflex_catch_angle=np.asarray(p["wearer_reflex_catch_angle"]),
+        reaction_delay=profile.reaction_delay,
+        fatigue_per_repetition=profile.fatigue_per_repetition)
 
 
 @pytest.fixture(scope="session")

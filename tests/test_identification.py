@@ -13,30 +13,11 @@ from sessions import store
 from sessions.headless import run_headless
 from sessions.identification.models import latest_model, list_models, save_model
 from sessions.identification.recording import load_recording
-from sessions.identification.wearer_model import WearerModel, wearer_torque
-from sessions.simulated.virtual import wearer_parameters
+from sessions.identification.wearer_model import wearer_torque
 from sessions.simulated_patient import PatientProfile
-from tests.identified_patient import MOTOR_FRICTION, recorded
+from tests.identified_patient import MOTOR_FRICTION, recorded, true_model
 
 __all__ = ["recorded"]  # the fixture
-
-def _true_model(conn: object, session_id: int) -> WearerModel:
-    """The simulated wearer of a stored session, as the FMU got it."""
-    session = store.get_session(conn, session_id)  # type: ignore[arg-type]
-    profile = PatientProfile(**session.model["patient_profile"])
-    rec = load_recording(conn, session_id)  # type: ignore[arg-type]
-    p = wearer_parameters(profile, rec.joints, (("right",),), rec.inertia, 1.0)
-    return WearerModel(
-        capacity_positive=np.asarray(p["wearer_capacity_positive"]),
-        capacity_negative=np.asarray(p["wearer_capacity_negative"]),
-        passive_stiffness=np.asarray(p["wearer_passive_stiffness"]),
-        passive_damping=np.asarray(p["wearer_passive_damping"]),
-        stretch_sign=np.asarray(p["wearer_stretch_sign"]),
-        reflex_threshold_velocity=np.asarray(p["wearer_reflex_threshold_velocity"]),
-        reflex_gain=np.asarray(p["wearer_reflex_gain"]),
-        reflex_catch_angle=np.asarray(p["wearer_reflex_catch_angle"]),
-        reaction_delay=profile.reaction_delay,
-        fatigue_per_repetition=profile.fatigue_per_repetition)
 
 
 def test_the_replayed_wearer_leaves_only_the_motor_noise(recorded: tuple[object, list[int]]
@@ -47,7 +28,7 @@ def test_the_replayed_wearer_leaves_only_the_motor_noise(recorded: tuple[object,
     conn, ids = recorded
     for sid in ids:
         rec = load_recording(conn, sid)  # type: ignore[arg-type]
-        truth = _true_model(conn, sid)
+        truth = true_model(conn, sid)
         residual = wearer_torque(truth, rec) - rec.human_torque
         noise = PatientProfile().noise_torque
         assert 0.5 * noise < residual.std() < 1.1 * noise
@@ -163,8 +144,8 @@ def test_identify_recovers_the_patient_within_tolerance(recorded: tuple[object, 
     assert abs(e["passive_stiffness"]["value"] / 2.0 - 1) < 0.05
     assert e["reaction_delay"]["identifiable"]
     assert abs(e["reaction_delay"]["value"] - 0.1) <= 0.005
-    assert e["fatigue_per_repetition"]["identifiable"]
-    assert abs(e["fatigue_per_repetition"]["value"] / 0.01 - 1) < 0.3
+    assert e["strength_loss_per_repetition"]["identifiable"]
+    assert abs(e["strength_loss_per_repetition"]["value"] / 0.01 - 1) < 0.3
     # the damping within 25 % and within twice its stated error (measured: 0.347 ± 0.067;
     # before the noise's AR(1) coefficient was fitted with the rest, 0.22 ± 0.05)
     damping = e["passive_damping"]

@@ -85,11 +85,17 @@ class FitChanges:
                 "changes": [c.as_dict() for c in self.changes]}
 
 
+# parameters stored under an earlier name: the strength lost per repetition was
+# `fatigue_per_repetition`, bounded at >= 0, before it was signed (the same quantity)
+RENAMED = {"fatigue_per_repetition": "strength_loss_per_repetition"}
+
+
 def _values(model: FittedModel) -> dict[tuple[str, str | None], tuple[str, str, FittedValue]]:
     out = {}
     for side in ("wearer", "device"):
         for e in model.model.get(side, ()):
-            out[(e["name"], e["joint"])] = (side, e["unit"], FittedValue(
+            name = RENAMED.get(e["name"], e["name"])
+            out[(name, e["joint"])] = (side, e["unit"], FittedValue(
                 float(e["value"]), e["standard_error"], bool(e["identifiable"])))
     return out
 

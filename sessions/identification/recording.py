@@ -21,7 +21,7 @@ import numpy as np
 
 from fmus.devices import device as device_spec
 from sessions import store
-from sessions.device_interface import RunState
+from sessions.device_interface import HOLDING_FLAGS, RunState
 from sessions.telemetry import read_telemetry
 
 
@@ -98,8 +98,10 @@ def load_recording(conn: sqlite3.Connection, session_id: int) -> WearerRecording
         return np.ascontiguousarray(np.column_stack([ch[f"{j}_{field}"] for j in joints]))
 
     measured, rate = columns("angle"), columns("velocity")
-    sensed = np.vstack([measured[:1], measured[:-1]])
-    sensed_rate = np.vstack([rate[:1], rate[:-1]])
+    # tick 0 senses the plant's start, the later ticks the sample before theirs
+    start_angle, start_rate = device_spec(kind).start_state(device_parameters(model))
+    sensed = np.vstack([start_angle, measured[:-1]])
+    sensed_rate = np.vstack([start_rate, rate[:-1]])
     ticks = len(measured)
     cues = [c for c in store.list_device_commands(conn, session_id)
             if c.command == "set_patient_cue"]
@@ -118,16 +120,36 @@ def load_recording(conn: sqlite3.Connection, session_id: int) -> WearerRecording
     relaxed = _held(ticks, cues, 1, lambda args, _: np.array([float(len(args) > 4
                                                                      and bool(args[4]))]),
                     np.zeros(1))[:, 0].astype(np.int32)
-    # before the first cue, and while the device brakes, the wearer follows the setpoint
+    # The firmware clamps a cue into the range of motion in force, and stops its motion
+    # there (device.c): a cue past the range's end is that end to the wearer.
+    spec = device_spec(kind)
+    parameters = device_parameters(model)
+    mechanical = spec.mechanical_ranges(parameters)
+    ranges = [c for c in store.list_device_commands(conn, session_id)
+              if c.command == "set_range_of_motion"]
+
+    def in_force(args: list[Any], rom: np.ndarray) -> np.ndarray:
+        j, low, high = int(args[0]), float(args[1]), float(args[2])
+        out = rom.copy()
+        out[j] = max(low, mechanical[j, 0]), min(high, mechanical[j, 1])
+        return out.ravel()
+
+    rom = _held(ticks, ranges, 2 * n, lambda args, v: in_force(args, v.reshape(n, 2)),
+                mechanical.ravel()).reshape(ticks, n, 2)
+    clamped = (cue < rom[:, :, 0]) | (cue > rom[:, :, 1])
+    cue = np.clip(cue, rom[:, :, 0], rom[:, :, 1])
+    cue_rate[clamped] = 0.0
+    # before the first cue, and while the device brakes (not running, or its supervisor
+    # holding after a safe stop, an e-stop or the watchdog), the wearer follows the setpoint
     first_cue = cues[0].tick if cues else ticks
-    braking = (ch["run_state"] != RunState.RUNNING) | (np.arange(ticks) < first_cue)
+    holding = (ch["safety"].astype(np.int64) & int(HOLDING_FLAGS)) != 0
+    braking = (ch["run_state"] != RunState.RUNNING) | holding | (np.arange(ticks) < first_cue)
     cue[braking] = setpoint[braking]
     cue_rate[braking] = 0.0
     push[braking] = 0.0
-    parameters = device_parameters(model)
     return WearerRecording(
         session_id=session_id, kind=kind, joints=joints, dt=1.0 / session.control_rate_hz,
-        inertia=np.asarray(device_spec(kind).joint_inertia(parameters), float),
+        inertia=np.asarray(spec.joint_inertia(parameters), float),
         angle=sensed, velocity=sensed_rate, target=np.ascontiguousarray(cue),
         target_velocity=np.ascontiguousarray(cue_rate), push=np.ascontiguousarray(push),
         static_torque=gravity_torque(kind, parameters, sensed), repetitions=done,
@@ -135,4 +157,4 @@ def load_recording(conn: sqlite3.Connection, session_id: int) -> WearerRecording
         device_torque=columns("device_torque"), motor_command=columns("motor_command"),
         measured_angle=measured,
         measured_velocity=rate, parameters=parameters,
-        sensors={name: ch[name] for name in device_spec(kind).sensors if name in ch})
+        sensors={name: ch[name] for name in spec.sensors if name in ch})

@@ -1,6 +1,7 @@
 """Fit a patient's wearer model to their recorded sessions: maximal voluntary torque per
 joint and direction, passive stiffness and damping, the stretch reflex's threshold (and
-gain), the neuromuscular delay and the fatigue rate.
+gain), the neuromuscular delay and the strength lost per repetition (fatigue; negative: a
+patient who grows stronger over the session, warming up or learning the task).
 
 The model is the simulated wearer's law itself (sessions/identification/wearer_model.py),
 driven open loop by what each session recorded, so the residual is the wearer's torque
@@ -34,7 +35,7 @@ from scipy.optimize import least_squares
 from fmus.devices import device as device_spec
 from sessions.identification.recording import WearerRecording
 from sessions.identification.uncertainty import correlation_time, uncertainty
-from sessions.identification.wearer_model import WearerModel, wearer_torque
+from sessions.identification.wearer_model import WearerModel, misfit
 
 # per joint: (name, unit, lower bound, upper bound, resolution: an error this small
 # determines it whatever its value)
@@ -46,10 +47,14 @@ JOINT_PARAMETERS = (
     ("reflex_threshold", "rad/s", 0.0, 10.0, 0.05),
     ("reflex_gain", "N·m·s/rad", 0.0, 1e2, 0.05),
 )
-FATIGUE = ("fatigue_per_repetition", "1/repetition", 0.0, 0.5, 0.002)
+# the share of their starting strength the patient loses with each repetition done, signed:
+# negative, they gain it. Bounded as the simulated patient's is (sessions/simulated_patient.py):
+# at most half of it per repetition either way.
+FATIGUE = ("strength_loss_per_repetition", "1/repetition", -0.5, 0.5, 0.002)
 DELAY_RANGE_S = (0.02, 0.25)
 DAMPING_CAUTION = ("may be some 15 % low: a stretch reflex takes part of it; the passive "
                    "stretch assessment measures it")
+GROWING = "negative: the patient grew stronger with each repetition"
 _COARSE_S = 0.04
 MIN_AT_STRENGTH_S = 0.5  # s at a strength, over the sessions, that determine it
 _STRENGTH_STEP = 1e-3  # N·m
@@ -118,7 +123,7 @@ def _ticks_at_strength(model: WearerModel, recordings: Sequence[WearerRecording]
     # at the strength the torque rises by the step times what fatigue leaves of it (well
     # above a quarter in any session), elsewhere only through the integral's anti-windup
     return sum(int(np.count_nonzero(
-        sign * (wearer_torque(raised, r) - wearer_torque(model, r))[:, joint]
+        sign * (misfit(raised, r) - misfit(model, r))[:, joint]
         > 0.25 * _STRENGTH_STEP)) for r in recordings)
 
 
@@ -158,7 +163,7 @@ def fit_wearer(recordings: Sequence[WearerRecording], stretch: str = "extension"
         # beyond the model's parameters, the motor noise's AR(1) coefficient (none: plain
         # least squares)
         a = float(theta[n_model]) if len(theta) > n_model else 0.0
-        return np.concatenate([_innovations(wearer_torque(model, r) - r.human_torque, a)
+        return np.concatenate([_innovations(misfit(model, r), a)
                                for r in recordings])
 
     fits: dict[int, tuple[float, np.ndarray, object]] = {}
@@ -233,6 +238,8 @@ def fit_wearer(recordings: Sequence[WearerRecording], stretch: str = "extension"
                         f"{max(float(side.max()), 0.0):.1f} N·m")
         if base == "passive_damping" and not note:
             note = DAMPING_CAUTION
+        if base == FATIGUE[0] and identifiable and theta[i] < 0:
+            note = GROWING
         estimates.append(Estimate(base, joint or None, float(theta[i]),
                                   float(u.standard_error[i]), spec[1], identifiable, note))
     gains = {e.joint: e for e in estimates if e.name == "reflex_gain"}
@@ -245,8 +252,7 @@ def fit_wearer(recordings: Sequence[WearerRecording], stretch: str = "extension"
     estimates.append(Estimate("reaction_delay", None, delay, delay_se, "s", delay_ok,
                               "" if delay_ok else "the fit is as good over a wide range "
                               "of delays"))
-    error = np.concatenate([(wearer_torque(fitted, r) - r.human_torque).ravel()
-                            for r in recordings])
+    error = np.concatenate([misfit(fitted, r).ravel() for r in recordings])
     return WearerFit(estimates=tuple(estimates), model=fitted,
                      residual_std=float(error.std()),
                      explained=float(1 - error.var() / max(float(measured.var()), 1e-300)),

@@ -62,6 +62,11 @@ class WearerModel:
     hill_curvature: float = 0.25
 
 
+def misfit(model: WearerModel, recording: WearerRecording) -> np.ndarray:
+    """What the model's wearer torque misses of the recorded one (N·m, ticks × joints)."""
+    return wearer_torque(model, recording) - recording.human_torque
+
+
 def wearer_torque(model: WearerModel, recording: WearerRecording) -> np.ndarray:
     """The torque (N·m, ticks × joints) the model's wearer would have put in the recorded
     session, without motor noise. Their neuromuscular gains follow from their delay and
