@@ -56,6 +56,7 @@ DAMPING_CAUTION = ("may be some 15 % low: a stretch reflex takes part of it; the
                    "stretch assessment measures it")
 GROWING = "negative: the patient grew stronger with each repetition"
 _COARSE_S = 0.04
+SEARCH_STRIDE = 8  # ticks between the innovations the delay's search compares
 MIN_AT_STRENGTH_S = 0.5  # s at a strength, over the sessions, that determine it
 _STRENGTH_STEP = 1e-3  # N·m
 NOISE_AR = (0.0, 0.999)  # bounds of the motor noise's AR(1) coefficient per control tick
@@ -106,8 +107,8 @@ def _model(theta: np.ndarray, n: int, delay: float, stretch_sign: np.ndarray) ->
 
 def _innovations(error: np.ndarray, a: float) -> np.ndarray:
     """What an AR(1) noise of coefficient `a` does not predict of `error` (ticks × joints)
-    from its previous tick, flattened."""
-    return (error[1:] - a * error[:-1]).ravel()
+    from its previous tick (ticks − 1 × joints)."""
+    return error[1:] - a * error[:-1]
 
 
 def _ticks_at_strength(model: WearerModel, recordings: Sequence[WearerRecording],
@@ -157,22 +158,63 @@ def fit_wearer(recordings: Sequence[WearerRecording], stretch: str = "extension"
 
     n_model = len(start)
     bounds = [lower, upper]
+    cache: dict[tuple[bytes, float], list[np.ndarray]] = {}
 
-    def residuals(theta: np.ndarray, delay: float) -> np.ndarray:
-        model = _model(theta, n, delay, sign)
+    def errors(theta: np.ndarray, delay: float) -> list[np.ndarray]:
+        """Per recording, what the model misses (ticks × joints); the last one kept, as
+        least_squares asks for the Jacobian where it has just evaluated the residuals."""
+        key = (theta[:n_model].tobytes(), delay)
+        if key not in cache:
+            cache.clear()
+            model = _model(theta[:n_model], n, delay, sign)
+            cache[key] = [misfit(model, r) for r in recordings]
+        return cache[key]
+
+    def noise_ar(theta: np.ndarray) -> float:
         # beyond the model's parameters, the motor noise's AR(1) coefficient (none: plain
         # least squares)
-        a = float(theta[n_model]) if len(theta) > n_model else 0.0
-        return np.concatenate([_innovations(misfit(model, r), a)
-                               for r in recordings])
+        return float(theta[n_model]) if len(theta) > n_model else 0.0
+
+    def residuals(theta: np.ndarray, delay: float, stride: int) -> np.ndarray:
+        a = noise_ar(theta)
+        return np.concatenate([_innovations(e, a)[::stride].ravel()
+                               for e in errors(theta, delay)])
+
+    def grouped_jacobian(theta: np.ndarray, delay: float, stride: int) -> np.ndarray:
+        """Forward differences, one replay per kind of parameter for all joints at once:
+        a joint's torque depends on its own parameters only (wearer.c), so the change at
+        each joint is its own parameter's column."""
+        a = noise_ar(theta)
+        base = errors(theta, delay)
+        lengths = [len(_innovations(e, a)[::stride]) for e in base]
+        out = np.zeros((sum(lengths) * n, len(theta)))
+        at = np.cumsum([0] + lengths) * n
+        for group in [np.arange(k * n, (k + 1) * n) for k in range(len(JOINT_PARAMETERS))] \
+                + [np.array([len(JOINT_PARAMETERS) * n])]:
+            h = 1e-4 * np.maximum(1.0, np.abs(theta[group]))
+            h = np.where(theta[group] + h > bounds[1][group], -h, h)
+            moved = theta.copy()
+            moved[group] += h
+            for i, (now, was) in enumerate(zip(errors(moved, delay), base, strict=True)):
+                change = _innovations((now - was) / (h if len(group) == n else h[0]), a)
+                rows = change[::stride]
+                if len(group) == n:
+                    for j, column in enumerate(group):
+                        out[at[i] + j:at[i + 1]:n, column] = rows[:, j]
+                else:
+                    out[at[i]:at[i + 1], group[0]] = rows.ravel()
+        if len(theta) > n_model:
+            out[:, n_model] = -np.concatenate([e[:-1][::stride].ravel() for e in base])
+        return out
 
     fits: dict[int, tuple[float, np.ndarray, object]] = {}
 
-    def profile(ticks: int, warm: np.ndarray, tolerance: float = TOLERANCE) -> float:
+    def profile(ticks: int, warm: np.ndarray, tolerance: float = TOLERANCE,
+                stride: int = SEARCH_STRIDE) -> float:
         if ticks not in fits:
-            result = least_squares(residuals, warm, bounds=tuple(bounds), x_scale="jac",
-                                   args=(ticks * first.dt,), diff_step=1e-4, ftol=tolerance,
-                                   xtol=tolerance)
+            result = least_squares(residuals, warm, jac=grouped_jacobian, bounds=tuple(bounds),
+                                   x_scale="jac", args=(ticks * first.dt, stride),
+                                   ftol=tolerance, xtol=tolerance)
             fits[ticks] = (float(2 * result.cost), result.x, result)
         return fits[ticks][0]
 
@@ -189,7 +231,7 @@ def fit_wearer(recordings: Sequence[WearerRecording], stretch: str = "extension"
     # the fit of those innovations (the prediction-error method) is not biased. The AR(1)
     # coefficient is fitted with the rest: estimated once from the plain fit's residuals,
     # which carry that fit's bias, it came out low, and left the damping a third low.
-    plain = fits[best][2].fun  # type: ignore[attr-defined]
+    plain = residuals(fits[best][1], best * tick, 1)
     first_guess = float(np.clip(plain[n:] @ plain[:-n] / (plain @ plain), 0.0, NOISE_AR[1]))
     warm = np.append(fits[best][1], first_guess)
     bounds[:] = [np.append(lower, NOISE_AR[0]), np.append(upper, NOISE_AR[1])]
@@ -202,8 +244,20 @@ def fit_wearer(recordings: Sequence[WearerRecording], stretch: str = "extension"
                 profile(candidate, fits[best][1])
         best = min(fits, key=lambda k: fits[k][0])
         step //= 2
-    for candidate in (best - 1, best + 1):
-        profile(candidate, fits[best][1])
+    # The search compares every SEARCH_STRIDE-th tick; the estimate and its errors are of
+    # every tick, refined from there (its innovations are white: the stride's keep the
+    # optimum, with errors √stride as wide). Its neighbours by a tick give the delay's
+    # curvature, and are the best if the full data say so.
+    searched = fits.copy()
+    fits.clear()
+    profile(best, searched[best][1], stride=1)
+    while True:
+        for candidate in (best - 1, best + 1):
+            if lowest <= candidate <= highest:
+                profile(candidate, fits[best][1], stride=1)
+        if min(fits, key=lambda k: fits[k][0]) == best:
+            break
+        best = min(fits, key=lambda k: fits[k][0])
     cost, theta, result = fits[best]
     jacobian = result.jac  # type: ignore[attr-defined]
     r = result.fun  # type: ignore[attr-defined]
