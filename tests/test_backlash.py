@@ -11,10 +11,10 @@ from sessions.headless import run_headless
 from sessions.identification.backlash import fit_backlash
 from sessions.identification.recording import load_recording
 
-# rad: none; one the GPI still completes the session with; one that trips its speed cap
-# (seed 001's prototype: the session stops, and is what shows the defect)
+# rad: none, a small and a large dead band (seed 001's prototype defect; with the earlier
+# default law, the GPI, 0.02 rad tripped the knee's speed cap and stopped the session)
 INJECTED = (0.0, 0.005, 0.02)
-# |estimate − injected| (measured: 0, 0.14 and 0.26 mrad), and within 3 standard errors
+# |estimate − injected| (measured: 0, 0.03 and 0.06 mrad), and within 3 standard errors
 TOLERANCE_RAD = 0.001
 SESSION = {"reps": 3}
 

@@ -56,8 +56,8 @@ DEVICE = KIND
 DT_FINE = 1e-4  # s, control step of the independent-joint loops (see the module doc)
 DT_DEVICE = 1e-3  # s, the device's control period
 # s: the reference's period. The thesis' loops read q_d at every sample; a session's
-# ~100 Hz would leave the firmware's linear extrapolation 10 ms to drift from the
-# Bézier curve, a sawtooth the GPI's fast poles answer with torque the thesis'
+# ~100 Hz would leave the firmware's extrapolation (with the last q̈_d) 10 ms to drift
+# from the Bézier curve, a sawtooth the GPI's fast poles answer with torque the thesis'
 # loops do not have. At 1 ms the sawtooth is small (see the peak-torque rows).
 SETPOINT_PERIOD = 1e-3
 UNCAPPED_SPEED = 100.0  # rad/s, the firmware's largest speed cap
@@ -244,8 +244,9 @@ def _peak_rows(run: StandUpRun, label: str, need: np.ndarray, hold: np.ndarray,
     """Per-actuator peaks against the thesis' spec, each with why it differs."""
     when = run.t[np.argmax(np.abs(run.torque), axis=0)]
     if run.dt < SETPOINT_PERIOD:
-        extra += (f"with the sawtooth of the firmware's linear extrapolation over the "
-                  f"{round(SETPOINT_PERIOD / run.dt)} ticks between setpoints; ")
+        extra += (f"with the sawtooth of the firmware's extrapolation (with the last "
+                  f"q̈_d) over the {round(SETPOINT_PERIOD / run.dt)} ticks between "
+                  "setpoints; ")
     return [make_row(DEVICE, f"{label}: peak {joint} torque per actuator", THESIS_SPEC[i],
                      run.peak_torque[i], "N.m",
                      note=f"{extra}per actuator (the lumped joint's total / 2, as the thesis' "
