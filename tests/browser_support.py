@@ -114,6 +114,9 @@ class Served:
         self.serve, self.url, self.browser, self.watch = serve, url, browser, watch
         self.db = serve.db
         self.frames: dict[int, list[bytes]] = {}  # id(page) → websocket frames received
+        # id(page) → every frame of its websocket in the order they passed: ("in", what
+        # the server sent) or ("out", what the page sent)
+        self.wire: dict[int, list[tuple[str, bytes]]] = {}
         self.sent: dict[int, SentValues] = {}  # id(page) → the values it sent
 
     def open_page(self, record_frames: bool = False, timezone_id: str | None = None) -> Any:
@@ -126,9 +129,19 @@ class Served:
         self.sent[id(page)] = SentValues(page)
         if record_frames:
             frames = self.frames.setdefault(id(page), [])
-            page.on("websocket", lambda ws: ws.on(
-                "framereceived", lambda payload: frames.append(payload)
-                if isinstance(payload, bytes) else None))
+            wire = self.wire.setdefault(id(page), [])
+
+            def received(payload: Any) -> None:
+                if isinstance(payload, bytes):
+                    frames.append(payload)
+                    wire.append(("in", payload))
+
+            def sent(payload: Any) -> None:
+                if isinstance(payload, bytes | bytearray):
+                    wire.append(("out", bytes(payload)))
+
+            page.on("websocket", lambda ws: (ws.on("framereceived", received),
+                                             ws.on("framesent", sent)))
         page.goto(self.url)
         page.get_by_role("button", name="EMERGENCY STOP", exact=True).wait_for(
             timeout=PAGE_LOAD_MS)
@@ -137,6 +150,21 @@ class Served:
     def wait_sent(self, page: Any, value: Any, what: str = "", since: int = 0) -> None:
         """Until `page` has sent `value` to the server (SentValues)."""
         self.sent[id(page)].wait_for(value, what, since)
+
+    def wire_messages(self, page: Any) -> list[tuple[str, dict[str, Any]]]:
+        """Every message of `page`'s websocket (recorded with record_frames), in order:
+        ("in", a message from the server) or ("out", one from the page)."""
+        page.evaluate("1")  # Playwright delivers events during its calls
+        out: list[tuple[str, dict[str, Any]]] = []
+        for direction, frame in list(self.wire[id(page)]):
+            if direction == "in":
+                out += [("in", m) for m in decode_frame(frame)]
+                continue
+            with contextlib.suppress(msgspec.DecodeError):
+                decoded = msgspec.msgpack.decode(frame)
+                out += [("out", m) for m in (decoded if isinstance(decoded, list)
+                                             else [decoded]) if isinstance(m, dict)]
+        return out
 
     def received_text(self, page: Any) -> str:
         """Everything the server sent this page (recorded with record_frames), as text."""

@@ -507,9 +507,18 @@ def test_history_shows_the_session_with_its_trend_and_exports_csv(console):
                "the session in the history table")
     assert str(console.session_id) in table.inner_text()
     assert page.locator(".js-plotly-plot").count() >= 1  # the metric's trend
-    metric = page.get_by_role("combobox", name="Metric").input_value()
-    assert metric.startswith("effort_share")
-    assert page.get_by_text("since baseline").count() >= 1  # the change, in words
+    # each metric by its clinical name and unit, as the full history names it
+    metric = page.get_by_role("combobox", name="Metric")
+    assert metric.input_value() == "Patient's share of the effort, elbow (%)"
+    metric.click()
+    options = page.get_by_role("option").all_inner_texts()
+    page.keyboard.press("Escape")
+    assert "Range of motion, elbow (°)" in options, options
+    assert not [o for o in options if "_" in o], options  # no stored name
+    summary = page.get_by_text("since baseline").first  # the change, in words, in %
+    summary.wait_for(timeout=10_000)
+    assert "Patient's share of the effort, elbow (%)" in summary.inner_text()
+    assert " %" in summary.inner_text().split("baseline ")[1]
     with page.expect_download(timeout=20_000) as download:
         page.get_by_role("button", name="Telemetry CSV").click()
     lines = Path(download.value.path()).read_text().splitlines()

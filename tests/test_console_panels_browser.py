@@ -268,16 +268,43 @@ def shows(page: object, text: str) -> None:
         raise AssertionError(f"{exc}; the page shows:\n{body[:3000]}") from None
 
 
+REMOVALS = ("GuiRemoveMessage", "GuiPanelRemoveMessage")
+
+
+def rebuild_order(messages: list[tuple[str, dict]]) -> tuple[list[dict], list[dict], set[str]]:
+    """A language switch's rebuild, from the page's websocket: (updates of the old page's
+    elements sent after the server's fence, a local-storage read; removals sent before the
+    page answered it; the old elements removed after the answer). viser's browser applies
+    a batch's updates after its removals: an update of an element removed in the same
+    batch is a "non-existent component" error, so the first two must be empty."""
+    kinds = [(d, m.get("type")) for d, m in messages]
+    fence = kinds.index(("in", "LocalStorageGetItemRequestMessage"))
+    answer = kinds.index(("out", "LocalStorageGetItemResponseMessage"), fence)
+    old = {m["uuid"] for d, m in messages[:fence] if d == "in" and "uuid" in m
+           and m.get("type") not in ("GuiUpdateMessage", *REMOVALS)}
+    late = [m for d, m in messages[fence:] if d == "in"
+            and m.get("type") == "GuiUpdateMessage" and m["uuid"] in old]
+    early = [m for d, m in messages[:answer] if d == "in" and m.get("type") in REMOVALS]
+    removed = {m["uuid"] for d, m in messages[answer:] if d == "in"
+               and m.get("type") in REMOVALS} & old
+    return late, early, removed
+
+
 def test_a_browser_that_chooses_spanish_gets_every_tab_and_view_in_spanish(served):
     """Every tab of the console, the server's messages on it (a refused start, the
     emergency stop's banner and answers, the clearing, the events), the full-width
     history and the patient screen, walked in Spanish beside an English page."""
-    page, english = served.open_page(), served.open_page()
+    page, english = served.open_page(record_frames=True), served.open_page()
     knee, elbow = served.device_id("knee_ankle"), served.device_id("elbow")
     codes = served.read(lambda c: [p.code for p in store.list_patients(c)])
     walk = Walk([knee, elbow, "el-past", *codes])  # el-past: the past session's device
     choose(page, "Language / Idioma", "Español")
     page.get_by_role("button", name="PARO DE EMERGENCIA").wait_for(timeout=60_000)
+    # the page was built anew only once it had applied all it had been sent
+    late, early, removed = rebuild_order(served.wire_messages(page))
+    assert not late, late[:3]
+    assert not early, early[:3]
+    assert len(removed) > 20, removed
     wait_until(lambda: page.locator("text=/vista \\d+ fps/").count() >= 1, 60,
                "the Spanish status line")
     assert page.get_by_role("button", name="EMERGENCY STOP", exact=True).count() == 0

@@ -65,7 +65,7 @@ class BrowserConsole:
         self.language = gui.add_dropdown(page.t("language"), tuple(LANGUAGES.values()),
                                          initial_value=LANGUAGES[page.sel.language],
                                          order=0.5)
-        self.language.on_update(self._on_language)
+        self.language.on_update(page.on_gui(self._on_language))
         self.status = gui.add_markdown(page.t("starting"), order=1)
         self.messages = MessageArea(page, order=1.3)
         gui.add_markdown(page.t("twin.legend"), order=1.4)  # what the twin's colours are
@@ -101,12 +101,9 @@ class BrowserConsole:
         self.poses.forget(self.page.client.client_id)
 
     def tear_down(self) -> None:
-        """Everything this browser was sent goes, to be built anew (its selection stays)."""
+        """Everything this browser was sent goes, to be built anew (its selection stays).
+        Only once its browser has applied all it was sent (Console._rebuild_later)."""
         self.close()
-        # what is still buffered for this page (a plot's data of this frame) goes first,
-        # in its own batch: viser's client applies a batch's removals before its updates,
-        # so an update sent with the reset would reach an element already removed
-        self.page.client.flush()
         self.page.gui.reset()
         self.page.sel.scene_key = None
 

@@ -8,15 +8,18 @@ go to every browser.
     RecentTelemetry ─▶ pose thread (twin/pose_stream.py, 50 Hz) ─▶ each browser's TwinScene
     RecentTelemetry ─▶ view thread (30 Hz) ─▶ each browser's LivePlots (10 Hz) · status (2 Hz)
     /?view=patient ─▶ the patient screen (twin/patient_screen.py, its own feed)
-    store (own connection per read, on the view thread) ─▶ History tab: sessions, trends
+    store (own connection per read, on the worker) ─▶ view thread ─▶ History: sessions, trends
 
 The view thread is the only writer of the pages' GUI (built, changed and removed there),
 the pose stream of the scenes (on viser's loop), each throttled to its rate; the control
-path (device → session thread) never waits for them.
+path (device → session thread) never waits for them. A page's elements are removed only
+when its language changes, and then only after its browser confirmed it applied all it
+was sent (Console._rebuild_later); elsewhere elements are hidden, never removed.
 """
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import queue
 import threading
@@ -39,10 +42,8 @@ log = logging.getLogger(__name__)
 
 FRAME_HZ = 30.0  # controls and live plots (the 3D twin has its own: twin/pose_stream.py)
 STATUS_EVERY = 15  # frames per status refresh (2 Hz)
-# frames a browser gets nothing before its page is built anew: viser's client applies a
-# batch's element updates after its removals, so an update on its way to a removed
-# element would be an error in the browser
-REBUILD_QUIET_FRAMES = 10
+# the key of the browser's local storage the fence reads (its value is not used)
+FENCE_KEY = "exotwin-fence"
 
 
 class Console:
@@ -59,7 +60,7 @@ class Console:
         self.notifier = Notifier(manager, self.shared.submit, self._refresh_histories)
         self.shared.tell = self.notifier.tell
         self.browsers: dict[int, BrowserConsole] = {}  # viser client id →
-        self._rebuilds: dict[int, int] = {}  # client id → quiet frames left
+        self._rebuilding: set[int] = set()  # client ids whose page waits to be built anew
         self._notices: queue.SimpleQueue[Notice] = queue.SimpleQueue()
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
@@ -113,38 +114,57 @@ class Console:
     def _on_disconnect(self, client: viser.ClientHandle) -> None:
         with self.shared.lock:
             browser = self.browsers.pop(client.client_id, None)
-            self._rebuilds.pop(client.client_id, None)
+            self._rebuilding.discard(client.client_id)
         if browser is not None:
             browser.close()
 
     def _each_browser(self) -> list[BrowserConsole]:
         """The browsers to update now (not those about to be built anew)."""
         with self.shared.lock:
-            return [b for cid, b in self.browsers.items() if cid not in self._rebuilds]
+            return [b for cid, b in self.browsers.items() if cid not in self._rebuilding]
 
     def _rebuild_later(self, browser: BrowserConsole) -> None:
-        with self.shared.lock:
-            self._rebuilds[browser.page.client.client_id] = REBUILD_QUIET_FRAMES
+        """`browser`'s page built anew (its new language), once its browser has applied
+        everything it was sent (on the view thread).
 
-    def _rebuild_due(self) -> None:
-        """Build anew the pages that have been quiet long enough (on the view thread)."""
+        Why a fence and not a pause: viser's client applies all the messages it has
+        queued in one go, element updates after removals, so an update sent at any time
+        before a removal may still reach the browser with it ("Tried to update
+        non-existent component"); no wait long enough exists on a loaded machine. So
+        the page is closed first (from here on nothing changes it: its queued jobs are
+        dropped, no refresh, notice or pose reaches it), then one request goes to the
+        browser behind everything sent before (a read of its local storage, answered in
+        the order the browser applies messages); its answer means every update already
+        sent has been applied, and only then are the elements removed."""
+        cid = browser.page.client.client_id
         with self.shared.lock:
-            due = [cid for cid, left in self._rebuilds.items() if left <= 0]
-            for cid in self._rebuilds:
-                self._rebuilds[cid] -= 1
-        for cid in due:
-            with self.shared.lock:
-                old = self.browsers.get(cid)
-                del self._rebuilds[cid]
-            if old is None:  # gone meanwhile
-                continue
-            old.tear_down()
-            new = BrowserConsole(self.shared, self.notifier, old.page.client,
-                                 self._refresh_patient_lists, self._rebuild_later,
-                                 sel=old.page.sel).build()
-            with self.shared.lock:
-                if cid in self.browsers:
-                    self.browsers[cid] = new
+            if self.browsers.get(cid) is not browser or cid in self._rebuilding:
+                return
+            self._rebuilding.add(cid)
+        browser.close()
+        threading.Thread(target=self._fence, args=(browser,), name="console-fence",
+                         daemon=True).start()
+
+    def _fence(self, browser: BrowserConsole) -> None:
+        """(its own thread) Until the browser answers; then the rebuild, on the view thread."""
+        with contextlib.suppress(RuntimeError):  # it left meanwhile: nothing to rebuild
+            browser.page.client.local_storage.get_item(FENCE_KEY)
+        self.shared.submit(lambda: self._rebuild(browser))
+
+    def _rebuild(self, old: BrowserConsole) -> None:
+        """(view thread) The page removed and built anew, its selection kept."""
+        cid = old.page.client.client_id
+        with self.shared.lock:
+            self._rebuilding.discard(cid)
+            if self.browsers.get(cid) is not old:  # gone meanwhile
+                return
+        old.tear_down()
+        new = BrowserConsole(self.shared, self.notifier, old.page.client,
+                             self._refresh_patient_lists, self._rebuild_later,
+                             sel=old.page.sel).build()
+        with self.shared.lock:
+            if self.browsers.get(cid) is old:
+                self.browsers[cid] = new
 
     def _refresh_patient_lists(self) -> None:
         for browser in self._each_browser():
@@ -175,7 +195,6 @@ class Console:
 
     def _view_step(self, frame: int) -> None:
         self.shared.run_jobs()
-        self._rebuild_due()
         while True:
             try:
                 self.notifier.show_notice(self._notices.get_nowait())

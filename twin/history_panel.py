@@ -2,16 +2,17 @@
 
 from __future__ import annotations
 
-from typing import Any
-
 import viser
 
 from sessions import export, store
-from sessions.history import patient_history
+from sessions.history import MetricTrend, PatientHistory, patient_history
 from twin.history_view import HistoryView
 from twin.labels import protocol_title
+from twin.metric_names import MetricName, base_label, metric_label
 from twin.page import Page
 from twin.plots import empty_figure, sessions_table, trend_figure, trend_summary
+
+NONE = "–"
 
 
 class HistoryPanel:
@@ -19,17 +20,18 @@ class HistoryPanel:
         self.page = page
         gui = page.gui
         self._sessions: dict[str, int] = {}
-        self._trends: dict[str, Any] = {}
-        self.full = HistoryView(page.client, page.manager, page.sel.language, page.on_gui)
+        # a metric as the chooser shows it → its trend, label and display rule
+        self._trends: dict[str, tuple[MetricTrend, MetricName, str]] = {}
+        self.full = HistoryView(page)
         with tabs.add_tab(page.t("tab.history"), viser.Icon.HISTORY):
             self.open_full = gui.add_button(page.t("history.open"), icon=viser.Icon.HISTORY,
                                             hint=page.t("history.open.hint"))
             self.table_md = gui.add_markdown(page.t("history.pick"))
-            self.metric_dropdown = gui.add_dropdown(page.t("history.metric"), ("–",))
+            self.metric_dropdown = gui.add_dropdown(page.t("history.metric"), (NONE,))
             self.trend_md = gui.add_markdown("")
             self.trend_plot = gui.add_plotly(empty_figure(page.t("history.no_sessions")),
                                             aspect=1.6)
-            self.export_session = gui.add_dropdown(page.t("history.export_session"), ("–",))
+            self.export_session = gui.add_dropdown(page.t("history.export_session"), (NONE,))
             self.export_telemetry = gui.add_button(page.t("history.telemetry_csv"),
                                                    icon=viser.Icon.DOWNLOAD)
             self.export_metrics = gui.add_button(page.t("history.metrics_csv"),
@@ -47,45 +49,57 @@ class HistoryPanel:
             self.full.open(self.page.sel.patient_id)
 
     def refresh(self) -> None:
-        """Reads the store and shows what it read: on the view thread (Page.submit)."""
+        """Reads the store on the worker and shows what it read on the view thread."""
         page = self.page
         patient_id = page.sel.patient_id
         if patient_id is None:
             return
         if self.full.is_open:  # the full view follows the patient and the sessions ended
             self.full.open(patient_id)
-        with page.manager.reading() as conn:
-            history = patient_history(conn, patient_id)
-        with page.lock:
-            title = page.t("history.sessions_of", code=history.patient.code)
-            page.set_text(self.table_md,
-                          f"**{title}**\n\n" + sessions_table(history, page.sel.language))
-            self._trends = dict(history.trends)
-            metrics = tuple(history.trends) or ("–",)
-            if tuple(self.metric_dropdown.options) != metrics:
-                keep = self.metric_dropdown.value
-                self.metric_dropdown.options = metrics
-                preferred = next((m for m in metrics if m.startswith("effort_share")),
-                                 metrics[0])
-                self.metric_dropdown.value = keep if keep in metrics else preferred
-            # no time in a choice's text: the browser's time zone is the table's
-            lang = page.sel.language
-            sessions = {f"{s.session.id} · {protocol_title(s.session.protocol, lang)} · "
-                        f"{page.t(f'state.{s.session.status}')}": s.session.id
-                        for s in reversed(history.sessions)}
-            self._sessions = sessions
-            options = tuple(sessions) or ("–",)
-            if tuple(self.export_session.options) != options:
-                self.export_session.options = options
-                self.export_session.value = options[0]
+
+        def read() -> PatientHistory:
+            with page.manager.reading() as conn:
+                return patient_history(conn, patient_id)
+        page.read_then_show(read, self._show_history)
+
+    def _show_history(self, history: PatientHistory) -> None:
+        page, lang = self.page, self.page.sel.language
+        title = page.t("history.sessions_of", code=history.patient.code)
+        page.set_text(self.table_md, f"**{title}**\n\n" + sessions_table(history, lang))
+        # each metric by its clinical name and unit (the full view's, twin/metric_names.py);
+        # its joint named as the latest session with it names it
+        kinds = {name: str(s.session.model.get("kind"))
+                 for s in history.sessions for name in s.metrics}
+        self._trends = {}
+        for metric, trend in history.trends.items():
+            named = metric_label(metric, kinds.get(metric), lang)
+            if named is not None:
+                label, name = named
+                self._trends[label] = (trend, name, label)
+        metrics = tuple(sorted(self._trends)) or (NONE,)
+        if tuple(self.metric_dropdown.options) != metrics:
+            keep = self.metric_dropdown.value
+            self.metric_dropdown.options = metrics
+            share = base_label("effort_share", lang)  # what a therapist looks at first
+            preferred = next((m for m in metrics if m.startswith(share)), metrics[0])
+            self.metric_dropdown.value = keep if keep in metrics else preferred
+        # no time in a choice's text: the browser's time zone is the table's
+        sessions = {f"{s.session.id} · {protocol_title(s.session.protocol, lang)} · "
+                    f"{page.t(f'state.{s.session.status}')}": s.session.id
+                    for s in reversed(history.sessions)}
+        self._sessions = sessions
+        options = tuple(sessions) or (NONE,)
+        if tuple(self.export_session.options) != options:
+            self.export_session.options = options
+            self.export_session.value = options[0]
         self._show_trend()
 
     def _show_trend(self) -> None:
-        trend = self._trends.get(self.metric_dropdown.value)
-        self.page.set_text(self.trend_md, "" if trend is None else
-                           trend_summary(trend, self.page.sel.language))
+        shown = self._trends.get(self.metric_dropdown.value)
+        lang = self.page.sel.language
+        self.page.set_text(self.trend_md, "" if shown is None else trend_summary(*shown, lang))
         self.trend_plot.figure = empty_figure(self.page.t("history.no_metrics")) \
-            if trend is None else trend_figure(trend, self.page.sel.language)
+            if shown is None else trend_figure(*shown, lang)
 
     def _export(self, event: viser.GuiEvent, what: str) -> None:
         client = event.client

@@ -1,6 +1,6 @@
 """The history view: a patient's sessions reviewed full width, in one browser's own panel.
 
-    store (backend.reading) ─▶ patient_history + session_settings ─▶ sessions table (filtered)
+    store (on the worker) ─▶ patient_history + session_settings ─▶ sessions table (filtered)
                               ─▶ review_trend (stated baseline rule) ─▶ trend over date (Plotly)
                               ─▶ repetition_curves of two sessions ─▶ angle | torque overlay
 
@@ -12,15 +12,13 @@ from __future__ import annotations
 
 import functools
 import math
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from datetime import datetime
-from typing import Any
 
 import plotly.graph_objects as go
 import viser
 from plotly.subplots import make_subplots
 
-from server.backend import ConsoleBackend
 from sessions import store
 from sessions.history import PatientHistory, SessionSummary, patient_history
 from sessions.review import (
@@ -35,6 +33,7 @@ from twin import i18n
 from twin.labels import kind_label, protocol_title
 from twin.local_time import local_time
 from twin.metric_names import MetricName, base_label, metric_label
+from twin.page import Page
 from twin.plots import empty_figure
 
 OUTCOMES = ("completed", "stopped", "incomplete", "aborted")
@@ -165,12 +164,10 @@ def overlay_figure(curves: Sequence[tuple[str, Sequence[RepetitionCurve]]],
 class HistoryView:
     """One browser's history panel; `open(patient_id)` builds or refreshes it."""
 
-    def __init__(self, client: viser.ClientHandle, manager: ConsoleBackend,
-                 lang: str, on_gui: Callable[[Callable[[Any], object]], Callable[[Any], None]]
-                 ) -> None:
-        """`on_gui(callback)`: the callback run where the page's GUI changes (Page.on_gui)."""
-        self.client, self.manager, self.lang, self.on_gui = client, manager, lang, on_gui
-        self.t = functools.partial(i18n.text, lang)
+    def __init__(self, page: Page) -> None:
+        """Its GUI changes on the view thread; its store reads on the worker (Page)."""
+        self.page, self.client, self.lang = page, page.client, page.sel.language
+        self.t = functools.partial(i18n.text, self.lang)
         self._all_protocols, self._all_outcomes = self.t("review.all_protocols"), \
             self.t("review.all_outcomes")
         # an outcome as the filter shows it → the stored status
@@ -184,18 +181,21 @@ class HistoryView:
 
     @property
     def is_open(self) -> bool:
-        return self.panel is not None
+        return self.panel is not None and self.panel.visible
 
     def open(self, patient_id: int) -> None:
         self.patient_id = patient_id
         if self.panel is None:
             self._build()
+        elif not self.panel.visible:
+            self.panel.visible = True
         self.refresh()
 
     def close(self) -> None:
-        if self.panel is not None:
-            self.panel.remove()
-            self.panel = None
+        """Hidden, never removed: an update still on its way to a removed element would
+        be an error in the browser (twin/console.py, Console._rebuild_later)."""
+        if self.panel is not None and self.panel.visible:
+            self.panel.visible = False
 
     def _build(self) -> None:
         gui, t = self.client.gui, self.t
@@ -216,7 +216,7 @@ class HistoryView:
             self.session_a = gui.add_dropdown(t("review.compare"), (NONE,))
             self.session_b = gui.add_dropdown(t("review.with"), (NONE,))
             self.overlay = gui.add_plotly(empty_figure(t("review.pick_two")), aspect=3.5)
-        on_gui = self.on_gui
+        on_gui = self.page.on_gui
         self.close_button.on_click(on_gui(lambda _e: self.close()))
         for handle in (self.protocol_filter, self.outcome_filter):
             handle.on_update(on_gui(lambda _e: self._show()))
@@ -227,13 +227,21 @@ class HistoryView:
     # ------------------------------------------------------------------ reading the store
 
     def refresh(self) -> None:
-        """Read the patient's sessions again (a session ended, another patient)."""
-        if self.patient_id is None or self.panel is None:
+        """Read the patient's sessions again (a session ended, another patient), on the
+        worker; shown on the view thread."""
+        patient_id = self.patient_id
+        if patient_id is None or self.panel is None:
             return
-        with self.manager.reading() as conn:
-            history = patient_history(conn, self.patient_id)
-            self._settings = {s.session.id: session_settings(conn, s.session)
-                              for s in history.sessions}
+        self.page.read_then_show(lambda: self._read(patient_id), self._show_read)
+
+    def _read(self, patient_id: int) -> tuple[PatientHistory, dict[int, Settings]]:
+        with self.page.manager.reading() as conn:
+            history = patient_history(conn, patient_id)
+            return history, {s.session.id: session_settings(conn, s.session)
+                             for s in history.sessions}
+
+    def _show_read(self, read: tuple[PatientHistory, dict[int, Settings]]) -> None:
+        history, self._settings = read
         self._history = history
         protocols = (self._all_protocols, *sorted({protocol_title(s.session.protocol, self.lang)
                                                    for s in history.sessions}))
@@ -322,8 +330,12 @@ class HistoryView:
         if not picked:
             self.overlay.figure = empty_figure(self.t("review.pick_two"))
             return
-        curves = []
-        with self.manager.reading() as conn:
+        self.page.read_then_show(lambda: self._read_curves(picked), self._show_curves)
+
+    def _read_curves(self, picked: Sequence[tuple[str, int]]
+                     ) -> list[tuple[str, Sequence[RepetitionCurve]]]:
+        curves: list[tuple[str, Sequence[RepetitionCurve]]] = []
+        with self.page.manager.reading() as conn:
             for label, session_id in picked:
                 try:
                     session = store.get_session(conn, session_id)
@@ -331,4 +343,7 @@ class HistoryView:
                                    repetition_curves(conn, session)))
                 except store.StoreError as exc:
                     curves.append((f"{label}: {i18n.server_text(self.lang, str(exc))}", []))
+        return curves
+
+    def _show_curves(self, curves: list[tuple[str, Sequence[RepetitionCurve]]]) -> None:
         self.overlay.figure = overlay_figure(curves, self.lang)

@@ -6,11 +6,12 @@ Every change of a page's GUI (building it, updating, hiding or removing an eleme
 made on one thread, the console's view thread: a change made from another thread could
 pass a removal made meanwhile on this one (a language switch removes the whole page) and
 reach the browser after it, as an update of an element it no longer has ("Tried to update
-non-existent component"). viser's callbacks, the session and Zenoh threads' news and the
-store reads of the history therefore queue their changes (`submit`, `on_gui`); only what
-must not wait for a frame stays on its own thread (the e-stop's command, a slider's value
-on its way to the device), and its answer to the page is queued like the rest. `lock`
-guards the selections."""
+non-existent component"). viser's callbacks, the session and Zenoh threads' news therefore
+queue their changes (`submit`, `on_gui`); only what must not wait for a frame stays on its
+own thread (the e-stop's command, a slider's value on its way to the device), and its
+answer to the page is queued like the rest. A store read (the history) and a long
+computation (a preview) run on the worker thread and queue what they show
+(`read_then_show`, `submit_work`). `lock` guards the selections."""
 
 from __future__ import annotations
 
@@ -34,6 +35,7 @@ from twin.pose_stream import PoseStream
 
 log = logging.getLogger(__name__)
 E = TypeVar("E")
+R = TypeVar("R")
 
 
 @dataclass
@@ -62,10 +64,8 @@ class Shared:
     tell: Callable[[int | None, str, str, str], None] = lambda *_: None
 
     def submit(self, job: Callable[[], object], page: Page | None = None) -> None:
-        """`job` (a change of the GUI, or a store read that shows its result) on the view
-        thread, at its next frame; nothing once the console closes, or once `page` is
-        gone. A store read there holds the other pages' refresh for its time, never the
-        twin (twin/pose_stream.py) nor the sessions."""
+        """`job` (a change of the GUI) on the view thread, at its next frame; nothing
+        once the console closes, or once `page` is gone."""
         if not self.closed.is_set():
             self.gui_jobs.put((page, job))
 
@@ -138,6 +138,14 @@ class Page:
     def submit_work(self, job: Callable[[], object]) -> None:
         """`job` on the worker thread (Shared.submit_work)."""
         self.shared.submit_work(job)
+
+    def read_then_show(self, read: Callable[[], R], show: Callable[[R], object]) -> None:
+        """`read()` (a store read) on the worker thread, then `show(what it read)` on the
+        view thread: a read must not hold the other pages' refresh for its time."""
+        def work() -> None:
+            result = read()
+            self.submit(lambda: show(result))
+        self.submit_work(work)
 
     def on_gui(self, callback: Callable[[E], object]) -> Callable[[E], None]:
         """A viser callback that changes the page, run on the view thread."""

@@ -24,6 +24,7 @@ from sessions.history import MetricTrend, PatientHistory
 from twin import i18n
 from twin.labels import protocol_title
 from twin.local_time import local_time
+from twin.metric_names import NAMES, MetricName
 
 JOINT_COLOURS = ("#1f77b4", "#d62728", "#2ca02c")
 HUMAN_COLOUR, DEVICE_COLOUR = "#eb781e", "#286edc"
@@ -103,19 +104,16 @@ class LivePlots:
 # --------------------------------------------------------------------------- history
 
 # The metrics the session table shows, when a session has them (per joint: the first
-# joint); the Metric chooser below the table shows any metric's trend.
+# joint), in their display units (twin/metric_names.py); the Metric chooser below the
+# table shows any named metric's trend.
 TABLE_METRICS = ("repetitions", "rom", "effort_share")  # their headers: "history.short.*"
 
 
-def _metric_value(metrics: dict, name: str) -> tuple[str, str]:
-    if name in metrics:
-        m = metrics[name]
-        return f"{m.value:.3g}", m.unit
-    for key in sorted(metrics):
-        if key.startswith(f"{name}_"):
-            m = metrics[key]
-            return f"{m.value:.3g}", m.unit
-    return "–", ""
+def _metric_value(metrics: dict, base: str) -> str:
+    """The session's metric `base` (its first joint's, per joint) in its display unit."""
+    key = base if base in metrics else next(
+        (k for k in sorted(metrics) if k.startswith(f"{base}_")), None)
+    return "–" if key is None else f"{metrics[key].value * NAMES[base].scale:.3g}"
 
 
 def sessions_table(history: PatientHistory, lang: str = i18n.DEFAULT_LANGUAGE) -> str:
@@ -124,59 +122,61 @@ def sessions_table(history: PatientHistory, lang: str = i18n.DEFAULT_LANGUAGE) -
     if not history.sessions:
         return f"_{t('history.no_sessions')}._"
     header = ["#", t("history.started"), t("history.protocol"), t("history.status")]
-    units: dict[str, str] = {}
+    header += [t(f"history.short.{n}") + (f" ({NAMES[n].unit})" if NAMES[n].unit else "")
+               for n in TABLE_METRICS]
     rows = []
     for summary in history.sessions:
         s = summary.session
-        cells = [str(s.id), local_time(s.started_at), protocol_title(s.protocol, lang),
-                 t(f"state.{s.status}")]
-        for name in TABLE_METRICS:
-            value, unit = _metric_value(summary.metrics, name)
-            units.setdefault(name, unit)
-            cells.append(value)
-        rows.append(cells)
-    header += [t(f"history.short.{n}") + (f" ({units[n]})" if units.get(n) not in
-                                          (None, "", "1") else "") for n in TABLE_METRICS]
+        rows.append([str(s.id), local_time(s.started_at), protocol_title(s.protocol, lang),
+                     t(f"state.{s.status}"),
+                     *(_metric_value(summary.metrics, n) for n in TABLE_METRICS)])
     lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
     lines += ["| " + " | ".join(r) + " |" for r in rows]
     return "\n".join(lines)
 
 
-def change_text(trend: MetricTrend, lang: str = i18n.DEFAULT_LANGUAGE) -> str:
-    """'+2.5 deg (+12 %) since baseline' in the metric's unit."""
+def _shown(value: float, name: MetricName) -> str:
+    """A stored value in the metric's display unit ('44 %', '61.2 °')."""
+    return f"{value * name.scale:.3g}" + (f" {name.unit}" if name.unit else "")
+
+
+def change_text(trend: MetricTrend, name: MetricName, lang: str = i18n.DEFAULT_LANGUAGE
+                ) -> str:
+    """'+2.5 ° (+12 %) since baseline' in the metric's display unit."""
     t = functools.partial(i18n.text, lang)
-    unit = f" {trend.unit}" if trend.unit and trend.unit != "1" else ""
+    unit = f" {name.unit}" if name.unit else ""
     pct = "" if trend.change_pct is None else f" ({trend.change_pct:+.0f} %)"
-    return t("history.change", change=f"{trend.change:+.3g}{unit}{pct}")
+    return t("history.change", change=f"{trend.change * name.scale:+.3g}{unit}{pct}")
 
 
-def trend_summary(trend: MetricTrend, lang: str = i18n.DEFAULT_LANGUAGE) -> str:
-    """Baseline, latest and the change, in words (markdown)."""
+def trend_summary(trend: MetricTrend, name: MetricName, label: str,
+                  lang: str = i18n.DEFAULT_LANGUAGE) -> str:
+    """Baseline, latest and the change of the metric `label`, in words (markdown)."""
     t = functools.partial(i18n.text, lang)
-    unit = "" if trend.unit in ("", "1") else f" {trend.unit}"
-    return t("history.summary", name=trend.name, baseline=f"{trend.baseline:.3g}{unit}",
-             latest=f"{trend.latest:.3g}{unit}", change=change_text(trend, lang),
+    return t("history.summary", name=label, baseline=_shown(trend.baseline, name),
+             latest=_shown(trend.latest, name), change=change_text(trend, name, lang),
              n=len(trend.points))
 
 
-def trend_figure(trend: MetricTrend, lang: str = i18n.DEFAULT_LANGUAGE) -> go.Figure:
-    """A metric across sessions, with its baseline (the first session) dashed."""
+def trend_figure(trend: MetricTrend, name: MetricName, label: str,
+                 lang: str = i18n.DEFAULT_LANGUAGE) -> go.Figure:
+    """The metric `label` across sessions, in its display unit, with its baseline (the
+    first session) dashed."""
     t = functools.partial(i18n.text, lang)
     x = list(range(1, len(trend.points) + 1))
-    y = [p.value for p in trend.points]
+    y = [p.value * name.scale for p in trend.points]
     hover = [f"{t('review.session', id=p.session_id)}<br>{p.started_at:%Y-%m-%d %H:%M}<br>"
              f"{protocol_title(p.protocol, lang)}, {t(f'state.{p.status}')}"
              for p in trend.points]
     fig = go.Figure()
-    fig.add_trace(go.Scatter(x=x, y=y, mode="lines+markers", name=trend.name,
+    fig.add_trace(go.Scatter(x=x, y=y, mode="lines+markers", name=label,
                              hovertext=hover, hoverinfo="text+y"))
-    fig.add_hline(y=trend.baseline, line_dash="dash", line_color="grey",
+    fig.add_hline(y=trend.baseline * name.scale, line_dash="dash", line_color="grey",
                   annotation_text=t("history.baseline"), annotation_position="bottom right")
-    unit = "" if trend.unit in ("", "1") else f" ({trend.unit})"
     slope = ("" if trend.slope_per_session is None or not math.isfinite(trend.slope_per_session)
-             else f", {trend.slope_per_session:+.3g}/" + t("history.per_session"))
-    fig.update_layout(title=dict(text=f"{trend.name}{unit}{slope}", font=dict(size=12)),
-                      xaxis_title=t("history.per_session"), yaxis_title=f"{trend.name}{unit}",
+             else f", {trend.slope_per_session * name.scale:+.3g}/" + t("history.per_session"))
+    fig.update_layout(title=dict(text=f"{label}{slope}", font=dict(size=12)),
+                      xaxis_title=t("history.per_session"), yaxis_title=label,
                       margin=dict(l=50, r=10, t=40, b=40), height=280, showlegend=False)
     fig.update_xaxes(dtick=1)
     return fig
