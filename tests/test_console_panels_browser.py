@@ -80,6 +80,17 @@ def test_each_browser_has_its_own_selection_and_only_the_one_that_asks_gets_name
     assert row(first, "flexed end (°)").locator("input").input_value() == "45"
     assert row(first, "upright end (°)").locator("input").input_value() == "88"
     assert first.get_by_role("textbox", name="repetitions", exact=True).input_value() == "3"
+    # values the knee would refuse are refused on the page, in words, and nothing starts
+    for value, refusal in ((20, "flexed end (°): 20 is outside what this device accepts"),
+                           (95, "flexed end (°) must be smaller than upright end (°)")):
+        since = served.sent[id(first)].mark()
+        row(first, "flexed end (°)").locator("input").fill(str(value))
+        served.wait_sent(first, value, "the flexed end", since)
+        first.get_by_role("button", name="Start session").click()
+        shows(first, refusal)
+    assert not served.read(lambda c: store.list_sessions(c, patient=NAMED,
+                                                         statuses=("running",)))
+    row(first, "flexed end (°)").locator("input").fill("45")
 
     # the second browser still shows what it chose: the elbow, the demo patient, its tab
     second.get_by_role("tab", name="Patient").click()

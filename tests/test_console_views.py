@@ -17,6 +17,7 @@ from __future__ import annotations
 import functools
 import io
 import json
+import re
 import subprocess
 import sys
 import tempfile
@@ -162,6 +163,15 @@ def twin_parts(views: Views) -> set[str]:
         "CylinderMessage", "BoxMessage")} if roots else set()
 
 
+def line_names(views: Views) -> set[str]:
+    """The names of the line sets (arcs) of the twin built last."""
+    messages = views.messages()
+    roots = [i for i, m in enumerate(messages)
+             if m.get("type") == "FrameMessage" and m.get("name") == "/twin"]
+    return {str(m.get("name")) for m in messages[roots[-1]:]
+            if m.get("type") == "LineSegmentsMessage"} if roots else set()
+
+
 def camera_preset(views: Views, preset: str) -> None:
     clicked = len(views.frames)
     views.page.get_by_role("button", name=preset, exact=True).click()  # type: ignore
@@ -198,6 +208,9 @@ def check_twin(views: Views, kind: str, label: str, link: str) -> None:
         60, f"the {kind} twin's body segments")
     for part in ("/exo_cuff_", "/exo_actuator", "/exo_frame"):
         assert any(part in n for n in parts), (part, parts)
+    # the torques as arcs at the joints, the patient's and the device's, with a legend
+    assert {"/twin/torque/human", "/twin/torque/device"} <= line_names(views), kind
+    assert page.get_by_text("the patient's torque").count() >= 1
     # what a person sees: skin and blue cuffs, from the side and from the front
     for preset in ("front", "side"):  # side last: the device's own camera is the side
         camera_preset(views, preset)
@@ -222,6 +235,10 @@ def test_the_browser_receives_30_poses_per_second(views):
     page.get_by_role("textbox", name="repetitions", exact=True).fill("40")
     page.get_by_role("button", name="Start session").click()
     wait_until(lambda: "running" in status(page), 60, "the session to run")
+    # the session has its settings: the form is locked while it runs
+    wait_until(lambda: page.get_by_role("textbox", name="repetitions", exact=True)
+               .is_disabled(), 30, "the protocol's fields locked")
+    assert page.get_by_role("combobox", name="Protocol", exact=True).is_disabled()
     moving = len(views.frames)
     wait_until(lambda: views.pump() or len(pose_frames(views, "forearm", moving)) > 5, 30,
                "the forearm to move")
@@ -268,6 +285,14 @@ def test_the_patient_screen_follows_the_session_in_spanish(views):
     assert "Esfuerzo pedido: 50 %" in body, body  # k_g 50 %: half the effort is the patient's
     assert "Tu ángulo" in body and "Objetivo" in body, body
     assert len(angles) > 3, angles  # the angle moves with the forearm
+    # large and simple: the count and the angle in letters a tenth of the screen high,
+    # the target band drawn, a word of encouragement
+    size = "id => parseFloat(getComputedStyle(document.getElementById(id)).fontSize)"
+    height = screen.evaluate("window.innerHeight")
+    assert screen.evaluate(f"({size})('reps')") >= 0.08 * height
+    assert screen.evaluate(f"({size})('angle')") >= 0.1 * height
+    assert float(screen.locator("#target").get_attribute("width") or 0) > 0
+    assert (screen.locator("#message").text_content() or "").strip()
     assert screen.locator("button, input, select, textarea, a").count() == 0  # no controls
     html = screen.content()
     assert "DEMO-01" not in html  # no patient's code, let alone a name
@@ -303,6 +328,19 @@ def test_the_patient_screen_and_its_feed_need_the_token(views):
 # --------------------------------------------------------------------------- history
 
 
+# the type of the trend's x axis (the plot with the counted sessions)
+TREND_AXIS = """(() => { for (const plot of document.querySelectorAll('.js-plotly-plot'))
+    if ((plot.data || []).some(t => t.name === 'counted')) return plot._fullLayout.xaxis.type;
+    return null; })()"""
+# the overlay figure's sessions: each session's title → the x axes its curves are on
+OVERLAY_SESSIONS = """(() => { const out = {};
+    for (const plot of document.querySelectorAll('.js-plotly-plot'))
+        for (const trace of plot.data || [])
+            if (trace.legendgroup && /^session \\d+$/.test(trace.legendgroup))
+                (out[trace.legendgroup] = out[trace.legendgroup] || {})[trace.xaxis || 'x'] = 1;
+    return out; })()"""
+
+
 def test_the_history_view_reviews_sessions_full_width(views):
     page = views.page
     page.get_by_role("button", name="Stop session").click()
@@ -315,6 +353,9 @@ def test_the_history_view_reviews_sessions_full_width(views):
     text = table.inner_text()
     assert "elbow 30 %" in text and "elbow 50 %" in text and "20–110°" in text, text
     assert "knee" in text.lower(), text  # the other protocol, on the other device
+    knee_row = next(line for line in text.splitlines() if "Knee–ankle assist" in line)
+    # k_g per joint, in the device's joint order (θ1 ankle, θ2 knee)
+    assert re.search(r"\bankle \d+ %, knee \d+ %", knee_row), knee_row
     box = table.bounding_box()
     MEASURED["history_table_width_px"] = box["width"]
     assert box["width"] > 1000  # full width, not the 300 px side panel
@@ -333,8 +374,21 @@ def test_the_history_view_reviews_sessions_full_width(views):
     assert "first completed session of the same protocol at comparable settings" in words
     assert page.locator(".js-plotly-plot").count() >= 2  # the trend and the overlay
     assert page.get_by_text("Torque (N·m)").count() >= 1
+    # the trend over the date (not the session's number)
+    assert page.evaluate(TREND_AXIS) == "date"
+    # two sessions overlaid: each one's angle and torque curves, per repetition
+    overlaid = wait_until(lambda: (lambda sessions: sessions if len(sessions) == 2 else None)(
+        page.evaluate(OVERLAY_SESSIONS)), 30, "the two sessions' curves overlaid")
+    for plots in overlaid.values():
+        assert {"x", "x2"} <= set(plots), overlaid  # angle (left) and torque (right)
     screenshot(page, "history")
-    # filters: outcome
+    # filters: protocol, then outcome
+    page.get_by_role("combobox", name="Show protocol").click()
+    page.get_by_role("option", name="Knee–ankle assist", exact=True).click()
+    wait_until(lambda: table.locator("tbody tr").count() == 1
+               and "Knee–ankle assist" in table.inner_text(), 30, "only the knee session")
+    page.get_by_role("combobox", name="Show protocol").click()
+    page.get_by_role("option", name="all protocols", exact=True).click()
     page.get_by_role("combobox", name="Show outcome").click()
     page.get_by_role("option", name="stopped", exact=True).click()
     wait_until(lambda: table.locator("tbody tr").count() == 1, 30, "only the stopped session")
