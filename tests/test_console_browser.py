@@ -178,7 +178,13 @@ def resume_holds(console: Console) -> None:
     button = page.get_by_role("button", name="Resume")
     if button.is_visible() and time.monotonic() - console.resumed_at > 1.0:
         console.resumed_at = time.monotonic()
-        button.click()
+        # the hold may end by itself (the data flow again) and hide the button before
+        # the click lands: then there is nothing to resume, and the caller's next check
+        # looks again (a click waiting for a button that went would wait its 120 s)
+        try:
+            button.click(timeout=2_000)
+        except sync_api.TimeoutError:
+            return
         MEASURED["holds_resumed_on_the_page"] = MEASURED.get("holds_resumed_on_the_page",
                                                              0) + 1
 
