@@ -521,7 +521,8 @@ def test_history_shows_the_session_with_its_trend_and_exports_csv(console):
     page.keyboard.press("Escape")
     assert "Range of motion, elbow (°)" in options, options
     assert not [o for o in options if "_" in o], options  # no stored name
-    summary = page.get_by_text("since baseline").first  # the change, in words, in %
+    summary = page.locator("p").filter(has_text="since baseline").filter(
+        has_text="latest").first  # the change, in words, in %
     summary.wait_for(timeout=10_000)
     assert "Patient's share of the effort, elbow (%)" in summary.inner_text()
     assert " %" in summary.inner_text().split("baseline ")[1]
