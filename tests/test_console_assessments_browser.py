@@ -13,6 +13,7 @@ from pathlib import Path
 import pytest
 
 from sessions import store
+from sessions.protocols import protocols_for
 from tests.browser_support import Served, choose, row, served_console, status_text, wait_until
 
 pytestmark = pytest.mark.skipif(not os.path.exists("/usr/bin/chromium"),
@@ -146,4 +147,36 @@ def test_an_assessment_runs_from_the_console_and_its_reports_download(served):
     assert "exotwin report: progress" in text and f"Patient {CODE}" in text
     assert "Training sessions: 0" in text and "Assessments: 1" in text
     assert f"{session.id} {session.started_at:%Y-%m-%d %H:%M} Passive stiffness" in text
+    page.context.close()
+
+
+def test_a_training_protocol_s_plan_is_saved_and_the_next_page_starts_from_it(served):
+    """The Protocol tab's settings saved as the patient's plan of a training protocol; a
+    new page's form shows the plan's value, not the protocol's default."""
+    protocol = protocols_for("elbow")[0]
+
+    def protocol_tab() -> tuple[object, object]:
+        page = served.open_page()
+        page.get_by_role("tab", name="Patient").click()
+        choose(page, "Patient", CODE)
+        page.get_by_role("tab", name="Protocol").click()
+        reps = page.get_by_role("textbox", name="repetitions", exact=True)
+        wait_until(lambda: reps.input_value() != "", 60, "the protocol's repetitions")
+        return page, reps
+
+    planner, reps = protocol_tab()
+    assert reps.input_value() != "7"  # the default, as no plan exists yet
+    since = served.sent[id(planner)].mark()
+    reps.fill("7")
+    served.wait_sent(planner, 7, "the repetitions typed", since)
+    planner.get_by_role("button", name="Save as the patient's plan").click()
+    plan = wait_until(lambda: served.read(lambda c: store.get_plan(c, CODE, "elbow", protocol)),
+                      30, "the plan in the store", poll_s=0.1)
+    assert plan.settings["reps"] == 7
+    planner.context.close()
+
+    page, reps = protocol_tab()
+    wait_until(lambda: reps.input_value() == "7", 30, "the plan's repetitions on a new page")
+    page.get_by_text(f"The settings of the patient's plan of {plan.saved_at:%Y-%m-%d %H:%M}") \
+        .first.wait_for(timeout=30_000)
     page.context.close()

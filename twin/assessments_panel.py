@@ -23,7 +23,7 @@ from sessions import report, store
 from sessions.assessments import result_text
 from sessions.assessments.norms import NormComparison, compare_to_norms
 from sessions.protocols import PROTOCOLS, protocols_for
-from twin import i18n
+from twin import i18n, plans
 from twin.labels import protocol_title
 from twin.page import Page, who
 from twin.protocol_form import FormError, FormField, checked_settings, field_control, form_fields
@@ -124,7 +124,7 @@ class AssessmentsPanel:
             self.start_button = gui.add_button(page.t("assessment.start"), color="green",
                                                icon=viser.Icon.PLAYER_PLAY)
             self.plan_md = gui.add_markdown("")
-            self.save_plan_button = gui.add_button(page.t("assessment.save_plan"),
+            self.save_plan_button = gui.add_button(page.t("plan.save"),
                                                    icon=viser.Icon.DEVICE_FLOPPY)
             self.session_dropdown = gui.add_dropdown(page.t("assessment.session"), (NONE,))
             self.results_md = gui.add_markdown(page.t("assessment.none"))
@@ -199,19 +199,9 @@ class AssessmentsPanel:
                 or (patient_id, *key) == self._planned:
             return
         self._planned = (patient_id, *key)
-        with page.manager.reading() as conn:
-            plan = store.get_plan(conn, patient_id, device.kind, key[1])
         _folder, fields, handles = self._forms[key]
-        with page.lock:
-            for f in fields:
-                value = plan.settings.get(f.spec.name, f.default) if plan else f.default
-                if handles[f.spec.name].value != f.shown(value):
-                    handles[f.spec.name].value = f.shown(value)
-        self._show_plan(plan)
-
-    def _show_plan(self, plan: store.Plan | None) -> None:
-        self.page.set_text(self.plan_md, "" if plan is None else self.page.t(
-            "assessment.from_plan", saved=f"{plan.saved_at:%Y-%m-%d %H:%M}"))
+        plan = plans.fill_from_plan(page, patient_id, device.kind, key[1], fields, handles)
+        page.set_text(self.plan_md, plans.plan_note(page, plan))
 
     def _show_next(self) -> None:
         """What Start would run, as this server holds it: the therapist (and a test) sees
@@ -260,22 +250,14 @@ class AssessmentsPanel:
     def _on_save_plan(self, event: viser.GuiEvent) -> None:
         """The form's settings as the patient's plan of this assessment on this kind."""
         page = self.page
-        chosen = self._chosen_settings(event, "assessment.plan_not_saved")
+        chosen = self._chosen_settings(event, "plan.not_saved")
         if chosen is None:
             return
         device, patient, protocol, settings = chosen
-        try:
-            plan = page.manager.save_plan(patient.id, device.kind, protocol, settings)
-        except SessionError as exc:
-            page.tell(event, page.t("assessment.plan_not_saved"), page.server_text(str(exc)),
-                      "red")
-            return
-        self._planned = (patient.id, device.device_id, protocol)
-        log.info("plan of %s for patient %s saved", protocol, patient.id)
-        page.tell(event, page.t("assessment.plan_saved"), page.t(
-            "assessment.plan_saved.body", title=protocol_title(protocol, page.sel.language),
-            code=patient.code), "green")
-        page.submit(lambda: self._show_plan(plan))
+        plan = plans.save_plan(page, event, patient, device.kind, protocol, settings)
+        if plan is not None:
+            self._planned = (patient.id, device.device_id, protocol)
+            page.submit(lambda: page.set_text(self.plan_md, plans.plan_note(page, plan)))
 
     def _on_start(self, event: viser.GuiEvent) -> None:
         page = self.page

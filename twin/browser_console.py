@@ -117,6 +117,7 @@ class BrowserConsole:
     def refresh_history(self) -> None:
         self.history.refresh()
         self.assessments.refresh()
+        self.page.submit(self.protocol.apply_plan)  # another patient: their plan
 
     def refresh_patients(self) -> None:
         self.patients.refresh()

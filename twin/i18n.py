@@ -528,15 +528,15 @@ CATALOGUE: dict[str, dict[str, str]] = {
     "assessment.none_yet": {"en": "this patient has no assessment yet",
                             "es": "este paciente aún no tiene evaluaciones"},
     "assessment.report_failed": {"en": "Report failed", "es": "El informe falló"},
-    "assessment.save_plan": {"en": "Save as the patient's plan",
-                             "es": "Guardar como plan del paciente"},
-    "assessment.plan_saved": {"en": "Plan saved", "es": "Plan guardado"},
-    "assessment.plan_saved.body": {
-        "en": "{title} for {code}: their next assessment starts from these settings",
-        "es": "{title} para {code}: su próxima evaluación parte de estos valores"},
-    "assessment.plan_not_saved": {"en": "Plan not saved", "es": "Plan no guardado"},
-    "assessment.from_plan": {"en": "_The settings of the patient's plan of {saved}_",
-                             "es": "_Los valores del plan del paciente del {saved}_"},
+    # a patient's plan of a protocol (twin/plans.py: the Protocol and Assessments tabs)
+    "plan.save": {"en": "Save as the patient's plan", "es": "Guardar como plan del paciente"},
+    "plan.saved": {"en": "Plan saved", "es": "Plan guardado"},
+    "plan.saved.body": {
+        "en": "{title} for {code}: their next session of it starts from these settings",
+        "es": "{title} para {code}: su próxima sesión de este protocolo parte de estos valores"},
+    "plan.not_saved": {"en": "Plan not saved", "es": "Plan no guardado"},
+    "plan.from": {"en": "_The settings of the patient's plan of {saved}_",
+                  "es": "_Los valores del plan del paciente del {saved}_"},
     "events.none": {"en": "_No events yet._", "es": "_Aún no hay eventos._"},
     # the patient screen (twin/patient_screen, console-views)
     "screen.target": {"en": "Target", "es": "Objetivo"},

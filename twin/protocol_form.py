@@ -6,7 +6,9 @@ parameter, with the defaults, bounds and labels of that device kind.
     typed values ─▶ checked_settings ─▶ the settings a session starts with, or FormError
         with every problem in the therapist's words (nothing is changed silently)
 
-The fields are locked while the device runs a session: they cannot change it then.
+The fields are locked while the device runs a session: they cannot change it then. They
+start from the patient's plan of the protocol where there is one (twin/plans.py), and the
+therapist may save them as the plan.
 """
 
 from __future__ import annotations
@@ -26,7 +28,7 @@ from sessions.protocols.base import (
     ParameterSpec,
     TherapyProtocol,
 )
-from twin import i18n
+from twin import i18n, plans
 from twin.labels import (
     choice_label,
     description,
@@ -178,13 +180,20 @@ class ProtocolForm:
         with self.tab:
             self.dropdown = gui.add_dropdown(page.t("protocol"), ("–",))
             self.note = gui.add_markdown("")
+            self.plan_md = gui.add_markdown("")
+            self.save_plan_button = gui.add_button(page.t("plan.save"),
+                                                   icon=viser.Icon.DEVICE_FLOPPY)
         self.dropdown.on_update(page.on_gui(self._on_protocol))
+        self.save_plan_button.on_click(self._on_save_plan)
         # (device id, protocol) → its folder, fields and their controls
         self._forms: dict[tuple[str, str], tuple[Any, list[FormField], dict[str, Any]]] = {}
         self._fields: list[FormField] = []
         self._handles: dict[str, Any] = {}
         self._titles: dict[str, str] = {}  # a protocol's title as shown → its name
         self._locked = False
+        # (patient id, device id, protocol) whose plan (or defaults) the form was given:
+        # given once, so what the therapist types afterwards stays
+        self._planned: tuple[int, str, str] | None = None
 
     def refresh(self) -> None:
         """The selected device's protocols, the first one chosen, with its defaults."""
@@ -233,7 +242,8 @@ class ProtocolForm:
                 assert device is not None and page.sel.protocol is not None
                 fields = form_fields(PROTOCOLS[page.sel.protocol], device, page.sel.language)
                 with self.tab:
-                    folder = page.gui.add_folder(page.t("protocol.parameters"))
+                    folder = page.gui.add_folder(page.t("protocol.parameters"),
+                                                 order=self.plan_md.order - 0.01)
                     with folder:
                         handles = {f.spec.name: field_control(page.gui, f) for f in fields}
                 self._forms[key] = (folder, fields, handles)
@@ -245,6 +255,44 @@ class ProtocolForm:
             for handle in self._handles.values():
                 if handle.disabled != self._locked:
                     handle.disabled = self._locked
+        self.apply_plan()
+
+    def apply_plan(self) -> None:
+        """The fields from the selected patient's plan of the chosen protocol on this
+        device's kind, or the defaults without one: once per patient, device and protocol
+        chosen, never while a session runs. Reads the store (briefly)."""
+        page = self.page
+        device, protocol, patient_id = page.device(), page.sel.protocol, page.sel.patient_id
+        if device is None or protocol is None or patient_id is None or self._locked:
+            return
+        key = (patient_id, device.device_id, protocol)
+        if key == self._planned or key[1:] not in self._forms:
+            return
+        self._planned = key
+        plan = plans.fill_from_plan(page, patient_id, device.kind, protocol, self._fields,
+                                    self._handles)
+        page.set_text(self.plan_md, plans.plan_note(page, plan))
+
+    def _on_save_plan(self, event: viser.GuiEvent) -> None:
+        """The fields as the patient's plan of this protocol on this device's kind."""
+        page = self.page
+        device, patient, protocol = page.device(), page.patient(), page.sel.protocol
+        if device is None or patient is None or protocol is None:
+            missing = page.t("run.a_patient" if device is not None and protocol is not None
+                             else "run.a_device")
+            page.tell(event, page.t("plan.not_saved"),
+                      page.t("run.choose_first", what=missing), "red")
+            return
+        try:
+            settings = self.settings()
+        except FormError as exc:
+            page.tell(event, page.t("plan.not_saved"), page.t("run.correct", problem=exc),
+                      "red")
+            return
+        plan = plans.save_plan(page, event, patient, device.kind, protocol, settings)
+        if plan is not None:
+            self._planned = (patient.id, device.device_id, protocol)
+            page.submit(lambda: page.set_text(self.plan_md, plans.plan_note(page, plan)))
 
     def settings(self) -> dict[str, Any]:
         """The protocol parameters as set on the page, in the protocol's units; FormError
