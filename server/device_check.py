@@ -56,6 +56,7 @@ from server.protocol import (
     decode_state_batch,
     encode_command,
     info_key,
+    setpoint_values,
     state_key,
     validate_id,
 )
@@ -73,6 +74,15 @@ MOTION_SPEED_RAD_S = math.pi * MOTION_AMPLITUDE_RAD / MOTION_PERIOD_S
 ESTOP_AFTER_S = MOTION_PERIOD_S / 2  # pressed at the peak speed
 DRIFT_SPEED_RAD_S = 0.1  # the last setpoint before the watchdog silence
 SETPOINT_PERIOD_S = 0.01  # as the server sends them (§5.3)
+# §5.1's stamp: a setpoint this late (its stamp this far behind the newest sample) must be
+# extrapolated from its stamp, each sample's setpoint within STAMP_TOLERANCE of the line
+# over STAMP_WINDOW_S; a stamp this old is older than any device's watchdog time (at most
+# ours, §5.3), one this far ahead is in the future of any device's clock.
+STAMP_LATE_S = 0.05
+STAMP_WINDOW_S = 0.02
+STAMP_TOLERANCE_TICKS = 0.25  # of one control tick's travel at DRIFT_SPEED_RAD_S
+STAMP_STALE_S = 0.6
+STAMP_AHEAD_S = 1.0
 MOVING_RAD_S = 0.02  # faster than this, a joint counts as moving
 HALT_WITHIN_S = 0.2  # after the e-stop or the watchdog took effect, every joint is slower
 ESTOP_WITHIN_S = 0.05  # from sending to taking effect (estimated on the device clock)
@@ -306,6 +316,11 @@ class DeviceCheck:
     def latest(self) -> np.void:
         return self.samples()[-1]
 
+    def next_seq(self) -> int:
+        """The seq after the newest sample received: how a server stamps a setpoint it
+        computes now (§5.1)."""
+        return int(self.latest()["seq"]) + 1
+
     def device_time_now(self) -> float:
         """The device clock now, estimated from the newest batch and its arrival."""
         with self._lock:
@@ -354,6 +369,7 @@ class DeviceCheck:
         supports_mode = self._refusals_at_rest(info)
         if self._motion_and_estop(info, supports_mode):
             self._watchdog(info)
+            self._stamps(info)
         self.ask(CommandType.STOP)
         if supports_mode:
             self.ask(CommandType.SET_MODE, ALL_JOINTS, (ControlMode.ASSIST, *[0.0] * len(
@@ -488,6 +504,15 @@ class DeviceCheck:
                 changes={_COMMAND_TYPE_AT: gain}), R.MALFORMED),
             (f"SETPOINT for all joints with {2 * n + 2} values", self.send(
                 CommandType.SETPOINT, ALL_JOINTS, [angle0, 0.0] * (n + 1)), R.MALFORMED),
+            ("SETPOINT for one joint with 4 values", self.send_patched(
+                CommandType.SETPOINT, 0, (angle0, 0.0, 1.0), changes={_N_AT: 4},
+                values=(angle0, 0.0, 1.0, 1.0)), R.MALFORMED),
+            ("SETPOINT stamp 0.5", self.send_patched(
+                CommandType.SETPOINT, 0, (angle0, 0.0, 1.0), values=(angle0, 0.0, 0.5)),
+             R.MALFORMED),
+            ("SETPOINT stamp -1", self.send_patched(
+                CommandType.SETPOINT, 0, (angle0, 0.0, 1.0), values=(angle0, 0.0, -1.0)),
+             R.MALFORMED),
             ("PAUSE at joint 0", self.send_patched(
                 CommandType.PAUSE, ALL_JOINTS, (), changes={_JOINT_AT: 0}), R.MALFORMED),
             ("gain NaN", self.send_patched(gain, 0, (0.5,), values=(math.nan,)), R.MALFORMED),
@@ -620,8 +645,7 @@ class DeviceCheck:
                 break
             target = a0 + amplitude * (1 - math.cos(omega * t)) / 2
             rate = amplitude * omega * math.sin(omega * t) / 2
-            seq = self.send(CommandType.SETPOINT, ALL_JOINTS,
-                            [x for j in range(n) for x in (target[j], rate[j])])
+            seq = self.send(CommandType.SETPOINT, ALL_JOINTS, setpoint_values(target, rate))
             setpoints.append(seq)
             time.sleep(max(0.0, t0 + (k + 1) * SETPOINT_PERIOD_S - time.monotonic()))
         sent_device_t = self.device_time_now()
@@ -727,6 +751,70 @@ class DeviceCheck:
         resume = self._hold()
         self._effect_rows("5.3", "a command after the watchdog", resume,
                           lambda x: not x["safety"] & SafetyFlag.WATCHDOG)
+
+    def _stamps(self, info: DeviceInfo) -> None:
+        """§5.1's stamp: a late setpoint continues the reference from its stamp, not from
+        when it arrived; a stamp in the future, older than the watchdog time or before the
+        reference in force's is refused, an equal one accepted."""
+        rule = "a late stamped SETPOINT is extrapolated from its stamp"
+        self._hold()
+        start = self.ask(CommandType.START)
+        if start is None or not start.accepted:
+            self.row("5.1", rule, "FAIL", "START refused")
+            return
+        # the stamp below must lie after the hold's (unstamped: applied before START)
+        self.wait_samples(lambda s: s["t"][-1] >= start.device_time + 2 * STAMP_LATE_S, 2.0)
+        last = self.latest()
+        a0 = last["joints"]["angle"].astype(float)
+        mid = np.array([(j.min_rad + j.max_rad) / 2 for j in info.joints])
+        drift = np.where(a0 <= mid, DRIFT_SPEED_RAD_S, -DRIFT_SPEED_RAD_S)
+        stamp = int(last["seq"]) + 1 - round(STAMP_LATE_S * self._rate)
+        late = setpoint_values(a0, drift, stamp)
+        ack = self.ask(CommandType.SETPOINT, ALL_JOINTS, late)
+        # at once, while the stamp is well inside any watchdog time
+        same = self.send(CommandType.SETPOINT, ALL_JOINTS, late)
+        behind = self.send(CommandType.SETPOINT, ALL_JOINTS, (*late[:-1], stamp - 1))
+        if ack is None or not ack.accepted:
+            got = "no ack" if ack is None else f"refused {ack.reason.name}: {ack.text}"
+            self.row("5.1", rule, "FAIL", got)
+        else:
+            self._extrapolated_row(rule, ack, a0, drift, stamp)
+        self.expect("5.1", "SETPOINT stamp equal to the reference in force's → accepted",
+                    [("the same stamp again", same, RefusalReason.NONE)])
+        now = self.next_seq()
+        old = max(0, now - round(STAMP_STALE_S * self._rate))
+        self.expect("5.1", "SETPOINT stamp in the future, older than the watchdog time or "
+                    "before the reference in force's → OUT_OF_RANGE", [
+                        ("before the reference in force's", behind, RefusalReason.OUT_OF_RANGE),
+                        (f"{STAMP_AHEAD_S * 1e3:g} ms ahead", self.send(
+                            CommandType.SETPOINT, ALL_JOINTS, setpoint_values(
+                                a0, 0 * drift, now + round(STAMP_AHEAD_S * self._rate))),
+                         RefusalReason.OUT_OF_RANGE),
+                        (f"{STAMP_STALE_S * 1e3:g} ms old", self.send(
+                            CommandType.SETPOINT, ALL_JOINTS,
+                            setpoint_values(a0, 0 * drift, old)), RefusalReason.OUT_OF_RANGE),
+                    ])
+        angles = self.latest()["joints"]["angle"].astype(float)
+        self.ask(CommandType.SETPOINT, ALL_JOINTS,
+                 setpoint_values(angles, 0 * drift, self.next_seq()))
+
+    def _extrapolated_row(self, rule: str, ack: AckMessage, angle: np.ndarray,
+                          velocity: np.ndarray, stamp: int) -> None:
+        """Each sample's setpoint from the ack's on is angle + velocity·(seq − stamp)/rate."""
+        self.wait_samples(lambda s: s["t"][-1] >= ack.device_time + STAMP_WINDOW_S, 2.0)
+        s = self.samples(ack.device_time)[:round(STAMP_WINDOW_S * self._rate)]
+        if not len(s):
+            self.row("5.1", rule, "FAIL", "no samples after its ack")
+            return
+        offset = (s["seq"].astype(np.int64) - stamp)[:, None] / self._rate
+        error = float(np.abs(s["joints"]["setpoint"] - (angle + velocity * offset)).max())
+        tolerance = STAMP_TOLERANCE_TICKS * DRIFT_SPEED_RAD_S / self._rate
+        lateness = int(s["seq"][0]) - stamp
+        self.row("5.1", rule, "PASS" if error <= tolerance else "FAIL",
+                 f"applied {lateness} samples after its stamp; the setpoints of the next "
+                 f"{len(s)} samples are {error:.2g} rad from angle + velocity·(seq − stamp)"
+                 f"/rate (tolerance {tolerance:.2g} rad; from its arrival they would be "
+                 f"{DRIFT_SPEED_RAD_S * lateness / self._rate:.2g} rad off)")
 
     # ------------------------------------------------------------------ the whole run
 

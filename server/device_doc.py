@@ -108,7 +108,16 @@ def check_block() -> str:
         f"{c.WATCHDOG_SLACK_TICKS} control ticks) after "
         f"that setpoint's ack, "
         f"and the joints must halt as after the e-stop; a setpoint then clears it;",
-        "5. it sends `STOP` and leaves the device in ASSIST mode.",
+        f"5. it starts the device again and sends a setpoint at the joints' angles, "
+        f"{c.DRIFT_SPEED_RAD_S:g} rad/s fast, stamped {c.STAMP_LATE_S * 1000:g} ms before "
+        f"the newest sample it received: the setpoint of each sample in the "
+        f"{c.STAMP_WINDOW_S * 1000:g} ms after its ack must lie within "
+        f"{c.STAMP_TOLERANCE_TICKS:g} of a tick's travel of angle + velocity · (seq − stamp) "
+        f"/ control_rate_hz; the same stamp again is accepted, and stamps one sample before "
+        f"it, {c.STAMP_AHEAD_S * 1000:g} ms ahead of the newest sample and "
+        f"{c.STAMP_STALE_S * 1000:g} ms old are refused with `OUT_OF_RANGE`; a stamped "
+        f"setpoint at rest follows;",
+        "6. it sends `STOP` and leaves the device in ASSIST mode.",
     ])
 
 

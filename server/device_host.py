@@ -70,6 +70,7 @@ from server.protocol import (
     encode_ack,
     encode_info,
     info_key,
+    split_setpoint,
     state_key,
     validate_id,
 )
@@ -196,8 +197,10 @@ def _shape_problem(cmd: Command, n_joints: int) -> str:
     """What makes a decoded command malformed for a device with `n_joints` joints ('' if
     nothing): the value counts that depend on J, and the integers carried as f64."""
     n = len(cmd.values)
-    if cmd.type == CommandType.SETPOINT and cmd.joint == ALL_JOINTS and n != 2 * n_joints:
-        return f"SETPOINT for all joints needs {2 * n_joints} values, got {n}"
+    if cmd.type == CommandType.SETPOINT and cmd.joint == ALL_JOINTS and \
+            n not in (2 * n_joints, 2 * n_joints + 1):
+        return (f"SETPOINT for all joints needs {2 * n_joints} values, or {2 * n_joints + 1} "
+                f"with the stamp, got {n}")
     if cmd.type == CommandType.SET_MODE:
         if n != 1 + n_joints:
             return f"SET_MODE needs the mode and {n_joints} loads, got {n} values"
@@ -408,16 +411,17 @@ class DeviceHost:
         if beyond:
             return _refused(RefusalReason.OUT_OF_RANGE, beyond)
         if ctype == CommandType.SETPOINT:
+            pairs, stamp = split_setpoint(cmd)
             # The device extrapolates every joint's reference linearly from its last
-            # setpoint; a one-joint setpoint restarts that clock for all joints, so the
-            # others continue from where their extrapolation is now.
-            target, velocity = dev.reference()
+            # setpoint's stamp; a one-joint setpoint restarts that clock for all joints,
+            # so the others continue from where their extrapolation is at its stamp.
+            target, velocity = dev.reference(stamp)
             # A setpoint beyond the range of motion is accepted and clamped by the
             # supervisor (ROM_LIMIT flag), as on every device: a protocol whose
             # range was just narrowed must not lose its whole reference.
-            for j, k in zip(joints, range(0, len(cmd.values), 2), strict=True):
-                target[j], velocity[j] = cmd.values[k], cmd.values[k + 1]
-            return self._from_ack(dev.set_setpoint(target, velocity), ctype)
+            for j, (angle, rate) in zip(joints, pairs, strict=True):
+                target[j], velocity[j] = angle, rate
+            return self._from_ack(dev.set_setpoint(target, velocity, stamp), ctype)
         if ctype == CommandType.SET_ASSIST_GAIN:
             gain = cmd.values[0]
             if not 0.0 <= gain <= 1.0:

@@ -42,6 +42,7 @@ from server.protocol import (
     decode_ack,
     encode_command,
     parse_alive_key,
+    setpoint_values,
     state_key,
 )
 from server.receiver import (
@@ -230,16 +231,19 @@ class RemoteDevice:
             return self.joints.index(joint) if joint in self.joints else None
         return int(joint)
 
-    def set_setpoint(self, target: Any, velocity: Any = None) -> Ack:
-        """New references for all joints (rad, rad/s) at the same tick."""
+    def set_setpoint(self, target: Any, velocity: Any = None, valid_from: int | None = None
+                     ) -> Ack:
+        """New references for all joints (rad, rad/s) at the same tick, stamped with
+        `valid_from`, the seq of the first sample they are valid for (§5.1; None: from
+        the tick they arrive at)."""
         target = np.atleast_1d(np.asarray(target, float))
         velocity = np.zeros_like(target) if velocity is None else np.atleast_1d(
             np.asarray(velocity, float))
         if target.shape != (len(self.joints),) or velocity.shape != target.shape:
             return Ack(False, -1, f"setpoint not sent: expected {len(self.joints)} values "
                                   "per field")
-        values = np.column_stack([target, velocity]).ravel()
-        return self.command(CommandType.SETPOINT, ALL_JOINTS, values)
+        return self.command(CommandType.SETPOINT, ALL_JOINTS,
+                            setpoint_values(target, velocity, valid_from))
 
     def set_assist_gain(self, joint: int | str, gain: float) -> Ack:
         j = self._joint(joint)

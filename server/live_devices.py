@@ -89,8 +89,9 @@ class LockedLink:
         with self._owner.lock:
             return command(self._owner.device)
 
-    def set_setpoint(self, target: Any, velocity: Any = None) -> Ack:
-        return self._locked(lambda d: d.set_setpoint(target, velocity))
+    def set_setpoint(self, target: Any, velocity: Any = None, valid_from: int | None = None
+                     ) -> Ack:
+        return self._locked(lambda d: d.set_setpoint(target, velocity, valid_from))
 
     def set_mode(self, mode: Any, load_torque: Any = None) -> Ack:
         return self._locked(lambda d: d.set_mode(mode, load_torque))

@@ -38,6 +38,9 @@ MAX_SAMPLES_PER_BATCH = 4096
 MAX_SENSORS = 64
 MAX_COMMAND_VALUES = 32
 MAX_ACK_TEXT_BYTES = 1024
+# A SETPOINT's stamp is a u64 sample seq carried in an f64 value: exact up to 2^53 (at
+# 1 kHz, 285 000 years of ticks), so larger ones are refused rather than rounded.
+MAX_SETPOINT_STAMP = 2**53
 
 ALL_JOINTS = 0xFF
 
@@ -509,8 +512,10 @@ class Command:
     """A command to one device. `seq` increases by one per command sent to that device.
 
     values by type: SETPOINT [angle rad, velocity rad/s] for one joint, or the pairs of every
-    joint in order when joint == ALL_JOINTS; SET_ASSIST_GAIN [gain]; SET_RANGE_OF_MOTION
-    [min rad, max rad]; the others none (and joint == ALL_JOINTS).
+    joint in order when joint == ALL_JOINTS, then optionally the stamp, the seq of the first
+    sample the reference is valid for (`setpoint_values`, `split_setpoint`);
+    SET_ASSIST_GAIN [gain]; SET_RANGE_OF_MOTION [min rad, max rad]; the others none (and
+    joint == ALL_JOINTS).
     """
 
     seq: int
@@ -540,12 +545,16 @@ def _check_command(cmd: Command) -> None:
                                 "values")
     elif arity is None:
         if cmd.joint == ALL_JOINTS:
-            if n == 0 or n % 2:
-                raise ProtocolError(
-                    f"SETPOINT for all joints needs (angle, velocity) pairs, got {n} values"
-                )
-        elif n != 2:
-            raise ProtocolError(f"SETPOINT for one joint needs 2 values, got {n}")
+            if n < 2:
+                raise ProtocolError(f"SETPOINT for all joints needs (angle, velocity) pairs "
+                                    f"and optionally the stamp, got {n} values")
+        elif n not in (2, 3):
+            raise ProtocolError(f"SETPOINT for one joint needs 2 values, or 3 with the "
+                                f"stamp, got {n}")
+        if n % 2 and not (0 <= cmd.values[-1] <= MAX_SETPOINT_STAMP
+                          and float(cmd.values[-1]).is_integer()):
+            raise ProtocolError(f"SETPOINT: stamp {cmd.values[-1]!r} is not a sample seq "
+                                f"(an integer 0..2^53)")
     elif n != arity:
         raise ProtocolError(f"{cmd.type.name} needs {arity} values, got {n}")
     for i, v in enumerate(cmd.values):
@@ -553,6 +562,24 @@ def _check_command(cmd: Command) -> None:
             raise ProtocolError(f"{cmd.type.name}: value {i} is {v!r}, must be finite")
     if cmd.type == CommandType.SET_RANGE_OF_MOTION and cmd.values[0] > cmd.values[1]:
         raise ProtocolError(f"SET_RANGE_OF_MOTION: min {cmd.values[0]} > max {cmd.values[1]}")
+
+
+def setpoint_values(target: Any, velocity: Any, stamp: int | None = None
+                    ) -> tuple[float, ...]:
+    """A SETPOINT's values: each joint's (angle rad, velocity rad/s), then the stamp (the
+    seq of the first sample the reference is valid for) unless None."""
+    pairs = np.column_stack([np.atleast_1d(np.asarray(target, float)),
+                             np.atleast_1d(np.asarray(velocity, float))]).ravel()
+    return (*map(float, pairs), *(() if stamp is None else (float(stamp),)))
+
+
+def split_setpoint(cmd: Command) -> tuple[list[tuple[float, float]], int | None]:
+    """A well-formed SETPOINT's (angle, velocity) pairs and its stamp (None: unstamped,
+    valid from the tick it arrives at): an odd number of values ends with the stamp."""
+    values = cmd.values
+    n = len(values) - len(values) % 2
+    pairs = [(values[k], values[k + 1]) for k in range(0, n, 2)]
+    return pairs, int(values[n]) if len(values) > n else None
 
 
 def encode_command(cmd: Command) -> bytes:

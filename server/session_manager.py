@@ -112,8 +112,12 @@ class SessionLink:
         """A device tick counter value (an event's) in the session's numbering."""
         return device_tick if self.base is None else max(0, device_tick - self.base)
 
-    def set_setpoint(self, target: Any, velocity: Any = None) -> Ack:
-        return self._session_tick(self.device.set_setpoint(target, velocity))
+    def set_setpoint(self, target: Any, velocity: Any = None, valid_from: int | None = None
+                     ) -> Ack:
+        """`valid_from` in the session's ticks, sent on the device's (unstamped before
+        the first ack fixed where the session began on them)."""
+        stamp = None if valid_from is None or self.base is None else valid_from + self.base
+        return self._session_tick(self.device.set_setpoint(target, velocity, stamp))
 
     def set_mode(self, mode: Any, load_torque: Any = None) -> Ack:
         return self._session_tick(self.device.set_mode(mode, load_torque))

@@ -102,6 +102,15 @@ def rebuild_device(model: Mapping[str, Any], device_options: Mapping[str, Any] |
     return simulated_device(kind, parameters, profile, options)
 
 
+def on_device_clock(command: store.DeviceCommand, offset: int) -> store.DeviceCommand:
+    """A logged command on a device whose tick counter was `offset` at session tick 0:
+    its tick, and a late setpoint's stamp (the sample it was valid for), shifted."""
+    args = command.arguments
+    if command.command == "set_setpoint" and len(args) > 2:
+        args = [*args[:2], args[2] + offset]
+    return dataclasses.replace(command, tick=command.tick + offset, arguments=args)
+
+
 def replay_commands(dev: Any, commands: list[store.DeviceCommand], n: int,
                     on_sample: Callable[[int, np.ndarray], bool],
                     progress: Callable[[float, float], None] | None = None) -> None:
@@ -182,8 +191,7 @@ def replay_session(conn: sqlite3.Connection, session_id: int,
     # a device that ran before the session: the same idle ticks first, then the commands
     # at their ticks on the device's counter
     offset = tick_offset(store.list_events(conn, session_id))
-    commands = [dataclasses.replace(c, tick=c.tick + offset)
-                for c in store.list_device_commands(conn, session_id)]
+    commands = [on_device_clock(c, offset) for c in store.list_device_commands(conn, session_id)]
     try:
         if offset:
             replay_commands(dev, [], offset, lambda _tick, _row: True)

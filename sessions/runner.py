@@ -47,7 +47,9 @@ class DeviceLink(Protocol):
     """What the runner needs of a device; the VirtualDevice and the Zenoh
     RemoteDevice both provide it."""
 
-    def set_setpoint(self, target: Any, velocity: Any = None) -> Ack: ...
+    # valid_from: the sample the reference is valid for (docs/device-protocol.md §5.1)
+    def set_setpoint(self, target: Any, velocity: Any = None, valid_from: int | None = None
+                     ) -> Ack: ...
     def set_mode(self, mode: Any, load_torque: Any = None) -> Ack: ...
     def set_patient_cue(self, target: Any, velocity: Any = None, push: Any = None,
                         completed: int | None = None) -> Ack: ...  # relaxed, maximal: optional
@@ -66,6 +68,16 @@ def _plain(value: Any) -> Any:
     if isinstance(value, np.floating | np.integer):
         return value.item()
     return value
+
+
+def _as_applied(args: tuple[Any, ...], ack: Ack) -> tuple[Any, ...]:
+    """A setpoint's arguments as its command log keeps them: the stamp only when it is not
+    the sample after the tick the setpoint took effect at, where no stamp means the same
+    (so that a setpoint on time is logged as before stamps, and a late one with its stamp,
+    which a replay needs to extrapolate it as the device did)."""
+    if len(args) > 2 and (args[2] is None or args[2] == ack.tick + 1):
+        return args[:2]
+    return args
 
 
 @dataclass
@@ -139,6 +151,8 @@ class SessionRunner:
 
     def _log(self, command: str, args: tuple[Any, ...], ack: Ack) -> None:
         if ack.accepted:
+            if command == "set_setpoint":
+                args = _as_applied(args, ack)
             self._commands.append(store.DeviceCommand(ack.tick, command,
                                                       [_plain(a) for a in args]))
         else:
@@ -260,7 +274,10 @@ class SessionRunner:
             self._send("set_mode", int(instruction.mode), instruction.load_torque)
         if instruction.target is not None:
             self._last_target = np.array(instruction.target, dtype=float)
-            self._send("set_setpoint", instruction.target, instruction.velocity)
+            # for the sample after the one the protocol just saw: on time, the tick the
+            # device applies it at; late, it still continues the reference from there
+            self._send("set_setpoint", instruction.target, instruction.velocity,
+                       self.tick + 1)
         if self.simulated_patient and instruction.cue_target is not None:
             if instruction.cue_relaxed and not self._can_relax:
                 # a passive test whose simulated patient keeps pushing would record
@@ -317,7 +334,8 @@ class SessionRunner:
             # the protocol stands still; the session keeps speaking to a device that
             # may move again (a held setpoint each step keeps its watchdog quiet)
             if not hold.cause.latching and self._last_target is not None:
-                self._send("set_setpoint", self._last_target, np.zeros(len(self._last_target)))
+                self._send("set_setpoint", self._last_target, np.zeros(len(self._last_target)),
+                           self.tick + 1)
             return
         self._view.row = row
         instruction = self.protocol.step(self.lifecycle.active_ticks(self.tick) * self.dt,

@@ -5,7 +5,9 @@ usage: broken_device_emulator.py BREAK [the emulator's options]
 BREAK: wrong-reason (BAD_JOINT answered as MALFORMED), skip-ack (PAUSE never answered),
 token-first (token declared 1 s before the queryable and the command subscriber),
 seq-jump (seq skips 3 after 2 s), no-watchdog (never holds for want of commands),
-restart-flag (STREAM_START on every 100th batch, not only the first).
+restart-flag (STREAM_START on every 100th batch, not only the first), no-stamp (a
+setpoint's stamp dropped: its reference extrapolated from its arrival, as before §5.1's
+stamp).
 """
 
 import sys
@@ -57,8 +59,15 @@ class RestartFlag(emulator.Device):
         return super().batch()
 
 
+class NoStamp(emulator.Device):
+    def apply(self, payload, ctype, joint, n):
+        if ctype == emulator.SETPOINT and n % 2 and len(payload) == 24 + 8 * n:
+            payload, n = payload[:18] + bytes([n - 1]) + payload[19:-8], n - 1
+        return super().apply(payload, ctype, joint, n)
+
+
 DEVICES = {"wrong-reason": WrongReason, "skip-ack": SkipAck, "seq-jump": SeqJump,
-           "no-watchdog": NoWatchdog, "restart-flag": RestartFlag}
+           "no-watchdog": NoWatchdog, "restart-flag": RestartFlag, "no-stamp": NoStamp}
 
 
 if __name__ == "__main__":

@@ -37,6 +37,7 @@ UNITS = {"knee_ankle": "N", "sit_to_stand": "V", "elbow": "V"}
 RATE = 1000
 BATCH = 10
 WATCHDOG_TICKS = 500  # 0.5 s without an accepted command: hold (§5.3)
+MAX_STAMP = 2 ** 53  # a setpoint's stamp is a seq in an f64: exact up to here (§5.1)
 MAX_VELOCITY = 2.0  # rad/s, every joint
 MAX_TORQUE = 30.0  # N·m, every joint
 
@@ -104,6 +105,7 @@ class Device:
         self.velocity = [0.0] * self.n
         self.setpoint = list(self.angle)
         self.setpoint_velocity = [0.0] * self.n
+        self.stamp = start_seq  # of the reference in force; before any, the first sample
         self.gain = [0.5] * self.n
         self.mode = 0
         self.silent_ticks = 0
@@ -201,10 +203,11 @@ class Device:
         if joint != 255 and joint >= self.n:
             return 1, R_BAD_JOINT, f"joint {joint} but device has {self.n}"
         values = struct.unpack_from(f"<{n}d", payload, CMD_HEADER.size)
-        expected = {SETPOINT: 2 if joint != 255 else 2 * self.n, GAIN: 1, ROM: 2,
-                    SET_MODE: 1 + self.n}.get(ctype, 0)
-        if n != expected:
-            return 1, R_MALFORMED, f"{n} values, expected {expected}"
+        pairs = 1 if joint != 255 else self.n
+        expected = {SETPOINT: (2 * pairs, 2 * pairs + 1), GAIN: (1,), ROM: (2,),
+                    SET_MODE: (1 + self.n,)}.get(ctype, (0,))
+        if n not in expected:
+            return 1, R_MALFORMED, f"{n} values, expected {' or '.join(map(str, expected))}"
         if ctype in WHOLE_DEVICE and joint != 255:
             return 1, R_MALFORMED, "whole-device command needs joint 255"
         if any(v != v or v in (float("inf"), float("-inf")) for v in values):
@@ -213,6 +216,9 @@ class Device:
             return 1, R_MALFORMED, "min > max"
         if ctype == SET_MODE and values[0] != int(values[0]):
             return 1, R_MALFORMED, "the mode must be an integer"
+        if ctype == SETPOINT and n % 2 and not (0 <= values[-1] <= MAX_STAMP
+                                                and values[-1] == int(values[-1])):
+            return 1, R_MALFORMED, "the stamp must be an integer 0..2^53"
         if ctype == EMERGENCY_STOP:
             self.estop, self.state = True, STOPPED
             return 0, R_NONE, ""
@@ -226,9 +232,21 @@ class Device:
             pairs = [values[2 * k:2 * k + 2] for k in range(len(values) // 2)]
             if any(abs(velocity) > MAX_VELOCITY for _angle, velocity in pairs):
                 return 1, R_RANGE, f"a velocity above {MAX_VELOCITY} rad/s"
+            applied = self.seq  # the next sample is the first to reflect it
+            stamp = int(values[-1]) if n % 2 else applied
+            if stamp > applied:
+                return 1, R_RANGE, f"stamp {stamp} is after the next sample {applied}"
+            if applied - stamp > WATCHDOG_TICKS:
+                return 1, R_RANGE, f"stamp {stamp} is older than the watchdog time"
+            if stamp < self.stamp:
+                return 1, R_RANGE, f"stamp {stamp} is before the reference in force's"
+            self.stamp = stamp
             for j, (angle, velocity) in zip(joints, pairs, strict=True):
+                # the reference of sample k is angle + velocity·(k − stamp)/RATE; tick()
+                # adds one tick's travel before it sends the sample
                 lo, hi = self.rom[j]  # beyond the range: accepted, clamped
-                self.setpoint[j] = min(max(angle, lo), hi)
+                late = (applied - 1 - stamp) / RATE
+                self.setpoint[j] = min(max(angle + velocity * late, lo), hi)
                 self.setpoint_velocity[j] = velocity
         elif ctype == SET_MODE:
             if values[0] not in (0, 1, 2):

@@ -18,6 +18,9 @@ from sessions.assessments.bilateral import bilateral_deficits
 from sessions.headless import run_headless
 from sessions.reported_parameters import parameter_set
 from tests.cli_support import exotwin
+from tests.support import wait_until
+from tests.test_lifecycle_live import live  # noqa: F401  (the fixture)
+from tests.test_setpoint_stamp import HeldBack, mid_stroke
 
 # a patient with spastic elbow flexors: stretched by extension faster than 40°/s past
 # 100°, they resist with 0.8 N·m per rad/s above that, 30 ms late
@@ -323,6 +326,35 @@ def test_passive_stiffness_over_a_real_zenoh_device_process(tmp_path, built_fmus
     assert r["reflex_detected_elbow"] == 1.0
     assert r["catch_angle_elbow"] == pytest.approx(100.0, abs=3.0)
     assert not [e for e in doc["events"] if e["type"] == "refused"]
+
+
+def test_passive_stiffness_over_zenoh_recovers_the_tissue_through_a_stalled_server(
+        live):  # noqa: F811
+    """The server's setpoints held back 150 ms again and again mid-stroke, at each speed
+    and direction (as a loaded server's, found at load 10-19): the device carries its
+    reference on from each one's stamp (docs/device-protocol.md §5.1), so the stretches
+    stay what the test asked and the tissue comes out as in-process (the same
+    tolerances)."""
+    m, device = live
+    device("elbow", "el-stall", "--patient-mass", "70", "--patient-height", "1.75",
+           *(f"--wearer={k}={v}" for k, v in (TISSUE | SPASTIC).items()))
+    remote = m.device("el-stall")  # samples are routed by its proxy: wrap its link only
+    speeds = [math.radians(v) for v in (10.0, 90.0, 180.0)]  # the test's default speeds
+    held = HeldBack(remote.link(), mid_stroke(*speeds, every=20),
+                    lambda: m.recent("el-stall").written)
+    remote.link = lambda: held
+    view = m.start_session("el-stall", "P-01", "passive_stiffness", {"stretches": 1},
+                           started_by="T")
+    wait_until(lambda: m.session("el-stall").state.ended, 180, "the assessment to end")
+    with m.reading() as conn:
+        session = store.get_session(conn, view.session_id)
+        r = results(conn, view.session_id)
+    assert session.status == "completed", session.outcome_reason
+    assert len(held.stamps) >= 20  # every stroke, the slow ones again and again
+    assert r["passive_stiffness_elbow"] == pytest.approx(1.5, rel=0.10)
+    assert r["passive_damping_elbow"] == pytest.approx(0.2, abs=0.05)
+    assert r["passive_neutral_angle_elbow"] == pytest.approx(90.0, abs=3.0)
+    assert r["catch_angle_elbow"] == pytest.approx(100.0, abs=3.0)
 
 
 def test_an_eccentric_isokinetic_test_recovers_the_lengthening_torque(conn):

@@ -77,7 +77,8 @@ CORE_RULES = (
     "info is a UTF-8 JSON object", "1. length", "2. unknown type", "3. joint ≥ J",
     "4. wrong n", "5. values beyond the physical bounds", "5. PAUSE when not running",
     "EMERGENCY_STOP: ack time", "e-stop: the joints halt", "WATCHDOG set after",
-    "watchdog hold: the joints halt", "seq +1 per tick", "STREAM_START on the first batch",
+    "watchdog hold: the joints halt", "a late stamped SETPOINT is extrapolated",
+    "SETPOINT stamp in the future", "seq +1 per tick", "STREAM_START on the first batch",
     "exactly one ack per command",
 )
 
@@ -122,6 +123,10 @@ def test_the_external_emulator_conforms_with_foreign_parameters_as_a_warning():
                   "t advances 1 / control_rate_hz per sample"}),
     ("no-watchdog", {"WATCHDOG set after the watchdog time without commands"}),
     ("restart-flag", {"STREAM_START on the first batch only"}),
+    ("no-stamp", {"a late stamped SETPOINT is extrapolated from its stamp",
+                  "4. wrong n, joint ≠ 255, non-finite, min > max → MALFORMED",  # stamp 0.5
+                  "SETPOINT stamp in the future, older than the watchdog time or before the "
+                  "reference in force's → OUT_OF_RANGE"}),
 ])
 def test_a_device_breaking_one_rule_fails_on_that_rule(broken, expected):
     device_id = f"chk-{broken}"

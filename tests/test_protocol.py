@@ -48,6 +48,8 @@ from server.protocol import (
     parse_device_key,
     sample_size,
     session_events_key,
+    setpoint_values,
+    split_setpoint,
     state_key,
     validate_id,
 )
@@ -241,6 +243,8 @@ def test_encoder_refuses_what_the_decoder_refuses():
 COMMANDS = [
     Command(1, CommandType.SETPOINT, 0, (1.2, -0.1)),
     Command(2, CommandType.SETPOINT, ALL_JOINTS, (1.0, 0.0, 1.1, 0.0, 0.2, 0.0)),
+    Command(13, CommandType.SETPOINT, 0, (1.2, -0.1, 12345.0)),  # stamped
+    Command(14, CommandType.SETPOINT, ALL_JOINTS, (1.0, 0.0, 1.1, 0.5, 2.0**53)),
     Command(3, CommandType.SET_ASSIST_GAIN, 1, (0.7,)),
     Command(4, CommandType.SET_RANGE_OF_MOTION, ALL_JOINTS, (0.8, 1.5)),
     Command(5, CommandType.START),
@@ -262,6 +266,21 @@ def test_command_round_trip(cmd):
     assert decode_command(payload) == cmd
     assert encode_command(decode_command(payload)) == payload
     assert decode_command_header(payload) == (cmd.seq, int(cmd.type))
+
+
+def test_a_setpoint_s_stamp_is_its_last_value_and_optional():
+    """§5.1: an odd number of SETPOINT values ends with the stamp, the seq of the first
+    sample the reference is valid for; a u64 seq round-trips exactly up to 2^53."""
+    stamped = setpoint_values([1.0, 1.1], [0.0, 0.5], 2**53)
+    assert stamped == (1.0, 0.0, 1.1, 0.5, 2.0**53)
+    cmd = decode_command(encode_command(Command(1, CommandType.SETPOINT, ALL_JOINTS, stamped)))
+    assert split_setpoint(cmd) == ([(1.0, 0.0), (1.1, 0.5)], 2**53)
+    plain = Command(2, CommandType.SETPOINT, ALL_JOINTS, setpoint_values([1.0], [0.2]))
+    assert split_setpoint(plain) == ([(1.0, 0.2)], None)
+    one = Command(3, CommandType.SETPOINT, 0, (0.4, 0.1, 7.0))
+    assert split_setpoint(decode_command(encode_command(one))) == ([(0.4, 0.1)], 7)
+    payload = struct.pack("<4sHBBQBBBBI3d", b"EXOT", 1, 2, 0, 3, 1, 0, 3, 0, 0, 0.4, 0.1, 7.0)
+    assert decode_command(payload) == one
 
 
 def test_command_layout_matches_the_document():
@@ -293,8 +312,13 @@ def test_malformed_commands_raise_protocol_error(payload, reason):
 @pytest.mark.parametrize(
     "cmd,reason",
     [
-        (Command(1, CommandType.SETPOINT, 0, (1.0,)), "needs 2 values"),
-        (Command(1, CommandType.SETPOINT, ALL_JOINTS, (1.0, 0.0, 1.0)), "pairs"),
+        (Command(1, CommandType.SETPOINT, 0, (1.0,)), "needs 2 values, or 3 with the stamp"),
+        (Command(1, CommandType.SETPOINT, 0, (1.0, 0.0, 5.0, 1.0)), "got 4"),
+        (Command(1, CommandType.SETPOINT, ALL_JOINTS, (1.0,)), "pairs"),
+        # the stamp is a sample seq: an integer, exact in an f64 up to 2^53
+        (Command(1, CommandType.SETPOINT, ALL_JOINTS, (1.0, 0.0, 10.5)), "stamp 10.5 is not"),
+        (Command(1, CommandType.SETPOINT, 0, (1.0, 0.0, -1.0)), "stamp -1.0 is not"),
+        (Command(1, CommandType.SETPOINT, 0, (1.0, 0.0, 2.0**53 + 2)), "integer 0..2\\^53"),
         (Command(1, CommandType.SET_ASSIST_GAIN, 0, ()), "needs 1 values"),
         (Command(1, CommandType.SET_RANGE_OF_MOTION, 0, (1.5, 0.8)), "min 1.5 > max 0.8"),
         (Command(1, CommandType.START, 0), "whole device"),

@@ -9,18 +9,47 @@ device's own samples, never by a sleep."""
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 import pytest
 
 from fmus import elbow
-from sessions.device_interface import ControlMode
+from server.backend import SessionState
+from server.device_host import DeviceHost
+from server.live_devices import LocalDevice
+from server.protocol import (
+    ALL_JOINTS,
+    Command,
+    CommandType,
+    RefusalReason,
+    ack_key,
+    command_key,
+    decode_ack,
+    decode_state_batch,
+    encode_command,
+    state_key,
+)
+from server.session_manager import SessionManager
+from server.transport import InMemoryTransport
+from sessions import store
+from sessions.device_interface import Ack, ControlMode
+from sessions.replay import replay_session, tick_offset
 from sessions.simulated.virtual import VirtualDevice
+from sessions.telemetry import read_telemetry
+from tests.support import wait_until
+from tests.test_lifecycle_live import live  # noqa: F401  (the fixture)
 
 DT = 1e-3  # s, the control period
 A0 = elbow.default_parameters().angle_start  # rad, where the joint starts
 SPEED = 0.5  # rad/s, the ramps below
 HELD = 150  # samples (ms) a setpoint is held back
+BATCH = 10  # samples per state batch
+# A medium passive stretch (90°/s, from 130° to 60°) is at its top speed from 0.2 s to
+# 0.78 s of its stroke: a setpoint of that speed held back 150 ms stays on its ramp.
+STRETCH = {"stretches": 1, "slow_dps": 45.0, "rest_s": 0.0}
+MEDIUM = math.radians(90.0)
 
 
 def _device() -> VirtualDevice:
@@ -111,3 +140,172 @@ def test_the_firmware_refuses_stamps_ahead_too_old_or_before_the_reference_in_fo
     rows = [dev.tick() for _ in range(30)]
     assert _setpoint_of(dev, rows[-1]) == 1.0
     dev.close()
+
+
+def test_the_device_protocol_carries_the_stamp_and_its_refusals(built_fmus):
+    """A device host (the same one `exotwin device` runs) on an in-memory transport: the
+    stamp's refusals over the wire are OUT_OF_RANGE with the firmware's words, a stamp
+    that is no sample seq MALFORMED, and a late stamped one is extrapolated from it."""
+    transport = InMemoryTransport()
+    acks, batches = {}, []
+    transport.subscribe(ack_key("el-9"), lambda _k, p: acks.__setitem__(decode_ack(p).seq,
+                                                                        decode_ack(p)))
+    transport.subscribe(state_key("el-9"), lambda _k, p: batches.append(decode_state_batch(p)))
+    host = DeviceHost(_device(), "el-9", transport)
+    host.open()
+
+    def send(seq: int, values: tuple[float, ...], joint: int = ALL_JOINTS) -> None:
+        transport.publish(command_key("el-9"), encode_command(
+            Command(seq, CommandType.SETPOINT, joint, values)))
+
+    host.run(duration_s=0.2, realtime=False)  # 200 samples
+    send(1, (A0, SPEED, 151.0))  # 50 samples late: valid from sample 151
+    send(2, (A0, SPEED, 500.0))  # ahead
+    send(3, (A0, SPEED, 150.0))  # before the reference in force's
+    payload = bytearray(encode_command(Command(4, CommandType.SETPOINT, 0, (A0, 0.0, 1.0))))
+    payload[-8:] = np.float64(1.5).tobytes()
+    transport.publish(command_key("el-9"), bytes(payload))
+    send(5, (A0, 0.0, 200.0, 1.0))  # 2·J + 2 values
+    host.run(duration_s=0.02, realtime=False)
+    send(6, (A0 + 0.01, 0.0), joint=0)  # without a stamp: from the sample it is applied at
+    host.run(duration_s=0.01, realtime=False)
+    host.close()
+    reasons = {seq: ack.reason for seq, ack in acks.items()}
+    assert reasons == {1: RefusalReason.NONE, 2: RefusalReason.OUT_OF_RANGE,
+                       3: RefusalReason.OUT_OF_RANGE, 4: RefusalReason.MALFORMED,
+                       5: RefusalReason.MALFORMED, 6: RefusalReason.NONE}
+    assert "after this device's next sample 201" in acks[2].text
+    assert "before the reference in force (from sample 151)" in acks[3].text
+    s = np.concatenate([b.samples for b in batches])
+    setpoint = dict(zip(s["seq"].tolist(), s["joints"]["setpoint"][:, 0].tolist(),
+                        strict=True))
+    assert round(acks[1].device_time / DT) == 201  # the first sample that reflects it
+    for seq in range(201, 221):
+        assert setpoint[seq] == pytest.approx(A0 + SPEED * (seq - 151) * DT, abs=1e-12)
+    assert setpoint[round(acks[6].device_time / DT)] == A0 + 0.01
+
+
+class HeldBack:
+    """A session's device link whose setpoints `due(velocity)` picks are held back until
+    the device has sent `samples` more samples (`written()`: the samples the server has
+    received from it), as a stalled server's would be; the others pass at once. A held
+    setpoint is answered once the device has sent a batch more (a device applies a
+    command at its next batch and acks it then, §5.2, so the next setpoint does not
+    replace it within the same tick, as an in-process device's instant ack would let it)."""
+
+    def __init__(self, link: Any, due: Callable[[np.ndarray], bool],
+                 written: Callable[[], int], samples: int = HELD) -> None:
+        self._link, self._due, self._written, self._samples = link, due, written, samples
+        self.stamps: list[int] = []  # of the setpoints held back
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self._link, name)
+
+    def set_setpoint(self, target: Any, velocity: Any = None, valid_from: int | None = None
+                     ) -> Ack:
+        if valid_from is not None and self._due(np.asarray(velocity, float)):
+            self.stamps.append(valid_from)
+            start = self._written()
+            wait_until(lambda: self._written() >= start + self._samples, 30,
+                       f"{self._samples} samples while a setpoint is held back")
+            ack = self._link.set_setpoint(target, velocity, valid_from)
+            sent = self._written()
+            wait_until(lambda: self._written() >= sent + BATCH, 30,
+                       "a batch after the held-back setpoint")
+            return ack
+        return self._link.set_setpoint(target, velocity, valid_from)
+
+
+def mid_stroke(*speeds: float, every: int = 0) -> Callable[[np.ndarray], bool]:
+    """Due at the third setpoint at each of `speeds` (rad/s, in magnitude) one way and the
+    other, a stroke's top speed, so that the device extrapolates the one before it, at the
+    same speed, while it is held back (a held setpoint whose predecessor was slower leaves
+    a step of the change of speed × the lateness, which no stamp can know of); then, with
+    `every`, at each `every`-th after it (a loaded link)."""
+    seen: dict[tuple[float, float], int] = {}
+
+    def due(velocity: np.ndarray) -> bool:
+        v = float(velocity[0])
+        for speed in speeds:
+            if math.isclose(abs(v), speed, rel_tol=1e-9):
+                key = (speed, math.copysign(1.0, v))
+                count = seen[key] = seen.get(key, 0) + 1
+                return count == 3 or bool(every) and count > 3 and (count - 3) % every == 0
+        return False
+    return due
+
+
+def _steps_around(conn: Any, session_id: int, tick: int) -> np.ndarray:
+    """The recorded setpoint's change per sample around `tick`, where the held-back
+    setpoint was applied (session ticks: sample k is at index k - 1)."""
+    setpoint = read_telemetry(conn, session_id).channels["elbow_setpoint"]
+    return np.diff(setpoint[tick - 6:tick + 30])
+
+
+def _held_command(conn: Any, session_id: int, stamp: int) -> store.DeviceCommand:
+    """The log's entry of the setpoint held back (`stamp` on the device's tick counter):
+    late, so it keeps its stamp, in the session's ticks."""
+    stamp -= tick_offset(store.list_events(conn, session_id))
+    (late,) = [c for c in store.list_device_commands(conn, session_id)
+               if c.command == "set_setpoint" and len(c.arguments) == 3
+               and c.arguments[2] == stamp]
+    return late
+
+
+def test_a_late_setpoint_to_an_in_process_device_is_logged_with_its_stamp_and_replays(
+        tmp_path, built_fmus):
+    m = SessionManager(str(tmp_path / "clinic.sqlite")).start()
+    try:
+        m.add_patient("P-01", body_mass_kg=70.0, height_m=1.75, sex="male")
+        device = LocalDevice("elbow", "el-late")
+        m.add_device(device)
+        wait_until(lambda: m.recent("el-late").written > 100, 10, "the device to stream")
+        held = HeldBack(device.link(), mid_stroke(MEDIUM), lambda: m.recent("el-late").written)
+        device.link = lambda: held
+        view = m.start_session("el-late", "P-01", "passive_stiffness", STRETCH,
+                               started_by="T")
+        wait_until(lambda: m.session("el-late").state.ended, 120, "the session to end")
+        ended = m.session("el-late")
+        assert ended.state is SessionState.COMPLETED, ended.outcome_reason
+        assert len(held.stamps) == 2  # the medium stretch and its return
+        with m.reading() as conn:
+            for held_stamp in held.stamps:
+                late = _held_command(conn, view.session_id, held_stamp)
+                stamp = late.arguments[2]
+                assert late.tick + 1 - stamp >= HELD  # it was applied that late
+                steps = _steps_around(conn, view.session_id, late.tick)
+                assert np.abs(steps).max() <= MEDIUM * DT * (1 + 1e-6), np.abs(steps).max()
+            report = replay_session(conn, view.session_id)
+        # every channel of every sample, bit for bit (replay does not recompute an
+        # assessment's results, so its metric comparison is not the point here)
+        assert report.samples > 5000 and report.divergence is None, report.summary()
+    finally:
+        m.close()
+
+
+def test_a_late_setpoint_over_zenoh_leaves_the_device_s_reference_continuous(
+        live):  # noqa: F811
+    """An `exotwin device` process, its session's setpoint sender held back for 150 ms in
+    the middle of a 90°/s stretch: the reference the device recorded moves by no more
+    than one millisecond of the stretch per sample. Applied from its arrival instead,
+    the held-back setpoint would set it back by about 90°/s × 150 ms = 13°."""
+    m, device = live
+    device("elbow", "el-stamp")
+    remote = m.device("el-stamp")  # samples are routed by its proxy: wrap its link only
+    held = HeldBack(remote.link(), mid_stroke(MEDIUM), lambda: m.recent("el-stamp").written)
+    remote.link = lambda: held
+    view = m.start_session("el-stamp", "P-01", "passive_stiffness", STRETCH, started_by="T")
+    wait_until(lambda: m.session("el-stamp").state.ended, 120, "the session to end")
+    ended = m.session("el-stamp")
+    assert ended.state is SessionState.COMPLETED, ended.outcome_reason
+    assert len(held.stamps) == 2  # the medium stretch and its return
+    with m.reading() as conn:
+        for held_stamp in held.stamps:
+            late = _held_command(conn, view.session_id, held_stamp)
+            stamp = late.arguments[2]
+            lateness = late.tick + 1 - stamp
+            steps = _steps_around(conn, view.session_id, late.tick)
+            assert lateness >= HELD
+            # one tick of the stretch, rounding aside
+            worst = np.abs(steps).max()
+            assert worst <= MEDIUM * DT * (1 + 1e-6), (np.degrees(worst), lateness)
