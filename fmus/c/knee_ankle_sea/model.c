@@ -17,7 +17,9 @@ enum { Q1, Q2, QD1, QD2, XM1, XM2, VM1, VM2 };
 /* The leg's rigid-body model; its virtual device's firmware compensates its gravity. */
 PlanarChain knee_ankle_leg(const ModelData *m);
 
-PlanarChain knee_ankle_leg(const ModelData *m) {
+/* inline where the plant evaluates it, several times per tick; exported for the
+ * firmware's gravity model */
+static inline PlanarChain leg_chain(const ModelData *m) {
     PlanarChain c = {
         .n_links = 2,
         .length = {V(shank_length), V(thigh_length)},
@@ -30,6 +32,8 @@ PlanarChain knee_ankle_leg(const ModelData *m) {
     };
     return c;
 }
+
+PlanarChain knee_ankle_leg(const ModelData *m) { return leg_chain(m); }
 
 static int quasi_steady(const ModelData *m) { return V(sea_quasi_steady) > 0.5; }
 
@@ -79,7 +83,7 @@ const char *model_initialize(ModelData *m) {
 }
 
 void model_derivatives(const ModelData *m, const double *x, double *dx) {
-    PlanarChain c = knee_ankle_leg(m);
+    PlanarChain c = leg_chain(m);
     double fa[2], tau[2], qdd[2];
     actuator_forces(m, x, fa);
     joint_torques(m, x, fa, tau);
@@ -103,14 +107,14 @@ void model_derivatives(const ModelData *m, const double *x, double *dx) {
 }
 
 void model_events(ModelData *m) {
-    PlanarChain c = knee_ankle_leg(m);
+    PlanarChain c = leg_chain(m);
     chain_joint_stop(&c, &m->x[Q1], &m->x[QD1], 0, V(ankle_min), V(ankle_max));
     chain_joint_stop(&c, &m->x[Q1], &m->x[QD1], 1, V(knee_flexion_min), V(knee_flexion_max));
 }
 
 void model_outputs(ModelData *m) {
     const double *x = m->x;
-    PlanarChain c = knee_ankle_leg(m);
+    PlanarChain c = leg_chain(m);
     double fa[2], tau[2], qdd[2] = {0.0, 0.0}, hx, hy; /* qdd: the solve fills it */
     actuator_forces(m, x, fa);
     V(ankle_angle) = x[Q1];

@@ -20,7 +20,9 @@
 /* The body's rigid-body model; its virtual device's firmware compensates its gravity. */
 PlanarChain sit_to_stand_body(const ModelData *m);
 
-PlanarChain sit_to_stand_body(const ModelData *m) {
+/* inline where the plant evaluates it, several times per tick; exported for the
+ * firmware's gravity model */
+static inline PlanarChain body_chain(const ModelData *m) {
     PlanarChain c = {
         .n_links = 3,
         .length = {V(shank_length), V(thigh_length), V(hat_length)},
@@ -33,6 +35,8 @@ PlanarChain sit_to_stand_body(const ModelData *m) {
     };
     return c;
 }
+
+PlanarChain sit_to_stand_body(const ModelData *m) { return body_chain(m); }
 
 /* Saturated motor torque of joint j, side s. */
 static double motor_torque(const ModelData *m, int j, int s) {
@@ -115,7 +119,7 @@ const char *model_initialize(ModelData *m) {
 }
 
 void model_derivatives(const ModelData *m, const double *x, double *dx) {
-    PlanarChain c = sit_to_stand_body(m);
+    PlanarChain c = body_chain(m);
     double tau[NJ], qdd[NJ];
     joint_torques(m, &c, x, tau);
     chain_accelerations(&c, x, &x[NJ], tau, qdd);
@@ -133,7 +137,7 @@ void model_derivatives(const ModelData *m, const double *x, double *dx) {
 }
 
 void model_events(ModelData *m) {
-    PlanarChain c = sit_to_stand_body(m);
+    PlanarChain c = body_chain(m);
     chain_joint_stop(&c, m->x, &m->x[NJ], 0, V(ankle_min), V(ankle_max));
     chain_joint_stop(&c, m->x, &m->x[NJ], 1, V(knee_min), V(knee_max));
     chain_joint_stop(&c, m->x, &m->x[NJ], 2, V(hip_min), V(hip_max));
@@ -142,7 +146,7 @@ void model_events(ModelData *m) {
 
 void model_outputs(ModelData *m) {
     const double *x = m->x;
-    PlanarChain c = sit_to_stand_body(m);
+    PlanarChain c = body_chain(m);
     double tau[NJ], qdd[NJ], px, py;
     static const int angle[NJ] = {AT_ankle_angle, AT_knee_angle, AT_hip_angle};
     static const int speed[NJ] = {AT_ankle_velocity, AT_knee_velocity, AT_hip_velocity};
