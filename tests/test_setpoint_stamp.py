@@ -40,6 +40,7 @@ from sessions.simulated.virtual import VirtualDevice
 from sessions.telemetry import read_telemetry
 from tests.support import wait_until
 from tests.test_lifecycle_live import live  # noqa: F401  (the fixture)
+from twin.i18n import server_text
 
 DT = 1e-3  # s, the control period
 A0 = elbow.default_parameters().angle_start  # rad, where the joint starts
@@ -136,6 +137,12 @@ def test_the_firmware_refuses_stamps_ahead_too_old_or_before_the_reference_in_fo
                               f"the reference in force (from sample {following - 10})")
     assert dev.set_setpoint([1.0], [0.0], following - 10).accepted  # the same stamp again
     assert "not a sample index" in dev.set_setpoint([1.0], [0.0], 2.5).message
+    # a loaded server may meet these in a live session: the Spanish console words them
+    for refused in (ahead, stale, behind):
+        spanish = server_text("es", refused.message)
+        assert spanish.startswith("consigna rechazada: marcada para la muestra "), spanish
+        assert not {"refused", "stamped", "sample", "before", "after"} & set(
+            spanish.replace(",", " ").split()), spanish
     # what was refused never reached the reference
     rows = [dev.tick() for _ in range(30)]
     assert _setpoint_of(dev, rows[-1]) == 1.0

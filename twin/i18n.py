@@ -900,6 +900,20 @@ _SERVER_PHRASES_ES: list[tuple[str, str]] = [
      r"within them first$",
      r"k_g de \g<j> es \g<g> %, fuera de los límites \g<b> %: fíjelo dentro de ellos "
      r"primero"),
+    # a setpoint's stamp refused by the device (docs/device-protocol.md §5.1;
+    # sessions/simulated/virtual.py)
+    (r"^setpoint refused: stamped for sample (?P<s>\d+), (?P<ms>\d+) ms before this device's "
+     r"next sample (?P<n>\d+): older than its (?P<w>\d+) ms watchdog time$",
+     r"consigna rechazada: marcada para la muestra \g<s>, \g<ms> ms antes de la siguiente "
+     r"muestra del dispositivo, \g<n>: más antigua que su tiempo de vigilancia de \g<w> ms"),
+    (r"^setpoint refused: stamped for sample (?P<s>\d+), after this device's next sample "
+     r"(?P<n>\d+)$",
+     r"consigna rechazada: marcada para la muestra \g<s>, posterior a la siguiente muestra "
+     r"del dispositivo, \g<n>"),
+    (r"^setpoint refused: stamped for sample (?P<s>\d+), before the reference in force "
+     r"\(from sample (?P<f>\d+)\)$",
+     r"consigna rechazada: marcada para la muestra \g<s>, anterior a la referencia vigente "
+     r"(desde la muestra \g<f>)"),
     (r"^the largest change of k_g per repetition must be 1-100 %, not ",
      "el mayor cambio de k_g por repetición debe ser 1-100 %, no "),
     (r"^(?P<title>.+) has no k_g to adapt$", r"\g<title> no tiene k_g que adaptar"),
