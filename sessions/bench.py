@@ -14,7 +14,10 @@ device, on the same FMU and the same protocol:
     run a shorter simulated time);
   - the bare plant FMU integrating the session's time in one fmi3DoStep (the floor: C
     integration, no control);
-  - the replay of the recorded session.
+  - the replay of the recorded session;
+  - the what-if preview of that session with another k_g, on the patient's model
+    identified from it where the fit takes seconds (PREVIEW_FITTED; untimed), the
+    preview timed whole.
 Modules a running server has loaded (Pinocchio) are imported before the first run.
 """
 
@@ -40,6 +43,7 @@ from sessions import store
 from sessions.bench_baseline import BASELINE_COMMIT, BaselineUnavailable, python_loop_factors
 from sessions.headless import run_headless
 from sessions.plant import Plant
+from sessions.protocols import protocol_class
 from sessions.replay import rebuild_device, replay_commands, replay_session
 from sessions.telemetry import read_telemetry
 
@@ -220,8 +224,7 @@ def run_bench(quick: bool = False) -> list[Row]:
             rows.append(factor_row(f"{kind}: replay of that session", simulated,
                                    *clock.spent(),
                                    "identical" if report.identical else "DIFFERS"))
-            if kind in PREVIEWED:
-                rows.append(preview_row(conn, kind, session_id))
+            rows.append(preview_row(conn, kind, session_id))
             conn.close()
     return rows
 
@@ -259,25 +262,46 @@ REFERENCE_LOOPS: dict[str, Callable[[bool], list[Row]]] = {
     elbow_model.KIND: elbow_reference_loops}
 
 
-PREVIEWED = {elbow_model.KIND}  # kinds whose bench session is previewed (issue 16)
+# kinds whose bench session the preview fits the patient's model from (untimed); the
+# others' fits take minutes of CPU (docs/identification.md), so their preview runs on a
+# model of their record with no parameter fitted: the same simulation, the simulated
+# patient's defaults as its wearer (a preview's time does not depend on the values)
+PREVIEW_FITTED = {elbow_model.KIND}
+NOTHING_FITTED = {"wearer": [], "device": [], "residual_std_nm": 0.0, "explained": 0.0,
+                  "samples": 0}
 
 
 def preview_row(conn: object, kind: str, session_id: int) -> Row:
-    """The what-if preview of the bench session with another k_g, on the patient's model
-    identified from that session (identification untimed): target ≤ 1 s for 60 s."""
+    """The what-if preview of the bench session with another k_g, timed whole as the
+    therapist waits for it: the patient's model read from the store, the virtual-device
+    FMU loaded, the simulation, its scratch store. Target ≤ 1 s for a 60 s protocol."""
     from sessions.identification.identify import identify
-    from sessions.preview import preview, session_source
+    from sessions.identification.models import save_model
+    from sessions.preview import GAIN_ALIAS, gain_settings, preview, session_source
 
+    what = f"{kind}: preview of that session's protocol with another k_g (whole)"
     source = session_source(conn, session_id)
-    identify(conn, source.patient_id, kind)
-    gain = float(source.settings.get("assist_gain", 0.5))
+    if kind in PREVIEW_FITTED:
+        try:
+            identify(conn, source.patient_id, kind)
+        except ValueError as exc:  # a session the fit cannot use (a --quick one, say)
+            return Row(what, math.nan, math.nan, f"not measured: {exc}")
+        model = "fitted model"
+    else:
+        save_model(conn, source.patient_id, kind, (session_id,), NOTHING_FITTED)
+        model = "model with nothing fitted"
+    gains = [float(source.settings.get(name, 0.5)) for name in
+             gain_settings(s.name for s in protocol_class(source.protocol).PARAMETERS)]
+    gain = float(np.mean(gains))
     clock = Clock()
-    result = preview(conn, source, {"k_g": 0.8 if gain < 0.8 else 0.5})
+    result = preview(conn, source, {GAIN_ALIAS: 0.8 if gain < 0.8 else 0.5})
     wall, cpu = clock.spent()
     duration = result.predicted.metrics.get("duration", math.nan)
-    return factor_row(f"{kind}: preview of that session's protocol with another k_g",
-                      duration, wall, cpu, f"{cpu:.2f} s CPU, {wall:.2f} s wall for "
-                      f"{duration:.0f} s; target ≤ 1 s for a 60 s protocol")
+    return factor_row(what, duration, wall, cpu,
+                      f"{cpu:.2f} s CPU, {wall:.2f} s wall for {duration:.0f} s on a {model}, "
+                      f"{60 * cpu / duration:.2f} s CPU and {60 * wall / duration:.2f} s wall "
+                      f"per 60 s; target ≤ 1 s for a "
+                      f"60 s protocol")
 
 
 def format_rows(rows: list[Row]) -> str:
