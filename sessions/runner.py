@@ -41,6 +41,11 @@ from sessions.safety import SafetyEvent
 from sessions.telemetry import TelemetryWriter, read_telemetry
 
 PROTOCOL_EVERY = 10  # control ticks per protocol step: 100 Hz at 1 kHz
+# A setpoint applied this long (s) after the sample it was for left the device on its own
+# linear extrapolation of the reference for that long; beyond it a stroke's speed ramps
+# (0.2 s up to 180 °/s) carry the extrapolation a degree or more off the protocol's
+# reference, so an assessment over such a link says its results are uncertain.
+LATE_SETPOINT_S = 0.05
 
 
 class DeviceLink(Protocol):
@@ -137,6 +142,10 @@ class SessionRunner:
         self.adaptation: aan.AssistAsNeeded | None = None  # assist-as-needed, when on
         self._repetition_start = 0  # sample index the repetition under way began at
         self._adapted_at: dict[str, int] = {}  # joint → tick of its last automatic k_g
+        # the latest a setpoint was applied after the sample it was for: (ticks, at tick),
+        # and how many were later than LATE_SETPOINT_S
+        self._latest_setpoint: tuple[int, int] | None = None
+        self._late_setpoints = 0
 
     @property
     def session_id(self) -> int:
@@ -152,6 +161,7 @@ class SessionRunner:
     def _log(self, command: str, args: tuple[Any, ...], ack: Ack) -> None:
         if ack.accepted:
             if command == "set_setpoint":
+                self._note_lateness(args, ack)
                 args = _as_applied(args, ack)
             self._commands.append(store.DeviceCommand(ack.tick, command,
                                                       [_plain(a) for a in args]))
@@ -165,6 +175,33 @@ class SessionRunner:
                                       f"({ack.message}), so the test's effort never "
                                       "reached the patient")
                 self._record_protocol_events()
+
+    def _note_lateness(self, args: tuple[Any, ...], ack: Ack) -> None:
+        if len(args) < 3 or args[2] is None:
+            return
+        late = ack.tick + 1 - int(args[2])
+        if late * self.dt > LATE_SETPOINT_S:
+            self._late_setpoints += 1
+        if late > 0 and (self._latest_setpoint is None or late > self._latest_setpoint[0]):
+            self._latest_setpoint = (late, ack.tick)
+
+    def _record_lateness(self) -> None:
+        """How late the setpoints that came late were, for the record (not announced):
+        the device extrapolated its reference from their stamps meanwhile."""
+        if self._latest_setpoint is None:
+            return
+        late, tick = self._latest_setpoint
+        message = (f"setpoints reached the device up to {late * self.dt * 1e3:.0f} ms late "
+                   f"({self._late_setpoints} later than {LATE_SETPOINT_S * 1e3:.0f} ms); it "
+                   "extrapolated its reference from their stamps meanwhile")
+        untrusted = bool(self._late_setpoints) and self.protocol.category == "assessment"
+        if untrusted:
+            message += ("; this assessment's motion was the device's extrapolation that long, "
+                        "so its results are uncertain: repeat it over a link that keeps up")
+        self._record_event("setpoint_lateness", message,
+                           {"worst_s": late * self.dt, "at_tick": tick,
+                            "later_than_s": LATE_SETPOINT_S, "count": self._late_setpoints,
+                            "results_trusted": not untrusted}, notify=False)
 
     def _record_event(self, kind: str, message: str, details: dict[str, Any] | None = None,
                       notify: bool = True) -> None:
@@ -498,6 +535,7 @@ class SessionRunner:
                                     "value": value, "bound": bound})
             for repetition, values in metrics.items():
                 store.record_metrics(self.conn, self.session.id, values, repetition=repetition)
+            self._record_lateness()
             self._record_event("finished", f"session {outcome.status}: {outcome.reason}",
                                {"status": outcome.status})
             self.lifecycle.end(outcome)

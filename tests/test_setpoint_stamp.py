@@ -35,6 +35,7 @@ from server.session_manager import SessionManager
 from server.transport import InMemoryTransport
 from sessions import store
 from sessions.device_interface import Ack, ControlMode
+from sessions.headless import run_headless
 from sessions.replay import replay_session, tick_offset
 from sessions.simulated.virtual import VirtualDevice
 from sessions.telemetry import read_telemetry
@@ -147,6 +148,18 @@ def test_the_firmware_refuses_stamps_ahead_too_old_or_before_the_reference_in_fo
     rows = [dev.tick() for _ in range(30)]
     assert _setpoint_of(dev, rows[-1]) == 1.0
     dev.close()
+
+
+def test_a_headless_session_s_setpoints_are_on_time_and_its_record_says_nothing_of_it(
+        tmp_path, built_fmus):
+    conn = store.open_store(tmp_path / "clinic.sqlite")
+    store.add_patient(conn, "H-1", body_mass_kg=70.0, height_m=1.75, sex="male")
+    runner = run_headless(conn, "elbow", "passive_stiffness", "H-1", STRETCH, seed=3)
+    events = store.list_events(conn, runner.session_id)
+    assert "setpoint_lateness" not in {e.kind for e in events}
+    setpoints = [c for c in store.list_device_commands(conn, runner.session_id)
+                 if c.command == "set_setpoint"]
+    assert len(setpoints) > 500 and all(len(c.arguments) == 2 for c in setpoints)
 
 
 def test_the_device_protocol_carries_the_stamp_and_its_refusals(built_fmus):
@@ -283,6 +296,15 @@ def test_a_late_setpoint_to_an_in_process_device_is_logged_with_its_stamp_and_re
                 steps = _steps_around(conn, view.session_id, late.tick)
                 assert np.abs(steps).max() <= MEDIUM * DT * (1 + 1e-6), np.abs(steps).max()
             report = replay_session(conn, view.session_id)
+            (lateness,) = [e for e in store.list_events(conn, view.session_id)
+                           if e.kind == "setpoint_lateness"]
+        # the record says how late, and that this assessment's results are uncertain
+        assert lateness.details["worst_s"] >= HELD * DT
+        assert lateness.details["count"] >= 2 and not lateness.details["results_trusted"]
+        assert lateness.message.endswith("so its results are uncertain: repeat it over a "
+                                         "link that keeps up")
+        spanish = server_text("es", lateness.message)
+        assert spanish.startswith("las consignas llegaron") and "uncertain" not in spanish
         # every channel of every sample, bit for bit (replay does not recompute an
         # assessment's results, so its metric comparison is not the point here)
         assert report.samples > 5000 and report.divergence is None, report.summary()

@@ -914,6 +914,15 @@ _SERVER_PHRASES_ES: list[tuple[str, str]] = [
      r"\(from sample (?P<f>\d+)\)$",
      r"consigna rechazada: marcada para la muestra \g<s>, anterior a la referencia vigente "
      r"(desde la muestra \g<f>)"),
+    # how late a live session's setpoints came (sessions/runner.py)
+    (r"^setpoints reached the device up to (?P<ms>\d+) ms late \((?P<n>\d+) later than "
+     r"(?P<lim>\d+) ms\); it extrapolated its reference from their stamps meanwhile",
+     r"las consignas llegaron al dispositivo con hasta \g<ms> ms de retraso (\g<n> con más "
+     r"de \g<lim> ms); mientras tanto extrapoló su referencia desde sus marcas"),
+    (r"; this assessment's motion was the device's extrapolation that long, so its results "
+     r"are uncertain: repeat it over a link that keeps up$",
+     "; el movimiento de esta evaluación fue la extrapolación del dispositivo durante ese "
+     "tiempo, así que sus resultados son inciertos: repítala con un enlace que dé abasto"),
     (r"^the largest change of k_g per repetition must be 1-100 %, not ",
      "el mayor cambio de k_g por repetición debe ser 1-100 %, no "),
     (r"^(?P<title>.+) has no k_g to adapt$", r"\g<title> no tiene k_g que adaptar"),
