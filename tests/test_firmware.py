@@ -94,6 +94,18 @@ def test_nan_input_is_refused_and_changes_nothing():
     dev.close()
 
 
+def test_a_refused_cue_leaves_the_firmware_the_accepted_one():
+    """The firmware is asked about a cue with the cue's inputs set; when it refuses, the
+    FMU must get the accepted inputs back, not keep the refused ones for the next step."""
+    dev = device()
+    assert dev.set_patient_cue([0.5], [0.0], [0.0], 0).accepted
+    dev.step_batch()
+    assert not dev.set_patient_cue([0.5], [100.0], [0.0], 0).accepted  # beyond the cap
+    dev.step_batch()
+    assert dev.get("cue_velocity") == [0.0]
+    dev.close()
+
+
 def test_one_batch_equals_ten_single_ticks_bit_for_bit():
     a, b = device(profile=PatientProfile(seed=4)), device(profile=PatientProfile(seed=4))
     for dev in (a, b):

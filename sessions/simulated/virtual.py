@@ -344,6 +344,7 @@ class VirtualDevice:
                 self._accepted_velocity = verdict
             return None
         inputs[:] = before  # only `values` changed since the copy
+        self._dirty = True  # the firmware still holds the refused values: send these back
         if status == vd.REQUEST_FAULT:
             reason = self.fault or "a safe stop is latched"
             return f"{what} refused: {reason}; clear the fault first"
