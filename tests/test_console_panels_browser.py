@@ -43,6 +43,16 @@ def _named_patient(conn: object) -> None:
     past = store.start_session(conn, patient.id, "el-past", "elbow_assist",  # type: ignore
                                seed=1, control_rate_hz=1000.0, started_at=PAST_SESSION_AT)
     store.end_session(conn, past.id, "completed")  # type: ignore[arg-type]
+    # a stored knee assessment of hers that a norm covers (isometric extension at 80°, as
+    # tests/test_norms.py stores one): its result, its % of the norm and whom the norm is
+    # for are on the Assessments tab of the Spanish walk
+    store.register_device(conn, "kn-past", "knee_ankle", simulated=True)  # type: ignore
+    test = store.start_session(conn, patient.id, "kn-past", "isometric_strength",  # type: ignore
+                               seed=1, control_rate_hz=1000.0, category="assessment",
+                               started_at=PAST_SESSION_AT)
+    store.record_metrics(conn, test.id, {  # type: ignore[arg-type]
+        "peak_torque_per_kg_extension_80_knee": (1.1, "N.m/kg")})
+    store.end_session(conn, test.id, "completed")  # type: ignore[arg-type]
 
 
 @pytest.fixture(scope="module")
@@ -186,7 +196,7 @@ def test_a_patient_is_edited_and_archived_audited_and_their_sessions_stay(served
     other.get_by_role("tab", name="Protocol").click()
     other.get_by_role("button", name="Start session").click()
     other.get_by_text(f"patient {NAMED} is archived").first.wait_for(timeout=30_000)
-    assert len(served.read(lambda c: store.list_sessions(c, patient=NAMED))) == 1  # the past
+    assert len(served.read(lambda c: store.list_sessions(c, patient=NAMED))) == 2  # the past
     page.get_by_role("button", name="Restore patient").click()
     wait_until(lambda: not served.read(lambda c: store.get_patient(c, NAMED)).archived, 30,
                "the patient restored")
@@ -308,7 +318,7 @@ def test_a_browser_that_chooses_spanish_gets_every_tab_and_view_in_spanish(serve
     page, english = served.open_page(record_frames=True), served.open_page()
     knee, elbow = served.device_id("knee_ankle"), served.device_id("elbow")
     codes = served.read(lambda c: [p.code for p in store.list_patients(c)])
-    walk = Walk([knee, elbow, "el-past", *codes])  # el-past: the past session's device
+    walk = Walk([knee, elbow, "el-past", "kn-past", *codes])  # the past sessions' devices
     choose(page, "Language / Idioma", "Español")
     page.get_by_role("button", name="PARO DE EMERGENCIA").wait_for(timeout=60_000)
     # the page was built anew only once it had applied all it had been sent
@@ -337,6 +347,8 @@ def test_a_browser_that_chooses_spanish_gets_every_tab_and_view_in_spanish(serve
         if spanish_tab == "Evaluaciones":
             wait_until(lambda: page.get_by_role("combobox", name="Evaluación", exact=True)
                        .input_value() != "–", 60, "the elbow's assessments")
+            for p in (page, english):  # her knee's result against its norm (18–41 years)
+                p.get_by_text("18–41").first.wait_for(timeout=60_000)
         walk.look(spanish_tab, page, english)
     assert "en espera" in page.locator("body").inner_text()  # the device's state
     # the protocol form's labels, and a value it refuses, in Spanish
