@@ -12,6 +12,7 @@ from __future__ import annotations
 import contextlib
 import functools
 import tempfile
+import time
 from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 from typing import Any
@@ -239,3 +240,20 @@ def choose(page: Any, combobox: str, option: str) -> None:
 
 def status_text(page: Any) -> str:
     return page.locator("text=/view \\d+ fps/").first.inner_text()
+
+
+class ResumeWhenHeld:
+    """What a therapist does when a stall of this loaded machine beyond the device's
+    watchdog time holds the session ('held: no data'): press Resume, at most once a second
+    (it is refused until the data flow again). Call it in a wait's condition. The record
+    keeps the hold, and the results leave its samples out."""
+
+    def __init__(self, page: Any) -> None:
+        self.page = page
+        self.pressed_at = -1.0  # monotonic s
+
+    def __call__(self) -> None:
+        if "held: no data" in status_text(self.page) \
+                and time.monotonic() - self.pressed_at > 1.0:
+            self.pressed_at = time.monotonic()
+            self.page.get_by_role("button", name="Resume").click()

@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import io
 import os
-import time
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -14,7 +13,14 @@ import pytest
 
 from sessions import store
 from sessions.protocols import protocols_for
-from tests.browser_support import Served, choose, row, served_console, status_text, wait_until
+from tests.browser_support import (
+    ResumeWhenHeld,
+    Served,
+    choose,
+    row,
+    served_console,
+    wait_until,
+)
 
 pytestmark = pytest.mark.skipif(not os.path.exists("/usr/bin/chromium"),
                                 reason="needs Debian chromium")
@@ -96,16 +102,10 @@ def test_an_assessment_runs_from_the_console_and_its_reports_download(served):
         .first.wait_for(timeout=30_000)
     page.get_by_role("button", name="Start assessment").click()
 
-    resumed = [0.0]  # when Resume was last pressed (monotonic s)
+    resume = ResumeWhenHeld(page)
 
     def ended() -> store.Session | None:
-        """Meanwhile what a therapist does when a stall of this loaded machine beyond the
-        device's watchdog time holds the session ('held: no data'): press Resume, at most
-        once a second (refused until the data flow again). The record keeps the hold, and
-        the results leave its samples out."""
-        if "held: no data" in status_text(page) and time.monotonic() - resumed[0] > 1.0:
-            resumed[0] = time.monotonic()
-            page.get_by_role("button", name="Resume").click()
+        resume()
         sessions = served.read(lambda c: store.list_sessions(c, category="assessment"))
         return sessions[0] if sessions and sessions[0].ended_at is not None else None
 

@@ -16,7 +16,14 @@ import pytest
 from sessions import assist_as_needed as aan
 from sessions import store
 from sessions.identification.models import latest_model, save_model
-from tests.browser_support import Served, choose, folder, served_console, wait_until
+from tests.browser_support import (
+    ResumeWhenHeld,
+    Served,
+    choose,
+    folder,
+    served_console,
+    wait_until,
+)
 from tests.identified_patient import fitted, recorded
 
 __all__ = ["fitted", "recorded"]  # the fixtures
@@ -87,9 +94,14 @@ def test_preview_then_apply_shows_predicted_and_actual(served: Served) -> None:
     assert (change.old_value, change.new_value) == (0.5, 0.7)
     assert change.changed_by.startswith("console browser")
     actual = page.locator("table", has_text="actual")
-    wait_until(lambda: actual.count() and re.search(
-        rf"effort share \(elbow\)\s+{NUMBER}\s+{NUMBER}\s+{NUMBER}", actual.inner_text()),
-        240, "the actual values of a repetition since the change")
+    resume = ResumeWhenHeld(page)
+
+    def shown() -> bool:
+        resume()
+        return bool(actual.count() and re.search(
+            rf"effort share \(elbow\)\s+{NUMBER}\s+{NUMBER}\s+{NUMBER}", actual.inner_text()))
+
+    wait_until(shown, 240, "the actual values of a repetition since the change")
     assert re.search(r"actual \([1-9]\d* rep\.\)", actual.inner_text())
 
     # another protocol, at the patient's plan of it: the form shows its range
