@@ -181,3 +181,29 @@ def test_identify_without_sessions_is_a_one_line_error(
     assert main(["identify", "ID-3", "--device", "elbow", "--db", db]) == 2
     err = capsys.readouterr().err.strip()
     assert err.count("\n") == 0 and "no completed training session on elbow" in err
+
+
+def test_a_patient_who_grows_stronger_is_fitted_with_a_negative_strength_loss(
+        recorded: tuple[object, list[int]]) -> None:
+    """The same patient growing 2 % stronger per repetition (the simulated patient's signed
+    fatigue_per_repetition, -0.02), the same two sessions: the fitted strength lost per
+    repetition is negative, determined and said so, within 35 % of -0.02 (measured -0.0259
+    ± 0.0003: the growth trades against the starting strength, 3.276 for 3.5 N·m, within
+    10 %). A fit bounded at >= 0, as before, could only give 0."""
+    from sessions.identification.wearer_fit import GROWING, fit_wearer
+    from tests.identified_patient import SESSIONS, WEARER
+
+    conn, _ = recorded
+    store.add_patient(conn, "GROW-1", body_mass_kg=75, height_m=1.75, sex="male",  # type: ignore[arg-type]
+                      affected_side="right")
+    growing = WEARER | {"fatigue_per_repetition": -0.02}
+    ids = [run_headless(conn, "elbow", "elbow_assist", "GROW-1", settings, seed=seed,  # type: ignore[arg-type]
+                        wearer=growing, device_options={"motor_friction": MOTOR_FRICTION}
+                        ).session_id for settings, seed in SESSIONS]
+    fit = fit_wearer([load_recording(conn, sid) for sid in ids])  # type: ignore[arg-type]
+    loss = fit.estimate("strength_loss_per_repetition")
+    assert loss.identifiable and loss.value < 0 and loss.note == GROWING
+    assert abs(loss.value / -0.02 - 1) < 0.35
+    strength = fit.estimate("max_torque_positive", "elbow")
+    assert strength.identifiable
+    assert abs(strength.value / (70 * 0.125 * 0.5 * 0.8) - 1) < 0.10
