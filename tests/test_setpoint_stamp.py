@@ -50,7 +50,10 @@ HELD = 150  # samples (ms) a setpoint is held back
 BATCH = 10  # samples per state batch
 # A medium passive stretch (90°/s, from 130° to 60°) is at its top speed from 0.2 s to
 # 0.78 s of its stroke: a setpoint of that speed held back 150 ms stays on its ramp.
-STRETCH = {"stretches": 1, "slow_dps": 45.0, "rest_s": 0.0}
+# (the fast stretch at 120°/s, not the default 180°/s: this untuned patient's fast stretch
+# at 180°/s over Zenoh sometimes overshot to the speed cap's safe stop, which is not what
+# these tests are about)
+STRETCH = {"stretches": 1, "slow_dps": 45.0, "fast_dps": 120.0, "rest_s": 0.0}
 MEDIUM = math.radians(90.0)
 
 
