@@ -324,10 +324,21 @@ def test_a_late_setpoint_over_zenoh_leaves_the_device_s_reference_continuous(
     m, device = live
     device("elbow", "el-stamp")
     remote = m.device("el-stamp")  # samples are routed by its proxy: wrap its link only
-    held = HeldBack(remote.link(), mid_stroke(MEDIUM), lambda: m.recent("el-stamp").written)
-    remote.link = lambda: held
-    view = m.start_session("el-stamp", "P-01", "passive_stiffness", STRETCH, started_by="T")
-    wait_until(lambda: m.session("el-stamp").state.ended, 120, "the session to end")
+    link = remote.link()
+    for _attempt in range(3):
+        held = HeldBack(link, mid_stroke(MEDIUM), lambda: m.recent("el-stamp").written)
+        remote.link = lambda held=held: held
+        view = m.start_session("el-stamp", "P-01", "passive_stiffness", STRETCH,
+                               started_by="T")
+        state = wait_until(lambda: (s := m.session("el-stamp").state).ended
+                           or s is SessionState.NO_DATA and s, 120, "the session to end")
+        if state is not SessionState.NO_DATA:
+            break
+        # This loaded machine's server was already so far behind the device when it held
+        # the setpoint back that the device's silence outran its watchdog (500 ms), and
+        # the device held, as it must: a late setpoint is not what was tested. Again.
+        m.stop("el-stamp", "T")
+        wait_until(lambda: m.session("el-stamp").state.ended, 60, "the held one to stop")
     ended = m.session("el-stamp")
     assert ended.state is SessionState.COMPLETED, ended.outcome_reason
     assert len(held.stamps) == 2  # the medium stretch and its return
