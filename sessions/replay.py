@@ -30,6 +30,8 @@ from fmus.devices import device as device_spec
 from fmus.virtual_device import BATCH
 from sessions import assist_as_needed, store
 from sessions.metrics import session_metrics
+from sessions.protocols import protocol_class
+from sessions.reported_parameters import parameter_set
 from sessions.simulated.virtual import simulated_device
 from sessions.simulated_patient import PatientProfile
 from sessions.telemetry import read_telemetry
@@ -137,12 +139,30 @@ def replay_commands(dev: Any, commands: list[store.DeviceCommand], n: int,
             progress(done * dev.dt, n * dev.dt)
 
 
+def _protocol_results(conn: sqlite3.Connection, session: store.Session,
+                      channels: Mapping[str, np.ndarray], events: list[store.Event]
+                      ) -> dict[str, tuple[float, str]]:
+    """The protocol's own findings (an assessment's results, a training mode's measures)
+    from the record, as the session's end found them: its protocol rebuilt with the stored
+    settings on the device's mechanical range, as a session starts."""
+    model = session.model
+    kind, joints = model["kind"], tuple(model["joints"])
+    settings = {name: p.value
+                for name, p in store.get_protocol_parameters(conn, session.id).items()}
+    mechanical = device_spec(kind).mechanical_ranges(parameter_set(kind, model["parameters"]))
+    protocol = protocol_class(session.protocol)(kind, joints, settings, mechanical)
+    body_mass_kg = store.get_patient(conn, session.patient_id).body_mass_kg
+    return protocol.results(channels, events, 1.0 / session.control_rate_hz,
+                            model["parameters"], body_mass_kg)
+
+
 def _metric_differences(conn: sqlite3.Connection, session: store.Session,
                         channels: Mapping[str, np.ndarray]) -> dict[str, tuple[float, float]]:
     model = session.model
     events = store.list_events(conn, session.id)
     recomputed = session_metrics(model["kind"], tuple(model["joints"]), channels,
                                  1.0 / session.control_rate_hz, events, model["parameters"])
+    recomputed.setdefault(None, {}).update(_protocol_results(conn, session, channels, events))
     stored = store.list_metrics(conn, session.id)
     diffs = assist_as_needed.replay_differences(conn, session, recomputed, channels)
     for m in stored:

@@ -77,6 +77,20 @@ def test_replay_of_a_stored_session_is_identical(recorded):
         assert report.samples > 2000
 
 
+def test_an_assessment_s_replay_recomputes_its_results_too(recorded):
+    """An assessment's results are its protocol's own findings, stored beside the common
+    metrics: a replay recomputes them from the replayed record (it reported each as
+    "recomputed nan", so every assessment's replay differed)."""
+    _, conn, _, _ = recorded
+    sid = run_headless(conn, "elbow", "isometric_strength", "R-1",
+                       {"trials": 1, "rest_s": 0.5, "contraction_s": 2.0}, seed=5).session_id
+    results = [m.name for m in store.list_metrics(conn, sid, whole_session_only=True)
+               if m.name.startswith(("trials_", "at_least_", "peak_torque_"))]
+    assert results  # the protocol's own, compared below with the rest
+    report = replay_session(conn, sid)
+    assert report.identical, report.summary()
+
+
 def test_changed_gain_gives_the_true_first_divergence(recorded):
     _, conn, _, knee = recorded
     report = replay_session(conn, knee, device_options={"kp": [502.0, 520.0]})
