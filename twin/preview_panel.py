@@ -250,7 +250,7 @@ class PreviewPanel:
     def _on_preview(self, event: viser.GuiEvent) -> None:
         if event.client is None:
             return
-        self.page.set_text(self.table, self.page.t("preview.running"))
+        self.page.submit(lambda: self.page.set_text(self.table, self.page.t("preview.running")))
         self.page.submit_work(lambda: self._run_preview(event))  # seconds: off the view thread
 
     def _run_preview(self, event: viser.GuiEvent) -> None:
@@ -258,14 +258,14 @@ class PreviewPanel:
         try:
             source = self._source()
             if source is None:
-                page.set_text(self.table, t("preview.no_source"))
+                page.submit(lambda: page.set_text(self.table, t("preview.no_source")))
                 return
             with page.manager.reading() as conn:
                 target = self._previewed(conn, source)
                 result = preview(conn, source, self._changes(target.settings),
                                  int(self.reps.value), target.protocol)
         except (ValueError, store.StoreError) as exc:
-            page.set_text(self.table, "")
+            page.submit(lambda: page.set_text(self.table, ""))
             page.tell(event, t("preview.failed"), page.server_text(str(exc)), "yellow")
             return
         self._result = result
@@ -276,8 +276,8 @@ class PreviewPanel:
 
         def show() -> None:
             self.apply_button.disabled = blocked
+            page.set_text(self.table, self._table())
         page.submit(show)
-        page.set_text(self.table, self._table())
 
     def _on_apply(self, event: viser.GuiEvent) -> None:
         page, t = self.page, self.page.t
@@ -307,8 +307,11 @@ class PreviewPanel:
             return
         if acks:
             self._applied = _Applied(live.session_id, max(a.tick for a in acks), result)
-            self.apply_button.disabled = True
-            page.set_text(self.table, self._table())
+
+            def show() -> None:
+                self.apply_button.disabled = True
+                page.set_text(self.table, self._table())
+            page.submit(show)
             page.dirty.set()
 
     # ------------------------------------------------------------ the record (worker)
@@ -414,7 +417,8 @@ class PreviewPanel:
 
     def _on_target(self, event: viser.GuiEvent) -> None:
         if event.client is not None:
-            self.aan_value.value = TARGET_DEFAULTS[self._target()]
+            self.page.submit(lambda: setattr(self.aan_value, "value",
+                                             TARGET_DEFAULTS[self._target()]))
 
     def _target(self) -> str:
         labels = [self.page.t(f"aan.target.{k}") for k in TARGET_KEYS]
@@ -443,7 +447,7 @@ class PreviewPanel:
         try:
             page.manager.set_assist_as_needed(live.device_id, settings, who(event))
         except SessionError as exc:
-            self.aan_on.value = not on
+            page.submit(lambda: setattr(self.aan_on, "value", not on))
             page.tell(event, page.t("aan.refused"), page.server_text(str(exc)), "yellow")
         page.dirty.set()
 
