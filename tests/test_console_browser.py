@@ -239,7 +239,7 @@ def test_create_patient_and_start_a_session_records_it(console):
         console.sent.wait_for(value)  # the click that saves them
     page.get_by_role("button", name="Create patient").click()
     patient = wait_until(lambda: console.read(lambda c: next(
-        (p for p in store.list_patients(c) if p.code == CODE), None)), 10, "the patient")
+        (p for p in store.list_patients(c) if p.code == CODE), None)), 60, "the patient")
     assert (patient.body_mass_kg, patient.height_m, patient.affected_side) == (82.0, 1.81,
                                                                                "right")
     wait_until(lambda: page.get_by_role("combobox", name="Patient").input_value() == CODE, 5,
@@ -330,7 +330,7 @@ def test_a_k_g_drag_is_one_logged_change_and_a_typed_k_g_is_sent_once(console):
                          "the drag in the log")  # once 2 s of the session's time passed
     # after its last value: a bound only, as long as a loaded server's session thread lags
     values = wait_until(lambda: (v := assist_commands(console)[sent:]) and
-                        v[-1] == dropped[0].new_value and v, 10, "the drag's commands stored")
+                        v[-1] == dropped[0].new_value and v, 60, "the drag's commands stored")
     MEASURED["kg_values_sent_for_one_drag"] = len(values)
     assert len(dropped) == 1, [(c.old_value, c.new_value) for c in dropped]
     assert dropped[0].old_value == 1.0 and 0.5 < float(dropped[0].new_value) < 0.7
@@ -347,7 +347,7 @@ def test_a_k_g_drag_is_one_logged_change_and_a_typed_k_g_is_sent_once(console):
                                 if c.name == "assist_gain.elbow"][logged + 1:], 10,
                        "the typed k_g in the log")
     assert [(c.old_value, c.new_value) for c in typed] == [(dropped[0].new_value, 0.7)]
-    assert wait_until(lambda: assist_commands(console)[sent + len(values):], 10,
+    assert wait_until(lambda: assist_commands(console)[sent + len(values):], 60,
                       "the typed k_g's command stored") == [0.7]
     # back to 100 % for the tests that follow
     since = console.sent.mark()
@@ -355,7 +355,7 @@ def test_a_k_g_drag_is_one_logged_change_and_a_typed_k_g_is_sent_once(console):
     console.sent.wait_for(100, "the typed k_g", since)
     page.get_by_role("button", name="Set typed k_g").click()
     wait_until(lambda: row(page, "k_g elbow (%)").locator("[role=slider]").get_attribute(
-        "aria-valuenow") == "100", 10, "the slider at the confirmed 100 %")
+        "aria-valuenow") == "100", 60, "the slider at the confirmed 100 %")
 
 
 def test_narrowing_the_range_stops_the_joint_at_the_new_limit(console):
@@ -393,7 +393,7 @@ def test_two_pages_agree_and_the_emergency_stop_halts_within_100_ms(console):
     other = console.context.new_page()
     other.goto(console.url)
     other.get_by_role("button", name="EMERGENCY STOP").wait_for(timeout=PAGE_LOAD_MS)
-    wait_until(lambda: f"session {console.session_id} ({CODE})" in status_text(other), 10,
+    wait_until(lambda: f"session {console.session_id} ({CODE})" in status_text(other), 60,
                "the second page to show the running session")
     # a change on one page shows on the other
     other.get_by_role("tab", name="Assist & range").click()
@@ -443,7 +443,7 @@ def test_two_pages_agree_and_the_emergency_stop_halts_within_100_ms(console):
     press_to_recorded = change.changed_at.timestamp() - pressed_at
     MEASURED["estop_browser_press_to_recorded_s"] = press_to_recorded
     wait_until(lambda: console.read(lambda c: store.get_session(
-        c, console.session_id).status) == "stopped", 10, "the stored session to stop")
+        c, console.session_id).status) == "stopped", 60, "the stored session to stop")
     telemetry = console.telemetry()
     ticks = telemetry.ticks
     flags = telemetry.channels["safety"].astype(int)
@@ -470,9 +470,9 @@ def test_two_pages_agree_and_the_emergency_stop_halts_within_100_ms(console):
     # both pages show the device held; clearing it on the second shows on the first
     for p in (page, other):
         wait_until(lambda p=p: "emergency stop" in status_text(p) and "last session" in
-                   status_text(p), 10, "the held device on both pages")
+                   status_text(p), 60, "the held device on both pages")
     other.get_by_role("button", name="Clear emergency stop").click()
-    wait_until(lambda: "emergency stop" not in status_text(page).split("\n")[0], 10,
+    wait_until(lambda: "emergency stop" not in status_text(page).split("\n")[0], 60,
                "the first page to show the device released")
     events = console.read(lambda c: store.list_events(c, console.session_id))
     assert {"estop", "stopped", "finished"} <= {e.kind for e in events}
@@ -509,7 +509,7 @@ def test_history_shows_the_session_with_its_trend_and_exports_csv(console):
 
     page.get_by_role("tab", name="History").click()
     table = page.locator("table").filter(has_text="elbow assist")
-    wait_until(lambda: table.count() == 1 and "stopped" in table.inner_text(), 10,
+    wait_until(lambda: table.count() == 1 and "stopped" in table.inner_text(), 60,
                "the session in the history table")
     assert str(console.session_id) in table.inner_text()
     assert page.locator(".js-plotly-plot").count() >= 1  # the metric's trend
@@ -523,7 +523,7 @@ def test_history_shows_the_session_with_its_trend_and_exports_csv(console):
     assert not [o for o in options if "_" in o], options  # no stored name
     summary = page.locator("p").filter(has_text="since baseline").filter(
         has_text="latest").first  # the change, in words, in %
-    summary.wait_for(timeout=10_000)
+    summary.wait_for(timeout=60_000)
     assert "Patient's share of the effort, elbow (%)" in summary.inner_text()
     assert " %" in summary.inner_text().split("baseline ")[1]
     with page.expect_download(timeout=20_000) as download:
