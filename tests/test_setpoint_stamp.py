@@ -275,6 +275,23 @@ def _held_command(conn: Any, session_id: int, stamp: int) -> store.DeviceCommand
     return late
 
 
+def _assert_continuous(m: SessionManager, device_id: str, session_id: int,
+                       held: HeldBack) -> None:
+    """The session completed, both held-back setpoints (the medium stretch and its return)
+    were applied at least HELD samples late, and the recorded reference moved by no more
+    than one tick of the stretch per sample around each (rounding aside)."""
+    ended = m.session(device_id)
+    assert ended.state is SessionState.COMPLETED, ended.outcome_reason
+    assert len(held.stamps) == 2
+    with m.reading() as conn:
+        for held_stamp in held.stamps:
+            late = _held_command(conn, session_id, held_stamp)
+            lateness = late.tick + 1 - late.arguments[2]
+            assert lateness >= HELD
+            worst = np.abs(_steps_around(conn, session_id, late.tick)).max()
+            assert worst <= MEDIUM * DT * (1 + 1e-6), (np.degrees(worst), lateness)
+
+
 def test_a_late_setpoint_to_an_in_process_device_is_logged_with_its_stamp_and_replays(
         tmp_path, built_fmus):
     m = SessionManager(str(tmp_path / "clinic.sqlite")).start()
@@ -288,16 +305,8 @@ def test_a_late_setpoint_to_an_in_process_device_is_logged_with_its_stamp_and_re
         view = m.start_session("el-late", "P-01", "passive_stiffness", STRETCH,
                                started_by="T")
         wait_until(lambda: m.session("el-late").state.ended, 120, "the session to end")
-        ended = m.session("el-late")
-        assert ended.state is SessionState.COMPLETED, ended.outcome_reason
-        assert len(held.stamps) == 2  # the medium stretch and its return
+        _assert_continuous(m, "el-late", view.session_id, held)
         with m.reading() as conn:
-            for held_stamp in held.stamps:
-                late = _held_command(conn, view.session_id, held_stamp)
-                stamp = late.arguments[2]
-                assert late.tick + 1 - stamp >= HELD  # it was applied that late
-                steps = _steps_around(conn, view.session_id, late.tick)
-                assert np.abs(steps).max() <= MEDIUM * DT * (1 + 1e-6), np.abs(steps).max()
             report = replay_session(conn, view.session_id)
             (lateness,) = [e for e in store.list_events(conn, view.session_id)
                            if e.kind == "setpoint_lateness"]
@@ -308,9 +317,8 @@ def test_a_late_setpoint_to_an_in_process_device_is_logged_with_its_stamp_and_re
                                          "link that keeps up")
         spanish = server_text("es", lateness.message)
         assert spanish.startswith("las consignas llegaron") and "uncertain" not in spanish
-        # every channel of every sample, bit for bit (replay does not recompute an
-        # assessment's results, so its metric comparison is not the point here)
-        assert report.samples > 5000 and report.divergence is None, report.summary()
+        # every channel of every sample bit for bit, and the assessment's results again
+        assert report.samples > 5000 and report.identical, report.summary()
     finally:
         m.close()
 
@@ -339,16 +347,4 @@ def test_a_late_setpoint_over_zenoh_leaves_the_device_s_reference_continuous(
         # the device held, as it must: a late setpoint is not what was tested. Again.
         m.stop("el-stamp", "T")
         wait_until(lambda: m.session("el-stamp").state.ended, 60, "the held one to stop")
-    ended = m.session("el-stamp")
-    assert ended.state is SessionState.COMPLETED, ended.outcome_reason
-    assert len(held.stamps) == 2  # the medium stretch and its return
-    with m.reading() as conn:
-        for held_stamp in held.stamps:
-            late = _held_command(conn, view.session_id, held_stamp)
-            stamp = late.arguments[2]
-            lateness = late.tick + 1 - stamp
-            steps = _steps_around(conn, view.session_id, late.tick)
-            assert lateness >= HELD
-            # one tick of the stretch, rounding aside
-            worst = np.abs(steps).max()
-            assert worst <= MEDIUM * DT * (1 + 1e-6), (np.degrees(worst), lateness)
+    _assert_continuous(m, "el-stamp", view.session_id, held)
