@@ -525,6 +525,13 @@ class SessionRunner:
             metrics[None] |= self.protocol.results(telemetry.channels, events, self.dt,
                                                    self.info.model_parameters,
                                                    self.body_mass_kg)
+            why = getattr(self.protocol, "not_determined", "")
+            if why and outcome.status == "completed":
+                # the protocol ran its course but its record vouches for no finding: a
+                # plain 'completed' would read as a determined result
+                outcome = Outcome("incomplete", f"{self.protocol.title}: {why}")
+            if notes := getattr(self.protocol, "result_notes", ""):
+                outcome = Outcome(outcome.status, f"{outcome.reason}; {notes}")
             for repetition, name, value, bound in refuse_implausible(
                     metrics, self.info.joints, self.body_mass_kg):
                 of = "the session" if repetition is None else f"repetition {repetition}"

@@ -229,13 +229,14 @@ def test_assessments_are_stored_and_shown_apart_from_training(tmp_path):
     db = tmp_path / "clinic.sqlite"
     assert exotwin("patients", "add", "P-9", "--mass", "70", "--height", "1.75", "--sex",
                    "male", db=db).returncode == 0
-    for protocol, settings in (("elbow_assist", ("reps=1", "period_s=2")),
-                               ("passive_stiffness", ("stretches=1",))):
-        sets = [x for s in settings for x in ("--set", s)]
-        out = exotwin("run", protocol, "--device", "elbow", "--patient", "P-9", *sets,
-                      "--headless", db=db)
-        assert out.returncode == 0, out.stderr
+    out = exotwin("run", "elbow_assist", "--device", "elbow", "--patient", "P-9", "--set",
+                  "reps=1", "--set", "period_s=2", "--headless", db=db)
+    assert out.returncode == 0, out.stderr
     conn = store.open_store(db)
+    # a patient whose tissue the device can stretch (a relaxed healthy forearm without
+    # tissue to carry it is beyond the elbow's motor: no stiffness is determined then)
+    run_headless(conn, "elbow", "passive_stiffness", "P-9", {"stretches": 1}, seed=3,
+                 wearer=TISSUE)
     assert [s.protocol for s in store.list_sessions(conn, category="assessment")] == [
         "passive_stiffness"]
     assert [s.protocol for s in store.list_sessions(conn, category="training")] == [

@@ -21,6 +21,18 @@ Results (from the record, the twin's estimate of the patient's torque τ):
   angle free of the reflex delay.
 The stretch range must lie inside the passive range (measure that first): the fit is
 linear and an end-of-range rise would be booked as stiffness.
+
+The fit is only as true as the stretches were: a limb the device cannot move (a patient
+whose tissue and limb need more torque than its actuator gives) meets setpoints that run
+ahead of a joint that barely moves, and a fit over such samples is noise (hundreds of
+N·m/rad, a negative damping). So where a stretch speed's achieved speed is below
+SPEED_SHARE of the planned one, the range swept is below RANGE_SHARE of the planned one,
+or the device was at its torque limit for more than LIMIT_SHARE of the stretch samples,
+no stiffness, damping, neutral angle or reflex is claimed: the achieved stretch speeds
+are stored (they are what happened) and `not_determined` says why in words, which the
+session's outcome carries (incomplete). A fit giving a negative stiffness or damping (no
+tissue has one; a patient without measurable tone, within the twin's model error) does
+not store that value: `result_notes` says so, in the outcome's reason.
 """
 
 from __future__ import annotations
@@ -31,6 +43,8 @@ from typing import Any, ClassVar
 
 import numpy as np
 
+from fmus.devices import device
+from sessions.assessments.isometric_strength import DEVICE_LIMIT_SHARE
 from sessions.assessments.record import (
     Results,
     human_torque,
@@ -49,6 +63,7 @@ from sessions.protocols.base import (
     SingleJointExercise,
 )
 from sessions.protocols.isokinetic import stroke
+from sessions.reported_parameters import parameter_set
 
 SPEEDS = ("slow", "medium", "fast")
 MOVING = 0.5  # of a stroke's top speed: its samples under way
@@ -58,6 +73,14 @@ NOISE_FACTOR = 4.0
 # of the joint's speed cap: the fastest stretch a device drives a relaxed limb at (the
 # position loop's overshoot must stay below the cap, where the session stops safely)
 STRETCH_SHARE = 0.8
+# below these the stretches did not happen as planned and the fit says nothing of the
+# tissue: of the planned speed (a stroke's samples under way average about 0.8 of its
+# top speed, the known patients' 0.75-0.9), of the planned range (the returns sweep it
+# whole even where a hold cut a stretch short), of the stretch samples at the device's
+# torque limit (its position loop saturated: the motion was the limit's, not the plan's)
+SPEED_SHARE = 0.5
+RANGE_SHARE = 0.8
+LIMIT_SHARE = 0.05
 
 
 class PassiveStiffness(TestedSide, SingleJointExercise):
@@ -152,9 +175,11 @@ class PassiveStiffness(TestedSide, SingleJointExercise):
 
     def results(self, channels: Mapping[str, np.ndarray], events: Sequence[Any], dt: float,
                 model_parameters: Mapping[str, float], body_mass_kg: float) -> Results:
-        return passive_stiffness_results(self.kind, self.joints, self.joint, channels, events,
-                                         dt, model_parameters,
-                                         math.copysign(1.0, self.end - self.start))
+        out, self.not_determined, self.result_notes = passive_stiffness_assessment(
+            self.kind, self.joints, self.joint, channels, events, dt, model_parameters,
+            math.copysign(1.0, self.end - self.start), self.speeds,
+            abs(self.end - self.start))
+        return out
 
 
 def _strokes(windows: list[tuple[str, int, slice]], velocity: np.ndarray, keep: np.ndarray,
@@ -172,12 +197,100 @@ def _strokes(windows: list[tuple[str, int, slice]], velocity: np.ndarray, keep: 
     return out
 
 
+def _stretch_speeds(windows: list[tuple[str, int, slice]], velocity: np.ndarray,
+                    keep: np.ndarray) -> dict[str, float]:
+    """Per stretch speed that has samples: the mean achieved speed (rad/s) of its
+    strokes' samples under way."""
+    out = {}
+    for level in SPEEDS:
+        speeds = [float(np.mean(np.abs(velocity[idx])))
+                  for idx in _strokes(windows, velocity, keep, f"stretch {level}") if idx.size]
+        if speeds:
+            out[level] = float(np.mean(speeds))
+    return out
+
+
+def not_achieved(kind: str, joints: Sequence[str], joint: str,
+                 channels: Mapping[str, np.ndarray], events: Sequence[Any],
+                 model_parameters: Mapping[str, float], planned_speeds: Sequence[float],
+                 planned_range: float) -> str:
+    """Why the record's stretches cannot vouch for a fit ('' if they can): the speeds
+    (rad/s) and range (rad) planned against those achieved, and the device's torque
+    limit (see the module's docstring)."""
+    n = len(channels["t"])
+    j = list(joints).index(joint)
+    angle, velocity = channels[f"{joint}_angle"], channels[f"{joint}_velocity"]
+    keep = not_held(events, n)
+    windows = phase_windows(events, n)
+    stretching = np.zeros(n, dtype=bool)
+    for name, _, sl in windows:
+        if name.startswith(("stretch ", "return")):
+            stretching[sl] = True
+    stretching &= keep
+    if not stretching.any():
+        return "not determined: no stretch was recorded"
+    achieved = _stretch_speeds(windows, velocity, keep)
+    short = [(level, achieved.get(level, 0.0), planned)
+             for level, planned in zip(SPEEDS, planned_speeds, strict=True)
+             if achieved.get(level, 0.0) < SPEED_SHARE * planned]
+    swept = float(np.ptp(angle[stretching]))
+    capacity = float(device(kind).torque_capacity(parameter_set(kind, model_parameters))[j])
+    limited = np.abs(channels[f"{joint}_device_torque"][stretching]) >= (
+        DEVICE_LIMIT_SHARE * capacity)
+    causes = []
+    if float(np.mean(limited)) > LIMIT_SHARE:
+        causes.append(f"the device reached its torque limit ({capacity:.3g} N·m)")
+    if short:
+        # the speed furthest short of its plan
+        level, got, planned = min(short, key=lambda s: s[1] / s[2])
+        causes.append(f"the {level} stretches moved {math.degrees(got):.2g} °/s of the "
+                      f"planned {math.degrees(planned):.3g} °/s")
+    if swept < RANGE_SHARE * planned_range:
+        causes.append(f"they swept {math.degrees(swept):.2g}° of the planned "
+                      f"{math.degrees(planned_range):.3g}°")
+    if not causes:
+        return ""
+    if short or swept < RANGE_SHARE * planned_range:
+        listed = causes[0] if len(causes) == 1 else (", ".join(causes[:-1]) + " and "
+                                                     + causes[-1])
+        return "not determined: " + listed
+    return ("not determined: " + causes[0] + " for "
+            f"{100 * float(np.mean(limited)):.0f} % of the stretches")
+
+
+def passive_stiffness_assessment(kind: str, joints: Sequence[str], joint: str,
+                                 channels: Mapping[str, np.ndarray], events: Sequence[Any],
+                                 dt: float, model_parameters: Mapping[str, float],
+                                 stretch_sign: float, planned_speeds: Sequence[float],
+                                 planned_range: float) -> tuple[Results, str, str]:
+    """The assessment's findings; why the stretches cannot vouch for any of them ('' if
+    they can: then only the achieved stretch speeds are stored); and what of the fit is
+    not a result for being physically impossible, a negative stiffness or damping (''
+    if none: the rest stands). See the module's docstring."""
+    why = not_achieved(kind, joints, joint, channels, events, model_parameters,
+                       planned_speeds, planned_range)
+    out = passive_stiffness_results(kind, joints, joint, channels, events, dt,
+                                    model_parameters, stretch_sign)
+    if why:
+        return {name: v for name, v in out.items() if name.startswith("stretch_speed_")}, \
+            why, ""
+    impossible = [(key, f"passive {name} not determined: the fit gave {out[key][0]:.3g} "
+                        f"{unit}, which no tissue has")
+                  for name, key, unit in (
+                      ("stiffness", f"passive_stiffness_{joint}", "N·m/rad"),
+                      ("damping", f"passive_damping_{joint}", "N·m·s/rad"))
+                  if key in out and out[key][0] < 0]
+    for key, _ in impossible:
+        del out[key]
+    return out, "", "; ".join(text for _, text in impossible)
+
+
 def passive_stiffness_results(kind: str, joints: Sequence[str], joint: str,
                               channels: Mapping[str, np.ndarray], events: Sequence[Any],
                               dt: float, model_parameters: Mapping[str, float],
                               stretch_sign: float) -> Results:
-    """The assessment's findings (see the module's docstring); `stretch_sign`: the sign
-    of the joint's angle change in a stretch."""
+    """The fit's findings, whatever the stretches achieved (passive_stiffness_assessment
+    judges that); `stretch_sign`: the sign of the joint's angle change in a stretch."""
     n = len(channels["t"])
     j = list(joints).index(joint)
     tau = human_torque(kind, joints, channels, dt, model_parameters)[:, j]

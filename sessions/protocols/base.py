@@ -175,6 +175,12 @@ class TherapyProtocol:
         self.aborted = False  # ended by a safe stop or an emergency stop
         self.end_reason = ""  # why it ended short of its goal
         self.ended_in = ""  # the phase it was in then
+        # set by results(): why an assessment that ran its course could not determine
+        # its findings from the record (the session is then incomplete, saying so)
+        self.not_determined = ""
+        # and, set by results(), findings left out for being physically impossible (the
+        # rest stands): the session's reason says which
+        self.result_notes = ""
         self.events: list[ProtocolEvent] = []
 
     # -- hooks ---------------------------------------------------------------
