@@ -277,11 +277,19 @@ def _held_command(conn: Any, session_id: int, stamp: int) -> store.DeviceCommand
 
 def _assert_continuous(m: SessionManager, device_id: str, session_id: int,
                        held: HeldBack) -> None:
-    """The session completed, both held-back setpoints (the medium stretch and its return)
-    were applied at least HELD samples late, and the recorded reference moved by no more
-    than one tick of the stretch per sample around each (rounding aside)."""
+    """The session ran its course, both held-back setpoints (the medium stretch and its
+    return) were applied at least HELD samples late, and the recorded reference moved by
+    no more than one tick of the stretch per sample around each (rounding aside).
+
+    Ran its course: completed, or incomplete only for what its record says of the
+    patient. This default 70 kg patient's relaxed forearm, with no tissue to carry it,
+    can be beyond the elbow's 4.19 N·m motor, and then the assessment determines no
+    stiffness; the setpoints checked here were sent all the same."""
     ended = m.session(device_id)
-    assert ended.state is SessionState.COMPLETED, ended.outcome_reason
+    assert ended.state is SessionState.COMPLETED or (
+        ended.state is SessionState.INCOMPLETE
+        and ended.outcome_reason.startswith("Passive stiffness and spasticity: not "
+                                            "determined:")), ended.outcome_reason
     assert len(held.stamps) == 2
     with m.reading() as conn:
         for held_stamp in held.stamps:
