@@ -521,11 +521,12 @@ def test_history_shows_the_session_with_its_trend_and_exports_csv(console):
     page.keyboard.press("Escape")
     assert "Range of motion, elbow (°)" in options, options
     assert not [o for o in options if "_" in o], options  # no stored name
-    summary = page.locator("p").filter(has_text="since baseline").filter(
-        has_text="latest").first  # the change, in words, in %
+    # the trend under the full view's stated rule: this module's one session was stopped,
+    # so it is shown but no baseline is claimed from it
+    summary = page.locator("p").filter(has_text="Baseline: the first completed session").first
     summary.wait_for(timeout=60_000)
     assert "Patient's share of the effort, elbow (%)" in summary.inner_text()
-    assert " %" in summary.inner_text().split("baseline ")[1]
+    assert "no completed session to count yet" in summary.inner_text()
     with page.expect_download(timeout=20_000) as download:
         page.get_by_role("button", name="Telemetry CSV").click()
     lines = Path(download.value.path()).read_text().splitlines()

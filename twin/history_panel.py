@@ -1,16 +1,20 @@
-"""The History tab: the selected patient's sessions, a metric's trend and CSV exports."""
+"""The History tab: the selected patient's sessions, a metric's trend and CSV exports.
+
+The trend is the full view's (twin/history_view.py): the latest session's protocol, under
+the stated baseline rule (sessions/review.py), so the two never disagree on a change."""
 
 from __future__ import annotations
 
 import viser
 
 from sessions import export, store
-from sessions.history import MetricTrend, PatientHistory, patient_history
-from twin.history_view import HistoryView
+from sessions.history import PatientHistory
+from sessions.review import Settings, review_trend
+from twin.history_view import HistoryView, read_history, trend_figure, trend_text
 from twin.labels import protocol_title
 from twin.metric_names import MetricName, base_label, metric_label
 from twin.page import Page
-from twin.plots import empty_figure, sessions_table, trend_figure, trend_summary
+from twin.plots import empty_figure, sessions_table
 
 NONE = "–"
 
@@ -20,8 +24,10 @@ class HistoryPanel:
         self.page = page
         gui = page.gui
         self._sessions: dict[str, int] = {}
-        # a metric as the chooser shows it → its trend, label and display rule
-        self._trends: dict[str, tuple[MetricTrend, MetricName, str]] = {}
+        # a metric as the chooser shows it → its stored name and display rule
+        self._metrics: dict[str, tuple[str, MetricName]] = {}
+        self._history: PatientHistory | None = None
+        self._settings: dict[int, Settings] = {}
         self.full = HistoryView(page)
         with tabs.add_tab(page.t("tab.history"), viser.Icon.HISTORY):
             self.open_full = gui.add_button(page.t("history.open"), icon=viser.Icon.HISTORY,
@@ -57,26 +63,29 @@ class HistoryPanel:
         if self.full.is_open:  # the full view follows the patient and the sessions ended
             self.full.open(patient_id)
 
-        def read() -> PatientHistory:
+        def read() -> tuple[PatientHistory, dict[int, Settings]]:
             with page.manager.reading() as conn:
-                return patient_history(conn, patient_id)
+                return read_history(conn, patient_id)
         page.read_then_show(read, self._show_history)
 
-    def _show_history(self, history: PatientHistory) -> None:
+    def _show_history(self, read: tuple[PatientHistory, dict[int, Settings]]) -> None:
+        history, self._settings = read
+        self._history = history
         page, lang = self.page, self.page.sel.language
         title = page.t("history.sessions_of", code=history.patient.code)
         page.set_text(self.table_md, f"**{title}**\n\n" + sessions_table(history, lang))
-        # each metric by its clinical name and unit (the full view's, twin/metric_names.py);
-        # its joint named as the latest session with it names it
-        kinds = {name: str(s.session.model.get("kind"))
-                 for s in history.sessions for name in s.metrics}
-        self._trends = {}
-        for metric, trend in history.trends.items():
-            named = metric_label(metric, kinds.get(metric), lang)
-            if named is not None:
-                label, name = named
-                self._trends[label] = (trend, name, label)
-        metrics = tuple(sorted(self._trends)) or (NONE,)
+        # each metric of the latest session's protocol by its clinical name and unit (the
+        # full view's, twin/metric_names.py)
+        protocol = self._protocol()
+        mine = [s for s in history.sessions if s.session.protocol == protocol]
+        kind = str(mine[-1].session.model.get("kind")) if mine else None
+        self._metrics = {}
+        for summary in mine:
+            for metric in summary.metrics:
+                named = metric_label(metric, kind, lang)
+                if named is not None:
+                    self._metrics.setdefault(named[0], (metric, named[1]))
+        metrics = tuple(sorted(self._metrics)) or (NONE,)
         if tuple(self.metric_dropdown.options) != metrics:
             keep = self.metric_dropdown.value
             self.metric_dropdown.options = metrics
@@ -94,12 +103,23 @@ class HistoryPanel:
             self.export_session.value = options[0]
         self._show_trend()
 
+    def _protocol(self) -> str | None:
+        """The protocol the trend is of: the latest session's."""
+        sessions = self._history.sessions if self._history is not None else ()
+        return sessions[-1].session.protocol if sessions else None
+
     def _show_trend(self) -> None:
-        shown = self._trends.get(self.metric_dropdown.value)
+        label = self.metric_dropdown.value
+        shown, protocol = self._metrics.get(label), self._protocol()
         lang = self.page.sel.language
-        self.page.set_text(self.trend_md, "" if shown is None else trend_summary(*shown, lang))
-        self.trend_plot.figure = empty_figure(self.page.t("history.no_metrics")) \
-            if shown is None else trend_figure(*shown, lang)
+        if shown is None or protocol is None or self._history is None:
+            self.page.set_text(self.trend_md, "")
+            self.trend_plot.figure = empty_figure(self.page.t("history.no_metrics"))
+            return
+        metric, name = shown
+        trend = review_trend(self._history.sessions, self._settings, metric, protocol)
+        self.page.set_text(self.trend_md, trend_text(trend, name, label, lang))
+        self.trend_plot.figure = trend_figure(trend, name, label, lang)
 
     def _export(self, event: viser.GuiEvent, what: str) -> None:
         client = event.client

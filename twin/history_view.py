@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import functools
 import math
+import sqlite3
 from collections.abc import Sequence
 from datetime import datetime
 
@@ -47,6 +48,14 @@ def local(moment: datetime) -> datetime:
     """For the trend's date axis, which Plotly draws as given: the server's zone (the
     tables' times are the browser's, twin/local_time.py)."""
     return moment.astimezone()
+
+
+def read_history(conn: sqlite3.Connection, patient_id: int
+                 ) -> tuple[PatientHistory, dict[int, Settings]]:
+    """The patient's sessions and each one's settings, which the baseline rule compares."""
+    history = patient_history(conn, patient_id)
+    return history, {s.session.id: session_settings(conn, s.session)
+                     for s in history.sessions}
 
 
 def settings_text(settings: Settings, lang: str = i18n.DEFAULT_LANGUAGE) -> tuple[str, str]:
@@ -236,9 +245,7 @@ class HistoryView:
 
     def _read(self, patient_id: int) -> tuple[PatientHistory, dict[int, Settings]]:
         with self.page.manager.reading() as conn:
-            history = patient_history(conn, patient_id)
-            return history, {s.session.id: session_settings(conn, s.session)
-                             for s in history.sessions}
+            return read_history(conn, patient_id)
 
     def _show_read(self, read: tuple[PatientHistory, dict[int, Settings]]) -> None:
         history, self._settings = read

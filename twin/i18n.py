@@ -398,13 +398,6 @@ CATALOGUE: dict[str, dict[str, str]] = {
     "history.short.repetitions": {"en": "reps", "es": "repet."},
     "history.short.rom": {"en": "range", "es": "rango"},
     "history.short.effort_share": {"en": "human share", "es": "parte humana"},
-    "history.change": {"en": "{change} since baseline", "es": "{change} desde la línea base"},
-    "history.summary": {"en": "**{name}**: baseline {baseline}, latest {latest} — **{change}** "
-                              "({n} sessions)",
-                        "es": "**{name}**: línea base {baseline}, última {latest} — **{change}** "
-                              "({n} sesiones)"},
-    "history.baseline": {"en": "baseline", "es": "línea base"},
-    "history.per_session": {"en": "session", "es": "sesión"},
     # the full-width history view (twin/history_view.py)
     "review.title": {"en": "### Sessions of {code}\n{n} sessions; times in this browser's "
                            "local time.",

@@ -2,7 +2,7 @@
 
     recent telemetry (block means) ─▶ LivePlots.update ─▶ three uPlot charts:
         angle and setpoint per joint (°) · human and device torque (N·m) · human effort share (%)
-    PatientHistory ─▶ sessions_table (markdown) · trend_figure (Plotly) · trend_summary
+    PatientHistory ─▶ sessions_table (markdown); a metric's trend is twin/history_view.py's
 
 Each browser has its own live plots (its client GUI), one set per device it looked at;
 the console updates them about ten times a second from its view thread, never from the
@@ -12,7 +12,6 @@ control path.
 from __future__ import annotations
 
 import functools
-import math
 from collections.abc import Callable, Sequence
 
 import numpy as np
@@ -20,11 +19,11 @@ import plotly.graph_objects as go
 import viser
 import viser.uplot as uplot
 
-from sessions.history import MetricTrend, PatientHistory
+from sessions.history import PatientHistory
 from twin import i18n
 from twin.labels import protocol_title
 from twin.local_time import local_time
-from twin.metric_names import NAMES, MetricName
+from twin.metric_names import NAMES
 
 JOINT_COLOURS = ("#1f77b4", "#d62728", "#2ca02c")
 HUMAN_COLOUR, DEVICE_COLOUR = "#eb781e", "#286edc"
@@ -133,53 +132,6 @@ def sessions_table(history: PatientHistory, lang: str = i18n.DEFAULT_LANGUAGE) -
     lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
     lines += ["| " + " | ".join(r) + " |" for r in rows]
     return "\n".join(lines)
-
-
-def _shown(value: float, name: MetricName) -> str:
-    """A stored value in the metric's display unit ('44 %', '61.2 °')."""
-    return f"{value * name.scale:.3g}" + (f" {name.unit}" if name.unit else "")
-
-
-def change_text(trend: MetricTrend, name: MetricName, lang: str = i18n.DEFAULT_LANGUAGE
-                ) -> str:
-    """'+2.5 ° (+12 %) since baseline' in the metric's display unit."""
-    t = functools.partial(i18n.text, lang)
-    unit = f" {name.unit}" if name.unit else ""
-    pct = "" if trend.change_pct is None else f" ({trend.change_pct:+.0f} %)"
-    return t("history.change", change=f"{trend.change * name.scale:+.3g}{unit}{pct}")
-
-
-def trend_summary(trend: MetricTrend, name: MetricName, label: str,
-                  lang: str = i18n.DEFAULT_LANGUAGE) -> str:
-    """Baseline, latest and the change of the metric `label`, in words (markdown)."""
-    t = functools.partial(i18n.text, lang)
-    return t("history.summary", name=label, baseline=_shown(trend.baseline, name),
-             latest=_shown(trend.latest, name), change=change_text(trend, name, lang),
-             n=len(trend.points))
-
-
-def trend_figure(trend: MetricTrend, name: MetricName, label: str,
-                 lang: str = i18n.DEFAULT_LANGUAGE) -> go.Figure:
-    """The metric `label` across sessions, in its display unit, with its baseline (the
-    first session) dashed."""
-    t = functools.partial(i18n.text, lang)
-    x = list(range(1, len(trend.points) + 1))
-    y = [p.value * name.scale for p in trend.points]
-    hover = [f"{t('review.session', id=p.session_id)}<br>{p.started_at:%Y-%m-%d %H:%M}<br>"
-             f"{protocol_title(p.protocol, lang)}, {t(f'state.{p.status}')}"
-             for p in trend.points]
-    fig = go.Figure()
-    fig.add_trace(go.Scatter(x=x, y=y, mode="lines+markers", name=label,
-                             hovertext=hover, hoverinfo="text+y"))
-    fig.add_hline(y=trend.baseline * name.scale, line_dash="dash", line_color="grey",
-                  annotation_text=t("history.baseline"), annotation_position="bottom right")
-    slope = ("" if trend.slope_per_session is None or not math.isfinite(trend.slope_per_session)
-             else f", {trend.slope_per_session * name.scale:+.3g}/" + t("history.per_session"))
-    fig.update_layout(title=dict(text=f"{label}{slope}", font=dict(size=12)),
-                      xaxis_title=t("history.per_session"), yaxis_title=label,
-                      margin=dict(l=50, r=10, t=40, b=40), height=280, showlegend=False)
-    fig.update_xaxes(dtick=1)
-    return fig
 
 
 def empty_figure(text: str) -> go.Figure:
