@@ -30,7 +30,7 @@ from fmus.devices import device as device_spec
 from fmus.virtual_device import BATCH
 from sessions import assist_as_needed, store
 from sessions.metrics import session_metrics
-from sessions.protocols import protocol_class
+from sessions.protocols import PROTOCOLS, protocol_class
 from sessions.reported_parameters import parameter_set
 from sessions.simulated.virtual import simulated_device
 from sessions.simulated_patient import PatientProfile
@@ -144,7 +144,10 @@ def _protocol_results(conn: sqlite3.Connection, session: store.Session,
                       ) -> dict[str, tuple[float, str]]:
     """The protocol's own findings (an assessment's results, a training mode's measures)
     from the record, as the session's end found them: its protocol rebuilt with the stored
-    settings on the device's mechanical range, as a session starts."""
+    settings on the device's mechanical range, as a session starts. A recording of no
+    protocol of ours (a real device's session run elsewhere) has none."""
+    if session.protocol not in PROTOCOLS:
+        return {}
     model = session.model
     kind, joints = model["kind"], tuple(model["joints"])
     settings = {name: p.value
