@@ -12,6 +12,7 @@ from pathlib import Path
 import pytest
 
 from sessions import store
+from sessions.assessments import result_text
 from sessions.protocols import protocols_for
 from tests.browser_support import (
     ResumeWhenHeld,
@@ -115,14 +116,17 @@ def test_an_assessment_runs_from_the_console_and_its_reports_download(served):
     assert settings["side"].value == "left" and settings["stretches"].value == 1
     assert settings["slow_dps"].value == 30.0
     metrics = served.read(lambda c: store.list_metrics(c, session.id, whole_session_only=True))
-    stiffness = next(m for m in metrics if m.name == "passive_stiffness_elbow")
+    # the demo patient has no passive tissue, so their stiffness may come out not determined
+    # (a negative fit is never stored); the stretch speeds they reached always are
+    speed = next(m for m in metrics if m.name == "stretch_speed_slow_elbow")
+    speed_text = result_text.result_text(speed.name, speed.value, speed.unit)
 
     # its results on the page, as stored
-    results = page.locator("table").filter(has_text="Passive stiffness, elbow")
+    results = page.locator("table").filter(has_text="Stretch speed, slow stretch, elbow")
     wait_until(lambda: results.count() == 1, 60, "the assessment's results on the page")
     shown = results.inner_text()
-    assert f"{stiffness.value:.4g} N·m/rad" in shown
-    assert "passive_stiffness_elbow" not in shown  # by its name, not its stored key
+    assert speed_text in shown
+    assert "stretch_speed_slow_elbow" not in shown  # by its name, not its stored key
     assert page.get_by_role("combobox", name="Assessment session", exact=True) \
         .input_value().startswith(f"{session.id} ·")
 
@@ -135,8 +139,8 @@ def test_an_assessment_runs_from_the_console_and_its_reports_download(served):
     assert "Passive stiffness and spasticity (assessment)" in text
     assert "Outcome: completed" in text
     assert "side = left" in text
-    assert f"Passive stiffness, elbow: {stiffness.value:.4g} N·m/rad" in text
-    assert "passive_stiffness_elbow" not in text  # by its name, not its stored key
+    assert f"Stretch speed, slow stretch, elbow: {speed_text}" in text
+    assert "stretch_speed_slow_elbow" not in text  # by its name, not its stored key
     # a completed assessment of the affected side only: no deficit claimed
     assert "needs a completed assessment of each side" in text
 
